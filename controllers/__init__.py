@@ -1,0 +1,1 @@
+"""Control math, free of I/O and clocks: transforms, command filter, backstepping, PI, FOC."""

@@ -1,0 +1,1 @@
+"""Bench runtime: scheduler, controller node, scenarios, telemetry, the pmsm-bench CLI."""

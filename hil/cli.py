@@ -1,0 +1,77 @@
+"""The `pmsm-bench` command line.
+
+Each subcommand lives in its own module, imported only when that subcommand runs,
+so `pmsm-bench doctor` does not pay for Rerun or scipy.  A module serving
+subcommand ``NAME`` defines ``add_NAME_arguments(parser)`` and ``run_NAME(args) -> int``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from hil.errors import BenchError
+
+#: subcommand -> (module, one-line help)
+COMMANDS: dict[str, tuple[str, str]] = {
+    "up": ("hil.up", "start plant emulator and controller on the bus, run a scenario, print the report"),
+    "simulate": ("hil.simulate", "run a scenario offline (controller and plant in one process, no bus)"),
+    "controller": ("hil.controller_node", "run the controller node alone on a bus"),
+    "plant": ("plant_emulator.cli", "run the plant emulator node alone on a bus"),
+    "set": ("hil.host", "send a set-point to a running bench (e.g. `set speed 50`)"),
+    "enable": ("hil.host", "enable a running controller"),
+    "disable": ("hil.host", "disable a running controller (zero voltage)"),
+    "clear": ("hil.host", "clear a latched fault on a running bench"),
+    "status": ("hil.host", "print the status of a running bench"),
+    "paper": ("hil.paper", "reproduce the paper's examples (e.g. `paper manipulator --json`)"),
+    "doctor": ("hil.doctor", "check SocketCAN, vcan, the micro-VM harness and real-time permissions"),
+}
+
+
+def _command_module(name: str):
+    module_name = COMMANDS[name][0]
+    try:
+        return importlib.import_module(module_name)
+    except ModuleNotFoundError as exc:
+        if exc.name == module_name:
+            return None
+        raise
+
+
+def build_parser(argv: list[str]) -> argparse.ArgumentParser:
+    """Build the parser; only the module of the chosen subcommand is imported."""
+    parser = argparse.ArgumentParser(prog="pmsm-bench", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    chosen = next((a for a in argv if not a.startswith("-")), None)
+    for name, (_, help_text) in COMMANDS.items():
+        p = sub.add_parser(name, help=help_text, description=help_text)
+        if name == chosen:
+            module = _command_module(name)
+            if module is not None:
+                getattr(module, f"add_{name}_arguments")(p)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser(argv)
+    args = parser.parse_args(argv)
+    if args.command is None:
+        parser.print_help()
+        return 2
+    module = _command_module(args.command)
+    if module is None:
+        print(f"pmsm-bench {args.command}: not available in this build", file=sys.stderr)
+        return 2
+    try:
+        return int(getattr(module, f"run_{args.command}")(args) or 0)
+    except BenchError as exc:
+        print(f"pmsm-bench {args.command}: error: {exc}", file=sys.stderr)
+        return exc.exit_status
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""The emulated machine: PMSM model, integrator, inverter limits, sensors, loads, and its bus node."""
