@@ -1,0 +1,53 @@
+"""One control tick, the same in every mode: set-point → prefilter → FOC controller → αβ voltage.
+
+The offline engine (`hil.sil`) and the controller node on the bus (`hil.controller_node`) both
+drive a ControlTask, so a scenario means the same thing offline, in lockstep and in real time.
+"""
+
+from __future__ import annotations
+
+from controllers import build_controller, build_prefilter
+from hil.scenario import CONTROLLERS, Scenario
+
+
+class ControlTask:
+    """Computes u_αβ(k) from the measurement of tick k.
+
+    The set-point is the scenario's profile ω_sp(t) unless `override_setpoint` holds a value
+    (from a HOST_COMMAND `set speed`); the prefilter turns it into (ω_ref, ω_ref').
+    """
+
+    def __init__(self, scenario: Scenario, controller_name: str | None = None) -> None:
+        self.scenario = scenario
+        self.controller_name = controller_name or scenario.run.controller
+        self.ts_s = scenario.run.ts_s
+        nominal = scenario.plant.nominal
+        gains = scenario.gains.get(self.controller_name, {})
+        self.controller = build_controller(self.controller_name, nominal, dict(gains), self.ts_s)
+        self.prefilter = build_prefilter(dict(scenario.prefilter), self.ts_s)
+        self.setpoint = scenario.setpoint
+        self.override_setpoint: float | None = None
+        self.omega_sp = 0.0
+
+    @property
+    def signals(self):
+        return self.controller.signals
+
+    def reset(self) -> None:
+        self.controller.reset()
+        self.prefilter.reset()
+
+    def step(self, t_s: float, i_a: float, i_b: float, theta_e: float, omega_m: float) -> tuple[float, float]:
+        """u_αβ for the measurement (i_a, i_b, θ_e, ω_m) sampled at t_s."""
+        sp = self.override_setpoint
+        self.omega_sp = self.setpoint.value(t_s) if sp is None else sp
+        omega_ref, omega_ref_dot = self.prefilter.step(self.omega_sp, self.ts_s)
+        return self.controller.step(i_a, i_b, theta_e, omega_m, omega_ref, omega_ref_dot, self.ts_s)
+
+
+def validate_controllers(scenario: Scenario) -> None:
+    """Build every controller the scenario configures (and the chosen one), so bad gains fail at load time."""
+    names = set(scenario.gains) | {scenario.run.controller}
+    for name in sorted(names):
+        if name in CONTROLLERS:
+            ControlTask(scenario, name)

@@ -1,0 +1,57 @@
+"""Run reports: the metrics as an aligned text table and as one JSON object."""
+
+from __future__ import annotations
+
+import json
+import math
+from typing import Mapping
+
+UNITS = {
+    "rmse_speed": "rad/s",
+    "mean_abs_speed_error": "rad/s",
+    "final_abs_speed_error": "rad/s",
+    "settling_time": "s",
+    "overshoot": "%",
+    "max_e1_over_w1": "",
+    "peak_abs_u": "V",
+    "saturated_fraction": "",
+    "lateness_p99_us": "µs",
+    "lateness_max_us": "µs",
+}
+
+
+def _fmt(value) -> str:
+    if value is None:
+        return "n/a"
+    if isinstance(value, float):
+        return f"{value:.4g}" if math.isfinite(value) else str(value)
+    if isinstance(value, (list, tuple)):
+        return ", ".join(map(str, value)) or "none"
+    return str(value)
+
+
+def table(report: Mapping) -> str:
+    """Key/value/unit lines for a terminal."""
+    width = max(len(k) for k in report)
+    lines = []
+    for key, value in report.items():
+        if isinstance(value, Mapping):
+            continue
+        unit = UNITS.get(key, "")
+        lines.append(f"  {key:<{width}}  {_fmt(value)} {unit}".rstrip())
+    return "\n".join(lines)
+
+
+def to_json(report: Mapping) -> str:
+    """One line of JSON; non-finite floats become null (JSON has no NaN)."""
+
+    def clean(v):
+        if isinstance(v, float) and not math.isfinite(v):
+            return None
+        if isinstance(v, Mapping):
+            return {k: clean(x) for k, x in v.items()}
+        if isinstance(v, (list, tuple)):
+            return [clean(x) for x in v]
+        return v
+
+    return json.dumps(clean(dict(report)))

@@ -1,0 +1,183 @@
+"""Scenario files (TOML): what to run, against which machine, and how to judge it.
+
+Sections: [run], [machine], [machine.deviation], [plant], [plant.sensors], [load] (parsed by
+`plant_emulator.config.PlantConfig`), [reference], [controller.<name>], [faults], [criteria].
+Every key is checked; a bad one raises ConfigError naming the dotted key.  docs/scenarios.md
+lists them all.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import MappingProxyType
+from typing import Any, Mapping
+
+from hil.config_table import Table
+from hil.errors import ConfigError
+from hil.reference import RampSetpoint, Setpoint, SineSetpoint, StepSetpoint, TableSetpoint
+from plant_emulator.config import PlantConfig
+
+CONTROLLERS = ("backstepping", "cascade-pi")
+MODES = ("lockstep", "realtime")
+#: criterion key -> metric it bounds from above
+CRITERIA = {
+    "max_final_abs_speed_error": "final_abs_speed_error",
+    "max_rmse_speed": "rmse_speed",
+    "max_mean_abs_speed_error": "mean_abs_speed_error",
+    "max_settling_time": "settling_time",
+    "max_overshoot": "overshoot",
+    "max_e1_over_w1": "max_e1_over_w1",
+    "max_peak_abs_u": "peak_abs_u",
+    "max_saturated_fraction": "saturated_fraction",
+    "max_deadline_misses": "deadline_misses",
+    "max_frames_lost": "frames_lost",
+}
+
+
+@dataclass(frozen=True)
+class RunCfg:
+    duration_s: float
+    ts_s: float
+    mode: str
+    controller: str
+    seed: int
+
+    @property
+    def n_ticks(self) -> int:
+        return int(round(self.duration_s / self.ts_s))
+
+
+@dataclass(frozen=True)
+class FaultsCfg:
+    """Injected faults: each cyclic frame is lost with probability `frame_loss` (per direction)."""
+
+    frame_loss: float = 0.0
+    extra_delay_s: float = 0.0
+
+
+@dataclass(frozen=True)
+class Scenario:
+    path: str
+    run: RunCfg
+    plant: PlantConfig
+    setpoint: Setpoint
+    prefilter: Mapping[str, Any]
+    gains: Mapping[str, Mapping[str, Any]]
+    faults: FaultsCfg
+    criteria: Mapping[str, float] = field(default_factory=dict)
+    compare: bool = False
+
+    def with_controller(self, name: str) -> Scenario:
+        if name not in CONTROLLERS:
+            raise ConfigError("--controller", f"must be one of {', '.join(CONTROLLERS)}; got {name!r}")
+        run = RunCfg(self.run.duration_s, self.run.ts_s, self.run.mode, name, self.run.seed)
+        return Scenario(self.path, run, self.plant, self.setpoint, self.prefilter, self.gains,
+                        self.faults, self.criteria, self.compare)
+
+
+def _run(t: Table) -> RunCfg:
+    ts = t.number("ts", 0.001, min_value=1e-4, max_value=0.01)
+    duration = t.number("duration", positive=True)
+    if duration < 10 * ts:
+        raise ConfigError(t.key("duration"), f"must cover at least 10 periods ({10 * ts} s)")
+    return RunCfg(
+        duration_s=duration,
+        ts_s=ts,
+        mode=t.choice("mode", MODES, "lockstep"),
+        controller=t.choice("controller", CONTROLLERS, "backstepping"),
+        seed=t.integer("seed", 1, min_value=0),
+    )
+
+
+def _setpoint(t: Table) -> Setpoint:
+    profile = t.choice("profile", ("step", "ramp", "sine", "table"))
+    if profile == "step":
+        sp: Setpoint = StepSetpoint(t.number("t_step", min_value=0.0), t.number("initial", 0.0), t.number("final"))
+    elif profile == "ramp":
+        t_start = t.number("t_start", min_value=0.0)
+        t_end = t.number("t_end", min_value=0.0)
+        if t_end <= t_start:
+            raise ConfigError(t.key("t_end"), f"must be after reference.t_start ({t_start} s)")
+        sp = RampSetpoint(t_start, t_end, t.number("initial", 0.0), t.number("final"))
+    elif profile == "sine":
+        sp = SineSetpoint(t.number("offset", 0.0), t.number("amplitude"), t.number("frequency_hz", positive=True),
+                          t.number("t_start", 0.0, min_value=0.0))
+    else:
+        times = t.numbers("times")
+        speeds = t.numbers("speeds")
+        if len(times) != len(speeds):
+            raise ConfigError(t.key("speeds"), f"needs one speed per time ({len(times)}), got {len(speeds)}")
+        if any(b <= a for a, b in zip(times, times[1:])):
+            raise ConfigError(t.key("times"), "must be strictly increasing")
+        sp = TableSetpoint(times, speeds)
+    return sp
+
+
+def _faults(t: Table) -> FaultsCfg:
+    return FaultsCfg(
+        frame_loss=t.number("frame_loss", 0.0, min_value=0.0, max_value=0.5),
+        extra_delay_s=t.number("extra_delay_s", 0.0, min_value=0.0, max_value=0.1),
+    )
+
+
+def _criteria(t: Table) -> dict[str, float]:
+    out = {}
+    for key in list(t.remaining()):
+        if key not in CRITERIA:
+            raise ConfigError(t.key(key), "unknown criterion", f"known: {', '.join(CRITERIA)}")
+        out[key] = t.number(key, min_value=0.0)
+    return out
+
+
+def parse_scenario(data: dict[str, Any], path: str = "<scenario>") -> Scenario:
+    """Validate a scenario dict (as read from TOML) into a Scenario."""
+    top = Table(data, "")
+    run_t = top.sub("run")
+    run = _run(run_t)
+    compare = run_t.boolean("compare", False)
+    run_t.finish()
+    plant_sections = {k: data[k] for k in ("machine", "plant", "load") if k in data}
+    plant = PlantConfig.from_dict(plant_sections)
+    for k in ("machine", "plant", "load"):
+        top.sub(k)
+    ref = top.sub("reference")
+    setpoint = _setpoint(ref)
+    prefilter = ref.sub("prefilter").remaining()
+    ref.finish()
+    ctrl = top.sub("controller")
+    gains = {}
+    for name, table in ctrl.remaining().items():
+        key = name.replace("_", "-")
+        if key not in CONTROLLERS:
+            raise ConfigError(f"controller.{name}", "unknown controller", f"known: {', '.join(CONTROLLERS)}")
+        if not isinstance(table, dict):
+            raise ConfigError(f"controller.{name}", "must be a table of gains")
+        gains[key] = MappingProxyType(dict(table))
+    faults_t = top.sub("faults")
+    faults = _faults(faults_t)
+    faults_t.finish()
+    criteria = _criteria(top.sub("criteria"))
+    top.finish()
+    scenario = Scenario(path, run, plant, setpoint, MappingProxyType(prefilter), MappingProxyType(gains),
+                        faults, MappingProxyType(criteria), compare)
+    from hil.control_task import validate_controllers
+
+    validate_controllers(scenario)
+    return scenario
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read and validate a scenario file; errors name the file and the key."""
+    p = Path(path)
+    if not p.is_file():
+        raise ConfigError("SCENARIO", f"no such file: {p}", "pass a scenario file, e.g. scenarios/speed-step.toml")
+    try:
+        data = tomllib.loads(p.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(str(p), f"not valid TOML: {exc}") from None
+    try:
+        return parse_scenario(data, str(p))
+    except ConfigError as exc:
+        raise ConfigError(f"{p}: {exc.key}", exc.problem, exc.hint) from None
