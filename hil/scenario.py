@@ -16,24 +16,12 @@ from typing import Any, Mapping
 
 from hil.config_table import Table
 from hil.errors import ConfigError
+from hil.verdict import CRITERIA
 from hil.reference import RampSetpoint, Setpoint, SineSetpoint, StepSetpoint, TableSetpoint
 from plant_emulator.config import PlantConfig
 
 CONTROLLERS = ("backstepping", "cascade-pi")
 MODES = ("lockstep", "realtime")
-#: criterion key -> metric it bounds from above
-CRITERIA = {
-    "max_final_abs_speed_error": "final_abs_speed_error",
-    "max_rmse_speed": "rmse_speed",
-    "max_mean_abs_speed_error": "mean_abs_speed_error",
-    "max_settling_time": "settling_time",
-    "max_overshoot": "overshoot",
-    "max_e1_over_w1": "max_e1_over_w1",
-    "max_peak_abs_u": "peak_abs_u",
-    "max_saturated_fraction": "saturated_fraction",
-    "max_deadline_misses": "deadline_misses",
-    "max_frames_lost": "frames_lost",
-}
 
 
 @dataclass(frozen=True)

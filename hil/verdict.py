@@ -4,7 +4,20 @@ from __future__ import annotations
 
 from typing import Mapping
 
-from hil.scenario import CRITERIA
+
+#: criterion key -> metric it bounds from above
+CRITERIA = {
+    "max_final_abs_speed_error": "final_abs_speed_error",
+    "max_rmse_speed": "rmse_speed",
+    "max_mean_abs_speed_error": "mean_abs_speed_error",
+    "max_settling_time": "settling_time",
+    "max_overshoot": "overshoot",
+    "max_e1_over_w1": "max_e1_over_w1",
+    "max_peak_abs_u": "peak_abs_u",
+    "max_saturated_fraction": "saturated_fraction",
+    "max_deadline_misses": "deadline_misses",
+    "max_frames_lost": "frames_lost",
+}
 
 
 def evaluate(criteria: Mapping[str, float], metrics: Mapping) -> list[str]:
