@@ -1,0 +1,163 @@
+"""The PMSM in the rotor (dq) frame, integrated with a fixed-step RK4 under a zero-order-hold αβ voltage.
+
+State (plain floats): i_d, i_q [A], omega_m [mechanical rad/s], theta_e [electrical rad, wrapped
+to [−π, π]]. With u_d + j u_q = (u_α + j u_β) e^{−jθ_e} (the held αβ voltage rotated into dq at
+the *current* angle, inside every RK stage):
+
+    L_d i_d' = u_d − R_s i_d + n_p ω_m L_q i_q
+    L_q i_q' = u_q − R_s i_q − n_p ω_m L_d i_d − n_p ω_m ψ_f
+    J ω_m'   = τ_e − B ω_m − τ_load,      τ_e = 1.5 n_p (ψ_f i_q + (L_d − L_q) i_d i_q)
+    θ_e'     = n_p ω_m
+
+This is control-law.md §4 with x1 = ω_m, x2 = i_q, x3 = i_d (the paper's q-axis cross term
+n_p (L_d/L_q) x1 x3 is written here as n_p ω_m L_d i_d / L_q). The load torque opposes motion
+and is held constant over the sample, like the voltage.
+"""
+
+from __future__ import annotations
+
+import math
+
+from plant_emulator.params import PmsmPars
+
+#: default largest RK4 sub-step [s]; docs/plant.md has the error/cost measurement behind it
+H_MAX_DEFAULT = 125e-6
+
+_TAU = 2.0 * math.pi
+_SQRT3_2 = math.sqrt(3.0) / 2.0
+
+
+class PmsmModel:
+    """PMSM plant; ``step()`` advances one sample of length dt with u_αβ and τ_load held.
+
+    ``substeps`` fixes the RK4 sub-steps per sample; ``None`` (default) uses
+    ceil(dt / h_max) so the sub-step never exceeds ``h_max`` whatever the sample period.
+    """
+
+    def __init__(self, pars: PmsmPars, substeps: int | None = None, h_max: float = H_MAX_DEFAULT) -> None:
+        if substeps is not None and (isinstance(substeps, bool) or not isinstance(substeps, int) or substeps < 1):
+            raise ValueError(f"substeps must be a positive integer or None, got {substeps!r}")
+        if not (math.isfinite(h_max) and h_max > 0.0):
+            raise ValueError(f"h_max must be a finite time > 0 s, got {h_max!r}")
+        self.substeps = substeps
+        self.h_max = h_max
+        self._dt_cached = -1.0
+        self._n_cached = 1
+        self.set_pars(pars)
+        self.reset()
+
+    def set_pars(self, pars: PmsmPars) -> None:
+        """Switch to other machine data (parameter drift) keeping the state."""
+        self.pars = pars
+        n_p = float(pars.n_p)
+        self._n_p = n_p
+        self._inv_L_d = 1.0 / pars.L_d
+        self._inv_L_q = 1.0 / pars.L_q
+        self._R_L_d = pars.R_s / pars.L_d
+        self._R_L_q = pars.R_s / pars.L_q
+        self._pLq_Ld = n_p * pars.L_q / pars.L_d
+        self._pLd_Lq = n_p * pars.L_d / pars.L_q
+        self._ppsi_Lq = n_p * pars.psi_f / pars.L_q
+        self._inv_J = 1.0 / pars.J
+        self._kt_J = 1.5 * n_p * pars.psi_f / pars.J
+        self._kr_J = 1.5 * n_p * (pars.L_d - pars.L_q) / pars.J
+        self._B_J = pars.B / pars.J
+
+    def reset(self, i_d: float = 0.0, i_q: float = 0.0, omega_m: float = 0.0, theta_e: float = 0.0) -> None:
+        """Set the state; theta_e is wrapped to [−π, π]."""
+        self.i_d = float(i_d)
+        self.i_q = float(i_q)
+        self.omega_m = float(omega_m)
+        self.theta_e = math.remainder(float(theta_e), _TAU)
+
+    @property
+    def tau_e(self) -> float:
+        """Electromagnetic torque τ_e = 1.5 n_p (ψ_f i_q + (L_d − L_q) i_d i_q) [N·m]."""
+        p = self.pars
+        return 1.5 * p.n_p * (p.psi_f + (p.L_d - p.L_q) * self.i_d) * self.i_q
+
+    def phase_currents(self) -> tuple[float, float, float]:
+        """(i_a, i_b, i_c) [A]: inverse Park at theta_e, then amplitude-invariant inverse Clarke."""
+        c = math.cos(self.theta_e)
+        s = math.sin(self.theta_e)
+        i_alpha = self.i_d * c - self.i_q * s
+        i_beta = self.i_d * s + self.i_q * c
+        i_b = -0.5 * i_alpha + _SQRT3_2 * i_beta
+        return i_alpha, i_b, -i_alpha - i_b
+
+    def step(self, u_alpha: float, u_beta: float, tau_load: float, dt: float) -> None:
+        """Integrate the state over dt [s] with u_αβ [V] and τ_load [N·m] held (classic RK4)."""
+        if dt != self._dt_cached:
+            if not (dt > 0.0 and math.isfinite(dt)):
+                raise ValueError(f"dt must be a finite time > 0 s, got {dt!r}")
+            self._n_cached = self.substeps or max(1, math.ceil(dt / self.h_max - 1e-9))
+            self._dt_cached = dt
+        n = self._n_cached
+        h = dt / n
+        h2 = 0.5 * h
+        h6 = h / 6.0
+        cos = math.cos
+        sin = math.sin
+        ua_Ld = u_alpha * self._inv_L_d
+        ub_Ld = u_beta * self._inv_L_d
+        ua_Lq = u_alpha * self._inv_L_q
+        ub_Lq = u_beta * self._inv_L_q
+        R_L_d = self._R_L_d
+        R_L_q = self._R_L_q
+        pLq_Ld = self._pLq_Ld
+        pLd_Lq = self._pLd_Lq
+        ppsi_Lq = self._ppsi_Lq
+        kt = self._kt_J
+        kr = self._kr_J
+        B_J = self._B_J
+        tl = tau_load * self._inv_J
+        p = self._n_p
+        i_d = self.i_d
+        i_q = self.i_q
+        w = self.omega_m
+        th = self.theta_e
+        for _ in range(n):
+            c = cos(th)
+            s = sin(th)
+            d1 = ua_Ld * c + ub_Ld * s - R_L_d * i_d + pLq_Ld * w * i_q
+            q1 = ub_Lq * c - ua_Lq * s - R_L_q * i_q - pLd_Lq * w * i_d - ppsi_Lq * w
+            w1 = (kt + kr * i_d) * i_q - B_J * w - tl
+
+            x_d = i_d + h2 * d1
+            x_q = i_q + h2 * q1
+            x_w = w + h2 * w1
+            x_th = th + h2 * p * w
+            c = cos(x_th)
+            s = sin(x_th)
+            d2 = ua_Ld * c + ub_Ld * s - R_L_d * x_d + pLq_Ld * x_w * x_q
+            q2 = ub_Lq * c - ua_Lq * s - R_L_q * x_q - pLd_Lq * x_w * x_d - ppsi_Lq * x_w
+            w2 = (kt + kr * x_d) * x_q - B_J * x_w - tl
+
+            y_d = i_d + h2 * d2
+            y_q = i_q + h2 * q2
+            y_w = w + h2 * w2
+            y_th = th + h2 * p * x_w
+            c = cos(y_th)
+            s = sin(y_th)
+            d3 = ua_Ld * c + ub_Ld * s - R_L_d * y_d + pLq_Ld * y_w * y_q
+            q3 = ub_Lq * c - ua_Lq * s - R_L_q * y_q - pLd_Lq * y_w * y_d - ppsi_Lq * y_w
+            w3 = (kt + kr * y_d) * y_q - B_J * y_w - tl
+
+            z_d = i_d + h * d3
+            z_q = i_q + h * q3
+            z_w = w + h * w3
+            z_th = th + h * p * y_w
+            c = cos(z_th)
+            s = sin(z_th)
+            d4 = ua_Ld * c + ub_Ld * s - R_L_d * z_d + pLq_Ld * z_w * z_q
+            q4 = ub_Lq * c - ua_Lq * s - R_L_q * z_q - pLd_Lq * z_w * z_d - ppsi_Lq * z_w
+            w4 = (kt + kr * z_d) * z_q - B_J * z_w - tl
+
+            i_d += h6 * (d1 + 2.0 * (d2 + d3) + d4)
+            i_q += h6 * (q1 + 2.0 * (q2 + q3) + q4)
+            th += h6 * p * (w + 2.0 * (x_w + y_w) + z_w)
+            w += h6 * (w1 + 2.0 * (w2 + w3) + w4)
+        self.i_d = i_d
+        self.i_q = i_q
+        self.omega_m = w
+        self.theta_e = math.remainder(th, _TAU)
