@@ -1,0 +1,25 @@
+"""The smooth terms shared by every layer of the adaptive backstepping law (control-law.md §2)."""
+
+from __future__ import annotations
+
+import math
+
+
+def smoothing_epsilon(t: float, o: float, lam: float, floor: float) -> float:
+    """ε(t) = max(o / (t² + λ), floor): the paper's integrable ε with a floor for sampled use."""
+    return max(o / (t * t + lam), floor)
+
+
+def robust_term(theta_hat: float, eta: float, eps: float) -> float:
+    """θhat η / √(η² + ε²): the smooth replacement of θhat·sign(η)."""
+    return theta_hat * eta / math.sqrt(eta * eta + eps * eps)
+
+
+def filter_compensation(eta: float, d: float, eps: float) -> float:
+    """η d² / √(η² d² + ε²): dominates g_i η_i e_i since |e_i| < w_i ≤ d_i."""
+    return eta * d * d / math.sqrt(eta * eta * d * d + eps * eps)
+
+
+def adaptation_rate(eta: float, r: float, eps: float) -> float:
+    """θhat' = η² / (r √(η² + ε²)) ≥ 0."""
+    return eta * eta / (r * math.sqrt(eta * eta + eps * eps))

@@ -1,0 +1,63 @@
+"""Clarke and Park transforms (amplitude-invariant) and voltage-vector limiting.
+
+Amplitude-invariant Clarke: a balanced set of phase amplitude X maps to an αβ
+vector of length X (not √(3/2)·X), so |i_αβ| is the phase-current peak.
+"""
+
+from __future__ import annotations
+
+import math
+
+_SQRT3 = math.sqrt(3.0)
+_INV_SQRT3 = 1.0 / _SQRT3
+
+
+def clarke(i_a: float, i_b: float) -> tuple[float, float]:
+    """Phase currents → αβ, with i_c = −i_a − i_b.
+
+    i_α = i_a,  i_β = (i_a + 2 i_b) / √3.
+    """
+    return i_a, (i_a + 2.0 * i_b) * _INV_SQRT3
+
+
+def inverse_clarke(x_alpha: float, x_beta: float) -> tuple[float, float, float]:
+    """αβ → phase quantities (a, b, c), zero-sequence free.
+
+    a = x_α,  b = −x_α/2 + (√3/2) x_β,  c = −x_α/2 − (√3/2) x_β.
+    """
+    half_alpha = -0.5 * x_alpha
+    beta_part = 0.5 * _SQRT3 * x_beta
+    return x_alpha, half_alpha + beta_part, half_alpha - beta_part
+
+
+def park(x_alpha: float, x_beta: float, theta_e: float) -> tuple[float, float]:
+    """αβ → dq at electrical angle θ_e.
+
+    x_d = cos θ_e x_α + sin θ_e x_β,  x_q = −sin θ_e x_α + cos θ_e x_β.
+    """
+    c = math.cos(theta_e)
+    s = math.sin(theta_e)
+    return c * x_alpha + s * x_beta, c * x_beta - s * x_alpha
+
+
+def inverse_park(x_d: float, x_q: float, theta_e: float) -> tuple[float, float]:
+    """dq → αβ at electrical angle θ_e.
+
+    x_α = cos θ_e x_d − sin θ_e x_q,  x_β = sin θ_e x_d + cos θ_e x_q.
+    """
+    c = math.cos(theta_e)
+    s = math.sin(theta_e)
+    return c * x_d - s * x_q, s * x_d + c * x_q
+
+
+def limit_voltage(u_x: float, u_y: float, u_max: float) -> tuple[float, float, bool]:
+    """Scale (u_x, u_y) onto the disc |u| ≤ u_max, keeping its direction.
+
+    Works in any orthogonal frame (dq or αβ).  For the linear modulation range
+    of a two-level inverter, u_max = u_dc/√3.  Returns (u_x, u_y, saturated).
+    """
+    magnitude = math.hypot(u_x, u_y)
+    if magnitude <= u_max:
+        return u_x, u_y, False
+    scale = u_max / magnitude
+    return u_x * scale, u_y * scale, True
