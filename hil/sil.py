@@ -17,17 +17,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from hil.control_task import ControlTask
-from hil.metrics import Traces, compute_metrics
 from hil.scenario import Scenario
+from hil.trace import TraceBuffer, scenario_metrics
 from plant_emulator.model import PmsmModel
 from plant_emulator.sensors import SensorModel
 
-#: controller signals traced per tick (attribute names of `controller.signals`)
-SIGNALS = (
-    "omega_m_ref", "omega_m", "eta_1", "eta_2", "i_d", "i_q", "i_d_ref", "i_q_ref", "alpha_hat_1",
-    "e_1", "w_1", "theta_hat_1", "theta_hat_2", "epsilon", "u_d", "u_q", "u_abs", "u_max",
-    "sat_voltage", "sat_current",
-)
 #: plant truth traced per tick
 PLANT_SIGNALS = ("omega_m_true", "i_d_true", "i_q_true", "tau_load", "tau_e")
 
@@ -38,24 +32,6 @@ class SilResult:
     metrics: dict
     traces: dict[str, np.ndarray]
     cpu_s: float
-
-
-def traces_of(columns: dict[str, np.ndarray]) -> Traces:
-    e1 = np.abs(columns["e_1"]) / columns["w_1"]
-    return Traces(
-        t_s=columns["t"],
-        omega_m_ref=columns["omega_m_ref"],
-        omega_m=columns["omega_m"],
-        e1_over_w1=e1,
-        u_abs=columns["u_abs"],
-        saturated=np.maximum(columns["sat_voltage"], columns["sat_current"]),
-    )
-
-
-def scenario_metrics(scenario: Scenario, columns: dict[str, np.ndarray]) -> dict:
-    """compute_metrics windowed by the scenario's set-point and load events."""
-    load_times = tuple(scenario.plant.load.event_times()) if hasattr(scenario.plant.load, "event_times") else ()
-    return compute_metrics(traces_of(columns), scenario.setpoint.events(), load_times)
 
 
 def run_sil(scenario: Scenario, controller_name: str | None = None, recorder=None) -> SilResult:
@@ -70,11 +46,8 @@ def run_sil(scenario: Scenario, controller_name: str | None = None, recorder=Non
     ts = scenario.run.ts_s
     n = scenario.run.n_ticks
     sig = task.signals
-    names = SIGNALS + PLANT_SIGNALS
-    cols = {name: np.empty(n) for name in names}
-    cols["t"] = np.arange(n) * ts
-    ctrl_cols = [cols[name] for name in SIGNALS]
-    truth = [cols[name] for name in PLANT_SIGNALS]
+    trace = TraceBuffer(n, PLANT_SIGNALS)
+    truth = [trace.columns[name] for name in PLANT_SIGNALS]
     u_alpha_applied = 0.0
     u_beta_applied = 0.0
     lost = 0
@@ -84,8 +57,7 @@ def run_sil(scenario: Scenario, controller_name: str | None = None, recorder=Non
         i_a, i_b, theta_e, omega_m = sensors.measure(model)
         u_alpha, u_beta = task.step(t, i_a, i_b, theta_e, omega_m)
         tau_load = load.torque(t, model.omega_m)
-        for col, name in zip(ctrl_cols, SIGNALS):
-            col[k] = getattr(sig, name)
+        trace.record(k, t, sig)
         truth[0][k] = model.omega_m
         truth[1][k] = model.i_d
         truth[2][k] = model.i_q
@@ -99,6 +71,7 @@ def run_sil(scenario: Scenario, controller_name: str | None = None, recorder=Non
         else:
             u_alpha_applied, u_beta_applied = u_alpha, u_beta
     cpu_s = time.process_time() - cpu0
+    cols = trace.view()
     metrics = scenario_metrics(scenario, cols)
     metrics["frames_lost"] = lost
     if not math.isfinite(metrics["rmse_speed"]):
