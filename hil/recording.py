@@ -1,0 +1,77 @@
+"""Read a saved .rrd recording back into numpy (offline side: tests, figures, reports).
+
+Uses the Rerun 0.41 chunk API: `rerun.chunk.RrdReader(path).stream()` yields one Arrow record
+batch per chunk; time series chunks carry a `bench_time` duration column and a
+`Scalars:scalars` list column.  Chunks of one entity are concatenated and sorted by time.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from rerun.chunk import RrdReader
+
+from hil import signals as sig
+from hil.errors import BenchError
+
+_SCALARS = "Scalars:scalars"
+_TEXT = "TextLog:text"
+_LEVEL = "TextLog:level"
+
+
+@dataclass
+class Recording:
+    """Time series `series[path] = (t_s, values)`, static scalars, text events, by absolute entity path."""
+
+    series: dict[str, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
+    static: dict[str, float] = field(default_factory=dict)
+    events: dict[str, list[tuple[float, str, str]]] = field(default_factory=dict)
+
+    def run(self, prefix: str = "") -> dict[str, tuple[np.ndarray, np.ndarray]]:
+        """The time series of one prefix keyed by signal name (hil.signals), as hil.figures takes them."""
+        out = {}
+        for s in sig.TIME_SERIES:
+            path = sig.entity_path(prefix, s.path)
+            if path in self.series:
+                out[s.name] = self.series[path]
+        return out
+
+
+def _first_values(column) -> list:
+    """One value per row of a list<…> column (None for an empty row)."""
+    return [row[0] if row else None for row in column.to_pylist()]
+
+
+def read_rrd(path: str | Path) -> Recording:
+    """Every scalar series, static scalar and text event of the first recording in `path`."""
+    path = Path(path)
+    if not path.is_file():
+        raise BenchError(f"{path}: no such recording file")
+    parts: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
+    rec = Recording()
+    for chunk in RrdReader(path).stream():
+        batch = chunk.to_record_batch()
+        names = batch.schema.names
+        entity = chunk.entity_path
+        if _SCALARS in names:
+            values = np.array([np.nan if v is None else v for v in _first_values(batch.column(_SCALARS))], dtype=float)
+            if chunk.is_static:
+                rec.static[entity] = float(values[-1])
+            elif sig.TIMELINE in names:
+                t_ns = batch.column(sig.TIMELINE).cast("int64").to_numpy(zero_copy_only=False)
+                parts.setdefault(entity, []).append((t_ns / 1e9, values))
+        elif _TEXT in names and sig.TIMELINE in names:
+            t_ns = batch.column(sig.TIMELINE).cast("int64").to_numpy(zero_copy_only=False)
+            texts = _first_values(batch.column(_TEXT))
+            levels = _first_values(batch.column(_LEVEL)) if _LEVEL in names else ["INFO"] * len(texts)
+            rec.events.setdefault(entity, []).extend(zip((t_ns / 1e9).tolist(), texts, levels))
+    for entity, pieces in parts.items():
+        t_s = np.concatenate([p[0] for p in pieces])
+        values = np.concatenate([p[1] for p in pieces])
+        order = np.argsort(t_s, kind="stable")
+        rec.series[entity] = (t_s[order], values[order])
+    for events in rec.events.values():
+        events.sort(key=lambda e: e[0])
+    return rec

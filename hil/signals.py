@@ -1,0 +1,132 @@
+"""The telemetry signal table: entity path, unit and meaning of every signal the bench records.
+
+Single source of truth for the recorder (`hil.telemetry`), the dashboard blueprint
+(`hil.dashboard`), the static figures (`hil.figures`) and docs/telemetry.md (generated from
+`markdown_table()`; a test keeps the two identical).
+
+Entity paths are relative to the recorder's prefix: with prefix ``backstepping`` the measured
+speed is ``/backstepping/speed/omega_m``; with no prefix it is ``/speed/omega_m``.  Every time
+series is on the ``bench_time`` duration timeline (seconds since the start of the run).
+Paths are stable: renaming one breaks saved recordings' dashboards.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+#: the one timeline every time series is logged on (Rerun duration timeline)
+TIMELINE = "bench_time"
+
+
+@dataclass(frozen=True)
+class Signal:
+    """One scalar time series: `name` is the source attribute/column, `path` the entity path."""
+
+    name: str
+    path: str
+    unit: str
+    meaning: str
+
+
+def _group(*rows: tuple[str, str, str, str]) -> tuple[Signal, ...]:
+    return tuple(Signal(*row) for row in rows)
+
+
+#: read from the controller's `signals` object each tick (attribute names of the FOC contract)
+CONTROLLER = _group(
+    ("omega_m_ref", "speed/omega_m_ref", "rad/s", "speed reference ω_ref (prefilter output), mechanical"),
+    ("omega_m", "speed/omega_m", "rad/s", "measured mechanical speed ω_m"),
+    ("eta_1", "speed/eta_1", "rad/s", "speed tracking error η_1 = ω_m − ω_ref"),
+    ("eta_2", "current/eta_2", "A", "q-current tracking error η_2 = i_q − αhat_1"),
+    ("i_d", "current/i_d", "A", "measured d-axis current"),
+    ("i_q", "current/i_q", "A", "measured q-axis current"),
+    ("i_d_ref", "current/i_d_ref", "A", "d-axis current reference i_d* (0 for the PMSM law)"),
+    ("i_q_ref", "current/i_q_ref", "A", "q-current reference i_q* = α_1 after the current limit"),
+    ("alpha_hat_1", "filter/alpha_hat_1", "A", "command-filter output αhat_1 (filtered i_q*)"),
+    ("e_1", "filter/e_1", "A", "command-filter error e_1 = αhat_1 − α_1"),
+    ("w_1", "filter/w_1", "A", "command-filter barrier w_1 (|e_1| < w_1)"),
+    ("theta_hat_1", "adaptive/theta_hat_1", "1", "adaptive estimate θhat_1 (speed subsystem)"),
+    ("theta_hat_2", "adaptive/theta_hat_2", "1", "adaptive estimate θhat_2 (current subsystem)"),
+    ("epsilon", "adaptive/epsilon", "1", "smoothing function ε(t) = o/(t² + λ), floored"),
+    ("u_d", "voltage/u_d", "V", "d-axis voltage command"),
+    ("u_q", "voltage/u_q", "V", "q-axis voltage command"),
+    ("u_abs", "voltage/u_abs", "V", "voltage magnitude |u_dq| after the limit"),
+    ("u_max", "voltage/u_max", "V", "voltage limit u_dc/√3 (linear modulation range)"),
+    ("sat_voltage", "saturation/voltage", "0/1", "1 while the voltage limit is active"),
+    ("sat_current", "saturation/current", "0/1", "1 while the current limit on i_q* is active"),
+)
+
+#: computed by the recorder from CONTROLLER columns (name = "-" + source name)
+DERIVED = _group(
+    ("-w_1", "filter/minus_w_1", "A", "lower barrier −w_1, drawn with e_1 and w_1"),
+)
+
+#: loop timing, a tuple in this order per tick (`record_controller(..., loop=...)`)
+LOOP = _group(
+    ("wake_lateness_s", "loop/wake_lateness", "s", "wake-up time minus deadline of the tick"),
+    ("compute_s", "loop/compute_time", "s", "time from wake-up to the VOLTAGE frame sent"),
+    ("overruns", "loop/overruns", "count", "ticks missed so far (cumulative)"),
+)
+
+#: bus counters, a tuple in this order per tick (`record_controller(..., bus=...)`)
+BUS = _group(
+    ("frames_tx", "bus/frames_tx", "count", "frames sent by this node (cumulative)"),
+    ("frames_rx", "bus/frames_rx", "count", "frames received by this node (cumulative)"),
+    ("crc_errors", "bus/crc_errors", "count", "frames rejected for CRC/counter errors (cumulative)"),
+    ("frames_dropped", "bus/frames_dropped", "count", "frames lost: sequence gaps and send failures (cumulative)"),
+    ("bus_load", "bus/load", "1", "bus load: busy time / wall time over the last window (0…1)"),
+)
+
+#: plant truth, a tuple in this order per tick (`record_plant(t_s, row)`)
+PLANT = _group(
+    ("omega_m_true", "plant/omega_m", "rad/s", "true mechanical speed of the emulated machine"),
+    ("i_d_true", "plant/i_d", "A", "true d-axis current"),
+    ("i_q_true", "plant/i_q", "A", "true q-axis current"),
+    ("tau_load", "plant/tau_load", "N·m", "true load torque applied to the shaft"),
+    ("tau_e", "plant/tau_e", "N·m", "electromagnetic torque of the emulated machine"),
+)
+
+#: every time series, in table order
+TIME_SERIES = CONTROLLER + DERIVED + LOOP + BUS + PLANT
+
+#: text events (controller state changes, faults): Rerun TextLog on the bench_time timeline
+EVENTS_PATH = "events"
+#: static machine data: one Scalars entity per PmsmPars field, under params/<kind>/<field>
+PARAMS_PATH = "params"
+#: static markdown table comparing nominal and true machine data
+PARAMS_TABLE_PATH = "params/table"
+
+_BY_NAME = {s.name: s for s in TIME_SERIES}
+
+
+def signal(name: str) -> Signal:
+    """The signal whose source attribute/column is `name` (KeyError names the known ones)."""
+    try:
+        return _BY_NAME[name]
+    except KeyError:
+        raise KeyError(f"unknown telemetry signal {name!r}; known: {', '.join(_BY_NAME)}") from None
+
+
+def entity_path(prefix: str, path: str) -> str:
+    """Absolute entity path of `path` under the recorder prefix ('' = root)."""
+    prefix = prefix.strip("/")
+    return f"/{prefix}/{path}" if prefix else f"/{path}"
+
+
+def markdown_table() -> str:
+    """The entity-path table of docs/telemetry.md (path, unit, meaning, source)."""
+    lines = ["| entity path | unit | meaning | source |", "|---|---|---|---|"]
+    sources = (
+        (CONTROLLER, "controller `signals`"),
+        (DERIVED, "derived"),
+        (LOOP, "`loop` tuple"),
+        (BUS, "`bus` tuple"),
+        (PLANT, "`record_plant` row"),
+    )
+    for group, source in sources:
+        for s in group:
+            lines.append(f"| `{s.path}` | {s.unit} | {s.meaning} | {source}: `{s.name}` |")
+    lines.append(f"| `{EVENTS_PATH}` | text | controller state changes and faults (TextLog, level INFO/WARN/ERROR) | `event()` |")
+    lines.append(f"| `{PARAMS_PATH}/<kind>/<field>` | SI | static machine data per `PmsmPars` field; kind `nominal` or `true` | `log_parameters()` |")
+    lines.append(f"| `{PARAMS_TABLE_PATH}` | text | static markdown table: nominal vs true machine data | `log_parameters()` |")
+    return "\n".join(lines) + "\n"

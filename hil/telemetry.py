@@ -1,0 +1,198 @@
+"""Telemetry recorder: one cheap call per control tick, a background thread ships batches to Rerun.
+
+Tick side (hot path, ≈ 1 µs): `record_controller(t_s, signals, loop, bus)` reads the controller's
+signal attributes with one `operator.attrgetter` call (a tuple of the floats already there) and
+appends `(t_s, values, loop, bus)` to a deque: no Rerun call, no numpy, no lock.  `deque.append`
+and `popleft` are atomic under the GIL, so the hand-over between threads loses nothing.  When
+the backlog would exceed `max_backlog_rows` (the shipper stalled for a long time) the row is
+counted in `rows_dropped` instead of growing memory without bound.
+
+Shipper side: every `batch_period_s` (≈ 50 ms) the thread drains the deques, stacks each group
+into numpy columns and sends one `rr.send_columns` per entity on the `bench_time` duration
+timeline (signal table: `hil.signals`), yielding the GIL between entities so a waking control
+loop waits for at most one call.  `close()` stops the thread after a last drain, flushes the
+stream, and is idempotent; it runs from the context manager, from atexit, and the bench calls it
+on SIGTERM.
+
+Several recorders may share one stream with different prefixes (`backstepping`, `cascade-pi`)
+so two controllers sit side by side in one recording.
+"""
+
+from __future__ import annotations
+
+import atexit
+import dataclasses
+import operator
+import threading
+import time
+from collections import deque
+
+import numpy as np
+import rerun as rr
+
+from hil import signals as sig
+
+_NS_PER_S = 1e9
+
+
+def _duration_column(t_s: np.ndarray) -> rr.TimeColumn:
+    """bench_time column from seconds, rounded to whole nanoseconds (no truncation of k·Ts)."""
+    return rr.TimeColumn(sig.TIMELINE, duration=np.round(t_s * _NS_PER_S).astype("timedelta64[ns]"))
+
+
+class TelemetryRecorder:
+    """Per-tick recorder bound to one stream (`hil.rerun_sink.RerunSink.stream`) and a prefix."""
+
+    def __init__(self, stream: rr.RecordingStream, prefix: str = "", *, batch_period_s: float = 0.05,
+                 max_backlog_rows: int = 120_000) -> None:
+        self.stream = stream
+        self.prefix = prefix.strip("/")
+        self.batch_period_s = batch_period_s
+        self.max_backlog_rows = max_backlog_rows
+        self.rows_shipped = 0
+        self.rows_dropped = 0
+        self.batches_sent = 0
+        self.ship_cpu_s = 0.0
+        self._ctrl_q: deque = deque()
+        self._plant_q: deque = deque()
+        self._event_q: deque = deque()
+        self._get_ctrl = operator.attrgetter(*(s.name for s in sig.CONTROLLER))
+        self._paths = {s.name: sig.entity_path(self.prefix, s.path) for s in sig.TIME_SERIES}
+        self._styled: set[str] = set()
+        self._stop = threading.Event()
+        self._closed = False
+        self._thread = threading.Thread(target=self._ship_loop, name=f"telemetry-{self.prefix or 'root'}", daemon=True)
+        self._thread.start()
+        atexit.register(self.close)
+
+    # ---- tick side -------------------------------------------------------------------------
+    def record_controller(self, t_s: float, signals, loop: tuple | None = None, bus: tuple | None = None) -> None:
+        """One row: controller `signals` attributes (hil.signals.CONTROLLER), optional loop/bus tuples."""
+        q = self._ctrl_q
+        if len(q) < self.max_backlog_rows:
+            q.append((t_s, self._get_ctrl(signals), loop, bus))
+        else:
+            self.rows_dropped += 1
+
+    def record_plant(self, t_s: float, row: tuple) -> None:
+        """One row of plant truth in hil.signals.PLANT order."""
+        q = self._plant_q
+        if len(q) < self.max_backlog_rows:
+            q.append((t_s, row))
+        else:
+            self.rows_dropped += 1
+
+    # ---- occasional ------------------------------------------------------------------------
+    def event(self, t_s: float, text: str, level: str = "INFO") -> None:
+        """A text event (state change, fault) at bench time t_s; level INFO, WARN or ERROR."""
+        self._event_q.append((t_s, text, level))
+
+    def log_parameters(self, kind: str, pars, other=None) -> None:
+        """Static machine data of a dataclass under params/<kind>/<field> (kind: 'nominal' or 'true').
+
+        With `other` (the other kind's dataclass) it also writes the markdown table nominal vs true.
+        """
+        for field in dataclasses.fields(pars):
+            value = getattr(pars, field.name)
+            if isinstance(value, (int, float)):
+                path = sig.entity_path(self.prefix, f"{sig.PARAMS_PATH}/{kind}/{field.name}")
+                self.stream.log(path, rr.Scalars(float(value)), static=True)
+        if other is not None:
+            nominal, true = (pars, other) if kind == "nominal" else (other, pars)
+            rows = ["| field | nominal | true | true/nominal |", "|---|---|---|---|"]
+            for field in dataclasses.fields(nominal):
+                a, b = getattr(nominal, field.name), getattr(true, field.name)
+                ratio = f"{b / a:.4g}" if isinstance(a, (int, float)) and a else "—"
+                rows.append(f"| {field.name} | {a:.6g} | {b:.6g} | {ratio} |")
+            self.stream.log(sig.entity_path(self.prefix, sig.PARAMS_TABLE_PATH),
+                            rr.TextDocument("\n".join(rows), media_type=rr.MediaType.MARKDOWN), static=True)
+
+    # ---- shipping --------------------------------------------------------------------------
+    def _send(self, name: str, time_col: rr.TimeColumn, values: np.ndarray) -> None:
+        if name not in self._styled:
+            self._styled.add(name)
+            s = sig.signal(name)
+            label = f"{self.prefix} {s.name} [{s.unit}]" if self.prefix else f"{s.name} [{s.unit}]"
+            self.stream.log(self._paths[name], rr.SeriesLines(names=label), static=True)
+        self.stream.send_columns(self._paths[name], indexes=[time_col], columns=rr.Scalars.columns(scalars=values))
+        time.sleep(0)  # let a waiting control loop take the GIL between entities
+
+    def _send_group(self, group: tuple[sig.Signal, ...], t_s: np.ndarray, rows: list) -> None:
+        values = np.array(rows, dtype=float).reshape(len(rows), len(group))
+        time_col = _duration_column(t_s)
+        for j, s in enumerate(group):
+            self._send(s.name, time_col, values[:, j])
+        if group is sig.CONTROLLER:
+            w_col = [s.name for s in group].index("w_1")
+            self._send("-w_1", time_col, -values[:, w_col])
+
+    def _ship_controller(self, batch: list) -> None:
+        t_s = np.fromiter((r[0] for r in batch), float, len(batch))
+        self._send_group(sig.CONTROLLER, t_s, [r[1] for r in batch])
+        for index, group in ((2, sig.LOOP), (3, sig.BUS)):
+            keep = [k for k, r in enumerate(batch) if r[index] is not None]
+            if keep:
+                self._send_group(group, t_s[keep], [batch[k][index] for k in keep])
+
+    def _ship_events(self, batch: list) -> None:
+        t_s = np.array([e[0] for e in batch], dtype=float)
+        self.stream.send_columns(
+            sig.entity_path(self.prefix, sig.EVENTS_PATH), indexes=[_duration_column(t_s)],
+            columns=rr.TextLog.columns(text=[e[1] for e in batch], level=[e[2] for e in batch]),
+        )
+
+    @staticmethod
+    def _drain(q: deque) -> list:
+        return [q.popleft() for _ in range(len(q))]
+
+    def ship_pending(self) -> int:
+        """Send everything queued so far; returns the number of rows sent (thread-side call)."""
+        cpu0 = time.thread_time()
+        ctrl, plant, events = self._drain(self._ctrl_q), self._drain(self._plant_q), self._drain(self._event_q)
+        if ctrl:
+            self._ship_controller(ctrl)
+        if plant:
+            t_s = np.fromiter((r[0] for r in plant), float, len(plant))
+            self._send_group(sig.PLANT, t_s, [r[1] for r in plant])
+        if events:
+            self._ship_events(events)
+        sent = len(ctrl) + len(plant)
+        self.rows_shipped += sent
+        if sent or events:
+            self.batches_sent += 1
+        self.ship_cpu_s += time.thread_time() - cpu0
+        return sent
+
+    def _ship_loop(self) -> None:
+        while not self._stop.wait(self.batch_period_s):
+            self.ship_pending()
+        self.ship_pending()
+
+    # ---- end -------------------------------------------------------------------------------
+    @property
+    def backlog_rows(self) -> int:
+        return len(self._ctrl_q) + len(self._plant_q)
+
+    def stats(self) -> dict:
+        """Counters for reports: rows recorded/shipped/dropped, batches, shipper CPU seconds."""
+        recorded = self.rows_shipped + self.backlog_rows
+        return {"rows_recorded": recorded, "rows_shipped": self.rows_shipped, "rows_dropped": self.rows_dropped,
+                "batches_sent": self.batches_sent, "ship_cpu_s": self.ship_cpu_s}
+
+    def close(self) -> None:
+        """Ship every queued row, stop the thread, flush the stream. Safe to call more than once."""
+        if self._closed:
+            return
+        self._closed = True
+        self._stop.set()
+        if self._thread.is_alive() and threading.current_thread() is not self._thread:
+            self._thread.join()
+        self.ship_pending()
+        self.stream.flush(timeout_sec=10.0)
+        atexit.unregister(self.close)
+
+    def __enter__(self) -> TelemetryRecorder:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
