@@ -99,9 +99,11 @@ class FixedPeriodScheduler:
         self.strategy = self._resolve_strategy(strategy)
         self.spin_s = self._check_spin(spin_s)
         tolerance_s = self.period_s / 2 if late_tolerance_s is None else late_tolerance_s
-        if not 0.0 <= tolerance_s <= self.period_s:
+        if not 0.0 < tolerance_s <= self.period_s:
             raise ConfigError(
-                "scheduler.late_tolerance_s", f"{tolerance_s!r} s is outside 0..T = {self.period_s:g} s"
+                "scheduler.late_tolerance_s",
+                f"{tolerance_s!r} s is outside (0, T = {self.period_s:g} s]",
+                "every real wake-up is a little late, so it must be positive",
             )
         check_cpu(cpu)
         if realtime:
