@@ -1,7 +1,7 @@
 """The PMSM in the rotor (dq) frame, integrated with a fixed-step RK4 under a zero-order-hold αβ voltage.
 
 State (plain floats): i_d, i_q [A], omega_m [mechanical rad/s], theta_e [electrical rad, wrapped
-to [−π, π]]. With u_d + j u_q = (u_α + j u_β) e^{−jθ_e} (the held αβ voltage rotated into dq at
+to [−π, π]]; ``t`` counts the simulated time [s]. With u_d + j u_q = (u_α + j u_β) e^{−jθ_e} (the held αβ voltage rotated into dq at
 the *current* angle, inside every RK stage):
 
     L_d i_d' = u_d − R_s i_d + n_p ω_m L_q i_q
@@ -63,12 +63,15 @@ class PmsmModel:
         self._kr_J = 1.5 * n_p * (pars.L_d - pars.L_q) / pars.J
         self._B_J = pars.B / pars.J
 
-    def reset(self, i_d: float = 0.0, i_q: float = 0.0, omega_m: float = 0.0, theta_e: float = 0.0) -> None:
-        """Set the state; theta_e is wrapped to [−π, π]."""
+    def reset(
+        self, i_d: float = 0.0, i_q: float = 0.0, omega_m: float = 0.0, theta_e: float = 0.0, t: float = 0.0
+    ) -> None:
+        """Set the state and the clock; theta_e is wrapped to [−π, π]."""
         self.i_d = float(i_d)
         self.i_q = float(i_q)
         self.omega_m = float(omega_m)
         self.theta_e = math.remainder(float(theta_e), _TAU)
+        self.t = float(t)
 
     @property
     def tau_e(self) -> float:
@@ -161,3 +164,4 @@ class PmsmModel:
         self.i_q = i_q
         self.omega_m = w
         self.theta_e = math.remainder(th, _TAU)
+        self.t += dt

@@ -16,6 +16,9 @@ OMEGA_M_RATED = 2.0 * math.pi * 1500.0 / 60.0
 P_RATED = 2.2e3
 #: no-load mechanical loss assumed at rated speed, as a fraction of rated power
 NO_LOAD_LOSS_FRACTION = 0.01
+#: default trip thresholds relative to the operating limits: i_trip / i_max, omega_m_trip / omega_m_max
+I_TRIP_RATIO = 1.5
+OMEGA_TRIP_RATIO = 1.25
 
 
 class ParameterError(ValueError):
@@ -103,7 +106,7 @@ def default_pmsm() -> PmsmPars:
     rated speed is 1 % of rated power: B = 0.01 · 2200 W / (157.08 rad/s)² = 8.9e-4
     N·m·s/rad, i.e. 0.14 N·m (1 % of rated torque) at 1500 rpm.
     omega_m_max: 1800 rpm, close to the no-load voltage limit without field weakening,
-    u_dc/(√3 n_p ψ_f) = 190.7 rad/s. Trips at 1.5 × i_max and 1.25 × omega_m_max.
+    u_dc/(√3 n_p ψ_f) = 190.7 rad/s. Trips at I_TRIP_RATIO × i_max and OMEGA_TRIP_RATIO × omega_m_max.
     """
     i_max = 9.12
     omega_m_max = 2.0 * math.pi * 1800.0 / 60.0
@@ -119,6 +122,6 @@ def default_pmsm() -> PmsmPars:
         i_max=i_max,
         omega_m_max=omega_m_max,
         tau_rated=14.0,
-        i_trip=1.5 * i_max,
-        omega_m_trip=1.25 * omega_m_max,
+        i_trip=I_TRIP_RATIO * i_max,
+        omega_m_trip=OMEGA_TRIP_RATIO * omega_m_max,
     )

@@ -1,0 +1,34 @@
+"""Load profiles: torque(t, omega_m) per profile."""
+
+from __future__ import annotations
+
+import pytest
+
+from plant_emulator.loads import ConstantLoad, RampLoad, SpeedProportionalLoad, StepLoad
+
+
+def test_constant():
+    load = ConstantLoad(3.5)
+    assert load.torque(0.0, 0.0) == load.torque(10.0, -100.0) == 3.5
+    assert load.event_times() == ()
+
+
+def test_step_switches_at_t_step():
+    load = StepLoad(t_step=1.0, tau_after=14.0, tau_before=2.0)
+    assert load.torque(0.999, 50.0) == 2.0
+    assert load.torque(1.0, 50.0) == 14.0
+    assert load.event_times() == (1.0,)
+
+
+def test_ramp_rises_with_slope_and_clips():
+    load = RampLoad(slope=10.0, t_start=0.5, tau_start=1.0, tau_limit=6.0)
+    assert load.torque(0.2, 0.0) == 1.0
+    assert load.torque(0.8, 0.0) == pytest.approx(4.0)
+    assert load.torque(5.0, 0.0) == 6.0
+    assert RampLoad(slope=-10.0, tau_limit=6.0).torque(2.0, 0.0) == -6.0
+
+
+def test_speed_proportional():
+    load = SpeedProportionalLoad(coefficient=0.05, tau_offset=1.0)
+    assert load.torque(0.0, 100.0) == pytest.approx(6.0)
+    assert load.torque(0.0, -100.0) == pytest.approx(-4.0)
