@@ -163,16 +163,27 @@ def test_real_clock_ticks_on_the_grid() -> None:
 def test_stop_from_another_thread(use_event: bool) -> None:
     sched = FixedPeriodScheduler(1e-3, realtime=False)
     stop = threading.Event()
-    trigger = stop.set if use_event else sched.request_stop
-    timer = threading.Timer(0.05, trigger)
-    timer.start()
-    t_start = time.perf_counter()
-    summary = sched.run(lambda k, t: None, stop=stop if use_event else None)
-    elapsed = time.perf_counter() - t_start
-    timer.join()
+    ticked_10 = threading.Event()
+    stop_sent_at: list[float] = []
 
-    assert 0.04 < elapsed < 1.0
-    assert summary.ticks_run > 10
+    def stopper() -> None:
+        ticked_10.wait(5.0)
+        time.sleep(0.02)
+        stop_sent_at.append(time.perf_counter())
+        (stop.set if use_event else sched.request_stop)()
+
+    def tick(k: int, t_due_s: float) -> None:
+        if k >= 10:
+            ticked_10.set()
+
+    thread = threading.Thread(target=stopper)
+    thread.start()
+    summary = sched.run(tick, stop=stop if use_event else None)
+    returned_at = time.perf_counter()
+    thread.join()
+
+    assert summary.ticks_run + summary.deadline_misses > 20
+    assert 0.0 < returned_at - stop_sent_at[0] < 0.1
 
 
 def test_stop_requested_before_run_returns_at_once() -> None:
