@@ -1,0 +1,52 @@
+"""µs per call of the plant's hot path: PmsmModel.step at Ts = 125 µs and 1 ms (default sub-steps),
+SensorModel.measure (ideal and with every impairment) and Inverter.apply. Prints one JSON object.
+
+Medians of short repeated batches; compare the numbers as ratios within one run (shared machine).
+"""
+
+from __future__ import annotations
+
+import json
+import statistics
+import time
+
+from plant_emulator.inverter import Inverter
+from plant_emulator.model import PmsmModel
+from plant_emulator.params import default_pmsm
+from plant_emulator.sensors import SensorCfg, SensorModel
+
+REPEATS = 7
+
+
+def median_us(call, n: int) -> float:
+    """Median over REPEATS batches of n calls, µs per call."""
+    batches = []
+    for _ in range(REPEATS):
+        t0 = time.perf_counter()
+        for _ in range(n):
+            call()
+        batches.append((time.perf_counter() - t0) / n * 1e6)
+    return statistics.median(batches)
+
+
+def main() -> None:
+    pars = default_pmsm()
+    model = PmsmModel(pars)
+    model.reset(i_d=-0.5, i_q=4.0, omega_m=120.0, theta_e=0.3)
+    out = {}
+    for label, ts, n in (("125us", 125e-6, 4000), ("1ms", 1e-3, 800)):
+        model.step(150.0, 80.0, 5.0, ts)
+        out[f"step_us_ts_{label}"] = median_us(lambda: model.step(150.0, 80.0, 5.0, ts), n)
+        out[f"substeps_ts_{label}"] = model._n_cached
+    ideal = SensorModel(SensorCfg(), seed=1)
+    full = SensorModel(SensorCfg(current_noise_std=0.02, current_offset_a=0.01, current_lsb=0.005,
+                                 encoder_counts=4096, speed_source="encoder", speed_noise_std=0.1), seed=1)
+    out["measure_ideal_us"] = median_us(lambda: ideal.measure(model), 4000)
+    out["measure_full_us"] = median_us(lambda: full.measure(model), 4000)
+    inverter = Inverter(pars.u_dc)
+    out["inverter_apply_us"] = median_us(lambda: inverter.apply(400.0, 100.0), 4000)
+    print(json.dumps({k: round(v, 3) if isinstance(v, float) else v for k, v in out.items()}))
+
+
+if __name__ == "__main__":
+    main()
