@@ -79,6 +79,18 @@ class PmsmModel:
         p = self.pars
         return 1.5 * p.n_p * (p.psi_f + (p.L_d - p.L_q) * self.i_d) * self.i_q
 
+    def trip(self) -> str:
+        """The protection that fires on the present state: "over_current" (|i_dq| > i_trip),
+        "over_speed" (|ω_m| > omega_m_trip), "non_finite" (a NaN/inf state), or "" when none."""
+        i_abs = math.hypot(self.i_d, self.i_q)
+        if not (math.isfinite(i_abs) and math.isfinite(self.omega_m) and math.isfinite(self.theta_e)):
+            return "non_finite"
+        if i_abs > self.pars.i_trip:
+            return "over_current"
+        if abs(self.omega_m) > self.pars.omega_m_trip:
+            return "over_speed"
+        return ""
+
     def phase_currents(self) -> tuple[float, float, float]:
         """(i_a, i_b, i_c) [A]: inverse Park at theta_e, then amplitude-invariant inverse Clarke."""
         c = math.cos(self.theta_e)

@@ -196,6 +196,17 @@ def test_phase_currents_amplitude_invariant():
     assert i_a == pytest.approx(peak * math.cos(0.7 + math.atan2(4.0, 1.0)), rel=1e-12)
 
 
+@pytest.mark.parametrize(
+    "state, expected",
+    [({"i_q": 9.0}, ""), ({"i_d": -10.0, "i_q": 10.0}, "over_current"), ({"omega_m": -240.0}, "over_speed"),
+     ({"omega_m": 200.0}, ""), ({"i_d": float("nan")}, "non_finite")],
+)
+def test_trip(state, expected):
+    model = PmsmModel(PARS)
+    model.reset(**state)
+    assert model.trip() == expected
+
+
 def test_theta_wrapped():
     model = PmsmModel(PARS)
     model.reset(theta_e=7.0)
