@@ -1,0 +1,191 @@
+"""PMSM speed control by command-filtered adaptive backstepping (control-law.md §4), sampled.
+
+Per step, with measured i_d, i_q (Clarke → Park), ω_m, ω_e = n_p ω_m and t_k = k T:
+
+  ε      = max(o / (t_k² + λ), eps_floor)
+  η_1    = ω_m − ω_ref,     g_1 = 1.5 n_p ((L_d − L_q) i_d + ψ_f)/J,   f_1 = −(B/J) ω_m + dhat_1
+  α_1    = (−k_1 η_1 − f_1 + ω_ref' − θhat_1 η_1/√(η_1²+ε²))/g_1 − η_1 d_1²/√(η_1² d_1²+ε²)
+  i_q*   = clamp(α_1, ±√(i_max² − i_d*²))                      (sat_current)
+  αhat_1, αhat_1' = command filter (backward Euler, |e_1| < w_1) of i_q*
+  η_2    = i_q − αhat_1,   f_2 = −(R_s/L_q) i_q − n_p (L_d/L_q) ω_m i_d − n_p ψ_f ω_m/L_q + dhat_2
+  u_q    = L_q (−k_2 η_2 − f_2 + αhat_1' − g_1 η_1 − θhat_2 η_2/√(η_2²+ε²))
+  u_d    = PI(i_d* − i_d) − ω_e L_q i_q  (feed-forward optional),  i_d* = 0
+  |u_dq| ≤ u_dc/√3 (sat_voltage), PI back-calculation from the limited u_d
+  θhat_i += T η_i²/(r_i √(η_i²+ε²)), frozen while |η_1| < dead_zone or either limit is active,
+            and bounded by theta_max_i
+  dhat_1 : speed-layer disturbance observer on ω_m driven by g_1 i_q + f_1 (if `observer`)
+  dhat_2 : current-layer disturbance observer on i_q driven by u_q/L_q + f_2, with u_q the
+           limited command that is applied over the next interval, i.e. the one computed
+           `delay_samples` ticks ago (if `current_observer`)
+  u_αβ   = inverse Park of the limited u_dq at θ_e + (delay_samples + ½) ω_e T
+           (if `delay_compensation`; the angle the rotor has mid-way through application)
+
+dhat_i = 0 with the observers off gives the paper's law unchanged.  Gains and the
+reasons for their defaults: docs/controller.md.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from controllers.command_filter import CommandFilter, CommandFilterPars
+from controllers.foc_common import FocMachine, check_finite, output_stage
+from controllers.gains import GainError, require_below_sample_rate, require_non_negative, require_positive
+from controllers.observer import DisturbanceObserver
+from controllers.pi import PiController, PiPars
+from controllers.signals import FocSignals
+from controllers.smoothing import adaptation_rate, filter_compensation, robust_term
+from controllers.transforms import clarke, park
+
+
+@dataclass(frozen=True)
+class BacksteppingFocGains:
+    """Gains of `BacksteppingFoc` ([controller.backstepping] in a scenario); units in docs/controller.md."""
+
+    k1: float = 20.0
+    k2: float = 250.0
+    w1: float = 1.0
+    d1: float = 1.0
+    xi1: float = 50.0
+    r1: float = 1.0
+    r2: float = 1.0
+    o: float = 1.0
+    lam: float = 1.0
+    eps_floor: float = 0.5
+    dead_zone: float = 0.2
+    theta_max_1: float = 50.0
+    theta_max_2: float = 50.0
+    current_bandwidth: float = 250.0
+    decoupling: bool = True
+    delay_compensation: bool = True
+    delay_samples: int = 1
+    observer: bool = True
+    observer_bandwidth: float = 60.0
+    current_observer: bool = True
+    current_observer_bandwidth: float = 200.0
+
+    def __post_init__(self) -> None:
+        require_positive(self, "k1", "k2", "w1", "d1", "xi1", "r1", "r2", "o", "lam", "current_bandwidth",
+                         "observer_bandwidth", "current_observer_bandwidth")
+        require_non_negative(self, "eps_floor", "dead_zone", "theta_max_1", "theta_max_2", "delay_samples")
+        if self.d1 < self.w1:
+            raise GainError("d1", f"the law needs d1 >= w1 = {self.w1}, got {self.d1}")
+
+    def check_sample_period(self, ts: float) -> None:
+        """Loops that a controller sampled at ts with one sample of delay cannot carry raise GainError."""
+        require_below_sample_rate(self, ts, "k2", "current_bandwidth", "observer_bandwidth",
+                                  "current_observer_bandwidth")
+
+
+class BacksteppingFoc:
+    """step(i_a, i_b, θ_e, ω_m, ω_ref, ω_ref', T) → (u_α, u_β); `signals` holds the internals."""
+
+    def __init__(self, nominal, gains: BacksteppingFocGains = BacksteppingFocGains()) -> None:
+        machine = FocMachine.from_pmsm(nominal)
+        self.machine = machine
+        self.gains = gains
+        self.signals = FocSignals()
+        self.filter = CommandFilter(CommandFilterPars(w=gains.w1, xi=gains.xi1))
+        self.pi_d = PiController(PiPars(kp=gains.current_bandwidth * machine.L_d,
+                                        ki=gains.current_bandwidth * machine.R_s))
+        self.observer = DisturbanceObserver(gains.observer_bandwidth) if gains.observer else None
+        self.current_observer = (DisturbanceObserver(gains.current_observer_bandwidth)
+                                 if gains.current_observer else None)
+        self._kt_J = machine.kt_J
+        self._kr_J = machine.kr_J
+        self._B_J = machine.B / machine.J
+        self._R_Lq = machine.R_s / machine.L_q
+        self._pLd_Lq = machine.n_p * machine.L_d / machine.L_q
+        self._ppsi_Lq = machine.n_p * machine.psi_f / machine.L_q
+        self._advance = gains.delay_samples + 0.5 if gains.delay_compensation else 0.0
+        self._decoupling = 1.0 if gains.decoupling else 0.0
+        self.reset()
+
+    def reset(self) -> None:
+        """Back to t = 0: θhat = 0, integrators cleared, αhat_1 re-initialised at the next step."""
+        self.t = 0.0
+        self.theta_hat_1 = 0.0
+        self.theta_hat_2 = 0.0
+        self.pi_d.reset()
+        for observer in (self.observer, self.current_observer):
+            if observer is not None:
+                observer.reset()
+        self._u_q_history = [0.0] * (self.gains.delay_samples + 1)
+        self._started = False
+        self.signals.clear()
+        self.signals.w_1 = self.gains.w1
+        self.signals.u_max = self.machine.u_max
+        self.signals.i_d_ref = 0.0
+
+    def step(self, i_a: float, i_b: float, theta_e: float, omega_m: float,
+             omega_m_ref: float, omega_m_ref_dot: float, dt: float) -> tuple[float, float]:
+        gains = self.gains
+        machine = self.machine
+        i_d, i_q = park(*clarke(i_a, i_b), theta_e)
+        omega_e = machine.n_p * omega_m
+        t = self.t
+        eps = max(gains.o / (t * t + gains.lam), gains.eps_floor)
+        theta_1 = self.theta_hat_1
+        theta_2 = self.theta_hat_2
+        observer = self.observer
+        d_hat_1 = observer.d_hat if observer is not None else 0.0
+        current_observer = self.current_observer
+        d_hat_2 = current_observer.d_hat if current_observer is not None else 0.0
+
+        g_1 = self._kt_J + self._kr_J * i_d
+        f_1 = d_hat_1 - self._B_J * omega_m
+        eta_1 = omega_m - omega_m_ref
+        alpha_1 = ((-gains.k1 * eta_1 - f_1 + omega_m_ref_dot - robust_term(theta_1, eta_1, eps)) / g_1
+                   - filter_compensation(eta_1, gains.d1, eps))
+        i_q_limit = machine.i_max
+        sat_current = abs(alpha_1) > i_q_limit
+        i_q_ref = math.copysign(i_q_limit, alpha_1) if sat_current else alpha_1
+        if self._started:
+            alpha_hat_1, alpha_hat_1_dot = self.filter.step(i_q_ref, dt)
+        else:
+            self.filter.reset(i_q_ref)
+            alpha_hat_1, alpha_hat_1_dot = i_q_ref, 0.0
+            self._started = True
+
+        eta_2 = i_q - alpha_hat_1
+        f_2_model = -self._R_Lq * i_q - (self._pLd_Lq * i_d + self._ppsi_Lq) * omega_m
+        u_q = machine.L_q * (-gains.k2 * eta_2 - f_2_model - d_hat_2 + alpha_hat_1_dot - g_1 * eta_1
+                             - robust_term(theta_2, eta_2, eps))
+        error_d = -i_d
+        u_d_pi = self.pi_d.output(error_d)
+        u_d = u_d_pi - self._decoupling * omega_e * machine.L_q * i_q
+        u_alpha, u_beta, u_d_lim, u_q_lim, sat_voltage = output_stage(
+            u_d, u_q, theta_e, omega_e, dt, machine.u_max, self._advance)
+        self.pi_d.update(error_d, u_d, u_d_lim, dt)
+
+        if not (sat_voltage or sat_current or abs(eta_1) < gains.dead_zone):
+            self.theta_hat_1 = min(theta_1 + dt * adaptation_rate(eta_1, gains.r1, eps), gains.theta_max_1)
+            self.theta_hat_2 = min(theta_2 + dt * adaptation_rate(eta_2, gains.r2, eps), gains.theta_max_2)
+        if observer is not None:
+            observer.update(omega_m, g_1 * i_q - self._B_J * omega_m, dt)
+        history = self._u_q_history
+        history.pop()
+        history.insert(0, u_q_lim)
+        if current_observer is not None:
+            current_observer.update(i_q, history[-1] / machine.L_q + f_2_model, dt)
+        self.t = t + dt
+
+        if not math.isfinite(u_alpha + u_beta + self.theta_hat_1 + self.theta_hat_2
+                             + self.pi_d.integral + alpha_hat_1 + alpha_hat_1_dot + d_hat_1 + d_hat_2):
+            check_finite({"u_alpha": u_alpha, "u_beta": u_beta, "theta_hat_1": self.theta_hat_1,
+                          "theta_hat_2": self.theta_hat_2, "pi_d.integral": self.pi_d.integral,
+                          "alpha_hat_1": alpha_hat_1, "alpha_hat_1_dot": alpha_hat_1_dot,
+                          "d_hat_1": d_hat_1, "d_hat_2": d_hat_2})
+
+        s = self.signals
+        s.write_loop(omega_m_ref, omega_m, eta_1, eta_2, i_d, i_q, i_q_ref, u_d_lim, u_q_lim,
+                     sat_voltage, sat_current)
+        s.alpha_hat_1 = alpha_hat_1
+        s.e_1 = self.filter.e
+        s.theta_hat_1 = theta_1
+        s.theta_hat_2 = theta_2
+        s.epsilon = eps
+        s.d_hat_1 = d_hat_1 if observer is not None else math.nan
+        s.d_hat_2 = d_hat_2 if current_observer is not None else math.nan
+        return u_alpha, u_beta
