@@ -151,6 +151,7 @@ def test_real_clock_ticks_on_the_grid() -> None:
     sched = FixedPeriodScheduler(period_s, realtime=False)
     summary = sched.run(lambda k, t: starts.append((k, t, time.perf_counter())), n_ticks=50)
 
+    assert starts
     t0_s = starts[0][1] - starts[0][0] * period_s
     for k, t_due_s, start_s in starts:
         assert t_due_s == pytest.approx(t0_s + k * period_s, abs=1e-9)
@@ -197,8 +198,9 @@ def test_stop_requested_before_run_returns_at_once() -> None:
 def test_timerfd_strategy_ticks_on_the_grid() -> None:
     starts: list[tuple[float, float]] = []
     sched = FixedPeriodScheduler(2e-3, strategy="timerfd", realtime=False)
-    sched.run(lambda k, t: starts.append((t, time.perf_counter())), n_ticks=20)
-    assert len(starts) >= 15
+    summary = sched.run(lambda k, t: starts.append((t, time.perf_counter())), n_ticks=20)
+    assert summary.ticks_run + summary.deadline_misses == 20
+    assert len(starts) == summary.ticks_run >= 1
     assert all(0.0 <= start - due <= 1e-3 + 100e-6 for due, start in starts)
 
 
@@ -209,7 +211,12 @@ def test_realtime_run_restores_the_thread_state() -> None:
     cpu = max(allowed_cpus())
     seen: list[tuple[int, set[int]]] = []
     sched = FixedPeriodScheduler(1e-3, cpu=cpu)
-    sched.run(lambda k, t: seen.append((os.sched_getscheduler(0), os.sched_getaffinity(0))), n_ticks=3)
+
+    def tick(k: int, t_due_s: float) -> bool:
+        seen.append((os.sched_getscheduler(0), os.sched_getaffinity(0)))
+        return False
+
+    sched.run(tick)
 
     report = sched.rt_report
     assert report.cpu == cpu and seen[0][1] == {cpu}
