@@ -70,8 +70,10 @@ def build_blueprint(prefixes: Sequence[str] = ("",), *, live_window_s: float = 2
 
 
 def render_png(rrd_path: str | Path, png_path: str | Path, *, window_size: str = "1600x1000",
-               settle_s: float = 1.0, timeout_s: float = 60.0) -> Path:
+               settle_s: float = 1.0, timeout_s: float = 60.0) -> list[str]:
     """Screenshot of the dashboard of a saved recording, rendered by a headless viewer.
+
+    Returns the names of the views the viewer shows (the blueprint's panels when it was applied).
 
     The viewer (bound to 127.0.0.1, analytics off) needs a Vulkan adapter; on a machine without a
     GPU that is Mesa's llvmpipe (Debian package `mesa-vulkan-drivers`).
@@ -93,6 +95,7 @@ def render_png(rrd_path: str | Path, png_path: str | Path, *, window_size: str =
         time.sleep(settle_s)
         png_path.parent.mkdir(parents=True, exist_ok=True)
         client.save_screenshot(str(png_path))
+        views = [view.name for view in client.get_state().views]
     finally:
         viewer.stop()
-    return png_path
+    return views

@@ -1,0 +1,173 @@
+"""Sink specs, fallbacks, backlog accounting, prefixes and the signal table of the telemetry layer."""
+
+from __future__ import annotations
+
+import argparse
+import io
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hil import signals as sig
+from hil.errors import ConfigError
+from hil.recording import read_rrd
+from hil.rerun_sink import (
+    DEFAULT_CONNECT_URL, SinkSpec, add_rerun_argument, free_port, open_sink, parse_sink_spec, viewer_env,
+)
+from hil.telemetry import TelemetryRecorder
+from telemetry_fakes import TS, FakeSignals
+
+DOCS = Path(__file__).resolve().parents[1] / "docs" / "telemetry.md"
+
+
+@pytest.mark.parametrize(
+    ("text", "spec"),
+    [
+        ("spawn", SinkSpec("spawn")),
+        ("serve", SinkSpec("serve")),
+        ("off", SinkSpec("off")),
+        ("save", SinkSpec("save")),
+        ("save=out/run.rrd", SinkSpec("save", path=Path("out/run.rrd"))),
+        ("connect", SinkSpec("connect", url=DEFAULT_CONNECT_URL)),
+        ("connect=rerun+http://10.0.0.2:9877/proxy", SinkSpec("connect", url="rerun+http://10.0.0.2:9877/proxy")),
+    ],
+)
+def test_parse_sink_spec(text, spec):
+    assert parse_sink_spec(text) == spec
+
+
+@pytest.mark.parametrize(
+    ("text", "problem"),
+    [
+        ("viewer", "unknown sink 'viewer'"),
+        ("save=run.csv", "does not end in .rrd"),
+        ("connect=http://127.0.0.1:9876/proxy", "bad viewer URL"),
+        ("connect=rerun+http://127.0.0.1:9876/", "bad viewer URL"),
+        ("serve=8080", "takes no value"),
+    ],
+)
+def test_bad_sink_spec_names_the_option(text, problem):
+    with pytest.raises(ConfigError) as info:
+        parse_sink_spec(text)
+    assert info.value.key == "--rerun"
+    assert problem in str(info.value)
+
+
+def test_rerun_argument_parses_and_rejects():
+    parser = argparse.ArgumentParser()
+    add_rerun_argument(parser, default="save")
+    assert parser.parse_args([]).rerun == SinkSpec("save")
+    assert parser.parse_args(["--rerun", "save=x.rrd"]).rerun == SinkSpec("save", path=Path("x.rrd"))
+    with pytest.raises(SystemExit):
+        parser.parse_args(["--rerun", "nope"])
+
+
+def test_off_opens_nothing():
+    assert open_sink(SinkSpec("off")) is None
+
+
+def test_viewer_processes_run_with_analytics_off():
+    env = viewer_env()
+    assert env["CI"] == "1"  # Rerun's analytics pipeline: "Analytics disabled on CI"
+    assert Path(env["XDG_RUNTIME_DIR"]).is_dir()
+
+
+def _record(rec: TelemetryRecorder, n: int) -> None:
+    fake = FakeSignals()
+    for k in range(n):
+        fake.update(k)
+        rec.record_controller(k * TS, fake)
+
+
+def _rows(path: Path, prefix: str, name: str = "omega_m") -> int:
+    return len(read_rrd(path).series[sig.entity_path(prefix, sig.signal(name).path)][0])
+
+
+def test_unreachable_viewer_falls_back_to_the_file(tmp_path):
+    url = f"rerun+http://127.0.0.1:{free_port()}/proxy"
+    out = io.StringIO()
+    sink = open_sink(parse_sink_spec(f"connect={url}"), save_path=tmp_path / "run.rrd", out=out)
+    assert sink.kind == "save" and sink.save_path == tmp_path / "run.rrd"
+    assert f"no Rerun viewer is listening at {url}" in out.getvalue()
+    assert "recording to" in out.getvalue()
+    with TelemetryRecorder(sink.stream) as rec:
+        _record(rec, 120)
+    sink.close()
+    assert _rows(tmp_path / "run.rrd", "") == 120
+
+
+def test_spawn_without_display_falls_back_to_the_file(tmp_path, monkeypatch):
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    out = io.StringIO()
+    sink = open_sink(SinkSpec("spawn"), save_path=tmp_path / "spawn.rrd", out=out)
+    assert "no display" in out.getvalue()
+    assert sink.kind == "save"
+    with TelemetryRecorder(sink.stream) as rec:
+        _record(rec, 10)
+    sink.close()
+    assert _rows(tmp_path / "spawn.rrd", "") == 10
+
+
+def test_backlog_overflow_is_counted_not_grown(tmp_path):
+    sink = open_sink(SinkSpec("save", path=tmp_path / "b.rrd"))
+    rec = TelemetryRecorder(sink.stream, batch_period_s=3600.0, max_backlog_rows=10)
+    _record(rec, 25)
+    assert rec.stats()["rows_dropped"] == 15
+    rec.close()
+    sink.close()
+    assert rec.stats()["rows_shipped"] == 10
+    assert _rows(tmp_path / "b.rrd", "") == 10
+
+
+def test_close_is_idempotent_and_ships_rows_recorded_after_the_last_batch(tmp_path):
+    sink = open_sink(SinkSpec("save", path=tmp_path / "c.rrd"))
+    rec = TelemetryRecorder(sink.stream, batch_period_s=3600.0)
+    _record(rec, 7)
+    rec.close()
+    rec.close()
+    sink.close()
+    sink.close()
+    assert _rows(tmp_path / "c.rrd", "") == 7
+
+
+def test_two_prefixes_side_by_side_in_one_recording(tmp_path):
+    sink = open_sink(SinkSpec("save", path=tmp_path / "cmp.rrd"))
+    with TelemetryRecorder(sink.stream, prefix="backstepping") as a, TelemetryRecorder(sink.stream, prefix="cascade-pi") as b:
+        _record(a, 50)
+        _record(b, 30)
+    sink.close()
+    rec = read_rrd(tmp_path / "cmp.rrd")
+    assert len(rec.run("backstepping")["omega_m"][0]) == 50
+    assert len(rec.run("cascade-pi")["omega_m"][0]) == 30
+    np.testing.assert_array_equal(rec.run("backstepping")["omega_m"][1][:30], rec.run("cascade-pi")["omega_m"][1])
+
+
+def test_loop_and_bus_groups_only_where_given(tmp_path):
+    sink = open_sink(SinkSpec("save", path=tmp_path / "lb.rrd"))
+    fake = FakeSignals()
+    with TelemetryRecorder(sink.stream) as rec:
+        for k in range(20):
+            fake.update(k)
+            rec.record_controller(k * TS, fake, loop=(0.0, 1e-5, 0.0) if k % 2 else None)
+    sink.close()
+    run = read_rrd(tmp_path / "lb.rrd").run()
+    assert len(run["omega_m"][0]) == 20
+    np.testing.assert_allclose(run["compute_s"][0], np.arange(1, 20, 2) * TS, atol=1e-9)
+    assert "bus_load" not in run
+
+
+def test_signal_table_is_unique_and_complete():
+    paths = [s.path for s in sig.TIME_SERIES]
+    names = [s.name for s in sig.TIME_SERIES]
+    assert len(set(paths)) == len(paths) and len(set(names)) == len(names)
+    for panel in sig.PANELS:
+        for name in panel.names:
+            sig.signal(name)
+    with pytest.raises(KeyError, match="unknown telemetry signal 'omega'"):
+        sig.signal("omega")
+
+
+def test_docs_table_is_the_generated_one():
+    assert sig.markdown_table() in DOCS.read_text(encoding="utf-8")
