@@ -1,0 +1,70 @@
+"""E2E protection: CRC-8 SAE J1850 and the rolling-counter tracker."""
+
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from drivers.e2e import CounterTracker, crc8_j1850, data_id_crc, e2e_crc, protect
+
+
+def crc8_bitwise(data: bytes, crc: int) -> int:
+    """Reference: shift register, poly 0x1D, MSB first."""
+    for byte in data:
+        crc ^= byte
+        for _ in range(8):
+            crc = ((crc << 1) ^ 0x1D) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
+    return crc
+
+
+def test_sae_j1850_check_value():
+    # SAE J1850 CRC-8 (start 0xFF, final XOR 0xFF) of "123456789" is 0x4B (AUTOSAR SWS CRC check value).
+    assert crc8_j1850(b"123456789", 0xFF) ^ 0xFF == 0x4B
+
+
+@given(st.binary(max_size=16), st.integers(0, 255))
+def test_table_matches_bitwise_reference(data, start):
+    assert crc8_j1850(data, start) == crc8_bitwise(data, start)
+
+
+@given(st.integers(0, 0xFFFF), st.binary(min_size=1, max_size=8))
+def test_e2e_crc_covers_data_id_then_payload(data_id, frame):
+    expected = crc8_bitwise(bytes((data_id & 0xFF, data_id >> 8)) + frame[1:], 0x00)
+    assert e2e_crc(data_id, frame) == expected
+    assert protect(data_id, frame)[0] == expected
+    assert protect(data_id, frame)[1:] == frame[1:]
+
+
+@given(st.integers(0, 0x7FF), st.binary(min_size=2, max_size=8), st.data())
+def test_every_single_bit_error_is_detected(data_id, frame, data):
+    protected = bytearray(protect(data_id, frame))
+    bit = data.draw(st.integers(0, 8 * len(protected) - 1))
+    protected[bit // 8] ^= 1 << (bit % 8)
+    assert protected[0] != e2e_crc(data_id, protected)
+
+
+def test_data_id_out_of_range_rejected():
+    with pytest.raises(ValueError, match="16 bits"):
+        data_id_crc(0x10000)
+
+
+def test_counter_tracker_verdicts():
+    tracker = CounterTracker(max_delta=4)
+    verdicts = [tracker.check(c) for c in (5, 6, 6, 9, 10, 2, 3, 3, 15, 0)]
+    # 10 -> 2 is delta 8 > 4: stale, and 2 -> 3 is ok again (resynchronised); 3 -> 15 is delta 12: stale.
+    assert verdicts == ["ok", "ok", "repeated", "lost:2", "ok", "stale", "ok", "repeated", "stale", "ok"]
+    assert (tracker.ok, tracker.repeated, tracker.stale, tracker.lost) == (6, 2, 2, 2)
+
+
+def test_counter_tracker_wraps_and_resets():
+    tracker = CounterTracker()
+    assert [tracker.check(c % 16) for c in range(40)] == ["ok"] * 40
+    tracker.reset()
+    assert tracker.check(7) == "ok"
+    assert tracker.check(7 + 8) == "lost:7"
+    assert tracker.check((15 + 9) % 16) == "stale"
+
+
+@pytest.mark.parametrize("bad", [0, 16])
+def test_counter_tracker_rejects_bad_window(bad):
+    with pytest.raises(ValueError, match="max_delta"):
+        CounterTracker(max_delta=bad)
