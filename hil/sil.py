@@ -5,6 +5,8 @@ Timing per tick k (t_k = k·Ts), the same as on the bench:
     u_k = ControlTask.step(t_k, y_k)       (VOLTAGE k)
     integrate x over [t_k, t_k+1] with u_{k−1} held (ZOH): one sample of computational delay.
 A lost frame (scenario [faults] frame_loss, either direction) leaves the plant holding its previous voltage.
+The inverter limits what is applied; a plant trip (over-current, over-speed, non-finite state) latches
+zero voltage for the rest of the run and is reported in `faults`.
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ import numpy as np
 from hil.control_task import ControlTask
 from hil.scenario import Scenario
 from hil.trace import TraceBuffer, scenario_metrics
+from plant_emulator.inverter import Inverter
 from plant_emulator.model import PmsmModel
 from plant_emulator.sensors import SensorModel
 
@@ -39,6 +42,8 @@ def run_sil(scenario: Scenario, controller_name: str | None = None, recorder=Non
     task = ControlTask(scenario, controller_name)
     cfg = scenario.plant
     model = PmsmModel(cfg.true_pars, substeps=cfg.substeps)
+    model.reset(omega_m=cfg.omega_m_initial, theta_e=cfg.theta_e_initial)
+    inverter = Inverter(cfg.true_pars.u_dc, cfg.inverter_limit)
     sensors = SensorModel(cfg.sensors, seed=scenario.run.seed)
     load = cfg.load
     loss = scenario.faults.frame_loss
@@ -51,6 +56,7 @@ def run_sil(scenario: Scenario, controller_name: str | None = None, recorder=Non
     u_alpha_applied = 0.0
     u_beta_applied = 0.0
     lost = 0
+    trip = ""
     cpu0 = time.process_time()
     for k in range(n):
         t = k * ts
@@ -65,15 +71,22 @@ def run_sil(scenario: Scenario, controller_name: str | None = None, recorder=Non
         truth[4][k] = model.tau_e
         if recorder is not None:
             recorder.record_controller(t, sig)
-        model.step(u_alpha_applied, u_beta_applied, tau_load, ts)
+        if cfg.drift:
+            model.set_pars(cfg.pars_at(t))
+        model.step(*inverter.apply(u_alpha_applied, u_beta_applied), tau_load, ts)
         if loss and (rng.random() < loss or rng.random() < loss):
             lost += 1
         else:
             u_alpha_applied, u_beta_applied = u_alpha, u_beta
+        if not trip:
+            trip = model.trip()
+        if trip:
+            u_alpha_applied = u_beta_applied = 0.0
     cpu_s = time.process_time() - cpu0
     cols = trace.view()
     metrics = scenario_metrics(scenario, cols)
     metrics["frames_lost"] = lost
+    metrics["faults"] = [f"plant trip: {trip}"] if trip else []
     if not math.isfinite(metrics["rmse_speed"]):
         metrics["rmse_speed"] = None
     return SilResult(task.controller_name, metrics, cols, cpu_s)

@@ -26,7 +26,7 @@ def run_simulate(args: argparse.Namespace) -> int:
     reports = []
     for name in names:
         result = run_sil(scenario, name)
-        failures = evaluate(scenario.criteria, result.metrics)
+        failures = evaluate(scenario.criteria, {"controller": name, **result.metrics})
         report = {"controller": name, "scenario": scenario.path, **result.metrics,
                   "sim_s_per_cpu_s": scenario.run.duration_s / max(result.cpu_s, 1e-9),
                   "failures": failures, "passed": not failures}

@@ -20,13 +20,20 @@ CRITERIA = {
 }
 
 
+#: criteria that only mean something for one controller (the command filter is the backstepping law's)
+ONLY_FOR = {"max_e1_over_w1": "backstepping"}
+
+
 def evaluate(criteria: Mapping[str, float], metrics: Mapping) -> list[str]:
     """The failed criteria as readable lines; empty when the run passed.
 
-    A metric that could not be computed (None, e.g. a speed that never settled) fails its bound.
+    A metric that could not be computed (None, e.g. a speed that never settled) fails its bound;
+    a criterion that does not apply to `metrics["controller"]` is skipped.
     """
     failures = []
     for key, bound in criteria.items():
+        if ONLY_FOR.get(key, metrics.get("controller")) != metrics.get("controller"):
+            continue
         metric = CRITERIA[key]
         value = metrics.get(metric)
         if value is None:

@@ -63,6 +63,9 @@ def test_verdict_bounds_and_missing_metric():
     assert evaluate({"max_rmse_speed": 1.0}, {"rmse_speed": 0.5}) == []
     assert "rmse_speed" in evaluate({"max_rmse_speed": 1.0}, {"rmse_speed": 1.5})[0]
     assert "unavailable" in evaluate({"max_settling_time": 1.0}, {"settling_time": None})[0]
+    filter_bound = {"max_e1_over_w1": 1.0}
+    assert evaluate(filter_bound, {"controller": "cascade-pi", "max_e1_over_w1": None}) == []
+    assert evaluate(filter_bound, {"controller": "backstepping", "max_e1_over_w1": None}) != []
 
 
 def test_setpoint_profiles():

@@ -1,0 +1,352 @@
+"""The controller node: the bench daemon's control loop on the bus.
+
+Each control tick it takes the newest valid SENSORS frame, runs the scenario's ControlTask
+(Clarke → Park → backstepping or cascaded PI → inverse Park → voltage limit) and answers with a
+VOLTAGE frame echoing the SENSORS sequence number.  Two ways to drive it, same object:
+
+- real time: `run_realtime` ticks on a FixedPeriodScheduler; a tick without a fresh SENSORS frame
+  sends nothing (the plant holds its last voltage), `stale_ticks` of them in a row trip the node;
+- lockstep: `run_lockstep` answers each SENSORS k with VOLTAGE k as soon as it arrives.
+
+State machine (NodeState of the DBC): DISABLED ──ENABLE──▶ RUNNING ──DISABLE──▶ DISABLED;
+any fault ──▶ FAULT (latched, zero voltage on every answer) ──CLEAR_FAULT──▶ DISABLED.
+Faults: no fresh SENSORS for `stale_ticks` ticks (WATCHDOG), a non-finite or out-of-range value in
+the controller or on its way to the bus (NONFINITE / RANGE), plant fault bits or a dead plant (PEER).
+"""
+
+from __future__ import annotations
+
+import math
+import random
+import threading
+import time
+from collections.abc import Callable
+
+import can
+
+from controllers import ControllerFault
+from drivers.protocol import Codec, Command, ControllerKind, Fault, Msg, NodeState, Receiver
+from hil.control_task import ControlTask
+from hil.scenario import Scenario
+from hil.trace import TraceBuffer, scenario_metrics
+
+CONSUMES = (Msg.SENSORS, Msg.HOST_COMMAND, Msg.PLANT_STATUS, Msg.HEARTBEAT_PLANT)
+CONTROLLER_OF_KIND = {ControllerKind.BACKSTEPPING: "backstepping", ControllerKind.CASCADE_PI: "cascade-pi"}
+KIND_OF_CONTROLLER = {name: kind for kind, name in CONTROLLER_OF_KIND.items()}
+SEQ_MODULO = 16
+CTRL_STATUS_PAGES = 5
+#: worst_lateness signal saturates here [s]
+LATENESS_MAX_S = 0.065535
+
+FAULT_TEXT = {
+    Fault.WATCHDOG: "no fresh SENSORS frame for {stale} ticks",
+    Fault.NONFINITE: "non-finite value inside the controller",
+    Fault.RANGE: "voltage outside the wire range",
+    Fault.PEER: "plant fault or plant gone",
+}
+
+
+class ControllerNode:
+    """One controller on one bus; `bus` is any python-can bus, `codec` a drivers.protocol.Codec."""
+
+    def __init__(
+        self,
+        bus: can.BusABC,
+        codec: Codec,
+        scenario: Scenario,
+        *,
+        controller: str | None = None,
+        stale_ticks: int = 3,
+        frame_loss: float | None = None,
+        recorder=None,
+    ) -> None:
+        self.bus = bus
+        self.codec = codec
+        self.scenario = scenario
+        self.task = ControlTask(scenario, controller)
+        self.ts_s = scenario.run.ts_s
+        self.stale_ticks = stale_ticks
+        self.receiver = Receiver(codec, CONSUMES)
+        self.trace = TraceBuffer(scenario.run.n_ticks)
+        self.recorder = recorder
+        loss = scenario.faults.frame_loss if frame_loss is None else frame_loss
+        self._loss = loss
+        self._rng = random.Random(scenario.run.seed * 7 + 1)
+        self.voltage_dropped = 0
+        self.state = NodeState.DISABLED
+        self.faults = Fault(0)
+        self.fault_log: list[str] = []
+        self.bus_errors = 0
+        self.plant_state: int | None = None
+        self.plant_faults = 0
+        self.plant_rx: dict[str, int] = {}
+        self.plant_tau_load = math.nan
+        self.last_plant_heard_s = -math.inf
+        # newest SENSORS: (seq, i_a, i_b, theta_e, omega_m)
+        self._sensors: tuple | None = None
+        self._fresh = False
+        self._stale = 0
+        self._k = -1
+        self._k0: int | None = None
+        self._tick_count = 0
+        self._status_every = max(1, round(codec.cycle_time_s(Msg.CTRL_STATUS) / self.ts_s))
+        self._heartbeat_every = max(1, round(codec.cycle_time_s(Msg.HEARTBEAT_CTRL) / self.ts_s))
+        self._page = 0
+        self.deadline_misses = 0
+        self.worst_lateness_s = 0.0
+        self.stop_event = threading.Event()
+
+    # -- receive -------------------------------------------------------------------------------
+
+    def handle(self, msg: can.Message) -> None:
+        """Classify one received frame and act on it; never raises for bad input."""
+        if msg.is_error_frame:
+            self.bus_errors += 1
+            return
+        got = self.receiver.receive(msg.arbitration_id, msg.data)
+        if got is None:
+            return
+        kind, values = got
+        if kind is Msg.SENSORS:
+            self._sensors = values
+            self._fresh = True
+            self.last_plant_heard_s = time.monotonic()
+        elif kind is Msg.HOST_COMMAND:
+            self.command(values)
+        elif kind is Msg.PLANT_STATUS:
+            self._plant_status(values)
+        else:
+            self.last_plant_heard_s = time.monotonic()
+            self._plant_state(int(values["state"]), int(values["faults"]))
+
+    def _plant_status(self, values: dict) -> None:
+        page = int(values["page"])
+        if page == 0:
+            self.plant_tau_load = values["tau_load"]
+            self._plant_state(int(values["state"]), int(values["faults"]))
+        else:
+            self.plant_rx.update({k: int(v) for k, v in values.items() if k.startswith("rx_")})
+
+    def _plant_state(self, state: int, faults: int) -> None:
+        self.plant_state = state
+        self.plant_faults = faults
+        if faults and self.state is NodeState.RUNNING:
+            self.trip(Fault.PEER, f"plant reports faults {Fault(faults & 0xFFF)!r} (state {NodeState(state).name})")
+
+    def drain(self) -> None:
+        """Handle every frame already queued, without blocking."""
+        recv = self.bus.recv
+        msg = recv(0.0)
+        while msg is not None:
+            self.handle(msg)
+            msg = recv(0.0)
+
+    # -- host commands ---------------------------------------------------------------------------
+
+    def command(self, values: dict) -> None:
+        """Apply a HOST_COMMAND (already validated by the codec)."""
+        cmd = int(values["command"])
+        if cmd == Command.ENABLE:
+            self.enable()
+        elif cmd == Command.DISABLE:
+            if self.state is NodeState.RUNNING:
+                self.state = NodeState.DISABLED
+        elif cmd == Command.CLEAR_FAULT:
+            self.clear()
+        elif cmd == Command.SET_SPEED:
+            self.task.override_setpoint = float(values["omega_m_ref"])
+        elif cmd == Command.SELECT_CONTROLLER and self.state is not NodeState.RUNNING:
+            name = CONTROLLER_OF_KIND[ControllerKind(int(values["controller"]))]
+            if name != self.task.controller_name:
+                override = self.task.override_setpoint
+                self.task = ControlTask(self.scenario, name)
+                self.task.override_setpoint = override
+
+    def enable(self) -> None:
+        if self.state is NodeState.DISABLED:
+            self.task.reset()
+            self.state = NodeState.RUNNING
+
+    def clear(self) -> None:
+        if self.state is NodeState.FAULT:
+            self.faults = Fault(0)
+            self._stale = 0
+            self.state = NodeState.DISABLED
+
+    def trip(self, fault: Fault, reason: str) -> None:
+        """Latch FAULT with `reason`; from now on every answer is zero voltage."""
+        self.faults |= fault
+        if self.state is not NodeState.FAULT:
+            self.state = NodeState.FAULT
+            t = (self._k - self._k0) * self.ts_s if self._k0 is not None else 0.0
+            self.fault_log.append(f"t={t:.4f} s: {reason}")
+
+    # -- control -------------------------------------------------------------------------------
+
+    def control_step(self) -> None:
+        """Answer the newest SENSORS frame: compute (when RUNNING) and send VOLTAGE."""
+        seq, i_a, i_b, theta_e, omega_m = self._sensors
+        self._fresh = False
+        self._stale = 0
+        if self._k < 0:
+            self._k = seq
+        else:
+            self._k += (seq - self._k) % SEQ_MODULO or SEQ_MODULO
+        u_alpha = u_beta = 0.0
+        if self.state is NodeState.RUNNING:
+            if self._k0 is None:
+                self._k0 = self._k
+            row = self._k - self._k0
+            t = row * self.ts_s
+            try:
+                u_alpha, u_beta = self.task.step(t, i_a, i_b, theta_e, omega_m)
+            except (ControllerFault, ArithmeticError, ValueError) as exc:
+                self.trip(Fault.NONFINITE, str(exc))
+                u_alpha = u_beta = 0.0
+            else:
+                self.trace.record(row, t, self.task.signals)
+                if self.recorder is not None:
+                    self.recorder.record_controller(t, self.task.signals)
+        self.send_voltage(seq, u_alpha, u_beta)
+
+    def send_voltage(self, seq: int, u_alpha: float, u_beta: float) -> None:
+        """Encode and send; a value the wire cannot carry trips RANGE and sends zero instead."""
+        try:
+            data = self.codec.encode_voltage(seq, u_alpha, u_beta)
+        except Exception as exc:  # FrameError (nan/range) or anything else: never put it on the bus
+            self.trip(Fault.RANGE, f"VOLTAGE not encodable ({exc}); sent zero instead")
+            data = self.codec.encode_voltage(seq, 0.0, 0.0)
+        if self._loss and self._rng.random() < self._loss:
+            self.voltage_dropped += 1
+            return
+        self._send(Msg.VOLTAGE, data)
+
+    def _send(self, msg: Msg, data: bytes) -> None:
+        try:
+            self.bus.send(can.Message(arbitration_id=self.codec.ids[msg], data=data, is_extended_id=False), timeout=0.01)
+        except can.CanError:
+            self.bus_errors += 1
+
+    def send_slow_frames(self) -> None:
+        """CTRL_STATUS (one page per call, round robin) and HEARTBEAT_CTRL at their DBC rates."""
+        n = self._tick_count
+        self._tick_count += 1
+        if n % self._status_every == 0:
+            self._send(Msg.CTRL_STATUS, self.codec.encode_page(Msg.CTRL_STATUS, self._page, self.status_values()))
+            self._page = (self._page + 1) % CTRL_STATUS_PAGES
+        if n % self._heartbeat_every == 0:
+            self.send_heartbeat()
+
+    def send_heartbeat(self) -> None:
+        self._send(Msg.HEARTBEAT_CTRL, self.codec.encode(Msg.HEARTBEAT_CTRL,
+                                                          {"state": int(self.state), "faults": int(self.faults)}))
+
+    def status_values(self) -> dict:
+        setpoint = self.task.override_setpoint
+        if setpoint is None:
+            setpoint = self.task.omega_sp
+        return {
+            "state": int(self.state),
+            "faults": int(self.faults),
+            "deadline_misses": min(self.deadline_misses, 0xFFFF),
+            "worst_lateness": min(self.worst_lateness_s, LATENESS_MAX_S),
+            **self.receiver.counters.status_signals(),
+            "controller": int(KIND_OF_CONTROLLER[self.task.controller_name]),
+            "omega_m_ref": max(-327.68, min(327.67, setpoint)),
+        }
+
+    # -- loops ---------------------------------------------------------------------------------
+
+    @property
+    def rows(self) -> int:
+        return self.trace.rows
+
+    def done(self) -> bool:
+        return self.trace.rows >= self.trace.capacity or self.stop_event.is_set()
+
+    def realtime_tick(self, k: int, t_due_s: float) -> bool:
+        """One scheduler tick: drain, answer fresh SENSORS or count a stale tick."""
+        self.drain()
+        if self._fresh:
+            self.control_step()
+        else:
+            self._stale += 1
+            if self._stale >= self.stale_ticks and self.state is NodeState.RUNNING:
+                self.trip(Fault.WATCHDOG, FAULT_TEXT[Fault.WATCHDOG].format(stale=self._stale))
+                if self._sensors is not None:
+                    self.send_voltage(self._sensors[0], 0.0, 0.0)
+        self.send_slow_frames()
+        return not self.done()
+
+    def run_realtime(self, scheduler, *, max_ticks: int | None = None) -> None:
+        """Tick on `scheduler` (hil.scheduler.FixedPeriodScheduler) until the trace is full or stopped."""
+        stats = scheduler.stats
+
+        def tick(k: int, t_due_s: float) -> bool:
+            keep_going = self.realtime_tick(k, t_due_s)
+            if k % 64 == 0:
+                snap = stats.snapshot()
+                self.deadline_misses = snap.deadline_misses
+                self.worst_lateness_s = snap.lateness_max_s
+            return keep_going
+
+        scheduler.run(tick, n_ticks=max_ticks, stop=self.stop_event)
+
+    def run_lockstep(self, *, plant_alive: Callable[[], bool] = lambda: True, timeout_s: float = 5.0) -> None:
+        """Answer each SENSORS frame at once until the trace is full, stopped, or the plant is gone.
+
+        The plant is declared gone when `plant_alive()` turns False (checked every 3 periods of
+        silence) or nothing arrives for `timeout_s` of wall time.
+        """
+        slice_s = 3.0 * self.ts_s
+        silent_since = time.monotonic()
+        while not self.done():
+            msg = self.bus.recv(slice_s)
+            if msg is None:
+                now = time.monotonic()
+                if not plant_alive():
+                    self.trip(Fault.PEER, "plant process gone")
+                    return
+                if now - silent_since > timeout_s:
+                    self.trip(Fault.PEER, f"plant silent for {timeout_s} s")
+                    return
+                continue
+            silent_since = time.monotonic()
+            self.handle(msg)
+            if self._fresh:
+                self.control_step()
+                self.send_slow_frames()
+
+    def shutdown(self) -> None:
+        """Zero voltage, final status and heartbeat with state STOPPED."""
+        seq = self._sensors[0] if self._sensors is not None else 0
+        self._loss = 0.0
+        self.send_voltage(seq, 0.0, 0.0)
+        if self.state is not NodeState.FAULT:
+            self.state = NodeState.STOPPED
+        values = self.status_values()
+        self._send(Msg.CTRL_STATUS, self.codec.encode_page(Msg.CTRL_STATUS, 0, values))
+        self.send_heartbeat()
+
+    # -- report --------------------------------------------------------------------------------
+
+    def report(self) -> dict:
+        """Control metrics over the recorded ticks plus bus counters and faults."""
+        columns = self.trace.view()
+        metrics = scenario_metrics(self.scenario, columns) if self.trace.rows >= 2 else {}
+        rx = self.receiver.counters
+        plant_lost = self.plant_rx.get("rx_lost", 0)
+        return {
+            "controller": self.task.controller_name,
+            **metrics,
+            "ticks": self.trace.rows,
+            "frames_lost": rx.lost + plant_lost,
+            "frames": {
+                "controller_rx": rx.as_dict(),
+                "plant_rx": dict(self.plant_rx),
+                "voltage_dropped_injected": self.voltage_dropped,
+                "bus_errors": self.bus_errors,
+            },
+            "state": self.state.name,
+            "faults": list(self.fault_log),
+        }
