@@ -1,0 +1,47 @@
+"""10^5 random frames into each node's Receiver: nothing raises, every frame is counted by kind."""
+
+import random
+
+import pytest
+
+from drivers.e2e import protect
+from drivers.protocol import ERROR_KINDS, Codec, Msg, Receiver
+
+N_FRAMES = 100_000
+
+NODE_CONSUMES = {
+    "plant": (Msg.VOLTAGE, Msg.HOST_COMMAND, Msg.HEARTBEAT_CTRL),
+    "controller": (Msg.SENSORS, Msg.HOST_COMMAND, Msg.HEARTBEAT_PLANT, Msg.PLANT_STATUS),
+    "host": (Msg.PLANT_STATUS, Msg.CTRL_STATUS, Msg.HEARTBEAT_PLANT, Msg.HEARTBEAT_CTRL),
+}
+
+
+def random_frames(codec: Codec, rng: random.Random, n: int):
+    """Random 11-bit IDs (a third uniform, the rest this bench's), DLC 0..8, random payloads;
+    half of the frames with a bench ID get a valid CRC so that they reach the decoders."""
+    bench_ids = list(codec.ids.values())
+    for _ in range(n):
+        fid = rng.randrange(0x800) if rng.random() < 1 / 3 else rng.choice(bench_ids)
+        data = rng.randbytes(rng.randrange(9))
+        if data and fid in bench_ids and rng.random() < 0.5:
+            data = protect(fid, data)
+        yield fid, data
+
+
+@pytest.mark.parametrize("node", sorted(NODE_CONSUMES))
+def test_random_frames_are_all_counted(node):
+    codec = Codec(node_id=1)
+    receiver = Receiver(codec, NODE_CONSUMES[node])
+    rng = random.Random(node)
+    accepted = sum(receiver.receive(fid, data) is not None for fid, data in random_frames(codec, rng, N_FRAMES))
+    counts = receiver.counters
+    assert counts.received == N_FRAMES
+    assert counts.ok == accepted
+    # the kinds random frames can produce all occurred (nan is encode-side, seq is counted by nodes)
+    for kind in ("dlc", "crc", "unknown_id", "counter"):
+        assert getattr(counts, kind) > 0, kind
+    assert counts.ok > 0
+    if node != "plant":
+        assert counts.decode > 0  # PLANT_STATUS pages 4..15
+    assert counts.range > 0  # enums outside their VAL_ tables
+    assert set(counts.as_dict()) == {"ok", "lost", *ERROR_KINDS}
