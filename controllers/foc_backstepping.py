@@ -47,7 +47,7 @@ class BacksteppingFocGains:
     k2: float = 250.0
     w1: float = 1.0
     d1: float = 1.0
-    xi1: float = 50.0
+    xi1: float = 400.0
     r1: float = 1.0
     r2: float = 1.0
     o: float = 1.0
