@@ -8,8 +8,10 @@ Prints a JSON list, one object per (rate_hz, strategy): ``rate_hz``, ``strategy`
 ``auto`` resolves to), ``realtime`` (SCHED_FIFO granted), ``cpu``, ``spin_us``,
 ``ticks``, ``deadline_misses``, ``load_avg_1min`` (other load on the machine).
 The non-naive strategies run with SCHED_FIFO (when permitted), pinned to the
-last allowed CPU and with gc frozen; the tick does nothing, so the figures are
-the wake-up alone.  Compare strategies as ratios within one run.
+last allowed CPU, gc frozen and the default (adaptive) spin window; the tick
+does nothing, so the figures are the wake-up alone.  The strategies of one rate
+take turns in 1-s slices so that bursts of load on a shared machine hit all of
+them alike; compare them as ratios within one run.
 """
 
 from __future__ import annotations
@@ -22,47 +24,85 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+from hil.loopstats import LoopSummary, percentile, sorted_seconds  # noqa: E402
 from hil.rt import allowed_cpus  # noqa: E402
 from hil.scheduler import AUTO_STRATEGY, FixedPeriodScheduler  # noqa: E402
 
 CANDIDATES = ("sleep-spin", "timerfd", "naive")
+#: the strategies take turns in slices of this length, so bursts of machine noise hit all of them alike
+SLICE_S = 1.0
 
 
 def _idle_tick(k: int, t_due_s: float) -> None:
     return None
 
 
-def measure(rate_hz: float, strategy: str, seconds: float, cpu: int | None) -> dict:
-    """Run the scheduler for `seconds` at `rate_hz` with `strategy`; return the JSON row."""
-    period_s = 1.0 / rate_hz
-    n_ticks = max(1, round(seconds * rate_hz))
+class _Totals:
+    """One strategy's figures summed over its slices."""
+
+    def __init__(self) -> None:
+        self.lateness_ns: list[int] = []
+        self.ticks_run = 0
+        self.deadline_misses = 0
+        self.lateness_max_s = 0.0
+        self.elapsed_s = 0.0
+        self.cpu_s = 0.0
+
+    def add(self, scheduler: FixedPeriodScheduler, summary: LoopSummary) -> None:
+        self.lateness_ns += scheduler.stats.lateness_samples_ns()
+        self.ticks_run += summary.ticks_run
+        self.deadline_misses += summary.deadline_misses
+        self.lateness_max_s = max(self.lateness_max_s, summary.lateness_max_s)
+        self.elapsed_s += summary.elapsed_s
+        self.cpu_s += summary.cpu_fraction * summary.elapsed_s
+
+
+def _scheduler(rate_hz: float, strategy: str, cpu: int | None, n_ticks: int) -> FixedPeriodScheduler:
     tuned = strategy != "naive"
-    scheduler = FixedPeriodScheduler(
-        period_s,
+    return FixedPeriodScheduler(
+        1.0 / rate_hz,
         strategy=strategy,
         realtime=tuned,
         cpu=cpu if tuned else None,
         freeze_gc=tuned,
         stats_capacity=n_ticks,
     )
+
+
+def measure(rate_hz: float, seconds: float, cpu: int | None) -> list[dict]:
+    """Run every candidate for `seconds` at `rate_hz`, taking turns in slices; one JSON row each."""
+    slice_ticks = max(1, round(min(SLICE_S, seconds) * rate_hz))
+    n_slices = max(1, round(seconds * rate_hz / slice_ticks))
+    schedulers = {strategy: _scheduler(rate_hz, strategy, cpu, slice_ticks) for strategy in CANDIDATES}
+    totals = {strategy: _Totals() for strategy in CANDIDATES}
     load_avg_1min = os.getloadavg()[0]
-    summary = scheduler.run(_idle_tick, n_ticks=n_ticks)
-    return {
-        "rate_hz": rate_hz,
-        "strategy": strategy,
-        "p50_us": summary.lateness_p50_s * 1e6,
-        "p99_us": summary.lateness_p99_s * 1e6,
-        "max_us": summary.lateness_max_s * 1e6,
-        "overrun_fraction": summary.overrun_fraction,
-        "cpu_fraction": summary.cpu_fraction,
-        "chosen": strategy == AUTO_STRATEGY,
-        "realtime": scheduler.rt_report.fifo_priority is not None,
-        "cpu": scheduler.rt_report.cpu,
-        "spin_us": scheduler.spin_s * 1e6,
-        "ticks": summary.ticks_run,
-        "deadline_misses": summary.deadline_misses,
-        "load_avg_1min": load_avg_1min,
-    }
+    for _ in range(n_slices):
+        for strategy, scheduler in schedulers.items():
+            totals[strategy].add(scheduler, scheduler.run(_idle_tick, n_ticks=slice_ticks))
+    rows = []
+    for strategy, scheduler in schedulers.items():
+        total = totals[strategy]
+        lateness_s = sorted_seconds(total.lateness_ns)
+        due = total.ticks_run + total.deadline_misses
+        rows.append(
+            {
+                "rate_hz": rate_hz,
+                "strategy": strategy,
+                "p50_us": percentile(lateness_s, 50.0) * 1e6,
+                "p99_us": percentile(lateness_s, 99.0) * 1e6,
+                "max_us": total.lateness_max_s * 1e6,
+                "overrun_fraction": total.deadline_misses / due,
+                "cpu_fraction": total.cpu_s / total.elapsed_s if total.elapsed_s > 0 else 0.0,
+                "chosen": strategy == AUTO_STRATEGY,
+                "realtime": scheduler.rt_report.fifo_priority is not None,
+                "cpu": scheduler.rt_report.cpu,
+                "spin_us": scheduler.spin_s * 1e6,
+                "ticks": total.ticks_run,
+                "deadline_misses": total.deadline_misses,
+                "load_avg_1min": load_avg_1min,
+            }
+        )
+    return rows
 
 
 def _rates(text: str) -> list[float]:
@@ -92,7 +132,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     cpus = allowed_cpus()
     cpu = max(cpus) if cpus else None
-    rows = [measure(rate, strategy, args.seconds, cpu) for rate in args.rates for strategy in CANDIDATES]
+    rows = [row for rate in args.rates for row in measure(rate, args.seconds, cpu)]
     json.dump(rows, sys.stdout, indent=1)
     sys.stdout.write("\n")
     return 0

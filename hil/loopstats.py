@@ -42,6 +42,11 @@ def percentile(sorted_values: list[float], q: float) -> float:
     return sorted_values[low] + (sorted_values[high] - sorted_values[low]) * (rank - low)
 
 
+def sorted_seconds(samples_ns: list[int]) -> list[float]:
+    """Samples in ns → ascending seconds, ready for `percentile`."""
+    return [value * 1e-9 for value in sorted(samples_ns)]
+
+
 @dataclass(frozen=True)
 class LoopSnapshot:
     """Live, O(1) view of a loop: counts, worst cases and CPU use."""
@@ -179,16 +184,18 @@ class LoopStats:
             cpu_fraction=cpu_ns / elapsed_ns if elapsed_ns > 0 else 0.0,
         )
 
-    @staticmethod
-    def _ring_sorted_s(ring: array, n_recorded: int) -> list[float]:
-        values = ring[: min(n_recorded, len(ring))].tolist()
-        values.sort()
-        return [value * 1e-9 for value in values]
+    def lateness_samples_ns(self) -> list[int]:
+        """The wake latenesses in the ring [ns], unordered (a copy)."""
+        return self._lateness_ns[: min(self._n_lateness, self.capacity)].tolist()
+
+    def compute_samples_ns(self) -> list[int]:
+        """The compute times in the ring [ns], unordered (a copy)."""
+        return self._compute_ns[: min(self._n_compute, self.capacity)].tolist()
 
     def summary(self) -> LoopSummary:
         """Snapshot plus median, p99 and histogram over the rings (sorts them: not for the hot path)."""
-        lateness = self._ring_sorted_s(self._lateness_ns, self._n_lateness)
-        compute = self._ring_sorted_s(self._compute_ns, self._n_compute)
+        lateness = sorted_seconds(self.lateness_samples_ns())
+        compute = sorted_seconds(self.compute_samples_ns())
         snapshot = self.snapshot()
         return LoopSummary(
             **asdict(snapshot),

@@ -20,11 +20,16 @@ API used by the controller and plant nodes::
   (default T/2) of its deadline.  Otherwise (the previous tick ran long, or the
   host stalled the sleep) the loop counts the missed deadlines, skips them and
   waits for the next future deadline — it never bursts to catch up.
-- Wake-up strategies: ``sleep-spin`` sleeps until ``spin_s`` before the deadline
-  and spins on `time.perf_counter_ns` for the rest; ``timerfd`` blocks on a Linux
-  timerfd armed at the absolute deadline (minus ``spin_s``, default 0);
-  ``naive`` is a plain `time.sleep` to the deadline.  ``auto`` = `AUTO_STRATEGY`,
-  chosen by measurement (`bench/loop_timing.py`, figures in docs/timing.md).
+- Wake-up strategies: ``sleep-spin`` sleeps (`time.sleep`) until a spin window
+  before the deadline and spins on `time.perf_counter_ns` for the rest;
+  ``timerfd`` does the same with a Linux timerfd armed at an absolute time
+  instead of `time.sleep`; ``naive`` is a plain `time.sleep` to the deadline.
+  ``auto`` = `AUTO_STRATEGY`, chosen by measurement (`bench/loop_timing.py`,
+  figures in docs/timing.md).
+- Spin window: fixed if ``spin_s`` is given (0 = no spin); by default adaptive —
+  it tracks the 99.5th percentile of the coarse wake-up's oversleep (online
+  quantile estimate, below; stalls longer than T/2 left out) plus a margin, so
+  it grows on a loaded machine and shrinks, saving CPU, on a quiet one.
 - ``realtime=True`` asks for SCHED_FIFO, pinning to ``cpu`` (if given) and 1 ns
   timer slack; gc is collected, frozen and disabled during the run unless
   ``freeze_gc=False``.  What is not granted is logged once per run (and kept in
@@ -57,8 +62,15 @@ from hil.rt import (
 STRATEGIES = ("auto", "sleep-spin", "timerfd", "naive")
 #: the strategy `auto` resolves to: best p99 at 1 kHz and 10 kHz in bench/loop_timing.py (docs/timing.md)
 AUTO_STRATEGY = "sleep-spin"
-#: spin window of sleep-spin when spin_s is not given: min(this, T/2); 200 µs kept p99 ≤ 40 µs at ≈ 20 % CPU
+#: initial adaptive spin window, min(this, T/2); on a quiet machine 200 µs kept p99 ≤ 40 µs at ≈ 20 % CPU
 DEFAULT_SPIN_S = 200e-6
+#: adaptive spin = clamp(q̂ + SPIN_MARGIN_NS, SPIN_MIN_NS, T/2), where q̂ estimates the SPIN_QUANTILE
+#: quantile of the oversleep x of the coarse wake-up: q̂ += UP if x > q̂ else −= DOWN, UP/DOWN = q/(1−q)
+SPIN_QUANTILE = 0.995
+SPIN_DOWN_NS = 100
+SPIN_UP_NS = round(SPIN_DOWN_NS * SPIN_QUANTILE / (1 - SPIN_QUANTILE))
+SPIN_MARGIN_NS = 10_000
+SPIN_MIN_NS = 20_000
 PERIOD_RANGE_S = (10e-6, 1.0)
 DEFAULT_FIFO_PRIORITY = 50
 TIMER_SLACK_NS = 1
@@ -97,7 +109,7 @@ class FixedPeriodScheduler:
             raise ConfigError("scheduler.strategy", f"unknown strategy {strategy!r}", f"use one of {', '.join(STRATEGIES)}")
         self.period_s = float(period_s)
         self.strategy = self._resolve_strategy(strategy)
-        self.spin_s = self._check_spin(spin_s)
+        initial_spin_s = self._check_spin(spin_s)
         tolerance_s = self.period_s / 2 if late_tolerance_s is None else late_tolerance_s
         if not 0.0 < tolerance_s <= self.period_s:
             raise ConfigError(
@@ -117,9 +129,17 @@ class FixedPeriodScheduler:
         self.rt_report: RtReport | None = None
         self._period_ns = round(self.period_s * 1e9)
         self._tolerance_ns = round(tolerance_s * 1e9)
-        self._spin_ns = round(self.spin_s * 1e9)
+        self._spin_ns = round(initial_spin_s * 1e9)
+        self._spin_max_ns = self._period_ns // 2
+        self._adaptive = spin_s is None and self.strategy != "naive"
+        self._oversleep_q_ns = self._spin_ns - SPIN_MARGIN_NS
         self._stop_requested = False
         self._timer: TimerFd | None = None
+
+    @property
+    def spin_s(self) -> float:
+        """The spin window now [s] (the adaptive one moves while running)."""
+        return self._spin_ns * 1e-9
 
     @staticmethod
     def _resolve_strategy(strategy: str) -> str:
@@ -134,7 +154,7 @@ class FixedPeriodScheduler:
     def _check_spin(self, spin_s: float | None) -> float:
         half_period_s = self.period_s / 2
         if spin_s is None:
-            return min(DEFAULT_SPIN_S, half_period_s) if self.strategy == "sleep-spin" else 0.0
+            return 0.0 if self.strategy == "naive" else min(DEFAULT_SPIN_S, half_period_s)
         if self.strategy == "naive" and spin_s != 0:
             raise ConfigError("scheduler.spin_s", "the naive strategy does not spin", "leave spin_s unset or pick sleep-spin")
         if not 0.0 <= spin_s <= half_period_s:
@@ -204,22 +224,41 @@ class FixedPeriodScheduler:
             due_ns += period_ns
 
     def _wait_sleep_spin(self, due_ns: int) -> None:
-        """Sleep until `spin_s` before the deadline, then spin on perf_counter_ns until it."""
+        """Sleep until the spin window before the deadline, then spin on perf_counter_ns until it."""
         clock = time.perf_counter_ns
-        sleep_ns = due_ns - self._spin_ns - clock()
+        wake_ns = due_ns - self._spin_ns
+        sleep_ns = wake_ns - clock()
         if sleep_ns > 0:
             time.sleep(sleep_ns * 1e-9)
+            if self._adaptive:
+                self._adapt_spin(clock() - wake_ns)
         while clock() < due_ns:
             pass
 
     def _wait_timerfd(self, due_ns: int) -> None:
-        """Block on the timerfd until `spin_s` before the deadline, then spin until it."""
+        """Block on the timerfd until the spin window before the deadline, then spin until it."""
         clock = time.perf_counter_ns
         wake_ns = due_ns - self._spin_ns
         if wake_ns > clock():
             self._timer.sleep_until_ns(wake_ns)
+            if self._adaptive:
+                self._adapt_spin(clock() - wake_ns)
         while clock() < due_ns:
             pass
+
+    def _adapt_spin(self, oversleep_ns: int) -> None:
+        """One step of the online quantile estimate of the oversleep; the spin window follows it.
+
+        An oversleep beyond T/2 is a stall no allowed spin could hide: it is left out, so stalls
+        do not drive the window (and the CPU spent) to its cap."""
+        if oversleep_ns >= self._spin_max_ns:
+            return
+        if oversleep_ns > self._oversleep_q_ns:
+            self._oversleep_q_ns += SPIN_UP_NS
+        else:
+            self._oversleep_q_ns -= SPIN_DOWN_NS
+        spin_ns = self._oversleep_q_ns + SPIN_MARGIN_NS
+        self._spin_ns = min(max(spin_ns, SPIN_MIN_NS), self._spin_max_ns)
 
     @staticmethod
     def _wait_naive(due_ns: int) -> None:
