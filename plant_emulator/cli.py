@@ -1,0 +1,157 @@
+"""`pmsm-bench plant` / `python -m plant_emulator`: the plant emulator alone on a bus.
+
+Reads the scenario's plant sections ([machine], [plant], [load]) and [run] (ts, mode, duration,
+seed) and [faults] (frame_loss); the command line overrides mode, duration and the watchdog.
+Everything is validated before the bus is opened: a bad key exits 2 naming it.
+SIGTERM/SIGINT: zero voltage, a last PLANT_STATUS (state STOPPED) and heartbeat, exit 0.
+At exit a summary goes to stderr (with --json: one JSON object on stdout).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import signal
+import sys
+import threading
+from pathlib import Path
+
+from drivers.protocol import NODE_ID_MAX, Fault, NodeState, frame_id
+from hil.errors import ConfigError
+from hil.scenario import MODES, load_scenario
+from plant_emulator.config import PlantConfig
+from plant_emulator.node import CONSUMES, NodeCfg, PlantNode, PlantTrace, RealtimeTick, run_lockstep
+
+TRACE_SUFFIXES = (".npz", ".csv")
+DEFAULT_LOCKSTEP_TIMEOUT_S = 0.5
+
+
+def add_plant_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--scenario", metavar="FILE",
+                   help="scenario TOML (default: the default machine, 1-ms period, lockstep, until stopped)")
+    p.add_argument("--bus", metavar="SPEC",
+                   help="bus spec, e.g. socketcan:vcan0, virtual:bench (default: python-can's configuration)")
+    p.add_argument("--node-id", type=int, default=1, help=f"bench node ID 0..{NODE_ID_MAX} (default 1)")
+    p.add_argument("--mode", choices=MODES, help="override [run] mode")
+    p.add_argument("--watchdog-periods", type=int, metavar="N",
+                   help="control periods without a valid VOLTAGE before 0 V and a fault (default: plant.watchdog_periods, 3)")
+    p.add_argument("--lockstep-timeout", type=float, metavar="S", default=DEFAULT_LOCKSTEP_TIMEOUT_S,
+                   help=f"lockstep: wall-clock wait for VOLTAGE k before the watchdog trips (default {DEFAULT_LOCKSTEP_TIMEOUT_S} s)")
+    p.add_argument("--duration", type=float, metavar="S", help="simulated time to run (default: [run] duration; "
+                   "without a scenario: until stopped)")
+    p.add_argument("--trace", metavar="PATH", help="write the per-period applied voltage and true state (.npz or .csv)")
+    p.add_argument("--no-rt", action="store_true", help="real time: do not ask for SCHED_FIFO / frozen gc")
+    p.add_argument("--json", action="store_true", help="print the exit summary as one JSON object on stdout")
+
+
+def node_settings(args: argparse.Namespace) -> tuple[PlantConfig, NodeCfg, str]:
+    """(plant, node settings, mode) from the scenario and the command line; ConfigError on bad input."""
+    if args.scenario:
+        scenario = load_scenario(args.scenario)
+        plant, run, faults = scenario.plant, scenario.run, scenario.faults
+        ts, mode, duration, seed, frame_loss = run.ts_s, run.mode, run.duration_s, run.seed, faults.frame_loss
+    else:
+        plant = PlantConfig.from_dict({})
+        ts, mode, duration, seed, frame_loss = 1e-3, "lockstep", None, 1, 0.0
+    if args.mode:
+        mode = args.mode
+    if args.duration is not None:
+        if not (math.isfinite(args.duration) and args.duration > 0.0):
+            raise ConfigError("--duration", f"must be a time > 0 s, got {args.duration!r}")
+        duration = args.duration
+    watchdog = plant.watchdog_periods if args.watchdog_periods is None else args.watchdog_periods
+    if watchdog < 1:
+        raise ConfigError("--watchdog-periods", f"must be ≥ 1, got {watchdog}")
+    if not (math.isfinite(args.lockstep_timeout) and args.lockstep_timeout > 0.0):
+        raise ConfigError("--lockstep-timeout", f"must be a time > 0 s, got {args.lockstep_timeout!r}")
+    if not 0 <= args.node_id <= NODE_ID_MAX:
+        raise ConfigError("--node-id", f"must be in 0..{NODE_ID_MAX}, got {args.node_id}")
+    if args.trace:
+        trace = Path(args.trace)
+        if trace.suffix not in TRACE_SUFFIXES:
+            raise ConfigError("--trace", f"{trace}: unknown format", f"use a {' or '.join(TRACE_SUFFIXES)} file name")
+        if not trace.parent.is_dir():
+            raise ConfigError("--trace", f"{trace}: directory {trace.parent} does not exist")
+    cfg = NodeCfg(ts_s=ts, node_id=args.node_id, plant_period_divider=plant.plant_period_divider,
+                  watchdog_periods=watchdog, lockstep_timeout_s=args.lockstep_timeout, duration_s=duration,
+                  frame_loss=frame_loss, seed=seed)
+    return plant, cfg, mode
+
+
+class _StopFlag:
+    """Set by SIGTERM/SIGINT (or any thread); also forwarded to the real-time scheduler."""
+
+    def __init__(self) -> None:
+        self.event = threading.Event()
+        self.scheduler = None
+
+    def __call__(self) -> bool:
+        return self.event.is_set()
+
+    def set(self, *_args) -> None:
+        self.event.set()
+        if self.scheduler is not None:
+            self.scheduler.request_stop()
+
+
+def run_node(node: PlantNode, mode: str, stop: _StopFlag, realtime_priority: bool = True) -> None:
+    """Run `node` in `mode` until its duration is done or `stop` is set; then node.stop()."""
+    try:
+        if mode == "lockstep":
+            run_lockstep(node, stop)
+        else:
+            from hil.scheduler import FixedPeriodScheduler
+
+            scheduler = FixedPeriodScheduler(node.cfg.plant_period_s, realtime=realtime_priority)
+            stop.scheduler = scheduler
+            scheduler.run(RealtimeTick(node, stop), stop=stop.event)
+    finally:
+        node.stop()
+
+
+def summary(node: PlantNode, mode: str) -> dict:
+    """What the run did: periods, final state and faults, frame counters, overruns, transitions."""
+    return {
+        "mode": mode,
+        "periods": node.k,
+        "t_s": node.model.t,
+        "state": NodeState(node.state_at_stop).name,
+        "faults": [f.name for f in Fault if f & node.faults],
+        "rx": node.counters.as_dict(),
+        "frames_lost_injected": node.frames_lost_injected,
+        "tx_errors": node.tx_errors,
+        "overruns": node.overruns,
+        "transitions": [
+            {"t_s": t, "state": NodeState(s).name, "faults": [f.name for f in Fault if f & faults]}
+            for t, s, faults in node.transitions
+        ],
+    }
+
+
+def run_plant(args: argparse.Namespace) -> int:
+    plant, cfg, mode = node_settings(args)
+    from drivers.bus import open_bus
+
+    trace = PlantTrace() if args.trace else None
+    stop = _StopFlag()
+    previous = {sig: signal.signal(sig, stop.set) for sig in (signal.SIGTERM, signal.SIGINT)}
+    try:
+        bus = open_bus(args.bus, receive_ids=[frame_id(cfg.node_id, m) for m in CONSUMES])
+        try:
+            node = PlantNode(bus, plant, cfg, hooks=(trace,) if trace else ())
+            run_node(node, mode, stop, realtime_priority=not args.no_rt)
+        finally:
+            bus.shutdown()
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    if trace is not None:
+        trace.save(args.trace)
+    result = summary(node, mode)
+    if args.json:
+        print(json.dumps(result))
+    else:
+        print(f"plant: {mode}, {result['periods']} periods ({result['t_s']:.3f} s simulated), final state "
+              f"{result['state']}, faults {result['faults'] or 'none'}, rx {result['rx']}", file=sys.stderr)
+    return 0
