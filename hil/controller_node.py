@@ -12,12 +12,13 @@ State machine (NodeState of the DBC): DISABLED ──ENABLE──▶ RUNNING ─
 any fault ──▶ FAULT (latched, zero voltage on every answer) ──CLEAR_FAULT──▶ DISABLED.
 Faults: no fresh SENSORS for `stale_ticks` ticks (WATCHDOG), a non-finite or out-of-range value in
 the controller or on its way to the bus (NONFINITE / RANGE), plant fault bits or a dead plant (PEER).
+Stale ticks are counted from the first SENSORS frame on.  Injected frame loss ([faults] frame_loss)
+is the plant node's job, for both directions, as in hil/sil.py.
 """
 
 from __future__ import annotations
 
 import math
-import random
 import threading
 import time
 from collections.abc import Callable
@@ -57,7 +58,7 @@ class ControllerNode:
         *,
         controller: str | None = None,
         stale_ticks: int = 3,
-        frame_loss: float | None = None,
+        stop_on_fault: bool = False,
         recorder=None,
     ) -> None:
         self.bus = bus
@@ -66,13 +67,10 @@ class ControllerNode:
         self.task = ControlTask(scenario, controller)
         self.ts_s = scenario.run.ts_s
         self.stale_ticks = stale_ticks
+        self.stop_on_fault = stop_on_fault
         self.receiver = Receiver(codec, CONSUMES)
         self.trace = TraceBuffer(scenario.run.n_ticks)
         self.recorder = recorder
-        loss = scenario.faults.frame_loss if frame_loss is None else frame_loss
-        self._loss = loss
-        self._rng = random.Random(scenario.run.seed * 7 + 1)
-        self.voltage_dropped = 0
         self.state = NodeState.DISABLED
         self.faults = Fault(0)
         self.fault_log: list[str] = []
@@ -94,6 +92,8 @@ class ControllerNode:
         self._page = 0
         self.deadline_misses = 0
         self.worst_lateness_s = 0.0
+        #: hil.loopstats.LoopSummary of the last real-time run (None in lockstep)
+        self.timing = None
         self.stop_event = threading.Event()
 
     # -- receive -------------------------------------------------------------------------------
@@ -216,9 +216,6 @@ class ControllerNode:
         except Exception as exc:  # FrameError (nan/range) or anything else: never put it on the bus
             self.trip(Fault.RANGE, f"VOLTAGE not encodable ({exc}); sent zero instead")
             data = self.codec.encode_voltage(seq, 0.0, 0.0)
-        if self._loss and self._rng.random() < self._loss:
-            self.voltage_dropped += 1
-            return
         self._send(Msg.VOLTAGE, data)
 
     def _send(self, msg: Msg, data: bytes) -> None:
@@ -262,14 +259,16 @@ class ControllerNode:
         return self.trace.rows
 
     def done(self) -> bool:
-        return self.trace.rows >= self.trace.capacity or self.stop_event.is_set()
+        """The run is over: trace full, stop requested, or tripped with `stop_on_fault`."""
+        return (self.trace.rows >= self.trace.capacity or self.stop_event.is_set()
+                or (self.stop_on_fault and self.state is NodeState.FAULT))
 
     def realtime_tick(self, k: int, t_due_s: float) -> bool:
         """One scheduler tick: drain, answer fresh SENSORS or count a stale tick."""
         self.drain()
         if self._fresh:
             self.control_step()
-        else:
+        elif self._sensors is not None:
             self._stale += 1
             if self._stale >= self.stale_ticks and self.state is NodeState.RUNNING:
                 self.trip(Fault.WATCHDOG, FAULT_TEXT[Fault.WATCHDOG].format(stale=self._stale))
@@ -290,7 +289,7 @@ class ControllerNode:
                 self.worst_lateness_s = snap.lateness_max_s
             return keep_going
 
-        scheduler.run(tick, n_ticks=max_ticks, stop=self.stop_event)
+        self.timing = scheduler.run(tick, n_ticks=max_ticks, stop=self.stop_event)
 
     def run_lockstep(self, *, plant_alive: Callable[[], bool] = lambda: True, timeout_s: float = 5.0) -> None:
         """Answer each SENSORS frame at once until the trace is full, stopped, or the plant is gone.
@@ -320,7 +319,6 @@ class ControllerNode:
     def shutdown(self) -> None:
         """Zero voltage, final status and heartbeat with state STOPPED."""
         seq = self._sensors[0] if self._sensors is not None else 0
-        self._loss = 0.0
         self.send_voltage(seq, 0.0, 0.0)
         if self.state is not NodeState.FAULT:
             self.state = NodeState.STOPPED
@@ -344,7 +342,6 @@ class ControllerNode:
             "frames": {
                 "controller_rx": rx.as_dict(),
                 "plant_rx": dict(self.plant_rx),
-                "voltage_dropped_injected": self.voltage_dropped,
                 "bus_errors": self.bus_errors,
             },
             "state": self.state.name,

@@ -1,0 +1,165 @@
+"""Host commands for a running bench: `set speed`, `enable`, `disable`, `clear`, `status`.
+
+Each opens the bus (default socketcan:vcan0; the embedded fallback's virtual bus lives inside the
+`up` process and cannot be reached from another one), sends one HOST_COMMAND and then reads the
+controller's CTRL_STATUS until the command shows (or `--timeout` passes, exit 3).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+from hil.errors import BenchError
+
+DEFAULT_BUS = "socketcan:vcan0"
+NO_ANSWER = 3
+
+
+def _common(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--bus", default=DEFAULT_BUS, help=f"bus spec of the running bench (default {DEFAULT_BUS})")
+    p.add_argument("--node-id", type=int, default=1, help="bench node id (default 1)")
+    p.add_argument("--timeout", type=float, default=2.0, help="seconds to wait for the controller's answer")
+
+
+def add_set_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("what", choices=("speed",), help="what to set")
+    p.add_argument("value", type=float, help="speed set-point [rad/s] (mechanical)")
+    _common(p)
+
+
+def add_enable_arguments(p: argparse.ArgumentParser) -> None:
+    _common(p)
+
+
+add_disable_arguments = add_clear_arguments = add_enable_arguments
+
+
+def add_status_arguments(p: argparse.ArgumentParser) -> None:
+    _common(p)
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+
+
+class Host:
+    """A short-lived HOST node on the bench's bus."""
+
+    def __init__(self, args: argparse.Namespace) -> None:
+        from drivers.bus import open_bus
+        from drivers.protocol import Codec, Msg
+
+        if args.bus.split(":", 1)[0] == "virtual":
+            raise BenchError(f"--bus {args.bus}: a virtual bus only exists inside its own process; "
+                             "run the bench on vcan0 or a real adapter to steer it from here")
+        self.codec = Codec(args.node_id)
+        self.msg = Msg
+        self.timeout_s = args.timeout
+        listen = (Msg.CTRL_STATUS, Msg.HEARTBEAT_CTRL, Msg.PLANT_STATUS, Msg.HEARTBEAT_PLANT)
+        self.bus = open_bus(args.bus, receive_ids=[self.codec.ids[m] for m in listen])
+
+    def send(self, command, **signals) -> None:
+        import can
+
+        values = {"command": int(command), "controller": 0, "omega_m_ref": 0.0, **signals}
+        data = self.codec.encode(self.msg.HOST_COMMAND, values)
+        self.bus.send(can.Message(arbitration_id=self.codec.ids[self.msg.HOST_COMMAND], data=data,
+                                  is_extended_id=False))
+
+    def collect(self, until=lambda status: False) -> dict:
+        """Decoded status frames by kind/page until `until(status)` holds or the timeout passes."""
+        status: dict = {}
+        by_id = {self.codec.ids[m]: m for m in (self.msg.CTRL_STATUS, self.msg.HEARTBEAT_CTRL,
+                                               self.msg.PLANT_STATUS, self.msg.HEARTBEAT_PLANT)}
+        end = time.monotonic() + self.timeout_s
+        while time.monotonic() < end:
+            frame = self.bus.recv(max(0.0, min(0.05, end - time.monotonic())))
+            if frame is None or frame.arbitration_id not in by_id:
+                continue
+            kind = by_id[frame.arbitration_id]
+            try:
+                values = self.codec.decode(kind, frame.data)
+            except Exception:
+                continue
+            key = kind.name.lower() + (f"_page{int(values['page'])}" if "page" in values else "")
+            status[key] = values
+            if until(status):
+                break
+        return status
+
+    def close(self) -> None:
+        self.bus.shutdown()
+
+
+def _state_name(value) -> str:
+    from drivers.protocol import NodeState
+
+    return NodeState(int(value)).name
+
+
+def _command_and_confirm(args, command, expect, **signals) -> int:
+    host = Host(args)
+    try:
+        host.send(command, **signals)
+        status = host.collect(lambda s: expect(s))
+    finally:
+        host.close()
+    if not expect(status):
+        print(f"pmsm-bench: no confirmation from the controller within {args.timeout} s "
+              f"(is a bench running on {args.bus} with node id {args.node_id}?)")
+        return NO_ANSWER
+    page0 = status.get("ctrl_status_page0") or status.get("heartbeat_ctrl")
+    print(f"controller state {_state_name(page0['state'])}" if page0 else "controller answered")
+    return 0
+
+
+def _ctrl_state(status: dict) -> int | None:
+    for key in ("ctrl_status_page0", "heartbeat_ctrl"):
+        if key in status:
+            return int(status[key]["state"])
+    return None
+
+
+def run_set(args: argparse.Namespace) -> int:
+    from drivers.protocol import Command
+
+    if not -327.68 <= args.value <= 327.67:
+        raise BenchError(f"speed {args.value} rad/s is outside the wire range ±327.67 rad/s")
+
+    def confirmed(status) -> bool:
+        page4 = status.get("ctrl_status_page4")
+        return page4 is not None and abs(page4["omega_m_ref"] - args.value) <= 0.011
+
+    return _command_and_confirm(args, Command.SET_SPEED, confirmed, omega_m_ref=args.value)
+
+
+def _state_command(command_name: str, target: str):
+    def run(args: argparse.Namespace) -> int:
+        from drivers.protocol import Command, NodeState
+
+        want = int(NodeState[target])
+        return _command_and_confirm(args, Command[command_name], lambda s: _ctrl_state(s) == want)
+
+    return run
+
+
+run_enable = _state_command("ENABLE", "RUNNING")
+run_disable = _state_command("DISABLE", "DISABLED")
+run_clear = _state_command("CLEAR_FAULT", "DISABLED")
+
+
+def run_status(args: argparse.Namespace) -> int:
+    host = Host(args)
+    try:
+        status = host.collect(lambda s: {"ctrl_status_page0", "plant_status_page0", "ctrl_status_page4"} <= set(s))
+    finally:
+        host.close()
+    if not status:
+        print(f"pmsm-bench status: nothing heard on {args.bus} within {args.timeout} s")
+        return NO_ANSWER
+    if args.json:
+        print(json.dumps(status))
+        return 0
+    for key, values in sorted(status.items()):
+        shown = {k: (_state_name(v) if k == "state" else v) for k, v in values.items() if k not in ("counter", "page")}
+        print(f"{key}: " + ", ".join(f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}" for k, v in shown.items()))
+    return 0

@@ -1,0 +1,304 @@
+"""`pmsm-bench up SCENARIO`: the whole bench — plant emulator and controller node on one bus.
+
+Bus: `--bus SPEC`, else socketcan:vcan0 when vcan0 exists or can be created, else the embedded
+fallback (python-can `virtual` bus, plant emulator in this process, in its own thread).  With a
+real bus the plant is a separate process (`python -m plant_emulator`); the controller node runs
+in this process.  The run ends when the scenario's duration is recorded, on SIGINT/SIGTERM, or
+when either side fails.
+
+Exit status: 0 the run passed its [criteria]; 1 it ran but failed them; 2 bad input (nothing was
+started); 3 a safety fault or a dead process ended the run (the message names which);
+128 + signal number when interrupted by SIGINT/SIGTERM (zero voltage sent, report printed).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+from hil.errors import ConfigError
+from hil.scenario import CONTROLLERS, MODES, Scenario, load_scenario
+
+EXIT_FAILED = 1
+EXIT_FAULT = 3
+#: how long the controller waits for the plant's first SENSORS frame [s] (the micro-VM is slow)
+STARTUP_TIMEOUT_S = 30.0
+#: after the run, frames are still read this long so the plant's last status pages arrive [s]
+LINGER_S = 0.15
+
+
+def add_up_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("scenario", help="scenario TOML file, e.g. scenarios/speed-step.toml")
+    p.add_argument("--bus", help="bus spec: socketcan:vcan0, socketcan:can0@1000000, virtual:NAME, pcan:PCAN_USBBUS1@500000 "
+                                 "(default: vcan0 if present or creatable, else the embedded virtual-bus fallback)")
+    p.add_argument("--mode", choices=MODES, help="override [run] mode")
+    p.add_argument("--controller", choices=CONTROLLERS, help="override [run] controller")
+    p.add_argument("--duration", type=float, help="override [run] duration [s]")
+    p.add_argument("--node-id", type=int, default=1, help="bench node id on the bus (frame ID = node_id << 5 | cmd)")
+    p.add_argument("--out", help="directory for report.json (default runs/<scenario>-<time>)")
+    p.add_argument("--json", action="store_true", help="print the report as one JSON object")
+    p.add_argument("--no-progress", action="store_true", help="no progress line on stderr")
+
+
+def _override(scenario: Scenario, args: argparse.Namespace) -> Scenario:
+    run = scenario.run
+    if args.duration is not None:
+        if not args.duration > 10 * run.ts_s:
+            raise ConfigError("--duration", f"must be > 10 periods ({10 * run.ts_s} s), got {args.duration}")
+        run = dataclasses.replace(run, duration_s=args.duration)
+    if args.mode:
+        run = dataclasses.replace(run, mode=args.mode)
+    scenario = dataclasses.replace(scenario, run=run)
+    return scenario.with_controller(args.controller) if args.controller else scenario
+
+
+def choose_bus(spec: str | None) -> tuple[str, bool, str]:
+    """(bus spec, embedded?, a line saying which bus and why)."""
+    if spec:
+        embedded = spec.split(":", 1)[0] == "virtual"
+        note = f"bus {spec}" + (" (virtual: plant emulator runs in this process)" if embedded else "")
+        return spec, embedded, note
+    from drivers import vcan
+
+    if vcan.vcan_available("vcan0") or vcan.try_create_vcan("vcan0"):
+        return "socketcan:vcan0", False, "bus socketcan:vcan0 (SocketCAN vcan; plant emulator as a separate process)"
+    why = vcan.why_unavailable("vcan0")
+    return (f"virtual:pmsm-bench-{os.getpid()}", True,
+            f"no vcan0 ({why}) -> embedded fallback: python-can virtual bus, plant emulator in this process "
+            "(see `pmsm-bench doctor`)")
+
+
+class PlantHandle:
+    """The plant emulator, as a child process or a thread of this one; says whether it is alive and why not."""
+
+    def __init__(self, scenario: Scenario, spec: str, embedded: bool, node_id: int) -> None:
+        self.embedded = embedded
+        self.name = "plant emulator (in-process thread)" if embedded else "plant emulator process"
+        self.proc: subprocess.Popen | None = None
+        self.thread: threading.Thread | None = None
+        self.error: BaseException | None = None
+        self._stop = threading.Event()
+        if embedded:
+            self._start_thread(scenario, spec, node_id)
+        else:
+            cmd = [sys.executable, "-m", "plant_emulator", "--scenario", scenario.path, "--bus", spec,
+                   "--mode", scenario.run.mode, "--node-id", str(node_id)]
+            self.proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL)
+            self.name = f"plant emulator process (PID {self.proc.pid})"
+
+    def _start_thread(self, scenario: Scenario, spec: str, node_id: int) -> None:
+        from drivers.bus import open_bus
+        from plant_emulator.node import CONSUMES, NodeCfg, PlantNode, run_lockstep
+        from drivers.protocol import Codec
+
+        codec = Codec(node_id)
+        bus = open_bus(spec, receive_ids=[codec.ids[m] for m in CONSUMES])
+        cfg = NodeCfg(ts_s=scenario.run.ts_s, node_id=node_id,
+                      plant_period_divider=scenario.plant.plant_period_divider,
+                      watchdog_periods=scenario.plant.watchdog_periods,
+                      frame_loss=scenario.faults.frame_loss, seed=scenario.run.seed)
+        node = PlantNode(bus, scenario.plant, cfg)
+        mode = scenario.run.mode
+
+        def body() -> None:
+            try:
+                if mode == "lockstep":
+                    run_lockstep(node, self._stop.is_set)
+                else:
+                    from hil.scheduler import FixedPeriodScheduler
+                    from plant_emulator.node import RealtimeTick
+
+                    FixedPeriodScheduler(cfg.plant_period_s, realtime=False).run(
+                        RealtimeTick(node, self._stop.is_set), stop=self._stop)
+                node.stop()
+            except BaseException as exc:  # reported by alive()/why(); the controller trips on silence
+                self.error = exc
+            finally:
+                bus.shutdown()
+
+        self.thread = threading.Thread(target=body, name="plant-emulator", daemon=True)
+        self.thread.start()
+
+    def alive(self) -> bool:
+        if self.proc is not None:
+            return self.proc.poll() is None
+        return self.thread is not None and self.thread.is_alive()
+
+    def why(self) -> str:
+        if self.proc is not None:
+            rc = self.proc.poll()
+            if rc is None:
+                return "running"
+            if rc < 0:
+                return f"killed by signal {-rc} ({signal.Signals(-rc).name})"
+            return f"exited with status {rc}"
+        return f"stopped: {self.error!r}" if self.error else "stopped"
+
+    def stop(self, timeout_s: float = 5.0) -> int | None:
+        """SIGTERM (or the thread's stop flag), wait, SIGKILL if needed; the exit status (None for a thread)."""
+        if self.proc is not None:
+            if self.proc.poll() is None:
+                self.proc.send_signal(signal.SIGTERM)
+                try:
+                    self.proc.wait(timeout_s)
+                except subprocess.TimeoutExpired:
+                    self.proc.kill()
+                    self.proc.wait()
+            return self.proc.returncode
+        self._stop.set()
+        if self.thread is not None:
+            self.thread.join(timeout_s)
+        return None
+
+
+class Progress:
+    """A progress line on stderr, once a second, for runs longer than a few seconds."""
+
+    def __init__(self, node, duration_s: float, enabled: bool) -> None:
+        self.node = node
+        self.duration_s = duration_s
+        self._done = threading.Event()
+        self._thread = None
+        if enabled and duration_s > 3.0:
+            self._thread = threading.Thread(target=self._loop, name="progress", daemon=True)
+            self._thread.start()
+
+    def _loop(self) -> None:
+        end = "\r" if sys.stderr.isatty() else "\n"
+        while not self._done.wait(1.0):
+            t = self.node.rows * self.node.ts_s
+            print(f"  t = {t:6.2f} / {self.duration_s:.2f} s  state {self.node.state.name}  "
+                  f"deadline misses {self.node.deadline_misses}", end=end, file=sys.stderr, flush=True)
+
+    def close(self) -> None:
+        self._done.set()
+        if self._thread is not None:
+            self._thread.join()
+            if sys.stderr.isatty():
+                print(file=sys.stderr)
+
+
+def _out_dir(args: argparse.Namespace, scenario: Scenario) -> Path:
+    if args.out:
+        return Path(args.out)
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    return Path("runs") / f"{Path(scenario.path).stem}-{scenario.run.controller}-{stamp}"
+
+
+def run_up(args: argparse.Namespace) -> int:
+    from drivers.bus import open_bus
+    from drivers.protocol import Codec
+    from hil.controller_node import CONSUMES, ControllerNode
+    from hil.report import table, to_json
+    from hil.verdict import evaluate
+
+    scenario = _override(load_scenario(args.scenario), args)
+    codec = Codec(args.node_id)
+    spec, embedded, note = choose_bus(args.bus)
+    print(f"pmsm-bench up: {note}", file=sys.stderr)
+    out_dir = _out_dir(args, scenario)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    bus = open_bus(spec, receive_ids=[codec.ids[m] for m in CONSUMES])
+    interrupted: list[int] = []
+    node = ControllerNode(bus, codec, scenario, stop_on_fault=True)
+
+    def on_signal(signum, _frame) -> None:
+        interrupted.append(signum)
+        node.stop_event.set()
+
+    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    plant = PlantHandle(scenario, spec, embedded, args.node_id)
+    progress = Progress(node, scenario.run.duration_s, not args.no_progress)
+    died: str | None = None
+    try:
+        node.enable()
+        if not _wait_for_plant(node, plant):
+            died = f"{plant.name} sent no SENSORS within {STARTUP_TIMEOUT_S:.0f} s ({plant.why()})"
+        elif scenario.run.mode == "lockstep":
+            node.run_lockstep(plant_alive=plant.alive)
+        else:
+            from hil.scheduler import FixedPeriodScheduler
+
+            node.run_realtime(FixedPeriodScheduler(scenario.run.ts_s))
+        if died is None and not plant.alive() and not interrupted:
+            died = f"{plant.name} died: {plant.why()}"
+        _linger(node)
+    finally:
+        node.shutdown()
+        progress.close()
+        plant_status = plant.stop()
+        bus.shutdown()
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+
+    report = node.report()
+    report.update(_timing_fields(node))
+    report["bus"] = spec
+    report["embedded"] = embedded
+    report["mode"] = scenario.run.mode
+    report["scenario"] = scenario.path
+    report["plant_exit_status"] = plant_status
+    if died:
+        report["faults"].append(died)
+    failures = evaluate(scenario.criteria, report) if report["ticks"] >= 2 else ["no control ticks recorded"]
+    report["failures"] = failures
+    report["passed"] = not failures and not report["faults"] and not interrupted
+    (out_dir / "report.json").write_text(to_json(report) + "\n")
+    if args.json:
+        print(to_json(report))
+    else:
+        print(f"{report['controller']} on {scenario.path} over {spec} ({scenario.run.mode}): "
+              f"{'PASS' if report['passed'] else 'FAIL'}  (report: {out_dir / 'report.json'})")
+        print(table(report))
+    if died:
+        print(f"pmsm-bench up: error: {died}", file=sys.stderr)
+    if interrupted:
+        return 128 + interrupted[0]
+    if died or report["faults"]:
+        return EXIT_FAULT
+    return 0 if report["passed"] else EXIT_FAILED
+
+
+def _wait_for_plant(node, plant: PlantHandle) -> bool:
+    """Answer the plant's frames until its first SENSORS frame arrives; False on timeout or death."""
+    deadline = time.monotonic() + STARTUP_TIMEOUT_S
+    while node._sensors is None:
+        if node.stop_event.is_set():
+            return True
+        if time.monotonic() > deadline or not plant.alive():
+            return False
+        msg = node.bus.recv(0.05)
+        if msg is not None:
+            node.handle(msg)
+    return True
+
+
+def _linger(node) -> None:
+    """Keep reading status frames for LINGER_S so the plant's last counters are in the report."""
+    end = time.monotonic() + LINGER_S
+    while time.monotonic() < end:
+        msg = node.bus.recv(0.01)
+        if msg is not None and not msg.is_error_frame:
+            got = node.receiver.receive(msg.arbitration_id, msg.data)
+            if got is not None and got[0].name == "PLANT_STATUS":
+                node._plant_status(got[1])
+
+
+def _timing_fields(node) -> dict:
+    summary = node.timing
+    if summary is None:
+        return {"deadline_misses": 0, "lateness_p99_us": None, "lateness_max_us": None}
+    return {
+        "timing": summary.to_dict(),
+        "deadline_misses": summary.deadline_misses,
+        "lateness_p99_us": summary.lateness_p99_s * 1e6,
+        "lateness_max_us": summary.lateness_max_s * 1e6,
+        "lateness_p50_us": summary.lateness_p50_s * 1e6,
+    }
