@@ -1,0 +1,206 @@
+"""Open a python-can bus from a spec string, with kernel receive filters; watch error frames and bus state.
+
+Spec strings: ``INTERFACE:CHANNEL[@BITRATE]``, e.g. ``socketcan:vcan0``, ``socketcan:can0@1000000``,
+``virtual:bench``, ``pcan:PCAN_USBBUS1@500000``. With no spec, python-can's own configuration decides
+(``can.rc``, then ``CAN_INTERFACE``/``CAN_CHANNEL``/``CAN_BITRATE``/``CAN_CONFIG``, then ``~/.canrc``-style
+files). The ``udp_multicast`` interface is always refused: its traffic leaves the machine.
+On SocketCAN the bit rate is a property of the link (``ip link set can0 type can bitrate 1000000``); the
+``@BITRATE`` of a socketcan spec is the nominal rate used for bus-load accounting only.
+"""
+
+from __future__ import annotations
+
+import errno
+from collections.abc import Iterable
+from dataclasses import dataclass
+
+import can
+
+from hil.errors import BenchError
+
+FORBIDDEN_INTERFACES = frozenset({"udp_multicast"})
+#: Interfaces whose channel is a name even when it looks like a number.
+_NAMED_CHANNELS = frozenset({"socketcan", "virtual", "socketcand"})
+STANDARD_ID_MASK = 0x7FF
+
+_SPEC_HELP = "use INTERFACE:CHANNEL[@BITRATE], e.g. socketcan:vcan0, virtual:bench, pcan:PCAN_USBBUS1@500000"
+
+
+@dataclass(frozen=True)
+class BusSpec:
+    """A parsed spec string; `bitrate` [bit/s] is None when the spec does not give one."""
+
+    interface: str
+    channel: str | int
+    bitrate: int | None = None
+
+    @classmethod
+    def parse(cls, spec: str) -> BusSpec:
+        """Parse ``INTERFACE:CHANNEL[@BITRATE]``; a BenchError naming the spec on any mistake."""
+        interface, sep, rest = spec.strip().partition(":")
+        channel, at, bitrate_text = rest.rpartition("@") if "@" in rest else (rest, "", "")
+        if not sep or not interface or not channel:
+            raise BenchError(f"bad bus spec {spec!r}: {_SPEC_HELP}")
+        _check_interface(interface, spec)
+        bitrate = None
+        if at:
+            if not bitrate_text.isdigit() or int(bitrate_text) <= 0:
+                raise BenchError(f"bad bus spec {spec!r}: bit rate {bitrate_text!r} must be a positive integer in bit/s")
+            bitrate = int(bitrate_text)
+        if interface not in _NAMED_CHANNELS and channel.isdigit():
+            return cls(interface, int(channel), bitrate)
+        return cls(interface, channel, bitrate)
+
+    def __str__(self) -> str:
+        return f"{self.interface}:{self.channel}" + (f"@{self.bitrate}" if self.bitrate else "")
+
+
+def _check_interface(interface: str, where: str) -> None:
+    if interface in FORBIDDEN_INTERFACES:
+        raise BenchError(
+            f"bus {where!r}: python-can's {interface} interface is not allowed (its multicast leaves this machine); "
+            "use virtual:NAME for one process or socketcan:vcan0 across processes"
+        )
+    if interface not in can.VALID_INTERFACES:
+        raise BenchError(f"bus {where!r}: unknown python-can interface {interface!r}; valid: {', '.join(sorted(can.VALID_INTERFACES - FORBIDDEN_INTERFACES))}")
+
+
+def receive_filters(receive_ids: Iterable[int]) -> list[dict] | None:
+    """python-can ``can_filters`` accepting exactly these standard IDs (None = accept everything)."""
+    ids = sorted(set(receive_ids))
+    for fid in ids:
+        if not 0 <= fid <= STANDARD_ID_MASK:
+            raise ValueError(f"receive ID {fid:#x} is not an 11-bit standard ID")
+    return [{"can_id": fid, "can_mask": STANDARD_ID_MASK, "extended": False} for fid in ids] or None
+
+
+def open_bus(spec: str | None, *, receive_ids: Iterable[int] = (), fd: bool = False) -> can.BusABC:
+    """Open the bus described by `spec` (None: python-can's configuration) accepting only `receive_ids`.
+
+    The filters go to the kernel on SocketCAN (other interfaces filter in the driver or in python-can).
+    Raises BenchError naming the interface and what to do when it cannot be opened.
+    """
+    filters = receive_filters(receive_ids)
+    if spec is None:
+        config = _configured_bus()
+        where = f"{config['interface']}:{config.get('channel')} (from python-can's configuration)"
+        kwargs = {**config, "ignore_config": True}
+    else:
+        parsed = BusSpec.parse(spec)
+        where = str(parsed)
+        kwargs = {"interface": parsed.interface, "channel": parsed.channel, "ignore_config": True}
+        if parsed.bitrate is not None:
+            kwargs["bitrate"] = parsed.bitrate
+    kwargs["can_filters"] = filters
+    if fd:
+        kwargs["fd"] = True
+    try:
+        return can.Bus(**kwargs)
+    except Exception as exc:  # backends raise OSError, CanError, ImportError and even NameError
+        raise BenchError(_open_failure_message(where, kwargs["interface"], kwargs.get("channel"), exc)) from exc
+
+
+def _configured_bus() -> dict:
+    """python-can's configuration, refusing none and udp_multicast."""
+    try:
+        config = dict(can.util.load_config())
+    except can.CanInterfaceNotImplementedError:
+        config = {}
+    interface = config.get("interface")
+    if not interface:
+        raise BenchError(
+            "no CAN bus given and python-can has no configuration (can.rc, CAN_INTERFACE/CAN_CHANNEL, ~/.canrc): "
+            "pass a bus such as socketcan:vcan0 or virtual:bench"
+        )
+    _check_interface(interface, f"{interface}:{config.get('channel')} (from python-can's configuration)")
+    return config
+
+
+def _open_failure_message(where: str, interface: str, channel, exc: Exception) -> str:
+    code = getattr(exc, "errno", None)
+    if interface == "socketcan" and code == errno.EAFNOSUPPORT:
+        return (
+            f"cannot open {where}: this kernel has no SocketCAN (AF_CAN unsupported). Run `pmsm-bench doctor` "
+            "for the micro-VM harness, or use virtual:bench for a single-process run"
+        )
+    if interface == "socketcan" and code == errno.ENODEV:
+        return (
+            f"cannot open {where}: no network interface {channel!r}. Create it with "
+            f"`sudo ip link add dev {channel} type vcan && sudo ip link set up {channel}` "
+            "(or plug in the adapter), then check with `pmsm-bench doctor`"
+        )
+    if interface == "socketcan" and code == errno.ENETDOWN:
+        return f"cannot open {where}: interface {channel!r} is down; `sudo ip link set up {channel}`"
+    return f"cannot open {where}: {type(exc).__name__}: {exc}. Check the adapter, its driver and library, then run `pmsm-bench doctor`"
+
+
+# SocketCAN error-frame classes (linux/can/error.h) and controller status bits (data[1]).
+CAN_ERR_CRTL = 0x004
+CAN_ERR_BUSOFF = 0x040
+CAN_ERR_RESTARTED = 0x100
+CAN_ERR_CRTL_PASSIVE = 0x10 | 0x20  # RX_PASSIVE | TX_PASSIVE
+CAN_ERR_CRTL_ACTIVE = 0x40
+
+
+class BusMonitor:
+    """Counts what is not a classic standard-ID data frame and tracks the bus state.
+
+    `observe(msg)` returns True for frames to hand to the protocol Receiver. The state is the driver's
+    (``bus.state``) when it reports one, else the last one SocketCAN error frames announced:
+    "ACTIVE", "PASSIVE" (error passive) or "ERROR" (bus-off).
+    """
+
+    def __init__(self, bus: can.BusABC | None = None) -> None:
+        self.bus = bus
+        self.error_frames = 0
+        self.remote_frames = 0
+        self.foreign_frames = 0  # extended-ID or CAN FD frames: never ours
+        self.bus_off_events = 0
+        self._reported_state = "ACTIVE"
+
+    def observe(self, msg: can.Message) -> bool:
+        """Count `msg` if it is not a frame of ours; True if it is a standard-ID classic data frame."""
+        if msg.is_error_frame:
+            self.error_frames += 1
+            self._track_error_state(msg)
+            return False
+        if msg.is_remote_frame:
+            self.remote_frames += 1
+            return False
+        if msg.is_extended_id or msg.is_fd:
+            self.foreign_frames += 1
+            return False
+        return True
+
+    def _track_error_state(self, msg: can.Message) -> None:
+        error_class = msg.arbitration_id
+        status = msg.data[1] if len(msg.data) > 1 else 0
+        if error_class & CAN_ERR_BUSOFF:
+            self.bus_off_events += 1
+            self._reported_state = "ERROR"
+        elif error_class & CAN_ERR_RESTARTED or (error_class & CAN_ERR_CRTL and status & CAN_ERR_CRTL_ACTIVE):
+            self._reported_state = "ACTIVE"
+        elif error_class & CAN_ERR_CRTL and status & CAN_ERR_CRTL_PASSIVE:
+            self._reported_state = "PASSIVE"
+
+    @property
+    def state(self) -> str:
+        """"ACTIVE", "PASSIVE" or "ERROR" (bus-off)."""
+        if self.bus is not None:
+            try:
+                driver_state = self.bus.state
+            except NotImplementedError:
+                driver_state = can.BusState.ACTIVE
+            if driver_state is not can.BusState.ACTIVE:
+                return driver_state.name
+        return self._reported_state
+
+    def snapshot(self) -> dict[str, int | str]:
+        """Counters and state for status reports."""
+        return {
+            "state": self.state,
+            "error_frames": self.error_frames,
+            "remote_frames": self.remote_frames,
+            "foreign_frames": self.foreign_frames,
+            "bus_off_events": self.bus_off_events,
+        }

@@ -1,0 +1,149 @@
+"""Bus drivers: spec strings, receive filters on the virtual bus, clear open errors, BusMonitor."""
+
+import errno
+import socket
+
+import can
+import pytest
+
+from drivers.bus import BusMonitor, BusSpec, open_bus, receive_filters
+from drivers.protocol import Codec, Msg, Receiver
+from hil.errors import BenchError
+
+
+@pytest.mark.parametrize(("spec", "expected"), [
+    ("socketcan:vcan0", BusSpec("socketcan", "vcan0", None)),
+    ("socketcan:can0@1000000", BusSpec("socketcan", "can0", 1_000_000)),
+    ("virtual:bench", BusSpec("virtual", "bench", None)),
+    ("pcan:PCAN_USBBUS1@500000", BusSpec("pcan", "PCAN_USBBUS1", 500_000)),
+    ("kvaser:0@250000", BusSpec("kvaser", 0, 250_000)),
+    ("virtual:7", BusSpec("virtual", "7", None)),
+])
+def test_parse_spec(spec, expected):
+    assert BusSpec.parse(spec) == expected
+    assert str(BusSpec.parse(spec)) == spec
+
+
+@pytest.mark.parametrize(("spec", "message"), [
+    ("vcan0", "INTERFACE:CHANNEL"),
+    ("socketcan:", "INTERFACE:CHANNEL"),
+    ("socketcan:can0@fast", "bit rate 'fast'"),
+    ("socketcan:can0@0", "positive integer"),
+    ("nosuchcan:x", "unknown python-can interface 'nosuchcan'"),
+    ("udp_multicast:239.0.0.1", "not allowed"),
+])
+def test_bad_specs_name_the_problem(spec, message):
+    with pytest.raises(BenchError, match=message):
+        BusSpec.parse(spec)
+
+
+def test_udp_multicast_refused_from_python_can_config(monkeypatch):
+    monkeypatch.setattr(can, "rc", {"interface": "udp_multicast", "channel": "239.74.163.2"})
+    with pytest.raises(BenchError, match="udp_multicast interface is not allowed"):
+        open_bus(None)
+
+
+def test_missing_python_can_config_is_explained(monkeypatch):
+    monkeypatch.setattr(can, "rc", {})
+    for name in ("CAN_INTERFACE", "CAN_CHANNEL", "CAN_BITRATE", "CAN_CONFIG"):
+        monkeypatch.delenv(name, raising=False)
+    monkeypatch.setenv("HOME", "/nonexistent")
+    monkeypatch.setattr(can.util, "CONFIG_FILES", [])
+    with pytest.raises(BenchError, match="no CAN bus given"):
+        open_bus(None)
+
+
+def test_python_can_config_is_used_when_no_spec(monkeypatch):
+    monkeypatch.setattr(can, "rc", {"interface": "virtual", "channel": "from-config"})
+    with open_bus(None) as bus, can.Bus(interface="virtual", channel="from-config") as peer:
+        peer.send(can.Message(arbitration_id=0x123, data=b"\x01", is_extended_id=False))
+        assert bus.recv(1.0).arbitration_id == 0x123
+
+
+def test_receive_filters_keep_only_consumed_ids():
+    codec = Codec()
+    with open_bus("virtual:filters", receive_ids=[codec.ids[Msg.VOLTAGE]]) as plant, open_bus("virtual:filters") as ctrl:
+        ctrl.send(can.Message(arbitration_id=codec.ids[Msg.HEARTBEAT_CTRL], data=bytes(4), is_extended_id=False))
+        ctrl.send(can.Message(arbitration_id=codec.ids[Msg.VOLTAGE], data=codec.encode_voltage(3, 1.0, -1.0), is_extended_id=False))
+        received = plant.recv(1.0)
+        assert received.arbitration_id == codec.ids[Msg.VOLTAGE]
+        assert plant.recv(0.05) is None
+        assert Receiver(codec, [Msg.VOLTAGE]).receive(received.arbitration_id, received.data) == (Msg.VOLTAGE, (3, 0, 1.0, -1.0))
+
+
+def test_receive_filters_validate_ids():
+    assert receive_filters([]) is None
+    assert receive_filters([0x22, 0x22, 0x21]) == [
+        {"can_id": 0x21, "can_mask": 0x7FF, "extended": False},
+        {"can_id": 0x22, "can_mask": 0x7FF, "extended": False},
+    ]
+    with pytest.raises(ValueError, match="11-bit"):
+        receive_filters([0x800])
+
+
+def _socketcan_errno():
+    try:
+        socket.socket(socket.PF_CAN, socket.SOCK_RAW, socket.CAN_RAW).close()
+    except OSError as exc:
+        return exc.errno
+    return None
+
+
+def test_socketcan_failure_points_to_doctor():
+    # Without AF_CAN (this machine) or without the interface, the message says what to do.
+    with pytest.raises(BenchError) as info:
+        open_bus("socketcan:pmsmnone0")
+    text = str(info.value)
+    assert "socketcan:pmsmnone0" in text and "pmsm-bench doctor" in text
+    if _socketcan_errno() == errno.EAFNOSUPPORT:
+        assert "no SocketCAN" in text
+    else:
+        assert "ip link add dev pmsmnone0 type vcan" in text
+
+
+def test_missing_vendor_library_is_a_bench_error():
+    with pytest.raises(BenchError, match=r"cannot open pcan:PCAN_USBBUS1@500000: .*pmsm-bench doctor"):
+        open_bus("pcan:PCAN_USBBUS1@500000")
+
+
+def _error_frame(error_class, status=0):
+    return can.Message(arbitration_id=error_class, data=bytes((0, status, 0, 0, 0, 0, 0, 0)), is_error_frame=True)
+
+
+def test_bus_monitor_counts_and_tracks_state():
+    monitor = BusMonitor()
+    frames = [
+        can.Message(arbitration_id=0x23, data=bytes(8), is_extended_id=False),
+        can.Message(arbitration_id=0x23, is_remote_frame=True, is_extended_id=False),
+        can.Message(arbitration_id=0x1234567, data=bytes(8), is_extended_id=True),
+        _error_frame(0x004, 0x20),  # controller: TX passive
+    ]
+    assert [monitor.observe(m) for m in frames] == [True, False, False, False]
+    assert monitor.state == "PASSIVE"
+    monitor.observe(_error_frame(0x040))
+    assert monitor.state == "ERROR"
+    monitor.observe(_error_frame(0x100))
+    assert monitor.state == "ACTIVE"
+    assert monitor.snapshot() == {
+        "state": "ACTIVE", "error_frames": 3, "remote_frames": 1, "foreign_frames": 1, "bus_off_events": 1,
+    }
+
+
+class _PassiveBus:
+    state = can.BusState.PASSIVE
+
+
+def test_bus_monitor_prefers_a_driver_reported_state():
+    monitor = BusMonitor(_PassiveBus())
+    monitor.observe(_error_frame(0x100))  # "restarted" frame says active, the driver says passive
+    assert monitor.state == "PASSIVE"
+    with open_bus("virtual:state") as bus:
+        assert BusMonitor(bus).state == "ACTIVE"
+
+
+def test_error_frames_travel_on_virtual_bus():
+    with open_bus("virtual:errors") as rx, open_bus("virtual:errors") as tx:
+        monitor = BusMonitor(rx)
+        tx.send(_error_frame(0x040))
+        assert not monitor.observe(rx.recv(1.0))
+        assert monitor.state == "ERROR" and monitor.error_frames == 1
