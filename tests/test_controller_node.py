@@ -1,0 +1,157 @@
+"""The controller node on python-can's virtual bus (fast, in-process; the vcan tests cover the real bus)."""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import math
+import threading
+
+import can
+import pytest
+
+from controllers import ControllerFault
+from drivers.protocol import Codec, Command, Fault, Msg, NodeState
+from hil.controller_node import ControllerNode
+from hil.scenario import load_scenario
+from hil.sil import run_sil
+from plant_emulator.node import NodeCfg, PlantNode, run_lockstep
+
+SCENARIO = "scenarios/speed-step.toml"
+_channels = itertools.count()
+
+
+@pytest.fixture
+def scenario():
+    return load_scenario(SCENARIO)
+
+
+@pytest.fixture
+def buses():
+    name = f"ctrl-node-test-{next(_channels)}"
+    made = [can.Bus(interface="virtual", channel=name) for _ in range(2)]
+    yield made
+    for bus in made:
+        bus.shutdown()
+
+
+def _short(scenario, duration_s):
+    return dataclasses.replace(scenario, run=dataclasses.replace(scenario.run, duration_s=duration_s))
+
+
+def _lockstep(scenario, buses):
+    ctrl_bus, plant_bus = buses
+    node = ControllerNode(ctrl_bus, Codec(1), scenario)
+    plant = PlantNode(plant_bus, scenario.plant, NodeCfg(ts_s=scenario.run.ts_s, seed=scenario.run.seed))
+    stop = threading.Event()
+    thread = threading.Thread(target=run_lockstep, args=(plant, stop.is_set))
+    thread.start()
+    node.enable()
+    try:
+        node.run_lockstep(timeout_s=10.0)
+    finally:
+        node.shutdown()
+        stop.set()
+        thread.join(10.0)
+    return node, plant
+
+
+def _sent_voltages(bus, codec):
+    out = []
+    msg = bus.recv(0)
+    while msg is not None:
+        if msg.arbitration_id == codec.ids[Msg.VOLTAGE]:
+            out.append(codec.decode_voltage(msg.data))
+        msg = bus.recv(0)
+    return out
+
+
+def _feed_sensors(bus, codec, seq, omega_m=0.0):
+    bus.send(can.Message(arbitration_id=codec.ids[Msg.SENSORS],
+                         data=codec.encode_sensors(seq, 0.0, 0.0, 0.0, omega_m), is_extended_id=False))
+
+
+def test_lockstep_over_the_bus_matches_offline_within_quantisation(scenario, buses):
+    node, plant = _lockstep(scenario, buses)
+    bus_report = node.report()
+    sil = run_sil(scenario).metrics
+    assert bus_report["ticks"] == scenario.run.n_ticks
+    assert bus_report["faults"] == []
+    # SENSORS carry ω_m at 0.01 rad/s and currents at 0.01 A: errors agree to a few LSB
+    assert bus_report["rmse_speed"] == pytest.approx(sil["rmse_speed"], abs=0.02)
+    assert bus_report["mean_abs_speed_error"] == pytest.approx(sil["mean_abs_speed_error"], abs=0.02)
+    assert bus_report["final_abs_speed_error"] < 0.5
+    assert bus_report["max_e1_over_w1"] < 1.0
+    assert bus_report["frames"]["controller_rx"]["lost"] == 0
+    assert plant.state in (NodeState.STOPPED, NodeState.RUNNING)
+
+
+def test_stale_sensors_trip_within_three_ticks_and_zero_voltage(scenario, buses):
+    ctrl_bus, peer = buses
+    codec = Codec(1)
+    node = ControllerNode(ctrl_bus, codec, scenario)
+    node.enable()
+    _feed_sensors(peer, codec, 0)
+    node.realtime_tick(0, 0.0)
+    assert node.state is NodeState.RUNNING
+    for k in range(1, 3):
+        node.realtime_tick(k, 0.0)
+        assert node.state is NodeState.RUNNING
+    node.realtime_tick(3, 0.0)
+    assert node.state is NodeState.FAULT and node.faults & Fault.WATCHDOG
+    assert "3 ticks" in node.report()["faults"][0]
+    voltages = _sent_voltages(peer, codec)
+    assert voltages[-1][2:] == (0.0, 0.0)
+
+
+def test_controller_fault_latches_and_only_zero_voltage_follows(scenario, buses, monkeypatch):
+    ctrl_bus, peer = buses
+    codec = Codec(1)
+    node = ControllerNode(ctrl_bus, codec, scenario)
+    node.enable()
+
+    def broken(*_args):
+        raise ControllerFault("u_q", math.nan)
+
+    monkeypatch.setattr(node.task, "step", broken)
+    for seq in range(5):
+        _feed_sensors(peer, codec, seq)
+        node.realtime_tick(seq, 0.0)
+    assert node.state is NodeState.FAULT and node.faults & Fault.NONFINITE
+    assert all(v[2:] == (0.0, 0.0) for v in _sent_voltages(peer, codec) if v)
+    # ENABLE does not leave FAULT; CLEAR_FAULT does, into DISABLED
+    node.command({"command": Command.ENABLE})
+    assert node.state is NodeState.FAULT
+    node.command({"command": Command.CLEAR_FAULT})
+    assert node.state is NodeState.DISABLED and node.faults == Fault(0)
+
+
+def test_disable_set_speed_and_plant_fault(scenario, buses):
+    ctrl_bus, peer = buses
+    codec = Codec(1)
+    node = ControllerNode(ctrl_bus, codec, scenario)
+    node.enable()
+    node.command({"command": Command.SET_SPEED, "omega_m_ref": 42.0})
+    _feed_sensors(peer, codec, 0)
+    node.realtime_tick(0, 0.0)
+    assert node.task.omega_sp == 42.0
+    node.command({"command": Command.DISABLE})
+    _feed_sensors(peer, codec, 1)
+    node.realtime_tick(1, 0.0)
+    assert node.state is NodeState.DISABLED
+    assert _sent_voltages(peer, codec)[-1][2:] == (0.0, 0.0)
+    node.enable()
+    peer.send(can.Message(arbitration_id=codec.ids[Msg.HEARTBEAT_PLANT], is_extended_id=False,
+                          data=Codec(1).encode(Msg.HEARTBEAT_PLANT, {"state": int(NodeState.FAULT),
+                                                                     "faults": int(Fault.OVERCURRENT)})))
+    node.realtime_tick(2, 0.0)
+    assert node.state is NodeState.FAULT and node.faults & Fault.PEER
+
+
+def test_lockstep_trips_when_the_plant_is_gone(scenario, buses):
+    ctrl_bus, _ = buses
+    node = ControllerNode(ctrl_bus, Codec(1), _short(scenario, 0.1))
+    node.enable()
+    node.run_lockstep(plant_alive=lambda: False)
+    assert node.state is NodeState.FAULT and node.faults & Fault.PEER
+    assert "plant" in node.report()["faults"][0]
