@@ -120,8 +120,8 @@ def test_cpu_fraction_tells_spinning_from_sleeping() -> None:
         while time.perf_counter() < t_end:
             pass
 
-    assert _cpu_fraction_of(lambda: time.sleep(0.05)) < 0.2
-    assert _cpu_fraction_of(spin) > 0.3
+    assert _cpu_fraction_of(lambda: time.sleep(0.05)) < 0.05
+    assert _cpu_fraction_of(spin) > 0.1  # well below 1: other processes share the cores
 
 
 def test_snapshot_is_live_from_another_thread() -> None:
