@@ -171,3 +171,16 @@ def test_bad_gains_name_the_key(name, gains, key):
     with pytest.raises(ConfigError) as info:
         build_controller(name, NOMINAL, gains, TS)
     assert info.value.key == key
+
+
+def test_tick_benchmark_prints_its_keys():
+    import json
+    import subprocess
+    import sys
+
+    bench = SPEED_STEP.parents[1] / "bench" / "controller_tick.py"
+    out = subprocess.run([sys.executable, str(bench), "--ticks", "2000"], capture_output=True, text=True,
+                         check=True, timeout=120).stdout
+    result = json.loads(out)
+    assert result["median_us"] > 0.0 and result["p99_us"] >= result["median_us"]
+    assert set(result["controllers"]) == {"backstepping", "cascade-pi"}

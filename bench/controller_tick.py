@@ -1,0 +1,96 @@
+"""Cost of one FOC control tick, both controllers: JSON with median and p99 µs per `step()`.
+
+The inputs are those of the speed-step scenario (0 → 100 rad/s at 0.1 s, 14 N·m at 1 s,
+plant 10 % off, Ts = 1 ms), recorded from a closed loop and replayed into a fresh
+controller, so the command filter's root solve sees realistic jumps.  Each tick is
+timed alone with perf_counter_ns, GC off.  Target: median ≤ 15 µs.
+
+    python bench/controller_tick.py [--ticks N]
+"""
+
+from __future__ import annotations
+
+import argparse
+import gc
+import json
+import statistics
+import time
+
+from controllers import build_controller, build_prefilter
+from plant_emulator.model import PmsmModel
+from plant_emulator.params import default_pmsm
+
+TS = 1e-3
+
+
+def record_inputs(name: str, ticks: int) -> list[tuple[float, ...]]:
+    """Step arguments of a closed speed-step run (one sample of computational delay)."""
+    nominal = default_pmsm()
+    model = PmsmModel(nominal.deviated(R_s=1.1, L_d=1.1, L_q=1.1, psi_f=0.9, J=1.1, B=1.1))
+    ctl = build_controller(name, nominal, {}, TS)
+    prefilter = build_prefilter({}, TS)
+    u_applied = (0.0, 0.0)
+    inputs = []
+    for k in range(ticks):
+        t = (k % 2000) * TS
+        if k % 2000 == 0:
+            model.reset()
+            ctl.reset()
+            prefilter.reset()
+        i_a, i_b, _ = model.phase_currents()
+        omega_ref, omega_ref_dot = prefilter.step(100.0 if t >= 0.1 else 0.0, TS)
+        args = (i_a, i_b, model.theta_e, model.omega_m, omega_ref, omega_ref_dot, TS)
+        inputs.append(args)
+        u = ctl.step(*args)
+        model.step(*u_applied, 14.0 if t >= 1.0 else 0.0, TS)
+        u_applied = u
+    return inputs
+
+
+def time_ticks(name: str, inputs: list[tuple[float, ...]]) -> list[float]:
+    ctl = build_controller(name, default_pmsm(), {}, TS)
+    clock = time.perf_counter_ns
+    step = ctl.step
+    out = [0.0] * len(inputs)
+    gc.collect()
+    gc.disable()
+    try:
+        for k, args in enumerate(inputs):
+            if k % 2000 == 0:
+                ctl.reset()
+            t0 = clock()
+            step(*args)
+            out[k] = (clock() - t0) * 1e-3
+    finally:
+        gc.enable()
+    return out
+
+
+def summary(samples_us: list[float]) -> dict[str, float]:
+    ordered = sorted(samples_us)
+    return {
+        "median_us": statistics.median(ordered),
+        "p99_us": ordered[int(0.99 * (len(ordered) - 1))],
+        "mean_us": statistics.fmean(ordered),
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--ticks", type=int, default=20000, help="timed ticks per controller (default 20000)")
+    args = parser.parse_args()
+    results = {}
+    for name in ("backstepping", "cascade-pi"):
+        inputs = record_inputs(name, args.ticks)
+        time_ticks(name, inputs[:2000])
+        results[name] = summary(time_ticks(name, inputs))
+    print(json.dumps({
+        "median_us": results["backstepping"]["median_us"],
+        "p99_us": results["backstepping"]["p99_us"],
+        "ticks": args.ticks,
+        "controllers": results,
+    }))
+
+
+if __name__ == "__main__":
+    main()
