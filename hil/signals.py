@@ -56,6 +56,12 @@ CONTROLLER = _group(
     ("sat_current", "saturation/current", "0/1", "1 while the current limit on i_q* is active"),
 )
 
+#: read from the controller's `signals` object too when it has them (disturbance observers; NaN when off)
+OBSERVER = _group(
+    ("d_hat_1", "observer/d_hat_1", "rad/s²", "speed-layer disturbance estimate (observer), NaN when off"),
+    ("d_hat_2", "observer/d_hat_2", "A/s", "current-layer disturbance estimate (observer), NaN when off"),
+)
+
 #: computed by the recorder from CONTROLLER columns (name = "-" + source name)
 DERIVED = _group(
     ("-w_1", "filter/minus_w_1", "A", "lower barrier −w_1, drawn with e_1 and w_1"),
@@ -87,7 +93,7 @@ PLANT = _group(
 )
 
 #: every time series, in table order
-TIME_SERIES = CONTROLLER + DERIVED + LOOP + BUS + PLANT
+TIME_SERIES = CONTROLLER + OBSERVER + DERIVED + LOOP + BUS + PLANT
 
 #: text events (controller state changes, faults): Rerun TextLog on the bench_time timeline
 EVENTS_PATH = "events"
@@ -116,6 +122,7 @@ PANELS = (
     Panel("Filter error e_1 and bound ±w_1", "e_1 [A]", ("e_1", "w_1", "-w_1")),
     Panel("Voltages and limit", "u [V]", ("u_d", "u_q", "u_abs", "u_max")),
     Panel("Adaptive parameters and ε", "θhat, ε [1]", ("theta_hat_1", "theta_hat_2", "epsilon")),
+    Panel("Disturbance estimates", "d_hat", ("d_hat_1", "d_hat_2")),
     Panel("Saturation flags", "active [0/1]", ("sat_voltage", "sat_current")),
     Panel("Load and motor torque (plant truth)", "τ [N·m]", ("tau_load", "tau_e")),
     Panel("Loop timing", "t [s]", ("wake_lateness_s", "compute_s")),
@@ -143,6 +150,7 @@ def markdown_table() -> str:
     lines = ["| entity path | unit | meaning | source |", "|---|---|---|---|"]
     sources = (
         (CONTROLLER, "controller `signals`"),
+        (OBSERVER, "controller `signals`, if present"),
         (DERIVED, "derived"),
         (LOOP, "`loop` tuple"),
         (BUS, "`bus` tuple"),

@@ -56,7 +56,7 @@ class TelemetryRecorder:
         self._ctrl_q: deque = deque()
         self._plant_q: deque = deque()
         self._event_q: deque = deque()
-        self._get_ctrl = operator.attrgetter(*(s.name for s in sig.CONTROLLER))
+        self._ctrl_group = sig.CONTROLLER
         self._paths = {s.name: sig.entity_path(self.prefix, s.path) for s in sig.TIME_SERIES}
         self._styled: set[str] = set()
         self._stop = threading.Event()
@@ -67,7 +67,20 @@ class TelemetryRecorder:
 
     # ---- tick side -------------------------------------------------------------------------
     def record_controller(self, t_s: float, signals, loop: tuple | None = None, bus: tuple | None = None) -> None:
-        """One row: controller `signals` attributes (hil.signals.CONTROLLER), optional loop/bus tuples."""
+        """One row: the controller's `signals` attributes, optional loop and bus tuples (hil.signals order).
+
+        The first call binds the signal set (CONTROLLER, plus OBSERVER where the object has those
+        attributes) and replaces this method on the instance by the bound fast path.
+        """
+        missing = [s.name for s in sig.CONTROLLER if not hasattr(signals, s.name)]
+        if missing:
+            raise AttributeError(f"{type(signals).__name__} has no telemetry signal(s) {', '.join(missing)}")
+        self._ctrl_group = sig.CONTROLLER + tuple(s for s in sig.OBSERVER if hasattr(signals, s.name))
+        self._get_ctrl = operator.attrgetter(*(s.name for s in self._ctrl_group))
+        self.record_controller = self._record_controller_bound
+        self._record_controller_bound(t_s, signals, loop, bus)
+
+    def _record_controller_bound(self, t_s: float, signals, loop: tuple | None = None, bus: tuple | None = None) -> None:
         q = self._ctrl_q
         if len(q) < self.max_backlog_rows:
             q.append((t_s, self._get_ctrl(signals), loop, bus))
@@ -122,13 +135,13 @@ class TelemetryRecorder:
         time_col = _duration_column(t_s)
         for j, s in enumerate(group):
             self._send(s.name, time_col, values[:, j])
-        if group is sig.CONTROLLER:
+        if group is self._ctrl_group:
             w_col = [s.name for s in group].index("w_1")
             self._send("-w_1", time_col, -values[:, w_col])
 
     def _ship_controller(self, batch: list) -> None:
         t_s = np.fromiter((r[0] for r in batch), float, len(batch))
-        self._send_group(sig.CONTROLLER, t_s, [r[1] for r in batch])
+        self._send_group(self._ctrl_group, t_s, [r[1] for r in batch])
         for index, group in ((2, sig.LOOP), (3, sig.BUS)):
             keep = [k for k, r in enumerate(batch) if r[index] is not None]
             if keep:

@@ -15,7 +15,7 @@ class FakeSignals:
     """Stands in for a controller's `signals` object (the attribute names of the FOC contract)."""
 
     def __init__(self) -> None:
-        for s in sig.CONTROLLER:
+        for s in sig.CONTROLLER + sig.OBSERVER:
             setattr(self, s.name, 0.0)
 
     def update(self, k: int) -> None:
@@ -40,10 +40,12 @@ class FakeSignals:
         self.u_max = U_MAX
         self.sat_voltage = 1.0 if self.u_abs >= 299.0 else 0.0
         self.sat_current = 1.0 if k % 1000 < 10 else 0.0
+        self.d_hat_1 = 50.0 * math.sin(2.0 * t)
+        self.d_hat_2 = -3.0 * math.cos(2.0 * t)
 
 
 def expected_row(name: str, k: int, fake: FakeSignals) -> float:
-    """The value of signal `name` at tick k, for CONTROLLER and DERIVED names."""
+    """The value of signal `name` at tick k, for CONTROLLER, OBSERVER and DERIVED names."""
     fake.update(k)
     return -fake.w_1 if name == "-w_1" else getattr(fake, name)
 

@@ -158,6 +158,31 @@ def test_loop_and_bus_groups_only_where_given(tmp_path):
     assert "bus_load" not in run
 
 
+class ContractOnly:
+    """Only the 20 contract signals, in slots like controllers.signals.FocSignals (no observer)."""
+
+    __slots__ = tuple(s.name for s in sig.CONTROLLER)
+
+    def __init__(self) -> None:
+        for name in self.__slots__:
+            setattr(self, name, 1.5)
+
+
+def test_observer_signals_are_optional_contract_signals_are_not(tmp_path):
+    sink = open_sink(SinkSpec("save", path=tmp_path / "o.rrd"))
+    with TelemetryRecorder(sink.stream) as rec:
+        for k in range(5):
+            rec.record_controller(k * TS, ContractOnly())
+        with TelemetryRecorder(sink.stream, prefix="broken") as broken, pytest.raises(AttributeError, match="u_max"):
+            bad = ContractOnly()
+            del bad.u_max
+            broken.record_controller(0.0, bad)
+    sink.close()
+    run = read_rrd(tmp_path / "o.rrd").run()
+    assert len(run["u_max"][0]) == 5 and set(run["u_max"][1]) == {1.5}
+    assert "d_hat_1" not in run
+
+
 def test_signal_table_is_unique_and_complete():
     paths = [s.path for s in sig.TIME_SERIES]
     names = [s.name for s in sig.TIME_SERIES]

@@ -82,7 +82,7 @@ def test_values_match_the_run(recorded):
     run = rec.run("backstepping")
     fake = FakeSignals()
     ks = np.arange(0, N_TICKS, 37)
-    for s in sig.CONTROLLER + sig.DERIVED:
+    for s in sig.CONTROLLER + sig.OBSERVER + sig.DERIVED:
         got = run[s.name][1][ks]
         want = [expected_row(s.name, int(k), fake) for k in ks]
         np.testing.assert_array_equal(got, want, err_msg=s.name)
