@@ -32,8 +32,9 @@ API used by the controller and plant nodes::
   it grows on a loaded machine and shrinks, saving CPU, on a quiet one.
 - ``realtime=True`` asks for SCHED_FIFO, pinning to ``cpu`` (if given) and 1 ns
   timer slack; gc is collected, frozen and disabled during the run unless
-  ``freeze_gc=False``.  What is not granted is logged once per run (and kept in
-  `rt_report.notes`); everything is restored when `run` returns.
+  ``freeze_gc=False``.  What is not granted is logged (warning, logger
+  ``hil.scheduler``) at the first run and kept in `rt_report.notes`; everything
+  is restored when `run` returns.
 - Spinning never exceeds half a period (``spin_s ≤ T/2``), so the loop always
   sleeps and SCHED_FIFO's RT throttling (95 % per second) is never hit by it.
 Lockstep users do not use this clock at all.
@@ -180,9 +181,10 @@ class FixedPeriodScheduler:
             timer_slack_ns=TIMER_SLACK_NS if realtime else None,
             freeze_gc=self.freeze_gc,
         ) as report, (TimerFd() if self.strategy == "timerfd" else nullcontext()) as timer:
+            if self.rt_report is None:
+                for note in report.notes:
+                    _log.warning("scheduler: %s", note)
             self.rt_report = report
-            for note in report.notes:
-                _log.warning("scheduler: %s", note)
             self._timer = timer
             self.stats.reset()
             self.stats.begin()
