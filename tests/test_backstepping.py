@@ -8,14 +8,12 @@ from hypothesis import given, settings, strategies as st
 from scipy.integrate import solve_ivp
 
 from controllers.backstepping import AdaptiveBackstepping, BacksteppingGains, SampledBackstepping, StrictFeedbackModel
+from hil.paper import ManipulatorPars
 
 
-def manipulator(D=0.064, M=0.025, N=2.28, H=5.0, K_m=0.9, B=0.018):
-    """control-law.md §3: x1 = q, x2 = q', x3 = τ."""
-    return StrictFeedbackModel(
-        f=(lambda x: 0.0, lambda x: -(B * x[1] + N * math.sin(x[0])) / D, lambda x: -(H * x[2] + K_m * x[1]) / M),
-        g=(lambda x: 1.0, lambda x: 1.0 / D, lambda x: 1.0 / M),
-    )
+def manipulator():
+    """control-law.md §3 with nominal data: x1 = q, x2 = q', x3 = τ."""
+    return ManipulatorPars().model()
 
 
 def gains3(**kw):
