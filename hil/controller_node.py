@@ -277,11 +277,17 @@ class ControllerNode:
         self.send_slow_frames()
         return not self.done()
 
-    def run_realtime(self, scheduler, *, max_ticks: int | None = None) -> None:
-        """Tick on `scheduler` (hil.scheduler.FixedPeriodScheduler) until the trace is full or stopped."""
+    def run_realtime(self, scheduler, *, max_ticks: int | None = None,
+                     before_tick: Callable[[int], None] | None = None) -> None:
+        """Tick on `scheduler` (hil.scheduler.FixedPeriodScheduler) until the trace is full or stopped.
+
+        `before_tick(k)` runs first in each tick (the embedded plant's periods, see hil.up).
+        """
         stats = scheduler.stats
 
         def tick(k: int, t_due_s: float) -> bool:
+            if before_tick is not None:
+                before_tick(k)
             keep_going = self.realtime_tick(k, t_due_s)
             if k % 64 == 0:
                 snap = stats.snapshot()

@@ -1,9 +1,15 @@
 """`pmsm-bench up SCENARIO`: the whole bench — plant emulator and controller node on one bus.
 
 Bus: `--bus SPEC`, else socketcan:vcan0 when vcan0 exists or can be created, else the embedded
-fallback (python-can `virtual` bus, plant emulator in this process, in its own thread).  With a
-real bus the plant is a separate process (`python -m plant_emulator`); the controller node runs
-in this process.  The run ends when the scenario's duration is recorded, on SIGINT/SIGTERM, or
+fallback (python-can `virtual` bus, plant emulator in this process).  With a real bus the plant is
+a separate process (`python -m plant_emulator`); the controller node runs in this process.
+Embedded, lockstep runs the plant in its own thread; embedded real time runs the plant's ticks
+in the controller's scheduler thread just before each control tick (two spinning loops in one
+process would fight over the GIL), so a period still carries SENSORS k → VOLTAGE k over the bus
+and the plant applies VOLTAGE k from period k+1 on.  There a stall of the process stalls both
+sides alike, so the plant advances by executed control periods only: a skipped deadline pauses
+simulated time instead of holding a voltage for the length of the stall; the skips are counted
+and reported as deadline misses.  The run ends when the scenario's duration is recorded, on SIGINT/SIGTERM, or
 when either side fails.
 
 Exit status: 0 the run passed its [criteria]; 1 it ran but failed them; 2 bad input (nothing was
@@ -84,6 +90,7 @@ class PlantHandle:
         self.proc: subprocess.Popen | None = None
         self.thread: threading.Thread | None = None
         self.error: BaseException | None = None
+        self.before_tick = None
         self._stop = threading.Event()
         if embedded:
             self._start_thread(scenario, spec, node_id)
@@ -105,18 +112,15 @@ class PlantHandle:
                       watchdog_periods=scenario.plant.watchdog_periods,
                       frame_loss=scenario.faults.frame_loss, seed=scenario.run.seed)
         node = PlantNode(bus, scenario.plant, cfg)
-        mode = scenario.run.mode
+        self._plant_node = node
+        self._plant_bus = bus
+        if scenario.run.mode == "realtime":
+            self._start_cooperative(node, cfg.plant_period_divider)
+            return
 
         def body() -> None:
             try:
-                if mode == "lockstep":
-                    run_lockstep(node, self._stop.is_set)
-                else:
-                    from hil.scheduler import FixedPeriodScheduler
-                    from plant_emulator.node import RealtimeTick
-
-                    FixedPeriodScheduler(cfg.plant_period_s, realtime=False).run(
-                        RealtimeTick(node, self._stop.is_set), stop=self._stop)
+                run_lockstep(node, self._stop.is_set)
                 node.stop()
             except BaseException as exc:  # reported by alive()/why(); the controller trips on silence
                 self.error = exc
@@ -126,9 +130,26 @@ class PlantHandle:
         self.thread = threading.Thread(target=body, name="plant-emulator", daemon=True)
         self.thread.start()
 
+    def _start_cooperative(self, node, divider: int) -> None:
+        from plant_emulator.node import RealtimeTick
+
+        plant_tick = RealtimeTick(node, self._stop.is_set)
+        executed = [0]
+        clock = time.perf_counter
+
+        def before_tick(_k: int) -> None:
+            j = executed[0]
+            for i in range(divider):
+                plant_tick(j * divider + i, clock())
+            executed[0] = j + 1
+
+        self.before_tick = before_tick
+
     def alive(self) -> bool:
         if self.proc is not None:
             return self.proc.poll() is None
+        if self.before_tick is not None:
+            return not self._stop.is_set()
         return self.thread is not None and self.thread.is_alive()
 
     def why(self) -> str:
@@ -155,6 +176,9 @@ class PlantHandle:
         self._stop.set()
         if self.thread is not None:
             self.thread.join(timeout_s)
+        elif self.before_tick is not None:
+            self._plant_node.stop()
+            self._plant_bus.shutdown()
         return None
 
 
@@ -219,14 +243,14 @@ def run_up(args: argparse.Namespace) -> int:
     died: str | None = None
     try:
         node.enable()
-        if not _wait_for_plant(node, plant):
+        if plant.before_tick is None and not _wait_for_plant(node, plant):
             died = f"{plant.name} sent no SENSORS within {STARTUP_TIMEOUT_S:.0f} s ({plant.why()})"
         elif scenario.run.mode == "lockstep":
             node.run_lockstep(plant_alive=plant.alive)
         else:
             from hil.scheduler import FixedPeriodScheduler
 
-            node.run_realtime(FixedPeriodScheduler(scenario.run.ts_s))
+            node.run_realtime(FixedPeriodScheduler(scenario.run.ts_s), before_tick=plant.before_tick)
         if died is None and not plant.alive() and not interrupted:
             died = f"{plant.name} died: {plant.why()}"
         _linger(node)
