@@ -6,6 +6,8 @@ drive a ControlTask, so a scenario means the same thing offline, in lockstep and
 
 from __future__ import annotations
 
+from collections import deque
+
 from controllers import build_controller, build_prefilter
 from hil.scenario import CONTROLLERS, Scenario
 
@@ -15,6 +17,9 @@ class ControlTask:
 
     The set-point is the scenario's profile ω_sp(t) unless `override_setpoint` holds a value
     (from a HOST_COMMAND `set speed`); the prefilter turns it into (ω_ref, ω_ref').
+    [faults] extra_delay_s adds n = round(extra_delay_s / Ts) periods of delay: the voltage
+    returned at tick k is the one computed at tick k − n (zero before), on top of the one period
+    of computational delay every run has.
     """
 
     def __init__(self, scenario: Scenario, controller_name: str | None = None) -> None:
@@ -28,21 +33,35 @@ class ControlTask:
         self.setpoint = scenario.setpoint
         self.override_setpoint: float | None = None
         self.omega_sp = 0.0
+        self._restart = True
+        n_delay = round(scenario.faults.extra_delay_s / self.ts_s)
+        self._delay_line = deque([(0.0, 0.0)] * n_delay) if n_delay else None
 
     @property
     def signals(self):
         return self.controller.signals
 
     def reset(self) -> None:
+        """Fresh controller state; the prefilter restarts from the next measured speed (bumpless enable)."""
         self.controller.reset()
-        self.prefilter.reset()
+        self._restart = True
+        n_delay = round(scenario.faults.extra_delay_s / self.ts_s)
+        self._delay_line = deque([(0.0, 0.0)] * n_delay) if n_delay else None
 
     def step(self, t_s: float, i_a: float, i_b: float, theta_e: float, omega_m: float) -> tuple[float, float]:
         """u_αβ for the measurement (i_a, i_b, θ_e, ω_m) sampled at t_s."""
+        if self._restart:
+            self.prefilter.reset(omega_m)
+            self._restart = False
         sp = self.override_setpoint
         self.omega_sp = self.setpoint.value(t_s) if sp is None else sp
         omega_ref, omega_ref_dot = self.prefilter.step(self.omega_sp, self.ts_s)
-        return self.controller.step(i_a, i_b, theta_e, omega_m, omega_ref, omega_ref_dot, self.ts_s)
+        u_ab = self.controller.step(i_a, i_b, theta_e, omega_m, omega_ref, omega_ref_dot, self.ts_s)
+        line = self._delay_line
+        if line is None:
+            return u_ab
+        line.append(u_ab)
+        return line.popleft()
 
 
 def validate_controllers(scenario: Scenario) -> None:
