@@ -34,7 +34,7 @@ class ControlTask:
         self.override_setpoint: float | None = None
         self.omega_sp = 0.0
         self._restart = True
-        n_delay = round(scenario.faults.extra_delay_s / self.ts_s)
+        n_delay = round(self.scenario.faults.extra_delay_s / self.ts_s)
         self._delay_line = deque([(0.0, 0.0)] * n_delay) if n_delay else None
 
     @property
@@ -45,7 +45,7 @@ class ControlTask:
         """Fresh controller state; the prefilter restarts from the next measured speed (bumpless enable)."""
         self.controller.reset()
         self._restart = True
-        n_delay = round(scenario.faults.extra_delay_s / self.ts_s)
+        n_delay = round(self.scenario.faults.extra_delay_s / self.ts_s)
         self._delay_line = deque([(0.0, 0.0)] * n_delay) if n_delay else None
 
     def step(self, t_s: float, i_a: float, i_b: float, theta_e: float, omega_m: float) -> tuple[float, float]:
