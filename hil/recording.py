@@ -29,6 +29,17 @@ class Recording:
     static: dict[str, float] = field(default_factory=dict)
     events: dict[str, list[tuple[float, str, str]]] = field(default_factory=dict)
 
+    def prefixes(self) -> list[str]:
+        """The recorder prefixes present ('' for the root), in path order."""
+        found = set()
+        for path in self.series:
+            for s in sig.TIME_SERIES:
+                if path == f"/{s.path}":
+                    found.add("")
+                elif path.endswith(f"/{s.path}"):
+                    found.add(path[1 : -len(s.path) - 1])
+        return sorted(found)
+
     def run(self, prefix: str = "") -> dict[str, tuple[np.ndarray, np.ndarray]]:
         """The time series of one prefix keyed by signal name (hil.signals), as hil.figures takes them."""
         out = {}

@@ -107,8 +107,9 @@ _BY_NAME = {s.name: s for s in TIME_SERIES}
 
 @dataclass(frozen=True)
 class Panel:
-    """One plot of the dashboard and of the figure set: a title, a y-axis label, signal names."""
+    """One plot of the dashboard and of the figure set: file stem, title, y-axis label, signal names."""
 
+    key: str
     title: str
     y_label: str
     names: tuple[str, ...]
@@ -116,18 +117,18 @@ class Panel:
 
 #: the dashboard's and the figure set's panels, in display order
 PANELS = (
-    Panel("Speed tracking", "ω [rad/s]", ("omega_m_ref", "omega_m", "omega_m_true")),
-    Panel("Speed error η_1", "η_1 [rad/s]", ("eta_1",)),
-    Panel("Currents and reference", "i [A]", ("i_d", "i_q", "i_d_ref", "i_q_ref", "alpha_hat_1")),
-    Panel("Filter error e_1 and bound ±w_1", "e_1 [A]", ("e_1", "w_1", "-w_1")),
-    Panel("Voltages and limit", "u [V]", ("u_d", "u_q", "u_abs", "u_max")),
-    Panel("Adaptive parameters and ε", "θhat, ε [1]", ("theta_hat_1", "theta_hat_2", "epsilon")),
-    Panel("Disturbance estimates", "d_hat", ("d_hat_1", "d_hat_2")),
-    Panel("Saturation flags", "active [0/1]", ("sat_voltage", "sat_current")),
-    Panel("Load and motor torque (plant truth)", "τ [N·m]", ("tau_load", "tau_e")),
-    Panel("Loop timing", "t [s]", ("wake_lateness_s", "compute_s")),
-    Panel("Overruns and bus errors", "count", ("overruns", "crc_errors", "frames_dropped")),
-    Panel("Bus load", "load [1]", ("bus_load",)),
+    Panel("speed", "Speed tracking", "ω [rad/s]", ("omega_m_ref", "omega_m", "omega_m_true")),
+    Panel("speed_error", "Speed error η_1", "η_1 [rad/s]", ("eta_1",)),
+    Panel("currents", "Currents and reference", "i [A]", ("i_d", "i_q", "i_d_ref", "i_q_ref", "alpha_hat_1")),
+    Panel("filter", "Filter error e_1 and bound ±w_1", "e_1 [A]", ("e_1", "w_1", "-w_1")),
+    Panel("voltages", "Voltages and limit", "u [V]", ("u_d", "u_q", "u_abs", "u_max")),
+    Panel("adaptive", "Adaptive parameters and ε", "θhat, ε [1]", ("theta_hat_1", "theta_hat_2", "epsilon")),
+    Panel("observer", "Disturbance estimates", "d_hat", ("d_hat_1", "d_hat_2")),
+    Panel("saturation", "Saturation flags", "active [0/1]", ("sat_voltage", "sat_current")),
+    Panel("torque", "Load and motor torque (plant truth)", "τ [N·m]", ("tau_load", "tau_e")),
+    Panel("loop_timing", "Loop timing", "t [s]", ("wake_lateness_s", "compute_s")),
+    Panel("bus_errors", "Overruns and bus errors", "count", ("overruns", "crc_errors", "frames_dropped")),
+    Panel("bus_load", "Bus load", "load [1]", ("bus_load",)),
 )
 
 
