@@ -34,8 +34,11 @@ class ControlTask:
         self.override_setpoint: float | None = None
         self.omega_sp = 0.0
         self._restart = True
+        self._delay_line = self._empty_delay_line()
+
+    def _empty_delay_line(self) -> deque | None:
         n_delay = round(self.scenario.faults.extra_delay_s / self.ts_s)
-        self._delay_line = deque([(0.0, 0.0)] * n_delay) if n_delay else None
+        return deque([(0.0, 0.0)] * n_delay) if n_delay else None
 
     @property
     def signals(self):
@@ -45,8 +48,7 @@ class ControlTask:
         """Fresh controller state; the prefilter restarts from the next measured speed (bumpless enable)."""
         self.controller.reset()
         self._restart = True
-        n_delay = round(self.scenario.faults.extra_delay_s / self.ts_s)
-        self._delay_line = deque([(0.0, 0.0)] * n_delay) if n_delay else None
+        self._delay_line = self._empty_delay_line()
 
     def step(self, t_s: float, i_a: float, i_b: float, theta_e: float, omega_m: float) -> tuple[float, float]:
         """u_αβ for the measurement (i_a, i_b, θ_e, ω_m) sampled at t_s."""
