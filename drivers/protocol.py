@@ -38,6 +38,7 @@ import enum
 import functools
 import math
 from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
 from pathlib import Path
 
 import cantools
@@ -158,6 +159,8 @@ class Codec:
         self.db = load_database(str(dbc_path) if dbc_path else None)
         self._messages = {msg: self.db.get_message_by_name(msg.name) for msg in Msg}
         self._msg_of_id = {fid: msg for msg, fid in self.ids.items()}
+        self._limits = {msg: {s.name: _Limit.of(s) for s in m.signals} for msg, m in self._messages.items()}
+        self._required = {msg: _required_signals(m) for msg, m in self._messages.items()}
         self._tx_counters = [0] * (1 << CMD_ID_BITS)
         sensors, voltage = self._messages[Msg.SENSORS], self._messages[Msg.VOLTAGE]
         self._encode_sensors = fastcodec.build_encoder(sensors, _SENSORS_FIELDS, self.ids[Msg.SENSORS])
@@ -223,7 +226,6 @@ class Codec:
 
         Raises FrameError("nan"/"range") for bad values, ValueError for missing or unknown signal names.
         """
-        message = self._messages[msg]
         counter_name = self.counter_signal(msg)
         if "crc" in signals or (counter_name == "counter" and "counter" in signals):
             raise ValueError(f"{msg.name}: crc and counter are set by the codec, do not pass them")
@@ -233,15 +235,21 @@ class Codec:
         else:
             data["seq"] = int(data["seq"]) % COUNTER_MODULO
         data["crc"] = 0
-        fid = self.ids[msg]
+        limits = self._limits[msg]
         for name, value in data.items():
-            _check_encodable(message, fid, name, value)
-        try:
-            raw = message.encode(data, strict=True)
-        except cantools.database.EncodeError as exc:
-            raise ValueError(f"{msg.name} (ID {fid:#05x}): {exc}") from None
+            limit = limits.get(name)
+            if limit is None:
+                raise ValueError(f"{self._where(msg)} has no signal {name!r}")
+            limit.check(self, msg, name, value)
+        required = self._required[msg].get(data.get("page"))
+        if required is None:
+            raise ValueError(f"{self._where(msg)} is multiplexed: give its 'page' (or use encode_page)")
+        if data.keys() != required:
+            missing, extra = sorted(required - data.keys()), sorted(data.keys() - required)
+            raise ValueError(f"{self._where(msg)}: missing signals {missing}, not on this page {extra}")
+        raw = self._messages[msg].encode(data, strict=False)
         self._tx_counters[msg] = (self._tx_counters[msg] + 1) % COUNTER_MODULO
-        return protect(fid, raw)
+        return protect(self.ids[msg], raw)
 
     def encode_page(self, msg: Msg, page: int, values: Mapping[str, float]) -> bytes:
         """encode() of page `page` of a status message, taking that page's signals from `values`."""
@@ -256,37 +264,70 @@ class Codec:
         message = self._messages[msg]
         fid = self.ids[msg]
         if len(data) != message.length:
-            raise FrameError("dlc", f"{msg.name} (ID {fid:#05x}): DLC {len(data)}, expected {message.length}", fid)
+            raise FrameError("dlc", f"{self._where(msg)}: DLC {len(data)}, expected {message.length}", fid)
         if data[0] != e2e_crc(fid, data):
-            raise FrameError("crc", f"{msg.name} (ID {fid:#05x}): CRC mismatch", fid)
+            raise FrameError("crc", f"{self._where(msg)}: CRC mismatch", fid)
         try:
             values = message.decode(bytes(data), decode_choices=False)
         except cantools.database.DecodeError as exc:
-            raise FrameError("decode", f"{msg.name} (ID {fid:#05x}): {exc}", fid) from None
+            raise FrameError("decode", f"{self._where(msg)}: {exc}", fid) from None
         del values["crc"]
+        limits = self._limits[msg]
         for name, value in values.items():
-            signal = message.get_signal_by_name(name)
-            if not signal.minimum <= value <= signal.maximum or (signal.choices and value not in signal.choices):
-                raise FrameError("range", f"{msg.name} (ID {fid:#05x}): {name} = {value} not allowed", fid, name)
+            if not limits[name].allows(value):
+                raise FrameError("range", f"{self._where(msg)}: {name} = {value} not allowed", fid, name)
         return values
 
+    def _where(self, msg: Msg) -> str:
+        return f"{msg.name} (ID {self.ids[msg]:#05x})"
 
-def _check_encodable(message: cdb.Message, fid: int, name: str, value: float) -> None:
-    """Raise FrameError for a non-finite or out-of-range value, ValueError/TypeError for misuse."""
-    try:
-        signal = message.get_signal_by_name(name)
-    except KeyError:
-        raise ValueError(f"{message.name} (ID {fid:#05x}) has no signal {name!r}") from None
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise TypeError(f"{message.name}.{name}: expected a number, got {value!r}")
-    where = f"{message.name} (ID {fid:#05x}) signal {name}"
-    if not math.isfinite(value):
-        raise FrameError("nan", f"{where}: non-finite value {value!r}", fid, name)
-    tolerance = abs(signal.scale) * 1e-6
-    if not signal.minimum - tolerance <= value <= signal.maximum + tolerance:
-        raise FrameError("range", f"{where}: {value!r} {signal.unit or ''} outside [{signal.minimum}, {signal.maximum}]", fid, name)
-    if signal.choices and value not in signal.choices:
-        raise FrameError("range", f"{where}: {value!r} is not one of {dict(signal.choices)}", fid, name)
+
+@dataclass(frozen=True)
+class _Limit:
+    """What a signal accepts: [minimum, maximum] (plus cantools' 1e-6 LSB tolerance when encoding), and
+    only the VAL_ table's values when it has one."""
+
+    minimum: float
+    maximum: float
+    tolerance: float
+    choices: frozenset[int] | None
+    unit: str
+
+    @classmethod
+    def of(cls, signal: cdb.Signal) -> _Limit:
+        choices = frozenset(int(v) for v in signal.choices) if signal.choices else None
+        return cls(signal.minimum, signal.maximum, abs(signal.scale) * 1e-6, choices, signal.unit or "")
+
+    def allows(self, value: float) -> bool:
+        return self.minimum <= value <= self.maximum and (self.choices is None or value in self.choices)
+
+    def check(self, codec: Codec, msg: Msg, name: str, value: float) -> None:
+        """Raise FrameError("nan"/"range") for a bad value, TypeError for a non-number."""
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise TypeError(f"{msg.name}.{name}: expected a number, got {value!r}")
+        if self.minimum - self.tolerance <= value <= self.maximum + self.tolerance and (
+            self.choices is None or value in self.choices
+        ):
+            return
+        where, fid = f"{codec._where(msg)} signal {name}", codec.ids[msg]
+        if not math.isfinite(value):
+            raise FrameError("nan", f"{where}: non-finite value {value!r}", fid, name)
+        if self.choices is not None and self.minimum <= value <= self.maximum:
+            raise FrameError("range", f"{where}: {value!r} is not one of {sorted(self.choices)}", fid, name)
+        unit = f" {self.unit}" if self.unit else ""
+        raise FrameError("range", f"{where}: {value!r}{unit} outside [{self.minimum}, {self.maximum}]", fid, name)
+
+
+def _required_signals(message: cdb.Message) -> dict[int | None, frozenset[str]]:
+    """Signal names a frame must carry, per page (key None for a message without pages)."""
+    always = frozenset(s.name for s in message.signals if not s.multiplexer_ids)
+    pages = {page for s in message.signals for page in (s.multiplexer_ids or ())}
+    if not pages:
+        return {None: always}
+    return {
+        page: always | {s.name for s in message.signals if s.multiplexer_ids and page in s.multiplexer_ids}
+        for page in pages
+    }
 
 
 class Receiver:

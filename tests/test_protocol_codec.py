@@ -177,6 +177,17 @@ def test_generic_encode_errors():
         codec.encode(Msg.HEARTBEAT_PLANT, {"state": 1})
     with pytest.raises(ValueError, match="missing signals"):
         codec.encode_page(Msg.PLANT_STATUS, 0, {"state": 1})
+    with pytest.raises(ValueError, match="give its 'page'"):
+        codec.encode(Msg.PLANT_STATUS, {"state": 1, "faults": 0, "u_dc": 540.0, "tau_load": 0.0})
+    with pytest.raises(ValueError, match=r"not on this page \['rx_crc'\]"):
+        codec.encode(Msg.PLANT_STATUS, {"page": 0, "state": 1, "faults": 0, "u_dc": 540.0, "tau_load": 0.0, "rx_crc": 1})
+    with pytest.raises(FrameError, match=r"page: 9 outside \[0, 3\]") as info:
+        codec.encode(Msg.PLANT_STATUS, {"page": 9})
+    assert info.value.signal == "page"
+    with pytest.raises(FrameError, match="not one of") as info:
+        codec.encode(Msg.HOST_COMMAND, {"command": 2.5, "controller": 0, "omega_m_ref": 0.0})
+    with pytest.raises(TypeError, match="expected a number"):
+        codec.encode(Msg.HEARTBEAT_PLANT, {"state": "RUNNING", "faults": 0})
 
 
 def test_encode_page_takes_a_pages_signals_from_a_superset():

@@ -43,6 +43,14 @@ def test_e2e_header_layout(msg):
     assert (crc.start, crc.length, counter.start, counter.length) == (0, 8, 8, 4)
 
 
+def test_every_dbc_range_is_representable():
+    # the codec checks values against [minimum, maximum]; cantools then encodes without its own check
+    for message in load_database().messages:
+        for s in message.signals:
+            raw_lo, raw_hi = (-(1 << (s.length - 1)), (1 << (s.length - 1)) - 1) if s.is_signed else (0, (1 << s.length) - 1)
+            assert raw_lo <= round((s.minimum - s.offset) / s.scale) <= round((s.maximum - s.offset) / s.scale) <= raw_hi, s.name
+
+
 def test_frame_id_layout():
     assert frame_id(0, Msg.HOST_COMMAND) == 0x001
     assert frame_id(1, Msg.SENSORS) == 0x023
