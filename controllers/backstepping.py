@@ -194,6 +194,7 @@ class SampledBackstepping:
         self.theta_hat = [0.0] * self.law.n
         self.eta = [0.0] * self.law.n
         self.alpha = [0.0] * (self.law.n - 1)
+        self._dt = 0.0
         self._started = False
 
     @property
