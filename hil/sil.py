@@ -38,7 +38,10 @@ class SilResult:
 
 
 def run_sil(scenario: Scenario, controller_name: str | None = None, recorder=None) -> SilResult:
-    """Close the loop offline for the scenario's duration; returns metrics and per-tick traces."""
+    """Close the loop offline for the scenario's duration; returns metrics and per-tick traces.
+
+    `recorder` (hil.telemetry.TelemetryRecorder) gets the controller's signals and the plant's truth each tick.
+    """
     task = ControlTask(scenario, controller_name)
     cfg = scenario.plant
     model = PmsmModel(cfg.true_pars, substeps=cfg.substeps)
@@ -71,6 +74,7 @@ def run_sil(scenario: Scenario, controller_name: str | None = None, recorder=Non
         truth[4][k] = model.tau_e
         if recorder is not None:
             recorder.record_controller(t, sig)
+            recorder.record_plant(t, (model.omega_m, model.i_d, model.i_q, tau_load, model.tau_e))
         if cfg.drift:
             model.set_pars(cfg.pars_at(t))
         model.step(*inverter.apply(u_alpha_applied, u_beta_applied), tau_load, ts)

@@ -1,12 +1,20 @@
-"""`pmsm-bench simulate SCENARIO`: offline SIL run of one scenario (or both controllers with --compare)."""
+"""`pmsm-bench simulate SCENARIO`: offline SIL run of one scenario (or both controllers with --compare).
+
+Writes `<out>/report.json` and, unless `--rerun off`, the recording `<out>/recording.rrd` (default
+out: runs/<scenario>-<controller>-<time>); `--figures` adds the static PNG panel set under
+`<out>/figures/`.  Exit status: 0 passed the [criteria], 1 failed them, 2 bad input.
+"""
 
 from __future__ import annotations
 
 import argparse
 import sys
+import time
+from pathlib import Path
 
+from hil.rerun_sink import add_rerun_argument
 from hil.report import table, to_json
-from hil.scenario import CONTROLLERS, load_scenario
+from hil.scenario import CONTROLLERS, Scenario, load_scenario
 from hil.sil import run_sil
 from hil.verdict import evaluate
 
@@ -14,28 +22,59 @@ from hil.verdict import evaluate
 def add_simulate_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("scenario", help="scenario TOML file, e.g. scenarios/speed-step.toml")
     p.add_argument("--controller", choices=CONTROLLERS, help="override [run] controller")
-    p.add_argument("--compare", action="store_true", help="run both controllers on the same scenario")
+    p.add_argument("--compare", action="store_true", help="run both controllers on the same scenario, side by side")
     p.add_argument("--json", action="store_true", help="print the report as one JSON object")
+    p.add_argument("--out", help="directory for report.json, recording.rrd, figures/ (default runs/<scenario>-<time>)")
+    p.add_argument("--figures", action="store_true", help="also write the static PNG figure set")
+    add_rerun_argument(p, default="save")
+
+
+def out_dir_for(out: str | None, scenario: Scenario, label: str) -> Path:
+    """`out`, else runs/<scenario stem>-<label>-<local time>."""
+    if out:
+        return Path(out)
+    return Path("runs") / f"{Path(scenario.path).stem}-{label}-{time.strftime('%Y%m%d-%H%M%S')}"
 
 
 def run_simulate(args: argparse.Namespace) -> int:
+    from hil.comparison import comparison_table
+    from hil.run_telemetry import RunTelemetry
+
     scenario = load_scenario(args.scenario)
     if args.controller:
         scenario = scenario.with_controller(args.controller)
-    names = CONTROLLERS if (args.compare or scenario.compare) else (scenario.run.controller,)
-    reports = []
-    for name in names:
-        result = run_sil(scenario, name)
-        failures = evaluate(scenario.criteria, {"controller": name, **result.metrics})
-        report = {"controller": name, "scenario": scenario.path, **result.metrics,
-                  "sim_s_per_cpu_s": scenario.run.duration_s / max(result.cpu_s, 1e-9),
-                  "failures": failures, "passed": not failures}
-        reports.append(report)
+    compare = args.compare or scenario.compare
+    names = CONTROLLERS if compare else (scenario.run.controller,)
+    out_dir = out_dir_for(args.out, scenario, "compare" if compare else names[0])
+    out_dir.mkdir(parents=True, exist_ok=True)
+    prefixes = names if compare else ("",)
+    reports, traces = [], {}
+    with RunTelemetry(args.rerun, out_dir, prefixes) as telemetry:
+        telemetry.log_machine(scenario.plant.nominal, scenario.plant.true_pars)
+        for name, prefix in zip(names, prefixes):
+            result = run_sil(scenario, name, recorder=telemetry.recorder(prefix))
+            traces[name] = result.traces
+            failures = evaluate(scenario.criteria, {"controller": name, **result.metrics})
+            reports.append({"controller": name, "scenario": scenario.path, **result.metrics,
+                            "sim_s_per_cpu_s": scenario.run.duration_s / max(result.cpu_s, 1e-9),
+                            "failures": failures, "passed": not failures})
+    recording = telemetry.path
+    summary = reports[0] if len(reports) == 1 else {"runs": reports, "passed": all(r["passed"] for r in reports)}
+    summary["recording"] = str(recording) if recording else None
+    if args.figures:
+        from hil.figures import run_from_columns, write_figures
+
+        runs = {name: run_from_columns(cols) for name, cols in traces.items()}
+        summary["figures"] = [str(p) for p in write_figures(runs, out_dir / "figures")]
+    (out_dir / "report.json").write_text(to_json(summary) + "\n")
     if args.json:
-        print(to_json(reports[0] if len(reports) == 1 else {"runs": reports}))
+        print(to_json(summary))
     else:
         for report in reports:
             print(f"{report['controller']} on {scenario.path}: {'PASS' if report['passed'] else 'FAIL'}")
             print(table(report))
+        if compare:
+            print(comparison_table({r["controller"]: r for r in reports}, title=scenario.path))
+        print(f"report: {out_dir / 'report.json'}" + (f"   recording: {recording}" if recording else ""))
     sys.stdout.flush()
     return 0 if all(r["passed"] for r in reports) else 1

@@ -1,0 +1,58 @@
+"""Telemetry of one bench run: the Rerun sink, one recorder per controller, the dashboard, the figures.
+
+`RunTelemetry(spec, out_dir, prefixes)` opens the `--rerun` sink (a `save` without a path writes
+`<out_dir>/recording.rrd`; live sinks also tee into that file), sends the default blueprint, and
+gives a TelemetryRecorder per prefix ('' for a single run, the controller names for --compare).
+`close()` ships every queued row and flushes the file; it runs on every exit path (context
+manager), including SIGINT/SIGTERM, which the commands turn into a normal return.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from hil.dashboard import build_blueprint
+from hil.rerun_sink import SinkSpec, open_sink
+from hil.telemetry import TelemetryRecorder
+
+RECORDING_NAME = "recording.rrd"
+
+
+class RunTelemetry:
+    def __init__(self, spec: SinkSpec, out_dir: Path, prefixes: tuple[str, ...] = ("",)) -> None:
+        self.save_path = out_dir / RECORDING_NAME
+        self.sink = open_sink(spec, save_path=self.save_path, blueprint=build_blueprint(prefixes))
+        self.recorders: dict[str, TelemetryRecorder] = {}
+        if self.sink is not None:
+            self.recorders = {p: TelemetryRecorder(self.sink.stream, p) for p in prefixes}
+
+    @property
+    def path(self) -> Path | None:
+        """The .rrd file the run is recorded to (None with --rerun off or a live-only sink)."""
+        if self.sink is None:
+            return None
+        return self.sink.save_path
+
+    def recorder(self, prefix: str = "") -> TelemetryRecorder | None:
+        return self.recorders.get(prefix)
+
+    def log_machine(self, nominal, true) -> None:
+        """Static machine data, nominal vs true, under every prefix."""
+        for rec in self.recorders.values():
+            rec.log_parameters("nominal", nominal, true)
+            rec.log_parameters("true", true)
+
+    def stats(self) -> dict:
+        return {p or "run": rec.stats() for p, rec in self.recorders.items()}
+
+    def close(self) -> None:
+        for rec in self.recorders.values():
+            rec.close()
+        if self.sink is not None:
+            self.sink.close()
+
+    def __enter__(self) -> RunTelemetry:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
