@@ -126,6 +126,47 @@ def test_sleep_spin_sleeps_until_the_spin_window(sim_time: SimulatedTime, monkey
     assert sleeps == [pytest.approx(0.7e-3, abs=1e-6)] * 3
 
 
+def _oversleeping(sim: SimulatedTime, monkeypatch: pytest.MonkeyPatch, oversleep_s) -> list[float]:
+    """Every sleep lasts `oversleep_s(n)` longer than asked, like a loaded kernel; returns the sleeps asked."""
+    asked: list[float] = []
+
+    def sleep(seconds: float) -> None:
+        asked.append(seconds)
+        sim.now_ns += round((seconds + oversleep_s(len(asked))) * 1e9)
+
+    monkeypatch.setattr(sim, "sleep", sleep)
+    return asked
+
+
+def test_adaptive_spin_settles_just_above_the_oversleep(sim_time, monkeypatch) -> None:
+    _oversleeping(sim_time, monkeypatch, lambda n: 80e-6)
+    sched = FixedPeriodScheduler(1e-3, realtime=False, freeze_gc=False)
+    assert sched.spin_s == pytest.approx(200e-6)
+    summary = sched.run(lambda k, t: None, n_ticks=4000)
+
+    assert 85e-6 <= sched.spin_s <= 115e-6
+    assert summary.deadline_misses == 0
+    assert summary.lateness_max_s < 2e-6  # the spin window always covered the oversleep
+
+
+def test_adaptive_spin_ignores_stalls_longer_than_half_a_period(sim_time, monkeypatch) -> None:
+    _oversleeping(sim_time, monkeypatch, lambda n: 3e-3 if n % 10 == 0 else 30e-6)
+    sched = FixedPeriodScheduler(1e-3, realtime=False, freeze_gc=False)
+    summary = sched.run(lambda k, t: None, n_ticks=4000)
+
+    assert sched.spin_s < 60e-6
+    assert summary.deadline_misses > 0
+
+
+def test_given_spin_stays_fixed(sim_time, monkeypatch) -> None:
+    _oversleeping(sim_time, monkeypatch, lambda n: 80e-6)
+    sched = FixedPeriodScheduler(1e-3, spin_s=50e-6, realtime=False, freeze_gc=False)
+    summary = sched.run(lambda k, t: None, n_ticks=100)
+
+    assert sched.spin_s == pytest.approx(50e-6)
+    assert summary.lateness_p50_s == pytest.approx(30e-6, abs=2e-6)
+
+
 def test_tick_returning_false_stops(sim_time: SimulatedTime) -> None:
     calls: list[int] = []
     sched = FixedPeriodScheduler(1e-3, realtime=False, freeze_gc=False)
