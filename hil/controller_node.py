@@ -26,6 +26,7 @@ from collections.abc import Callable
 import can
 
 from controllers import ControllerFault
+from drivers.busload import DEFAULT_BITRATE, frame_bits_worst_case
 from drivers.protocol import Codec, Command, ControllerKind, Fault, Msg, NodeState, Receiver
 from hil.control_task import ControlTask
 from hil.scenario import Scenario
@@ -75,6 +76,10 @@ class ControllerNode:
         self.faults = Fault(0)
         self.fault_log: list[str] = []
         self.bus_errors = 0
+        self.frames_tx = 0
+        self._bits_seen = 0
+        self._load_window = (time.perf_counter(), 0)
+        self.bus_load = 0.0
         self.plant_state: int | None = None
         self.plant_faults = 0
         self.plant_rx: dict[str, int] = {}
@@ -86,6 +91,7 @@ class ControllerNode:
         self._stale = 0
         self._k = -1
         self._k0: int | None = None
+        self._row_t: float | None = None
         self._tick_count = 0
         self._status_every = max(1, round(codec.cycle_time_s(Msg.CTRL_STATUS) / self.ts_s))
         self._heartbeat_every = max(1, round(codec.cycle_time_s(Msg.HEARTBEAT_CTRL) / self.ts_s))
@@ -103,6 +109,7 @@ class ControllerNode:
         if msg.is_error_frame:
             self.bus_errors += 1
             return
+        self._bits_seen += frame_bits_worst_case(len(msg.data))
         got = self.receiver.receive(msg.arbitration_id, msg.data)
         if got is None:
             return
@@ -186,6 +193,7 @@ class ControllerNode:
     def control_step(self) -> None:
         """Answer the newest SENSORS frame: compute (when RUNNING) and send VOLTAGE."""
         seq, i_a, i_b, theta_e, omega_m = self._sensors
+        self._row_t = None
         self._fresh = False
         self._stale = 0
         if self._k < 0:
@@ -205,8 +213,7 @@ class ControllerNode:
                 u_alpha = u_beta = 0.0
             else:
                 self.trace.record(row, t, self.task.signals)
-                if self.recorder is not None:
-                    self.recorder.record_controller(t, self.task.signals)
+                self._row_t = t
         self.send_voltage(seq, u_alpha, u_beta)
 
     def send_voltage(self, seq: int, u_alpha: float, u_beta: float) -> None:
@@ -223,6 +230,26 @@ class ControllerNode:
             self.bus.send(can.Message(arbitration_id=self.codec.ids[msg], data=data, is_extended_id=False), timeout=0.01)
         except can.CanError:
             self.bus_errors += 1
+            return
+        self.frames_tx += 1
+        self._bits_seen += frame_bits_worst_case(len(data))
+
+    def _telemetry(self, lateness_s: float, t_wake: float) -> None:
+        """One telemetry row for the tick just answered (controller signals, loop timing, bus counters)."""
+        if self.recorder is None or self._row_t is None:
+            return
+        rx = self.receiver.counters
+        loop = (lateness_s, time.perf_counter() - t_wake, self.deadline_misses)
+        bus = (self.frames_tx, rx.ok + rx.rejected, rx.crc + rx.counter, rx.lost + self.bus_errors, self.bus_load)
+        self.recorder.record_controller(self._row_t, self.task.signals, loop, bus)
+
+    def _update_bus_load(self) -> None:
+        """Busy fraction of a DEFAULT_BITRATE bus over the last window (worst-case stuffed bits of the frames seen)."""
+        t0, bits0 = self._load_window
+        now = time.perf_counter()
+        if now > t0:
+            self.bus_load = (self._bits_seen - bits0) / DEFAULT_BITRATE / (now - t0)
+        self._load_window = (now, self._bits_seen)
 
     def send_slow_frames(self) -> None:
         """CTRL_STATUS (one page per call, round robin) and HEARTBEAT_CTRL at their DBC rates."""
@@ -259,15 +286,18 @@ class ControllerNode:
         return self.trace.rows
 
     def done(self) -> bool:
-        """The run is over: trace full, stop requested, or tripped with `stop_on_fault`."""
+        """The run is over: trace full, stop requested, the plant stopped, or tripped with `stop_on_fault`."""
         return (self.trace.rows >= self.trace.capacity or self.stop_event.is_set()
+                or self.plant_state == NodeState.STOPPED
                 or (self.stop_on_fault and self.state is NodeState.FAULT))
 
     def realtime_tick(self, k: int, t_due_s: float) -> bool:
         """One scheduler tick: drain, answer fresh SENSORS or count a stale tick."""
+        t_wake = time.perf_counter()
         self.drain()
         if self._fresh:
             self.control_step()
+            self._telemetry(t_wake - t_due_s, t_wake)
         elif self._sensors is not None:
             self._stale += 1
             if self._stale >= self.stale_ticks and self.state is NodeState.RUNNING:
@@ -293,6 +323,7 @@ class ControllerNode:
                 snap = stats.snapshot()
                 self.deadline_misses = snap.deadline_misses
                 self.worst_lateness_s = snap.lateness_max_s
+                self._update_bus_load()
             return keep_going
 
         self.timing = scheduler.run(tick, n_ticks=max_ticks, stop=self.stop_event)
@@ -317,10 +348,14 @@ class ControllerNode:
                     return
                 continue
             silent_since = time.monotonic()
+            t_wake = time.perf_counter()
             self.handle(msg)
             if self._fresh:
                 self.control_step()
+                self._telemetry(0.0, t_wake)
                 self.send_slow_frames()
+                if self._tick_count % 64 == 0:
+                    self._update_bus_load()
 
     def shutdown(self) -> None:
         """Zero voltage, final status and heartbeat with state STOPPED."""

@@ -30,6 +30,7 @@ import time
 from pathlib import Path
 
 from hil.errors import ConfigError
+from hil.rerun_sink import add_rerun_argument
 from hil.scenario import CONTROLLERS, MODES, Scenario, load_scenario
 
 EXIT_FAILED = 1
@@ -51,6 +52,7 @@ def add_up_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", help="directory for report.json (default runs/<scenario>-<time>)")
     p.add_argument("--json", action="store_true", help="print the report as one JSON object")
     p.add_argument("--no-progress", action="store_true", help="no progress line on stderr")
+    add_rerun_argument(p, default="save")
 
 
 def _override(scenario: Scenario, args: argparse.Namespace) -> Scenario:
@@ -84,7 +86,7 @@ def choose_bus(spec: str | None) -> tuple[str, bool, str]:
 class PlantHandle:
     """The plant emulator, as a child process or a thread of this one; says whether it is alive and why not."""
 
-    def __init__(self, scenario: Scenario, spec: str, embedded: bool, node_id: int) -> None:
+    def __init__(self, scenario: Scenario, spec: str, embedded: bool, node_id: int, recorder=None) -> None:
         self.embedded = embedded
         self.name = "plant emulator (in-process thread)" if embedded else "plant emulator process"
         self.proc: subprocess.Popen | None = None
@@ -93,14 +95,14 @@ class PlantHandle:
         self.before_tick = None
         self._stop = threading.Event()
         if embedded:
-            self._start_thread(scenario, spec, node_id)
+            self._start_thread(scenario, spec, node_id, recorder)
         else:
             cmd = [sys.executable, "-m", "plant_emulator", "--scenario", scenario.path, "--bus", spec,
                    "--mode", scenario.run.mode, "--node-id", str(node_id)]
             self.proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL)
             self.name = f"plant emulator process (PID {self.proc.pid})"
 
-    def _start_thread(self, scenario: Scenario, spec: str, node_id: int) -> None:
+    def _start_thread(self, scenario: Scenario, spec: str, node_id: int, recorder) -> None:
         from drivers.bus import open_bus
         from plant_emulator.node import CONSUMES, NodeCfg, PlantNode, run_lockstep
         from drivers.protocol import Codec
@@ -111,7 +113,7 @@ class PlantHandle:
                       plant_period_divider=scenario.plant.plant_period_divider,
                       watchdog_periods=scenario.plant.watchdog_periods,
                       frame_loss=scenario.faults.frame_loss, seed=scenario.run.seed)
-        node = PlantNode(bus, scenario.plant, cfg)
+        node = PlantNode(bus, scenario.plant, cfg, hooks=(_truth_hook(recorder),) if recorder is not None else ())
         self._plant_node = node
         self._plant_bus = bus
         if scenario.run.mode == "realtime":
@@ -209,11 +211,14 @@ class Progress:
                 print(file=sys.stderr)
 
 
-def _out_dir(args: argparse.Namespace, scenario: Scenario) -> Path:
-    if args.out:
-        return Path(args.out)
-    stamp = time.strftime("%Y%m%d-%H%M%S")
-    return Path("runs") / f"{Path(scenario.path).stem}-{scenario.run.controller}-{stamp}"
+def _truth_hook(recorder):
+    """Plant hook recording the true state each plant period (embedded runs)."""
+
+    def hook(node, t_s: float, tau_load: float) -> None:
+        m = node.model
+        recorder.record_plant(t_s, (m.omega_m, m.i_d, m.i_q, tau_load, m.tau_e))
+
+    return hook
 
 
 def run_up(args: argparse.Namespace) -> int:
@@ -221,24 +226,29 @@ def run_up(args: argparse.Namespace) -> int:
     from drivers.protocol import Codec
     from hil.controller_node import CONSUMES, ControllerNode
     from hil.report import table, to_json
+    from hil.run_telemetry import RunTelemetry
+    from hil.simulate import out_dir_for
     from hil.verdict import evaluate
 
     scenario = _override(load_scenario(args.scenario), args)
     codec = Codec(args.node_id)
     spec, embedded, note = choose_bus(args.bus)
     print(f"pmsm-bench up: {note}", file=sys.stderr)
-    out_dir = _out_dir(args, scenario)
+    out_dir = out_dir_for(args.out, scenario, scenario.run.controller)
     out_dir.mkdir(parents=True, exist_ok=True)
     bus = open_bus(spec, receive_ids=[codec.ids[m] for m in CONSUMES])
     interrupted: list[int] = []
-    node = ControllerNode(bus, codec, scenario, stop_on_fault=True)
+    telemetry = RunTelemetry(args.rerun, out_dir)
+    telemetry.log_machine(scenario.plant.nominal, scenario.plant.true_pars)
+    recorder = telemetry.recorder()
+    node = ControllerNode(bus, codec, scenario, stop_on_fault=True, recorder=recorder)
 
     def on_signal(signum, _frame) -> None:
         interrupted.append(signum)
         node.stop_event.set()
 
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-    plant = PlantHandle(scenario, spec, embedded, args.node_id)
+    plant = PlantHandle(scenario, spec, embedded, args.node_id, recorder)
     progress = Progress(node, scenario.run.duration_s, not args.no_progress)
     died: str | None = None
     try:
@@ -259,6 +269,10 @@ def run_up(args: argparse.Namespace) -> int:
         progress.close()
         plant_status = plant.stop()
         bus.shutdown()
+        if recorder is not None:
+            for line in node.fault_log:
+                recorder.event(node.rows * node.ts_s, line, "ERROR")
+        telemetry.close()
         for s, handler in previous.items():
             signal.signal(s, handler)
 
@@ -269,6 +283,8 @@ def run_up(args: argparse.Namespace) -> int:
     report["mode"] = scenario.run.mode
     report["scenario"] = scenario.path
     report["plant_exit_status"] = plant_status
+    report["recording"] = str(telemetry.path) if telemetry.path else None
+    report["telemetry"] = telemetry.stats()
     if died:
         report["faults"].append(died)
     failures = evaluate(scenario.criteria, report) if report["ticks"] >= 2 else ["no control ticks recorded"]
