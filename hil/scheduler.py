@@ -107,7 +107,9 @@ class FixedPeriodScheduler:
                 "scheduler.period_s", f"{period_s!r} s is outside {low:g}..{high:g} s", "tested from 100 µs to 10 ms"
             )
         if strategy not in STRATEGIES:
-            raise ConfigError("scheduler.strategy", f"unknown strategy {strategy!r}", f"use one of {', '.join(STRATEGIES)}")
+            raise ConfigError(
+                "scheduler.strategy", f"unknown strategy {strategy!r}", f"use one of {', '.join(STRATEGIES)}"
+            )
         self.period_s = float(period_s)
         self.strategy = self._resolve_strategy(strategy)
         initial_spin_s = self._check_spin(spin_s)
@@ -135,7 +137,7 @@ class FixedPeriodScheduler:
         self._adaptive = spin_s is None and self.strategy != "naive"
         self._oversleep_q_ns = self._spin_ns - SPIN_MARGIN_NS
         self._stop_requested = False
-        self._timer: TimerFd | None = None
+        self._coarse_sleep_until_ns: Callable[[int], None] = _sleep_until_ns
 
     @property
     def spin_s(self) -> float:
@@ -157,7 +159,9 @@ class FixedPeriodScheduler:
         if spin_s is None:
             return 0.0 if self.strategy == "naive" else min(DEFAULT_SPIN_S, half_period_s)
         if self.strategy == "naive" and spin_s != 0:
-            raise ConfigError("scheduler.spin_s", "the naive strategy does not spin", "leave spin_s unset or pick sleep-spin")
+            raise ConfigError(
+                "scheduler.spin_s", "the naive strategy does not spin", "leave spin_s unset or pick sleep-spin"
+            )
         if not 0.0 <= spin_s <= half_period_s:
             raise ConfigError(
                 "scheduler.spin_s",
@@ -185,22 +189,20 @@ class FixedPeriodScheduler:
                 for note in report.notes:
                     _log.warning("scheduler: %s", note)
             self.rt_report = report
-            self._timer = timer
+            self._coarse_sleep_until_ns = _sleep_until_ns if timer is None else timer.sleep_until_ns
             self.stats.reset()
             self.stats.begin()
             try:
-                self._loop(tick, sys.maxsize if n_ticks is None else n_ticks, stop.is_set if stop is not None else _never)
+                k_end = sys.maxsize if n_ticks is None else n_ticks
+                self._loop(tick, k_end, _never if stop is None else stop.is_set)
             finally:
                 self.stats.end()
-                self._timer = None
                 self._stop_requested = False
         return self.stats.summary()
 
     def _loop(self, tick: Tick, k_end: int, stop_is_set: Callable[[], bool]) -> None:
         clock = time.perf_counter_ns
-        wait = {"sleep-spin": self._wait_sleep_spin, "timerfd": self._wait_timerfd, "naive": self._wait_naive}[
-            self.strategy
-        ]
+        wait = _sleep_until_ns if self.strategy == "naive" else self._wait_coarse_then_spin
         period_ns = self._period_ns
         tolerance_ns = self._tolerance_ns
         record_tick = self.stats.record_tick
@@ -225,24 +227,12 @@ class FixedPeriodScheduler:
             k += 1
             due_ns += period_ns
 
-    def _wait_sleep_spin(self, due_ns: int) -> None:
-        """Sleep until the spin window before the deadline, then spin on perf_counter_ns until it."""
-        clock = time.perf_counter_ns
-        wake_ns = due_ns - self._spin_ns
-        sleep_ns = wake_ns - clock()
-        if sleep_ns > 0:
-            time.sleep(sleep_ns * 1e-9)
-            if self._adaptive:
-                self._adapt_spin(clock() - wake_ns)
-        while clock() < due_ns:
-            pass
-
-    def _wait_timerfd(self, due_ns: int) -> None:
-        """Block on the timerfd until the spin window before the deadline, then spin until it."""
+    def _wait_coarse_then_spin(self, due_ns: int) -> None:
+        """Coarse wait until the spin window before the deadline, then spin on perf_counter_ns until it."""
         clock = time.perf_counter_ns
         wake_ns = due_ns - self._spin_ns
         if wake_ns > clock():
-            self._timer.sleep_until_ns(wake_ns)
+            self._coarse_sleep_until_ns(wake_ns)
             if self._adaptive:
                 self._adapt_spin(clock() - wake_ns)
         while clock() < due_ns:
@@ -262,9 +252,10 @@ class FixedPeriodScheduler:
         spin_ns = self._oversleep_q_ns + SPIN_MARGIN_NS
         self._spin_ns = min(max(spin_ns, SPIN_MIN_NS), self._spin_max_ns)
 
-    @staticmethod
-    def _wait_naive(due_ns: int) -> None:
-        """Plain time.sleep until the deadline."""
-        sleep_ns = due_ns - time.perf_counter_ns()
-        if sleep_ns > 0:
-            time.sleep(sleep_ns * 1e-9)
+
+
+def _sleep_until_ns(t_ns: int) -> None:
+    """Plain time.sleep until perf_counter_ns() reaches t_ns (the naive wait, and sleep-spin's coarse one)."""
+    sleep_ns = t_ns - time.perf_counter_ns()
+    if sleep_ns > 0:
+        time.sleep(sleep_ns * 1e-9)
