@@ -1,9 +1,10 @@
 #!/bin/busybox sh
 # /init of the micro-VM's initramfs (busybox, PID 1).
 # Loads the kernel modules listed in /lib/modules/order, mounts the host's `/`
-# over virtio-9p on /mnt, brings up lo, vcan0 and vcan1 (MTU 72, CAN FD), runs
-# the host-written job script chrooted into /mnt and records its exit status
-# in the run directory named by `pmsm_run=` on the kernel command line.
+# over virtio-9p on /mnt (cache=loose: Python imports are round-trip bound) and
+# the harness's run directory on /job (cache=none, so output streams back),
+# brings up lo, vcan0 and vcan1 (MTU 72, CAN FD), runs /job/job.sh chrooted
+# into /mnt and writes its stdout, stderr and exit status to /job.
 /bin/busybox mkdir -p /proc /sys /dev /mnt /sbin /usr/bin /usr/sbin
 /bin/busybox --install -s
 export PATH=/bin:/sbin:/usr/bin:/usr/sbin
@@ -11,15 +12,10 @@ mount -t proc proc /proc
 mount -t sysfs sysfs /sys
 mount -t devtmpfs devtmpfs /dev
 
-run=$(sed -n 's/.*pmsm_run=\([^ ]*\).*/\1/p' /proc/cmdline)
-msize=$(sed -n 's/.*pmsm_msize=\([0-9]*\).*/\1/p' /proc/cmdline)
-
 halt_with() {
     echo "run-in-vcan-vm guest: $1"
-    if [ -d "/mnt$run" ]; then
-        echo "$1" > "/mnt$run/guest-error"
-        sync
-    fi
+    [ -d /job ] && echo "$1" > /job/guest-error
+    sync
     poweroff -f
 }
 
@@ -27,9 +23,10 @@ while read -r module; do
     insmod "/lib/modules/$module" || halt_with "insmod $module failed"
 done < /lib/modules/order
 
-mount -t 9p -o "trans=virtio,version=9p2000.L,msize=${msize:-512000}" hostroot /mnt \
-    || halt_with "cannot mount the host root over 9p"
-[ -d "/mnt$run" ] || halt_with "run directory $run not visible in the guest"
+ninep=trans=virtio,version=9p2000.L,msize=512000
+mkdir -p /job
+mount -t 9p -o "$ninep,cache=none" hostrun /job || halt_with "cannot mount the run directory over 9p"
+mount -t 9p -o "$ninep,cache=loose" hostroot /mnt || halt_with "cannot mount the host root over 9p"
 
 mount -t proc proc /mnt/proc
 mount -t sysfs sysfs /mnt/sys
@@ -46,8 +43,9 @@ for ifname in vcan0 vcan1; do
     ip link set "$ifname" up || halt_with "cannot bring up $ifname"
 done
 
+cp /job/job.sh /mnt/run/run-in-vcan-vm-job.sh || halt_with "cannot copy the job script"
 echo "run-in-vcan-vm guest: ready"
-chroot /mnt /bin/sh "$run/job.sh" > "/mnt$run/stdout" 2> "/mnt$run/stderr" < /dev/null
-echo $? > "/mnt$run/status"
+chroot /mnt /bin/sh /run/run-in-vcan-vm-job.sh > /job/stdout 2> /job/stderr < /dev/null
+echo $? > /job/status
 sync
 poweroff -f
