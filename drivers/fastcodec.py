@@ -8,7 +8,8 @@ Semantics are cantools' so the bytes are identical (tests/test_protocol_fastcode
     raw = round((value - offset) / scale)         (Python's round: ties to even, as cantools)
     value = raw * scale + offset                  (decode)
 Deliberate additions, all documented in docs/protocol.md:
-- integer signals (scale 1, offset 0: sequence numbers, counters) are taken modulo 2**length;
+- integer signals (scale 1, offset 0: sequence numbers, counters) must be integers (numpy ones too;
+  a float raises TypeError) and are taken modulo 2**length;
 - signals with the DBC attribute Wrap = 1 (theta_e) are reduced modulo their period 2**length * scale
   before rounding, and the rounded raw value modulo 2**length (an angle just below 2*pi rounds to 0);
 - a value whose raw integer does not fit raises FrameError("range"), a non-finite one FrameError("nan");
@@ -22,6 +23,7 @@ in a hot frame is rejected at build time, so a DBC edit cannot silently desynchr
 from __future__ import annotations
 
 import math
+import operator
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
@@ -89,7 +91,7 @@ def field_of(message: cdb.Message, name: str) -> Field:
 def _raw_expression(field: Field) -> str:
     """Python expression for the raw integer of `field` from the argument of the same name."""
     if field.integer:
-        return f"{field.name} & {field.mask}"
+        return f"index({field.name}) & {field.mask}"
     value = field.name if field.offset == 0 else f"({field.name} - {field.offset!r})"
     if field.wrap:
         period = (field.mask + 1) * field.scale
@@ -151,7 +153,7 @@ def build_encoder(message: cdb.Message, names: Sequence[str], frame_id: int) -> 
         f"    _, {', '.join(f'b{i}' for i in range(1, message.length))} = w.to_bytes({message.length}, 'little')",
         f"    return (w | {_crc_expression(message.length, data_id_crc(frame_id))}).to_bytes({message.length}, 'little')",
     ]
-    namespace = {"T": CRC8_TABLE, "diagnose": _diagnoser(message, frame_id, fields)}
+    namespace = {"T": CRC8_TABLE, "index": operator.index, "diagnose": _diagnoser(message, frame_id, fields)}
     return _compile("\n".join(lines), "encode", namespace)
 
 

@@ -37,6 +37,7 @@ from __future__ import annotations
 import enum
 import functools
 import math
+import operator
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -233,7 +234,7 @@ class Codec:
         if counter_name == "counter":
             data["counter"] = self._tx_counters[msg]
         else:
-            data["seq"] = int(data["seq"]) % COUNTER_MODULO
+            data["seq"] = operator.index(data["seq"]) % COUNTER_MODULO
         data["crc"] = 0
         limits = self._limits[msg]
         for name, value in data.items():

@@ -133,6 +133,14 @@ def test_resolution_of_hot_signals():
     assert (u_alpha, u_beta) == pytest.approx((311.76, -311.76))
 
 
+def test_numpy_scalars_encode_like_python_numbers():
+    np = pytest.importorskip("numpy")
+    plain = CODEC.encode_sensors(3, 1.0, 2.0, 1.0, 3.0)
+    assert CODEC.encode_sensors(np.int64(3), np.float64(1.0), np.float32(2.0), np.float64(1.0), np.float64(3.0)) == plain
+    with pytest.raises(TypeError):
+        CODEC.encode_sensors(3.0, 1.0, 2.0, 1.0, 3.0)  # a float period number is a bug, not a value to truncate
+
+
 def test_voltage_counter_rolls_per_encode():
     codec = Codec()
     counters = [codec.decode_voltage(codec.encode_voltage(0, 0.0, 0.0))[1] for _ in range(20)]
