@@ -10,8 +10,9 @@ Prints a JSON list, one object per (rate_hz, strategy): ``rate_hz``, ``strategy`
 The non-naive strategies run with SCHED_FIFO (when permitted), pinned to the
 last allowed CPU, gc frozen and the default (adaptive) spin window; the tick
 does nothing, so the figures are the wake-up alone.  The strategies of one rate
-take turns in 1-s slices so that bursts of load on a shared machine hit all of
-them alike; compare them as ratios within one run.
+take turns in 1-s slices, in reversed order every other round, so that bursts
+of load on a shared machine hit all of them alike; compare them as ratios
+within one run.
 """
 
 from __future__ import annotations
@@ -76,8 +77,9 @@ def measure(rate_hz: float, seconds: float, cpu: int | None) -> list[dict]:
     schedulers = {strategy: _scheduler(rate_hz, strategy, cpu, slice_ticks) for strategy in CANDIDATES}
     totals = {strategy: _Totals() for strategy in CANDIDATES}
     load_avg_1min = os.getloadavg()[0]
-    for _ in range(n_slices):
-        for strategy, scheduler in schedulers.items():
+    for i in range(n_slices):
+        for strategy in CANDIDATES if i % 2 == 0 else CANDIDATES[::-1]:
+            scheduler = schedulers[strategy]
             totals[strategy].add(scheduler, scheduler.run(_idle_tick, n_ticks=slice_ticks))
     rows = []
     for strategy, scheduler in schedulers.items():
