@@ -61,7 +61,8 @@ from hil.rt import (
 )
 
 STRATEGIES = ("auto", "sleep-spin", "timerfd", "naive")
-#: the strategy `auto` resolves to: best p99 at 1 kHz and 10 kHz in bench/loop_timing.py (docs/timing.md)
+#: the strategy `auto` resolves to: in bench/loop_timing.py it beat naive by 10–75× on p99 at 1 kHz and tied
+#: with timerfd (docs/timing.md), which it beats on simplicity and portability
 AUTO_STRATEGY = "sleep-spin"
 #: initial adaptive spin window, min(this, T/2); on a quiet machine 200 µs kept p99 ≤ 40 µs at ≈ 20 % CPU
 DEFAULT_SPIN_S = 200e-6
