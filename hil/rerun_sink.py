@@ -29,12 +29,13 @@ import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TextIO
+from typing import TYPE_CHECKING, TextIO
 from urllib.parse import quote, urlsplit
 
-import rerun as rr
-
 from hil.errors import ConfigError
+
+if TYPE_CHECKING:
+    import rerun as rr
 
 KINDS = ("spawn", "connect", "serve", "save", "off")
 DEFAULT_CONNECT_URL = "rerun+http://127.0.0.1:9876/proxy"
@@ -238,6 +239,8 @@ def open_sink(spec: SinkSpec, *, save_path: Path | None = None, application_id: 
     """
     if spec.kind == "off":
         return None
+    import rerun as rr  # here, not at module level: `--rerun off` runs never pay for importing Rerun
+
     stream = rr.RecordingStream(application_id, recording_id=recording_id)
     if spec.kind == "save":
         path = spec.path or _fallback_path(save_path)

@@ -11,18 +11,22 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from hil.dashboard import build_blueprint
-from hil.rerun_sink import SinkSpec, open_sink
-from hil.telemetry import TelemetryRecorder
-
 RECORDING_NAME = "recording.rrd"
 
 
 class RunTelemetry:
-    def __init__(self, spec: SinkSpec, out_dir: Path, prefixes: tuple[str, ...] = ("",)) -> None:
+    def __init__(self, spec, out_dir: Path, prefixes: tuple[str, ...] = ("",)) -> None:
+        """`spec`: a hil.rerun_sink.SinkSpec; with kind "off" Rerun is not even imported."""
         self.save_path = out_dir / RECORDING_NAME
+        self.sink = None
+        self.recorders = {}
+        if spec.kind == "off":
+            return
+        from hil.dashboard import build_blueprint
+        from hil.rerun_sink import open_sink
+        from hil.telemetry import TelemetryRecorder
+
         self.sink = open_sink(spec, save_path=self.save_path, blueprint=build_blueprint(prefixes))
-        self.recorders: dict[str, TelemetryRecorder] = {}
         if self.sink is not None:
             self.recorders = {p: TelemetryRecorder(self.sink.stream, p) for p in prefixes}
 
@@ -33,7 +37,8 @@ class RunTelemetry:
             return None
         return self.sink.save_path
 
-    def recorder(self, prefix: str = "") -> TelemetryRecorder | None:
+    def recorder(self, prefix: str = ""):
+        """The hil.telemetry.TelemetryRecorder of `prefix`, None without telemetry."""
         return self.recorders.get(prefix)
 
     def log_machine(self, nominal, true) -> None:

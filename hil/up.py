@@ -39,6 +39,10 @@ EXIT_FAULT = 3
 STARTUP_TIMEOUT_S = 30.0
 #: after the run, frames are still read this long so the plant's last status pages arrive [s]
 LINGER_S = 0.15
+#: lockstep wall-clock wait for the peer's next frame before either side trips [s].  Waiting is
+#: safe in lockstep (the plant's time stands still, nothing is applied meanwhile), so this only has
+#: to be longer than any stall of a loaded host or the micro-VM; a dead process is seen at once.
+LOCKSTEP_TIMEOUT_S = 10.0
 
 
 def add_up_arguments(p: argparse.ArgumentParser) -> None:
@@ -98,7 +102,8 @@ class PlantHandle:
             self._start_thread(scenario, spec, node_id, recorder)
         else:
             cmd = [sys.executable, "-m", "plant_emulator", "--scenario", scenario.path, "--bus", spec,
-                   "--mode", scenario.run.mode, "--node-id", str(node_id)]
+                   "--mode", scenario.run.mode, "--node-id", str(node_id),
+                   "--lockstep-timeout", str(LOCKSTEP_TIMEOUT_S)]
             self.proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL)
             self.name = f"plant emulator process (PID {self.proc.pid})"
 
@@ -112,7 +117,8 @@ class PlantHandle:
         cfg = NodeCfg(ts_s=scenario.run.ts_s, node_id=node_id,
                       plant_period_divider=scenario.plant.plant_period_divider,
                       watchdog_periods=scenario.plant.watchdog_periods,
-                      frame_loss=scenario.faults.frame_loss, seed=scenario.run.seed)
+                      lockstep_timeout_s=LOCKSTEP_TIMEOUT_S, frame_loss=scenario.faults.frame_loss,
+                      seed=scenario.run.seed)
         node = PlantNode(bus, scenario.plant, cfg, hooks=(_truth_hook(recorder),) if recorder is not None else ())
         self._plant_node = node
         self._plant_bus = bus
@@ -256,7 +262,7 @@ def run_up(args: argparse.Namespace) -> int:
         if plant.before_tick is None and not _wait_for_plant(node, plant):
             died = f"{plant.name} sent no SENSORS within {STARTUP_TIMEOUT_S:.0f} s ({plant.why()})"
         elif scenario.run.mode == "lockstep":
-            node.run_lockstep(plant_alive=plant.alive)
+            node.run_lockstep(plant_alive=plant.alive, timeout_s=LOCKSTEP_TIMEOUT_S)
         else:
             from hil.scheduler import FixedPeriodScheduler
 

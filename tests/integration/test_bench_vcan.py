@@ -1,0 +1,179 @@
+"""The whole bench over a real SocketCAN vcan0: `pmsm-bench up` with the plant emulator as a separate
+process (natively where the kernel has vcan, else inside the micro-VM: tests/run-all does that)."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import can
+import pytest
+
+from drivers.protocol import Codec, Fault, Msg, NodeState
+
+ROOT = Path(__file__).resolve().parents[2]
+BUS = "socketcan:vcan0"
+CLI = [sys.executable, "-m", "hil.cli"]
+QUIET = ["--rerun", "off", "--no-progress"]
+#: generous: Python inside the micro-VM is ≈ 8× slower than on the host
+STARTUP_S = 120.0
+
+pytestmark = [
+    pytest.mark.vcan,
+    pytest.mark.skipif(not os.path.exists("/sys/class/net/vcan0"), reason="needs SocketCAN vcan0"),
+]
+
+
+def _cli(*args: str, timeout: float = 300.0) -> subprocess.CompletedProcess:
+    return subprocess.run([*CLI, *args], cwd=ROOT, capture_output=True, text=True, timeout=timeout)
+
+
+def _start_up(tmp_path: Path, *extra: str) -> subprocess.Popen:
+    return subprocess.Popen([*CLI, "up", "scenarios/speed-step.toml", "--bus", BUS, *QUIET, "--json",
+                             "--out", str(tmp_path / "run"), *extra], cwd=ROOT, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+
+
+def _children(pid: int) -> list[int]:
+    path = Path(f"/proc/{pid}/task/{pid}/children")
+    return [int(x) for x in path.read_text().split()] if path.exists() else []
+
+
+def _wait_running(codec: Codec, timeout_s: float = STARTUP_S) -> None:
+    """Until CTRL_STATUS says RUNNING and VOLTAGE frames flow."""
+    wanted = {codec.ids[Msg.CTRL_STATUS], codec.ids[Msg.VOLTAGE]}
+    with can.Bus(interface="socketcan", channel="vcan0",
+                 can_filters=[{"can_id": i, "can_mask": 0x7FF} for i in wanted]) as bus:
+        seen_voltage = running = False
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end and not (seen_voltage and running):
+            msg = bus.recv(0.5)
+            if msg is None:
+                continue
+            if msg.arbitration_id == codec.ids[Msg.VOLTAGE]:
+                seen_voltage = True
+            else:
+                values = codec.decode(Msg.CTRL_STATUS, msg.data)
+                running = running or (values["page"] == 0 and values["state"] == NodeState.RUNNING)
+    assert seen_voltage and running, "the bench never reached RUNNING on vcan0"
+
+
+def _finish(proc: subprocess.Popen, timeout_s: float = 120.0) -> tuple[int, dict, str]:
+    out, err = proc.communicate(timeout=timeout_s)
+    report = json.loads(out.strip().splitlines()[-1]) if out.strip() else {}
+    return proc.returncode, report, err
+
+
+def test_lockstep_over_vcan_matches_offline_simulation(tmp_path):
+    up = _cli("up", "scenarios/speed-step.toml", "--bus", BUS, *QUIET, "--json", "--out", str(tmp_path / "up"))
+    assert up.returncode == 0, up.stderr
+    bus_run = json.loads(up.stdout)
+    sim = json.loads(_cli("simulate", "scenarios/speed-step.toml", "--json", "--rerun", "off",
+                          "--out", str(tmp_path / "sim")).stdout)
+    assert bus_run["bus"] == BUS and bus_run["embedded"] is False
+    assert isinstance(bus_run["plant_exit_status"], int)
+    assert bus_run["ticks"] == 2000 and bus_run["faults"] == [] and bus_run["passed"]
+    # the bus carries ω_m at 0.01 rad/s and currents at 0.01 A: the closed loop agrees to a few LSB
+    for key in ("rmse_speed", "mean_abs_speed_error"):
+        assert bus_run[key] == pytest.approx(sim[key], abs=0.02), key
+    assert bus_run["settling_time"] == pytest.approx(sim["settling_time"], abs=0.005)
+    assert bus_run["max_e1_over_w1"] == pytest.approx(sim["max_e1_over_w1"], abs=0.05)
+    assert bus_run["final_abs_speed_error"] < 0.5
+    assert bus_run["frames_lost"] == 0
+
+
+def test_frame_loss_scenario_runs_and_reports_the_losses(tmp_path):
+    up = _cli("up", "scenarios/frame-loss.toml", "--bus", BUS, *QUIET, "--json", "--out", str(tmp_path / "up"))
+    bus_run = json.loads(up.stdout)
+    sim = json.loads(_cli("simulate", "scenarios/frame-loss.toml", "--json", "--rerun", "off",
+                          "--out", str(tmp_path / "sim")).stdout)
+    assert bus_run["ticks"] == 2000 and bus_run["faults"] == [], up.stderr
+    assert sim["frames_lost"] > 50
+    assert bus_run["frames_lost"] == sim["frames_lost"]
+    assert up.returncode == (0 if bus_run["passed"] else 1)
+
+
+def test_kill_9_of_the_plant_trips_the_controller_and_up_names_the_plant(tmp_path):
+    proc = _start_up(tmp_path, "--duration", "600")
+    try:
+        _wait_running(Codec(1))
+        plants = _children(proc.pid)
+        assert len(plants) == 1
+        os.kill(plants[0], signal.SIGKILL)
+        status, report, err = _finish(proc)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert status == 3
+    assert f"plant emulator process (PID {plants[0]}) died: killed by signal 9" in err
+    assert report["state"] == "FAULT" and any("plant" in f for f in report["faults"])
+
+
+def test_sigterm_puts_a_zero_voltage_frame_on_the_bus_before_exit(tmp_path):
+    codec = Codec(1)
+    log = tmp_path / "candump.log"
+    with log.open("w") as f:
+        dump = subprocess.Popen(["candump", "-L", f"vcan0,{codec.ids[Msg.VOLTAGE]:03X}:7FF"], stdout=f)
+    proc = _start_up(tmp_path, "--duration", "600")
+    try:
+        _wait_running(codec)
+        proc.send_signal(signal.SIGTERM)
+        status, report, _ = _finish(proc)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        time.sleep(0.5)
+        dump.send_signal(signal.SIGINT)
+        dump.wait(10)
+    assert status == 128 + signal.SIGTERM
+    assert report["ticks"] > 0 and report["passed"] is False
+    frames = [line.split()[2].split("#")[1] for line in log.read_text().splitlines() if "#" in line]
+    voltages = [codec.decode_voltage(bytes.fromhex(data)) for data in frames]
+    assert any(abs(u_a) > 1.0 for _, _, u_a, _ in voltages), "the bench never applied a voltage"
+    assert voltages[-1][2:] == (0.0, 0.0)
+
+
+def _host(*args: str) -> subprocess.CompletedProcess:
+    return _cli(*args, "--bus", BUS, "--timeout", "20", timeout=180)
+
+
+def _inject_plant_fault(codec: Codec) -> None:
+    """HEARTBEAT_PLANT frames reporting OVERCURRENT, one per counter value, so one passes the counter check."""
+    sender = Codec(1)
+    with can.Bus(interface="socketcan", channel="vcan0") as bus:
+        for _ in range(16):
+            data = sender.encode(Msg.HEARTBEAT_PLANT, {"state": int(NodeState.FAULT), "faults": int(Fault.OVERCURRENT)})
+            bus.send(can.Message(arbitration_id=codec.ids[Msg.HEARTBEAT_PLANT], data=data, is_extended_id=False))
+            time.sleep(0.01)
+
+
+def test_host_commands_steer_a_running_bench(tmp_path):
+    codec = Codec(1)
+    proc = _start_up(tmp_path, "--duration", "600")
+    try:
+        _wait_running(codec)
+        setp = _host("set", "speed", "50")
+        assert setp.returncode == 0, setp.stdout + setp.stderr
+        status = json.loads(_host("status", "--json").stdout)
+        assert status["ctrl_status_page4"]["omega_m_ref"] == pytest.approx(50.0, abs=0.01)
+        disable = _host("disable")
+        assert disable.returncode == 0 and "DISABLED" in disable.stdout
+        enable = _host("enable")
+        assert enable.returncode == 0 and "RUNNING" in enable.stdout
+        _inject_plant_fault(codec)
+        assert _host("enable").returncode == 3  # FAULT is latched: enable alone does nothing
+        clear = _host("clear")
+        assert clear.returncode == 0 and "DISABLED" in clear.stdout
+        assert _host("enable").returncode == 0
+        proc.send_signal(signal.SIGTERM)
+        status_code, report, _ = _finish(proc)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert status_code == 128 + signal.SIGTERM
+    assert any("plant reports faults" in f for f in report["faults"])
