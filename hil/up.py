@@ -79,12 +79,18 @@ def choose_bus(spec: str | None) -> tuple[str, bool, str]:
         return spec, embedded, note
     from drivers import vcan
 
-    if vcan.vcan_available("vcan0") or vcan.try_create_vcan("vcan0"):
+    status = vcan.probe("vcan0")
+    if not status.ready and status.creatable:
+        try:
+            vcan.ensure_vcan("vcan0")
+        except vcan.VcanUnavailable:
+            pass
+        status = vcan.probe("vcan0")
+    if status.ready:
         return "socketcan:vcan0", False, "bus socketcan:vcan0 (SocketCAN vcan; plant emulator as a separate process)"
-    why = vcan.why_unavailable("vcan0")
     return (f"virtual:pmsm-bench-{os.getpid()}", True,
-            f"no vcan0 ({why}) -> embedded fallback: python-can virtual bus, plant emulator in this process "
-            "(see `pmsm-bench doctor`)")
+            "no usable vcan0 -> embedded fallback: python-can virtual bus, plant emulator in this process. "
+            f"{vcan.explain(status)}")
 
 
 class PlantHandle:
