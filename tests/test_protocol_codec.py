@@ -4,7 +4,7 @@ import math
 
 import cantools
 import pytest
-from hypothesis import given, settings
+from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from drivers.e2e import protect
@@ -53,7 +53,7 @@ CASES = [(msg, page) for msg in Msg for page in _pages(msg)]
 
 
 @pytest.mark.parametrize(("msg", "page"), CASES, ids=[f"{m.name}-{p}" for m, p in CASES])
-@settings(deadline=None)  # builds a Codec per example: a few ms, more on a loaded machine
+@settings(deadline=None, suppress_health_check=[HealthCheck.too_slow])  # a Codec per example: ms, more under load
 @given(data=st.data())
 def test_every_message_round_trips(msg, page, data):
     codec = Codec(node_id=data.draw(st.integers(0, 63)))
@@ -79,7 +79,7 @@ def test_sensors_fast_path_byte_identical_to_cantools(data):
     assert CODEC.decode_sensors(fast) == tuple(expected[name] for name in SENSORS_FIELDS)
 
 
-@settings(deadline=None)  # builds a Codec per example
+@settings(deadline=None, suppress_health_check=[HealthCheck.too_slow])  # builds a Codec per example
 @given(st.data())
 def test_voltage_fast_path_byte_identical_to_cantools(data):
     codec = Codec(node_id=data.draw(st.integers(0, 63)))
