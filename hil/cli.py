@@ -17,7 +17,7 @@ from hil.errors import BenchError
 COMMANDS: dict[str, tuple[str, str]] = {
     "up": ("hil.up", "start plant emulator and controller on the bus, run a scenario, print the report"),
     "simulate": ("hil.simulate", "run a scenario offline (controller and plant in one process, no bus)"),
-    "controller": ("hil.controller_node", "run the controller node alone on a bus"),
+    "controller": ("hil.controller_cli", "run the controller node alone on a bus (the bench daemon)"),
     "plant": ("plant_emulator.cli", "run the plant emulator node alone on a bus"),
     "set": ("hil.host", "send a set-point to a running bench (e.g. `set speed 50`)"),
     "enable": ("hil.host", "enable a running controller"),

@@ -60,6 +60,7 @@ class ControllerNode:
         controller: str | None = None,
         stale_ticks: int = 3,
         stop_on_fault: bool = False,
+        forever: bool = False,
         recorder=None,
     ) -> None:
         self.bus = bus
@@ -69,6 +70,7 @@ class ControllerNode:
         self.ts_s = scenario.run.ts_s
         self.stale_ticks = stale_ticks
         self.stop_on_fault = stop_on_fault
+        self.forever = forever
         self.receiver = Receiver(codec, CONSUMES)
         self.trace = TraceBuffer(scenario.run.n_ticks)
         self.recorder = recorder
@@ -286,8 +288,9 @@ class ControllerNode:
         return self.trace.rows
 
     def done(self) -> bool:
-        """The run is over: trace full, stop requested, the plant stopped, or tripped with `stop_on_fault`."""
-        return (self.trace.rows >= self.trace.capacity or self.stop_event.is_set()
+        """The run is over: trace full (unless `forever`: a daemon records the first duration only and
+        keeps running), stop requested, the plant stopped, or tripped with `stop_on_fault`."""
+        return ((not self.forever and self.trace.rows >= self.trace.capacity) or self.stop_event.is_set()
                 or self.plant_state == NodeState.STOPPED
                 or (self.stop_on_fault and self.state is NodeState.FAULT))
 
