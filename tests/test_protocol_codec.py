@@ -1,5 +1,6 @@
 """Codec: round trips of every message, fast path byte-identical to cantools, errors by kind."""
 
+import functools
 import math
 
 import cantools
@@ -11,6 +12,12 @@ from drivers.e2e import protect
 from drivers.protocol import Codec, Command, FrameCounters, FrameError, Msg, NodeState, Receiver, frame_id
 
 CODEC = Codec()
+
+
+@functools.cache
+def codec_of_node(node_id: int) -> Codec:
+    """One shared Codec per node ID (for tests that do not depend on its send counters)."""
+    return Codec(node_id=node_id)
 SENSORS_FIELDS = ("seq", "i_a", "i_b", "theta_e", "omega_m")
 VOLTAGE_FIELDS = ("seq_echo", "counter", "u_alpha", "u_beta")
 
@@ -56,7 +63,7 @@ CASES = [(msg, page) for msg in Msg for page in _pages(msg)]
 @settings(deadline=None, suppress_health_check=[HealthCheck.too_slow])  # a Codec per example: ms, more under load
 @given(data=st.data())
 def test_every_message_round_trips(msg, page, data):
-    codec = Codec(node_id=data.draw(st.integers(0, 63)))
+    codec = codec_of_node(data.draw(st.integers(0, 63)))
     signals = {s.name: data.draw(signal_values(s), label=s.name) for s in _application_signals(msg, page)}
     if page is not None:
         signals["page"] = page
