@@ -17,11 +17,12 @@ import sys
 import threading
 from pathlib import Path
 
+from drivers.bus import open_bus
 from drivers.protocol import NODE_ID_MAX, Fault, NodeState, frame_id
 from hil.errors import ConfigError
 from hil.scenario import MODES, load_scenario
 from plant_emulator.config import PlantConfig
-from plant_emulator.node import CONSUMES, NodeCfg, PlantNode, PlantTrace, RealtimeTick, run_lockstep
+from plant_emulator.node import CONSUMES, NodeCfg, PlantNode, PlantTrace, run_node
 
 TRACE_SUFFIXES = (".npz", ".csv")
 DEFAULT_LOCKSTEP_TIMEOUT_S = 0.5
@@ -47,22 +48,15 @@ def add_plant_arguments(p: argparse.ArgumentParser) -> None:
 
 def node_settings(args: argparse.Namespace) -> tuple[PlantConfig, NodeCfg, str]:
     """(plant, node settings, mode) from the scenario and the command line; ConfigError on bad input."""
-    if args.scenario:
-        scenario = load_scenario(args.scenario)
-        plant, run, faults = scenario.plant, scenario.run, scenario.faults
-        ts, mode, duration, seed, frame_loss = run.ts_s, run.mode, run.duration_s, run.seed, faults.frame_loss
-    else:
-        plant = PlantConfig.from_dict({})
-        ts, mode, duration, seed, frame_loss = 1e-3, "lockstep", None, 1, 0.0
-    if args.mode:
-        mode = args.mode
+    overrides = {}
     if args.duration is not None:
         if not (math.isfinite(args.duration) and args.duration > 0.0):
             raise ConfigError("--duration", f"must be a time > 0 s, got {args.duration!r}")
-        duration = args.duration
-    watchdog = plant.watchdog_periods if args.watchdog_periods is None else args.watchdog_periods
-    if watchdog < 1:
-        raise ConfigError("--watchdog-periods", f"must be ≥ 1, got {watchdog}")
+        overrides["duration_s"] = args.duration
+    if args.watchdog_periods is not None:
+        if args.watchdog_periods < 1:
+            raise ConfigError("--watchdog-periods", f"must be ≥ 1, got {args.watchdog_periods}")
+        overrides["watchdog_periods"] = args.watchdog_periods
     if not (math.isfinite(args.lockstep_timeout) and args.lockstep_timeout > 0.0):
         raise ConfigError("--lockstep-timeout", f"must be a time > 0 s, got {args.lockstep_timeout!r}")
     if not 0 <= args.node_id <= NODE_ID_MAX:
@@ -73,41 +67,13 @@ def node_settings(args: argparse.Namespace) -> tuple[PlantConfig, NodeCfg, str]:
             raise ConfigError("--trace", f"{trace}: unknown format", f"use a {' or '.join(TRACE_SUFFIXES)} file name")
         if not trace.parent.is_dir():
             raise ConfigError("--trace", f"{trace}: directory {trace.parent} does not exist")
-    cfg = NodeCfg(ts_s=ts, node_id=args.node_id, plant_period_divider=plant.plant_period_divider,
-                  watchdog_periods=watchdog, lockstep_timeout_s=args.lockstep_timeout, duration_s=duration,
-                  frame_loss=frame_loss, seed=seed)
-    return plant, cfg, mode
-
-
-class _StopFlag:
-    """Set by SIGTERM/SIGINT (or any thread); also forwarded to the real-time scheduler."""
-
-    def __init__(self) -> None:
-        self.event = threading.Event()
-        self.scheduler = None
-
-    def __call__(self) -> bool:
-        return self.event.is_set()
-
-    def set(self, *_args) -> None:
-        self.event.set()
-        if self.scheduler is not None:
-            self.scheduler.request_stop()
-
-
-def run_node(node: PlantNode, mode: str, stop: _StopFlag, realtime_priority: bool = True) -> None:
-    """Run `node` in `mode` until its duration is done or `stop` is set; then node.stop()."""
-    try:
-        if mode == "lockstep":
-            run_lockstep(node, stop)
-        else:
-            from hil.scheduler import FixedPeriodScheduler
-
-            scheduler = FixedPeriodScheduler(node.cfg.plant_period_s, realtime=realtime_priority)
-            stop.scheduler = scheduler
-            scheduler.run(RealtimeTick(node, stop), stop=stop.event)
-    finally:
-        node.stop()
+    overrides.update(node_id=args.node_id, lockstep_timeout_s=args.lockstep_timeout)
+    if args.scenario:
+        scenario = load_scenario(args.scenario)
+        return scenario.plant, NodeCfg.from_scenario(scenario, **overrides), args.mode or scenario.run.mode
+    plant = PlantConfig.from_dict({})
+    overrides.setdefault("watchdog_periods", plant.watchdog_periods)
+    return plant, NodeCfg(plant_period_divider=plant.plant_period_divider, **overrides), args.mode or "lockstep"
 
 
 def summary(node: PlantNode, mode: str) -> dict:
@@ -121,6 +87,7 @@ def summary(node: PlantNode, mode: str) -> dict:
         "rx": node.counters.as_dict(),
         "frames_lost_injected": node.frames_lost_injected,
         "tx_errors": node.tx_errors,
+        "bus_errors": node.bus_errors,
         "overruns": node.overruns,
         "transitions": [
             {"t_s": t, "state": NodeState(s).name, "faults": [f.name for f in Fault if f & faults]}
@@ -131,11 +98,9 @@ def summary(node: PlantNode, mode: str) -> dict:
 
 def run_plant(args: argparse.Namespace) -> int:
     plant, cfg, mode = node_settings(args)
-    from drivers.bus import open_bus
-
     trace = PlantTrace() if args.trace else None
-    stop = _StopFlag()
-    previous = {sig: signal.signal(sig, stop.set) for sig in (signal.SIGTERM, signal.SIGINT)}
+    stop = threading.Event()
+    previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGTERM, signal.SIGINT)}
     try:
         bus = open_bus(args.bus, receive_ids=[frame_id(cfg.node_id, m) for m in CONSUMES])
         try:

@@ -39,6 +39,7 @@ from __future__ import annotations
 
 import math
 import random
+import threading
 import time
 from array import array
 from collections.abc import Callable, Sequence
@@ -48,6 +49,7 @@ import can
 import numpy as np
 
 from drivers.protocol import Codec, Command, Fault, FrameError, Msg, NodeState, Receiver
+from hil.scheduler import FixedPeriodScheduler
 from plant_emulator.config import PlantConfig
 from plant_emulator.inverter import Inverter
 from plant_emulator.model import PmsmModel
@@ -89,6 +91,15 @@ class NodeCfg:
     frame_loss: float = 0.0
     seed: int = 1
 
+    @classmethod
+    def from_scenario(cls, scenario, **overrides) -> NodeCfg:
+        """Settings from a hil.scenario.Scenario ([run] ts/duration/seed, [plant], [faults]) plus overrides."""
+        values = dict(ts_s=scenario.run.ts_s, plant_period_divider=scenario.plant.plant_period_divider,
+                      watchdog_periods=scenario.plant.watchdog_periods, duration_s=scenario.run.duration_s,
+                      frame_loss=scenario.faults.frame_loss, seed=scenario.run.seed)
+        values.update(overrides)
+        return cls(**values)
+
     @property
     def plant_period_s(self) -> float:
         return self.ts_s / self.plant_period_divider
@@ -104,7 +115,7 @@ StepHook = Callable[["PlantNode", float, float], None]
 
 
 class PlantNode:
-    """The emulated drive on the bus; `run_lockstep` / `run_realtime` drive it.
+    """The emulated drive on the bus; `run_lockstep` or the scheduler with `RealtimeTick` drive it (`run_node`).
 
     Attributes read by hooks and tests: `model` (true state), `state`, `faults`, `u_alpha`/`u_beta`
     (the voltage applied over the current plant period, after the inverter), `tau_load`, `k` (next
@@ -143,6 +154,7 @@ class PlantNode:
         self.k = 0
         self.frames_lost_injected = 0
         self.tx_errors = 0
+        self.bus_errors = 0
         self.overruns = 0
         self.voltages_accepted = 0
         self._last_measurement = (0.0, 0.0, 0.0, 0.0)
@@ -169,7 +181,10 @@ class PlantNode:
 
     def handle(self, frame: can.Message) -> bool:
         """Classify one received frame; True if it was a valid VOLTAGE now pending for the next period."""
-        if frame.is_error_frame or frame.is_remote_frame or frame.is_extended_id:
+        if frame.is_error_frame:
+            self.bus_errors += 1
+            return False
+        if frame.is_remote_frame or frame.is_extended_id:
             self.counters.unknown_id += 1
             return False
         result = self.receiver.receive(frame.arbitration_id, frame.data)
@@ -230,7 +245,7 @@ class PlantNode:
     def trip(self, fault: Fault) -> None:
         """Latch FAULT with `fault` added to the fault bits; the applied voltage is 0 from now on."""
         self.faults |= fault
-        if self.state is not NodeState.STOPPED:
+        if self.state not in (NodeState.FAULT, NodeState.STOPPED):
             self._set_state(NodeState.FAULT)
 
     def watchdog_expired(self) -> None:
@@ -389,6 +404,20 @@ def run_lockstep(node: PlantNode, stop: Callable[[], bool]) -> None:
         node.k += 1
 
 
+def run_node(node: PlantNode, mode: str, stop: threading.Event, realtime_priority: bool = False) -> None:
+    """Run `node` in `mode` ("lockstep" | "realtime") until its duration is done or `stop` is set,
+    then `node.stop()` (zero voltage, last status). Real time asks for SCHED_FIFO etc. only with
+    `realtime_priority` (hil.scheduler's realtime=True)."""
+    try:
+        if mode == "lockstep":
+            run_lockstep(node, stop.is_set)
+        else:
+            scheduler = FixedPeriodScheduler(node.cfg.plant_period_s, realtime=realtime_priority)
+            scheduler.run(RealtimeTick(node, stop.is_set), stop=stop)
+    finally:
+        node.stop()
+
+
 class RealtimeTick:
     """The scheduler's tick for real-time mode: ``tick(j, t_due_s)`` runs plant tick j.
 
@@ -412,10 +441,12 @@ class RealtimeTick:
         if self.stop() or node.finished:
             return False
         dt = self.dt
-        while self._j_next < j:
+        while self._j_next < j and not node.finished:
             node.integrate(dt)
             node.overruns += 1
             self._advance_j()
+        if node.finished:
+            return False
         accepted = node.voltages_accepted
         while node.receive(0.0):
             pass
