@@ -104,7 +104,7 @@ def run_plant(args: argparse.Namespace) -> int:
     try:
         bus = open_bus(args.bus, receive_ids=[frame_id(cfg.node_id, m) for m in CONSUMES])
         try:
-            node = PlantNode(bus, plant, cfg, hooks=(trace,) if trace else ())
+            node = PlantNode(bus, plant, cfg, hooks=() if trace is None else (trace,))
             run_node(node, mode, stop, realtime_priority=not args.no_rt)
         finally:
             bus.shutdown()

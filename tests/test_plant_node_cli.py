@@ -1,0 +1,83 @@
+"""`pmsm-bench plant` / `python -m plant_emulator`: config errors before the bus, SIGTERM, trace files."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import uuid
+from pathlib import Path
+
+import can
+import numpy as np
+import pytest
+
+from drivers.protocol import NodeState
+from hil.cli import main
+from plant_emulator.node import TRACE_COLUMNS
+from plant_node_helpers import ScriptedController
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_config_error_names_the_key_before_any_bus_is_opened(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text((ROOT / "scenarios/speed-step.toml").read_text().replace("L_q = 1.1", "L_q = -1.1"))
+    proc = subprocess.run([sys.executable, "-m", "plant_emulator", "--scenario", str(bad), "--bus", "socketcan:nosuch9"],
+                          capture_output=True, text=True, timeout=60, cwd=ROOT)
+    assert proc.returncode == 2
+    assert "machine.deviation.L_q" in proc.stderr
+    assert "nosuch9" not in proc.stderr and "Traceback" not in proc.stderr
+
+
+@pytest.mark.parametrize(("argv", "key"), [
+    (["--trace", "out.txt"], "--trace"),
+    (["--trace", "/nonexistent-dir/out.npz"], "--trace"),
+    (["--watchdog-periods", "0"], "--watchdog-periods"),
+    (["--duration", "-1"], "--duration"),
+    (["--node-id", "64"], "--node-id"),
+    (["--lockstep-timeout", "0"], "--lockstep-timeout"),
+])
+def test_bad_arguments_exit_2_naming_the_argument(argv, key, capsys):
+    assert main(["plant", "--bus", "socketcan:nosuch9", *argv]) == 2
+    err = capsys.readouterr().err
+    assert key in err and "nosuch9" not in err
+
+
+@pytest.mark.parametrize("suffix", [".npz", ".csv"])
+def test_sigterm_stops_with_zero_voltage_a_final_status_and_exit_0(tmp_path, suffix, capsys):
+    channel = f"plant-cli-{uuid.uuid4().hex}"
+    trace_path = tmp_path / f"trace{suffix}"
+    with can.Bus(interface="virtual", channel=channel) as ctrl_bus, ScriptedController(ctrl_bus, lambda k: (20.0, 5.0)) as ctrl:
+        def terminate_after_some_periods():
+            for _ in range(2000):
+                if ctrl.answers >= 200:
+                    break
+                threading.Event().wait(0.005)
+            os.kill(os.getpid(), signal.SIGTERM)
+
+        killer = threading.Thread(target=terminate_after_some_periods)
+        killer.start()
+        rc = main(["plant", "--scenario", str(ROOT / "scenarios/speed-step.toml"), "--bus", f"virtual:{channel}",
+                   "--duration", "60", "--trace", str(trace_path), "--json"])
+        killer.join()
+    assert rc == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["state"] == "RUNNING" and summary["faults"] == []
+    assert summary["transitions"][-1]["state"] == "STOPPED"
+    assert 200 <= summary["periods"] < 60_000
+    last = ctrl.page0()[-1]
+    assert last["state"] == NodeState.STOPPED and last["faults"] == 0
+    assert ctrl.heartbeats[-1]["state"] == NodeState.STOPPED
+    if suffix == ".npz":
+        with np.load(trace_path) as data:
+            columns = {name: data[name] for name in data.files}
+    else:
+        table = np.loadtxt(trace_path, delimiter=",", skiprows=1)
+        assert trace_path.read_text().splitlines()[0] == ",".join(TRACE_COLUMNS)
+        columns = {name: table[:, i] for i, name in enumerate(TRACE_COLUMNS)}
+    assert set(columns) == set(TRACE_COLUMNS)
+    assert len(columns["t"]) == summary["periods"]
+    assert columns["u_alpha"][0] == 0.0 and np.all(columns["u_alpha"][1:] == 20.0)
+    np.testing.assert_allclose(np.diff(columns["t"]), 1e-3, atol=1e-12)
