@@ -159,7 +159,8 @@ def markdown_table() -> str:
     )
     for group, source in sources:
         for s in group:
-            lines.append(f"| `{s.path}` | {s.unit} | {s.meaning} | {source}: `{s.name}` |")
+            meaning = s.meaning.replace("|", "\\|")
+            lines.append(f"| `{s.path}` | {s.unit} | {meaning} | {source}: `{s.name}` |")
     lines.append(f"| `{EVENTS_PATH}` | text | controller state changes and faults (TextLog, level INFO/WARN/ERROR) | `event()` |")
     lines.append(f"| `{PARAMS_PATH}/<kind>/<field>` | SI | static machine data per `PmsmPars` field; kind `nominal` or `true` | `log_parameters()` |")
     lines.append(f"| `{PARAMS_TABLE_PATH}` | text | static markdown table: nominal vs true machine data | `log_parameters()` |")

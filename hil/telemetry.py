@@ -50,6 +50,10 @@ class TelemetryRecorder:
         self.batch_period_s = batch_period_s
         self.max_backlog_rows = max_backlog_rows
         self.rows_shipped = 0
+        self.rows_taken = 0
+        self.rows_lost = 0
+        self.ship_errors = 0
+        self.last_ship_error = ""
         self.rows_dropped = 0
         self.batches_sent = 0
         self.ship_cpu_s = 0.0
@@ -159,22 +163,33 @@ class TelemetryRecorder:
         return [q.popleft() for _ in range(len(q))]
 
     def ship_pending(self) -> int:
-        """Send everything queued so far; returns the number of rows sent (thread-side call)."""
+        """Send everything queued so far; returns the number of rows sent (thread-side call).
+
+        A batch that cannot be sent (a malformed row, a sink error) is counted in `rows_lost`
+        and `ship_errors` (with the message in `last_ship_error`); shipping goes on.
+        """
         cpu0 = time.thread_time()
         ctrl, plant, events = self._drain(self._ctrl_q), self._drain(self._plant_q), self._drain(self._event_q)
-        if ctrl:
-            self._ship_controller(ctrl)
-        if plant:
-            t_s = np.fromiter((r[0] for r in plant), float, len(plant))
-            self._send_group(sig.PLANT, t_s, [r[1] for r in plant])
-        if events:
-            self._ship_events(events)
-        sent = len(ctrl) + len(plant)
-        self.rows_shipped += sent
-        if sent or events:
+        taken = len(ctrl) + len(plant)
+        self.rows_taken += taken
+        try:
+            if ctrl:
+                self._ship_controller(ctrl)
+            if plant:
+                t_s = np.fromiter((r[0] for r in plant), float, len(plant))
+                self._send_group(sig.PLANT, t_s, [r[1] for r in plant])
+            if events:
+                self._ship_events(events)
+        except Exception as exc:  # noqa: BLE001 - the shipper must outlive one bad batch
+            self.rows_lost += taken
+            self.ship_errors += 1
+            self.last_ship_error = f"{type(exc).__name__}: {exc}"
+            taken = 0
+        self.rows_shipped += taken
+        if taken or events:
             self.batches_sent += 1
         self.ship_cpu_s += time.thread_time() - cpu0
-        return sent
+        return taken
 
     def _ship_loop(self) -> None:
         while not self._stop.wait(self.batch_period_s):
@@ -187,10 +202,14 @@ class TelemetryRecorder:
         return len(self._ctrl_q) + len(self._plant_q)
 
     def stats(self) -> dict:
-        """Counters for reports: rows recorded/shipped/dropped, batches, shipper CPU seconds."""
-        recorded = self.rows_shipped + self.backlog_rows
-        return {"rows_recorded": recorded, "rows_shipped": self.rows_shipped, "rows_dropped": self.rows_dropped,
-                "batches_sent": self.batches_sent, "ship_cpu_s": self.ship_cpu_s}
+        """Counters for reports (exact after close()): rows recorded/shipped/dropped, batches, shipper CPU s.
+
+        rows_dropped counts rows refused at a full backlog plus rows of batches that failed to send.
+        """
+        return {"rows_recorded": self.rows_taken + self.backlog_rows, "rows_shipped": self.rows_shipped,
+                "rows_dropped": self.rows_dropped + self.rows_lost, "batches_sent": self.batches_sent,
+                "ship_cpu_s": self.ship_cpu_s, "ship_errors": self.ship_errors,
+                "last_ship_error": self.last_ship_error}
 
     def close(self) -> None:
         """Ship every queued row, stop the thread, flush the stream. Safe to call more than once."""

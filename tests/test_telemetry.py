@@ -121,6 +121,20 @@ def test_backlog_overflow_is_counted_not_grown(tmp_path):
     assert _rows(tmp_path / "b.rrd", "") == 10
 
 
+def test_a_malformed_row_is_counted_and_shipping_goes_on(tmp_path):
+    sink = open_sink(SinkSpec("save", path=tmp_path / "m.rrd"))
+    rec = TelemetryRecorder(sink.stream, batch_period_s=3600.0)
+    rec.record_plant(0.0, (1.0, 2.0))  # PLANT rows have 5 values
+    rec.ship_pending()
+    _record(rec, 4)
+    rec.close()
+    sink.close()
+    stats = rec.stats()
+    assert stats["rows_dropped"] == 1 and stats["ship_errors"] == 1
+    assert "ValueError" in stats["last_ship_error"]
+    assert stats["rows_shipped"] == 4 and _rows(tmp_path / "m.rrd", "") == 4
+
+
 def test_close_is_idempotent_and_ships_rows_recorded_after_the_last_batch(tmp_path):
     sink = open_sink(SinkSpec("save", path=tmp_path / "c.rrd"))
     rec = TelemetryRecorder(sink.stream, batch_period_s=3600.0)
