@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import argparse
 import io
+import json
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -210,3 +213,13 @@ def test_signal_table_is_unique_and_complete():
 
 def test_docs_table_is_the_generated_one():
     assert sig.markdown_table() in DOCS.read_text(encoding="utf-8")
+
+
+def test_cost_benchmark_prints_its_keys():
+    bench = Path(__file__).resolve().parents[1] / "bench" / "telemetry_cost.py"
+    out = subprocess.run([sys.executable, str(bench), "--seconds", "0.2"], check=True, capture_output=True,
+                         text=True, timeout=120).stdout
+    result = json.loads(out)
+    assert {"tick_us_off", "tick_us_on", "rows_dropped"} <= set(result)
+    assert result["rows_dropped"] == 0
+    assert result["rows_shipped"] == result["rows_recorded"] > 0
