@@ -1,7 +1,7 @@
 """What telemetry costs the control loop: µs per tick with the recorder on vs off, in the same run.
 
 A 1-kHz loop paced on the wall clock runs a representative tick body (a controller-sized block of
-float math writing every signal of a slots object) and, in alternating 50-tick segments, also
+float math writing every signal of a slots object) and, in alternating 37-tick segments (not a divisor of the 50-ms batch period, so shipping falls in both kinds), also
 `TelemetryRecorder.record_controller(...)` with loop-timing and bus tuples, while the shipper
 thread sends to a temporary .rrd file.  Short segments give both sides the same machine noise;
 within a segment the record call runs every tick, as in the real loop (alternating every tick
@@ -35,7 +35,7 @@ from hil.rerun_sink import SinkSpec, open_sink  # noqa: E402
 from hil.telemetry import TelemetryRecorder  # noqa: E402
 
 TS = 1e-3
-SEGMENT_TICKS = 50
+SEGMENT_TICKS = 37
 
 
 class Signals:

@@ -9,8 +9,8 @@ counted in `rows_dropped` instead of growing memory without bound.
 
 Shipper side: every `batch_period_s` (≈ 50 ms) the thread drains the deques, stacks each group
 into numpy columns and sends one `rr.send_columns` per entity on the `bench_time` duration
-timeline (signal table: `hil.signals`), yielding the GIL between entities so a waking control
-loop waits for at most one call.  `close()` stops the thread after a last drain, flushes the
+timeline (signal table: `hil.signals`).  The Rust part of each call releases the GIL, so a
+waking control loop waits at most for the Python part of one entity (≈ 0.1 ms).  `close()` stops the thread after a last drain, flushes the
 stream, and is idempotent; it runs from the context manager, from atexit, and the bench calls it
 on SIGTERM.
 
@@ -33,6 +33,7 @@ import rerun as rr
 from hil import signals as sig
 
 _NS_PER_S = 1e9
+_SCALARS = rr.Scalars.descriptor_scalars()
 
 
 def _duration_column(t_s: np.ndarray) -> rr.TimeColumn:
@@ -125,23 +126,24 @@ class TelemetryRecorder:
                             rr.TextDocument("\n".join(rows), media_type=rr.MediaType.MARKDOWN), static=True)
 
     # ---- shipping --------------------------------------------------------------------------
-    def _send(self, name: str, time_col: rr.TimeColumn, values: np.ndarray) -> None:
+    def _send(self, name: str, time_col: rr.TimeColumn, offsets: np.ndarray, values: np.ndarray) -> None:
         if name not in self._styled:
             self._styled.add(name)
             s = sig.signal(name)
             label = f"{self.prefix} {s.name} [{s.unit}]" if self.prefix else f"{s.name} [{s.unit}]"
             self.stream.log(self._paths[name], rr.SeriesLines(names=label), static=True)
-        self.stream.send_columns(self._paths[name], indexes=[time_col], columns=rr.Scalars.columns(scalars=values))
-        time.sleep(0)  # let a waiting control loop take the GIL between entities
+        column = rr.ComponentColumn(_SCALARS, rr.components.ScalarBatch(values), offsets=offsets)
+        self.stream.send_columns(self._paths[name], indexes=[time_col], columns=[column])
 
     def _send_group(self, group: tuple[sig.Signal, ...], t_s: np.ndarray, rows: list) -> None:
         values = np.array(rows, dtype=float).reshape(len(rows), len(group))
         time_col = _duration_column(t_s)
+        offsets = np.arange(len(rows) + 1, dtype=np.int32)  # one scalar per row
         for j, s in enumerate(group):
-            self._send(s.name, time_col, values[:, j])
+            self._send(s.name, time_col, offsets, values[:, j])
         if group is self._ctrl_group:
             w_col = [s.name for s in group].index("w_1")
-            self._send("-w_1", time_col, -values[:, w_col])
+            self._send("-w_1", time_col, offsets, -values[:, w_col])
 
     def _ship_controller(self, batch: list) -> None:
         t_s = np.fromiter((r[0] for r in batch), float, len(batch))
@@ -192,7 +194,12 @@ class TelemetryRecorder:
         return taken
 
     def _ship_loop(self) -> None:
-        while not self._stop.wait(self.batch_period_s):
+        """Ship every batch_period_s on a fixed grid (a slow batch shortens the next wait)."""
+        next_s = time.monotonic()
+        while True:
+            next_s += self.batch_period_s
+            if self._stop.wait(max(0.0, next_s - time.monotonic())):
+                break
             self.ship_pending()
         self.ship_pending()
 
