@@ -1,0 +1,121 @@
+"""`pmsm-bench doctor`: what this machine offers the bench, and what to do about what it lacks.
+
+Checks: SocketCAN (AF_CAN sockets), vcan0 (present and up), whether vcan interfaces can be
+created here, whether the micro-VM harness (tests/vm/run-in-vcan-vm) can run, and whether
+SCHED_FIFO is permitted.  ``--json`` prints ``{"socketcan": bool, "vcan0": bool,
+"vcan_creatable": bool, "vm_harness": bool, "sched_fifo": bool, "advice": {name: str}}``.
+Exit status 0 when the CAN tests can run here (natively or in the micro-VM), 1 otherwise.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import threading
+from dataclasses import dataclass
+from pathlib import Path
+
+from drivers.vcan import HARNESS, explain, probe
+
+CHECKOUT = Path(__file__).resolve().parent.parent
+HARNESS_CHECK_TIMEOUT_S = 60.0
+
+
+@dataclass(frozen=True)
+class Check:
+    name: str
+    ok: bool
+    advice: str
+
+
+def check_socketcan() -> Check:
+    status = probe("vcan0")
+    if status.socketcan:
+        return Check("socketcan", True, "AF_CAN raw sockets work")
+    if status.kernel_has_vcan:
+        return Check("socketcan", False, "the CAN modules are installed but not loaded: `sudo modprobe can_raw vcan`")
+    return Check("socketcan", False, f"this kernel has no CAN support; use the micro-VM: `{HARNESS} COMMAND...`")
+
+
+def check_vcan0() -> Check:
+    status = probe("vcan0")
+    return Check("vcan0", status.ready, explain(status))
+
+
+def check_vcan_creatable() -> Check:
+    status = probe("vcan0")
+    if status.creatable:
+        return Check("vcan_creatable", True, "root/CAP_NET_ADMIN and the vcan driver: the bench and tests create "
+                                             "vcan0/vcan1 themselves")
+    if not status.kernel_has_vcan:
+        return Check("vcan_creatable", False, "the running kernel has no vcan driver (not loaded, built in or "
+                                              f"installed); use the micro-VM: `{HARNESS} COMMAND...`")
+    return Check("vcan_creatable", False, "needs root or CAP_NET_ADMIN; run once: "
+                                          "`sudo modprobe vcan && sudo ip link add dev vcan0 type vcan && "
+                                          "sudo ip link set vcan0 mtu 72 && sudo ip link set up vcan0`")
+
+
+def check_vm_harness() -> Check:
+    harness = CHECKOUT / HARNESS
+    if not harness.exists():
+        return Check("vm_harness", False, f"{HARNESS} ships with the source checkout only; clone the repository")
+    try:
+        result = subprocess.run([sys.executable, str(harness), "--check", "--json"], capture_output=True,
+                                text=True, timeout=HARNESS_CHECK_TIMEOUT_S)
+        answer = json.loads(result.stdout)
+    except (OSError, subprocess.TimeoutExpired, json.JSONDecodeError) as exc:
+        return Check("vm_harness", False, f"`{HARNESS} --check` did not answer: {exc}")
+    return Check("vm_harness", bool(answer["ok"]), f"{HARNESS}: {answer['message']}")
+
+
+def sched_fifo_permitted() -> tuple[bool, str]:
+    """Try SCHED_FIFO priority 1 on a throw-away thread (the policy is per thread)."""
+    outcome: list[tuple[bool, str]] = []
+
+    def attempt() -> None:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
+        except OSError as exc:
+            outcome.append((False, exc.strerror or str(exc)))
+        else:
+            outcome.append((True, ""))
+
+    thread = threading.Thread(target=attempt)
+    thread.start()
+    thread.join()
+    return outcome[0]
+
+
+def check_sched_fifo() -> Check:
+    ok, why = sched_fifo_permitted()
+    if ok:
+        return Check("sched_fifo", True, "permitted: real-time mode can run its loop under SCHED_FIFO")
+    return Check("sched_fifo", False, f"not permitted ({why}): run as root, grant CAP_SYS_NICE "
+                                      "(`sudo setcap cap_sys_nice+ep $(readlink -f .venv/bin/python)`) or raise "
+                                      "RLIMIT_RTPRIO (`ulimit -r 50`, rtprio in /etc/security/limits.conf); "
+                                      "without it real-time mode uses normal scheduling")
+
+
+def run_checks() -> list[Check]:
+    return [check_socketcan(), check_vcan0(), check_vcan_creatable(), check_vm_harness(), check_sched_fifo()]
+
+
+def add_doctor_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--json", action="store_true", help="print one JSON object of booleans (plus advice)")
+
+
+def run_doctor(args: argparse.Namespace) -> int:
+    checks = run_checks()
+    if args.json:
+        answer: dict[str, object] = {c.name: c.ok for c in checks}
+        answer["advice"] = {c.name: c.advice for c in checks}
+        print(json.dumps(answer, indent=2))
+    else:
+        width = max(len(c.name) for c in checks)
+        for c in checks:
+            print(f"{c.name:<{width}}  {'yes' if c.ok else 'no ':<3}  {c.advice}")
+    by_name = {c.name: c.ok for c in checks}
+    return 0 if by_name["vcan0"] or by_name["vcan_creatable"] or by_name["vm_harness"] else 1
