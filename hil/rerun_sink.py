@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
 import signal
 import socket
 import subprocess
@@ -44,6 +45,7 @@ _URL_SCHEMES = ("rerun", "rerun+http", "rerun+https")
 _HINT = "use one of: spawn, connect=rerun+http://HOST:PORT/proxy, serve, save=PATH.rrd, off"
 _START_TIMEOUT_S = 15.0
 _FLUSH_TIMEOUT_S = 10.0
+_ANSI = re.compile(r"\x1b\[[0-9;]*m")
 
 
 @dataclass(frozen=True)
@@ -126,28 +128,42 @@ def _port_open(host: str, port: int, timeout_s: float = 0.2) -> bool:
 
 
 class ViewerProcess:
-    """A `rerun` process this bench started (own session, so it can be stopped as one group)."""
+    """A `rerun` process this bench started (own session, so it can be stopped as one group).
 
-    def __init__(self, args: list[str], ports: tuple[int, ...], log_path: Path | None = None) -> None:
+    Started means: listening on every port in `ports` and still alive `settle_s` later (a native
+    viewer without a usable display listens first and exits a few ms afterwards).
+    """
+
+    def __init__(self, args: list[str], ports: tuple[int, ...], settle_s: float = 0.5) -> None:
         exe = viewer_executable()
         if exe is None:
             raise RuntimeError("the rerun viewer binary is not installed (pip install rerun-sdk==0.41.*)")
-        log = open(log_path, "wb") if log_path else subprocess.DEVNULL
+        self._log = tempfile.TemporaryFile()
         self.process = subprocess.Popen(
             [str(exe), *args], env=viewer_env(), stdin=subprocess.DEVNULL,
-            stdout=log, stderr=subprocess.STDOUT, start_new_session=True,
+            stdout=self._log, stderr=subprocess.STDOUT, start_new_session=True,
         )
-        if log_path:
-            log.close()
         self.pid = self.process.pid
         deadline = time.monotonic() + _START_TIMEOUT_S
         while not all(_port_open(LOOPBACK, p) for p in ports):
-            if self.process.poll() is not None:
-                raise RuntimeError(f"the rerun viewer exited with status {self.process.returncode} at start-up")
+            self._check_alive()
             if time.monotonic() > deadline:
                 self.stop()
                 raise RuntimeError(f"the rerun viewer did not listen on 127.0.0.1:{ports} within {_START_TIMEOUT_S:.0f} s")
             time.sleep(0.05)
+        settled = time.monotonic() + settle_s
+        while time.monotonic() < settled:
+            self._check_alive()
+            time.sleep(0.05)
+
+    def _check_alive(self) -> None:
+        if self.process.poll() is None:
+            return
+        self._log.seek(0)
+        lines = [ln for ln in self._log.read().decode(errors="replace").splitlines() if ln.strip()]
+        reason = next((ln for ln in reversed(lines) if "rror" in ln), lines[-1] if lines else "no output")
+        raise RuntimeError(f"the rerun viewer exited with status {self.process.returncode} at start-up: "
+                           f"{_ANSI.sub('', reason).strip()}")
 
     def stop(self, timeout_s: float = 5.0) -> None:
         """SIGTERM the viewer's process group, SIGKILL after `timeout_s`; reap it."""

@@ -223,3 +223,16 @@ def test_cost_benchmark_prints_its_keys():
     assert {"tick_us_off", "tick_us_on", "rows_dropped"} <= set(result)
     assert result["rows_dropped"] == 0
     assert result["rows_shipped"] == result["rows_recorded"] > 0
+
+
+def test_viewer_that_exits_at_start_up_falls_back_to_the_file(tmp_path, monkeypatch):
+    monkeypatch.setenv("DISPLAY", ":97")  # no X server there: the native viewer cannot open a window
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    out = io.StringIO()
+    sink = open_sink(SinkSpec("spawn"), save_path=tmp_path / "nowin.rrd", out=out)
+    assert sink.kind == "save", out.getvalue()
+    assert "--rerun spawn: the rerun viewer" in out.getvalue()
+    with TelemetryRecorder(sink.stream) as rec:
+        _record(rec, 3)
+    sink.close()
+    assert _rows(tmp_path / "nowin.rrd", "") == 3
