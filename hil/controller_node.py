@@ -89,6 +89,8 @@ class ControllerNode:
         self.last_plant_heard_s = -math.inf
         # newest SENSORS: (seq, i_a, i_b, theta_e, omega_m)
         self._sensors: tuple | None = None
+        self._sensors_raw = b""
+        self._last_u = (0.0, 0.0)
         self._fresh = False
         self._stale = 0
         self._k = -1
@@ -118,6 +120,7 @@ class ControllerNode:
         kind, values = got
         if kind is Msg.SENSORS:
             self._sensors = values
+            self._sensors_raw = bytes(msg.data)
             self._fresh = True
             self.last_plant_heard_s = time.monotonic()
         elif kind is Msg.HOST_COMMAND:
@@ -225,6 +228,8 @@ class ControllerNode:
         except Exception as exc:  # FrameError (nan/range) or anything else: never put it on the bus
             self.trip(Fault.RANGE, f"VOLTAGE not encodable ({exc}); sent zero instead")
             data = self.codec.encode_voltage(seq, 0.0, 0.0)
+            u_alpha = u_beta = 0.0
+        self._last_u = (u_alpha, u_beta)
         self._send(Msg.VOLTAGE, data)
 
     def _send(self, msg: Msg, data: bytes) -> None:
@@ -353,12 +358,20 @@ class ControllerNode:
             silent_since = time.monotonic()
             t_wake = time.perf_counter()
             self.handle(msg)
+            if not self._fresh and self._is_resend(msg):
+                self.send_voltage(self._sensors[0], *self._last_u)
             if self._fresh:
                 self.control_step()
                 self._telemetry(0.0, t_wake)
                 self.send_slow_frames()
                 if self._tick_count % 64 == 0:
                     self._update_bus_load()
+
+    def _is_resend(self, msg: can.Message) -> bool:
+        """A lockstep plant repeating the SENSORS frame already answered (it waits for an answer, e.g.
+        after DISABLE): the repeat is rejected as a repeated counter, and the same answer goes out again."""
+        return (msg.arbitration_id == self.codec.ids[Msg.SENSORS] and self._sensors is not None
+                and bytes(msg.data) == self._sensors_raw)
 
     def shutdown(self) -> None:
         """Zero voltage, final status and heartbeat with state STOPPED."""

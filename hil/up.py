@@ -109,7 +109,7 @@ class PlantHandle:
         else:
             cmd = [sys.executable, "-m", "plant_emulator", "--scenario", scenario.path, "--bus", spec,
                    "--mode", scenario.run.mode, "--node-id", str(node_id),
-                   "--lockstep-timeout", str(LOCKSTEP_TIMEOUT_S)]
+                   "--duration", repr(scenario.run.duration_s), "--lockstep-timeout", str(LOCKSTEP_TIMEOUT_S)]
             self.proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL)
             self.name = f"plant emulator process (PID {self.proc.pid})"
 
@@ -120,7 +120,7 @@ class PlantHandle:
 
         codec = Codec(node_id)
         bus = open_bus(spec, receive_ids=[codec.ids[m] for m in CONSUMES])
-        cfg = NodeCfg(ts_s=scenario.run.ts_s, node_id=node_id,
+        cfg = NodeCfg(ts_s=scenario.run.ts_s, node_id=node_id, duration_s=scenario.run.duration_s,
                       plant_period_divider=scenario.plant.plant_period_divider,
                       watchdog_periods=scenario.plant.watchdog_periods,
                       lockstep_timeout_s=LOCKSTEP_TIMEOUT_S, frame_loss=scenario.faults.frame_loss,

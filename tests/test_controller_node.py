@@ -6,6 +6,7 @@ import dataclasses
 import itertools
 import math
 import threading
+import time
 
 import can
 import pytest
@@ -155,3 +156,50 @@ def test_lockstep_trips_when_the_plant_is_gone(scenario, buses):
     node.run_lockstep(plant_alive=lambda: False)
     assert node.state is NodeState.FAULT and node.faults & Fault.PEER
     assert "plant" in node.report()["faults"][0]
+
+
+def test_lockstep_keeps_answering_while_disabled_by_a_host(scenario):
+    """DISABLE reaches both nodes; the lockstep plant then re-sends SENSORS until answered, and the
+    controller's repeated answer keeps the loop (and its status frames) going until ENABLE."""
+    name = f"ctrl-node-test-{next(_channels)}"
+    ctrl_bus, plant_bus, host_bus = (can.Bus(interface="virtual", channel=name) for _ in range(3))
+    scenario = _short(scenario, 0.6)
+    node = ControllerNode(ctrl_bus, Codec(1), scenario)
+    plant = PlantNode(plant_bus, scenario.plant, NodeCfg(ts_s=scenario.run.ts_s, seed=scenario.run.seed))
+    stop = threading.Event()
+    plant_thread = threading.Thread(target=run_lockstep, args=(plant, stop.is_set))
+    ctrl_thread = threading.Thread(target=node.run_lockstep, kwargs={"timeout_s": 10.0})
+    host = Codec(1)
+
+    def command(cmd):
+        host_bus.send(can.Message(arbitration_id=host.ids[Msg.HOST_COMMAND], is_extended_id=False,
+                                  data=host.encode(Msg.HOST_COMMAND, {"command": int(cmd), "controller": 0,
+                                                                       "omega_m_ref": 0.0})))
+
+    def wait(predicate, timeout_s=10.0):
+        end = time.monotonic() + timeout_s
+        while not predicate() and time.monotonic() < end:
+            time.sleep(0.005)
+        return predicate()
+
+    node.enable()
+    plant_thread.start()
+    ctrl_thread.start()
+    try:
+        assert wait(lambda: node.rows >= 200)
+        command(Command.DISABLE)
+        assert wait(lambda: node.state is NodeState.DISABLED)
+        ticks = node._tick_count
+        assert wait(lambda: node._tick_count > ticks + 50), "lockstep stalled while disabled"
+        assert node.rows < scenario.run.n_ticks
+        command(Command.ENABLE)
+        ctrl_thread.join(20.0)
+        assert not ctrl_thread.is_alive()
+        assert node.rows == scenario.run.n_ticks and node.report()["faults"] == []
+    finally:
+        node.stop_event.set()
+        stop.set()
+        ctrl_thread.join(10.0)
+        plant_thread.join(10.0)
+        for bus in (ctrl_bus, plant_bus, host_bus):
+            bus.shutdown()

@@ -45,7 +45,7 @@ def _children(pid: int) -> list[int]:
 
 
 def _wait_running(codec: Codec, timeout_s: float = STARTUP_S) -> None:
-    """Until CTRL_STATUS says RUNNING and VOLTAGE frames flow."""
+    """Until CTRL_STATUS says RUNNING and VOLTAGE frames carry a real voltage (the set-point has stepped)."""
     wanted = {codec.ids[Msg.CTRL_STATUS], codec.ids[Msg.VOLTAGE]}
     with can.Bus(interface="socketcan", channel="vcan0",
                  can_filters=[{"can_id": i, "can_mask": 0x7FF} for i in wanted]) as bus:
@@ -56,7 +56,8 @@ def _wait_running(codec: Codec, timeout_s: float = STARTUP_S) -> None:
             if msg is None:
                 continue
             if msg.arbitration_id == codec.ids[Msg.VOLTAGE]:
-                seen_voltage = True
+                _, _, u_alpha, u_beta = codec.decode_voltage(msg.data)
+                seen_voltage = seen_voltage or abs(u_alpha) + abs(u_beta) > 1.0
             else:
                 values = codec.decode(Msg.CTRL_STATUS, msg.data)
                 running = running or (values["page"] == 0 and values["state"] == NodeState.RUNNING)
