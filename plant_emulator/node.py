@@ -254,11 +254,13 @@ class PlantNode:
             self.trip(Fault.WATCHDOG)
 
     def stop(self) -> None:
-        """Zero voltage, STOPPED, and a last status page 0 and heartbeat on the bus."""
+        """Zero voltage, STOPPED, and every status page (final counters) and a heartbeat on the bus."""
         self.state_at_stop = self.state
         self._set_state(NodeState.STOPPED)
+        for page in range(self._status_pages):
+            self._status_page = page
+            self._send_status()
         self._status_page = 0
-        self._send_status()
         self._send_heartbeat()
 
     # ---- one period ---------------------------------------------------------------------------
