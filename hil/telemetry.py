@@ -28,7 +28,9 @@ import time
 from collections import deque
 
 import numpy as np
+import pyarrow as pa
 import rerun as rr
+from rerun_bindings import send_arrow_chunk
 
 from hil import signals as sig
 
@@ -47,6 +49,7 @@ class TelemetryRecorder:
     def __init__(self, stream: rr.RecordingStream, prefix: str = "", *, batch_period_s: float = 0.05,
                  max_backlog_rows: int = 120_000) -> None:
         self.stream = stream
+        self._native = stream.to_native()
         self.prefix = prefix.strip("/")
         self.batch_period_s = batch_period_s
         self.max_backlog_rows = max_backlog_rows
@@ -126,24 +129,28 @@ class TelemetryRecorder:
                             rr.TextDocument("\n".join(rows), media_type=rr.MediaType.MARKDOWN), static=True)
 
     # ---- shipping --------------------------------------------------------------------------
-    def _send(self, name: str, time_col: rr.TimeColumn, offsets: np.ndarray, values: np.ndarray) -> None:
+    def _send(self, name: str, timelines: dict, offsets: pa.Array, values: np.ndarray) -> None:
+        """One entity's batch: what `rr.send_columns` sends (a duration index and a list<double>
+        Scalars column), handed straight to the SDK binding it wraps, without its per-call
+        re-validation (a third of the cost; rerun-sdk is pinned to 0.41)."""
         if name not in self._styled:
             self._styled.add(name)
             s = sig.signal(name)
             label = f"{self.prefix} {s.name} [{s.unit}]" if self.prefix else f"{s.name} [{s.unit}]"
             self.stream.log(self._paths[name], rr.SeriesLines(names=label), static=True)
-        column = rr.ComponentColumn(_SCALARS, rr.components.ScalarBatch(values), offsets=offsets)
-        self.stream.send_columns(self._paths[name], indexes=[time_col], columns=[column])
+        scalars = pa.ListArray.from_arrays(offsets, pa.array(values, type=pa.float64()))
+        send_arrow_chunk(self._paths[name], timelines=timelines, components={_SCALARS: scalars},
+                         recording=self._native)
 
     def _send_group(self, group: tuple[sig.Signal, ...], t_s: np.ndarray, rows: list) -> None:
         values = np.array(rows, dtype=float).reshape(len(rows), len(group))
-        time_col = _duration_column(t_s)
-        offsets = np.arange(len(rows) + 1, dtype=np.int32)  # one scalar per row
+        timelines = {sig.TIMELINE: _duration_column(t_s).as_arrow_array()}
+        offsets = pa.array(np.arange(len(rows) + 1, dtype=np.int32))  # one scalar per row
         for j, s in enumerate(group):
-            self._send(s.name, time_col, offsets, values[:, j])
+            self._send(s.name, timelines, offsets, values[:, j])
         if group is self._ctrl_group:
             w_col = [s.name for s in group].index("w_1")
-            self._send("-w_1", time_col, offsets, -values[:, w_col])
+            self._send("-w_1", timelines, offsets, -values[:, w_col])
 
     def _ship_controller(self, batch: list) -> None:
         t_s = np.fromiter((r[0] for r in batch), float, len(batch))
