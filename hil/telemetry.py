@@ -1,18 +1,19 @@
 """Telemetry recorder: one cheap call per control tick, a background thread ships batches to Rerun.
 
-Tick side (hot path, ≈ 1 µs): `record_controller(t_s, signals, loop, bus)` reads the controller's
-signal attributes with one `operator.attrgetter` call (a tuple of the floats already there) and
-appends `(t_s, values, loop, bus)` to a deque: no Rerun call, no numpy, no lock.  `deque.append`
-and `popleft` are atomic under the GIL, so the hand-over between threads loses nothing.  When
-the backlog would exceed `max_backlog_rows` (the shipper stalled for a long time) the row is
-counted in `rows_dropped` instead of growing memory without bound.
+Tick side (hot path; ≈ 0.5 µs with warm caches, 3–8 µs right after a wake-up on a loaded
+machine, bench/telemetry_cost.py): `record_controller(t_s, signals, loop, bus)` reads the
+controller's signal attributes with one `operator.attrgetter` call (a tuple of the floats already
+there) and appends `(t_s, values, loop, bus)` to a deque: no Rerun call, no numpy, no lock.
+`deque.append` and `popleft` are atomic under the GIL, so the hand-over between threads loses
+nothing.  When the backlog would exceed `max_backlog_rows` (the shipper stalled for a long time)
+the row is counted in `rows_dropped` instead of growing memory without bound.
 
-Shipper side: every `batch_period_s` (≈ 50 ms) the thread drains the deques, stacks each group
-into numpy columns and sends one `rr.send_columns` per entity on the `bench_time` duration
-timeline (signal table: `hil.signals`).  The Rust part of each call releases the GIL, so a
-waking control loop waits at most for the Python part of one entity (≈ 0.1 ms).  `close()` stops the thread after a last drain, flushes the
-stream, and is idempotent; it runs from the context manager, from atexit, and the bench calls it
-on SIGTERM.
+Shipper side: every `batch_period_s` (50 ms, fixed grid) the thread drains the deques, stacks each
+group into numpy columns and sends one chunk per entity on the `bench_time` duration timeline
+(signal table: `hil.signals`).  The Rust part of each send releases the GIL, so a waking control
+loop waits at most for the Python part of one entity (≈ 10 µs).  `close()` stops the thread after
+a last drain, flushes the stream, and is idempotent; it runs from the context manager, from
+atexit, and the bench calls it on SIGTERM.
 
 Several recorders may share one stream with different prefixes (`backstepping`, `cascade-pi`)
 so two controllers sit side by side in one recording.
@@ -123,7 +124,9 @@ class TelemetryRecorder:
             rows = ["| field | nominal | true | true/nominal |", "|---|---|---|---|"]
             for field in dataclasses.fields(nominal):
                 a, b = getattr(nominal, field.name), getattr(true, field.name)
-                ratio = f"{b / a:.4g}" if isinstance(a, (int, float)) and a else "—"
+                if not (isinstance(a, (int, float)) and isinstance(b, (int, float))):
+                    continue
+                ratio = f"{b / a:.4g}" if a else "—"
                 rows.append(f"| {field.name} | {a:.6g} | {b:.6g} | {ratio} |")
             self.stream.log(sig.entity_path(self.prefix, sig.PARAMS_TABLE_PATH),
                             rr.TextDocument("\n".join(rows), media_type=rr.MediaType.MARKDOWN), static=True)
