@@ -91,6 +91,19 @@ class NodeCfg:
     frame_loss: float = 0.0
     seed: int = 1
 
+    def __post_init__(self) -> None:
+        checks = {
+            "ts_s": math.isfinite(self.ts_s) and self.ts_s > 0.0,
+            "plant_period_divider": isinstance(self.plant_period_divider, int) and self.plant_period_divider >= 1,
+            "watchdog_periods": isinstance(self.watchdog_periods, int) and self.watchdog_periods >= 1,
+            "lockstep_timeout_s": math.isfinite(self.lockstep_timeout_s) and self.lockstep_timeout_s > 0.0,
+            "duration_s": self.duration_s is None or (math.isfinite(self.duration_s) and self.duration_s > 0.0),
+            "frame_loss": 0.0 <= self.frame_loss < 1.0,
+        }
+        for name, ok in checks.items():
+            if not ok:
+                raise ValueError(f"NodeCfg.{name}: invalid value {getattr(self, name)!r}")
+
     @classmethod
     def from_scenario(cls, scenario, **overrides) -> NodeCfg:
         """Settings from a hil.scenario.Scenario ([run] ts/duration/seed, [plant], [faults]) plus overrides."""

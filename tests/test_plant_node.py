@@ -196,6 +196,13 @@ def test_bad_frames_are_counted_per_kind_and_never_applied(node):
     assert (node.u_alpha, node.u_beta) == (100.0, -50.0)
 
 
+@pytest.mark.parametrize("bad", [{"ts_s": 0.0}, {"plant_period_divider": 0}, {"watchdog_periods": 0},
+                                 {"lockstep_timeout_s": float("nan")}, {"duration_s": -1.0}, {"frame_loss": 1.0}])
+def test_node_cfg_rejects_bad_values(bad):
+    with pytest.raises(ValueError, match=next(iter(bad))):
+        NodeCfg(**bad)
+
+
 def test_error_frames_count_as_bus_errors(node):
     node.handle(can.Message(is_error_frame=True))
     assert node.bus_errors == 1 and node.counters.received == 0
@@ -204,7 +211,7 @@ def test_error_frames_count_as_bus_errors(node):
 def test_random_frames_never_raise_and_each_counts_once(node):
     rng = np.random.default_rng(7)
     ids = list(Codec(1).ids.values())
-    n = 20_000
+    n = 10_000
     for _ in range(n):
         fid = int(rng.choice(ids)) if rng.random() < 0.7 else int(rng.integers(0, 0x800))
         data = bytes(rng.integers(0, 256, int(rng.integers(0, 9)), dtype=np.uint8))

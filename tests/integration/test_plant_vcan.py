@@ -25,8 +25,7 @@ from drivers.protocol import Codec, Fault, Msg, NodeState, load_database
 from hil.scenario import load_scenario
 from plant_emulator.model import PmsmModel
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # tests/ helpers, also without tests/conftest.py
-from plant_node_helpers import ScriptedController, on_wire, rotating_voltage  # noqa: E402
+from plant_node_helpers import ScriptedController, on_wire, rotating_voltage
 
 pytestmark = pytest.mark.vcan
 
