@@ -61,6 +61,7 @@ class ControllerNode:
         stale_ticks: int = 3,
         stop_on_fault: bool = False,
         forever: bool = False,
+        plant_alive: Callable[[], bool] | None = None,
         recorder=None,
     ) -> None:
         self.bus = bus
@@ -71,6 +72,9 @@ class ControllerNode:
         self.stale_ticks = stale_ticks
         self.stop_on_fault = stop_on_fault
         self.forever = forever
+        #: where the plant is a process or thread this node can see, whether it still runs
+        self.plant_alive = plant_alive or (lambda: True)
+        self.plant_gone = False
         self.receiver = Receiver(codec, CONSUMES)
         self.trace = TraceBuffer(scenario.run.n_ticks)
         self.recorder = recorder
@@ -163,10 +167,12 @@ class ControllerNode:
         elif cmd == Command.DISABLE:
             if self.state is NodeState.RUNNING:
                 self.state = NodeState.DISABLED
+                self._event("DISABLED by host command")
         elif cmd == Command.CLEAR_FAULT:
             self.clear()
         elif cmd == Command.SET_SPEED:
             self.task.override_setpoint = float(values["omega_m_ref"])
+            self._event(f"speed set-point {self.task.override_setpoint:g} rad/s by host command")
         elif cmd == Command.SELECT_CONTROLLER and self.state is not NodeState.RUNNING:
             name = CONTROLLER_OF_KIND[ControllerKind(int(values["controller"]))]
             if name != self.task.controller_name:
@@ -178,20 +184,30 @@ class ControllerNode:
         if self.state is NodeState.DISABLED:
             self.task.reset()
             self.state = NodeState.RUNNING
+            self._event(f"RUNNING ({self.task.controller_name})")
 
     def clear(self) -> None:
         if self.state is NodeState.FAULT:
             self.faults = Fault(0)
             self._stale = 0
             self.state = NodeState.DISABLED
+            self._event("fault cleared: DISABLED")
+
+    def _bench_time(self) -> float:
+        return (self._k - self._k0) * self.ts_s if self._k0 is not None else 0.0
+
+    def _event(self, text: str, level: str = "INFO") -> None:
+        """A state change as a telemetry text event (rare: never per tick)."""
+        if self.recorder is not None:
+            self.recorder.event(self._bench_time(), text, level)
 
     def trip(self, fault: Fault, reason: str) -> None:
         """Latch FAULT with `reason`; from now on every answer is zero voltage."""
         self.faults |= fault
         if self.state is not NodeState.FAULT:
             self.state = NodeState.FAULT
-            t = (self._k - self._k0) * self.ts_s if self._k0 is not None else 0.0
-            self.fault_log.append(f"t={t:.4f} s: {reason}")
+            self.fault_log.append(f"t={self._bench_time():.4f} s: {reason}")
+            self._event(f"FAULT: {reason}", "ERROR")
 
     # -- control -------------------------------------------------------------------------------
 
@@ -296,7 +312,7 @@ class ControllerNode:
         """The run is over: trace full (unless `forever`: a daemon records the first duration only and
         keeps running), stop requested, the plant stopped, or tripped with `stop_on_fault`."""
         return ((not self.forever and self.trace.rows >= self.trace.capacity) or self.stop_event.is_set()
-                or self.plant_state == NodeState.STOPPED
+                or self.plant_state == NodeState.STOPPED or self.plant_gone
                 or (self.stop_on_fault and self.state is NodeState.FAULT))
 
     def realtime_tick(self, k: int, t_due_s: float) -> bool:
@@ -312,6 +328,8 @@ class ControllerNode:
                 self.trip(Fault.WATCHDOG, FAULT_TEXT[Fault.WATCHDOG].format(stale=self._stale))
                 if self._sensors is not None:
                     self.send_voltage(self._sensors[0], 0.0, 0.0)
+            if self._stale >= self.stale_ticks and not self.plant_alive():
+                self._plant_gone()
         self.send_slow_frames()
         return not self.done()
 
@@ -336,7 +354,11 @@ class ControllerNode:
 
         self.timing = scheduler.run(tick, n_ticks=max_ticks, stop=self.stop_event)
 
-    def run_lockstep(self, *, plant_alive: Callable[[], bool] = lambda: True, timeout_s: float = 5.0) -> None:
+    def _plant_gone(self) -> None:
+        self.trip(Fault.PEER, "plant process gone")
+        self.plant_gone = True
+
+    def run_lockstep(self, *, timeout_s: float = 5.0) -> None:
         """Answer each SENSORS frame at once until the trace is full, stopped, or the plant is gone.
 
         The plant is declared gone when `plant_alive()` turns False (checked every 3 periods of
@@ -348,8 +370,8 @@ class ControllerNode:
             msg = self.bus.recv(slice_s)
             if msg is None:
                 now = time.monotonic()
-                if not plant_alive():
-                    self.trip(Fault.PEER, "plant process gone")
+                if not self.plant_alive():
+                    self._plant_gone()
                     return
                 if now - silent_since > timeout_s:
                     self.trip(Fault.PEER, f"plant silent for {timeout_s} s")

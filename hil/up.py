@@ -13,7 +13,8 @@ and reported as deadline misses.  The run ends when the scenario's duration is r
 when either side fails.
 
 Exit status: 0 the run passed its [criteria]; 1 it ran but failed them; 2 bad input (nothing was
-started); 3 a safety fault or a dead process ended the run (the message names which);
+started); 3 a safety fault latched during the run (listed in `faults`; the bench answered with
+zero voltage until cleared) or a process died (the message names which);
 128 + signal number when interrupted by SIGINT/SIGTERM (zero voltage sent, report printed).
 """
 
@@ -253,7 +254,7 @@ def run_up(args: argparse.Namespace) -> int:
     telemetry = RunTelemetry(args.rerun, out_dir)
     telemetry.log_machine(scenario.plant.nominal, scenario.plant.true_pars)
     recorder = telemetry.recorder()
-    node = ControllerNode(bus, codec, scenario, stop_on_fault=True, recorder=recorder)
+    node = ControllerNode(bus, codec, scenario, recorder=recorder)
 
     def on_signal(signum, _frame) -> None:
         interrupted.append(signum)
@@ -261,6 +262,7 @@ def run_up(args: argparse.Namespace) -> int:
 
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     plant = PlantHandle(scenario, spec, embedded, args.node_id, recorder)
+    node.plant_alive = plant.alive
     progress = Progress(node, scenario.run.duration_s, not args.no_progress)
     died: str | None = None
     try:
@@ -268,7 +270,7 @@ def run_up(args: argparse.Namespace) -> int:
         if plant.before_tick is None and not _wait_for_plant(node, plant):
             died = f"{plant.name} sent no SENSORS within {STARTUP_TIMEOUT_S:.0f} s ({plant.why()})"
         elif scenario.run.mode == "lockstep":
-            node.run_lockstep(plant_alive=plant.alive, timeout_s=LOCKSTEP_TIMEOUT_S)
+            node.run_lockstep(timeout_s=LOCKSTEP_TIMEOUT_S)
         else:
             from hil.scheduler import FixedPeriodScheduler
 
@@ -281,9 +283,6 @@ def run_up(args: argparse.Namespace) -> int:
         progress.close()
         plant_status = plant.stop()
         bus.shutdown()
-        if recorder is not None:
-            for line in node.fault_log:
-                recorder.event(node.rows * node.ts_s, line, "ERROR")
         telemetry.close()
         for s, handler in previous.items():
             signal.signal(s, handler)

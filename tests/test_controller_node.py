@@ -151,9 +151,9 @@ def test_disable_set_speed_and_plant_fault(scenario, buses):
 
 def test_lockstep_trips_when_the_plant_is_gone(scenario, buses):
     ctrl_bus, _ = buses
-    node = ControllerNode(ctrl_bus, Codec(1), _short(scenario, 0.1))
+    node = ControllerNode(ctrl_bus, Codec(1), _short(scenario, 0.1), plant_alive=lambda: False)
     node.enable()
-    node.run_lockstep(plant_alive=lambda: False)
+    node.run_lockstep()
     assert node.state is NodeState.FAULT and node.faults & Fault.PEER
     assert "plant" in node.report()["faults"][0]
 
@@ -203,3 +203,17 @@ def test_lockstep_keeps_answering_while_disabled_by_a_host(scenario):
         plant_thread.join(10.0)
         for bus in (ctrl_bus, plant_bus, host_bus):
             bus.shutdown()
+
+
+def test_realtime_plant_death_trips_within_three_ticks_and_ends_the_run(scenario, buses):
+    ctrl_bus, peer = buses
+    codec = Codec(1)
+    alive = [True]
+    node = ControllerNode(ctrl_bus, codec, scenario, plant_alive=lambda: alive[0])
+    node.enable()
+    _feed_sensors(peer, codec, 0)
+    assert node.realtime_tick(0, 0.0)
+    alive[0] = False
+    results = [node.realtime_tick(k, 0.0) for k in (1, 2, 3)]
+    assert results == [True, True, False]
+    assert node.state is NodeState.FAULT and node.faults & Fault.WATCHDOG and node.plant_gone

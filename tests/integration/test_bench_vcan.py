@@ -14,6 +14,7 @@ from pathlib import Path
 import can
 import pytest
 
+from can_tools import Candump
 from drivers.protocol import Codec, Fault, Msg, NodeState
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -117,9 +118,8 @@ def test_kill_9_of_the_plant_trips_the_controller_and_up_names_the_plant(tmp_pat
 
 def test_sigterm_puts_a_zero_voltage_frame_on_the_bus_before_exit(tmp_path):
     codec = Codec(1)
-    log = tmp_path / "candump.log"
-    with log.open("w") as f:
-        dump = subprocess.Popen(["candump", "-L", f"vcan0,{codec.ids[Msg.VOLTAGE]:03X}:7FF"], stdout=f)
+    with can.Bus(interface="socketcan", channel="vcan0") as probe:
+        dump = Candump("vcan0", probe)
     proc = _start_up(tmp_path, "--duration", "600")
     try:
         _wait_running(codec)
@@ -128,13 +128,11 @@ def test_sigterm_puts_a_zero_voltage_frame_on_the_bus_before_exit(tmp_path):
     finally:
         if proc.poll() is None:
             proc.kill()
-        time.sleep(0.5)
-        dump.send_signal(signal.SIGINT)
-        dump.wait(10)
+        lines = dump.stop()
     assert status == 128 + signal.SIGTERM
     assert report["ticks"] > 0 and report["passed"] is False
-    frames = [line.split()[2].split("#")[1] for line in log.read_text().splitlines() if "#" in line]
-    voltages = [codec.decode_voltage(bytes.fromhex(data)) for data in frames]
+    voltage_id = f" {codec.ids[Msg.VOLTAGE]:03X}#"
+    voltages = [codec.decode_voltage(bytes.fromhex(line.split("#")[1])) for line in lines if voltage_id in line]
     assert any(abs(u_a) > 1.0 for _, _, u_a, _ in voltages), "the bench never applied a voltage"
     assert voltages[-1][2:] == (0.0, 0.0)
 

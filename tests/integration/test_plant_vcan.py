@@ -8,11 +8,9 @@ log) and a real-time session (watchdog, SIGTERM). The tests assert on what each 
 from __future__ import annotations
 
 import json
-import shutil
 import signal
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 
@@ -25,6 +23,7 @@ from drivers.protocol import Codec, Fault, Msg, NodeState, load_database
 from hil.scenario import load_scenario
 from plant_emulator.model import PmsmModel
 
+from can_tools import Candump, tool
 from plant_node_helpers import ScriptedController, on_wire, rotating_voltage
 
 pytestmark = pytest.mark.vcan
@@ -51,13 +50,6 @@ def vcan0() -> str:
     return "vcan0"
 
 
-def tool(name: str) -> str:
-    path = shutil.which(name)
-    if path is None:
-        pytest.fail(f"{name} not found: install can-utils (apt-get install can-utils)")
-    return path
-
-
 def plant_cmd(channel: str, *args: str) -> list[str]:
     return [sys.executable, "-m", "plant_emulator", "--bus", f"socketcan:{channel}", "--json", *args]
 
@@ -67,31 +59,6 @@ def voltage_bytes(codec: Codec, seq_echo: int, counter: int, u_alpha: float, u_b
     raw = codec.message(Msg.VOLTAGE).encode({"crc": 0, "counter": counter, "seq_echo": seq_echo % 16,
                                               "u_alpha": u_alpha, "u_beta": u_beta})
     return protect(codec.ids[Msg.VOLTAGE], raw)
-
-
-class Candump:
-    """candump -L on a channel, collected by a thread; `start` returns once candump provably listens."""
-
-    def __init__(self, channel: str, bus: can.BusABC) -> None:
-        self.lines: list[str] = []
-        self.proc = subprocess.Popen([tool("candump"), "-L", channel], stdout=subprocess.PIPE, text=True)
-        self._reader = threading.Thread(target=self._read, daemon=True)
-        self._reader.start()
-        deadline = time.monotonic() + 60.0
-        while not any("#" in line and " 7FE#" in line for line in list(self.lines)):
-            assert time.monotonic() < deadline, "candump printed nothing"
-            bus.send(can.Message(arbitration_id=0x7FE, data=b"\x00", is_extended_id=False))
-            time.sleep(0.2)
-
-    def _read(self) -> None:
-        for line in self.proc.stdout:
-            self.lines.append(line.strip())
-
-    def stop(self) -> list[str]:
-        self.proc.send_signal(signal.SIGINT)
-        self.proc.wait(30)
-        self._reader.join(10)
-        return list(self.lines)
 
 
 def check_running(proc: subprocess.Popen, deadline: float, what: str) -> None:
