@@ -116,16 +116,12 @@ class PlantHandle:
 
     def _start_thread(self, scenario: Scenario, spec: str, node_id: int, recorder) -> None:
         from drivers.bus import open_bus
-        from plant_emulator.node import CONSUMES, NodeCfg, PlantNode, run_lockstep
+        from plant_emulator.node import CONSUMES, NodeCfg, PlantNode, run_node
         from drivers.protocol import Codec
 
         codec = Codec(node_id)
         bus = open_bus(spec, receive_ids=[codec.ids[m] for m in CONSUMES])
-        cfg = NodeCfg(ts_s=scenario.run.ts_s, node_id=node_id, duration_s=scenario.run.duration_s,
-                      plant_period_divider=scenario.plant.plant_period_divider,
-                      watchdog_periods=scenario.plant.watchdog_periods,
-                      lockstep_timeout_s=LOCKSTEP_TIMEOUT_S, frame_loss=scenario.faults.frame_loss,
-                      seed=scenario.run.seed)
+        cfg = NodeCfg.from_scenario(scenario, node_id=node_id, lockstep_timeout_s=LOCKSTEP_TIMEOUT_S)
         node = PlantNode(bus, scenario.plant, cfg, hooks=(_truth_hook(recorder),) if recorder is not None else ())
         self._plant_node = node
         self._plant_bus = bus
@@ -135,8 +131,7 @@ class PlantHandle:
 
         def body() -> None:
             try:
-                run_lockstep(node, self._stop.is_set)
-                node.stop()
+                run_node(node, "lockstep", self._stop)
             except BaseException as exc:  # reported by alive()/why(); the controller trips on silence
                 self.error = exc
             finally:
