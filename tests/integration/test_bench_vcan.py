@@ -4,6 +4,7 @@ process (natively where the kernel has vcan, else inside the micro-VM: tests/run
 from __future__ import annotations
 
 import json
+import math
 import os
 import signal
 import subprocess
@@ -133,7 +134,8 @@ def test_sigterm_puts_a_zero_voltage_frame_on_the_bus_before_exit(tmp_path):
     assert report["ticks"] > 0 and report["passed"] is False
     voltage_id = f" {codec.ids[Msg.VOLTAGE]:03X}#"
     voltages = [codec.decode_voltage(bytes.fromhex(line.split("#")[1])) for line in lines if voltage_id in line]
-    assert any(abs(u_a) > 1.0 for _, _, u_a, _ in voltages), "the bench never applied a voltage"
+    assert any(math.hypot(u_a, u_b) > 1.0 for _, _, u_a, u_b in voltages), (
+        f"no applied voltage in {len(voltages)} VOLTAGE of {len(lines)} logged frames: {lines[:3]} … {lines[-3:]}")
     assert voltages[-1][2:] == (0.0, 0.0)
 
 
