@@ -6,6 +6,7 @@ import importlib.machinery
 import importlib.util
 import json
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -125,3 +126,30 @@ def test_harness_refuses_without_qemu(tmp_path):
     answer = json.loads(result.stdout)
     assert result.returncode == 1 and answer["ok"] is False
     assert "apt-get install qemu-system-x86" in answer["message"]
+
+
+def run_pytest_on(tmp_path: Path, *args: str) -> str:
+    (tmp_path / "conftest.py").write_text((Path(__file__).parent / "conftest.py").read_text())
+    (tmp_path / "test_sample.py").write_text(
+        "import pytest\n\n"
+        "@pytest.mark.vcan\n"
+        "def test_marked_and_skipped():\n"
+        "    pytest.skip('no bus today')\n\n"
+        "def test_uses_fixture_so_gets_the_marker(vcan_channel):\n"
+        "    assert vcan_channel == 'vcan0'\n\n"
+        "def test_plain():\n"
+        "    pass\n")
+    result = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-c", os.devnull,
+                             "--rootdir", str(tmp_path), str(tmp_path), *args],
+                            capture_output=True, text=True, cwd=tmp_path)
+    return result.stdout.strip().splitlines()[-1]
+
+
+def test_fixture_users_are_vcan_tests_and_require_vcan_fails_their_skips(tmp_path):
+    assert run_pytest_on(tmp_path, "-m", "not vcan").startswith("1 passed, 2 deselected")
+    if vcan.vcan_available("vcan0"):
+        pytest.skip("vcan0 exists here: the skip path is exercised on machines without it")
+    assert run_pytest_on(tmp_path, "-m", "vcan").startswith("2 skipped, 1 deselected")
+    required = run_pytest_on(tmp_path, "-m", "vcan", "--require-vcan")
+    assert "skipped" not in required and "passed" not in required
+    assert sum(int(n) for n in re.findall(r"(\d+) (?:failed|errors?)\b", required)) == 2
