@@ -15,9 +15,12 @@ RECORDING_NAME = "recording.rrd"
 
 
 class RunTelemetry:
-    def __init__(self, spec, out_dir: Path, prefixes: tuple[str, ...] = ("",)) -> None:
-        """`spec`: a hil.rerun_sink.SinkSpec; with kind "off" Rerun is not even imported."""
+    def __init__(self, spec, out_dir: Path, prefixes: tuple[str, ...] = ("",), *,
+                 recording_id: str | None = None, blueprint: bool = True) -> None:
+        """`spec`: a hil.rerun_sink.SinkSpec; with kind "off" Rerun is not even imported.
+        `recording_id`: join that recording (another process's); `blueprint`: send the dashboard."""
         self.save_path = out_dir / RECORDING_NAME
+        self.recording_id = recording_id
         self.sink = None
         self.recorders = {}
         if spec.kind == "off":
@@ -26,7 +29,10 @@ class RunTelemetry:
         from hil.rerun_sink import open_sink
         from hil.telemetry import TelemetryRecorder
 
-        self.sink = open_sink(spec, save_path=self.save_path, blueprint=build_blueprint(prefixes))
+        self.sink = open_sink(spec, save_path=self.save_path, recording_id=recording_id,
+                              blueprint=build_blueprint(prefixes) if blueprint else None)
+        if self.sink is not None:
+            self.recording_id = self.sink.stream.get_recording_id()
         if self.sink is not None:
             self.recorders = {p: TelemetryRecorder(self.sink.stream, p) for p in prefixes}
 

@@ -44,6 +44,8 @@ LINGER_S = 0.15
 #: safe in lockstep (the plant's time stands still, nothing is applied meanwhile), so this only has
 #: to be longer than any stall of a loaded host or the micro-VM; a dead process is seen at once.
 LOCKSTEP_TIMEOUT_S = 10.0
+#: the plant process's own recording (same recording id: `rerun recording.rrd plant.rrd` shows both)
+PLANT_RECORDING = "plant.rrd"
 
 
 def add_up_arguments(p: argparse.ArgumentParser) -> None:
@@ -97,7 +99,9 @@ def choose_bus(spec: str | None) -> tuple[str, bool, str]:
 class PlantHandle:
     """The plant emulator, as a child process or a thread of this one; says whether it is alive and why not."""
 
-    def __init__(self, scenario: Scenario, spec: str, embedded: bool, node_id: int, recorder=None) -> None:
+    def __init__(self, scenario: Scenario, spec: str, embedded: bool, node_id: int, recorder=None,
+                 plant_rerun: tuple[str, ...] = ()) -> None:
+        """`recorder`: the embedded plant's truth goes there; `plant_rerun`: --rerun arguments for a plant process."""
         self.embedded = embedded
         self.name = "plant emulator (in-process thread)" if embedded else "plant emulator process"
         self.proc: subprocess.Popen | None = None
@@ -110,19 +114,21 @@ class PlantHandle:
         else:
             cmd = [sys.executable, "-m", "plant_emulator", "--scenario", scenario.path, "--bus", spec,
                    "--mode", scenario.run.mode, "--node-id", str(node_id),
-                   "--duration", repr(scenario.run.duration_s), "--lockstep-timeout", str(LOCKSTEP_TIMEOUT_S)]
+                   "--duration", repr(scenario.run.duration_s), "--lockstep-timeout", str(LOCKSTEP_TIMEOUT_S),
+                   *plant_rerun]
             self.proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL)
             self.name = f"plant emulator process (PID {self.proc.pid})"
 
     def _start_thread(self, scenario: Scenario, spec: str, node_id: int, recorder) -> None:
         from drivers.bus import open_bus
         from plant_emulator.node import CONSUMES, NodeCfg, PlantNode, run_node
+        from plant_emulator.truth import truth_hook
         from drivers.protocol import Codec
 
         codec = Codec(node_id)
         bus = open_bus(spec, receive_ids=[codec.ids[m] for m in CONSUMES])
         cfg = NodeCfg.from_scenario(scenario, node_id=node_id, lockstep_timeout_s=LOCKSTEP_TIMEOUT_S)
-        node = PlantNode(bus, scenario.plant, cfg, hooks=(_truth_hook(recorder),) if recorder is not None else ())
+        node = PlantNode(bus, scenario.plant, cfg, hooks=(truth_hook(recorder),) if recorder is not None else ())
         self._plant_node = node
         self._plant_bus = bus
         if scenario.run.mode == "realtime":
@@ -219,14 +225,6 @@ class Progress:
                 print(file=sys.stderr)
 
 
-def _truth_hook(recorder):
-    """Plant hook recording the true state each plant period (embedded runs)."""
-
-    def hook(node, t_s: float, tau_load: float) -> None:
-        m = node.model
-        recorder.record_plant(t_s, (m.omega_m, m.i_d, m.i_q, tau_load, m.tau_e))
-
-    return hook
 
 
 def run_up(args: argparse.Namespace) -> int:
@@ -256,7 +254,9 @@ def run_up(args: argparse.Namespace) -> int:
         node.stop_event.set()
 
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-    plant = PlantHandle(scenario, spec, embedded, args.node_id, recorder)
+    plant_rrd = out_dir / PLANT_RECORDING
+    plant_rerun = () if recorder is None else ("--rerun", f"save={plant_rrd}", "--recording-id", telemetry.recording_id)
+    plant = PlantHandle(scenario, spec, embedded, args.node_id, recorder, plant_rerun)
     node.plant_alive = plant.alive
     progress = Progress(node, scenario.run.duration_s, not args.no_progress)
     died: str | None = None
@@ -290,6 +290,7 @@ def run_up(args: argparse.Namespace) -> int:
     report["scenario"] = scenario.path
     report["plant_exit_status"] = plant_status
     report["recording"] = str(telemetry.path) if telemetry.path else None
+    report["recording_plant"] = str(plant_rrd) if plant_rerun and not embedded else None
     report["telemetry"] = telemetry.stats()
     if died:
         report["faults"].append(died)

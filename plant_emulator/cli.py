@@ -20,9 +20,11 @@ from pathlib import Path
 from drivers.bus import open_bus
 from drivers.protocol import NODE_ID_MAX, Fault, NodeState, frame_id
 from hil.errors import ConfigError
+from hil.rerun_sink import add_rerun_argument
 from hil.scenario import MODES, load_scenario
 from plant_emulator.config import PlantConfig
 from plant_emulator.node import CONSUMES, NodeCfg, PlantNode, PlantTrace, run_node
+from plant_emulator.truth import truth_hook
 
 TRACE_SUFFIXES = (".npz", ".csv")
 DEFAULT_LOCKSTEP_TIMEOUT_S = 0.5
@@ -44,6 +46,9 @@ def add_plant_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--trace", metavar="PATH", help="write the per-period applied voltage and true state (.npz or .csv)")
     p.add_argument("--no-rt", action="store_true", help="real time: do not ask for SCHED_FIFO / frozen gc")
     p.add_argument("--json", action="store_true", help="print the exit summary as one JSON object on stdout")
+    add_rerun_argument(p, default="off")
+    p.add_argument("--recording-id", help="Rerun recording id to join (`up` passes the controller's, so the "
+                                          "plant's truth and the controller's signals open as one recording)")
 
 
 def node_settings(args: argparse.Namespace) -> tuple[PlantConfig, NodeCfg, str]:
@@ -76,6 +81,18 @@ def node_settings(args: argparse.Namespace) -> tuple[PlantConfig, NodeCfg, str]:
     return plant, NodeCfg(plant_period_divider=plant.plant_period_divider, **overrides), args.mode or "lockstep"
 
 
+def _telemetry(args: argparse.Namespace, plant: PlantConfig):
+    """The plant's own Rerun stream (true state per period, true machine data), or None with --rerun off."""
+    if args.rerun.kind == "off":
+        return None
+    from hil.run_telemetry import RunTelemetry
+
+    out = args.rerun.path.parent if args.rerun.path else Path.cwd()
+    telemetry = RunTelemetry(args.rerun, out, recording_id=args.recording_id, blueprint=False)
+    telemetry.log_machine(plant.nominal, plant.true_pars)
+    return telemetry
+
+
 def summary(node: PlantNode, mode: str) -> dict:
     """What the run did: periods, final state and faults, frame counters, overruns, transitions."""
     return {
@@ -99,16 +116,20 @@ def summary(node: PlantNode, mode: str) -> dict:
 def run_plant(args: argparse.Namespace) -> int:
     plant, cfg, mode = node_settings(args)
     trace = PlantTrace() if args.trace else None
+    telemetry = _telemetry(args, plant)
+    hooks = tuple(h for h in (trace, telemetry and truth_hook(telemetry.recorder())) if h is not None)
     stop = threading.Event()
     previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGTERM, signal.SIGINT)}
     try:
         bus = open_bus(args.bus, receive_ids=[frame_id(cfg.node_id, m) for m in CONSUMES])
         try:
-            node = PlantNode(bus, plant, cfg, hooks=() if trace is None else (trace,))
+            node = PlantNode(bus, plant, cfg, hooks=hooks)
             run_node(node, mode, stop, realtime_priority=not args.no_rt)
         finally:
             bus.shutdown()
     finally:
+        if telemetry is not None:
+            telemetry.close()
         for sig, handler in previous.items():
             signal.signal(sig, handler)
     if trace is not None:

@@ -13,6 +13,7 @@ import time
 from pathlib import Path
 
 import can
+import numpy as np
 import pytest
 
 from can_tools import Candump
@@ -178,3 +179,18 @@ def test_host_commands_steer_a_running_bench(tmp_path):
             proc.kill()
     assert status_code == 128 + signal.SIGTERM
     assert any("plant reports faults" in f for f in report["faults"])
+
+
+def test_recordings_of_both_processes_join_into_one(tmp_path):
+    from hil.recording import read_rrd
+
+    up = _cli("up", "scenarios/speed-step.toml", "--bus", BUS, "--no-progress", "--json", "--duration", "0.5",
+              "--out", str(tmp_path / "up"))
+    report = json.loads(up.stdout)
+    assert report["telemetry"]["run"]["rows_dropped"] == 0
+    controller = read_rrd(report["recording"]).run("")
+    plant = read_rrd(report["recording_plant"]).run("")
+    assert controller["omega_m"][0].size == report["ticks"] == 500
+    assert plant["tau_load"][0].size == 500 and plant["omega_m_true"][0].size == 500
+    # the plant's truth and the controller's measurement of it agree to the wire's 0.01 rad/s
+    assert np.max(np.abs(plant["omega_m_true"][1] - controller["omega_m"][1])) < 0.011
