@@ -59,6 +59,7 @@ def add_up_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", help="directory for report.json (default runs/<scenario>-<time>)")
     p.add_argument("--json", action="store_true", help="print the report as one JSON object")
     p.add_argument("--no-progress", action="store_true", help="no progress line on stderr")
+    p.add_argument("--figures", action="store_true", help="also write the static PNG figure set under <out>/figures/")
     add_rerun_argument(p, default="save")
 
 
@@ -297,6 +298,11 @@ def run_up(args: argparse.Namespace) -> int:
     failures = evaluate(scenario.criteria, report) if report["ticks"] >= 2 else ["no control ticks recorded"]
     report["failures"] = failures
     report["passed"] = not failures and not report["faults"] and not interrupted
+    if args.figures and report["ticks"] >= 2:
+        from hil.figures import run_from_columns, write_figures
+
+        run = {report["controller"]: run_from_columns(node.trace.view())}
+        report["figures"] = [str(p) for p in write_figures(run, out_dir / "figures")]
     (out_dir / "report.json").write_text(to_json(report) + "\n")
     if args.json:
         print(to_json(report))
