@@ -354,6 +354,31 @@ class ControllerNode:
 
         self.timing = scheduler.run(tick, n_ticks=max_ticks, stop=self.stop_event)
 
+    def await_first_sensors(self, timeout_s: float) -> bool:
+        """Read frames until the plant's first SENSORS frame is in (True; also when stopped meanwhile);
+        False when `timeout_s` passes or the plant is gone first. The frame is answered by the run loop."""
+        deadline = time.monotonic() + timeout_s
+        while self._sensors is None:
+            if self.stop_event.is_set():
+                return True
+            if time.monotonic() > deadline or not self.plant_alive():
+                return False
+            msg = self.bus.recv(0.05)
+            if msg is not None:
+                self.handle(msg)
+        return True
+
+    def collect_status(self, seconds: float) -> None:
+        """After a run: keep reading PLANT_STATUS for `seconds`, so the plant's final counters are in the report."""
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            msg = self.bus.recv(0.01)
+            if msg is None or msg.is_error_frame:
+                continue
+            got = self.receiver.receive(msg.arbitration_id, msg.data)
+            if got is not None and got[0] is Msg.PLANT_STATUS:
+                self._plant_status(got[1])
+
     def _plant_gone(self) -> None:
         self.trip(Fault.PEER, "plant process gone")
         self.plant_gone = True
@@ -366,6 +391,9 @@ class ControllerNode:
         """
         slice_s = 3.0 * self.ts_s
         silent_since = time.monotonic()
+        if self._fresh:  # a SENSORS frame read before the loop (await_first_sensors)
+            self.control_step()
+            self.send_slow_frames()
         while not self.done():
             msg = self.bus.recv(slice_s)
             if msg is None:

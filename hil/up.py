@@ -263,7 +263,7 @@ def run_up(args: argparse.Namespace) -> int:
     died: str | None = None
     try:
         node.enable()
-        if plant.before_tick is None and not _wait_for_plant(node, plant):
+        if plant.before_tick is None and not node.await_first_sensors(STARTUP_TIMEOUT_S):
             died = f"{plant.name} sent no SENSORS within {STARTUP_TIMEOUT_S:.0f} s ({plant.why()})"
         elif scenario.run.mode == "lockstep":
             node.run_lockstep(timeout_s=LOCKSTEP_TIMEOUT_S)
@@ -273,7 +273,7 @@ def run_up(args: argparse.Namespace) -> int:
             node.run_realtime(FixedPeriodScheduler(scenario.run.ts_s), before_tick=plant.before_tick)
         if died is None and not plant.alive() and not interrupted:
             died = f"{plant.name} died: {plant.why()}"
-        _linger(node)
+        node.collect_status(LINGER_S)
     finally:
         node.shutdown()
         progress.close()
@@ -317,31 +317,6 @@ def run_up(args: argparse.Namespace) -> int:
     if died or report["faults"]:
         return EXIT_FAULT
     return 0 if report["passed"] else EXIT_FAILED
-
-
-def _wait_for_plant(node, plant: PlantHandle) -> bool:
-    """Answer the plant's frames until its first SENSORS frame arrives; False on timeout or death."""
-    deadline = time.monotonic() + STARTUP_TIMEOUT_S
-    while node._sensors is None:
-        if node.stop_event.is_set():
-            return True
-        if time.monotonic() > deadline or not plant.alive():
-            return False
-        msg = node.bus.recv(0.05)
-        if msg is not None:
-            node.handle(msg)
-    return True
-
-
-def _linger(node) -> None:
-    """Keep reading status frames for LINGER_S so the plant's last counters are in the report."""
-    end = time.monotonic() + LINGER_S
-    while time.monotonic() < end:
-        msg = node.bus.recv(0.01)
-        if msg is not None and not msg.is_error_frame:
-            got = node.receiver.receive(msg.arbitration_id, msg.data)
-            if got is not None and got[0].name == "PLANT_STATUS":
-                node._plant_status(got[1])
 
 
 def _timing_fields(node) -> dict:
