@@ -26,6 +26,7 @@ from collections.abc import Callable
 import can
 
 from controllers import ControllerFault
+from drivers.bus import BusMonitor
 from drivers.busload import DEFAULT_BITRATE, frame_bits_worst_case
 from drivers.protocol import Codec, Command, ControllerKind, Fault, Msg, NodeState, Receiver
 from hil.control_task import ControlTask
@@ -81,7 +82,8 @@ class ControllerNode:
         self.state = NodeState.DISABLED
         self.faults = Fault(0)
         self.fault_log: list[str] = []
-        self.bus_errors = 0
+        self.send_errors = 0  # frames this node could not send
+        self.monitor = BusMonitor(bus)  # error frames, bus state, frames that are not ours
         self.frames_tx = 0
         self._bits_seen = 0
         self._load_window = (time.perf_counter(), 0)
@@ -114,8 +116,7 @@ class ControllerNode:
 
     def handle(self, msg: can.Message) -> None:
         """Classify one received frame and act on it; never raises for bad input."""
-        if msg.is_error_frame:
-            self.bus_errors += 1
+        if not self.monitor.observe(msg):
             return
         self._bits_seen += frame_bits_worst_case(len(msg.data))
         got = self.receiver.receive(msg.arbitration_id, msg.data)
@@ -252,7 +253,7 @@ class ControllerNode:
         try:
             self.bus.send(can.Message(arbitration_id=self.codec.ids[msg], data=data, is_extended_id=False), timeout=0.01)
         except can.CanError:
-            self.bus_errors += 1
+            self.send_errors += 1
             return
         self.frames_tx += 1
         self._bits_seen += frame_bits_worst_case(len(data))
@@ -263,7 +264,7 @@ class ControllerNode:
             return
         rx = self.receiver.counters
         loop = (lateness_s, time.perf_counter() - t_wake, self.deadline_misses)
-        bus = (self.frames_tx, rx.ok + rx.rejected, rx.crc + rx.counter, rx.lost + self.bus_errors, self.bus_load)
+        bus = (self.frames_tx, rx.ok + rx.rejected, rx.crc + rx.counter, rx.lost + self.send_errors, self.bus_load)
         self.recorder.record_controller(self._row_t, self.task.signals, loop, bus)
 
     def _update_bus_load(self) -> None:
@@ -449,7 +450,8 @@ class ControllerNode:
             "frames": {
                 "controller_rx": rx.as_dict(),
                 "plant_rx": dict(self.plant_rx),
-                "bus_errors": self.bus_errors,
+                "send_errors": self.send_errors,
+                "bus": self.monitor.snapshot(),
             },
             "state": self.state.name,
             "faults": list(self.fault_log),

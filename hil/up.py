@@ -241,6 +241,7 @@ def run_up(args: argparse.Namespace) -> int:
     codec = Codec(args.node_id)
     spec, embedded, note = choose_bus(args.bus)
     print(f"pmsm-bench up: {note}", file=sys.stderr)
+    nominal_load = _nominal_bus_load(spec, scenario.run.ts_s)
     out_dir = out_dir_for(args.out, scenario, scenario.run.controller)
     out_dir.mkdir(parents=True, exist_ok=True)
     bus = open_bus(spec, receive_ids=[codec.ids[m] for m in CONSUMES])
@@ -286,6 +287,7 @@ def run_up(args: argparse.Namespace) -> int:
     report = node.report()
     report.update(_timing_fields(node))
     report["bus"] = spec
+    report["bus_load_nominal"] = nominal_load
     report["embedded"] = embedded
     report["mode"] = scenario.run.mode
     report["scenario"] = scenario.path
@@ -317,6 +319,18 @@ def run_up(args: argparse.Namespace) -> int:
     if died or report["faults"]:
         return EXIT_FAULT
     return 0 if report["passed"] else EXIT_FAILED
+
+
+def _nominal_bus_load(spec: str, ts_s: float) -> float:
+    """The bench traffic's worst-case load on a classic bus at the spec's bit rate (default 1 Mbit/s);
+    above 70 % it says so on stderr (frames would queue on a real bus)."""
+    from drivers.bus import BusSpec
+    from drivers.busload import DEFAULT_BITRATE, bench_traffic, bus_load
+
+    load = bus_load(bench_traffic(ts_s), BusSpec.parse(spec).bitrate or DEFAULT_BITRATE)
+    if load.warning:
+        print(f"pmsm-bench up: warning: {load.warning}", file=sys.stderr)
+    return load.load
 
 
 def _timing_fields(node) -> dict:
