@@ -393,8 +393,7 @@ class ControllerNode:
         slice_s = 3.0 * self.ts_s
         silent_since = time.monotonic()
         if self._fresh:  # a SENSORS frame read before the loop (await_first_sensors)
-            self.control_step()
-            self.send_slow_frames()
+            self._lockstep_answer(time.perf_counter())
         while not self.done():
             msg = self.bus.recv(slice_s)
             if msg is None:
@@ -412,11 +411,15 @@ class ControllerNode:
             if not self._fresh and self._is_resend(msg):
                 self.send_voltage(self._sensors[0], *self._last_u)
             if self._fresh:
-                self.control_step()
-                self._telemetry(0.0, t_wake)
-                self.send_slow_frames()
-                if self._tick_count % 64 == 0:
-                    self._update_bus_load()
+                self._lockstep_answer(t_wake)
+
+    def _lockstep_answer(self, t_wake: float) -> None:
+        """Answer the fresh SENSORS frame, record the tick, send the slow frames due."""
+        self.control_step()
+        self._telemetry(0.0, t_wake)
+        self.send_slow_frames()
+        if self._tick_count % 64 == 0:
+            self._update_bus_load()
 
     def _is_resend(self, msg: can.Message) -> bool:
         """A lockstep plant repeating the SENSORS frame already answered (it waits for an answer, e.g.
