@@ -38,6 +38,8 @@ CONTROLLER_OF_KIND = {ControllerKind.BACKSTEPPING: "backstepping", ControllerKin
 KIND_OF_CONTROLLER = {name: kind for kind, name in CONTROLLER_OF_KIND.items()}
 SEQ_MODULO = 16
 CTRL_STATUS_PAGES = 5
+#: ticks between updates of the loop statistics and the bus-load estimate
+LOAD_WINDOW_TICKS = 64
 #: worst_lateness signal saturates here [s]
 LATENESS_MAX_S = 0.065535
 
@@ -267,12 +269,14 @@ class ControllerNode:
         bus = (self.frames_tx, rx.ok + rx.rejected, rx.crc + rx.counter, rx.lost + self.send_errors, self.bus_load)
         self.recorder.record_controller(self._row_t, self.task.signals, loop, bus)
 
-    def _update_bus_load(self) -> None:
-        """Busy fraction of a DEFAULT_BITRATE bus over the last window (worst-case stuffed bits of the frames seen)."""
+    def _update_bus_load(self, window_s: float | None = None) -> None:
+        """Busy fraction of a DEFAULT_BITRATE bus over the last window (worst-case stuffed bits of the frames
+        seen): per wall second in real time, per simulated second (`window_s`) in lockstep."""
         t0, bits0 = self._load_window
         now = time.perf_counter()
-        if now > t0:
-            self.bus_load = (self._bits_seen - bits0) / DEFAULT_BITRATE / (now - t0)
+        elapsed = window_s if window_s is not None else now - t0
+        if elapsed > 0:
+            self.bus_load = (self._bits_seen - bits0) / DEFAULT_BITRATE / elapsed
         self._load_window = (now, self._bits_seen)
 
     def send_slow_frames(self) -> None:
@@ -346,7 +350,7 @@ class ControllerNode:
             if before_tick is not None:
                 before_tick(k)
             keep_going = self.realtime_tick(k, t_due_s)
-            if k % 64 == 0:
+            if k % LOAD_WINDOW_TICKS == 0:
                 snap = stats.snapshot()
                 self.deadline_misses = snap.deadline_misses
                 self.worst_lateness_s = snap.lateness_max_s
@@ -418,8 +422,8 @@ class ControllerNode:
         self.control_step()
         self._telemetry(0.0, t_wake)
         self.send_slow_frames()
-        if self._tick_count % 64 == 0:
-            self._update_bus_load()
+        if self._tick_count % LOAD_WINDOW_TICKS == 0:
+            self._update_bus_load(LOAD_WINDOW_TICKS * self.ts_s)
 
     def _is_resend(self, msg: can.Message) -> bool:
         """A lockstep plant repeating the SENSORS frame already answered (it waits for an answer, e.g.
