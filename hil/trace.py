@@ -6,6 +6,9 @@ metrics of a run are computed from these columns, so offline and bus runs are ju
 
 from __future__ import annotations
 
+import math
+import operator
+
 import numpy as np
 
 from hil.metrics import Traces, compute_metrics
@@ -19,14 +22,21 @@ CONTROLLER_SIGNALS = (
 
 
 class TraceBuffer:
-    """Columns `t` plus CONTROLLER_SIGNALS plus `extra` names, `capacity` rows."""
+    """Columns `t` plus CONTROLLER_SIGNALS plus `extra` names, `capacity` rows.
+
+    Per tick `record` stores one tuple of the controller's signals (a single `attrgetter` call,
+    ≈ 0.5 µs) in a preallocated list; `view` turns the rows into numpy columns.  The `extra`
+    columns are numpy arrays in `columns`, written by index by their owner.  A row never recorded
+    (a tick skipped in real time) reads as NaN.
+    """
 
     def __init__(self, capacity: int, extra: tuple[str, ...] = ()) -> None:
         self.capacity = capacity
         self.names = ("t",) + CONTROLLER_SIGNALS + extra
-        self.columns = {name: np.full(capacity, np.nan) for name in self.names}
-        self._ctrl = [(self.columns[name], name) for name in CONTROLLER_SIGNALS]
-        self._t = self.columns["t"]
+        self.columns = {name: np.full(capacity, np.nan) for name in extra}
+        self._get = operator.attrgetter(*CONTROLLER_SIGNALS)
+        self._t = [math.nan] * capacity
+        self._rows: list[tuple | None] = [None] * capacity
         self.rows = 0
 
     def record(self, k: int, t_s: float, signals) -> bool:
@@ -34,15 +44,21 @@ class TraceBuffer:
         if k >= self.capacity:
             return False
         self._t[k] = t_s
-        for col, name in self._ctrl:
-            col[k] = getattr(signals, name)
+        self._rows[k] = self._get(signals)
         if k >= self.rows:
             self.rows = k + 1
         return True
 
     def view(self) -> dict[str, np.ndarray]:
         """The filled rows of every column."""
-        return {name: col[: self.rows] for name, col in self.columns.items()}
+        n = self.rows
+        missing = (math.nan,) * len(CONTROLLER_SIGNALS)
+        table = np.array([row if row is not None else missing for row in self._rows[:n]], dtype=float)
+        table = table.reshape(n, len(CONTROLLER_SIGNALS))
+        out = {"t": np.array(self._t[:n], dtype=float)}
+        out.update({name: table[:, i] for i, name in enumerate(CONTROLLER_SIGNALS)})
+        out.update({name: col[:n] for name, col in self.columns.items()})
+        return out
 
 
 def traces_of(columns: dict[str, np.ndarray]) -> Traces:
