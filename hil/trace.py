@@ -1,4 +1,4 @@
-"""Per-tick traces of a run: preallocated numpy columns, filled by index (no allocation per tick).
+"""Per-tick traces of a run: one tuple of the controller's signals per tick, numpy columns on demand.
 
 Both the offline engine and the controller node record the controller's `signals` here; the
 metrics of a run are computed from these columns, so offline and bus runs are judged alike.
@@ -11,14 +11,11 @@ import operator
 
 import numpy as np
 
+from controllers import SIGNAL_NAMES
 from hil.metrics import Traces, compute_metrics
 
-#: controller signals traced per tick (attribute names of `controller.signals`)
-CONTROLLER_SIGNALS = (
-    "omega_m_ref", "omega_m", "eta_1", "eta_2", "i_d", "i_q", "i_d_ref", "i_q_ref", "alpha_hat_1",
-    "e_1", "w_1", "theta_hat_1", "theta_hat_2", "epsilon", "u_d", "u_q", "u_abs", "u_max",
-    "sat_voltage", "sat_current",
-)
+#: controller signals traced per tick: the controllers' own list (attribute names of `controller.signals`)
+CONTROLLER_SIGNALS = SIGNAL_NAMES
 
 
 class TraceBuffer:

@@ -21,3 +21,9 @@ def test_rows_columns_and_gaps():
     assert view["omega_m"][0] == 10.0 and view["omega_m"][2] == 30.0
     assert math.isnan(view["omega_m"][1]) and math.isnan(view["t"][1])
     assert np.array_equal(view["tau_load"][[0, 2]], [1.5, 1.5])
+
+
+def test_telemetry_table_covers_exactly_the_controller_signals():
+    from hil import signals as sig
+
+    assert tuple(s.name for s in sig.CONTROLLER) == CONTROLLER_SIGNALS
