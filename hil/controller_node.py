@@ -18,7 +18,6 @@ is the plant node's job, for both directions, as in hil/sil.py.
 
 from __future__ import annotations
 
-import math
 import threading
 import time
 from collections.abc import Callable
@@ -28,6 +27,7 @@ import can
 from controllers import ControllerFault
 from drivers.bus import BusMonitor
 from drivers.busload import DEFAULT_BITRATE, frame_bits_worst_case
+from drivers.e2e import COUNTER_MODULO
 from drivers.protocol import Codec, Command, ControllerKind, Fault, Msg, NodeState, Receiver
 from hil.control_task import ControlTask
 from hil.scenario import Scenario
@@ -36,7 +36,8 @@ from hil.trace import TraceBuffer, scenario_metrics
 CONSUMES = (Msg.SENSORS, Msg.HOST_COMMAND, Msg.PLANT_STATUS, Msg.HEARTBEAT_PLANT)
 CONTROLLER_OF_KIND = {ControllerKind.BACKSTEPPING: "backstepping", ControllerKind.CASCADE_PI: "cascade-pi"}
 KIND_OF_CONTROLLER = {name: kind for kind, name in CONTROLLER_OF_KIND.items()}
-SEQ_MODULO = 16
+#: worst-case stuffed bits of a classic 11-bit frame by DLC (bus-load accounting, one lookup per frame)
+FRAME_BITS = tuple(frame_bits_worst_case(dlc) for dlc in range(9))
 CTRL_STATUS_PAGES = 5
 #: ticks between updates of the loop statistics and the bus-load estimate
 LOAD_WINDOW_TICKS = 64
@@ -69,6 +70,7 @@ class ControllerNode:
     ) -> None:
         self.bus = bus
         self.codec = codec
+        self._ids = codec.ids
         self.scenario = scenario
         self.task = ControlTask(scenario, controller)
         self.ts_s = scenario.run.ts_s
@@ -91,14 +93,11 @@ class ControllerNode:
         self._load_window = (time.perf_counter(), 0)
         self.bus_load = 0.0
         self.plant_state: int | None = None
-        self.plant_faults = 0
         self.plant_rx: dict[str, int] = {}
-        self.plant_tau_load = math.nan
-        self.last_plant_heard_s = -math.inf
         # newest SENSORS: (seq, i_a, i_b, theta_e, omega_m)
         self._sensors: tuple | None = None
-        self._sensors_raw = b""
-        self._last_u = (0.0, 0.0)
+        self._sensors_raw = bytearray()
+        self._last_u_alpha = self._last_u_beta = 0.0
         self._fresh = False
         self._stale = 0
         self._k = -1
@@ -120,35 +119,31 @@ class ControllerNode:
         """Classify one received frame and act on it; never raises for bad input."""
         if not self.monitor.observe(msg):
             return
-        self._bits_seen += frame_bits_worst_case(len(msg.data))
+        self._bits_seen += FRAME_BITS[len(msg.data)]
         got = self.receiver.receive(msg.arbitration_id, msg.data)
         if got is None:
             return
         kind, values = got
         if kind is Msg.SENSORS:
             self._sensors = values
-            self._sensors_raw = bytes(msg.data)
+            self._sensors_raw = msg.data
             self._fresh = True
-            self.last_plant_heard_s = time.monotonic()
         elif kind is Msg.HOST_COMMAND:
             self.command(values)
         elif kind is Msg.PLANT_STATUS:
             self._plant_status(values)
         else:
-            self.last_plant_heard_s = time.monotonic()
             self._plant_state(int(values["state"]), int(values["faults"]))
 
     def _plant_status(self, values: dict) -> None:
         page = int(values["page"])
         if page == 0:
-            self.plant_tau_load = values["tau_load"]
             self._plant_state(int(values["state"]), int(values["faults"]))
         else:
             self.plant_rx.update({k: int(v) for k, v in values.items() if k.startswith("rx_")})
 
     def _plant_state(self, state: int, faults: int) -> None:
         self.plant_state = state
-        self.plant_faults = faults
         if faults and self.state is NodeState.RUNNING:
             self.trip(Fault.PEER, f"plant reports faults {Fault(faults & 0xFFF)!r} (state {NodeState(state).name})")
 
@@ -223,7 +218,7 @@ class ControllerNode:
         if self._k < 0:
             self._k = seq
         else:
-            self._k += (seq - self._k) % SEQ_MODULO or SEQ_MODULO
+            self._k += (seq - self._k) % COUNTER_MODULO or COUNTER_MODULO
         u_alpha = u_beta = 0.0
         if self.state is NodeState.RUNNING:
             if self._k0 is None:
@@ -248,17 +243,18 @@ class ControllerNode:
             self.trip(Fault.RANGE, f"VOLTAGE not encodable ({exc}); sent zero instead")
             data = self.codec.encode_voltage(seq, 0.0, 0.0)
             u_alpha = u_beta = 0.0
-        self._last_u = (u_alpha, u_beta)
+        self._last_u_alpha = u_alpha
+        self._last_u_beta = u_beta
         self._send(Msg.VOLTAGE, data)
 
     def _send(self, msg: Msg, data: bytes) -> None:
         try:
-            self.bus.send(can.Message(arbitration_id=self.codec.ids[msg], data=data, is_extended_id=False), timeout=0.01)
+            self.bus.send(can.Message(arbitration_id=self._ids[msg], data=data, is_extended_id=False), timeout=0.01)
         except can.CanError:
             self.send_errors += 1
             return
         self.frames_tx += 1
-        self._bits_seen += frame_bits_worst_case(len(data))
+        self._bits_seen += FRAME_BITS[len(data)]
 
     def _telemetry(self, lateness_s: float, t_wake: float) -> None:
         """One telemetry row for the tick just answered (controller signals, loop timing, bus counters)."""
@@ -413,7 +409,7 @@ class ControllerNode:
             t_wake = time.perf_counter()
             self.handle(msg)
             if not self._fresh and self._is_resend(msg):
-                self.send_voltage(self._sensors[0], *self._last_u)
+                self.send_voltage(self._sensors[0], self._last_u_alpha, self._last_u_beta)
             if self._fresh:
                 self._lockstep_answer(t_wake)
 
@@ -429,7 +425,7 @@ class ControllerNode:
         """A lockstep plant repeating the SENSORS frame already answered (it waits for an answer, e.g.
         after DISABLE): the repeat is rejected as a repeated counter, and the same answer goes out again."""
         return (msg.arbitration_id == self.codec.ids[Msg.SENSORS] and self._sensors is not None
-                and bytes(msg.data) == self._sensors_raw)
+                and msg.data == self._sensors_raw)
 
     def shutdown(self) -> None:
         """Zero voltage, final status and heartbeat with state STOPPED."""
