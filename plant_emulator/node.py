@@ -159,6 +159,7 @@ class PlantNode:
         self._heartbeat_period_s = self.codec.cycle_time_s(Msg.HEARTBEAT_PLANT)
         self._status_pages = _page_count(self.codec, Msg.PLANT_STATUS)
         self._max_age = 0
+        self._drift_factors: tuple[float, ...] | None = None
         self.state = self.state_at_stop = NodeState.INIT
         self.faults = Fault(0)
         self.u_alpha = 0.0
@@ -305,8 +306,13 @@ class PlantNode:
         """Advance the machine over [t, t + dt] with the applied voltage and the load torque held."""
         model = self.model
         t = model.t
-        if self.plant.drift:
-            model.set_pars(self.plant.pars_at(t))
+        drift = self.plant.drift
+        if drift:
+            # new machine data only when a drift factor moved (they are constant outside their ramps)
+            factors = tuple([d.factor_at(t) for d in drift])
+            if factors != self._drift_factors:
+                self._drift_factors = factors
+                model.set_pars(self.plant.pars_at(t))
         self.tau_load = tau_load = self.load.torque(t, model.omega_m)
         for hook in self.hooks:
             hook(self, t, tau_load)

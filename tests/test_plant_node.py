@@ -251,6 +251,16 @@ def test_machine_limits_trip(node, attr, value, fault):
     assert (node.u_alpha, node.u_beta) == (0.0, 0.0)
 
 
+def test_drift_sets_the_machine_data_of_every_period(buses):
+    plant_bus, _ = buses
+    plant = PlantConfig.from_dict({"plant": {"drift": {"R_s": {"factor": 1.5, "t_start": 0.002, "t_end": 0.004}}}})
+    n = PlantNode(plant_bus, plant, NodeCfg())
+    for _ in range(7):
+        t = n.model.t
+        n.integrate(1e-3)
+        assert n.model.pars == plant.pars_at(t)
+
+
 def test_status_pages_round_robin_with_counters(buses, node):
     _, ctrl_bus = buses
     codec = Codec(1)
