@@ -35,7 +35,7 @@ from controllers.gains import GainError, require_below_sample_rate, require_non_
 from controllers.observer import DisturbanceObserver
 from controllers.pi import PiController, PiPars
 from controllers.signals import FocSignals
-from controllers.smoothing import adaptation_rate, filter_compensation, robust_term
+from controllers.smoothing import adaptation_rate, filter_compensation, robust_term, smoothing_epsilon
 from controllers.transforms import clarke, park
 
 
@@ -125,7 +125,7 @@ class BacksteppingFoc:
         i_d, i_q = park(*clarke(i_a, i_b), theta_e)
         omega_e = machine.n_p * omega_m
         t = self.t
-        eps = max(gains.o / (t * t + gains.lam), gains.eps_floor)
+        eps = smoothing_epsilon(t, gains.o, gains.lam, gains.eps_floor)
         theta_1 = self.theta_hat_1
         theta_2 = self.theta_hat_2
         observer = self.observer
