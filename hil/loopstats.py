@@ -109,7 +109,6 @@ class LoopStats:
     def reset(self) -> None:
         """Forget everything recorded (the rings are reused, not reallocated)."""
         self._n_lateness = 0
-        self._n_compute = 0
         self.ticks_run = 0
         self.deadline_misses = 0
         self.miss_events = 0
@@ -141,8 +140,7 @@ class LoopStats:
         """A tick ran, starting `lateness_ns` after its deadline and taking `compute_ns`."""
         self._lateness_ns[self._n_lateness % self.capacity] = lateness_ns
         self._n_lateness += 1
-        self._compute_ns[self._n_compute % self.capacity] = compute_ns
-        self._n_compute += 1
+        self._compute_ns[self.ticks_run % self.capacity] = compute_ns
         self.ticks_run += 1
         self._histogram[bisect_right(_HISTOGRAM_EDGES_NS, lateness_ns)] += 1
         if lateness_ns > self._lateness_max_ns:
@@ -190,7 +188,7 @@ class LoopStats:
 
     def compute_samples_ns(self) -> list[int]:
         """The compute times in the ring [ns], unordered (a copy)."""
-        return self._compute_ns[: min(self._n_compute, self.capacity)].tolist()
+        return self._compute_ns[: min(self.ticks_run, self.capacity)].tolist()
 
     def summary(self) -> LoopSummary:
         """Snapshot plus median, p99 and histogram over the rings (sorts them: not for the hot path)."""
