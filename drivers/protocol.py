@@ -164,16 +164,12 @@ class Codec:
         self._required = {msg: _required_signals(m) for msg, m in self._messages.items()}
         self._tx_counters = [0] * (1 << CMD_ID_BITS)
         sensors, voltage = self._messages[Msg.SENSORS], self._messages[Msg.VOLTAGE]
-        self._encode_sensors = fastcodec.build_encoder(sensors, _SENSORS_FIELDS, self.ids[Msg.SENSORS])
+        self.encode_sensors = fastcodec.build_encoder(sensors, _SENSORS_FIELDS, self.ids[Msg.SENSORS])
         self.decode_sensors = fastcodec.build_decoder(sensors, _SENSORS_FIELDS, self.ids[Msg.SENSORS])
         self._encode_voltage = fastcodec.build_encoder(voltage, _VOLTAGE_FIELDS, self.ids[Msg.VOLTAGE])
         self.decode_voltage = fastcodec.build_decoder(voltage, _VOLTAGE_FIELDS, self.ids[Msg.VOLTAGE])
 
     # -- hot frames ---------------------------------------------------------------------------------
-
-    def encode_sensors(self, seq: int, i_a: float, i_b: float, theta_e: float, omega_m: float) -> bytes:
-        """SENSORS for period `seq` (sent modulo 16; it is also the frame's E2E counter); raises FrameError."""
-        return self._encode_sensors(seq, i_a, i_b, theta_e, omega_m)
 
     def encode_voltage(self, seq_echo: int, u_alpha: float, u_beta: float) -> bytes:
         """VOLTAGE answering SENSORS `seq_echo`, with this codec's next VOLTAGE counter; raises FrameError."""
@@ -183,8 +179,9 @@ class Codec:
         counters[Msg.VOLTAGE] = (counter + 1) % COUNTER_MODULO
         return data
 
-    # decode_sensors(data) -> (seq, i_a, i_b, theta_e, omega_m) and
-    # decode_voltage(data) -> (seq_echo, counter, u_alpha, u_beta) are the generated functions themselves.
+    # encode_sensors(seq, i_a, i_b, theta_e, omega_m) -> bytes (SENSORS for period `seq`, sent modulo 16: it is
+    # also the frame's E2E counter; raises FrameError), decode_sensors(data) -> (seq, i_a, i_b, theta_e, omega_m)
+    # and decode_voltage(data) -> (seq_echo, counter, u_alpha, u_beta) are the generated functions themselves.
 
     # -- any frame --------------------------------------------------------------------------------
 
