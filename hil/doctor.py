@@ -18,7 +18,7 @@ import threading
 from dataclasses import dataclass
 from pathlib import Path
 
-from drivers.vcan import HARNESS, explain, probe
+from drivers.vcan import HARNESS, explain, probe, setup_commands
 
 CHECKOUT = Path(__file__).resolve().parent.parent
 HARNESS_CHECK_TIMEOUT_S = 60.0
@@ -53,9 +53,7 @@ def check_vcan_creatable() -> Check:
     if not status.kernel_has_vcan:
         return Check("vcan_creatable", False, "the running kernel has no vcan driver (not loaded, built in or "
                                               f"installed); use the micro-VM: `{HARNESS} COMMAND...`")
-    return Check("vcan_creatable", False, "needs root or CAP_NET_ADMIN; run once: "
-                                          "`sudo modprobe vcan && sudo ip link add dev vcan0 type vcan && "
-                                          "sudo ip link set vcan0 mtu 72 && sudo ip link set up vcan0`")
+    return Check("vcan_creatable", False, f"needs root or CAP_NET_ADMIN; run once: `{' && '.join(setup_commands('vcan0'))}`")
 
 
 def check_vm_harness() -> Check:
