@@ -68,8 +68,6 @@ def run_controller(args: argparse.Namespace) -> int:
         for s, handler in previous.items():
             signal.signal(s, handler)
     report = node.report()
-    if node.timing is not None:
-        report["timing"] = node.timing.to_dict()
     (out_dir / "report.json").write_text(to_json(report) + "\n")
     print(to_json(report) if args.json else table(report))
     return 3 if args.stop_on_fault and node.state is NodeState.FAULT else 0

@@ -458,4 +458,18 @@ class ControllerNode:
             },
             "state": self.state.name,
             "faults": list(self.fault_log),
+            **self._timing_report(),
+        }
+
+    def _timing_report(self) -> dict:
+        """Loop timing of a real-time run (lockstep runs have no deadlines: 0 misses, no lateness)."""
+        summary = self.timing
+        if summary is None:
+            return {"deadline_misses": 0, "lateness_p99_us": None, "lateness_max_us": None}
+        return {
+            "timing": summary.to_dict(),
+            "deadline_misses": summary.deadline_misses,
+            "lateness_p50_us": summary.lateness_p50_s * 1e6,
+            "lateness_p99_us": summary.lateness_p99_s * 1e6,
+            "lateness_max_us": summary.lateness_max_s * 1e6,
         }

@@ -285,7 +285,6 @@ def run_up(args: argparse.Namespace) -> int:
             signal.signal(s, handler)
 
     report = node.report()
-    report.update(_timing_fields(node))
     report["bus"] = spec
     report["bus_load_nominal"] = nominal_load
     report["embedded"] = embedded
@@ -331,16 +330,3 @@ def _nominal_bus_load(spec: str, ts_s: float) -> float:
     if load.warning:
         print(f"pmsm-bench up: warning: {load.warning}", file=sys.stderr)
     return load.load
-
-
-def _timing_fields(node) -> dict:
-    summary = node.timing
-    if summary is None:
-        return {"deadline_misses": 0, "lateness_p99_us": None, "lateness_max_us": None}
-    return {
-        "timing": summary.to_dict(),
-        "deadline_misses": summary.deadline_misses,
-        "lateness_p99_us": summary.lateness_p99_s * 1e6,
-        "lateness_max_us": summary.lateness_max_s * 1e6,
-        "lateness_p50_us": summary.lateness_p50_s * 1e6,
-    }
