@@ -100,14 +100,13 @@ class AdaptiveBackstepping:
         self.gains = gains
         self.n = model.n
 
-    def sweep(self, t: float, x: Sequence[float], x_d: float, x_d_dot: float,
+    def sweep(self, eps: float, x: Sequence[float], x_d: float, x_d_dot: float,
               theta_hat: Sequence[float], filter_output: FilterOutput) -> tuple[float, list[float], list[float]]:
-        """Evaluate α_1..α_{n−1} and u in order; `filter_output(i, α_i)` returns (αhat_i, αhat_i').
+        """Evaluate α_1..α_{n−1} and u in order at ε = eps; `filter_output(i, α_i)` returns (αhat_i, αhat_i').
 
         Returns (u, η, α).
         """
         gains, model = self.gains, self.model
-        eps = gains.epsilon(t)
         ref, ref_dot = x_d, x_d_dot
         coupling = 0.0
         etas: list[float] = []
@@ -135,7 +134,7 @@ class AdaptiveBackstepping:
         return [0.0 if theta_hat[i] >= gains.theta_max else adaptation_rate(etas[i], gains.r[i], eps)
                 for i in range(self.n)]
 
-    def _continuous_sweep(self, t: float, x: Sequence[float], x_d: float, x_d_dot: float,
+    def _continuous_sweep(self, eps: float, x: Sequence[float], x_d: float, x_d_dot: float,
                           z: Sequence[float]) -> tuple[float, list[float], list[float], list[float]]:
         """Sweep with the filters in continuous time: αhat_i from z, αhat_i' = F(αhat_i − α_i).
 
@@ -152,19 +151,20 @@ class AdaptiveBackstepping:
             alpha_hat_dot[i] = filter_rate(errors[i], gains.w[i], gains.xi[i])
             return alpha_hat[i], alpha_hat_dot[i]
 
-        u, etas, _ = self.sweep(t, x, x_d, x_d_dot, z[m:], continuous_filter)
+        u, etas, _ = self.sweep(eps, x, x_d, x_d_dot, z[m:], continuous_filter)
         return u, etas, errors, alpha_hat_dot
 
     def rhs(self, t: float, x: Sequence[float], x_d: float, x_d_dot: float,
             z: Sequence[float]) -> tuple[float, list[float]]:
         """Continuous time: (u, z') for controller state z = (αhat_1.., θhat_1..)."""
-        u, etas, _, alpha_hat_dot = self._continuous_sweep(t, x, x_d, x_d_dot, z)
-        return u, alpha_hat_dot + self.adaptation_rates(etas, z[self.n - 1:], self.gains.epsilon(t))
+        eps = self.gains.epsilon(t)
+        u, etas, _, alpha_hat_dot = self._continuous_sweep(eps, x, x_d, x_d_dot, z)
+        return u, alpha_hat_dot + self.adaptation_rates(etas, z[self.n - 1:], eps)
 
     def tracking(self, t: float, x: Sequence[float], x_d: float, x_d_dot: float,
                  z: Sequence[float]) -> tuple[list[float], list[float]]:
         """(η, e) at a continuous-time state, e_i = αhat_i − α_i (for reporting)."""
-        _, etas, errors, _ = self._continuous_sweep(t, x, x_d, x_d_dot, z)
+        _, etas, errors, _ = self._continuous_sweep(self.gains.epsilon(t), x, x_d, x_d_dot, z)
         return etas, errors
 
     def initial_state(self, t0: float, x0: Sequence[float], x_d0: float, x_d_dot0: float) -> list[float]:
@@ -174,7 +174,7 @@ class AdaptiveBackstepping:
         def exact_filter(_: int, alpha: float) -> tuple[float, float]:
             return alpha, 0.0
 
-        _, _, alphas = self.sweep(t0, x0, x_d0, x_d_dot0, theta_hat, exact_filter)
+        _, _, alphas = self.sweep(self.gains.epsilon(t0), x0, x_d0, x_d_dot0, theta_hat, exact_filter)
         return alphas + theta_hat
 
 
@@ -211,9 +211,10 @@ class SampledBackstepping:
     def step(self, x: Sequence[float], x_d: float, x_d_dot: float, dt: float) -> float:
         self._dt = dt
         law = self.law
-        u, self.eta, self.alpha = law.sweep(self.t, x, x_d, x_d_dot, self.theta_hat, self._filter_output)
+        eps = law.gains.epsilon(self.t)
+        u, self.eta, self.alpha = law.sweep(eps, x, x_d, x_d_dot, self.theta_hat, self._filter_output)
         self._started = True
-        rates = law.adaptation_rates(self.eta, self.theta_hat, law.gains.epsilon(self.t))
+        rates = law.adaptation_rates(self.eta, self.theta_hat, eps)
         theta_max = law.gains.theta_max
         self.theta_hat = [min(th + dt * rate, theta_max) for th, rate in zip(self.theta_hat, rates)]
         self.t += dt
