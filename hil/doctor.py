@@ -18,7 +18,7 @@ import threading
 from dataclasses import dataclass
 from pathlib import Path
 
-from drivers.vcan import HARNESS, explain, probe, setup_commands
+from drivers.vcan import HARNESS, VcanStatus, explain, probe, setup_commands
 
 CHECKOUT = Path(__file__).resolve().parent.parent
 HARNESS_CHECK_TIMEOUT_S = 60.0
@@ -31,8 +31,7 @@ class Check:
     advice: str
 
 
-def check_socketcan() -> Check:
-    status = probe("vcan0")
+def check_socketcan(status: VcanStatus) -> Check:
     if status.socketcan:
         return Check("socketcan", True, "AF_CAN raw sockets work")
     if status.kernel_has_vcan:
@@ -40,13 +39,11 @@ def check_socketcan() -> Check:
     return Check("socketcan", False, f"this kernel has no CAN support; use the micro-VM: `{HARNESS} COMMAND...`")
 
 
-def check_vcan0() -> Check:
-    status = probe("vcan0")
+def check_vcan0(status: VcanStatus) -> Check:
     return Check("vcan0", status.ready, explain(status))
 
 
-def check_vcan_creatable() -> Check:
-    status = probe("vcan0")
+def check_vcan_creatable(status: VcanStatus) -> Check:
     if status.creatable:
         return Check("vcan_creatable", True, "root/CAP_NET_ADMIN and the vcan driver: the bench and tests create "
                                              "vcan0/vcan1 themselves")
@@ -98,7 +95,9 @@ def check_sched_fifo() -> Check:
 
 
 def run_checks() -> list[Check]:
-    return [check_socketcan(), check_vcan0(), check_vcan_creatable(), check_vm_harness(), check_sched_fifo()]
+    status = probe("vcan0")
+    return [check_socketcan(status), check_vcan0(status), check_vcan_creatable(status), check_vm_harness(),
+            check_sched_fifo()]
 
 
 def add_doctor_arguments(parser: argparse.ArgumentParser) -> None:
