@@ -159,6 +159,7 @@ class PlantNode:
         self._heartbeat_period_s = self.codec.cycle_time_s(Msg.HEARTBEAT_PLANT)
         self._status_pages = _page_count(self.codec, Msg.PLANT_STATUS)
         self._max_age = 0
+        self._n_periods = cfg.n_periods  # read several times per tick; cfg is frozen
         self._drift_factors: tuple[float, ...] | None = None
         self.state = self.state_at_stop = NodeState.INIT
         self.faults = Fault(0)
@@ -325,7 +326,7 @@ class PlantNode:
 
     @property
     def finished(self) -> bool:
-        n = self.cfg.n_periods
+        n = self._n_periods
         return n is not None and self.k >= n
 
     # ---- slow frames --------------------------------------------------------------------------
