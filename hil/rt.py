@@ -195,12 +195,13 @@ class TimerFd:
             raise OSError(errno, f"timerfd_create: {os.strerror(errno)}")
         self._spec = _Itimerspec()
         self._spec_ref = ctypes.byref(self._spec)
+        # a view into _spec, made once: each `_spec.it_value` access builds a new ctypes object
+        self._value = self._spec.it_value
         self._settime = _LIBC.timerfd_settime
 
     def sleep_until_ns(self, t_ns: int) -> None:
         """Arm the timer at absolute CLOCK_MONOTONIC time `t_ns` and wait for it (returns at once if past)."""
-        value = self._spec.it_value
-        value.tv_sec, value.tv_nsec = divmod(t_ns, _NS_PER_S)
+        self._value.tv_sec, self._value.tv_nsec = divmod(t_ns, _NS_PER_S)
         if self._settime(self._fd, _TFD_TIMER_ABSTIME, self._spec_ref, None) != 0:
             errno = ctypes.get_errno()
             raise OSError(errno, f"timerfd_settime: {os.strerror(errno)}")
