@@ -27,6 +27,7 @@ reasons for their defaults: docs/controller.md.
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass
 
 from controllers.command_filter import CommandFilter, CommandFilterPars
@@ -111,7 +112,8 @@ class BacksteppingFoc:
         for observer in (self.observer, self.current_observer):
             if observer is not None:
                 observer.reset()
-        self._u_q_history = [0.0] * (self.gains.delay_samples + 1)
+        #: limited u_q of the last delay_samples + 1 ticks, newest first
+        self._u_q_history = deque([0.0] * (self.gains.delay_samples + 1), maxlen=self.gains.delay_samples + 1)
         self._started = False
         self.signals.clear()
         self.signals.w_1 = self.gains.w1
@@ -165,8 +167,7 @@ class BacksteppingFoc:
         if observer is not None:
             observer.update(omega_m, g_1 * i_q - self._B_J * omega_m, dt)
         history = self._u_q_history
-        history.pop()
-        history.insert(0, u_q_lim)
+        history.appendleft(u_q_lim)
         if current_observer is not None:
             current_observer.update(i_q, history[-1] / machine.L_q + f_2_model, dt)
         self.t = t + dt
