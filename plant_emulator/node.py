@@ -155,6 +155,7 @@ class PlantNode:
         self._ids = self.codec.ids
         self._id_sensors = self._ids[Msg.SENSORS]
         self._sensor_bounds = _signal_bounds(self.codec, Msg.SENSORS, ("i_a", "i_b", "omega_m"))
+        (self._tau_load_bounds,) = _signal_bounds(self.codec, Msg.PLANT_STATUS, ("tau_load",))
         self._status_period_s = self.codec.cycle_time_s(Msg.PLANT_STATUS)
         self._heartbeat_period_s = self.codec.cycle_time_s(Msg.HEARTBEAT_PLANT)
         self._status_pages = _page_count(self.codec, Msg.PLANT_STATUS)
@@ -344,8 +345,10 @@ class PlantNode:
     def status_values(self) -> dict[str, float]:
         """Every PLANT_STATUS signal (all pages) as it would be sent now."""
         values = self.counters.status_signals()
+        tau_load = self.tau_load
+        lo, hi = self._tau_load_bounds
         values.update(state=int(self.state), faults=int(self.faults), u_dc=self.pars.u_dc,
-                      tau_load=_clamp_signal(self.codec, Msg.PLANT_STATUS, "tau_load", self.tau_load))
+                      tau_load=min(max(tau_load, lo), hi) if math.isfinite(tau_load) else 0.0)
         return values
 
     def _send_status(self) -> None:
@@ -375,11 +378,6 @@ class PlantNode:
 def _signal_bounds(codec: Codec, msg: Msg, names: Sequence[str]) -> tuple[tuple[float, float], ...]:
     message = codec.message(msg)
     return tuple((message.get_signal_by_name(n).minimum, message.get_signal_by_name(n).maximum) for n in names)
-
-
-def _clamp_signal(codec: Codec, msg: Msg, name: str, value: float) -> float:
-    signal = codec.message(msg).get_signal_by_name(name)
-    return min(max(value, signal.minimum), signal.maximum) if math.isfinite(value) else 0.0
 
 
 def _page_count(codec: Codec, msg: Msg) -> int:
