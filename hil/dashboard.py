@@ -15,7 +15,7 @@ from pathlib import Path
 import rerun.blueprint as rrb
 
 from hil import signals as sig
-from hil.rerun_sink import LOOPBACK, ViewerProcess, free_port
+from hil.rerun_sink import LOOPBACK, ViewerProcess, free_port, loopback_grpc_url
 
 LIVE_TAB = "Live"
 FULL_TAB = "Full run"
@@ -85,7 +85,7 @@ def render_png(rrd_path: str | Path, png_path: str | Path, *, window_size: str =
     viewer = ViewerProcess(["--headless", "--bind", LOOPBACK, "--port", str(port), "--hide-welcome-screen",
                             "--window-size", window_size], (port,))
     try:
-        client = ViewerClient.connect(f"rerun+http://{LOOPBACK}:{port}/proxy")
+        client = ViewerClient.connect(loopback_grpc_url(port))
         client.open(str(rrd_path))
         deadline = time.monotonic() + timeout_s
         while client.get_state().loading:

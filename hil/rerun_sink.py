@@ -179,10 +179,14 @@ class ViewerProcess:
             self.process.wait(timeout=timeout_s)
 
 
+def loopback_grpc_url(port: int) -> str:
+    """The gRPC address of a viewer this bench started on 127.0.0.1:`port`."""
+    return f"rerun+http://{LOOPBACK}:{port}/proxy"
+
+
 def web_viewer_url(web_port: int, grpc_port: int) -> str:
     """The address to open in a browser for a `serve` sink."""
-    grpc_url = f"rerun+http://{LOOPBACK}:{grpc_port}/proxy"
-    return f"http://{LOOPBACK}:{web_port}/?url={quote(grpc_url, safe='')}"
+    return f"http://{LOOPBACK}:{web_port}/?url={quote(loopback_grpc_url(grpc_port), safe='')}"
 
 
 class RerunSink:
@@ -231,7 +235,7 @@ def _start_live(spec: SinkSpec, has_display: bool) -> tuple[str, str | None, Vie
             raise RuntimeError(f"no Rerun viewer is listening at {spec.url}")
         return spec.url, None, None
     grpc_port = free_port()
-    grpc_url = f"rerun+http://{LOOPBACK}:{grpc_port}/proxy"
+    grpc_url = loopback_grpc_url(grpc_port)
     if spec.kind == "spawn":
         if not has_display:
             raise RuntimeError("no display to open a viewer window on (DISPLAY and WAYLAND_DISPLAY are unset)")
