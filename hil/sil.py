@@ -23,9 +23,10 @@ from hil.scenario import Scenario
 from hil.trace import TraceBuffer, scenario_metrics
 from plant_emulator.inverter import Inverter
 from plant_emulator.model import PmsmModel
+from plant_emulator.node import FRAME_LOSS_SEED_OFFSET
 from plant_emulator.sensors import SensorModel
 
-#: plant truth traced per tick
+#: plant truth traced per tick (hil.signals.PLANT order, as the telemetry takes it)
 PLANT_SIGNALS = ("omega_m_true", "i_d_true", "i_q_true", "tau_load", "tau_e")
 
 
@@ -50,12 +51,14 @@ def run_sil(scenario: Scenario, controller_name: str | None = None, recorder=Non
     sensors = SensorModel(cfg.sensors, seed=scenario.run.seed)
     load = cfg.load
     loss = scenario.faults.frame_loss
-    rng = random.Random(scenario.run.seed + 7919)
+    rng = random.Random(scenario.run.seed + FRAME_LOSS_SEED_OFFSET)
     ts = scenario.run.ts_s
     n = scenario.run.n_ticks
     sig = task.signals
     trace = TraceBuffer(n, PLANT_SIGNALS)
-    truth = [trace.columns[name] for name in PLANT_SIGNALS]
+    truth: list[tuple] = [()] * n
+    drift = cfg.pars_at if cfg.drift else None
+    measure, control, torque, record = sensors.measure, task.step, load.torque, trace.record
     u_alpha_applied = 0.0
     u_beta_applied = 0.0
     lost = 0
@@ -63,20 +66,16 @@ def run_sil(scenario: Scenario, controller_name: str | None = None, recorder=Non
     cpu0 = time.process_time()
     for k in range(n):
         t = k * ts
-        i_a, i_b, theta_e, omega_m = sensors.measure(model)
-        u_alpha, u_beta = task.step(t, i_a, i_b, theta_e, omega_m)
-        tau_load = load.torque(t, model.omega_m)
-        trace.record(k, t, sig)
-        truth[0][k] = model.omega_m
-        truth[1][k] = model.i_d
-        truth[2][k] = model.i_q
-        truth[3][k] = tau_load
-        truth[4][k] = model.tau_e
+        i_a, i_b, theta_e, omega_m = measure(model)
+        u_alpha, u_beta = control(t, i_a, i_b, theta_e, omega_m)
+        tau_load = torque(t, model.omega_m)
+        record(k, t, sig)
+        truth[k] = row = (model.omega_m, model.i_d, model.i_q, tau_load, model.tau_e)
         if recorder is not None:
             recorder.record_controller(t, sig)
-            recorder.record_plant(t, (model.omega_m, model.i_d, model.i_q, tau_load, model.tau_e))
-        if cfg.drift:
-            model.set_pars(cfg.pars_at(t))
+            recorder.record_plant(t, row)
+        if drift is not None:
+            model.set_pars(drift(t))
         model.step(*inverter.apply(u_alpha_applied, u_beta_applied), tau_load, ts)
         if loss and (rng.random() < loss or rng.random() < loss):
             lost += 1
@@ -87,6 +86,8 @@ def run_sil(scenario: Scenario, controller_name: str | None = None, recorder=Non
         if trip:
             u_alpha_applied = u_beta_applied = 0.0
     cpu_s = time.process_time() - cpu0
+    for name, column in zip(PLANT_SIGNALS, np.array(truth, dtype=float).reshape(n, len(PLANT_SIGNALS)).T):
+        trace.columns[name][:] = column
     cols = trace.view()
     metrics = scenario_metrics(scenario, cols)
     metrics["frames_lost"] = lost
