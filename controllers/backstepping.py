@@ -106,7 +106,9 @@ class AdaptiveBackstepping:
 
         Returns (u, η, α).
         """
-        gains, model = self.gains, self.model
+        f, g = self.model.f, self.model.g
+        k, d = self.gains.k, self.gains.d
+        last = self.n - 1
         ref, ref_dot = x_d, x_d_dot
         coupling = 0.0
         etas: list[float] = []
@@ -114,13 +116,13 @@ class AdaptiveBackstepping:
         u = math.nan
         for i in range(self.n):
             eta = x[i] - ref
-            g_i = model.g[i](x)
-            v = -gains.k[i] * eta - model.f[i](x) + ref_dot - coupling - robust_term(theta_hat[i], eta, eps)
+            g_i = g[i](x)
+            v = -k[i] * eta - f[i](x) + ref_dot - coupling - robust_term(theta_hat[i], eta, eps)
             etas.append(eta)
-            if i == self.n - 1:
+            if i == last:
                 u = v / g_i
                 break
-            alpha = v / g_i - filter_compensation(eta, gains.d[i], eps)
+            alpha = v / g_i - filter_compensation(eta, d[i], eps)
             alphas.append(alpha)
             ref, ref_dot = filter_output(i, alpha)
             coupling = g_i * eta
