@@ -8,6 +8,7 @@ lists them all.
 
 from __future__ import annotations
 
+import dataclasses
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -60,9 +61,7 @@ class Scenario:
     def with_controller(self, name: str) -> Scenario:
         if name not in CONTROLLERS:
             raise ConfigError("--controller", f"must be one of {', '.join(CONTROLLERS)}; got {name!r}")
-        run = RunCfg(self.run.duration_s, self.run.ts_s, self.run.mode, name, self.run.seed)
-        return Scenario(self.path, run, self.plant, self.setpoint, self.prefilter, self.gains,
-                        self.faults, self.criteria, self.compare)
+        return dataclasses.replace(self, run=dataclasses.replace(self.run, controller=name))
 
 
 def _run(t: Table) -> RunCfg:
