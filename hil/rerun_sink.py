@@ -226,6 +226,15 @@ def _fallback_path(save_path: Path | None) -> Path:
     return save_path or Path.cwd() / time.strftime("pmsm-bench-%Y%m%dT%H%M%SZ.rrd", time.gmtime())
 
 
+def _file_sink(stream: rr.RecordingStream, path: Path, blueprint) -> RerunSink:
+    """Point `stream` at the recording file `path` alone (creating its directory): a `save` sink."""
+    import rerun as rr
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    stream.set_sinks(rr.FileSink(str(path)), default_blueprint=blueprint)
+    return RerunSink(stream, "save", path)
+
+
 def _start_live(spec: SinkSpec, has_display: bool) -> tuple[str, str | None, ViewerProcess | None]:
     """(gRPC URL, web URL, owned server) of a live sink; RuntimeError says why it cannot start."""
     if spec.kind == "connect":
@@ -263,10 +272,7 @@ def open_sink(spec: SinkSpec, *, save_path: Path | None = None, application_id: 
 
     stream = rr.RecordingStream(application_id, recording_id=recording_id)
     if spec.kind == "save":
-        path = spec.path or _fallback_path(save_path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        stream.set_sinks(rr.FileSink(str(path)), default_blueprint=blueprint)
-        return RerunSink(stream, "save", path)
+        return _file_sink(stream, spec.path or _fallback_path(save_path), blueprint)
     has_display = bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
     try:
         grpc_url, web_url, server = _start_live(spec, has_display)
@@ -275,8 +281,7 @@ def open_sink(spec: SinkSpec, *, save_path: Path | None = None, application_id: 
         path.parent.mkdir(parents=True, exist_ok=True)
         print(f"pmsm-bench: --rerun {spec.kind}: {exc}; recording to {path} instead "
               f"(open it later with `rerun {path}`)", file=out)
-        stream.set_sinks(rr.FileSink(str(path)), default_blueprint=blueprint)
-        return RerunSink(stream, "save", path)
+        return _file_sink(stream, path, blueprint)
     sinks = [rr.GrpcSink(grpc_url)]
     if save_path is not None:
         save_path.parent.mkdir(parents=True, exist_ok=True)
