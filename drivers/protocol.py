@@ -211,6 +211,11 @@ class Codec:
         for "event" messages: the minimum spacing budgeted for bus load)."""
         return self._messages[msg].cycle_time / 1000.0
 
+    def signal_range(self, msg: Msg, name: str) -> tuple[float, float]:
+        """(minimum, maximum) a signal of `msg` can carry, from the DBC."""
+        signal = self._messages[msg].get_signal_by_name(name)
+        return signal.minimum, signal.maximum
+
     def page_signals(self, msg: Msg, page: int) -> tuple[str, ...]:
         """Signals carried by page `page` of a multiplexed status message (without crc/counter/page)."""
         message = self._messages[msg]

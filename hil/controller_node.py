@@ -41,8 +41,6 @@ FRAME_BITS = tuple(frame_bits_worst_case(dlc) for dlc in range(9))
 CTRL_STATUS_PAGES = 5
 #: ticks between updates of the loop statistics and the bus-load estimate
 LOAD_WINDOW_TICKS = 64
-#: worst_lateness signal saturates here [s]
-LATENESS_MAX_S = 0.065535
 
 FAULT_TEXT = {
     Fault.WATCHDOG: "no fresh SENSORS frame for {stale} ticks",
@@ -71,6 +69,8 @@ class ControllerNode:
         self.bus = bus
         self.codec = codec
         self._ids = codec.ids
+        self._lateness_max_s = codec.signal_range(Msg.CTRL_STATUS, "worst_lateness")[1]
+        self._setpoint_range = codec.signal_range(Msg.CTRL_STATUS, "omega_m_ref")
         self.scenario = scenario
         self.task = ControlTask(scenario, controller)
         self.ts_s = scenario.run.ts_s
@@ -297,10 +297,10 @@ class ControllerNode:
             "state": int(self.state),
             "faults": int(self.faults),
             "deadline_misses": min(self.deadline_misses, 0xFFFF),
-            "worst_lateness": min(self.worst_lateness_s, LATENESS_MAX_S),
+            "worst_lateness": min(self.worst_lateness_s, self._lateness_max_s),
             **self.receiver.counters.status_signals(),
             "controller": int(KIND_OF_CONTROLLER[self.task.controller_name]),
-            "omega_m_ref": max(-327.68, min(327.67, setpoint)),
+            "omega_m_ref": min(max(setpoint, self._setpoint_range[0]), self._setpoint_range[1]),
         }
 
     # -- loops ---------------------------------------------------------------------------------

@@ -120,10 +120,11 @@ def _ctrl_state(status: dict) -> int | None:
 
 
 def run_set(args: argparse.Namespace) -> int:
-    from drivers.protocol import Command
+    from drivers.protocol import Codec, Command, Msg
 
-    if not -327.68 <= args.value <= 327.67:
-        raise BenchError(f"speed {args.value} rad/s is outside the wire range ±327.67 rad/s")
+    low, high = Codec(args.node_id).signal_range(Msg.HOST_COMMAND, "omega_m_ref")
+    if not low <= args.value <= high:
+        raise BenchError(f"speed {args.value} rad/s is outside the wire range {low:g} … {high:g} rad/s")
 
     def confirmed(status) -> bool:
         page4 = status.get("ctrl_status_page4")

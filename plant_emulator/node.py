@@ -154,8 +154,8 @@ class PlantNode:
         self._loss_rng = random.Random(cfg.seed + FRAME_LOSS_SEED_OFFSET)
         self._ids = self.codec.ids
         self._id_sensors = self._ids[Msg.SENSORS]
-        self._sensor_bounds = _signal_bounds(self.codec, Msg.SENSORS, ("i_a", "i_b", "omega_m"))
-        (self._tau_load_bounds,) = _signal_bounds(self.codec, Msg.PLANT_STATUS, ("tau_load",))
+        self._sensor_bounds = tuple(self.codec.signal_range(Msg.SENSORS, n) for n in ("i_a", "i_b", "omega_m"))
+        self._tau_load_bounds = self.codec.signal_range(Msg.PLANT_STATUS, "tau_load")
         self._status_period_s = self.codec.cycle_time_s(Msg.PLANT_STATUS)
         self._heartbeat_period_s = self.codec.cycle_time_s(Msg.HEARTBEAT_PLANT)
         self._status_pages = _page_count(self.codec, Msg.PLANT_STATUS)
@@ -373,11 +373,6 @@ class PlantNode:
         """VOLTAGE may answer SENSORS k−max_age..k (the runner's choice: lockstep 0, real time
         watchdog_periods − 1; at most 7 so that an answer is unambiguous modulo 16)."""
         self._max_age = max(0, min(max_age, SEQ_MODULO // 2 - 1))
-
-
-def _signal_bounds(codec: Codec, msg: Msg, names: Sequence[str]) -> tuple[tuple[float, float], ...]:
-    message = codec.message(msg)
-    return tuple((message.get_signal_by_name(n).minimum, message.get_signal_by_name(n).maximum) for n in names)
 
 
 def _page_count(codec: Codec, msg: Msg) -> int:
