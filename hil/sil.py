@@ -57,7 +57,7 @@ def run_sil(scenario: Scenario, controller_name: str | None = None, recorder=Non
     sig = task.signals
     trace = TraceBuffer(n, PLANT_SIGNALS)
     truth: list[tuple] = [()] * n
-    drift = cfg.pars_at if cfg.drift else None
+    drift = cfg.drift_applier()
     measure, control, torque, record = sensors.measure, task.step, load.torque, trace.record
     u_alpha_applied = 0.0
     u_beta_applied = 0.0
@@ -75,7 +75,7 @@ def run_sil(scenario: Scenario, controller_name: str | None = None, recorder=Non
             recorder.record_controller(t, sig)
             recorder.record_plant(t, row)
         if drift is not None:
-            model.set_pars(drift(t))
+            drift.apply(model, t)
         model.step(*inverter.apply(u_alpha_applied, u_beta_applied), tau_load, ts)
         if loss and (rng.random() < loss or rng.random() < loss):
             lost += 1

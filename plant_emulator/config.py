@@ -69,6 +69,10 @@ class PlantConfig:
             return self.true_pars
         return self.true_pars.deviated(**{d.field: d.factor_at(t) for d in self.drift})
 
+    def drift_applier(self) -> DriftApplier | None:
+        """What a loop calls each period to apply [plant.drift] to its model; None without drift."""
+        return DriftApplier(self) if self.drift else None
+
     @classmethod
     def from_dict(cls, scenario: Mapping[str, Any]) -> PlantConfig:
         """Parse the plant sections of a scenario dict; other top-level sections are ignored."""
@@ -190,3 +194,18 @@ def _load(t: Table) -> LoadProfile:
                         tau_start=t.number("torque_start", 0.0),
                         tau_limit=t.number("torque_limit", positive=True) if t.has("torque_limit") else float("inf"))
     return SpeedProportionalLoad(coefficient=t.number("coefficient", min_value=0.0), tau_offset=t.number("torque", 0.0))
+
+
+class DriftApplier:
+    """Applies a PlantConfig's drift to a model: `apply(model, t)` sets the machine data of time t,
+    building new data only when a drift factor moved (the factors are constant outside their ramps)."""
+
+    def __init__(self, plant: PlantConfig) -> None:
+        self.plant = plant
+        self._factors: tuple[float, ...] | None = None
+
+    def apply(self, model, t: float) -> None:
+        factors = tuple([d.factor_at(t) for d in self.plant.drift])
+        if factors != self._factors:
+            self._factors = factors
+            model.set_pars(self.plant.pars_at(t))

@@ -161,7 +161,7 @@ class PlantNode:
         self._status_pages = _page_count(self.codec, Msg.PLANT_STATUS)
         self._max_age = 0
         self._n_periods = cfg.n_periods  # read several times per tick; cfg is frozen
-        self._drift_factors: tuple[float, ...] | None = None
+        self._drift = plant.drift_applier()
         self.state = self.state_at_stop = NodeState.INIT
         self.faults = Fault(0)
         self.u_alpha = 0.0
@@ -308,13 +308,8 @@ class PlantNode:
         """Advance the machine over [t, t + dt] with the applied voltage and the load torque held."""
         model = self.model
         t = model.t
-        drift = self.plant.drift
-        if drift:
-            # new machine data only when a drift factor moved (they are constant outside their ramps)
-            factors = tuple([d.factor_at(t) for d in drift])
-            if factors != self._drift_factors:
-                self._drift_factors = factors
-                model.set_pars(self.plant.pars_at(t))
+        if self._drift is not None:
+            self._drift.apply(model, t)
         self.tau_load = tau_load = self.load.torque(t, model.omega_m)
         for hook in self.hooks:
             hook(self, t, tau_load)
