@@ -1,76 +1,58 @@
 """What telemetry costs the control loop: µs per tick with the recorder on vs off, in the same run.
 
-A 1-kHz loop paced on the wall clock runs a representative tick body (a controller-sized block of
-float math writing every signal of a slots object) and, in alternating 37-tick segments (not a divisor of the 50-ms batch period, so shipping falls in both kinds), also
-`TelemetryRecorder.record_controller(...)` with loop-timing and bus tuples, while the shipper
-thread sends to a temporary .rrd file.  Short segments give both sides the same machine noise;
-within a segment the record call runs every tick, as in the real loop (alternating every tick
-instead measures it colder than the loop ever runs it: ≈ +2 µs here).  The body is timed with
-perf_counter_ns.
+The real thing, not a stand-in: `pmsm-bench up`'s embedded real-time configuration (a
+`ControllerNode` with the backstepping controller on a python-can virtual bus, the plant emulator
+run cooperatively before each tick, `FixedPeriodScheduler` at 1 kHz).  The node's recorder is
+switched on and off in alternating 37-tick segments (not a divisor of the 50-ms batch period, so
+shipping falls in both kinds), so both sides see the same machine noise; the shipper thread sends
+to a temporary .rrd file throughout.  Timed with perf_counter_ns around the node's own tick
+(`realtime_tick`: drain, control step, trace row, VOLTAGE, telemetry row, slow frames), and, inside
+it, around the telemetry call alone (`_telemetry`: loop and bus tuples, `record_controller`).
+The plant records no truth here (in the vcan bench it is another process).
 
 Prints one JSON object:
-    tick_us_off, tick_us_on        median µs per tick of the body without / with the record call
-    tick_us_off_mean, tick_us_on_mean, tick_us_off_p99, tick_us_on_p99
-    record_us                      tick_us_on − tick_us_off (the goal is ≤ 2 µs)
+    tick_us_off, tick_us_on        median µs of the node's whole tick without / with the recorder
+    tick_delta_us                  tick_us_on − tick_us_off; on this VM it moves by ±1 µs from run
+                                   to run (a 65-µs tick whose host noise is far larger than the
+                                   cost), so it bounds the cost only loosely
+    telemetry_call_us_off, telemetry_call_us_on
+                                   median µs of the telemetry call alone, in place in the tick
+                                   (off: the call and its early return)
+    record_us                      telemetry_call_us_on − telemetry_call_us_off: what the loop pays
+                                   per tick for telemetry (the goal is ≤ 2 µs); stable to ±0.2 µs
+    tick_us_off_p99, tick_us_on_p99
     record_us_tight                µs per record_controller call in a tight loop (no pacing)
-    record_us_warm                 best 50-call burst, rows shipped between bursts (caches warm)
     rows_recorded, rows_shipped, rows_dropped (goal 0)
     ship_cpu_fraction              shipper-thread CPU seconds per wall second while recording
+    deadline_misses, ticks
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
-import math
+import os
 import sys
 import tempfile
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
 
-from hil import signals as sig  # noqa: E402
+from drivers.bus import open_bus  # noqa: E402
+from drivers.protocol import Codec  # noqa: E402
+from hil.controller_node import CONSUMES, ControllerNode  # noqa: E402
 from hil.rerun_sink import SinkSpec, open_sink  # noqa: E402
+from hil.scenario import load_scenario  # noqa: E402
+from hil.scheduler import FixedPeriodScheduler  # noqa: E402
 from hil.telemetry import TelemetryRecorder  # noqa: E402
+from hil.up import PlantHandle  # noqa: E402
 
-TS = 1e-3
+SCENARIO = ROOT / "scenarios" / "realtime-10s.toml"
 SEGMENT_TICKS = 37
-
-
-class Signals:
-    """Like controllers.signals.FocSignals: float slots written in place every step."""
-
-    __slots__ = tuple(s.name for s in sig.CONTROLLER)
-
-    def __init__(self) -> None:
-        for name in self.__slots__:
-            setattr(self, name, 0.0)
-
-
-def body(s: Signals, k: int) -> None:
-    """Controller-sized float work writing every signal, as a FOC step does (a few µs after a wake-up)."""
-    t = k * TS
-    s.omega_m_ref = 100.0 * (1.0 - math.exp(-t / 0.05))
-    s.omega_m = s.omega_m_ref + 0.1 * math.sin(40.0 * t)
-    s.eta_1 = s.omega_m - s.omega_m_ref
-    s.i_d = 0.01 * math.cos(50.0 * t)
-    s.i_q = 5.0 * math.exp(-t)
-    s.i_d_ref = 0.0
-    s.alpha_hat_1 = s.i_q + 0.01 * s.eta_1
-    s.i_q_ref = s.alpha_hat_1 - 0.001
-    s.eta_2 = s.i_q - s.alpha_hat_1
-    s.e_1 = s.alpha_hat_1 - s.i_q_ref
-    s.w_1 = 1.0
-    s.epsilon = max(1.0 / (t * t + 1.0), 0.05)
-    s.theta_hat_1 += s.eta_1 * s.eta_1 / math.sqrt(s.eta_1 * s.eta_1 + s.epsilon * s.epsilon) * TS
-    s.theta_hat_2 += s.eta_2 * s.eta_2 / math.sqrt(s.eta_2 * s.eta_2 + s.epsilon * s.epsilon) * TS
-    s.u_d = -3.6 * s.i_d
-    s.u_q = 300.0 * math.sin(3.0 * t)
-    s.u_abs = math.hypot(s.u_d, s.u_q)
-    s.u_max = 540.0 / math.sqrt(3.0)
-    s.sat_voltage = 1.0 if s.u_abs >= s.u_max else 0.0
-    s.sat_current = 0.0
+NODE_ID = 1
 
 
 def percentile(values: list[int], q: float) -> float:
@@ -78,73 +60,99 @@ def percentile(values: list[int], q: float) -> float:
     return ordered[min(len(ordered) - 1, int(q * len(ordered)))]
 
 
+class SegmentTimer:
+    """Wraps the node's tick and telemetry call: recorder on in odd segments, both calls timed."""
+
+    def __init__(self, node: ControllerNode, recorder: TelemetryRecorder) -> None:
+        self.node = node
+        self.recorder = recorder
+        self.tick_ns: tuple[list[int], list[int]] = ([], [])
+        self.call_ns: tuple[list[int], list[int]] = ([], [])
+        self._tick = node.realtime_tick
+        self._telemetry = node._telemetry
+        self._on = 0
+        node.realtime_tick = self.tick
+        node._telemetry = self.telemetry
+
+    def tick(self, k: int, t_due_s: float) -> bool:
+        self._on = (k // SEGMENT_TICKS) % 2
+        self.node.recorder = self.recorder if self._on else None
+        a = time.perf_counter_ns()
+        keep_going = self._tick(k, t_due_s)
+        self.tick_ns[self._on].append(time.perf_counter_ns() - a)
+        return keep_going
+
+    def telemetry(self, lateness_s: float, t_wake: float) -> None:
+        a = time.perf_counter_ns()
+        self._telemetry(lateness_s, t_wake)
+        self.call_ns[self._on].append(time.perf_counter_ns() - a)
+
+
+def tight_record_us(stream, signals, n: int = 20000) -> float:
+    """µs per snapshot + record_controller call, back to back (warm caches), on a recorder of its own."""
+    with TelemetryRecorder(stream, prefix="tight") as recorder:
+        clock = time.perf_counter_ns
+        a = clock()
+        for k in range(n):
+            recorder.record_controller(k * 1e-3, signals.snapshot(), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 0.0, 0.0))
+        return (clock() - a) / n / 1e3
+
+
 def run(seconds: float) -> dict:
+    scenario = load_scenario(SCENARIO)
+    scenario = dataclasses.replace(scenario, run=dataclasses.replace(scenario.run, duration_s=seconds))
+    spec = f"virtual:telemetry-cost-{os.getpid()}"
+    codec = Codec(NODE_ID)
     with tempfile.TemporaryDirectory(prefix="telemetry-cost-") as tmp:
         sink = open_sink(SinkSpec("save", path=Path(tmp) / "cost.rrd"))
-        rec = TelemetryRecorder(sink.stream, prefix="bench")
-        s = Signals()
-        off_ns: list[int] = []
-        on_ns: list[int] = []
-        n = int(seconds / TS)
-        loop = (0.0, 0.0, 0.0)
-        bus = (0.0, 0.0, 0.0, 0.0, 0.0)
-        clock = time.perf_counter_ns
+        recorder = TelemetryRecorder(sink.stream, prefix="bench")
+        bus = open_bus(spec, receive_ids=[codec.ids[m] for m in CONSUMES])
+        node = ControllerNode(bus, codec, scenario)
+        timer = SegmentTimer(node, recorder)
+        plant = PlantHandle(scenario, spec, True, NODE_ID)
+        node.plant_alive = plant.alive
+        cpu0 = recorder.ship_cpu_s
         t0 = time.perf_counter()
-        cpu0 = rec.ship_cpu_s
-        for k in range(n):
-            delay = t0 + k * TS - time.perf_counter()
-            if delay > 0:
-                time.sleep(delay)
-            on = (k // SEGMENT_TICKS) % 2 == 1
-            a = clock()
-            body(s, k)
-            if on:
-                rec.record_controller(k * TS, s, loop, bus)
-            b = clock()
-            (on_ns if on else off_ns).append(b - a)
-        wall_s = time.perf_counter() - t0
-        ship_cpu_s = rec.ship_cpu_s - cpu0
-        tight_n = 20000
-        a = clock()
-        for k in range(tight_n):
-            rec.record_controller(k * TS, s, loop, bus)
-        tight_us = (clock() - a) / tight_n / 1e3
-        rec.ship_pending()
-        bursts = []
-        for _ in range(300):
-            a = clock()
-            for k in range(50):
-                rec.record_controller(k * TS, s, loop, bus)
-            bursts.append(clock() - a)
-            rec.ship_pending()
-        warm_us = min(bursts) / 50 / 1e3
-        rec.close()
-        stats = rec.stats()
+        try:
+            node.enable()
+            node.run_realtime(FixedPeriodScheduler(scenario.run.ts_s), before_tick=plant.before_tick)
+        finally:
+            wall_s = time.perf_counter() - t0
+            ship_cpu_s = recorder.ship_cpu_s - cpu0
+            node.shutdown()
+            plant.stop()
+            bus.shutdown()
+        recorder.close()
+        stats = recorder.stats()
+        tight_us = tight_record_us(sink.stream, node.task.signals)
         sink.close()
-    off_us = percentile(off_ns, 0.5) / 1e3
-    on_us = percentile(on_ns, 0.5) / 1e3
+    (tick_off, tick_on), (call_off, call_on) = timer.tick_ns, timer.call_ns
+    off_us, on_us = percentile(tick_off, 0.5) / 1e3, percentile(tick_on, 0.5) / 1e3
+    call_off_us, call_on_us = percentile(call_off, 0.5) / 1e3, percentile(call_on, 0.5) / 1e3
     return {
         "tick_us_off": round(off_us, 3),
         "tick_us_on": round(on_us, 3),
-        "tick_us_off_mean": round(sum(off_ns) / len(off_ns) / 1e3, 3),
-        "tick_us_on_mean": round(sum(on_ns) / len(on_ns) / 1e3, 3),
-        "tick_us_off_p99": round(percentile(off_ns, 0.99) / 1e3, 3),
-        "tick_us_on_p99": round(percentile(on_ns, 0.99) / 1e3, 3),
-        "record_us": round(on_us - off_us, 3),
+        "tick_delta_us": round(on_us - off_us, 3),
+        "telemetry_call_us_off": round(call_off_us, 3),
+        "telemetry_call_us_on": round(call_on_us, 3),
+        "record_us": round(call_on_us - call_off_us, 3),
+        "tick_us_off_p99": round(percentile(tick_off, 0.99) / 1e3, 3),
+        "tick_us_on_p99": round(percentile(tick_on, 0.99) / 1e3, 3),
         "record_us_tight": round(tight_us, 3),
-        "record_us_warm": round(warm_us, 3),
         "rows_recorded": stats["rows_recorded"],
         "rows_shipped": stats["rows_shipped"],
         "rows_dropped": stats["rows_dropped"],
         "ship_cpu_fraction": round(ship_cpu_s / wall_s, 4),
+        "ticks": len(tick_off) + len(tick_on),
+        "deadline_misses": node.deadline_misses,
         "seconds": round(wall_s, 3),
-        "rate_hz": 1.0 / TS,
+        "rate_hz": 1.0 / scenario.run.ts_s,
     }
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seconds", type=float, default=4.0, help="paced run length (default 4 s)")
+    parser.add_argument("--seconds", type=float, default=6.0, help="paced run length (default 6 s)")
     args = parser.parse_args(argv)
     print(json.dumps(run(args.seconds)))
     return 0

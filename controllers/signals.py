@@ -1,8 +1,10 @@
-"""Internal signals of a FOC controller, updated in place every step (for telemetry)."""
+"""Internal signals of a FOC controller, updated in place every step (for traces and telemetry)."""
 
 from __future__ import annotations
 
+import keyword
 import math
+from collections.abc import Callable, Sequence
 
 #: the FOC signal contract, shared by both controllers (NaN where a signal does not apply)
 SIGNAL_NAMES = (
@@ -13,12 +15,36 @@ SIGNAL_NAMES = (
 #: beyond the contract: the disturbance observers' estimates, speed layer [rad/s²] and
 #: current layer [A/s] (NaN when off or not applicable)
 EXTRA_SIGNAL_NAMES = ("d_hat_1", "d_hat_2")
+#: every signal of FocSignals, in the order of its `snapshot()` tuple
+ALL_SIGNAL_NAMES = SIGNAL_NAMES + EXTRA_SIGNAL_NAMES
+
+
+def attribute_reader(names: Sequence[str]) -> Callable[[object], tuple]:
+    """read(obj) -> (obj.<names[0]>, obj.<names[1]>, ...): one tuple of attribute values.
+
+    Generated as plain attribute loads, which the interpreter specialises to direct slot reads;
+    right after a wake-up with cold caches that costs ≈ 1 µs for 22 names where
+    `operator.attrgetter` (one generic lookup per name) costs ≈ 4 µs (docs/telemetry.md).
+    """
+    bad = [name for name in names if not name.isidentifier() or keyword.iskeyword(name)]
+    if bad or not names:
+        raise ValueError(f"attribute_reader needs one or more attribute names, got {list(names)!r}")
+    source = f"def read(obj):\n    return ({', '.join(f'obj.{name}' for name in names)},)\n"
+    namespace: dict = {}
+    exec(compile(source, "<attribute_reader>", "exec"), namespace)  # noqa: S102 - identifiers checked above
+    return namespace["read"]
 
 
 class FocSignals:
-    """Plain float attributes named by SIGNAL_NAMES + EXTRA_SIGNAL_NAMES, NaN until written."""
+    """Plain float attributes named by ALL_SIGNAL_NAMES, NaN until written.
 
-    __slots__ = SIGNAL_NAMES + EXTRA_SIGNAL_NAMES
+    `snapshot()` is the one per-tick read: the tuple of every signal in ALL_SIGNAL_NAMES order,
+    shared by the run's trace and the telemetry recorder.
+    """
+
+    __slots__ = ALL_SIGNAL_NAMES
+
+    snapshot = attribute_reader(ALL_SIGNAL_NAMES)
 
     def __init__(self) -> None:
         self.clear()

@@ -32,34 +32,32 @@ class FrameCounters:
     """Per-kind counts of everything a node received: `ok` plus one field per ERROR_KINDS entry, and `lost`.
 
     `lost` counts frames missed according to counter gaps (the frame that revealed the gap is `ok`).
-    Every received data frame increments exactly one of `ok` and the ERROR_KINDS fields.
+    Every received data frame increments exactly one of `ok` and the ERROR_KINDS fields; error kinds
+    are counted through `count`, which keeps `rejected` (their sum) current for the per-tick readers.
     """
 
-    __slots__ = ("ok", "lost", *ERROR_KINDS)
+    __slots__ = ("ok", "lost", "rejected", *ERROR_KINDS)
 
     def __init__(self) -> None:
         self.ok = 0
         self.lost = 0
+        self.rejected = 0
         for kind in ERROR_KINDS:
             setattr(self, kind, 0)
 
     def count(self, kind: str) -> None:
         """Add one rejected frame of `kind` (one of ERROR_KINDS)."""
         setattr(self, kind, getattr(self, kind) + 1)
+        self.rejected += 1
 
     @property
     def received(self) -> int:
         """All frames classified so far: ok + every error kind."""
         return self.ok + self.rejected
 
-    @property
-    def rejected(self) -> int:
-        """Frames rejected for any reason."""
-        return sum(getattr(self, kind) for kind in ERROR_KINDS)
-
     def as_dict(self) -> dict[str, int]:
         """{"ok": n, "lost": n, kind: n, ...} for reports and JSON."""
-        return {name: getattr(self, name) for name in self.__slots__}
+        return {name: getattr(self, name) for name in ("ok", "lost", *ERROR_KINDS)}
 
     def status_signals(self) -> dict[str, int]:
         """The rx_* signals of PLANT_STATUS / CTRL_STATUS pages 1..3, saturated at 65535."""

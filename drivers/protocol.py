@@ -360,7 +360,7 @@ class Receiver:
         counters = self.counters
         route = self._routes.get(frame_id)
         if route is None:
-            counters.unknown_id += 1
+            counters.count("unknown_id")
             return None
         msg, decode, counter_of, tracker = route
         try:
@@ -372,7 +372,7 @@ class Receiver:
             lost_before = tracker.lost
             verdict = tracker.check(counter_of(values))
             if verdict == "repeated" or verdict == "stale":
-                counters.counter += 1
+                counters.count("counter")
                 return None
             counters.lost += tracker.lost - lost_before
         counters.ok += 1

@@ -81,6 +81,7 @@ class ControllerNode:
         self.plant_alive = plant_alive or (lambda: True)
         self.plant_gone = False
         self.receiver = Receiver(codec, CONSUMES)
+        self._rx = self.receiver.counters
         self.trace = TraceBuffer(scenario.run.n_ticks)
         self.recorder = recorder
         self.state = NodeState.DISABLED
@@ -103,6 +104,7 @@ class ControllerNode:
         self._k = -1
         self._k0: int | None = None
         self._row_t: float | None = None
+        self._row_values: tuple = ()
         self._tick_count = 0
         self._status_every = max(1, round(codec.cycle_time_s(Msg.CTRL_STATUS) / self.ts_s))
         self._heartbeat_every = max(1, round(codec.cycle_time_s(Msg.HEARTBEAT_CTRL) / self.ts_s))
@@ -231,7 +233,8 @@ class ControllerNode:
                 self.trip(Fault.NONFINITE, str(exc))
                 u_alpha = u_beta = 0.0
             else:
-                self.trace.record(row, t, self.task.signals)
+                self._row_values = self.task.signals.snapshot()
+                self.trace.record(row, t, self._row_values)
                 self._row_t = t
         self.send_voltage(seq, u_alpha, u_beta)
 
@@ -260,10 +263,10 @@ class ControllerNode:
         """One telemetry row for the tick just answered (controller signals, loop timing, bus counters)."""
         if self.recorder is None or self._row_t is None:
             return
-        rx = self.receiver.counters
-        loop = (lateness_s, time.perf_counter() - t_wake, self.deadline_misses)
-        bus = (self.frames_tx, rx.ok + rx.rejected, rx.crc + rx.counter, rx.lost + self.send_errors, self.bus_load)
-        self.recorder.record_controller(self._row_t, self.task.signals, loop, bus)
+        rx = self._rx
+        self.recorder.record_controller(
+            self._row_t, self._row_values, (lateness_s, time.perf_counter() - t_wake, self.deadline_misses),
+            (self.frames_tx, rx.ok + rx.rejected, rx.crc + rx.counter, rx.lost + self.send_errors, self.bus_load))
 
     def _update_bus_load(self, window_s: float | None = None) -> None:
         """Busy fraction of a DEFAULT_BITRATE bus over the last window (worst-case stuffed bits of the frames

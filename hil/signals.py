@@ -32,7 +32,7 @@ def _group(*rows: tuple[str, str, str, str]) -> tuple[Signal, ...]:
     return tuple(Signal(*row) for row in rows)
 
 
-#: read from the controller's `signals` object each tick (attribute names of the FOC contract)
+#: the controller's `signals.snapshot()` per tick, first part (attribute names of the FOC contract)
 CONTROLLER = _group(
     ("omega_m_ref", "speed/omega_m_ref", "rad/s", "speed reference ω_ref (prefilter output), mechanical"),
     ("omega_m", "speed/omega_m", "rad/s", "measured mechanical speed ω_m"),
@@ -56,7 +56,7 @@ CONTROLLER = _group(
     ("sat_current", "saturation/current", "0/1", "1 while the current limit on i_q* is active"),
 )
 
-#: read from the controller's `signals` object too when it has them (disturbance observers; NaN when off)
+#: the rest of `signals.snapshot()` (disturbance observers; NaN when off)
 OBSERVER = _group(
     ("d_hat_1", "observer/d_hat_1", "rad/s²", "speed-layer disturbance estimate (observer), NaN when off"),
     ("d_hat_2", "observer/d_hat_2", "A/s", "current-layer disturbance estimate (observer), NaN when off"),

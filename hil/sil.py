@@ -59,6 +59,7 @@ def run_sil(scenario: Scenario, controller_name: str | None = None, recorder=Non
     truth: list[tuple] = [()] * n
     drift = cfg.drift_applier()
     measure, control, torque, record = sensors.measure, task.step, load.torque, trace.record
+    snapshot = sig.snapshot
     u_alpha_applied = 0.0
     u_beta_applied = 0.0
     lost = 0
@@ -69,10 +70,11 @@ def run_sil(scenario: Scenario, controller_name: str | None = None, recorder=Non
         i_a, i_b, theta_e, omega_m = measure(model)
         u_alpha, u_beta = control(t, i_a, i_b, theta_e, omega_m)
         tau_load = torque(t, model.omega_m)
-        record(k, t, sig)
+        values = snapshot()
+        record(k, t, values)
         truth[k] = row = (model.omega_m, model.i_d, model.i_q, tau_load, model.tau_e)
         if recorder is not None:
-            recorder.record_controller(t, sig)
+            recorder.record_controller(t, values)
             recorder.record_plant(t, row)
         if drift is not None:
             drift.apply(model, t)

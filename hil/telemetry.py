@@ -1,9 +1,8 @@
 """Telemetry recorder: one cheap call per control tick, a background thread ships batches to Rerun.
 
-Tick side (hot path; ≈ 0.5 µs with warm caches, 3–8 µs right after a wake-up on a loaded
-machine, bench/telemetry_cost.py): `record_controller(t_s, signals, loop, bus)` reads the
-controller's signal attributes with one `operator.attrgetter` call (a tuple of the floats already
-there) and appends `(t_s, values, loop, bus)` to a deque: no Rerun call, no numpy, no lock.
+Tick side (hot path, bench/telemetry_cost.py): `record_controller(t_s, values, loop, bus)` appends
+`(t_s, values, loop, bus)` to a deque, where `values` is the tuple the loop already read for its
+trace (`signals.snapshot()`): no attribute reads, no Rerun call, no numpy, no lock.
 `deque.append` and `popleft` are atomic under the GIL, so the hand-over between threads loses
 nothing.  When the backlog would exceed `max_backlog_rows` (the shipper stalled for a long time)
 the row is counted in `rows_dropped` instead of growing memory without bound.
@@ -23,7 +22,6 @@ from __future__ import annotations
 
 import atexit
 import dataclasses
-import operator
 import threading
 import time
 from collections import deque
@@ -65,7 +63,7 @@ class TelemetryRecorder:
         self._ctrl_q: deque = deque()
         self._plant_q: deque = deque()
         self._event_q: deque = deque()
-        self._ctrl_group = sig.CONTROLLER
+        self._ctrl_group = sig.CONTROLLER + sig.OBSERVER
         self._paths = {s.name: sig.entity_path(self.prefix, s.path) for s in sig.TIME_SERIES}
         self._styled: set[str] = set()
         self._stop = threading.Event()
@@ -75,24 +73,26 @@ class TelemetryRecorder:
         atexit.register(self.close)
 
     # ---- tick side -------------------------------------------------------------------------
-    def record_controller(self, t_s: float, signals, loop: tuple | None = None, bus: tuple | None = None) -> None:
-        """One row: the controller's `signals` attributes, optional loop and bus tuples (hil.signals order).
+    def record_controller(self, t_s: float, values: tuple, loop: tuple | None = None,
+                          bus: tuple | None = None) -> None:
+        """One row: `values` = the controller's `signals.snapshot()` (hil.signals CONTROLLER + OBSERVER
+        order), optional loop and bus tuples (LOOP, BUS order).
 
-        The first call binds the signal set (CONTROLLER, plus OBSERVER where the object has those
-        attributes) and replaces this method on the instance by the bound fast path.
+        The first call checks the row's length and replaces this method on the instance by the
+        unchecked fast path.
         """
-        missing = [s.name for s in sig.CONTROLLER if not hasattr(signals, s.name)]
-        if missing:
-            raise AttributeError(f"{type(signals).__name__} has no telemetry signal(s) {', '.join(missing)}")
-        self._ctrl_group = sig.CONTROLLER + tuple(s for s in sig.OBSERVER if hasattr(signals, s.name))
-        self._get_ctrl = operator.attrgetter(*(s.name for s in self._ctrl_group))
+        if len(values) != len(self._ctrl_group):
+            raise ValueError(f"record_controller: a controller row has {len(self._ctrl_group)} values "
+                             f"({', '.join(s.name for s in self._ctrl_group)}), got {len(values)}; "
+                             "pass controller.signals.snapshot()")
         self.record_controller = self._record_controller_bound
-        self._record_controller_bound(t_s, signals, loop, bus)
+        self._record_controller_bound(t_s, values, loop, bus)
 
-    def _record_controller_bound(self, t_s: float, signals, loop: tuple | None = None, bus: tuple | None = None) -> None:
+    def _record_controller_bound(self, t_s: float, values: tuple, loop: tuple | None = None,
+                                 bus: tuple | None = None) -> None:
         q = self._ctrl_q
         if len(q) < self.max_backlog_rows:
-            q.append((t_s, self._get_ctrl(signals), loop, bus))
+            q.append((t_s, values, loop, bus))
         else:
             self.rows_dropped += 1
 

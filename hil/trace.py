@@ -1,28 +1,28 @@
 """Per-tick traces of a run: one tuple of the controller's signals per tick, numpy columns on demand.
 
-Both the offline engine and the controller node record the controller's `signals` here; the
-metrics of a run are computed from these columns, so offline and bus runs are judged alike.
+Both the offline engine and the controller node record the controller's `signals.snapshot()`
+here (the same tuple goes to the telemetry recorder); the metrics of a run are computed from
+these columns, so offline and bus runs are judged alike.
 """
 
 from __future__ import annotations
 
 import math
-import operator
 
 import numpy as np
 
-from controllers import SIGNAL_NAMES
+from controllers.signals import ALL_SIGNAL_NAMES
 from hil.metrics import Traces, compute_metrics
 
-#: controller signals traced per tick: the controllers' own list (attribute names of `controller.signals`)
-CONTROLLER_SIGNALS = SIGNAL_NAMES
+#: controller signals traced per tick: the order of `controller.signals.snapshot()`
+CONTROLLER_SIGNALS = ALL_SIGNAL_NAMES
 
 
 class TraceBuffer:
     """Columns `t` plus CONTROLLER_SIGNALS plus `extra` names, `capacity` rows.
 
-    Per tick `record` stores one tuple of the controller's signals (a single `attrgetter` call,
-    ≈ 0.5 µs) in a preallocated list; `view` turns the rows into numpy columns.  The `extra`
+    Per tick `record` stores the tuple of the controller's signals (`signals.snapshot()`, in
+    CONTROLLER_SIGNALS order) in a preallocated list; `view` turns the rows into numpy columns.  The `extra`
     columns are numpy arrays in `columns`, written by index by their owner.  A row never recorded
     (a tick skipped in real time) reads as NaN.
     """
@@ -31,17 +31,16 @@ class TraceBuffer:
         self.capacity = capacity
         self.names = ("t",) + CONTROLLER_SIGNALS + extra
         self.columns = {name: np.full(capacity, np.nan) for name in extra}
-        self._get = operator.attrgetter(*CONTROLLER_SIGNALS)
         self._t = [math.nan] * capacity
         self._rows: list[tuple | None] = [None] * capacity
         self.rows = 0
 
-    def record(self, k: int, t_s: float, signals) -> bool:
-        """Store row k from the controller's signals; False (and nothing stored) past capacity."""
+    def record(self, k: int, t_s: float, values: tuple) -> bool:
+        """Store row k: `values` in CONTROLLER_SIGNALS order; False (and nothing stored) past capacity."""
         if k >= self.capacity:
             return False
         self._t[k] = t_s
-        self._rows[k] = self._get(signals)
+        self._rows[k] = values
         if k >= self.rows:
             self.rows = k + 1
         return True

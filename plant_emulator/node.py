@@ -201,7 +201,7 @@ class PlantNode:
             self.bus_errors += 1
             return False
         if frame.is_remote_frame or frame.is_extended_id:
-            self.counters.unknown_id += 1
+            self.counters.count("unknown_id")
             return False
         result = self.receiver.receive(frame.arbitration_id, frame.data)
         if result is None:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+from controllers.signals import attribute_reader
 from hil import signals as sig
 
 TS = 1e-3
@@ -13,6 +14,8 @@ U_MAX = 540.0 / math.sqrt(3.0)
 
 class FakeSignals:
     """Stands in for a controller's `signals` object (the attribute names of the FOC contract)."""
+
+    snapshot = attribute_reader([s.name for s in sig.CONTROLLER + sig.OBSERVER])
 
     def __init__(self) -> None:
         for s in sig.CONTROLLER + sig.OBSERVER:

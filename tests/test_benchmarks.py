@@ -46,3 +46,4 @@ def test_telemetry_cost_reports_on_off_and_drops():
     out = _bench("telemetry_cost.py", "--seconds", "0.5")
     assert {"tick_us_off", "tick_us_on", "rows_dropped"} <= set(out)
     assert out["rows_dropped"] == 0
+    assert 0 < out["rows_recorded"] == out["rows_shipped"] < out["ticks"]

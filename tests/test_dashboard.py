@@ -30,7 +30,7 @@ def _recorded_run(path: Path, prefixes=("backstepping", "cascade-pi"), n=3000) -
             rec.event(0.0, f"{prefix}: enabled")
             for k in range(n):
                 fake.update(k + 50 * j)
-                rec.record_controller(k * TS, fake, loop_row(k), bus_row(k))
+                rec.record_controller(k * TS, fake.snapshot(), loop_row(k), bus_row(k))
                 rec.record_plant(k * TS, plant_row(k))
     sink.close()
     return path

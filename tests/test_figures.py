@@ -53,7 +53,7 @@ def test_figures_from_a_recording_with_two_prefixes(tmp_path):
         with TelemetryRecorder(sink.stream, prefix=prefix) as rec:
             for k in range(200):
                 fake.update(k)
-                rec.record_controller(k * TS, fake, loop=loop_row(k))
+                rec.record_controller(k * TS, fake.snapshot(), loop=loop_row(k))
     sink.close()
     written = figures_from_rrd(tmp_path / "cmp.rrd", tmp_path / "figs", dpi=40)
     names = {p.name for p in written}

@@ -37,6 +37,7 @@ def test_random_frames_are_all_counted(node):
     counts = receiver.counters
     assert counts.received == N_FRAMES
     assert counts.ok == accepted
+    assert counts.rejected == sum(getattr(counts, kind) for kind in ERROR_KINDS) == N_FRAMES - accepted
     # the kinds random frames can produce all occurred (nan is encode-side, seq is counted by nodes)
     for kind in ("dlc", "crc", "unknown_id", "counter"):
         assert getattr(counts, kind) > 0, kind

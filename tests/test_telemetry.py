@@ -80,7 +80,7 @@ def _record(rec: TelemetryRecorder, n: int) -> None:
     fake = FakeSignals()
     for k in range(n):
         fake.update(k)
-        rec.record_controller(k * TS, fake)
+        rec.record_controller(k * TS, fake.snapshot())
 
 
 def _rows(path: Path, prefix: str, name: str = "omega_m") -> int:
@@ -167,7 +167,7 @@ def test_loop_and_bus_groups_only_where_given(tmp_path):
     with TelemetryRecorder(sink.stream) as rec:
         for k in range(20):
             fake.update(k)
-            rec.record_controller(k * TS, fake, loop=(0.0, 1e-5, 0.0) if k % 2 else None)
+            rec.record_controller(k * TS, fake.snapshot(), loop=(0.0, 1e-5, 0.0) if k % 2 else None)
     sink.close()
     run = read_rrd(tmp_path / "lb.rrd").run()
     assert len(run["omega_m"][0]) == 20
@@ -175,29 +175,36 @@ def test_loop_and_bus_groups_only_where_given(tmp_path):
     assert "bus_load" not in run
 
 
-class ContractOnly:
-    """Only the 20 contract signals, in slots like controllers.signals.FocSignals (no observer)."""
-
-    __slots__ = tuple(s.name for s in sig.CONTROLLER)
-
-    def __init__(self) -> None:
-        for name in self.__slots__:
-            setattr(self, name, 1.5)
-
-
-def test_observer_signals_are_optional_contract_signals_are_not(tmp_path):
+def test_a_controller_row_of_the_wrong_length_is_refused_naming_the_signals(tmp_path):
     sink = open_sink(SinkSpec("save", path=tmp_path / "o.rrd"))
+    fake = FakeSignals()
     with TelemetryRecorder(sink.stream) as rec:
+        with pytest.raises(ValueError, match=r"has 22 values \(omega_m_ref, .*d_hat_2\), got 20.*snapshot"):
+            rec.record_controller(0.0, fake.snapshot()[:20])
         for k in range(5):
-            rec.record_controller(k * TS, ContractOnly())
-        with TelemetryRecorder(sink.stream, prefix="broken") as broken, pytest.raises(AttributeError, match="u_max"):
-            bad = ContractOnly()
-            del bad.u_max
-            broken.record_controller(0.0, bad)
+            fake.update(k)
+            rec.record_controller(k * TS, fake.snapshot())
     sink.close()
     run = read_rrd(tmp_path / "o.rrd").run()
-    assert len(run["u_max"][0]) == 5 and set(run["u_max"][1]) == {1.5}
-    assert "d_hat_1" not in run
+    assert len(run["u_max"][0]) == 5 and len(run["d_hat_2"][0]) == 5
+
+
+def test_snapshot_order_is_the_recorders_signal_order():
+    from controllers.signals import ALL_SIGNAL_NAMES, FocSignals
+
+    assert tuple(s.name for s in sig.CONTROLLER + sig.OBSERVER) == ALL_SIGNAL_NAMES
+    signals = FocSignals()
+    for i, name in enumerate(ALL_SIGNAL_NAMES):
+        setattr(signals, name, float(i))
+    assert signals.snapshot() == tuple(float(i) for i in range(len(ALL_SIGNAL_NAMES)))
+
+
+@pytest.mark.parametrize("names", [(), ("omega", "1x"), ("class",), ("a; import os",)])
+def test_attribute_reader_takes_identifiers_only(names):
+    from controllers.signals import attribute_reader
+
+    with pytest.raises(ValueError, match="attribute names"):
+        attribute_reader(names)
 
 
 def test_signal_table_is_unique_and_complete():

@@ -32,7 +32,7 @@ def _realtime_run(recorder: TelemetryRecorder, n: int) -> dict:
         if delay > 0:
             time.sleep(delay)
         fake.update(k)
-        recorder.record_controller(k * TS, fake, loop_row(k), bus_row(k))
+        recorder.record_controller(k * TS, fake.snapshot(), loop_row(k), bus_row(k))
         recorder.record_plant(k * TS, plant_row(k))
         sum_eta2 += fake.eta_1 * fake.eta_1
         max_e1_w1 = max(max_e1_w1, abs(fake.e_1) / fake.w_1)

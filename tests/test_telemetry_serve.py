@@ -57,7 +57,7 @@ def test_serve_listens_on_loopback_only_and_streams(tmp_path):
         with TelemetryRecorder(sink.stream) as rec:
             for k in range(200):
                 fake.update(k)
-                rec.record_controller(k * TS, fake)
+                rec.record_controller(k * TS, fake.snapshot())
             ours = _descendants(sink.server.pid) | {os.getpid()}
             listening = [addr for addr, pid in _listeners() if pid in ours]
         assert len(listening) >= 2, listening  # gRPC proxy + web viewer HTTP
