@@ -4,8 +4,10 @@ embedded fallback), its report, and its Rerun recording read back row for row.""
 from __future__ import annotations
 
 import json
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -72,3 +74,27 @@ def test_state_changes_are_text_events(run):
     _, _, rec = run
     texts = [text for events in rec.events.values() for _, text, _ in events]
     assert any(text.startswith("RUNNING") for text in texts), texts
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_an_interrupted_run_still_leaves_every_tick_in_its_recording(tmp_path, signum):
+    proc = subprocess.Popen([sys.executable, "-m", "hil.cli", "up", "scenarios/realtime-10s.toml", "--duration", "600",
+                             "--bus", f"virtual:up-interrupted-{signum}", "--json", "--no-progress", "--out",
+                             str(tmp_path)], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 60.0
+        while not (tmp_path / "recording.rrd").exists() and time.monotonic() < deadline:
+            time.sleep(0.1)
+        time.sleep(2.0)  # a couple of thousand ticks
+        proc.send_signal(signum)
+        out, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 128 + signum, err
+    report = json.loads(out)
+    assert report["ticks"] > 500
+    series = read_rrd(report["recording"]).run("")
+    for s in sig.CONTROLLER + sig.LOOP + sig.BUS:
+        assert series[s.name][0].size == report["ticks"], s.name
+    assert report["telemetry"]["run"]["rows_dropped"] == 0
