@@ -23,6 +23,11 @@ class Table:
         self._prefix = prefix
         self._read: set[str] = set()
 
+    @property
+    def prefix(self) -> str:
+        """The dotted key of this table itself."""
+        return self._prefix
+
     def key(self, name: str) -> str:
         """The dotted key of `name` in this table."""
         return f"{self._prefix}.{name}" if self._prefix else name

@@ -178,7 +178,24 @@ def _drift(t: Table, true_pars: PmsmPars) -> tuple[ParameterDrift, ...]:
         except ParameterError as exc:
             raise ConfigError(entry.key("factor"), exc.problem, "the drifted machine must stay physical") from None
         out.append(drift)
+    _check_drift_combined(t, true_pars, out)
     return tuple(out)
+
+
+def _check_drift_combined(t: Table, true_pars: PmsmPars, drift: list[ParameterDrift]) -> None:
+    """The drifts together keep the machine physical at every time, not just each one alone.
+
+    Each factor is piecewise linear in t with its corners at the t_start/t_end of the drifts, so
+    every constraint of PmsmPars (a sign, or a linear relation such as i_trip ≥ i_max) takes its
+    extreme at one of those corners: checking them is checking all times.
+    """
+    for corner in sorted({x for d in drift for x in (d.t_start, d.t_end)}):
+        try:
+            true_pars.deviated(**{d.field: d.factor_at(corner) for d in drift})
+        except ParameterError as exc:
+            key = t.key(exc.field) if any(d.field == exc.field for d in drift) else t.prefix
+            raise ConfigError(key, f"at t = {corner:g} s the drifted machine has {exc}",
+                              "the drifts together must keep the machine physical at every time") from None
 
 
 def _load(t: Table) -> LoadProfile:

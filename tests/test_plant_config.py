@@ -70,6 +70,20 @@ def test_load_profiles(section, expected):
     assert PlantConfig.from_dict({"load": section}).load == expected
 
 
+@pytest.mark.parametrize("drift, key", [
+    ({"i_trip": {"factor": 0.8, "t_end": 1.0}, "i_max": {"factor": 1.3, "t_start": 2.0, "t_end": 3.0}},
+     "plant.drift.i_trip"),
+    ({"omega_m_max": {"factor": 1.2, "t_start": 5.0, "t_end": 6.0}, "omega_m_trip": {"factor": 0.9, "t_end": 1.0}},
+     "plant.drift.omega_m_trip"),
+])
+def test_drifts_that_are_physical_alone_but_not_together_are_refused(drift, key):
+    for field, entry in drift.items():  # each one alone is accepted
+        PlantConfig.from_dict({"plant": {"drift": {field: entry}}})
+    with pytest.raises(ConfigError, match="at t = [36] s the drifted machine has .*_trip: must be >=") as err:
+        PlantConfig.from_dict({"plant": {"drift": drift}})
+    assert err.value.key == key
+
+
 def test_drift_ramps_the_true_parameter():
     cfg = PlantConfig.from_dict({"machine": {"deviation": {"R_s": 1.1}},
                                  "plant": {"drift": {"R_s": {"factor": 1.5, "t_start": 1.0, "t_end": 2.0}}}})
