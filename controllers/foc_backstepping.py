@@ -8,7 +8,9 @@ Per step, with measured i_d, i_q (Clarke → Park), ω_m, ω_e = n_p ω_m and t_
   i_q*   = clamp(α_1, ±√(i_max² − i_d*²))                      (sat_current)
   αhat_1, αhat_1' = command filter (backward Euler, |e_1| < w_1) of i_q*
   η_2    = i_q − αhat_1,   f_2 = −(R_s/L_q) i_q − n_p (L_d/L_q) ω_m i_d − n_p ψ_f ω_m/L_q + dhat_2
-  u_q    = L_q (−k_2 η_2 − f_2 + αhat_1' − g_1 η_1 − θhat_2 η_2/√(η_2²+ε²))
+  u_q    = L_q (−k_2 η_2 − f_2 + αhat_1' − g_1 (η_1 − ζ_1) − θhat_2 η_2/√(η_2²+ε²))
+  ζ_1   += T (−k_1 ζ_1 + g_1 (i_q* − α_1))    (if `saturation_compensation`; ζ_1 = 0 while the
+           current limit is not active, so the law is unchanged there)
   u_d    = PI(i_d* − i_d) − ω_e L_q i_q  (feed-forward optional),  i_d* = 0
   |u_dq| ≤ u_dc/√3 (sat_voltage), PI back-calculation from the limited u_d
   θhat_i += T η_i²/(r_i √(η_i²+ε²)), frozen while |η_1| < dead_zone or either limit is active,
@@ -20,8 +22,12 @@ Per step, with measured i_d, i_q (Clarke → Park), ω_m, ω_e = n_p ω_m and t_
   u_αβ   = inverse Park of the limited u_dq at θ_e + (delay_samples + ½) ω_e T
            (if `delay_compensation`; the angle the rotor has mid-way through application)
 
-dhat_i = 0 with the observers off gives the paper's law unchanged.  Gains and the
-reasons for their defaults: docs/controller.md.
+dhat_i = 0 with the observers off gives the paper's law unchanged.  ζ_1 is the compensating
+signal of command-filtered backstepping for the clamped part of α_1: while the current limit
+holds i_q* below α_1, the cross term −g_1 η_1 (which exists to cancel g_1 η_1 η_2 in the
+Lyapunov derivative) would otherwise push i_q past the limit in proportion to the speed error
+the limit itself causes, and trip the drive on over-current.  Gains and the reasons for their
+defaults: docs/controller.md.
 """
 
 from __future__ import annotations
@@ -65,6 +71,7 @@ class BacksteppingFocGains:
     observer_bandwidth: float = 60.0
     current_observer: bool = True
     current_observer_bandwidth: float = 200.0
+    saturation_compensation: bool = True
 
     def __post_init__(self) -> None:
         require_positive(self, "k1", "k2", "w1", "d1", "xi1", "r1", "r2", "o", "lam", "current_bandwidth",
@@ -115,6 +122,7 @@ class BacksteppingFoc:
         #: limited u_q of the last delay_samples + 1 ticks, newest first
         self._u_q_history = deque([0.0] * (self.gains.delay_samples + 1), maxlen=self.gains.delay_samples + 1)
         self._started = False
+        self.zeta_1 = 0.0
         self.signals.clear()
         self.signals.w_1 = self.gains.w1
         self.signals.u_max = self.machine.u_max
@@ -152,7 +160,8 @@ class BacksteppingFoc:
 
         eta_2 = i_q - alpha_hat_1
         f_2_model = -self._R_Lq * i_q - (self._pLd_Lq * i_d + self._ppsi_Lq) * omega_m
-        u_q = machine.L_q * (-gains.k2 * eta_2 - f_2_model - d_hat_2 + alpha_hat_1_dot - g_1 * eta_1
+        zeta_1 = self.zeta_1
+        u_q = machine.L_q * (-gains.k2 * eta_2 - f_2_model - d_hat_2 + alpha_hat_1_dot - g_1 * (eta_1 - zeta_1)
                              - robust_term(theta_2, eta_2, eps))
         error_d = -i_d
         u_d_pi = self.pi_d.output(error_d)
@@ -170,6 +179,8 @@ class BacksteppingFoc:
         history.appendleft(u_q_lim)
         if current_observer is not None:
             current_observer.update(i_q, history[-1] / machine.L_q + f_2_model, dt)
+        if gains.saturation_compensation:
+            self.zeta_1 = zeta_1 + dt * (-gains.k1 * zeta_1 + g_1 * (i_q_ref - alpha_1))
         self.t = t + dt
 
         if not math.isfinite(u_alpha + u_beta + self.theta_hat_1 + self.theta_hat_2

@@ -57,6 +57,45 @@ def test_without_delay_compensation_the_current_loop_fails_at_speed():
     assert result.metrics["final_abs_speed_error"] > 5.0
 
 
+def beyond_the_limits(reference: dict, controller="backstepping", **gains):
+    """A scenario whose set-points the machine cannot follow within its current and voltage limits."""
+    data = {"run": {"duration": 2.0, "ts": TS, "mode": "lockstep", "controller": controller},
+            "reference": {"profile": "table", **reference}}
+    if gains:
+        data["controller"] = {controller.replace("-", "_"): gains}
+    return run_sil(parse_scenario(data, "<beyond-the-limits>"))
+
+
+UNREACHABLE = {"times": [0.0, 0.2], "speeds": [0.0, 400.0]}  # above the voltage-limited ≈ 190 rad/s
+REVERSAL = {"times": [0.0, 0.1, 1.0], "speeds": [0.0, 150.0, -150.0]}  # both at i_max, braking included
+
+
+@pytest.mark.parametrize("reference", [UNREACHABLE, REVERSAL], ids=["unreachable", "reversal"])
+def test_current_stays_near_its_limit_when_the_reference_asks_for_more(reference):
+    result = beyond_the_limits(reference)
+    i_max = NOMINAL.i_max
+    assert result.metrics["faults"] == []
+    assert np.max(np.abs(result.traces["i_q"])) < 1.1 * i_max
+    assert result.metrics["saturated_fraction"] > 0.05
+    final = result.traces["omega_m"][-1]
+    target = 150.0 if reference is REVERSAL else 0.95 * NOMINAL.u_max / (NOMINAL.n_p * NOMINAL.psi_f)
+    assert abs(final) > 0.95 * target and math.copysign(1.0, final) == math.copysign(1.0, reference["speeds"][-1])
+
+
+def test_without_saturation_compensation_the_cross_term_trips_the_drive():
+    """Why ζ_1 is on by default (docs/controller.md): −g_1 η_1 pushes i_q past i_max while α_1 is clamped."""
+    result = beyond_the_limits(UNREACHABLE, saturation_compensation=False)
+    assert result.metrics["faults"] == ["plant trip: over_current"]
+    assert np.max(np.abs(result.traces["i_q"])) > 1.4 * NOMINAL.i_max
+
+
+def test_saturation_compensation_leaves_runs_within_the_current_limit_unchanged():
+    on, off = speed_step(), speed_step(saturation_compensation=False)
+    assert on.metrics["saturated_fraction"] == 0.0
+    for name in ("omega_m", "i_q", "u_q"):
+        assert np.array_equal(on.traces[name], off.traces[name]), name
+
+
 def test_cascade_pi_baseline_runs_the_same_scenario():
     result = speed_step("cascade-pi")
     assert result.metrics["final_abs_speed_error"] < 0.5
