@@ -2,7 +2,8 @@
 
 Writes `<out>/report.json` and, unless `--rerun off`, the recording `<out>/recording.rrd` (default
 out: runs/<scenario>-<controller>-<time>); `--figures` adds the static PNG panel set under
-`<out>/figures/`.  Exit status: 0 passed the [criteria], 1 failed them, 2 bad input.
+`<out>/figures/`.  Exit status as for `up`: 0 passed the [criteria], 1 failed them, 2 bad input,
+3 the plant tripped (over-current, over-speed, non-finite state: listed in `faults`).
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ from hil.rerun_sink import add_rerun_argument
 from hil.report import table, to_json
 from hil.scenario import CONTROLLERS, Scenario, load_scenario
 from hil.sil import run_sil
-from hil.verdict import evaluate
+from hil.verdict import EXIT_FAILED, EXIT_FAULT, evaluate
 
 
 def add_simulate_arguments(p: argparse.ArgumentParser) -> None:
@@ -57,7 +58,7 @@ def run_simulate(args: argparse.Namespace) -> int:
             failures = evaluate(scenario.criteria, {"controller": name, **result.metrics})
             reports.append({"controller": name, "scenario": scenario.path, **result.metrics,
                             "sim_s_per_cpu_s": scenario.run.duration_s / max(result.cpu_s, 1e-9),
-                            "failures": failures, "passed": not failures})
+                            "failures": failures, "passed": not failures and not result.metrics["faults"]})
     recording = telemetry.path
     summary = reports[0] if len(reports) == 1 else {"runs": reports, "passed": all(r["passed"] for r in reports)}
     summary["recording"] = str(recording) if recording else None
@@ -77,4 +78,6 @@ def run_simulate(args: argparse.Namespace) -> int:
             print(comparison_table({r["controller"]: r for r in reports}, title=scenario.path))
         print(f"report: {out_dir / 'report.json'}" + (f"   recording: {recording}" if recording else ""))
     sys.stdout.flush()
-    return 0 if all(r["passed"] for r in reports) else 1
+    if any(r["faults"] for r in reports):
+        return EXIT_FAULT
+    return 0 if all(r["passed"] for r in reports) else EXIT_FAILED

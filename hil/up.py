@@ -34,8 +34,6 @@ from hil.errors import ConfigError
 from hil.rerun_sink import add_rerun_argument
 from hil.scenario import CONTROLLERS, MODES, Scenario, load_scenario
 
-EXIT_FAILED = 1
-EXIT_FAULT = 3
 #: how long the controller waits for the plant's first SENSORS frame [s] (the micro-VM is slow)
 STARTUP_TIMEOUT_S = 30.0
 #: after the run, frames are still read this long so the plant's last status pages arrive [s]
@@ -235,7 +233,7 @@ def run_up(args: argparse.Namespace) -> int:
     from hil.report import table, to_json
     from hil.run_telemetry import RunTelemetry
     from hil.simulate import out_dir_for
-    from hil.verdict import evaluate
+    from hil.verdict import EXIT_FAILED, EXIT_FAULT, evaluate
 
     scenario = _override(load_scenario(args.scenario), args)
     codec = Codec(args.node_id)

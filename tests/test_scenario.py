@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 import tomllib
@@ -79,3 +80,33 @@ def test_cli_reports_bad_scenario_without_traceback(tmp_path):
     missing = subprocess.run([sys.executable, "-m", "hil.cli", "simulate", str(tmp_path / "nope.toml")],
                              capture_output=True, text=True, cwd=ROOT, timeout=60)
     assert missing.returncode == 2 and "no such file" in missing.stderr
+
+
+TRIPPING = """
+[run]
+duration = 0.6
+ts = 0.001
+controller = "backstepping"
+
+[reference]
+profile = "table"
+times = [0.0, 0.2]
+speeds = [0.0, 400.0]
+
+[controller.backstepping]
+saturation_compensation = false
+"""
+
+
+def test_a_plant_trip_fails_simulate_and_up_alike_with_exit_3(tmp_path):
+    """No [criteria] at all: the over-current trip alone must fail the run, offline as over the bus."""
+    scenario = tmp_path / "trip.toml"
+    scenario.write_text(TRIPPING)
+    for command, extra in (("simulate", []), ("up", ["--no-progress"])):
+        proc = subprocess.run([sys.executable, "-m", "hil.cli", command, str(scenario), "--json", "--rerun", "off",
+                               "--out", str(tmp_path / command), *extra],
+                              capture_output=True, text=True, cwd=ROOT, timeout=120)
+        assert proc.returncode == 3, (command, proc.stderr)
+        report = json.loads(proc.stdout)
+        assert report["passed"] is False and report["failures"] == []
+        assert any("over_current" in f or "OVERCURRENT" in f for f in report["faults"]), report["faults"]
