@@ -15,6 +15,7 @@ UNITS = {
     "max_e1_over_w1": "",
     "peak_abs_u": "V",
     "saturated_fraction": "",
+    "lateness_p50_us": "µs",
     "lateness_p99_us": "µs",
     "lateness_max_us": "µs",
 }
@@ -37,7 +38,7 @@ def table(report: Mapping) -> str:
     for key, value in report.items():
         if isinstance(value, Mapping):
             continue
-        unit = UNITS.get(key, "")
+        unit = UNITS.get(key, "") if value is not None else ""
         lines.append(f"  {key:<{width}}  {_fmt(value)} {unit}".rstrip())
     return "\n".join(lines)
 
