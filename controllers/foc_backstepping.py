@@ -12,7 +12,7 @@ Per step, with measured i_d, i_q (Clarke → Park), ω_m, ω_e = n_p ω_m and t_
   ζ_1   += T (−k_1 ζ_1 + g_1 (i_q* − α_1))    (if `saturation_compensation`; ζ_1 = 0 while the
            current limit is not active, so the law is unchanged there)
   u_d    = PI(i_d* − i_d) − ω_e L_q i_q  (feed-forward optional),  i_d* = 0
-  |u_dq| ≤ u_dc/√3 (sat_voltage), PI back-calculation from the limited u_d
+  |u_dq| ≤ u_dc/√3, d axis first (sat_voltage), PI back-calculation from the limited u_d
   θhat_i += T η_i²/(r_i √(η_i²+ε²)), frozen while |η_1| < dead_zone or either limit is active,
             and bounded by theta_max_i
   dhat_1 : speed-layer disturbance observer on ω_m driven by g_1 i_q + f_1 (if `observer`)

@@ -6,7 +6,7 @@ g_1 = 1.5 n_p ψ_f / J (nominal torque-to-acceleration gain):
   i_q* = clamp(PI_ω(ω_ref − ω_m) + (ω_ref' + (B/J) ω_m)/g_1, ±i_max)   (feed-forward optional)
   u_d  = PI_d(0 − i_d) − ω_e L_q i_q                      (decoupling optional)
   u_q  = PI_q(i_q* − i_q) + ω_e (L_d i_d + ψ_f)           (decoupling optional)
-  |u_dq| ≤ u_dc/√3, then inverse Park at θ_e + (delay_samples + ½) ω_e T (delay compensation)
+  |u_dq| ≤ u_dc/√3 (d axis first), then inverse Park at θ_e + (delay_samples + ½) ω_e T (delay compensation)
 
 Each PI back-calculates from its limited output (controllers/pi.py).  Gains by
 bandwidth (internal model / pole placement on the nominal machine):

@@ -14,7 +14,7 @@ import math
 from dataclasses import dataclass
 
 from controllers.faults import ControllerFault
-from controllers.transforms import inverse_park, limit_voltage
+from controllers.transforms import inverse_park, limit_voltage_d_first
 
 @dataclass(frozen=True)
 class FocMachine:
@@ -49,11 +49,11 @@ class FocMachine:
 
 def output_stage(u_d: float, u_q: float, theta_e: float, omega_e: float, dt: float,
                  u_max: float, advance: float) -> tuple[float, float, float, float, bool]:
-    """Limit u_dq to u_max and rotate to αβ at θ_e + advance·ω_e·dt.
+    """Limit u_dq to u_max (d axis first) and rotate to αβ at θ_e + advance·ω_e·dt.
 
     Returns (u_α, u_β, u_d, u_q, saturated) with the limited u_d, u_q.
     """
-    u_d, u_q, saturated = limit_voltage(u_d, u_q, u_max)
+    u_d, u_q, saturated = limit_voltage_d_first(u_d, u_q, u_max)
     u_alpha, u_beta = inverse_park(u_d, u_q, theta_e + advance * omega_e * dt)
     return u_alpha, u_beta, u_d, u_q, saturated
 

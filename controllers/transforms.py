@@ -50,14 +50,17 @@ def inverse_park(x_d: float, x_q: float, theta_e: float) -> tuple[float, float]:
     return c * x_d - s * x_q, s * x_d + c * x_q
 
 
-def limit_voltage(u_x: float, u_y: float, u_max: float) -> tuple[float, float, bool]:
-    """Scale (u_x, u_y) onto the disc |u| ≤ u_max, keeping its direction.
+def limit_voltage_d_first(u_d: float, u_q: float, u_max: float) -> tuple[float, float, bool]:
+    """Limit (u_d, u_q) to the disc |u| ≤ u_max with the d axis first.
 
-    Works in any orthogonal frame (dq or αβ).  For the linear modulation range
-    of a two-level inverter, u_max = u_dc/√3.  Returns (u_x, u_y, saturated).
+        u_d' = clamp(u_d, ±u_max),   u_q' = sign(u_q) · min(|u_q|, √(u_max² − u_d'²))
+
+    The d-axis current loop keeps the voltage it needs to hold i_d at its reference and the
+    q axis gets what is left: scaling the vector instead lets i_d run positive at the voltage
+    limit, which raises the back-EMF and costs speed (docs/controller.md §4).  For the linear
+    modulation range of a two-level inverter, u_max = u_dc/√3.  Returns (u_d', u_q', saturated).
     """
-    magnitude = math.hypot(u_x, u_y)
-    if magnitude <= u_max:
-        return u_x, u_y, False
-    scale = u_max / magnitude
-    return u_x * scale, u_y * scale, True
+    if math.hypot(u_d, u_q) <= u_max:
+        return u_d, u_q, False
+    u_d = max(-u_max, min(u_max, u_d))
+    return u_d, math.copysign(min(abs(u_q), math.sqrt(max(0.0, u_max * u_max - u_d * u_d))), u_q), True

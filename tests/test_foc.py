@@ -57,10 +57,12 @@ def test_without_delay_compensation_the_current_loop_fails_at_speed():
     assert result.metrics["final_abs_speed_error"] > 5.0
 
 
-def beyond_the_limits(reference: dict, controller="backstepping", **gains):
+def beyond_the_limits(reference: dict, controller="backstepping", load: dict | None = None, **gains):
     """A scenario whose set-points the machine cannot follow within its current and voltage limits."""
     data = {"run": {"duration": 2.0, "ts": TS, "mode": "lockstep", "controller": controller},
             "reference": {"profile": "table", **reference}}
+    if load:
+        data["load"] = load
     if gains:
         data["controller"] = {controller.replace("-", "_"): gains}
     return run_sil(parse_scenario(data, "<beyond-the-limits>"))
@@ -80,6 +82,18 @@ def test_current_stays_near_its_limit_when_the_reference_asks_for_more(reference
     final = result.traces["omega_m"][-1]
     target = 150.0 if reference is REVERSAL else 0.95 * NOMINAL.u_max / (NOMINAL.n_p * NOMINAL.psi_f)
     assert abs(final) > 0.95 * target and math.copysign(1.0, final) == math.copysign(1.0, reference["speeds"][-1])
+
+
+@pytest.mark.parametrize("controller", ["backstepping", "cascade-pi"])
+def test_at_the_voltage_limit_the_d_axis_comes_first_and_i_d_stays_at_zero(controller):
+    """180 rad/s under rated load needs more than u_dc/√3: with the vector merely scaled onto the disc,
+    i_d ran to +2..+5 A and the speed sagged to 126–144 rad/s (docs/controller.md §4)."""
+    result = beyond_the_limits({"times": [0.0, 0.1], "speeds": [0.0, 180.0]}, controller,
+                               load={"profile": "step", "t_step": 1.0, "torque_after": 14.0})
+    assert result.metrics["faults"] == []
+    assert result.traces["sat_voltage"][-1] == 1.0
+    assert abs(result.traces["i_d"][-1]) < 0.1
+    assert result.traces["omega_m"][-1] > 150.0
 
 
 def test_without_saturation_compensation_the_cross_term_trips_the_drive():

@@ -4,7 +4,7 @@ import math
 
 from hypothesis import given, strategies as st
 
-from controllers.transforms import clarke, inverse_clarke, inverse_park, limit_voltage, park
+from controllers.transforms import clarke, inverse_clarke, inverse_park, limit_voltage_d_first, park
 
 finite = st.floats(min_value=-1e4, max_value=1e4, allow_nan=False)
 angle = st.floats(min_value=-100.0, max_value=100.0, allow_nan=False)
@@ -49,19 +49,22 @@ def test_park_round_trip_and_norm(x_alpha, x_beta, theta):
 
 
 @given(finite, finite, st.floats(min_value=1e-3, max_value=1e3))
-def test_limit_voltage_keeps_direction_and_bound(u_x, u_y, u_max):
-    x, y, saturated = limit_voltage(u_x, u_y, u_max)
-    magnitude = math.hypot(u_x, u_y)
-    assert saturated == (magnitude > u_max)
-    if saturated:
-        assert math.isclose(math.hypot(x, y), u_max, rel_tol=1e-12)
-        assert abs(x * u_y - y * u_x) <= 1e-9 * magnitude * u_max  # parallel
-        assert x * u_x + y * u_y > 0.0  # same direction
-    else:
-        assert (x, y) == (u_x, u_y)
+def test_voltage_limit_keeps_the_d_axis_first_and_the_bound(u_d, u_q, u_max):
+    d, q, saturated = limit_voltage_d_first(u_d, u_q, u_max)
+    assert saturated == (math.hypot(u_d, u_q) > u_max)
+    if not saturated:
+        assert (d, q) == (u_d, u_q)
+        return
+    assert math.hypot(d, q) <= u_max * (1.0 + 1e-12)
+    assert d == max(-u_max, min(u_max, u_d))  # d gets what it asks, up to the whole limit
+    assert q == 0.0 or math.copysign(1.0, q) == math.copysign(1.0, u_q)
+    assert abs(q) <= abs(u_q)
+    if abs(u_d) < u_max:
+        assert math.isclose(math.hypot(d, q), u_max, rel_tol=1e-9)  # q takes all that is left
 
 
-def test_limit_voltage_to_linear_modulation_range():
+def test_voltage_limit_in_the_linear_modulation_range():
     u_max = 540.0 / math.sqrt(3.0)
-    x, y, saturated = limit_voltage(300.0, 400.0, u_max)
-    assert saturated and math.isclose(x, 0.6 * u_max) and math.isclose(y, 0.8 * u_max)
+    assert limit_voltage_d_first(300.0, 400.0, u_max) == (300.0, math.sqrt(u_max**2 - 300.0**2), True)
+    assert limit_voltage_d_first(-400.0, 10.0, u_max) == (-u_max, 0.0, True)
+    assert limit_voltage_d_first(100.0, -200.0, u_max) == (100.0, -200.0, False)
