@@ -13,6 +13,7 @@ import os
 import sys
 
 from hil.errors import BenchError
+from hil.verdict import EXIT_FAULT
 
 #: subcommand -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
@@ -54,6 +55,12 @@ def build_parser(argv: list[str]) -> argparse.ArgumentParser:
     return parser
 
 
+def _is_can_error(exc: BaseException) -> bool:
+    """A python-can error (only possible once python-can is loaded; the CLI does not import it itself)."""
+    can = sys.modules.get("can")
+    return can is not None and isinstance(exc, can.CanError)
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser(argv)
@@ -72,6 +79,12 @@ def main(argv: list[str] | None = None) -> int:
         return exc.exit_status
     except KeyboardInterrupt:
         return 130
+    except Exception as exc:
+        if not _is_can_error(exc):
+            raise
+        print(f"pmsm-bench {args.command}: error: the CAN bus failed: {exc} "
+              "(check the interface: `ip -details link show`, `pmsm-bench doctor`)", file=sys.stderr)
+        return EXIT_FAULT
     except BrokenPipeError:  # `pmsm-bench … | head`: the reader left; say nothing more
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 141

@@ -127,13 +127,13 @@ def run_plant(args: argparse.Namespace) -> int:
             run_node(node, mode, stop, realtime_priority=not args.no_rt)
         finally:
             bus.shutdown()
-    finally:
+    finally:  # every exit path keeps what was recorded: the Rerun stream and the --trace file
         if telemetry is not None:
             telemetry.close()
+        if trace is not None and len(trace):
+            trace.save(args.trace)
         for sig, handler in previous.items():
             signal.signal(sig, handler)
-    if trace is not None:
-        trace.save(args.trace)
     result = summary(node, mode)
     if args.json:
         print(json.dumps(result))

@@ -81,3 +81,23 @@ def test_sigterm_stops_with_zero_voltage_a_final_status_and_exit_0(tmp_path, suf
     assert len(columns["t"]) == summary["periods"]
     assert columns["u_alpha"][0] == 0.0 and np.all(columns["u_alpha"][1:] == 20.0)
     np.testing.assert_allclose(np.diff(columns["t"]), 1e-3, atol=1e-12)
+
+
+def test_the_trace_is_written_when_the_run_dies_with_an_error(tmp_path, monkeypatch, capsys):
+    """A bus that fails mid-run still leaves the periods run so far in --trace, and exits 3 naming it."""
+    import plant_emulator.cli as plant_cli
+
+    def run_then_fail(node, mode, stop, realtime_priority):
+        for k in range(5):
+            for hook in node.hooks:
+                hook(node, k * 1e-3, 0.0)
+        raise can.CanOperationError("bus went away")
+
+    monkeypatch.setattr(plant_cli, "run_node", run_then_fail)
+    trace_path = tmp_path / "trace.csv"
+    assert main(["plant", "--bus", f"virtual:plant-cli-{uuid.uuid4().hex}", "--trace", str(trace_path)]) == 3
+    err = capsys.readouterr().err
+    assert "pmsm-bench plant: error: the CAN bus failed: bus went away" in err and "Traceback" not in err
+    rows = np.loadtxt(trace_path, delimiter=",", skiprows=1)
+    assert rows.shape == (5, len(TRACE_COLUMNS))
+    np.testing.assert_array_equal(rows[:, 0], np.arange(5) * 1e-3)
