@@ -47,6 +47,7 @@ FAULT_TEXT = {
     Fault.NONFINITE: "non-finite value inside the controller",
     Fault.RANGE: "voltage outside the wire range",
     Fault.PEER: "plant fault or plant gone",
+    Fault.BUS: "the CAN bus failed: {error}",
 }
 
 
@@ -88,6 +89,7 @@ class ControllerNode:
         self.faults = Fault(0)
         self.fault_log: list[str] = []
         self.send_errors = 0  # frames this node could not send
+        self.receive_errors = 0  # reads the bus refused (e.g. ENETDOWN: the interface went down)
         self.monitor = BusMonitor(bus)  # error frames, bus state, frames that are not ours
         self.frames_tx = 0
         self._bits_seen = 0
@@ -152,10 +154,29 @@ class ControllerNode:
     def drain(self) -> None:
         """Handle every frame already queued, without blocking."""
         recv = self.bus.recv
-        msg = recv(0.0)
-        while msg is not None:
-            self.handle(msg)
+        try:
             msg = recv(0.0)
+            while msg is not None:
+                self.handle(msg)
+                msg = recv(0.0)
+        except can.CanError as exc:
+            self._bus_failed(exc)
+
+    def _recv(self, timeout_s: float) -> can.Message | None:
+        """bus.recv(timeout_s); a bus that refuses to be read answers None after the timeout (see _bus_failed)."""
+        try:
+            return self.bus.recv(timeout_s)
+        except can.CanError as exc:
+            self._bus_failed(exc)
+            time.sleep(timeout_s)  # a downed interface fails at once: keep the caller's pace
+            return None
+
+    def _bus_failed(self, exc: can.CanError) -> None:
+        """The bus refused a read (interface down, bus-off): latch BUS and keep going, answering zero
+        voltage once frames flow again; in lockstep a plant that stays silent still ends the run."""
+        self.receive_errors += 1
+        if not self.faults & Fault.BUS:
+            self.trip(Fault.BUS, FAULT_TEXT[Fault.BUS].format(error=exc))
 
     # -- host commands ---------------------------------------------------------------------------
 
@@ -367,7 +388,7 @@ class ControllerNode:
                 return True
             if time.monotonic() > deadline or not self.plant_alive():
                 return False
-            msg = self.bus.recv(0.05)
+            msg = self._recv(0.05)
             if msg is not None:
                 self.handle(msg)
         return True
@@ -376,7 +397,7 @@ class ControllerNode:
         """After a run: keep reading PLANT_STATUS for `seconds`, so the plant's final counters are in the report."""
         end = time.monotonic() + seconds
         while time.monotonic() < end:
-            msg = self.bus.recv(0.01)
+            msg = self._recv(0.01)
             if msg is None or msg.is_error_frame:
                 continue
             got = self.receiver.receive(msg.arbitration_id, msg.data)
@@ -398,7 +419,7 @@ class ControllerNode:
         if self._fresh:  # a SENSORS frame read before the loop (await_first_sensors)
             self._lockstep_answer(time.perf_counter())
         while not self.done():
-            msg = self.bus.recv(slice_s)
+            msg = self._recv(slice_s)
             if msg is None:
                 now = time.monotonic()
                 if not self.plant_alive():
@@ -457,6 +478,7 @@ class ControllerNode:
                 "controller_rx": rx.as_dict(),
                 "plant_rx": dict(self.plant_rx),
                 "send_errors": self.send_errors,
+                "receive_errors": self.receive_errors,
                 "bus": self.monitor.snapshot(),
             },
             "state": self.state.name,

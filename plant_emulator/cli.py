@@ -104,6 +104,7 @@ def summary(node: PlantNode, mode: str) -> dict:
         "rx": node.counters.as_dict(),
         "frames_lost_injected": node.frames_lost_injected,
         "tx_errors": node.tx_errors,
+        "rx_errors": node.rx_errors,
         "bus_errors": node.bus_errors,
         "overruns": node.overruns,
         "transitions": [

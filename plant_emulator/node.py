@@ -170,6 +170,7 @@ class PlantNode:
         self.k = 0
         self.frames_lost_injected = 0
         self.tx_errors = 0
+        self.rx_errors = 0  # reads the bus refused (e.g. ENETDOWN: the interface went down)
         self.bus_errors = 0
         self.overruns = 0
         self.voltages_accepted = 0
@@ -188,12 +189,22 @@ class PlantNode:
         """Handle frames arriving within `timeout_s` (0: only those already queued); True once a
         valid VOLTAGE was accepted (it stops there, the rest stay queued)."""
         bus = self.bus
-        msg = bus.recv(timeout_s)
-        while msg is not None:
-            if self.handle(msg):
-                return True
-            msg = bus.recv(0.0)
+        try:
+            msg = bus.recv(timeout_s)
+            while msg is not None:
+                if self.handle(msg):
+                    return True
+                msg = bus.recv(0.0)
+        except can.CanError:
+            self._bus_failed(timeout_s)
         return False
+
+    def _bus_failed(self, timeout_s: float) -> None:
+        """The bus refused a read (interface down, bus-off): latch BUS (zero voltage) and keep going."""
+        self.rx_errors += 1
+        if self.state is not NodeState.STOPPED:
+            self.trip(Fault.BUS)
+        time.sleep(timeout_s)  # a downed interface fails at once: keep the caller's pace
 
     def handle(self, frame: can.Message) -> bool:
         """Classify one received frame; True if it was a valid VOLTAGE now pending for the next period."""

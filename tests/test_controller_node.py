@@ -105,6 +105,57 @@ def test_stale_sensors_trip_within_three_ticks_and_zero_voltage(scenario, buses)
     assert voltages[-1][2:] == (0.0, 0.0)
 
 
+class FailingReads:
+    """Wraps a bus: while `down`, every recv raises as python-can does on a downed SocketCAN interface."""
+
+    def __init__(self, bus):
+        self.bus = bus
+        self.down = False
+
+    def recv(self, timeout=None):
+        if self.down:
+            raise can.CanOperationError("Error receiving: Network is down [Error Code 100]")
+        return self.bus.recv(timeout)
+
+    def __getattr__(self, name):
+        return getattr(self.bus, name)
+
+
+def test_a_bus_that_fails_mid_run_latches_bus_and_zero_voltage_follows(scenario, buses):
+    ctrl_bus, peer = buses
+    codec = Codec(1)
+    bus = FailingReads(ctrl_bus)
+    node = ControllerNode(bus, codec, scenario)
+    node.enable()
+    for seq in range(3):
+        _feed_sensors(peer, codec, seq, omega_m=0.0)
+        node.realtime_tick(seq, 0.0)
+    assert node.state is NodeState.RUNNING
+    bus.down = True
+    for k in range(3, 8):
+        assert node.realtime_tick(k, 0.0)  # the node keeps running
+    assert node.state is NodeState.FAULT and node.faults == Fault.BUS  # the first fault latched
+    report = node.report()
+    assert report["frames"]["receive_errors"] == 5
+    assert report["faults"][0].endswith("the CAN bus failed: Error receiving: Network is down [Error Code 100]")
+    bus.down = False  # the interface is back: every answer is zero voltage until a CLEAR_FAULT
+    _sent_voltages(peer, codec)
+    for seq in range(3, 6):
+        _feed_sensors(peer, codec, seq)
+        node.realtime_tick(seq + 10, 0.0)
+    assert [v[2:] for v in _sent_voltages(peer, codec)] == [(0.0, 0.0)] * 3
+
+
+def test_a_bus_that_fails_in_lockstep_is_reported_not_raised(scenario, buses):
+    ctrl_bus, _ = buses
+    bus = FailingReads(ctrl_bus)
+    bus.down = True
+    node = ControllerNode(bus, Codec(1), scenario)
+    node.enable()
+    assert node.await_first_sensors(0.2) is False
+    assert node.faults & Fault.BUS and node.receive_errors >= 2
+
+
 def test_controller_fault_latches_and_only_zero_voltage_follows(scenario, buses, monkeypatch):
     ctrl_bus, peer = buses
     codec = Codec(1)

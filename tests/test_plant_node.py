@@ -208,6 +208,18 @@ def test_error_frames_count_as_bus_errors(node):
     assert node.bus_errors == 1 and node.counters.received == 0
 
 
+def test_a_bus_that_refuses_reads_latches_bus_and_zero_voltage(node, monkeypatch):
+    """What python-can raises on a downed SocketCAN interface: the node stays up, in FAULT with BUS."""
+    def down(timeout=None):
+        raise can.CanOperationError("Error receiving: Network is down [Error Code 100]")
+
+    monkeypatch.setattr(node.bus, "recv", down)
+    assert node.receive(0.0) is False and node.receive(0.001) is False
+    assert node.rx_errors == 2
+    assert node.state is NodeState.FAULT and node.faults == Fault.BUS
+    assert (node.u_alpha, node.u_beta) == (0.0, 0.0)
+
+
 def test_random_frames_never_raise_and_each_counts_once(node):
     rng = np.random.default_rng(7)
     ids = list(Codec(1).ids.values())

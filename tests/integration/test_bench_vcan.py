@@ -140,6 +140,32 @@ def test_sigterm_puts_a_zero_voltage_frame_on_the_bus_before_exit(tmp_path):
     assert voltages[-1][2:] == (0.0, 0.0)
 
 
+def test_vcan0_going_down_mid_run_latches_bus_on_both_nodes_and_neither_dies(tmp_path):
+    """`ip link set vcan0 down` for 2 s: python-can's reads fail with ENETDOWN on both sides. Both nodes
+    latch BUS (zero voltage), keep running, and the run is still reported when it ends."""
+    proc = _start_up(tmp_path, "--duration", "600")
+    try:
+        _wait_running(Codec(1))
+        subprocess.run(["ip", "link", "set", "vcan0", "down"], check=True)
+        time.sleep(2.0)
+        subprocess.run(["ip", "link", "set", "vcan0", "up"], check=True)
+        time.sleep(3.0)
+        assert proc.poll() is None, proc.communicate()[1]
+        plants = _children(proc.pid)
+        assert len(plants) == 1
+        proc.send_signal(signal.SIGTERM)
+        status, report, err = _finish(proc)
+    finally:
+        subprocess.run(["ip", "link", "set", "vcan0", "up"], check=False)
+        if proc.poll() is None:
+            proc.kill()
+    assert status == 128 + signal.SIGTERM, err
+    assert report["state"] == "FAULT" and "Traceback" not in err
+    assert any("the CAN bus failed: " in f and "Network is down" in f for f in report["faults"]), report["faults"]
+    assert report["frames"]["receive_errors"] >= 1
+    assert report["plant_exit_status"] == 0
+
+
 def _host(*args: str) -> subprocess.CompletedProcess:
     return _cli(*args, "--bus", BUS, "--timeout", "20", timeout=180)
 
