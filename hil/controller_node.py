@@ -175,8 +175,7 @@ class ControllerNode:
         """The bus refused a read (interface down, bus-off): latch BUS and keep going, answering zero
         voltage once frames flow again; in lockstep a plant that stays silent still ends the run."""
         self.receive_errors += 1
-        if not self.faults & Fault.BUS:
-            self.trip(Fault.BUS, FAULT_TEXT[Fault.BUS].format(error=exc))
+        self.trip(Fault.BUS, FAULT_TEXT[Fault.BUS].format(error=exc))
 
     # -- host commands ---------------------------------------------------------------------------
 
@@ -223,10 +222,15 @@ class ControllerNode:
             self.recorder.event(self._bench_time(), text, level)
 
     def trip(self, fault: Fault, reason: str) -> None:
-        """Latch FAULT with `reason`; from now on every answer is zero voltage."""
+        """Latch FAULT with `reason`; from now on every answer is zero voltage.
+
+        Each fault bit is logged (report `faults`, a text event) the first time it is set, also
+        when the node is already in FAULT for another reason.
+        """
+        new = fault & ~self.faults
         self.faults |= fault
-        if self.state is not NodeState.FAULT:
-            self.state = NodeState.FAULT
+        self.state = NodeState.FAULT
+        if new:
             self.fault_log.append(f"t={self._bench_time():.4f} s: {reason}")
             self._event(f"FAULT: {reason}", "ERROR")
 

@@ -161,8 +161,12 @@ def test_vcan0_going_down_mid_run_latches_bus_on_both_nodes_and_neither_dies(tmp
             proc.kill()
     assert status == 128 + signal.SIGTERM, err
     assert report["state"] == "FAULT" and "Traceback" not in err
-    assert any("the CAN bus failed: " in f and "Network is down" in f for f in report["faults"]), report["faults"]
-    assert report["frames"]["receive_errors"] >= 1
+    # whichever read or write met the downed interface first: the controller's own BUS fault, or the
+    # plant's BUS fault reported over the bus once it was back (a failed send is only counted)
+    own = any("the CAN bus failed: " in f and "Network is down" in f for f in report["faults"])
+    plants = any("plant reports faults" in f and "BUS" in f for f in report["faults"])
+    assert own or plants, report["faults"]
+    assert report["frames"]["receive_errors"] + report["frames"]["send_errors"] >= 1
     assert report["plant_exit_status"] == 0
 
 
