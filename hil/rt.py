@@ -28,6 +28,7 @@ from hil.errors import ConfigError
 _CLOCK_MONOTONIC = 1
 _TFD_CLOEXEC = 0o2000000
 _TFD_TIMER_ABSTIME = 1
+_PR_SET_PDEATHSIG = 1
 _PR_SET_TIMERSLACK = 29
 _PR_GET_TIMERSLACK = 30
 _NS_PER_S = 1_000_000_000
@@ -55,6 +56,19 @@ def _load_libc() -> ctypes.CDLL | None:
 
 
 _LIBC = _load_libc()
+
+
+def signal_when_parent_exits(parent_pid: int, signum: int) -> None:
+    """Have the kernel send `signum` to this process when its parent exits, even by SIGKILL
+    (Linux ``prctl(PR_SET_PDEATHSIG)``); sent at once if `parent_pid` is already gone (not our parent).
+
+    A ConfigError where the kernel offers no such thing, so a caller that relies on it knows.
+    """
+    if _LIBC is None or _LIBC.prctl(_PR_SET_PDEATHSIG, signum, 0, 0, 0) != 0:
+        err = ctypes.get_errno() if _LIBC is not None else 0
+        raise ConfigError("--parent-pid", f"cannot ask the kernel to follow the parent: {os.strerror(err) if err else 'no libc'}")
+    if os.getppid() != parent_pid:  # it exited before the request was in place
+        os.kill(os.getpid(), signum)
 
 
 def allowed_cpus() -> frozenset[int]:

@@ -114,7 +114,7 @@ class PlantHandle:
             cmd = [sys.executable, "-m", "plant_emulator", "--scenario", scenario.path, "--bus", spec,
                    "--mode", scenario.run.mode, "--node-id", str(node_id),
                    "--duration", repr(scenario.run.duration_s), "--lockstep-timeout", str(LOCKSTEP_TIMEOUT_S),
-                   *plant_rerun]
+                   "--parent-pid", str(os.getpid()), *plant_rerun]
             self.proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL)
             self.name = f"plant emulator process (PID {self.proc.pid})"
 

@@ -21,6 +21,7 @@ from drivers.bus import open_bus
 from drivers.protocol import NODE_ID_MAX, Fault, NodeState, frame_id
 from hil.errors import ConfigError
 from hil.rerun_sink import add_rerun_argument
+from hil.rt import signal_when_parent_exits
 from hil.scenario import MODES, load_scenario
 from plant_emulator.config import PlantConfig
 from plant_emulator.node import CONSUMES, NodeCfg, PlantNode, PlantTrace, run_node
@@ -47,6 +48,9 @@ def add_plant_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-rt", action="store_true", help="real time: do not ask for SCHED_FIFO / frozen gc")
     p.add_argument("--json", action="store_true", help="print the exit summary as one JSON object on stdout")
     add_rerun_argument(p, default="off")
+    p.add_argument("--parent-pid", type=int, metavar="PID",
+                   help="stop as on SIGTERM when process PID, the one that started this plant, exits "
+                        "(even by SIGKILL); `up` passes its own")
     p.add_argument("--recording-id", help="Rerun recording id to join (`up` passes the controller's, so the "
                                           "plant's truth and the controller's signals open as one recording)")
 
@@ -121,6 +125,8 @@ def run_plant(args: argparse.Namespace) -> int:
     hooks = tuple(h for h in (trace, telemetry and truth_hook(telemetry.recorder())) if h is not None)
     stop = threading.Event()
     previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGTERM, signal.SIGINT)}
+    if args.parent_pid is not None:
+        signal_when_parent_exits(args.parent_pid, signal.SIGTERM)
     try:
         bus = open_bus(args.bus, receive_ids=[frame_id(cfg.node_id, m) for m in CONSUMES])
         try:

@@ -6,6 +6,7 @@ import signal
 import subprocess
 import sys
 import threading
+import time
 import uuid
 from pathlib import Path
 
@@ -101,3 +102,41 @@ def test_the_trace_is_written_when_the_run_dies_with_an_error(tmp_path, monkeypa
     rows = np.loadtxt(trace_path, delimiter=",", skiprows=1)
     assert rows.shape == (5, len(TRACE_COLUMNS))
     np.testing.assert_array_equal(rows[:, 0], np.arange(5) * 1e-3)
+
+
+PARENT = """
+import subprocess, sys, time
+child = subprocess.Popen([sys.executable, "-m", "plant_emulator", "--bus", sys.argv[1], "--duration", "600",
+                          "--parent-pid", str(__import__("os").getpid())], cwd=sys.argv[2])
+print(child.pid, flush=True)
+time.sleep(600)
+"""
+
+
+def _exited(pid: int) -> bool:
+    try:
+        status = Path(f"/proc/{pid}/status").read_text()
+    except FileNotFoundError:
+        return True
+    return "State:\\tZ" in status  # exited, waiting to be reaped by whoever adopted it
+
+
+def test_a_plant_started_with_parent_pid_stops_when_its_parent_is_killed(tmp_path):
+    """`up` passes --parent-pid: a bench killed with SIGKILL leaves no plant emulator running on."""
+    parent = subprocess.Popen([sys.executable, "-c", PARENT, f"virtual:orphan-{uuid.uuid4().hex}", str(ROOT)],
+                              stdout=subprocess.PIPE, text=True)
+    try:
+        plant_pid = int(parent.stdout.readline())
+        time.sleep(1.0)
+        assert not _exited(plant_pid)
+        parent.kill()
+        parent.wait(10)
+        deadline = time.monotonic() + 30.0
+        while not _exited(plant_pid) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert _exited(plant_pid), "the plant emulator outlived the process that started it"
+    finally:
+        if parent.poll() is None:
+            parent.kill()
+        if not _exited(plant_pid):
+            os.kill(plant_pid, signal.SIGKILL)

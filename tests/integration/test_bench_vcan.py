@@ -118,6 +118,36 @@ def test_kill_9_of_the_plant_trips_the_controller_and_up_names_the_plant(tmp_pat
     assert report["state"] == "FAULT" and any("plant" in f for f in report["faults"])
 
 
+def test_kill_9_of_up_stops_its_plant_process_with_a_final_stopped_status(tmp_path):
+    """The bench itself dying (SIGKILL: no handler runs) must not leave the plant emulator running on:
+    it stops as on SIGTERM (zero voltage, a final STOPPED heartbeat) and exits."""
+    codec = Codec(1)
+    with can.Bus(interface="socketcan", channel="vcan0") as probe:
+        dump = Candump("vcan0", probe)
+    proc = _start_up(tmp_path, "--duration", "600")
+    plants: list[int] = []
+    try:
+        _wait_running(codec)
+        plants = _children(proc.pid)
+        assert len(plants) == 1
+        proc.kill()
+        proc.wait(30)
+        deadline = time.monotonic() + 60.0
+        while Path(f"/proc/{plants[0]}").exists() and "State:\tZ" not in Path(f"/proc/{plants[0]}/status").read_text():
+            assert time.monotonic() < deadline, "the plant emulator outlived the bench that started it"
+            time.sleep(0.2)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        for pid in plants:
+            if Path(f"/proc/{pid}").exists():
+                os.kill(pid, signal.SIGKILL)
+        lines = dump.stop()
+    heartbeat_id = f" {codec.ids[Msg.HEARTBEAT_PLANT]:03X}#"
+    beats = [codec.decode(Msg.HEARTBEAT_PLANT, bytes.fromhex(line.split("#")[1])) for line in lines if heartbeat_id in line]
+    assert beats and beats[-1]["state"] == NodeState.STOPPED, beats[-3:]
+
+
 def test_sigterm_puts_a_zero_voltage_frame_on_the_bus_before_exit(tmp_path):
     codec = Codec(1)
     with can.Bus(interface="socketcan", channel="vcan0") as probe:
