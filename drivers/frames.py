@@ -36,7 +36,9 @@ class FrameCounters:
     are counted through `count`, which keeps `rejected` (their sum) current for the per-tick readers.
     """
 
-    __slots__ = ("ok", "lost", "rejected", *ERROR_KINDS)
+    #: the counts of a report: frames accepted, frames missed, one field per error kind
+    COUNTS = ("ok", "lost", *ERROR_KINDS)
+    __slots__ = (*COUNTS, "rejected")
 
     def __init__(self) -> None:
         self.ok = 0
@@ -57,7 +59,7 @@ class FrameCounters:
 
     def as_dict(self) -> dict[str, int]:
         """{"ok": n, "lost": n, kind: n, ...} for reports and JSON."""
-        return {name: getattr(self, name) for name in ("ok", "lost", *ERROR_KINDS)}
+        return {name: getattr(self, name) for name in self.COUNTS}
 
     def status_signals(self) -> dict[str, int]:
         """The rx_* signals of PLANT_STATUS / CTRL_STATUS pages 1..3, saturated at 65535."""

@@ -278,7 +278,6 @@ def open_sink(spec: SinkSpec, *, save_path: Path | None = None, application_id: 
         grpc_url, web_url, server = _start_live(spec, has_display)
     except RuntimeError as exc:
         path = _fallback_path(save_path)
-        path.parent.mkdir(parents=True, exist_ok=True)
         print(f"pmsm-bench: --rerun {spec.kind}: {exc}; recording to {path} instead "
               f"(open it later with `rerun {path}`)", file=out)
         return _file_sink(stream, path, blueprint)

@@ -33,7 +33,6 @@ class RunTelemetry:
                               blueprint=build_blueprint(prefixes) if blueprint else None)
         if self.sink is not None:
             self.recording_id = self.sink.stream.get_recording_id()
-        if self.sink is not None:
             self.recorders = {p: TelemetryRecorder(self.sink.stream, p) for p in prefixes}
 
     @property

@@ -64,6 +64,7 @@ class TelemetryRecorder:
         self._plant_q: deque = deque()
         self._event_q: deque = deque()
         self._ctrl_group = sig.CONTROLLER + sig.OBSERVER
+        self._w_1_column = [s.name for s in self._ctrl_group].index("w_1")
         self._paths = {s.name: sig.entity_path(self.prefix, s.path) for s in sig.TIME_SERIES}
         self._styled: set[str] = set()
         self._stop = threading.Event()
@@ -152,8 +153,7 @@ class TelemetryRecorder:
         for j, s in enumerate(group):
             self._send(s.name, timelines, offsets, values[:, j])
         if group is self._ctrl_group:
-            w_col = [s.name for s in group].index("w_1")
-            self._send("-w_1", timelines, offsets, -values[:, w_col])
+            self._send("-w_1", timelines, offsets, -values[:, self._w_1_column])
 
     def _ship_controller(self, batch: list) -> None:
         t_s = np.fromiter((r[0] for r in batch), float, len(batch))
