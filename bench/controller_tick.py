@@ -16,7 +16,7 @@ import json
 import statistics
 import time
 
-from controllers import build_controller, build_prefilter
+from hil.config.controllers import build_controller, build_prefilter
 from plant_emulator.model import PmsmModel
 from plant_emulator.params import default_pmsm
 

@@ -25,9 +25,9 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from hil.loopstats import LoopSummary, percentile, sorted_seconds  # noqa: E402
-from hil.rt import allowed_cpus  # noqa: E402
-from hil.scheduler import AUTO_STRATEGY, FixedPeriodScheduler  # noqa: E402
+from hil.clock.loopstats import LoopSummary, percentile, sorted_seconds  # noqa: E402
+from hil.clock.rt import allowed_cpus  # noqa: E402
+from hil.clock.scheduler import AUTO_STRATEGY, FixedPeriodScheduler  # noqa: E402
 
 CANDIDATES = ("sleep-spin", "timerfd", "naive")
 #: the strategies take turns in slices of this length, so bursts of machine noise hit all of them alike

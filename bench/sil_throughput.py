@@ -15,8 +15,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from hil.scenario import load_scenario  # noqa: E402
-from hil.sil import run_sil  # noqa: E402
+from hil.config.scenario import load_scenario  # noqa: E402
+from hil.engine.sil import run_sil  # noqa: E402
 
 SCENARIO = Path(__file__).resolve().parents[1] / "scenarios" / "speed-step.toml"
 

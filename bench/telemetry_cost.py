@@ -43,12 +43,12 @@ sys.path.insert(0, str(ROOT))
 
 from drivers.bus import open_bus  # noqa: E402
 from drivers.protocol import Codec  # noqa: E402
-from hil.controller_node import CONSUMES, ControllerNode  # noqa: E402
-from hil.rerun_sink import SinkSpec, open_sink  # noqa: E402
-from hil.scenario import load_scenario  # noqa: E402
-from hil.scheduler import FixedPeriodScheduler  # noqa: E402
-from hil.telemetry import TelemetryRecorder  # noqa: E402
-from hil.up import PlantHandle  # noqa: E402
+from hil.engine.controller_node import CONSUMES, ControllerNode  # noqa: E402
+from hil.telemetry.sink import SinkSpec, open_sink  # noqa: E402
+from hil.config.scenario import load_scenario  # noqa: E402
+from hil.clock.scheduler import FixedPeriodScheduler  # noqa: E402
+from hil.telemetry.recorder import TelemetryRecorder  # noqa: E402
+from hil.commands.up import PlantHandle  # noqa: E402
 
 SCENARIO = ROOT / "scenarios" / "realtime-10s.toml"
 SEGMENT_TICKS = 37

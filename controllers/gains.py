@@ -1,14 +1,11 @@
-"""Gains as frozen dataclasses, read strictly from a scenario's [controller.<name>] mapping."""
+"""Checks for gain dataclasses (frozen, validated in __post_init__); GainError names the field.
+
+Reading gains from a scenario mapping is the configuration layer's job (hil.config.table.dataclass_from_mapping)."""
 
 from __future__ import annotations
 
-import dataclasses
 import math
-from typing import Any, Mapping, TypeVar
-
-from hil.errors import ConfigError
-
-G = TypeVar("G")
+from typing import Any
 
 
 class GainError(ValueError):
@@ -43,32 +40,3 @@ def require_below_sample_rate(gains: Any, ts: float, *names: str) -> None:
         if value * ts >= 1.0:
             raise GainError(name, f"{value} 1/s is too fast for ts = {ts} s (needs {name}·ts < 1, "
                                   f"i.e. {name} < {1.0 / ts:g}); lower it or shorten run.ts")
-
-
-def _typed(field: dataclasses.Field, value: Any, key: str) -> Any:
-    kind = field.type if isinstance(field.type, str) else field.type.__name__
-    if kind == "bool":
-        if not isinstance(value, bool):
-            raise ConfigError(key, f"must be true or false, got {value!r}")
-        return value
-    if kind == "int":
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ConfigError(key, f"must be an integer, got {value!r}")
-        return value
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ConfigError(key, f"must be a number, got {value!r}")
-    return float(value)
-
-
-def gains_from_mapping(cls: type[G], mapping: Mapping[str, Any], prefix: str) -> G:
-    """cls(**mapping) with every key known and typed; errors name `prefix.<key>`."""
-    fields = {f.name: f for f in dataclasses.fields(cls)}
-    values = {}
-    for key, value in mapping.items():
-        if key not in fields:
-            raise ConfigError(f"{prefix}.{key}", "unknown gain", f"known: {', '.join(fields)}")
-        values[key] = _typed(fields[key], value, f"{prefix}.{key}")
-    try:
-        return cls(**values)
-    except GainError as exc:
-        raise ConfigError(f"{prefix}.{exc.field}", exc.problem) from None

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import can
 
-from hil.errors import BenchError
+from drivers.errors import BusOpenError, BusSpecError
 
 FORBIDDEN_INTERFACES = frozenset({"udp_multicast"})
 #: Interfaces whose channel is a name even when it looks like a number.
@@ -36,16 +36,16 @@ class BusSpec:
 
     @classmethod
     def parse(cls, spec: str) -> BusSpec:
-        """Parse ``INTERFACE:CHANNEL[@BITRATE]``; a BenchError naming the spec on any mistake."""
+        """Parse ``INTERFACE:CHANNEL[@BITRATE]``; a BusSpecError naming the spec on any mistake."""
         interface, sep, rest = spec.strip().partition(":")
         channel, at, bitrate_text = rest.rpartition("@") if "@" in rest else (rest, "", "")
         if not sep or not interface or not channel:
-            raise BenchError(f"bad bus spec {spec!r}: {_SPEC_HELP}")
+            raise BusSpecError(f"bad bus spec {spec!r}: {_SPEC_HELP}")
         _check_interface(interface, spec)
         bitrate = None
         if at:
             if not bitrate_text.isdigit() or int(bitrate_text) <= 0:
-                raise BenchError(f"bad bus spec {spec!r}: bit rate {bitrate_text!r} must be a positive integer in bit/s")
+                raise BusSpecError(f"bad bus spec {spec!r}: bit rate {bitrate_text!r} must be a positive integer in bit/s")
             bitrate = int(bitrate_text)
         if interface not in _NAMED_CHANNELS and channel.isdigit():
             return cls(interface, int(channel), bitrate)
@@ -57,12 +57,12 @@ class BusSpec:
 
 def _check_interface(interface: str, where: str) -> None:
     if interface in FORBIDDEN_INTERFACES:
-        raise BenchError(
+        raise BusSpecError(
             f"bus {where!r}: python-can's {interface} interface is not allowed (its multicast leaves this machine); "
             "use virtual:NAME for one process or socketcan:vcan0 across processes"
         )
     if interface not in can.VALID_INTERFACES:
-        raise BenchError(f"bus {where!r}: unknown python-can interface {interface!r}; valid: {', '.join(sorted(can.VALID_INTERFACES - FORBIDDEN_INTERFACES))}")
+        raise BusSpecError(f"bus {where!r}: unknown python-can interface {interface!r}; valid: {', '.join(sorted(can.VALID_INTERFACES - FORBIDDEN_INTERFACES))}")
 
 
 def receive_filters(receive_ids: Iterable[int]) -> list[dict] | None:
@@ -78,7 +78,7 @@ def open_bus(spec: str | None, *, receive_ids: Iterable[int] = (), fd: bool = Fa
     """Open the bus described by `spec` (None: python-can's configuration) accepting only `receive_ids`.
 
     The filters go to the kernel on SocketCAN (other interfaces filter in the driver or in python-can).
-    Raises BenchError naming the interface and what to do when it cannot be opened.
+    Raises BusOpenError naming the interface and what to do when it cannot be opened.
     """
     filters = receive_filters(receive_ids)
     if spec is None:
@@ -97,7 +97,7 @@ def open_bus(spec: str | None, *, receive_ids: Iterable[int] = (), fd: bool = Fa
     try:
         return can.Bus(**kwargs)
     except Exception as exc:  # backends raise OSError, CanError, ImportError and even NameError
-        raise BenchError(_open_failure_message(where, kwargs["interface"], kwargs.get("channel"), exc)) from exc
+        raise BusOpenError(_open_failure_message(where, kwargs["interface"], kwargs.get("channel"), exc)) from exc
 
 
 def _configured_bus() -> dict:
@@ -108,7 +108,7 @@ def _configured_bus() -> dict:
         config = {}
     interface = config.get("interface")
     if not interface:
-        raise BenchError(
+        raise BusSpecError(
             "no CAN bus given and python-can has no configuration (can.rc, CAN_INTERFACE/CAN_CHANNEL, ~/.canrc): "
             "pass a bus such as socketcan:vcan0 or virtual:bench"
         )

@@ -48,7 +48,7 @@ import cantools.database.can as cdb
 from drivers import fastcodec
 from drivers.e2e import COUNTER_MODULO, CounterTracker, protect, e2e_crc
 from drivers.frames import ERROR_KINDS, FrameCounters, FrameError
-from hil.errors import BenchError, ConfigError
+from drivers.errors import DbcError, NodeIdError
 
 __all__ = [
     "CMD_ID_BITS", "Codec", "Command", "ControllerKind", "CounterTracker", "DBC_NODE_ID", "DBC_PATH",
@@ -118,26 +118,26 @@ class Fault(enum.IntFlag):
 def frame_id(node_id: int, msg: Msg) -> int:
     """11-bit CAN ID of `msg` for bench `node_id`: node_id << 5 | cmd_id."""
     if not 0 <= node_id <= NODE_ID_MAX:
-        raise ConfigError("node_id", f"must be an integer in 0..{NODE_ID_MAX}, got {node_id!r}")
+        raise NodeIdError("node_id", f"must be an integer in 0..{NODE_ID_MAX}, got {node_id!r}")
     return node_id << CMD_ID_BITS | int(msg)
 
 
 @functools.lru_cache(maxsize=4)
 def load_database(dbc_path: str | None = None) -> cdb.Database:
-    """The parsed DBC (cached per path); a BenchError naming the file if it cannot be read."""
+    """The parsed DBC (cached per path); a DbcError naming the file if it cannot be read."""
     path = Path(dbc_path) if dbc_path else DBC_PATH
     try:
         db = cantools.database.load_file(str(path), database_format="dbc", strict=True)
     except (OSError, cantools.database.UnsupportedDatabaseFormatError, ValueError) as exc:
-        raise BenchError(f"cannot load the protocol DBC {path}: {exc}") from exc
+        raise DbcError(f"cannot load the protocol DBC {path}: {exc}") from exc
     for msg in Msg:
         expected_id = DBC_NODE_ID << CMD_ID_BITS | msg
         try:
             message = db.get_message_by_name(msg.name)
         except KeyError:
-            raise BenchError(f"{path}: message {msg.name} is missing") from None
+            raise DbcError(f"{path}: message {msg.name} is missing") from None
         if message.frame_id != expected_id or message.is_extended_frame:
-            raise BenchError(f"{path}: {msg.name} must have standard ID {expected_id:#05x}, has {message.frame_id:#x}")
+            raise DbcError(f"{path}: {msg.name} must have standard ID {expected_id:#05x}, has {message.frame_id:#x}")
     return db
 
 

@@ -19,7 +19,7 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-from hil.errors import BenchError
+from drivers.errors import VcanUnavailable
 
 CAN_MTU = 16
 CANFD_MTU = 72
@@ -28,10 +28,6 @@ IFF_UP = 0x1
 CAP_NET_ADMIN = 12
 HARNESS = "tests/vm/run-in-vcan-vm"
 SYS_NET = Path("/sys/class/net")
-
-
-class VcanUnavailable(BenchError):
-    """A vcan interface is missing and cannot be created here; the message lists the commands to run."""
 
 
 @dataclass(frozen=True)

@@ -1,8 +1,11 @@
-"""`python -m plant_emulator [options]`: the same command as `pmsm-bench plant [options]`."""
+"""`python -m plant_emulator [options]`: an entry point, like a console_scripts line, for `pmsm-bench plant`.
 
+Nothing imports this module; it hands the command line to the top package by name (runpy), so the
+library below stays free of upward imports.
+"""
+
+import runpy
 import sys
 
-from hil.cli import main
-
-if __name__ == "__main__":
-    sys.exit(main(["plant", *sys.argv[1:]]))
+sys.argv[1:1] = ["plant"]
+runpy.run_module("hil", run_name="__main__", alter_sys=True)

@@ -1,15 +1,15 @@
 """The plant emulator as a node on the CAN bus: PMSM model, inverter, sensors and load behind SENSORS/VOLTAGE.
 
-One control period k (t_k = k·T) in either mode, the timing of hil/sil.py and of a real drive:
+One control period k (t_k = k·T) in either mode, the timing of hil/engine/sil.py and of a real drive:
 
     y_k = sensors(x(t_k))                           → SENSORS (seq = k mod 16)
     VOLTAGE (seq_echo = k mod 16) ←                 the controller's answer, u_k
     x over [t_k, t_k+1] with u_{k−1} held (ZOH)     one period of computational delay
     u_k becomes the applied voltage for the next period
 
-- Lockstep (`run_lockstep`): send SENSORS k, wait for VOLTAGE k, advance exactly one period. Only the
+- Lockstep (`hil.engine.plant_loops.run_lockstep`): send SENSORS k, wait for VOLTAGE k, advance exactly one period. Only the
   bus traffic paces the run, so two runs fed the same voltages give bit-identical trajectories.
-- Real time (`run_realtime`): `hil.scheduler.FixedPeriodScheduler` ticks every T/plant_period_divider;
+- Real time (`run_realtime`): `hil.clock.scheduler.FixedPeriodScheduler` ticks every T/plant_period_divider;
   each tick takes the newest valid VOLTAGE (applied from this plant period on), sends SENSORS on
   control-period boundaries and integrates one plant period. Deadlines the scheduler skipped are
   integrated afterwards with the voltage held, so simulated time stays wall time.
@@ -39,17 +39,13 @@ from __future__ import annotations
 
 import math
 import random
-import threading
 import time
-from array import array
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import can
-import numpy as np
 
 from drivers.protocol import Codec, Command, Fault, FrameError, Msg, NodeState, Receiver
-from hil.scheduler import FixedPeriodScheduler
 from plant_emulator.config import PlantConfig
 from plant_emulator.inverter import Inverter
 from plant_emulator.model import PmsmModel
@@ -63,7 +59,7 @@ SEQ_MODULO = 16
 _POLL_S = 0.01
 #: lockstep, before any controller answered: repeat SENSORS k this often
 HANDSHAKE_RESEND_S = 0.05
-#: hil/sil.py draws its frame losses from Random(seed + this); the plant uses the same stream
+#: hil/engine/sil.py draws its frame losses from Random(seed + this); the plant uses the same stream
 FRAME_LOSS_SEED_OFFSET = 7919
 
 _TRIP_FAULT = {"over_current": Fault.OVERCURRENT, "over_speed": Fault.OVERSPEED, "non_finite": Fault.NONFINITE}
@@ -78,7 +74,7 @@ class NodeCfg:
     watchdog_periods: control periods without a valid VOLTAGE before the watchdog trips;
     lockstep_timeout_s: wall-clock wait for VOLTAGE k in lockstep before the same trip;
     duration_s: simulated time to run (None: until stopped); frame_loss: probability that a
-    valid VOLTAGE is dropped, drawn twice per frame like hil/sil.py (one draw per direction);
+    valid VOLTAGE is dropped, drawn twice per frame like hil/engine/sil.py (one draw per direction);
     seed: the scenario seed (sensor noise, frame loss).
     """
 
@@ -104,15 +100,6 @@ class NodeCfg:
             if not ok:
                 raise ValueError(f"NodeCfg.{name}: invalid value {getattr(self, name)!r}")
 
-    @classmethod
-    def from_scenario(cls, scenario, **overrides) -> NodeCfg:
-        """Settings from a hil.scenario.Scenario ([run] ts/duration/seed, [plant], [faults]) plus overrides."""
-        values = dict(ts_s=scenario.run.ts_s, plant_period_divider=scenario.plant.plant_period_divider,
-                      watchdog_periods=scenario.plant.watchdog_periods, duration_s=scenario.run.duration_s,
-                      frame_loss=scenario.faults.frame_loss, seed=scenario.run.seed)
-        values.update(overrides)
-        return cls(**values)
-
     @property
     def plant_period_s(self) -> float:
         return self.ts_s / self.plant_period_divider
@@ -128,7 +115,7 @@ StepHook = Callable[["PlantNode", float, float], None]
 
 
 class PlantNode:
-    """The emulated drive on the bus; `run_lockstep` or the scheduler with `RealtimeTick` drive it (`run_node`).
+    """The emulated drive on the bus; the loops of hil.engine.plant_loops drive it.
 
     Attributes read by hooks and tests: `model` (true state), `state`, `faults`, `u_alpha`/`u_beta`
     (the voltage applied over the current plant period, after the inverter), `tau_load`, `k` (next
@@ -384,153 +371,3 @@ class PlantNode:
 def _page_count(codec: Codec, msg: Msg) -> int:
     page = codec.message(msg).get_signal_by_name("page")
     return int(page.maximum) + 1
-
-
-def run_lockstep(node: PlantNode, stop: Callable[[], bool]) -> None:
-    """SENSORS k, wait for VOLTAGE k, advance one period; until the duration is done or `stop()`.
-
-    Before a controller has answered (INIT, DISABLED) the plant repeats SENSORS k every
-    HANDSHAKE_RESEND_S without advancing. RUNNING and no VOLTAGE k within `lockstep_timeout_s`:
-    watchdog trip, then (as in FAULT) the period advances with 0 V after each timeout.
-    """
-    node.set_answer_window(0)
-    clock = node.clock
-    ts = node.cfg.ts_s
-    timeout = node.cfg.lockstep_timeout_s
-    while not node.finished and not stop():
-        node.sample_and_send()
-        start = clock()
-        resend_at = start + HANDSHAKE_RESEND_S
-        deadline = start + timeout
-        while True:
-            now = clock()
-            node.service(now)
-            waiting = node.state in (NodeState.INIT, NodeState.DISABLED)
-            wake = min(deadline, resend_at) if waiting else deadline
-            if node.receive(max(0.0, min(_POLL_S, wake - now))):
-                break
-            if stop():
-                return
-            now = clock()
-            if waiting:
-                if now >= resend_at:
-                    node.resend_sensors()
-                    resend_at = now + HANDSHAKE_RESEND_S
-                    deadline = now + timeout
-            elif now >= deadline:
-                node.watchdog_expired()
-                break
-        node.integrate(ts)
-        node.latch_voltage()
-        node.k += 1
-
-
-def run_node(node: PlantNode, mode: str, stop: threading.Event, realtime_priority: bool = False) -> None:
-    """Run `node` in `mode` ("lockstep" | "realtime") until its duration is done or `stop` is set,
-    then `node.stop()` (zero voltage, last status). Real time asks for SCHED_FIFO etc. only with
-    `realtime_priority` (hil.scheduler's realtime=True)."""
-    try:
-        if mode == "lockstep":
-            run_lockstep(node, stop.is_set)
-        else:
-            scheduler = FixedPeriodScheduler(node.cfg.plant_period_s, realtime=realtime_priority)
-            scheduler.run(RealtimeTick(node, stop.is_set), stop=stop)
-    finally:
-        node.stop()
-
-
-class RealtimeTick:
-    """The scheduler's tick for real-time mode: ``tick(j, t_due_s)`` runs plant tick j.
-
-    Skipped deadlines (j jumped) are integrated first with the voltage held and counted in
-    `node.overruns`; SENSORS go out when j is a multiple of the plant period divider. The watchdog
-    counts executed ticks that brought no valid VOLTAGE (a stall of this process is no trip).
-    """
-
-    def __init__(self, node: PlantNode, stop: Callable[[], bool]) -> None:
-        self.node = node
-        self.stop = stop
-        self.divider = node.cfg.plant_period_divider
-        self.dt = node.cfg.plant_period_s
-        self.watchdog_ticks = node.cfg.watchdog_periods * self.divider
-        self._j_next = 0
-        self._idle_ticks = 0
-        node.set_answer_window(node.cfg.watchdog_periods - 1)
-
-    def __call__(self, j: int, t_due_s: float) -> bool:
-        node = self.node
-        if self.stop() or node.finished:
-            return False
-        dt = self.dt
-        while self._j_next < j and not node.finished:
-            node.integrate(dt)
-            node.overruns += 1
-            self._advance_j()
-        if node.finished:
-            return False
-        accepted = node.voltages_accepted
-        while node.receive(0.0):
-            pass
-        if node.voltages_accepted != accepted or node.state is not NodeState.RUNNING:
-            self._idle_ticks = 0
-        else:
-            self._idle_ticks += 1
-            if self._idle_ticks >= self.watchdog_ticks:
-                node.watchdog_expired()
-        node.latch_voltage()
-        if j % self.divider == 0:
-            node.sample_and_send()
-        node.service(t_due_s)
-        node.integrate(dt)
-        self._advance_j()
-        return True
-
-    def _advance_j(self) -> None:
-        self._j_next += 1
-        if self._j_next % self.divider == 0:
-            self.node.k = self._j_next // self.divider
-
-
-#: columns of PlantTrace, one row per plant period: the state at t and what is held over [t, t + dt]
-TRACE_COLUMNS = ("t", "u_alpha", "u_beta", "tau_load", "i_d", "i_q", "omega_m", "theta_e", "state", "faults")
-
-
-class PlantTrace:
-    """StepHook recording the applied voltage and the true state per plant period (for tests and --trace).
-
-    Rows go into growing `array('d')` columns (no per-row objects besides the floats).
-    """
-
-    def __init__(self) -> None:
-        self.columns = {name: array("d") for name in TRACE_COLUMNS}
-        self._append = tuple(self.columns[name].append for name in TRACE_COLUMNS)
-
-    def __call__(self, node: PlantNode, t_s: float, tau_load: float) -> None:
-        m = node.model
-        a = self._append
-        a[0](t_s)
-        a[1](node.u_alpha)
-        a[2](node.u_beta)
-        a[3](tau_load)
-        a[4](m.i_d)
-        a[5](m.i_q)
-        a[6](m.omega_m)
-        a[7](m.theta_e)
-        a[8](node.state)
-        a[9](node.faults)
-
-    def __len__(self) -> int:
-        return len(self.columns["t"])
-
-    def arrays(self) -> dict:
-        """The columns as numpy arrays."""
-        return {name: np.frombuffer(col, dtype=float).copy() for name, col in self.columns.items()}
-
-    def save(self, path: str) -> None:
-        """Write .npz (numpy) or .csv (header row, full float precision) by the file suffix."""
-        arrays = self.arrays()
-        if path.endswith(".npz"):
-            np.savez(path, **arrays)
-        else:
-            np.savetxt(path, np.column_stack([arrays[n] for n in TRACE_COLUMNS]), delimiter=",",
-                       header=",".join(TRACE_COLUMNS), comments="", fmt="%.17g")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 
 from controllers.signals import attribute_reader
-from hil import signals as sig
+from hil.telemetry import signals as sig
 
 TS = 1e-3
 W_1 = 1.0

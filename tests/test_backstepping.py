@@ -8,7 +8,7 @@ from hypothesis import given, settings, strategies as st
 from scipy.integrate import solve_ivp
 
 from controllers.backstepping import AdaptiveBackstepping, BacksteppingGains, SampledBackstepping, StrictFeedbackModel
-from hil.paper import ManipulatorPars
+from hil.paper.manipulator import ManipulatorPars
 
 
 def manipulator():

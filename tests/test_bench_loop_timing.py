@@ -7,7 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from hil.scheduler import AUTO_STRATEGY
+from hil.clock.scheduler import AUTO_STRATEGY
 
 SCRIPT = Path(__file__).resolve().parent.parent / "bench" / "loop_timing.py"
 KEYS = {"rate_hz", "strategy", "p50_us", "p99_us", "max_us", "overrun_fraction", "cpu_fraction"}

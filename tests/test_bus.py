@@ -8,7 +8,7 @@ import pytest
 
 from drivers.bus import BusMonitor, BusSpec, open_bus, receive_filters
 from drivers.protocol import Codec, Msg, Receiver
-from hil.errors import BenchError
+from drivers.errors import DriverError
 
 
 @pytest.mark.parametrize(("spec", "expected"), [
@@ -33,13 +33,13 @@ def test_parse_spec(spec, expected):
     ("udp_multicast:239.0.0.1", "not allowed"),
 ])
 def test_bad_specs_name_the_problem(spec, message):
-    with pytest.raises(BenchError, match=message):
+    with pytest.raises(DriverError, match=message):
         BusSpec.parse(spec)
 
 
 def test_udp_multicast_refused_from_python_can_config(monkeypatch):
     monkeypatch.setattr(can, "rc", {"interface": "udp_multicast", "channel": "239.74.163.2"})
-    with pytest.raises(BenchError, match="udp_multicast interface is not allowed"):
+    with pytest.raises(DriverError, match="udp_multicast interface is not allowed"):
         open_bus(None)
 
 
@@ -49,7 +49,7 @@ def test_missing_python_can_config_is_explained(monkeypatch):
         monkeypatch.delenv(name, raising=False)
     monkeypatch.setenv("HOME", "/nonexistent")
     monkeypatch.setattr(can.util, "CONFIG_FILES", [])
-    with pytest.raises(BenchError, match="no CAN bus given"):
+    with pytest.raises(DriverError, match="no CAN bus given"):
         open_bus(None)
 
 
@@ -91,7 +91,7 @@ def _socketcan_errno():
 
 def test_socketcan_failure_points_to_doctor():
     # Without AF_CAN (this machine) or without the interface, the message says what to do.
-    with pytest.raises(BenchError) as info:
+    with pytest.raises(DriverError) as info:
         open_bus("socketcan:pmsmnone0")
     text = str(info.value)
     assert "socketcan:pmsmnone0" in text and "pmsm-bench doctor" in text
@@ -102,7 +102,7 @@ def test_socketcan_failure_points_to_doctor():
 
 
 def test_missing_vendor_library_is_a_bench_error():
-    with pytest.raises(BenchError, match=r"cannot open pcan:PCAN_USBBUS1@500000: .*pmsm-bench doctor"):
+    with pytest.raises(DriverError, match=r"cannot open pcan:PCAN_USBBUS1@500000: .*pmsm-bench doctor"):
         open_bus("pcan:PCAN_USBBUS1@500000")
 
 

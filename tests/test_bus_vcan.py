@@ -8,7 +8,7 @@ import pytest
 
 from drivers.bus import BusMonitor, open_bus
 from drivers.protocol import Codec, Msg, Receiver
-from hil.errors import BenchError
+from drivers.errors import DriverError
 
 pytestmark = [
     pytest.mark.vcan,
@@ -32,5 +32,5 @@ def test_kernel_filters_pass_only_consumed_ids():
 
 
 def test_missing_interface_says_how_to_create_it():
-    with pytest.raises(BenchError, match=r"ip link add dev vcan9 type vcan.*pmsm-bench doctor"):
+    with pytest.raises(DriverError, match=r"ip link add dev vcan9 type vcan.*pmsm-bench doctor"):
         open_bus("socketcan:vcan9")

@@ -13,10 +13,11 @@ import pytest
 
 from controllers import ControllerFault
 from drivers.protocol import Codec, Command, Fault, Msg, NodeState
-from hil.controller_node import ControllerNode
-from hil.scenario import load_scenario
-from hil.sil import run_sil
-from plant_emulator.node import NodeCfg, PlantNode, run_lockstep
+from hil.engine.controller_node import ControllerNode
+from hil.config.scenario import load_scenario
+from hil.engine.sil import run_sil
+from hil.engine.plant_loops import run_lockstep
+from plant_emulator.node import NodeCfg, PlantNode
 
 SCENARIO = "scenarios/speed-step.toml"
 _channels = itertools.count()

@@ -9,10 +9,10 @@ import pytest
 from PIL import Image
 from rerun.chunk import RrdReader
 
-from hil import signals as sig
-from hil.dashboard import FULL_TAB, build_blueprint, render_png
-from hil.rerun_sink import SinkSpec, open_sink, viewer_executable
-from hil.telemetry import TelemetryRecorder
+from hil.telemetry import signals as sig
+from hil.telemetry.dashboard import FULL_TAB, build_blueprint, render_png
+from hil.telemetry.sink import SinkSpec, open_sink, viewer_executable
+from hil.telemetry.recorder import TelemetryRecorder
 from telemetry_fakes import TS, FakeSignals, bus_row, loop_row, plant_row
 
 LAVAPIPE_ICDS = [Path("/usr/share/vulkan/icd.d"), Path("/etc/vulkan/icd.d")]

@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from hil import signals as sig
-from hil.comparison import comparison_rows, comparison_table
-from hil.figures import figures_from_rrd, run_from_columns, write_figures
-from hil.rerun_sink import SinkSpec, open_sink
-from hil.telemetry import TelemetryRecorder
+from hil.telemetry import signals as sig
+from hil.results.comparison import comparison_rows, comparison_table
+from hil.telemetry.figures import figures_from_rrd, run_from_columns, write_figures
+from hil.telemetry.sink import SinkSpec, open_sink
+from hil.telemetry.recorder import TelemetryRecorder
 from telemetry_fakes import TS, FakeSignals, loop_row
 
 

@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from controllers import (SIGNAL_NAMES, BacksteppingFoc, BacksteppingFocGains, CascadePiFoc, ControllerFault,
-                         build_controller)
+from controllers import SIGNAL_NAMES, BacksteppingFoc, BacksteppingFocGains, CascadePiFoc, ControllerFault
+from hil.config.controllers import build_controller
 from hil.errors import ConfigError
-from hil.scenario import parse_scenario
-from hil.sil import run_sil
+from hil.config.scenario import parse_scenario
+from hil.engine.sil import run_sil
 from plant_emulator.params import default_pmsm
 
 SPEED_STEP = Path(__file__).resolve().parents[1] / "scenarios" / "speed-step.toml"

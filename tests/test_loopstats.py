@@ -10,7 +10,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from hil.loopstats import HISTOGRAM_EDGES_US, LoopStats, percentile
+from hil.clock.loopstats import HISTOGRAM_EDGES_US, LoopStats, percentile
 
 latenesses_ns = st.lists(st.integers(min_value=-1_000, max_value=50_000_000), min_size=1, max_size=300)
 

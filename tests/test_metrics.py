@@ -5,9 +5,9 @@ import math
 import numpy as np
 import pytest
 
-from hil.metrics import Traces, compute_metrics, settling_and_overshoot
-from hil.reference import RampSetpoint, SineSetpoint, StepSetpoint, TableSetpoint
-from hil.verdict import evaluate
+from hil.results.metrics import Traces, compute_metrics, settling_and_overshoot
+from controllers.reference import RampSetpoint, SineSetpoint, StepSetpoint, TableSetpoint
+from hil.results.verdict import evaluate
 
 
 def _traces(t, ref, omega, e1=None, u=None, sat=None):

@@ -4,7 +4,7 @@ import json
 
 import pytest
 
-from hil.cli import main
+from hil.commands.main import main
 
 KEYS = {"k", "xi", "r", "o", "lam", "mean_abs_eta1", "mean_abs_e1", "mean_abs_e2", "rms_eta1", "max_e_over_w"}
 

@@ -12,12 +12,13 @@ from hil.errors import ConfigError
 from plant_emulator.config import PlantConfig
 from plant_emulator.loads import ConstantLoad, RampLoad, SpeedProportionalLoad, StepLoad
 from plant_emulator.params import default_pmsm
+from hil.config.plant import plant_config_from_dict
 
 SCENARIO = Path(__file__).resolve().parents[1] / "scenarios" / "speed-step.toml"
 
 
 def test_empty_scenario_is_the_default_machine_unloaded():
-    cfg = PlantConfig.from_dict({})
+    cfg = plant_config_from_dict({})
     assert cfg.nominal == cfg.true_pars == default_pmsm()
     assert cfg.substeps is None and cfg.plant_period_divider == 1 and cfg.watchdog_periods == 3
     assert cfg.inverter_limit == "circle"
@@ -26,19 +27,19 @@ def test_empty_scenario_is_the_default_machine_unloaded():
 
 
 def test_other_sections_are_ignored():
-    assert PlantConfig.from_dict({"run": {"ts": 1e-3}, "criteria": {"x": 1}}).nominal == default_pmsm()
+    assert plant_config_from_dict({"run": {"ts": 1e-3}, "criteria": {"x": 1}}).nominal == default_pmsm()
 
 
 @pytest.mark.skipif(not SCENARIO.exists(), reason="scenarios/speed-step.toml not in this checkout")
 def test_speed_step_scenario():
-    cfg = PlantConfig.from_dict(tomllib.loads(SCENARIO.read_text()))
+    cfg = plant_config_from_dict(tomllib.loads(SCENARIO.read_text()))
     assert cfg.true_pars.J == pytest.approx(1.1 * cfg.nominal.J)
     assert cfg.true_pars.psi_f == pytest.approx(0.9 * cfg.nominal.psi_f)
     assert cfg.load.torque(1.0, 0.0) == pytest.approx(14.0)
 
 
 def test_machine_overrides_and_derived_trips():
-    cfg = PlantConfig.from_dict({"machine": {"n_p": 4, "J": 0.02, "i_max": 20, "deviation": {"R_s": 1.2}}})
+    cfg = plant_config_from_dict({"machine": {"n_p": 4, "J": 0.02, "i_max": 20, "deviation": {"R_s": 1.2}}})
     assert cfg.nominal.n_p == 4 and cfg.nominal.J == 0.02 and cfg.nominal.i_max == 20.0
     assert cfg.nominal.i_trip == pytest.approx(30.0)
     assert cfg.true_pars.R_s == pytest.approx(1.2 * 3.6)
@@ -46,7 +47,7 @@ def test_machine_overrides_and_derived_trips():
 
 
 def test_plant_and_sensor_settings():
-    cfg = PlantConfig.from_dict({"plant": {
+    cfg = plant_config_from_dict({"plant": {
         "substeps": 4, "plant_period_divider": 2, "watchdog_periods": 5, "inverter_limit": "hexagon",
         "omega_m_initial": 10.0, "theta_e_initial": 1.0,
         "sensors": {"current_noise_std": 0.01, "current_lsb": 0.005, "encoder_counts": 4096, "speed_source": "encoder"},
@@ -67,7 +68,7 @@ def test_plant_and_sensor_settings():
     ],
 )
 def test_load_profiles(section, expected):
-    assert PlantConfig.from_dict({"load": section}).load == expected
+    assert plant_config_from_dict({"load": section}).load == expected
 
 
 @pytest.mark.parametrize("drift, key", [
@@ -78,14 +79,14 @@ def test_load_profiles(section, expected):
 ])
 def test_drifts_that_are_physical_alone_but_not_together_are_refused(drift, key):
     for field, entry in drift.items():  # each one alone is accepted
-        PlantConfig.from_dict({"plant": {"drift": {field: entry}}})
+        plant_config_from_dict({"plant": {"drift": {field: entry}}})
     with pytest.raises(ConfigError, match="at t = [36] s the drifted machine has .*_trip: must be >=") as err:
-        PlantConfig.from_dict({"plant": {"drift": drift}})
+        plant_config_from_dict({"plant": {"drift": drift}})
     assert err.value.key == key
 
 
 def test_drift_ramps_the_true_parameter():
-    cfg = PlantConfig.from_dict({"machine": {"deviation": {"R_s": 1.1}},
+    cfg = plant_config_from_dict({"machine": {"deviation": {"R_s": 1.1}},
                                  "plant": {"drift": {"R_s": {"factor": 1.5, "t_start": 1.0, "t_end": 2.0}}}})
     assert cfg.pars_at(0.5).R_s == pytest.approx(1.1 * 3.6)
     assert cfg.pars_at(1.5).R_s == pytest.approx(1.25 * 1.1 * 3.6)
@@ -135,6 +136,6 @@ def test_drift_ramps_the_true_parameter():
 )
 def test_bad_input_names_the_key(scenario, key):
     with pytest.raises(ConfigError) as info:
-        PlantConfig.from_dict(scenario)
+        plant_config_from_dict(scenario)
     assert info.value.key == key
     assert str(info.value).startswith(key + ":")

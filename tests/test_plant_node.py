@@ -12,8 +12,11 @@ from drivers.e2e import protect
 from drivers.protocol import Codec, Command, Fault, Msg, NodeState
 from plant_emulator.config import PlantConfig
 from plant_emulator.model import PmsmModel
-from plant_emulator.node import CONSUMES, NodeCfg, PlantNode, PlantTrace, RealtimeTick, run_lockstep
+from hil.engine.plant_loops import RealtimeTick, run_lockstep
+from plant_emulator.node import CONSUMES, NodeCfg, PlantNode
+from plant_emulator.trace import PlantTrace
 from plant_node_helpers import ScriptedController, on_wire, rotating_voltage
+from hil.config.plant import plant_config_from_dict
 
 SCENARIO = {"machine": {"deviation": {"R_s": 1.1, "J": 0.9}},
             "load": {"profile": "speed-proportional", "coefficient": 0.01, "torque": 0.5}}
@@ -37,7 +40,7 @@ def buses(channel):
 def lockstep_run(plant_bus, ctrl_bus, plant=None, script=rotating_voltage, answer_periods=None, **cfg):
     """Run the plant in lockstep (this thread) against a ScriptedController; returns (node, trace, controller)."""
     trace = PlantTrace()
-    node = PlantNode(plant_bus, plant or PlantConfig.from_dict(SCENARIO), NodeCfg(**cfg), hooks=(trace,))
+    node = PlantNode(plant_bus, plant or plant_config_from_dict(SCENARIO), NodeCfg(**cfg), hooks=(trace,))
     with ScriptedController(ctrl_bus, script, answer_periods) as ctrl:
         run_lockstep(node, lambda: False)
         node.stop()
@@ -63,7 +66,7 @@ def test_lockstep_trajectory_is_the_offline_model_fed_the_decoded_voltages(buses
     assert node.k == 300 and len(tr["t"]) == 300
     assert node.state_at_stop is NodeState.RUNNING and node.faults == 0
     codec = Codec(1)
-    ref = offline(PlantConfig.from_dict(SCENARIO), [on_wire(codec, *rotating_voltage(k)) for k in range(300)], 1e-3)
+    ref = offline(plant_config_from_dict(SCENARIO), [on_wire(codec, *rotating_voltage(k)) for k in range(300)], 1e-3)
     got = np.column_stack([tr[n] for n in ("t", "u_alpha", "u_beta", "tau_load", "i_d", "i_q", "omega_m", "theta_e")])
     np.testing.assert_array_equal(got[:, 1:], ref[:, 1:])  # same floats: same voltages, same integrator
     np.testing.assert_allclose(got[:, 0], ref[:, 0], rtol=0, atol=1e-12)
@@ -85,7 +88,7 @@ def test_two_lockstep_runs_are_bit_identical(channel):
     for i in range(2):
         ch = f"{channel}-{i}"
         with can.Bus(interface="virtual", channel=ch) as pb, can.Bus(interface="virtual", channel=ch) as cb:
-            node, tr, ctrl = lockstep_run(pb, cb, PlantConfig.from_dict(noisy), duration_s=0.2, frame_loss=0.05, seed=3)
+            node, tr, ctrl = lockstep_run(pb, cb, plant_config_from_dict(noisy), duration_s=0.2, frame_loss=0.05, seed=3)
             runs.append((tr, ctrl.sensors, node.frames_lost_injected))
     (a, sa, la), (b, sb, lb) = runs
     for name in a:
@@ -120,7 +123,7 @@ def test_lockstep_watchdog_zeroes_the_voltage_and_reports_it(buses):
 def test_clear_fault_resumes_only_after_the_host_command(buses):
     plant_bus, ctrl_bus = buses
     trace = PlantTrace()
-    node = PlantNode(plant_bus, PlantConfig.from_dict(SCENARIO), NodeCfg(lockstep_timeout_s=0.02), hooks=(trace,))
+    node = PlantNode(plant_bus, plant_config_from_dict(SCENARIO), NodeCfg(lockstep_timeout_s=0.02), hooks=(trace,))
     stop = threading.Event()
     with ScriptedController(ctrl_bus, lambda k: (20.0, 0.0), answer_periods=20) as ctrl:  # 5.6 A: no trip
         runner = threading.Thread(target=run_lockstep, args=(node, stop.is_set), daemon=True)
@@ -157,7 +160,7 @@ def frame(fid: int, data: bytes, **kw) -> can.Message:
 @pytest.fixture
 def node(buses):
     plant_bus, _ = buses
-    n = PlantNode(plant_bus, PlantConfig.from_dict({}), NodeCfg())
+    n = PlantNode(plant_bus, plant_config_from_dict({}), NodeCfg())
     n.sample_and_send()  # SENSORS 0 is out; VOLTAGE must answer seq 0
     return n
 
@@ -265,7 +268,7 @@ def test_machine_limits_trip(node, attr, value, fault):
 
 def test_drift_sets_the_machine_data_of_every_period(buses):
     plant_bus, _ = buses
-    plant = PlantConfig.from_dict({"plant": {"drift": {"R_s": {"factor": 1.5, "t_start": 0.002, "t_end": 0.004}}}})
+    plant = plant_config_from_dict({"plant": {"drift": {"R_s": {"factor": 1.5, "t_start": 0.002, "t_end": 0.004}}}})
     n = PlantNode(plant_bus, plant, NodeCfg())
     for _ in range(7):
         t = n.model.t
@@ -295,7 +298,7 @@ def test_status_pages_round_robin_with_counters(buses, node):
 
 
 def realtime_node(plant_bus, divider=1, watchdog_periods=3):
-    plant = PlantConfig.from_dict({"plant": {"plant_period_divider": divider}})
+    plant = plant_config_from_dict({"plant": {"plant_period_divider": divider}})
     n = PlantNode(plant_bus, plant, NodeCfg(plant_period_divider=divider, watchdog_periods=watchdog_periods))
     return n, RealtimeTick(n, lambda: False)
 
@@ -365,10 +368,10 @@ def test_realtime_divider_and_overrun_catch_up(buses):
 
 
 def test_realtime_run_on_the_scheduler(buses):
-    from plant_emulator.node import run_node
+    from hil.engine.plant_loops import run_node
 
     plant_bus, ctrl_bus = buses
-    node = PlantNode(plant_bus, PlantConfig.from_dict({}), NodeCfg(duration_s=0.1))
+    node = PlantNode(plant_bus, plant_config_from_dict({}), NodeCfg(duration_s=0.1))
     with ScriptedController(ctrl_bus, lambda k: (20.0, 0.0)) as ctrl:
         run_node(node, "realtime", threading.Event())
     assert node.k == 100 and node.model.t == pytest.approx(0.1)  # skipped deadlines integrated: sim time = wall time

@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 
 from drivers.protocol import NodeState
-from hil.cli import main
-from plant_emulator.node import TRACE_COLUMNS
+from hil.commands.main import main
+from plant_emulator.trace import TRACE_COLUMNS
 from plant_node_helpers import ScriptedController
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -86,7 +86,7 @@ def test_sigterm_stops_with_zero_voltage_a_final_status_and_exit_0(tmp_path, suf
 
 def test_the_trace_is_written_when_the_run_dies_with_an_error(tmp_path, monkeypatch, capsys):
     """A bus that fails mid-run still leaves the periods run so far in --trace, and exits 3 naming it."""
-    import plant_emulator.cli as plant_cli
+    import hil.commands.plant as plant_cli
 
     def run_then_fail(node, mode, stop, realtime_priority):
         for k in range(5):

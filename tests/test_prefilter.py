@@ -4,7 +4,7 @@ import math
 
 import pytest
 
-from controllers import build_prefilter
+from hil.config.controllers import build_prefilter
 from controllers.prefilter import PrefilterPars, SpeedPrefilter
 from hil.errors import ConfigError
 

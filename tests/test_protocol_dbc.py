@@ -18,7 +18,7 @@ from drivers.protocol import (
     frame_id,
     load_database,
 )
-from hil.errors import BenchError, ConfigError
+from drivers.errors import DbcError, NodeIdError
 
 
 def test_cantools_dump_lists_every_message():
@@ -55,7 +55,7 @@ def test_frame_id_layout():
     assert frame_id(0, Msg.HOST_COMMAND) == 0x001
     assert frame_id(1, Msg.SENSORS) == 0x023
     assert frame_id(NODE_ID_MAX, Msg.HEARTBEAT_CTRL) == 0x7FF
-    with pytest.raises(ConfigError, match="node_id"):
+    with pytest.raises(NodeIdError, match="node_id"):
         frame_id(NODE_ID_MAX + 1, Msg.SENSORS)
 
 
@@ -83,7 +83,7 @@ def test_fault_bits_documented_in_dbc():
 
 
 def test_bad_dbc_path_is_a_bench_error(tmp_path):
-    with pytest.raises(BenchError, match="cannot load the protocol DBC"):
+    with pytest.raises(DbcError, match="cannot load the protocol DBC"):
         load_database(str(tmp_path / "missing.dbc"))
 
 
@@ -93,5 +93,5 @@ def test_dbc_missing_a_message_is_named(tmp_path):
     trimmed = "\n".join(line for line in trimmed.splitlines() if " 63 " not in line)
     path = tmp_path / "trimmed.dbc"
     path.write_text(trimmed)
-    with pytest.raises(BenchError, match="HEARTBEAT_CTRL is missing"):
+    with pytest.raises(DbcError, match="HEARTBEAT_CTRL is missing"):
         load_database(str(path))

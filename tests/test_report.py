@@ -3,7 +3,7 @@
 import json
 import math
 
-from hil.report import table, to_json
+from hil.results.report import table, to_json
 
 
 def test_table_aligns_values_with_their_units():

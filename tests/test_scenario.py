@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 from hil.errors import ConfigError
-from hil.scenario import load_scenario, parse_scenario
+from hil.config.scenario import load_scenario, parse_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = sorted((ROOT / "scenarios").glob("*.toml"))
@@ -73,11 +73,11 @@ def test_cli_reports_bad_scenario_without_traceback(tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text((ROOT / "scenarios" / "speed-step.toml").read_text().replace("[load]", "[load]\nfoo = 1"))
     for command in ("simulate", "up"):
-        proc = subprocess.run([sys.executable, "-m", "hil.cli", command, str(bad)], capture_output=True,
+        proc = subprocess.run([sys.executable, "-m", "hil.commands.main", command, str(bad)], capture_output=True,
                               text=True, cwd=ROOT, timeout=60)
         assert proc.returncode == 2, proc.stderr
         assert "load.foo" in proc.stderr and "Traceback" not in proc.stderr
-    missing = subprocess.run([sys.executable, "-m", "hil.cli", "simulate", str(tmp_path / "nope.toml")],
+    missing = subprocess.run([sys.executable, "-m", "hil.commands.main", "simulate", str(tmp_path / "nope.toml")],
                              capture_output=True, text=True, cwd=ROOT, timeout=60)
     assert missing.returncode == 2 and "no such file" in missing.stderr
 
@@ -103,7 +103,7 @@ def test_a_plant_trip_fails_simulate_and_up_alike_with_exit_3(tmp_path):
     scenario = tmp_path / "trip.toml"
     scenario.write_text(TRIPPING)
     for command, extra in (("simulate", []), ("up", ["--no-progress"])):
-        proc = subprocess.run([sys.executable, "-m", "hil.cli", command, str(scenario), "--json", "--rerun", "off",
+        proc = subprocess.run([sys.executable, "-m", "hil.commands.main", command, str(scenario), "--json", "--rerun", "off",
                                "--out", str(tmp_path / command), *extra],
                               capture_output=True, text=True, cwd=ROOT, timeout=120)
         assert proc.returncode == 3, (command, proc.stderr)

@@ -14,10 +14,10 @@ import time
 
 import pytest
 
-import hil.scheduler as scheduler_module
+import hil.clock.scheduler as scheduler_module
 from hil.errors import ConfigError
-from hil.rt import allowed_cpus, timerfd_unavailable_reason
-from hil.scheduler import AUTO_STRATEGY, FixedPeriodScheduler
+from hil.clock.rt import allowed_cpus, timerfd_unavailable_reason
+from hil.clock.scheduler import AUTO_STRATEGY, FixedPeriodScheduler
 
 CALL_COST_NS = 100
 

@@ -12,13 +12,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hil import signals as sig
+from hil.telemetry import signals as sig
 from hil.errors import ConfigError
-from hil.recording import read_rrd
-from hil.rerun_sink import (
+from hil.telemetry.recording import read_rrd
+from hil.telemetry.sink import (
     DEFAULT_CONNECT_URL, SinkSpec, add_rerun_argument, free_port, open_sink, parse_sink_spec, viewer_env,
 )
-from hil.telemetry import TelemetryRecorder
+from hil.telemetry.recorder import TelemetryRecorder
 from telemetry_fakes import TS, FakeSignals
 
 DOCS = Path(__file__).resolve().parents[1] / "docs" / "telemetry.md"

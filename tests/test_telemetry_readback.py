@@ -8,10 +8,10 @@ import time
 import numpy as np
 import pytest
 
-from hil import signals as sig
-from hil.recording import read_rrd
-from hil.rerun_sink import SinkSpec, open_sink
-from hil.telemetry import TelemetryRecorder
+from hil.telemetry import signals as sig
+from hil.telemetry.recording import read_rrd
+from hil.telemetry.sink import SinkSpec, open_sink
+from hil.telemetry.recorder import TelemetryRecorder
 from plant_emulator.params import default_pmsm
 from telemetry_fakes import TS, FakeSignals, bus_row, expected_row, loop_row, plant_row
 

@@ -10,9 +10,9 @@ import subprocess
 
 import pytest
 
-from hil.recording import read_rrd
-from hil.rerun_sink import SinkSpec, open_sink, viewer_executable
-from hil.telemetry import TelemetryRecorder
+from hil.telemetry.recording import read_rrd
+from hil.telemetry.sink import SinkSpec, open_sink, viewer_executable
+from hil.telemetry.recorder import TelemetryRecorder
 from telemetry_fakes import TS, FakeSignals
 
 pytestmark = [

@@ -5,7 +5,7 @@ import math
 import numpy as np
 
 from controllers.signals import FocSignals
-from hil.trace import CONTROLLER_SIGNALS, TraceBuffer
+from hil.results.trace import CONTROLLER_SIGNALS, TraceBuffer
 
 
 def test_rows_columns_and_gaps():
@@ -24,6 +24,6 @@ def test_rows_columns_and_gaps():
 
 
 def test_telemetry_table_covers_exactly_the_controller_signals():
-    from hil import signals as sig
+    from hil.telemetry import signals as sig
 
     assert tuple(s.name for s in sig.CONTROLLER + sig.OBSERVER) == CONTROLLER_SIGNALS

@@ -13,8 +13,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hil import signals as sig
-from hil.recording import read_rrd
+from hil.telemetry import signals as sig
+from hil.telemetry.recording import read_rrd
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -22,7 +22,7 @@ ROOT = Path(__file__).resolve().parents[1]
 @pytest.fixture(scope="module")
 def run(tmp_path_factory):
     out = tmp_path_factory.mktemp("up-realtime")
-    proc = subprocess.run([sys.executable, "-m", "hil.cli", "up", "scenarios/realtime-10s.toml", "--bus",
+    proc = subprocess.run([sys.executable, "-m", "hil.commands.main", "up", "scenarios/realtime-10s.toml", "--bus",
                            "virtual:up-recording-test", "--json", "--no-progress", "--out", str(out)],
                           cwd=ROOT, capture_output=True, text=True, timeout=300)
     report = json.loads(proc.stdout)
@@ -78,7 +78,7 @@ def test_state_changes_are_text_events(run):
 
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
 def test_an_interrupted_run_still_leaves_every_tick_in_its_recording(tmp_path, signum):
-    proc = subprocess.Popen([sys.executable, "-m", "hil.cli", "up", "scenarios/realtime-10s.toml", "--duration", "600",
+    proc = subprocess.Popen([sys.executable, "-m", "hil.commands.main", "up", "scenarios/realtime-10s.toml", "--duration", "600",
                              "--bus", f"virtual:up-interrupted-{signum}", "--json", "--no-progress", "--out",
                              str(tmp_path)], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:

@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 
 import drivers.vcan as vcan
-from hil.cli import main as cli_main
+from hil.commands.main import main as cli_main
 
 HARNESS = Path(__file__).resolve().parent / "vm" / "run-in-vcan-vm"
 

@@ -21,7 +21,7 @@ from drivers.protocol import Codec, Fault, Msg, NodeState
 
 ROOT = Path(__file__).resolve().parents[2]
 BUS = "socketcan:vcan0"
-CLI = [sys.executable, "-m", "hil.cli"]
+CLI = [sys.executable, "-m", "hil.commands.main"]
 QUIET = ["--rerun", "off", "--no-progress"]
 #: generous: Python inside the micro-VM is ≈ 8× slower than on the host
 STARTUP_S = 120.0
@@ -242,7 +242,7 @@ def test_host_commands_steer_a_running_bench(tmp_path):
 
 
 def test_recordings_of_both_processes_join_into_one(tmp_path):
-    from hil.recording import read_rrd
+    from hil.telemetry.recording import read_rrd
 
     up = _cli("up", "scenarios/speed-step.toml", "--bus", BUS, "--no-progress", "--json", "--duration", "0.5",
               "--out", str(tmp_path / "up"))

@@ -20,7 +20,7 @@ import pytest
 
 from drivers.e2e import protect
 from drivers.protocol import Codec, Fault, Msg, NodeState, load_database
-from hil.scenario import load_scenario
+from hil.config.scenario import load_scenario
 from plant_emulator.model import PmsmModel
 
 from can_tools import Candump, tool

@@ -1,6 +1,6 @@
 """One control tick, the same in every mode: set-point → prefilter → FOC controller → αβ voltage.
 
-The offline engine (`hil.sil`) and the controller node on the bus (`hil.controller_node`) both
+The offline engine (`hil.engine.sil`) and the controller node on the bus (`hil.engine.controller_node`) both
 drive a ControlTask, so a scenario means the same thing offline, in lockstep and in real time.
 """
 
@@ -8,8 +8,9 @@ from __future__ import annotations
 
 from collections import deque
 
-from controllers import build_controller, build_prefilter
-from hil.scenario import CONTROLLERS, Scenario
+from controllers.prefilter import SpeedPrefilter
+from hil.config.controllers import controller_from_gains
+from hil.config.scenario import Scenario
 
 
 class ControlTask:
@@ -27,9 +28,8 @@ class ControlTask:
         self.controller_name = controller_name or scenario.run.controller
         self.ts_s = scenario.run.ts_s
         nominal = scenario.plant.nominal
-        gains = scenario.gains.get(self.controller_name, {})
-        self.controller = build_controller(self.controller_name, nominal, dict(gains), self.ts_s)
-        self.prefilter = build_prefilter(dict(scenario.prefilter), self.ts_s)
+        self.controller = controller_from_gains(self.controller_name, nominal, scenario.gains[self.controller_name])
+        self.prefilter = SpeedPrefilter(scenario.prefilter)
         self.setpoint = scenario.setpoint
         self.override_setpoint: float | None = None
         self.omega_sp = 0.0
@@ -65,10 +65,3 @@ class ControlTask:
         line.append(u_ab)
         return line.popleft()
 
-
-def validate_controllers(scenario: Scenario) -> None:
-    """Build every controller the scenario configures (and the chosen one), so bad gains fail at load time."""
-    names = set(scenario.gains) | {scenario.run.controller}
-    for name in sorted(names):
-        if name in CONTROLLERS:
-            ControlTask(scenario, name)

@@ -1,6 +1,6 @@
 """The paper's Table-1 style comparison of controllers run on the same scenario.
 
-Rows are controllers, columns the speed-tracking metrics of `hil.metrics.compute_metrics`
+Rows are controllers, columns the speed-tracking metrics of `hil.results.metrics.compute_metrics`
 (η_1 = ω_m − ω_ref):
     RMSE η_1            rmse_speed               [rad/s]
     mean |η_1|          mean_abs_speed_error     [rad/s]

@@ -2,12 +2,16 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
-from typing import Any
+from typing import Any, Mapping, TypeVar
+
+from controllers.gains import GainError
 
 from hil.errors import ConfigError
 
 _MISSING = object()
+G = TypeVar("G")
 
 
 class Table:
@@ -113,3 +117,32 @@ class Table:
         unknown = sorted(set(self._data) - self._read)
         if unknown:
             raise ConfigError(self.key(unknown[0]), "unknown key", "check the spelling against docs/scenarios.md")
+
+
+def _typed(field: dataclasses.Field, value: Any, key: str) -> Any:
+    kind = field.type if isinstance(field.type, str) else field.type.__name__
+    if kind == "bool":
+        if not isinstance(value, bool):
+            raise ConfigError(key, f"must be true or false, got {value!r}")
+        return value
+    if kind == "int":
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(key, f"must be an integer, got {value!r}")
+        return value
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ConfigError(key, f"must be a number, got {value!r}")
+    return float(value)
+
+
+def dataclass_from_mapping(cls: type[G], mapping: Mapping[str, Any], prefix: str) -> G:
+    """cls(**mapping) with every key known and typed; errors name `prefix.<key>`."""
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    values = {}
+    for key, value in mapping.items():
+        if key not in fields:
+            raise ConfigError(f"{prefix}.{key}", "unknown gain", f"known: {', '.join(fields)}")
+        values[key] = _typed(fields[key], value, f"{prefix}.{key}")
+    try:
+        return cls(**values)
+    except GainError as exc:
+        raise ConfigError(f"{prefix}.{exc.field}", exc.problem) from None

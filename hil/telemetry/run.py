@@ -17,7 +17,7 @@ RECORDING_NAME = "recording.rrd"
 class RunTelemetry:
     def __init__(self, spec, out_dir: Path, prefixes: tuple[str, ...] = ("",), *,
                  recording_id: str | None = None, blueprint: bool = True) -> None:
-        """`spec`: a hil.rerun_sink.SinkSpec; with kind "off" Rerun is not even imported.
+        """`spec`: a hil.telemetry.sink.SinkSpec; with kind "off" Rerun is not even imported.
         `recording_id`: join that recording (another process's); `blueprint`: send the dashboard."""
         self.save_path = out_dir / RECORDING_NAME
         self.recording_id = recording_id
@@ -25,9 +25,9 @@ class RunTelemetry:
         self.recorders = {}
         if spec.kind == "off":
             return
-        from hil.dashboard import build_blueprint
-        from hil.rerun_sink import open_sink
-        from hil.telemetry import TelemetryRecorder
+        from hil.telemetry.dashboard import build_blueprint
+        from hil.telemetry.sink import open_sink
+        from hil.telemetry.recorder import TelemetryRecorder
 
         self.sink = open_sink(spec, save_path=self.save_path, recording_id=recording_id,
                               blueprint=build_blueprint(prefixes) if blueprint else None)
@@ -43,7 +43,7 @@ class RunTelemetry:
         return self.sink.save_path
 
     def recorder(self, prefix: str = ""):
-        """The hil.telemetry.TelemetryRecorder of `prefix`, None without telemetry."""
+        """The hil.telemetry.recorder.TelemetryRecorder of `prefix`, None without telemetry."""
         return self.recorders.get(prefix)
 
     def log_machine(self, nominal, true) -> None:

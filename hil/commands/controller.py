@@ -13,9 +13,9 @@ import argparse
 import signal
 import sys
 
-from hil.rerun_sink import add_rerun_argument
-from hil.scenario import CONTROLLERS, load_scenario
-from hil.simulate import out_dir_for
+from hil.telemetry.sink import add_rerun_argument
+from hil.config.scenario import CONTROLLERS, load_scenario
+from hil.commands.simulate import out_dir_for
 
 DEFAULT_BUS = "socketcan:vcan0"
 
@@ -36,10 +36,10 @@ def add_controller_arguments(p: argparse.ArgumentParser) -> None:
 def run_controller(args: argparse.Namespace) -> int:
     from drivers.bus import open_bus
     from drivers.protocol import Codec, NodeState
-    from hil.controller_node import CONSUMES, ControllerNode
-    from hil.report import table, to_json
-    from hil.run_telemetry import RunTelemetry
-    from hil.scheduler import FixedPeriodScheduler
+    from hil.engine.controller_node import CONSUMES, ControllerNode
+    from hil.results.report import table, to_json
+    from hil.telemetry.run import RunTelemetry
+    from hil.clock.scheduler import FixedPeriodScheduler
 
     scenario = load_scenario(args.scenario)
     if args.controller:

@@ -13,11 +13,11 @@ import sys
 import time
 from pathlib import Path
 
-from hil.rerun_sink import add_rerun_argument
-from hil.report import table, to_json
-from hil.scenario import CONTROLLERS, Scenario, load_scenario
-from hil.sil import run_sil
-from hil.verdict import EXIT_FAILED, EXIT_FAULT, evaluate
+from hil.telemetry.sink import add_rerun_argument
+from hil.results.report import table, to_json
+from hil.config.scenario import CONTROLLERS, Scenario, load_scenario
+from hil.engine.sil import run_sil
+from hil.results.verdict import EXIT_FAILED, EXIT_FAULT, evaluate
 
 
 def add_simulate_arguments(p: argparse.ArgumentParser) -> None:
@@ -38,8 +38,8 @@ def out_dir_for(out: str | None, scenario: Scenario, label: str) -> Path:
 
 
 def run_simulate(args: argparse.Namespace) -> int:
-    from hil.comparison import comparison_table
-    from hil.run_telemetry import RunTelemetry
+    from hil.results.comparison import comparison_table
+    from hil.telemetry.run import RunTelemetry
 
     scenario = load_scenario(args.scenario)
     if args.controller:
@@ -63,7 +63,7 @@ def run_simulate(args: argparse.Namespace) -> int:
     summary = reports[0] if len(reports) == 1 else {"runs": reports, "passed": all(r["passed"] for r in reports)}
     summary["recording"] = str(recording) if recording else None
     if args.figures:
-        from hil.figures import run_from_columns, write_figures
+        from hil.telemetry.figures import run_from_columns, write_figures
 
         runs = {name: run_from_columns(cols) for name, cols in traces.items()}
         summary["figures"] = [str(p) for p in write_figures(runs, out_dir / "figures")]

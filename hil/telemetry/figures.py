@@ -1,7 +1,7 @@
 """Static PNG figure set of a run (matplotlib, Agg): the dashboard's panels, for papers and CI artifacts.
 
-Input is one or more runs, each a mapping signal name → (t_s, values) (hil.signals names), e.g.
-`hil.recording.read_rrd(path).run(prefix)` or `run_from_columns(traces)` for per-tick arrays with
+Input is one or more runs, each a mapping signal name → (t_s, values) (hil.telemetry.signals names), e.g.
+`hil.telemetry.recording.read_rrd(path).run(prefix)` or `run_from_columns(traces)` for per-tick arrays with
 a shared time column.  Several runs (a `--compare`) are overlaid, one line style per run.
 Writes one PNG per panel that has data (`<panel key>.png`) and an overview of all of them
 (`overview.png`).
@@ -18,8 +18,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from hil import signals as sig  # noqa: E402
-from hil.recording import read_rrd  # noqa: E402
+from hil.telemetry import signals as sig  # noqa: E402
+from hil.telemetry.recording import read_rrd  # noqa: E402
 
 Run = Mapping[str, tuple[np.ndarray, np.ndarray]]
 _STYLES = ("-", "--", ":", "-.")

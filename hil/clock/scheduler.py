@@ -2,7 +2,7 @@
 
 API used by the controller and plant nodes::
 
-    from hil.scheduler import FixedPeriodScheduler
+    from hil.clock.scheduler import FixedPeriodScheduler
 
     sched = FixedPeriodScheduler(1e-3, cpu=1)        # strategy="auto", realtime=True
     summary = sched.run(tick, stop=stop_event)       # tick(k: int, t_due_s: float) -> bool | None
@@ -15,7 +15,7 @@ API used by the controller and plant nodes::
   False ends the run; ``n_ticks`` ends it after deadline ``n_ticks − 1`` (run or
   skipped); ``stop`` (a `threading.Event`) and `request_stop` end it before the
   next tick.  Tick exceptions propagate, with the thread's state restored.
-  `run` returns the final `hil.loopstats.LoopSummary`.
+  `run` returns the final `hil.clock.loopstats.LoopSummary`.
 - Overruns: a tick runs only if it can start within ``late_tolerance_s``
   (default T/2) of its deadline.  Otherwise (the previous tick ran long, or the
   host stalled the sleep) the loop counts the missed deadlines, skips them and
@@ -33,7 +33,7 @@ API used by the controller and plant nodes::
 - ``realtime=True`` asks for SCHED_FIFO, pinning to ``cpu`` (if given) and 1 ns
   timer slack; gc is collected, frozen and disabled during the run unless
   ``freeze_gc=False``.  What is not granted is logged (warning, logger
-  ``hil.scheduler``) at the first run and kept in `rt_report.notes`; everything
+  ``hil.clock.scheduler``) at the first run and kept in `rt_report.notes`; everything
   is restored when `run` returns.
 - Spinning never exceeds half a period (``spin_s ≤ T/2``), so the loop always
   sleeps and SCHED_FIFO's RT throttling (95 % per second) is never hit by it.
@@ -50,8 +50,8 @@ from contextlib import nullcontext
 from threading import Event
 
 from hil.errors import ConfigError
-from hil.loopstats import DEFAULT_CAPACITY, LoopStats, LoopSummary
-from hil.rt import (
+from hil.clock.loopstats import DEFAULT_CAPACITY, LoopStats, LoopSummary
+from hil.clock.rt import (
     RtReport,
     TimerFd,
     check_cpu,

@@ -1,6 +1,6 @@
 """The default Rerun dashboard (blueprint) sent with every recording.
 
-Two tabs over the same panels (hil.signals.PANELS): "Live" shows the last `live_window_s`
+Two tabs over the same panels (hil.telemetry.signals.PANELS): "Live" shows the last `live_window_s`
 seconds before the time cursor on `bench_time` (what an engineer watches while tuning), "Full run"
 shows the whole run.  A third tab holds the text events and the machine-data table.  With several
 prefixes (a `--compare` run) every panel plots each prefix's series side by side.
@@ -14,8 +14,8 @@ from pathlib import Path
 
 import rerun.blueprint as rrb
 
-from hil import signals as sig
-from hil.rerun_sink import LOOPBACK, ViewerProcess, free_port, loopback_grpc_url
+from hil.telemetry import signals as sig
+from hil.telemetry.sink import LOOPBACK, ViewerProcess, free_port, loopback_grpc_url
 
 LIVE_TAB = "Live"
 FULL_TAB = "Full run"

@@ -1,7 +1,7 @@
 """Scenario files (TOML): what to run, against which machine, and how to judge it.
 
 Sections: [run], [machine], [machine.deviation], [plant], [plant.sensors], [load] (parsed by
-`plant_emulator.config.PlantConfig`), [reference], [controller.<name>], [faults], [criteria].
+`hil.config.plant`), [reference], [controller.<name>], [faults], [criteria].
 Every key is checked; a bad one raises ConfigError naming the dotted key.  docs/scenarios.md
 lists them all.
 """
@@ -15,13 +15,15 @@ from pathlib import Path
 from types import MappingProxyType
 from typing import Any, Mapping
 
-from hil.config_table import Table
+from controllers.prefilter import PrefilterPars
+from controllers.reference import RampSetpoint, Setpoint, SineSetpoint, StepSetpoint, TableSetpoint
+from hil.config.controllers import CONTROLLER_OF_SECTION, CONTROLLERS, parse_gains, parse_prefilter
+from hil.config.plant import plant_config_from_dict
+from hil.config.table import Table
 from hil.errors import ConfigError
-from hil.verdict import CRITERIA
-from hil.reference import RampSetpoint, Setpoint, SineSetpoint, StepSetpoint, TableSetpoint
+from hil.results.verdict import CRITERIA
 from plant_emulator.config import PlantConfig
 
-CONTROLLERS = ("backstepping", "cascade-pi")
 MODES = ("lockstep", "realtime")
 
 
@@ -52,8 +54,9 @@ class Scenario:
     run: RunCfg
     plant: PlantConfig
     setpoint: Setpoint
-    prefilter: Mapping[str, Any]
-    gains: Mapping[str, Mapping[str, Any]]
+    prefilter: PrefilterPars
+    #: typed gains of every controller (defaults where the scenario has no [controller.<section>])
+    gains: Mapping[str, Any]
     faults: FaultsCfg
     criteria: Mapping[str, float] = field(default_factory=dict)
     compare: bool = False
@@ -126,33 +129,30 @@ def parse_scenario(data: dict[str, Any], path: str = "<scenario>") -> Scenario:
     compare = run_t.boolean("compare", False)
     run_t.finish()
     plant_sections = {k: data[k] for k in ("machine", "plant", "load") if k in data}
-    plant = PlantConfig.from_dict(plant_sections)
+    plant = plant_config_from_dict(plant_sections)
     for k in ("machine", "plant", "load"):
         top.sub(k)
     ref = top.sub("reference")
     setpoint = _setpoint(ref)
-    prefilter = ref.sub("prefilter").remaining()
+    prefilter = parse_prefilter(ref.sub("prefilter").remaining(), run.ts_s)
     ref.finish()
     ctrl = top.sub("controller")
-    gains = {}
-    for name, table in ctrl.remaining().items():
-        key = name.replace("_", "-")
-        if key not in CONTROLLERS:
-            raise ConfigError(f"controller.{name}", "unknown controller", f"known: {', '.join(CONTROLLERS)}")
+    given = {}
+    for section, table in ctrl.remaining().items():
+        name = CONTROLLER_OF_SECTION.get(section.replace("-", "_"))
+        if name is None:
+            raise ConfigError(f"controller.{section}", "unknown controller", f"known: {', '.join(CONTROLLER_OF_SECTION)}")
         if not isinstance(table, dict):
-            raise ConfigError(f"controller.{name}", "must be a table of gains")
-        gains[key] = MappingProxyType(dict(table))
+            raise ConfigError(f"controller.{section}", "must be a table of gains")
+        given[name] = table
+    gains = {name: parse_gains(name, given.get(name, {}), run.ts_s) for name in CONTROLLERS}
     faults_t = top.sub("faults")
     faults = _faults(faults_t)
     faults_t.finish()
     criteria = _criteria(top.sub("criteria"))
     top.finish()
-    scenario = Scenario(path, run, plant, setpoint, MappingProxyType(prefilter), MappingProxyType(gains),
-                        faults, MappingProxyType(criteria), compare)
-    from hil.control_task import validate_controllers
-
-    validate_controllers(scenario)
-    return scenario
+    return Scenario(path, run, plant, setpoint, prefilter, MappingProxyType(gains), faults,
+                    MappingProxyType(criteria), compare)
 
 
 def load_scenario(path: str | Path) -> Scenario:

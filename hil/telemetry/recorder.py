@@ -9,7 +9,7 @@ the row is counted in `rows_dropped` instead of growing memory without bound.
 
 Shipper side: every `batch_period_s` (50 ms, fixed grid) the thread drains the deques, stacks each
 group into numpy columns and sends one chunk per entity on the `bench_time` duration timeline
-(signal table: `hil.signals`).  The Rust part of each send releases the GIL, so a waking control
+(signal table: `hil.telemetry.signals`).  The Rust part of each send releases the GIL, so a waking control
 loop waits at most for the Python part of one entity (≈ 10 µs).  `close()` stops the thread after
 a last drain, flushes the stream, and is idempotent; it runs from the context manager, from
 atexit, and the bench calls it on SIGTERM.
@@ -31,7 +31,7 @@ import pyarrow as pa
 import rerun as rr
 from rerun_bindings import send_arrow_chunk
 
-from hil import signals as sig
+from hil.telemetry import signals as sig
 
 _NS_PER_S = 1e9
 _SCALARS = rr.Scalars.descriptor_scalars()
@@ -43,7 +43,7 @@ def _duration_column(t_s: np.ndarray) -> rr.TimeColumn:
 
 
 class TelemetryRecorder:
-    """Per-tick recorder bound to one stream (`hil.rerun_sink.RerunSink.stream`) and a prefix."""
+    """Per-tick recorder bound to one stream (`hil.telemetry.sink.RerunSink.stream`) and a prefix."""
 
     def __init__(self, stream: rr.RecordingStream, prefix: str = "", *, batch_period_s: float = 0.05,
                  max_backlog_rows: int = 120_000) -> None:
@@ -76,7 +76,7 @@ class TelemetryRecorder:
     # ---- tick side -------------------------------------------------------------------------
     def record_controller(self, t_s: float, values: tuple, loop: tuple | None = None,
                           bus: tuple | None = None) -> None:
-        """One row: `values` = the controller's `signals.snapshot()` (hil.signals CONTROLLER + OBSERVER
+        """One row: `values` = the controller's `signals.snapshot()` (hil.telemetry.signals CONTROLLER + OBSERVER
         order), optional loop and bus tuples (LOOP, BUS order).
 
         The first call checks the row's length and replaces this method on the instance by the
@@ -98,7 +98,7 @@ class TelemetryRecorder:
             self.rows_dropped += 1
 
     def record_plant(self, t_s: float, row: tuple) -> None:
-        """One row of plant truth in hil.signals.PLANT order."""
+        """One row of plant truth in hil.telemetry.signals.PLANT order."""
         q = self._plant_q
         if len(q) < self.max_backlog_rows:
             q.append((t_s, row))

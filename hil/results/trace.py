@@ -12,7 +12,7 @@ import math
 import numpy as np
 
 from controllers.signals import ALL_SIGNAL_NAMES
-from hil.metrics import Traces, compute_metrics
+from hil.results.metrics import Traces, compute_metrics
 
 #: controller signals traced per tick: the order of `controller.signals.snapshot()`
 CONTROLLER_SIGNALS = ALL_SIGNAL_NAMES

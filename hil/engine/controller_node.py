@@ -13,7 +13,7 @@ any fault ──▶ FAULT (latched, zero voltage on every answer) ──CLEAR_FA
 Faults: no fresh SENSORS for `stale_ticks` ticks (WATCHDOG), a non-finite or out-of-range value in
 the controller or on its way to the bus (NONFINITE / RANGE), plant fault bits or a dead plant (PEER).
 Stale ticks are counted from the first SENSORS frame on.  Injected frame loss ([faults] frame_loss)
-is the plant node's job, for both directions, as in hil/sil.py.
+is the plant node's job, for both directions, as in hil/engine/sil.py.
 """
 
 from __future__ import annotations
@@ -29,9 +29,9 @@ from drivers.bus import BusMonitor
 from drivers.busload import DEFAULT_BITRATE, frame_bits_worst_case
 from drivers.e2e import COUNTER_MODULO
 from drivers.protocol import Codec, Command, ControllerKind, Fault, Msg, NodeState, Receiver
-from hil.control_task import ControlTask
-from hil.scenario import Scenario
-from hil.trace import TraceBuffer, scenario_metrics
+from hil.engine.control_task import ControlTask
+from hil.config.scenario import Scenario
+from hil.results.trace import TraceBuffer, scenario_metrics
 
 CONSUMES = (Msg.SENSORS, Msg.HOST_COMMAND, Msg.PLANT_STATUS, Msg.HEARTBEAT_PLANT)
 CONTROLLER_OF_KIND = {ControllerKind.BACKSTEPPING: "backstepping", ControllerKind.CASCADE_PI: "cascade-pi"}
@@ -113,7 +113,7 @@ class ControllerNode:
         self._page = 0
         self.deadline_misses = 0
         self.worst_lateness_s = 0.0
-        #: hil.loopstats.LoopSummary of the last real-time run (None in lockstep)
+        #: hil.clock.loopstats.LoopSummary of the last real-time run (None in lockstep)
         self.timing = None
         self.stop_event = threading.Event()
 
@@ -364,9 +364,9 @@ class ControllerNode:
 
     def run_realtime(self, scheduler, *, max_ticks: int | None = None,
                      before_tick: Callable[[int], None] | None = None) -> None:
-        """Tick on `scheduler` (hil.scheduler.FixedPeriodScheduler) until the trace is full or stopped.
+        """Tick on `scheduler` (hil.clock.scheduler.FixedPeriodScheduler) until the trace is full or stopped.
 
-        `before_tick(k)` runs first in each tick (the embedded plant's periods, see hil.up).
+        `before_tick(k)` runs first in each tick (the embedded plant's periods, see hil.commands.up).
         """
         stats = scheduler.stats
 

@@ -31,8 +31,9 @@ import time
 from pathlib import Path
 
 from hil.errors import ConfigError
-from hil.rerun_sink import add_rerun_argument
-from hil.scenario import CONTROLLERS, MODES, Scenario, load_scenario
+from hil.telemetry.sink import add_rerun_argument
+from hil.config.scenario import CONTROLLERS, MODES, Scenario, load_scenario
+from hil.config.plant import node_cfg_from_scenario
 
 #: how long the controller waits for the plant's first SENSORS frame [s] (the micro-VM is slow)
 STARTUP_TIMEOUT_S = 30.0
@@ -111,7 +112,7 @@ class PlantHandle:
         if embedded:
             self._start_thread(scenario, spec, node_id, recorder)
         else:
-            cmd = [sys.executable, "-m", "plant_emulator", "--scenario", scenario.path, "--bus", spec,
+            cmd = [sys.executable, "-m", "hil", "plant", "--scenario", scenario.path, "--bus", spec,
                    "--mode", scenario.run.mode, "--node-id", str(node_id),
                    "--duration", repr(scenario.run.duration_s), "--lockstep-timeout", str(LOCKSTEP_TIMEOUT_S),
                    "--parent-pid", str(os.getpid()), *plant_rerun]
@@ -120,13 +121,14 @@ class PlantHandle:
 
     def _start_thread(self, scenario: Scenario, spec: str, node_id: int, recorder) -> None:
         from drivers.bus import open_bus
-        from plant_emulator.node import CONSUMES, NodeCfg, PlantNode, run_node
-        from plant_emulator.truth import truth_hook
+        from hil.engine.plant_loops import run_node
+        from plant_emulator.node import CONSUMES, NodeCfg, PlantNode
+        from plant_emulator.trace import truth_hook
         from drivers.protocol import Codec
 
         codec = Codec(node_id)
         bus = open_bus(spec, receive_ids=[codec.ids[m] for m in CONSUMES])
-        cfg = NodeCfg.from_scenario(scenario, node_id=node_id, lockstep_timeout_s=LOCKSTEP_TIMEOUT_S)
+        cfg = node_cfg_from_scenario(scenario, node_id=node_id, lockstep_timeout_s=LOCKSTEP_TIMEOUT_S)
         node = PlantNode(bus, scenario.plant, cfg, hooks=(truth_hook(recorder),) if recorder is not None else ())
         self._plant_node = node
         self._plant_bus = bus
@@ -146,7 +148,7 @@ class PlantHandle:
         self.thread.start()
 
     def _start_cooperative(self, node, divider: int) -> None:
-        from plant_emulator.node import RealtimeTick
+        from hil.engine.plant_loops import RealtimeTick
 
         plant_tick = RealtimeTick(node, self._stop.is_set)
         executed = [0]
@@ -229,11 +231,11 @@ class Progress:
 def run_up(args: argparse.Namespace) -> int:
     from drivers.bus import open_bus
     from drivers.protocol import Codec
-    from hil.controller_node import CONSUMES, ControllerNode
-    from hil.report import table, to_json
-    from hil.run_telemetry import RunTelemetry
-    from hil.simulate import out_dir_for
-    from hil.verdict import EXIT_FAILED, EXIT_FAULT, evaluate
+    from hil.engine.controller_node import CONSUMES, ControllerNode
+    from hil.results.report import table, to_json
+    from hil.telemetry.run import RunTelemetry
+    from hil.commands.simulate import out_dir_for
+    from hil.results.verdict import EXIT_FAILED, EXIT_FAULT, evaluate
 
     scenario = _override(load_scenario(args.scenario), args)
     codec = Codec(args.node_id)
@@ -267,7 +269,7 @@ def run_up(args: argparse.Namespace) -> int:
         elif scenario.run.mode == "lockstep":
             node.run_lockstep(timeout_s=LOCKSTEP_TIMEOUT_S)
         else:
-            from hil.scheduler import FixedPeriodScheduler
+            from hil.clock.scheduler import FixedPeriodScheduler
 
             node.run_realtime(FixedPeriodScheduler(scenario.run.ts_s), before_tick=plant.before_tick)
         if died is None and not plant.alive() and not interrupted:
@@ -298,7 +300,7 @@ def run_up(args: argparse.Namespace) -> int:
     report["failures"] = failures
     report["passed"] = not failures and not report["faults"] and not interrupted
     if args.figures and report["ticks"] >= 2:
-        from hil.figures import run_from_columns, write_figures
+        from hil.telemetry.figures import run_from_columns, write_figures
 
         run = {report["controller"]: run_from_columns(node.trace.view())}
         report["figures"] = [str(p) for p in write_figures(run, out_dir / "figures")]

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 from rerun.chunk import RrdReader
 
-from hil import signals as sig
+from hil.telemetry import signals as sig
 from hil.errors import BenchError
 
 _SCALARS = "Scalars:scalars"
@@ -41,7 +41,7 @@ class Recording:
         return sorted(found)
 
     def run(self, prefix: str = "") -> dict[str, tuple[np.ndarray, np.ndarray]]:
-        """The time series of one prefix keyed by signal name (hil.signals), as hil.figures takes them."""
+        """The time series of one prefix keyed by signal name (hil.telemetry.signals), as hil.telemetry.figures takes them."""
         out = {}
         for s in sig.TIME_SERIES:
             path = sig.entity_path(prefix, s.path)

@@ -12,22 +12,23 @@ import importlib
 import os
 import sys
 
+from drivers.errors import DriverError
 from hil.errors import BenchError
-from hil.verdict import EXIT_FAULT
+from hil.results.verdict import EXIT_FAULT
 
 #: subcommand -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
-    "up": ("hil.up", "start plant emulator and controller on the bus, run a scenario, print the report"),
-    "simulate": ("hil.simulate", "run a scenario offline (controller and plant in one process, no bus)"),
-    "controller": ("hil.controller_cli", "run the controller node alone on a bus (the bench daemon)"),
-    "plant": ("plant_emulator.cli", "run the plant emulator node alone on a bus"),
-    "set": ("hil.host", "send a set-point to a running bench (e.g. `set speed 50`)"),
-    "enable": ("hil.host", "enable a running controller"),
-    "disable": ("hil.host", "disable a running controller (zero voltage)"),
-    "clear": ("hil.host", "clear a latched fault on a running bench"),
-    "status": ("hil.host", "print the status of a running bench"),
-    "paper": ("hil.paper", "reproduce the paper's examples (e.g. `paper manipulator --json`)"),
-    "doctor": ("hil.doctor", "check SocketCAN, vcan, the micro-VM harness and real-time permissions"),
+    "up": ("hil.commands.up", "start plant emulator and controller on the bus, run a scenario, print the report"),
+    "simulate": ("hil.commands.simulate", "run a scenario offline (controller and plant in one process, no bus)"),
+    "controller": ("hil.commands.controller", "run the controller node alone on a bus (the bench daemon)"),
+    "plant": ("hil.commands.plant", "run the plant emulator node alone on a bus"),
+    "set": ("hil.commands.host", "send a set-point to a running bench (e.g. `set speed 50`)"),
+    "enable": ("hil.commands.host", "enable a running controller"),
+    "disable": ("hil.commands.host", "disable a running controller (zero voltage)"),
+    "clear": ("hil.commands.host", "clear a latched fault on a running bench"),
+    "status": ("hil.commands.host", "print the status of a running bench"),
+    "paper": ("hil.paper.manipulator", "reproduce the paper's examples (e.g. `paper manipulator --json`)"),
+    "doctor": ("hil.commands.doctor", "check SocketCAN, vcan, the micro-VM harness and real-time permissions"),
 }
 
 
@@ -77,17 +78,20 @@ def main(argv: list[str] | None = None) -> int:
     except BenchError as exc:
         print(f"pmsm-bench {args.command}: error: {exc}", file=sys.stderr)
         return exc.exit_status
+    except DriverError as exc:
+        print(f"pmsm-bench {args.command}: error: {exc}", file=sys.stderr)
+        return BenchError.exit_status
     except KeyboardInterrupt:
         return 130
+    except BrokenPipeError:  # `pmsm-bench … | head`: the reader left; say nothing more
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141
     except Exception as exc:
         if not _is_can_error(exc):
             raise
         print(f"pmsm-bench {args.command}: error: the CAN bus failed: {exc} "
               "(check the interface: `ip -details link show`, `pmsm-bench doctor`)", file=sys.stderr)
         return EXIT_FAULT
-    except BrokenPipeError:  # `pmsm-bench … | head`: the reader left; say nothing more
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-        return 141
 
 
 if __name__ == "__main__":

@@ -20,12 +20,16 @@ from pathlib import Path
 from drivers.bus import open_bus
 from drivers.protocol import NODE_ID_MAX, Fault, NodeState, frame_id
 from hil.errors import ConfigError
-from hil.rerun_sink import add_rerun_argument
-from hil.rt import signal_when_parent_exits
-from hil.scenario import MODES, load_scenario
+from hil.telemetry.sink import add_rerun_argument
+from hil.clock.rt import signal_when_parent_exits
+from hil.config.scenario import MODES, load_scenario
 from plant_emulator.config import PlantConfig
-from plant_emulator.node import CONSUMES, NodeCfg, PlantNode, PlantTrace, run_node
-from plant_emulator.truth import truth_hook
+from hil.engine.plant_loops import run_node
+from plant_emulator.node import CONSUMES, NodeCfg, PlantNode
+from plant_emulator.trace import PlantTrace
+from plant_emulator.trace import truth_hook
+from hil.config.plant import plant_config_from_dict
+from hil.config.plant import node_cfg_from_scenario
 
 TRACE_SUFFIXES = (".npz", ".csv")
 DEFAULT_LOCKSTEP_TIMEOUT_S = 0.5
@@ -79,8 +83,8 @@ def node_settings(args: argparse.Namespace) -> tuple[PlantConfig, NodeCfg, str]:
     overrides.update(node_id=args.node_id, lockstep_timeout_s=args.lockstep_timeout)
     if args.scenario:
         scenario = load_scenario(args.scenario)
-        return scenario.plant, NodeCfg.from_scenario(scenario, **overrides), args.mode or scenario.run.mode
-    plant = PlantConfig.from_dict({})
+        return scenario.plant, node_cfg_from_scenario(scenario, **overrides), args.mode or scenario.run.mode
+    plant = plant_config_from_dict({})
     overrides.setdefault("watchdog_periods", plant.watchdog_periods)
     return plant, NodeCfg(plant_period_divider=plant.plant_period_divider, **overrides), args.mode or "lockstep"
 
@@ -89,7 +93,7 @@ def _telemetry(args: argparse.Namespace, plant: PlantConfig):
     """The plant's own Rerun stream (true state per period, true machine data), or None with --rerun off."""
     if args.rerun.kind == "off":
         return None
-    from hil.run_telemetry import RunTelemetry
+    from hil.telemetry.run import RunTelemetry
 
     out = args.rerun.path.parent if args.rerun.path else Path.cwd()
     telemetry = RunTelemetry(args.rerun, out, recording_id=args.recording_id, blueprint=False)

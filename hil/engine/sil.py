@@ -18,15 +18,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hil.control_task import ControlTask
-from hil.scenario import Scenario
-from hil.trace import TraceBuffer, scenario_metrics
+from hil.engine.control_task import ControlTask
+from hil.config.scenario import Scenario
+from hil.results.trace import TraceBuffer, scenario_metrics
 from plant_emulator.inverter import Inverter
 from plant_emulator.model import PmsmModel
 from plant_emulator.node import FRAME_LOSS_SEED_OFFSET
 from plant_emulator.sensors import SensorModel
 
-#: plant truth traced per tick (hil.signals.PLANT order, as the telemetry takes it)
+#: plant truth traced per tick (hil.telemetry.signals.PLANT order, as the telemetry takes it)
 PLANT_SIGNALS = ("omega_m_true", "i_d_true", "i_q_true", "tau_load", "tau_e")
 
 
@@ -41,7 +41,7 @@ class SilResult:
 def run_sil(scenario: Scenario, controller_name: str | None = None, recorder=None) -> SilResult:
     """Close the loop offline for the scenario's duration; returns metrics and per-tick traces.
 
-    `recorder` (hil.telemetry.TelemetryRecorder) gets the controller's signals and the plant's truth each tick.
+    `recorder` (hil.telemetry.recorder.TelemetryRecorder) gets the controller's signals and the plant's truth each tick.
     """
     task = ControlTask(scenario, controller_name)
     cfg = scenario.plant

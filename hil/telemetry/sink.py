@@ -264,7 +264,7 @@ def open_sink(spec: SinkSpec, *, save_path: Path | None = None, application_id: 
 
     `save_path` is where `save` without a path writes, and where live sinks also write (tee);
     `recording_id` lets several processes (controller, plant) log into one recording;
-    `blueprint` is sent as the default dashboard (hil.dashboard).
+    `blueprint` is sent as the default dashboard (hil.telemetry.dashboard).
     """
     if spec.kind == "off":
         return None

@@ -1,7 +1,7 @@
 """The telemetry signal table: entity path, unit and meaning of every signal the bench records.
 
-Single source of truth for the recorder (`hil.telemetry`), the dashboard blueprint
-(`hil.dashboard`), the static figures (`hil.figures`) and docs/telemetry.md (generated from
+Single source of truth for the recorder (`hil.telemetry.recorder`), the dashboard blueprint
+(`hil.telemetry.dashboard`), the static figures (`hil.telemetry.figures`) and docs/telemetry.md (generated from
 `markdown_table()`; a test keeps the two identical).
 
 Entity paths are relative to the recorder's prefix: with prefix ``backstepping`` the measured

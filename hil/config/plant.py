@@ -1,0 +1,173 @@
+"""The plant's part of a scenario: [machine], [machine.deviation], [plant], [plant.sensors], [plant.drift], [load].
+
+``plant_config_from_dict(scenario)`` reads only those sections of the scenario dict (as parsed from
+TOML) into a ``plant_emulator.config.PlantConfig`` and is strict: an unknown key, a wrong type, a
+missing value or a non-physical value raises ``hil.errors.ConfigError`` naming the dotted key.
+``node_cfg_from_scenario`` gives the plant node's bus-side settings. docs/plant.md lists every key.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from types import MappingProxyType
+from typing import Any, Mapping
+
+from hil.config.table import Table
+from hil.errors import ConfigError
+from plant_emulator.config import ParameterDrift, PlantConfig
+from plant_emulator.inverter import LIMITS
+from plant_emulator.loads import ConstantLoad, LoadProfile, RampLoad, SpeedProportionalLoad, StepLoad
+from plant_emulator.node import NodeCfg
+from plant_emulator.params import I_TRIP_RATIO, OMEGA_TRIP_RATIO, ParameterError, PmsmPars, default_pmsm
+from plant_emulator.sensors import SPEED_SOURCES, SensorCfg
+
+LOAD_PROFILES = ("constant", "step", "ramp", "speed-proportional")
+_FLOAT_FIELDS = tuple(f.name for f in dataclasses.fields(PmsmPars) if f.name != "n_p")
+
+
+def plant_config_from_dict(scenario: Mapping[str, Any]) -> PlantConfig:
+    """Parse the plant sections of a scenario dict; other top-level sections are ignored."""
+    machine = Table(scenario.get("machine", {}), "machine")
+    nominal = _machine(machine)
+    deviation_t = machine.sub("deviation")
+    deviation = _deviation(deviation_t)
+    deviation_t.finish()
+    machine.finish()
+    try:
+        true_pars = nominal.deviated(**deviation)
+    except ParameterError as exc:
+        raise ConfigError(f"machine.deviation.{exc.field}", exc.problem,
+                          "the deviated (true) machine must stay physical") from None
+
+    plant = Table(scenario.get("plant", {}), "plant")
+    substeps = plant.integer("substeps", None, min_value=1) if plant.has("substeps") else None
+    settings = dict(
+        plant_period_divider=plant.integer("plant_period_divider", 1, min_value=1),
+        watchdog_periods=plant.integer("watchdog_periods", 3, min_value=1),
+        inverter_limit=plant.choice("inverter_limit", LIMITS, "circle"),
+        omega_m_initial=plant.number("omega_m_initial", 0.0),
+        theta_e_initial=plant.number("theta_e_initial", 0.0),
+    )
+    if abs(settings["omega_m_initial"]) > true_pars.omega_m_trip:
+        raise ConfigError("plant.omega_m_initial", f"beyond the over-speed trip {true_pars.omega_m_trip:.1f} rad/s")
+    sensors_t = plant.sub("sensors")
+    sensors = _sensors(sensors_t)
+    sensors_t.finish()
+    drift_t = plant.sub("drift")
+    drift = _drift(drift_t, true_pars)
+    drift_t.finish()
+    plant.finish()
+
+    load_t = Table(scenario.get("load", {}), "load")
+    load = _load(load_t) if "load" in scenario else ConstantLoad()
+    load_t.finish()
+    return PlantConfig(nominal=nominal, deviation=MappingProxyType(deviation), true_pars=true_pars, substeps=substeps,
+               sensors=sensors, load=load, drift=drift, **settings)
+
+
+def _machine(t: Table) -> PmsmPars:
+    """[machine]: any PmsmPars field overrides default_pmsm(); trips follow i_max/omega_m_max unless given."""
+    base = default_pmsm()
+    changes: dict[str, Any] = {}
+    if t.has("n_p"):
+        changes["n_p"] = t.integer("n_p", min_value=1)
+    for name in _FLOAT_FIELDS:
+        if t.has(name):
+            changes[name] = t.number(name)
+    if "i_max" in changes and "i_trip" not in changes:
+        changes["i_trip"] = I_TRIP_RATIO * changes["i_max"]
+    if "omega_m_max" in changes and "omega_m_trip" not in changes:
+        changes["omega_m_trip"] = OMEGA_TRIP_RATIO * changes["omega_m_max"]
+    try:
+        return dataclasses.replace(base, **changes)
+    except ParameterError as exc:
+        raise ConfigError(t.key(exc.field), exc.problem, "machine data must be physical (SI units)") from None
+
+
+def _deviation(t: Table) -> dict[str, float]:
+    """[machine.deviation]: factor per PmsmPars field (true = nominal × factor)."""
+    out = {}
+    for name in _FLOAT_FIELDS:
+        if t.has(name):
+            out[name] = t.number(name, positive=True)
+    if t.has("n_p"):
+        raise ConfigError(t.key("n_p"), "pole pairs cannot be deviated", "set machine.n_p instead")
+    return out
+
+
+def _sensors(t: Table) -> SensorCfg:
+    """[plant.sensors]: noise, offsets, ADC LSB, encoder counts per mechanical revolution, speed source."""
+    cfg = dict(
+        current_noise_std=t.number("current_noise_std", 0.0, min_value=0.0),
+        current_offset_a=t.number("current_offset_a", 0.0),
+        current_offset_b=t.number("current_offset_b", 0.0),
+        current_lsb=t.number("current_lsb", 0.0, min_value=0.0),
+        encoder_counts=t.integer("encoder_counts", 0, min_value=0),
+        speed_noise_std=t.number("speed_noise_std", 0.0, min_value=0.0),
+        speed_source=t.choice("speed_source", SPEED_SOURCES, "model"),
+    )
+    if cfg["speed_source"] == "encoder" and cfg["encoder_counts"] == 0:
+        raise ConfigError(t.key("encoder_counts"), "speed_source = 'encoder' needs an encoder",
+                          "set encoder_counts > 0 (counts per mechanical revolution)")
+    return SensorCfg(**cfg)
+
+
+def _drift(t: Table, true_pars: PmsmPars) -> tuple[ParameterDrift, ...]:
+    """[plant.drift]: ``FIELD = { factor = F, t_start = T0, t_end = T1 }`` per drifting true parameter."""
+    out = []
+    for name in list(t.remaining()):
+        if name not in _FLOAT_FIELDS:
+            raise ConfigError(t.key(name), "not a drifting machine parameter", f"one of {', '.join(_FLOAT_FIELDS)}")
+        entry = Table(t.raw(name), t.key(name))
+        drift = ParameterDrift(name, entry.number("factor", positive=True),
+                               entry.number("t_start", 0.0, min_value=0.0), entry.number("t_end", min_value=0.0))
+        entry.finish()
+        if drift.t_end <= drift.t_start:
+            raise ConfigError(entry.key("t_end"), f"must be after t_start ({drift.t_start} s)")
+        try:
+            true_pars.deviated(**{name: drift.factor})
+        except ParameterError as exc:
+            raise ConfigError(entry.key("factor"), exc.problem, "the drifted machine must stay physical") from None
+        out.append(drift)
+    _check_drift_combined(t, true_pars, out)
+    return tuple(out)
+
+
+def _check_drift_combined(t: Table, true_pars: PmsmPars, drift: list[ParameterDrift]) -> None:
+    """The drifts together keep the machine physical at every time, not just each one alone.
+
+    Each factor is piecewise linear in t with its corners at the t_start/t_end of the drifts, so
+    every constraint of PmsmPars (a sign, or a linear relation such as i_trip ≥ i_max) takes its
+    extreme at one of those corners: checking them is checking all times.
+    """
+    for corner in sorted({x for d in drift for x in (d.t_start, d.t_end)}):
+        try:
+            true_pars.deviated(**{d.field: d.factor_at(corner) for d in drift})
+        except ParameterError as exc:
+            key = t.key(exc.field) if any(d.field == exc.field for d in drift) else t.prefix
+            raise ConfigError(key, f"at t = {corner:g} s the drifted machine has {exc}",
+                              "the drifts together must keep the machine physical at every time") from None
+
+
+def _load(t: Table) -> LoadProfile:
+    """[load]: profile and its keys (torques in N·m, times in s, slope in N·m/s, coefficient in N·m·s/rad)."""
+    profile = t.choice("profile", LOAD_PROFILES)
+    if profile == "constant":
+        return ConstantLoad(t.number("torque"))
+    if profile == "step":
+        return StepLoad(t_step=t.number("t_step", min_value=0.0), tau_after=t.number("torque_after"),
+                        tau_before=t.number("torque_before", 0.0))
+    if profile == "ramp":
+        return RampLoad(slope=t.number("slope"), t_start=t.number("t_start", 0.0, min_value=0.0),
+                        tau_start=t.number("torque_start", 0.0),
+                        tau_limit=t.number("torque_limit", positive=True) if t.has("torque_limit") else float("inf"))
+    return SpeedProportionalLoad(coefficient=t.number("coefficient", min_value=0.0), tau_offset=t.number("torque", 0.0))
+
+
+def node_cfg_from_scenario(scenario, **overrides) -> NodeCfg:
+    """The plant node's settings from a Scenario ([run] ts/duration/seed, [plant], [faults]) plus overrides."""
+    values = dict(ts_s=scenario.run.ts_s, plant_period_divider=scenario.plant.plant_period_divider,
+                  watchdog_periods=scenario.plant.watchdog_periods, duration_s=scenario.run.duration_s,
+                  frame_loss=scenario.faults.frame_loss, seed=scenario.run.seed)
+    values.update(overrides)
+    return NodeCfg(**values)
