@@ -4,7 +4,7 @@ At start-up `build_encoder`/`build_decoder` read the cantools `Message` (bit pos
 scale, offset) and compile one Python function per direction with every constant inlined, so one call
 costs well under a microsecond instead of cantools' several (see bench/codec.py).
 
-Semantics are cantools' so the bytes are identical (tests/test_protocol_fastcodec.py proves it):
+Semantics are cantools' so the bytes are identical (tests/drivers/test_protocol_codec.py proves it):
     raw = round((value - offset) / scale)         (Python's round: ties to even, as cantools)
     value = raw * scale + offset                  (decode)
 Deliberate additions, all documented in docs/protocol.md:

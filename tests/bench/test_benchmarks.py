@@ -1,0 +1,49 @@
+"""Every benchmark under bench/ runs with short settings and prints the JSON keys its issue names.
+
+(Speed targets are the benchmarks' business, not the tests': these check they run and report.)
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _bench(script: str, *args: str):
+    proc = subprocess.run([sys.executable, str(ROOT / "bench" / script), *args], capture_output=True, text=True,
+                          cwd=ROOT, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    return json.loads(proc.stdout)
+
+
+def test_sil_throughput_reports_both_periods():
+    rows = _bench("sil_throughput.py", "--duration", "0.2")
+    assert [row["ts"] for row in rows] == [125e-6, 1e-3]
+    assert all(row["sim_s_per_cpu_s"] > 0 and row["sim_s"] == 0.2 for row in rows)
+
+
+def test_controller_tick_reports_median():
+    out = _bench("controller_tick.py", "--ticks", "500")
+    assert out["median_us"] > 0
+
+
+def test_codec_reports_hot_frames():
+    out = _bench("codec.py", "--number", "200")
+    for key in ("encode_us", "decode_us"):
+        assert {"SENSORS", "VOLTAGE"} <= set(out[key]) and all(v > 0 for v in out[key].values())
+
+
+def test_bus_load_reports_both_rates():
+    out = _bench("bus_load.py")
+    assert 0 < out["bus_load_1khz"] <= 0.30 < out["bus_load_10khz"]
+
+
+def test_telemetry_cost_reports_on_off_and_drops():
+    out = _bench("telemetry_cost.py", "--seconds", "0.5")
+    assert {"tick_us_off", "tick_us_on", "rows_dropped"} <= set(out)
+    assert out["rows_dropped"] == 0
+    assert 0 < out["rows_recorded"] == out["rows_shipped"] < out["ticks"]

@@ -1,0 +1,19 @@
+"""bench/plant_step.py runs and prints its JSON keys with plausible values."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+BENCH = Path(__file__).resolve().parents[2] / "bench" / "plant_step.py"
+
+
+def test_plant_step_benchmark_prints_json():
+    out = subprocess.run([sys.executable, str(BENCH)], capture_output=True, text=True, check=True, timeout=120)
+    result = json.loads(out.stdout)
+    assert result["substeps_ts_125us"] == 1 and result["substeps_ts_1ms"] == 8
+    for key in ("step_us_ts_125us", "step_us_ts_1ms", "measure_ideal_us", "measure_full_us", "inverter_apply_us"):
+        assert 0.0 < result[key] < 1e4
+    assert result["step_us_ts_1ms"] > result["step_us_ts_125us"]

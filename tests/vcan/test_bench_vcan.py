@@ -1,0 +1,254 @@
+"""The whole bench over a real SocketCAN vcan0: `pmsm-bench up` with the plant emulator as a separate
+process (natively where the kernel has vcan, else inside the micro-VM: tests/run-all does that)."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import can
+import numpy as np
+import pytest
+
+from tests.support.can_tools import Candump
+from drivers.protocol import Codec, Fault, Msg, NodeState
+
+ROOT = Path(__file__).resolve().parents[2]
+BUS = "socketcan:vcan0"
+CLI = [sys.executable, "-m", "hil.commands.main"]
+QUIET = ["--rerun", "off", "--no-progress"]
+#: generous: Python inside the micro-VM is ≈ 8× slower than on the host
+STARTUP_S = 120.0
+
+#: vcan tests are marked one way: through the vcan_channel fixture (tests/conftest.py)
+pytestmark = pytest.mark.usefixtures("vcan_channel")
+
+
+def _cli(*args: str, timeout: float = 300.0) -> subprocess.CompletedProcess:
+    return subprocess.run([*CLI, *args], cwd=ROOT, capture_output=True, text=True, timeout=timeout)
+
+
+def _start_up(tmp_path: Path, *extra: str) -> subprocess.Popen:
+    return subprocess.Popen([*CLI, "up", "scenarios/speed-step.toml", "--bus", BUS, *QUIET, "--json",
+                             "--out", str(tmp_path / "run"), *extra], cwd=ROOT, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+
+
+def _children(pid: int) -> list[int]:
+    path = Path(f"/proc/{pid}/task/{pid}/children")
+    return [int(x) for x in path.read_text().split()] if path.exists() else []
+
+
+def _wait_running(codec: Codec, timeout_s: float = STARTUP_S) -> None:
+    """Until CTRL_STATUS says RUNNING and VOLTAGE frames carry a real voltage (the set-point has stepped)."""
+    wanted = {codec.ids[Msg.CTRL_STATUS], codec.ids[Msg.VOLTAGE]}
+    with can.Bus(interface="socketcan", channel="vcan0",
+                 can_filters=[{"can_id": i, "can_mask": 0x7FF} for i in wanted]) as bus:
+        seen_voltage = running = False
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end and not (seen_voltage and running):
+            msg = bus.recv(0.5)
+            if msg is None:
+                continue
+            if msg.arbitration_id == codec.ids[Msg.VOLTAGE]:
+                _, _, u_alpha, u_beta = codec.decode_voltage(msg.data)
+                seen_voltage = seen_voltage or abs(u_alpha) + abs(u_beta) > 1.0
+            else:
+                values = codec.decode(Msg.CTRL_STATUS, msg.data)
+                running = running or (values["page"] == 0 and values["state"] == NodeState.RUNNING)
+    assert seen_voltage and running, "the bench never reached RUNNING on vcan0"
+
+
+def _finish(proc: subprocess.Popen, timeout_s: float = 120.0) -> tuple[int, dict, str]:
+    out, err = proc.communicate(timeout=timeout_s)
+    report = json.loads(out.strip().splitlines()[-1]) if out.strip() else {}
+    return proc.returncode, report, err
+
+
+def test_lockstep_over_vcan_matches_offline_simulation(tmp_path):
+    up = _cli("up", "scenarios/speed-step.toml", "--bus", BUS, *QUIET, "--json", "--out", str(tmp_path / "up"))
+    assert up.returncode == 0, up.stderr
+    bus_run = json.loads(up.stdout)
+    sim = json.loads(_cli("simulate", "scenarios/speed-step.toml", "--json", "--rerun", "off",
+                          "--out", str(tmp_path / "sim")).stdout)
+    assert bus_run["bus"] == BUS and bus_run["embedded"] is False
+    assert isinstance(bus_run["plant_exit_status"], int)
+    assert bus_run["ticks"] == 2000 and bus_run["faults"] == [] and bus_run["passed"]
+    # the bus carries ω_m at 0.01 rad/s and currents at 0.01 A: the closed loop agrees to a few LSB
+    for key in ("rmse_speed", "mean_abs_speed_error"):
+        assert bus_run[key] == pytest.approx(sim[key], abs=0.02), key
+    assert bus_run["settling_time"] == pytest.approx(sim["settling_time"], abs=0.005)
+    assert bus_run["max_e1_over_w1"] == pytest.approx(sim["max_e1_over_w1"], abs=0.05)
+    assert bus_run["final_abs_speed_error"] < 0.5
+    assert bus_run["frames_lost"] == 0
+
+
+def test_frame_loss_scenario_runs_and_reports_the_losses(tmp_path):
+    up = _cli("up", "scenarios/frame-loss.toml", "--bus", BUS, *QUIET, "--json", "--out", str(tmp_path / "up"))
+    bus_run = json.loads(up.stdout)
+    sim = json.loads(_cli("simulate", "scenarios/frame-loss.toml", "--json", "--rerun", "off",
+                          "--out", str(tmp_path / "sim")).stdout)
+    assert bus_run["ticks"] == 2000 and bus_run["faults"] == [], up.stderr
+    assert sim["frames_lost"] > 50
+    assert bus_run["frames_lost"] == sim["frames_lost"]
+    assert up.returncode == (0 if bus_run["passed"] else 1)
+
+
+def test_kill_9_of_the_plant_trips_the_controller_and_up_names_the_plant(tmp_path):
+    proc = _start_up(tmp_path, "--duration", "600")
+    try:
+        _wait_running(Codec(1))
+        plants = _children(proc.pid)
+        assert len(plants) == 1
+        os.kill(plants[0], signal.SIGKILL)
+        status, report, err = _finish(proc)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert status == 3
+    assert f"plant emulator process (PID {plants[0]}) died: killed by signal 9" in err
+    assert report["state"] == "FAULT" and any("plant" in f for f in report["faults"])
+
+
+def test_kill_9_of_up_stops_its_plant_process_with_a_final_stopped_status(tmp_path):
+    """The bench itself dying (SIGKILL: no handler runs) must not leave the plant emulator running on:
+    it stops as on SIGTERM (zero voltage, a final STOPPED heartbeat) and exits."""
+    codec = Codec(1)
+    with can.Bus(interface="socketcan", channel="vcan0") as probe:
+        dump = Candump("vcan0", probe)
+    proc = _start_up(tmp_path, "--duration", "600")
+    plants: list[int] = []
+    try:
+        _wait_running(codec)
+        plants = _children(proc.pid)
+        assert len(plants) == 1
+        proc.kill()
+        proc.wait(30)
+        deadline = time.monotonic() + 60.0
+        while Path(f"/proc/{plants[0]}").exists() and "State:\tZ" not in Path(f"/proc/{plants[0]}/status").read_text():
+            assert time.monotonic() < deadline, "the plant emulator outlived the bench that started it"
+            time.sleep(0.2)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        for pid in plants:
+            if Path(f"/proc/{pid}").exists():
+                os.kill(pid, signal.SIGKILL)
+        lines = dump.stop()
+    heartbeat_id = f" {codec.ids[Msg.HEARTBEAT_PLANT]:03X}#"
+    beats = [codec.decode(Msg.HEARTBEAT_PLANT, bytes.fromhex(line.split("#")[1])) for line in lines if heartbeat_id in line]
+    assert beats and beats[-1]["state"] == NodeState.STOPPED, beats[-3:]
+
+
+def test_sigterm_puts_a_zero_voltage_frame_on_the_bus_before_exit(tmp_path):
+    codec = Codec(1)
+    with can.Bus(interface="socketcan", channel="vcan0") as probe:
+        dump = Candump("vcan0", probe)
+    proc = _start_up(tmp_path, "--duration", "600")
+    try:
+        _wait_running(codec)
+        proc.send_signal(signal.SIGTERM)
+        status, report, _ = _finish(proc)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        lines = dump.stop()
+    assert status == 128 + signal.SIGTERM
+    assert report["ticks"] > 0 and report["passed"] is False
+    voltage_id = f" {codec.ids[Msg.VOLTAGE]:03X}#"
+    voltages = [codec.decode_voltage(bytes.fromhex(line.split("#")[1])) for line in lines if voltage_id in line]
+    assert any(math.hypot(u_a, u_b) > 1.0 for _, _, u_a, u_b in voltages), (
+        f"no applied voltage in {len(voltages)} VOLTAGE of {len(lines)} logged frames: {lines[:3]} … {lines[-3:]}")
+    assert voltages[-1][2:] == (0.0, 0.0)
+
+
+def test_vcan0_going_down_mid_run_latches_bus_on_both_nodes_and_neither_dies(tmp_path):
+    """`ip link set vcan0 down` for 2 s: python-can's reads fail with ENETDOWN on both sides. Both nodes
+    latch BUS (zero voltage), keep running, and the run is still reported when it ends."""
+    proc = _start_up(tmp_path, "--duration", "600")
+    try:
+        _wait_running(Codec(1))
+        subprocess.run(["ip", "link", "set", "vcan0", "down"], check=True)
+        time.sleep(2.0)
+        subprocess.run(["ip", "link", "set", "vcan0", "up"], check=True)
+        time.sleep(3.0)
+        assert proc.poll() is None, proc.communicate()[1]
+        plants = _children(proc.pid)
+        assert len(plants) == 1
+        proc.send_signal(signal.SIGTERM)
+        status, report, err = _finish(proc)
+    finally:
+        subprocess.run(["ip", "link", "set", "vcan0", "up"], check=False)
+        if proc.poll() is None:
+            proc.kill()
+    assert status == 128 + signal.SIGTERM, err
+    assert report["state"] == "FAULT" and "Traceback" not in err
+    # whichever read or write met the downed interface first: the controller's own BUS fault, or the
+    # plant's BUS fault reported over the bus once it was back (a failed send is only counted)
+    own = any("the CAN bus failed: " in f and "Network is down" in f for f in report["faults"])
+    plants = any("plant reports faults" in f and "BUS" in f for f in report["faults"])
+    assert own or plants, report["faults"]
+    assert report["frames"]["receive_errors"] + report["frames"]["send_errors"] >= 1
+    assert report["plant_exit_status"] == 0
+
+
+def _host(*args: str) -> subprocess.CompletedProcess:
+    return _cli(*args, "--bus", BUS, "--timeout", "20", timeout=180)
+
+
+def _inject_plant_fault(codec: Codec) -> None:
+    """HEARTBEAT_PLANT frames reporting OVERCURRENT, one per counter value, so one passes the counter check."""
+    sender = Codec(1)
+    with can.Bus(interface="socketcan", channel="vcan0") as bus:
+        for _ in range(16):
+            data = sender.encode(Msg.HEARTBEAT_PLANT, {"state": int(NodeState.FAULT), "faults": int(Fault.OVERCURRENT)})
+            bus.send(can.Message(arbitration_id=codec.ids[Msg.HEARTBEAT_PLANT], data=data, is_extended_id=False))
+            time.sleep(0.01)
+
+
+def test_host_commands_steer_a_running_bench(tmp_path):
+    codec = Codec(1)
+    proc = _start_up(tmp_path, "--duration", "600")
+    try:
+        _wait_running(codec)
+        setp = _host("set", "speed", "50")
+        assert setp.returncode == 0, setp.stdout + setp.stderr
+        status = json.loads(_host("status", "--json").stdout)
+        assert status["ctrl_status_page4"]["omega_m_ref"] == pytest.approx(50.0, abs=0.01)
+        disable = _host("disable")
+        assert disable.returncode == 0 and "DISABLED" in disable.stdout
+        enable = _host("enable")
+        assert enable.returncode == 0 and "RUNNING" in enable.stdout
+        _inject_plant_fault(codec)
+        assert _host("enable").returncode == 3  # FAULT is latched: enable alone does nothing
+        clear = _host("clear")
+        assert clear.returncode == 0 and "DISABLED" in clear.stdout
+        assert _host("enable").returncode == 0
+        proc.send_signal(signal.SIGTERM)
+        status_code, report, _ = _finish(proc)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert status_code == 128 + signal.SIGTERM
+    assert any("plant reports faults" in f for f in report["faults"])
+
+
+def test_recordings_of_both_processes_join_into_one(tmp_path):
+    from hil.telemetry.recording import read_rrd
+
+    up = _cli("up", "scenarios/speed-step.toml", "--bus", BUS, "--no-progress", "--json", "--duration", "0.5",
+              "--out", str(tmp_path / "up"))
+    report = json.loads(up.stdout)
+    assert report["telemetry"]["run"]["rows_dropped"] == 0
+    controller = read_rrd(report["recording"]).run("")
+    plant = read_rrd(report["recording_plant"]).run("")
+    assert controller["omega_m"][0].size == report["ticks"] == 500
+    assert plant["tau_load"][0].size == 500 and plant["omega_m_true"][0].size == 500
+    # the plant's truth and the controller's measurement of it agree to the wire's 0.01 rad/s
+    assert np.max(np.abs(plant["omega_m_true"][1] - controller["omega_m"][1])) < 0.011
