@@ -48,7 +48,7 @@ from hil.telemetry.sink import SinkSpec, open_sink  # noqa: E402
 from hil.config.scenario import load_scenario  # noqa: E402
 from hil.clock.scheduler import FixedPeriodScheduler  # noqa: E402
 from hil.telemetry.recorder import TelemetryRecorder  # noqa: E402
-from hil.commands.up import PlantHandle  # noqa: E402
+from hil.session.bench import PlantHandle  # noqa: E402
 
 SCENARIO = ROOT / "scenarios" / "realtime-10s.toml"
 SEGMENT_TICKS = 37

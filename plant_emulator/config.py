@@ -7,7 +7,6 @@ configuration layer's job (``hil.config.plant``). docs/plant.md lists every key.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from types import MappingProxyType
 from typing import Mapping
 
 from plant_emulator.loads import LoadProfile

@@ -15,7 +15,7 @@ import sys
 
 from hil.telemetry.sink import add_rerun_argument
 from hil.config.scenario import CONTROLLERS, load_scenario
-from hil.commands.simulate import out_dir_for
+from hil.session.outputs import out_dir_for
 
 DEFAULT_BUS = "socketcan:vcan0"
 

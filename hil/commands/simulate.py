@@ -10,13 +10,12 @@ from __future__ import annotations
 
 import argparse
 import sys
-import time
-from pathlib import Path
 
 from hil.telemetry.sink import add_rerun_argument
 from hil.results.report import table, to_json
-from hil.config.scenario import CONTROLLERS, Scenario, load_scenario
+from hil.config.scenario import CONTROLLERS, load_scenario
 from hil.engine.sil import run_sil
+from hil.session.outputs import out_dir_for
 from hil.results.verdict import EXIT_FAILED, EXIT_FAULT, evaluate
 
 
@@ -28,13 +27,6 @@ def add_simulate_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", help="directory for report.json, recording.rrd, figures/ (default runs/<scenario>-<time>)")
     p.add_argument("--figures", action="store_true", help="also write the static PNG figure set")
     add_rerun_argument(p, default="save")
-
-
-def out_dir_for(out: str | None, scenario: Scenario, label: str) -> Path:
-    """`out`, else runs/<scenario stem>-<label>-<local time>."""
-    if out:
-        return Path(out)
-    return Path("runs") / f"{Path(scenario.path).stem}-{label}-{time.strftime('%Y%m%d-%H%M%S')}"
 
 
 def run_simulate(args: argparse.Namespace) -> int:

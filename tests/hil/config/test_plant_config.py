@@ -9,7 +9,6 @@ from pathlib import Path
 import pytest
 
 from hil.errors import ConfigError
-from plant_emulator.config import PlantConfig
 from plant_emulator.loads import ConstantLoad, RampLoad, SpeedProportionalLoad, StepLoad
 from plant_emulator.params import default_pmsm
 from hil.config.plant import plant_config_from_dict

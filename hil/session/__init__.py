@@ -1,0 +1,1 @@
+"""Composing one run (a bench run, the outputs of a run): no argparse, no printing."""
