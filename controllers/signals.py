@@ -5,16 +5,48 @@ from __future__ import annotations
 import keyword
 import math
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class SignalSpec:
+    """One controller signal: attribute `name`, SI `unit` and what it means (the one table; telemetry adds paths)."""
+
+    name: str
+    unit: str
+    meaning: str
+
 
 #: the FOC signal contract, shared by both controllers (NaN where a signal does not apply)
-SIGNAL_NAMES = (
-    "omega_m_ref", "omega_m", "eta_1", "eta_2", "i_d", "i_q", "i_d_ref", "i_q_ref",
-    "alpha_hat_1", "e_1", "w_1", "theta_hat_1", "theta_hat_2", "epsilon",
-    "u_d", "u_q", "u_abs", "u_max", "sat_voltage", "sat_current",
+CONTRACT = (
+    SignalSpec("omega_m_ref", "rad/s", "speed reference ω_ref (prefilter output), mechanical"),
+    SignalSpec("omega_m", "rad/s", "measured mechanical speed ω_m"),
+    SignalSpec("eta_1", "rad/s", "speed tracking error η_1 = ω_m − ω_ref"),
+    SignalSpec("eta_2", "A", "q-current tracking error η_2 = i_q − αhat_1"),
+    SignalSpec("i_d", "A", "measured d-axis current"),
+    SignalSpec("i_q", "A", "measured q-axis current"),
+    SignalSpec("i_d_ref", "A", "d-axis current reference i_d* (0 for the PMSM law)"),
+    SignalSpec("i_q_ref", "A", "q-current reference i_q* = α_1 after the current limit"),
+    SignalSpec("alpha_hat_1", "A", "command-filter output αhat_1 (filtered i_q*)"),
+    SignalSpec("e_1", "A", "command-filter error e_1 = αhat_1 − α_1"),
+    SignalSpec("w_1", "A", "command-filter barrier w_1 (|e_1| < w_1)"),
+    SignalSpec("theta_hat_1", "1", "adaptive estimate θhat_1 (speed subsystem)"),
+    SignalSpec("theta_hat_2", "1", "adaptive estimate θhat_2 (current subsystem)"),
+    SignalSpec("epsilon", "1", "smoothing function ε(t) = o/(t² + λ), floored"),
+    SignalSpec("u_d", "V", "d-axis voltage command"),
+    SignalSpec("u_q", "V", "q-axis voltage command"),
+    SignalSpec("u_abs", "V", "voltage magnitude |u_dq| after the limit"),
+    SignalSpec("u_max", "V", "voltage limit u_dc/√3 (linear modulation range)"),
+    SignalSpec("sat_voltage", "0/1", "1 while the voltage limit is active"),
+    SignalSpec("sat_current", "0/1", "1 while the current limit on i_q* is active"),
 )
-#: beyond the contract: the disturbance observers' estimates, speed layer [rad/s²] and
-#: current layer [A/s] (NaN when off or not applicable)
-EXTRA_SIGNAL_NAMES = ("d_hat_1", "d_hat_2")
+#: beyond the contract: the disturbance observers' estimates (NaN when off or not applicable)
+EXTRA = (
+    SignalSpec("d_hat_1", "rad/s²", "speed-layer disturbance estimate (observer), NaN when off"),
+    SignalSpec("d_hat_2", "A/s", "current-layer disturbance estimate (observer), NaN when off"),
+)
+SIGNAL_NAMES = tuple(s.name for s in CONTRACT)
+EXTRA_SIGNAL_NAMES = tuple(s.name for s in EXTRA)
 #: every signal of FocSignals, in the order of its `snapshot()` tuple
 ALL_SIGNAL_NAMES = SIGNAL_NAMES + EXTRA_SIGNAL_NAMES
 

@@ -100,6 +100,18 @@ def open_bus(spec: str | None, *, receive_ids: Iterable[int] = (), fd: bool = Fa
         raise BusOpenError(_open_failure_message(where, kwargs["interface"], kwargs.get("channel"), exc)) from exc
 
 
+def configured_bus_spec() -> str | None:
+    """python-can's configured bus (can.rc, CAN_INTERFACE/CAN_CHANNEL/CAN_BITRATE, ~/.canrc) as a spec string, or None."""
+    try:
+        config = dict(can.util.load_config())
+    except can.CanInterfaceNotImplementedError:
+        return None
+    if not config.get("interface") or config.get("channel") is None:
+        return None
+    bitrate = config.get("bitrate")
+    return f"{config['interface']}:{config['channel']}" + (f"@{int(bitrate)}" if bitrate else "")
+
+
 def _configured_bus() -> dict:
     """python-can's configuration, refusing none and udp_multicast."""
     try:

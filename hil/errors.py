@@ -2,9 +2,8 @@
 
 
 class BenchError(Exception):
-    """An error caused by user input or the environment; the CLI prints it without a traceback."""
-
-    exit_status = 2
+    """An error caused by user input or the environment; the CLI prints it without a traceback and exits
+    with hil.commands.status.BAD_INPUT."""
 
 
 class ConfigError(BenchError):

@@ -13,24 +13,22 @@ import argparse
 import signal
 import sys
 
-from hil.telemetry.sink import add_rerun_argument
-from hil.config.scenario import CONTROLLERS, load_scenario
-from hil.session.outputs import out_dir_for
-
-DEFAULT_BUS = "socketcan:vcan0"
+from hil.commands import options, status
+from hil.config.scenario import load_scenario
+from hil.session.outputs import out_dir_for, write_report
 
 
 def add_controller_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("scenario", help="scenario TOML file (controller, gains, set-point profile, ts, mode)")
-    p.add_argument("--bus", default=DEFAULT_BUS, help=f"bus spec (default {DEFAULT_BUS})")
-    p.add_argument("--node-id", type=int, default=1, help="bench node id (default 1)")
-    p.add_argument("--controller", choices=CONTROLLERS, help="override [run] controller")
+    options.add_bus(p)
+    options.add_node_id(p)
+    options.add_controller(p)
     p.add_argument("--enable", action="store_true", help="start RUNNING instead of DISABLED")
     p.add_argument("--forever", action="store_true", help="run until SIGINT/SIGTERM (metrics cover the first duration)")
     p.add_argument("--stop-on-fault", action="store_true", help="end the run when a fault latches (exit 3)")
-    p.add_argument("--out", help="directory for report.json and the recording")
-    p.add_argument("--json", action="store_true", help="print the report as one JSON object")
-    add_rerun_argument(p, default="off")
+    options.add_out(p)
+    options.add_json(p)
+    options.add_rerun(p, default="off")
 
 
 def run_controller(args: argparse.Namespace) -> int:
@@ -38,6 +36,7 @@ def run_controller(args: argparse.Namespace) -> int:
     from drivers.protocol import Codec, NodeState
     from hil.engine.controller_node import CONSUMES, ControllerNode
     from hil.results.report import table, to_json
+    from hil.session.bench import choose_bus
     from hil.telemetry.run import RunTelemetry
     from hil.clock.scheduler import FixedPeriodScheduler
 
@@ -46,6 +45,7 @@ def run_controller(args: argparse.Namespace) -> int:
         scenario = scenario.with_controller(args.controller)
     codec = Codec(args.node_id)
     out_dir = out_dir_for(args.out, scenario, "controller")
+    args.bus = choose_bus(args.bus, embedded_fallback=False)[0]
     bus = open_bus(args.bus, receive_ids=[codec.ids[m] for m in CONSUMES])
     out_dir.mkdir(parents=True, exist_ok=True)
     telemetry = RunTelemetry(args.rerun, out_dir)
@@ -68,6 +68,6 @@ def run_controller(args: argparse.Namespace) -> int:
         for s, handler in previous.items():
             signal.signal(s, handler)
     report = node.report()
-    (out_dir / "report.json").write_text(to_json(report) + "\n")
+    write_report(out_dir, report)
     print(to_json(report) if args.json else table(report))
-    return 3 if args.stop_on_fault and node.state is NodeState.FAULT else 0
+    return status.FAULT if args.stop_on_fault and node.state is NodeState.FAULT else status.PASSED

@@ -9,6 +9,8 @@ Exit status 0 when the CAN tests can run here (natively or in the micro-VM), 1 o
 
 from __future__ import annotations
 
+from hil.commands import options
+
 import argparse
 import json
 import os
@@ -101,7 +103,7 @@ def run_checks() -> list[Check]:
 
 
 def add_doctor_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--json", action="store_true", help="print one JSON object of booleans (plus advice)")
+    options.add_json(parser, "the checks (booleans plus advice)")
 
 
 def run_doctor(args: argparse.Namespace) -> int:

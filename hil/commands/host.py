@@ -2,7 +2,7 @@
 
 Each opens the bus (default socketcan:vcan0; the embedded fallback's virtual bus lives inside the
 `up` process and cannot be reached from another one), sends one HOST_COMMAND and then reads the
-controller's CTRL_STATUS until the command shows (or `--timeout` passes, exit 3).
+controller's CTRL_STATUS until the command shows (or `--timeout` passes: exit 4, NO_ANSWER).
 """
 
 from __future__ import annotations
@@ -11,15 +11,14 @@ import argparse
 import json
 import time
 
+from hil.commands import options
+from hil.commands.status import NO_ANSWER
 from hil.errors import BenchError
-
-DEFAULT_BUS = "socketcan:vcan0"
-NO_ANSWER = 3
 
 
 def _common(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--bus", default=DEFAULT_BUS, help=f"bus spec of the running bench (default {DEFAULT_BUS})")
-    p.add_argument("--node-id", type=int, default=1, help="bench node id (default 1)")
+    options.add_bus(p)
+    options.add_node_id(p)
     p.add_argument("--timeout", type=float, default=2.0, help="seconds to wait for the controller's answer")
 
 
@@ -38,7 +37,7 @@ add_disable_arguments = add_clear_arguments = add_enable_arguments
 
 def add_status_arguments(p: argparse.ArgumentParser) -> None:
     _common(p)
-    p.add_argument("--json", action="store_true", help="print one JSON object")
+    options.add_json(p, "the status")
 
 
 class Host:
@@ -48,6 +47,9 @@ class Host:
         from drivers.bus import open_bus
         from drivers.protocol import Codec, Msg
 
+        from hil.session.bench import choose_bus
+
+        args.bus = choose_bus(args.bus, embedded_fallback=False)[0]
         if args.bus.split(":", 1)[0] == "virtual":
             raise BenchError(f"--bus {args.bus}: a virtual bus only exists inside its own process; "
                              "run the bench on vcan0 or a real adapter to steer it from here")

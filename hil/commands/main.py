@@ -10,11 +10,12 @@ from __future__ import annotations
 import argparse
 import importlib
 import os
+import signal
 import sys
 
 from drivers.errors import DriverError
+from hil.commands import status
 from hil.errors import BenchError
-from hil.results.verdict import EXIT_FAULT
 
 #: subcommand -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
@@ -27,7 +28,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "disable": ("hil.commands.host", "disable a running controller (zero voltage)"),
     "clear": ("hil.commands.host", "clear a latched fault on a running bench"),
     "status": ("hil.commands.host", "print the status of a running bench"),
-    "paper": ("hil.paper.manipulator", "reproduce the paper's examples (e.g. `paper manipulator --json`)"),
+    "paper": ("hil.commands.paper", "reproduce the paper's examples (e.g. `paper manipulator --json`)"),
     "doctor": ("hil.commands.doctor", "check SocketCAN, vcan, the micro-VM harness and real-time permissions"),
 }
 
@@ -63,35 +64,38 @@ def _is_can_error(exc: BaseException) -> bool:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run one subcommand; every way out is a status of hil.commands.status, never a traceback for a user mistake."""
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser(argv)
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # --help (0) or an argument argparse refused (2, message already printed)
+        return int(exc.code or 0)
     if args.command is None:
         parser.print_help()
-        return 2
+        return status.BAD_INPUT
     module = _command_module(args.command)
     if module is None:
         print(f"pmsm-bench {args.command}: not available in this build", file=sys.stderr)
-        return 2
+        return status.BAD_INPUT
     try:
-        return int(getattr(module, f"run_{args.command}")(args) or 0)
-    except BenchError as exc:
+        code = int(getattr(module, f"run_{args.command}")(args) or 0)
+        sys.stdout.flush()  # a reader that left shows here, inside the handler, not at interpreter exit
+        return code
+    except (BenchError, DriverError) as exc:
         print(f"pmsm-bench {args.command}: error: {exc}", file=sys.stderr)
-        return exc.exit_status
-    except DriverError as exc:
-        print(f"pmsm-bench {args.command}: error: {exc}", file=sys.stderr)
-        return BenchError.exit_status
+        return status.BAD_INPUT
     except KeyboardInterrupt:
-        return 130
+        return status.interrupted(signal.SIGINT)
     except BrokenPipeError:  # `pmsm-bench … | head`: the reader left; say nothing more
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-        return 141
+        return status.PIPE
     except Exception as exc:
         if not _is_can_error(exc):
             raise
         print(f"pmsm-bench {args.command}: error: the CAN bus failed: {exc} "
               "(check the interface: `ip -details link show`, `pmsm-bench doctor`)", file=sys.stderr)
-        return EXIT_FAULT
+        return status.FAULT
 
 
 if __name__ == "__main__":

@@ -18,40 +18,36 @@ import threading
 from pathlib import Path
 
 from drivers.bus import open_bus
-from drivers.protocol import NODE_ID_MAX, Fault, NodeState, frame_id
-from hil.errors import ConfigError
-from hil.telemetry.sink import add_rerun_argument
+from drivers.protocol import Fault, NodeState, frame_id
 from hil.clock.rt import signal_when_parent_exits
-from hil.config.scenario import MODES, load_scenario
-from plant_emulator.config import PlantConfig
+from hil.commands import options
+from hil.config.plant import node_cfg_from_scenario, plant_config_from_dict
+from hil.config.scenario import load_scenario
 from hil.engine.plant_loops import run_node
+from hil.session.bench import choose_bus
+from hil.errors import ConfigError
+from plant_emulator.config import PlantConfig
 from plant_emulator.node import CONSUMES, NodeCfg, PlantNode
-from plant_emulator.trace import PlantTrace
-from plant_emulator.trace import truth_hook
-from hil.config.plant import plant_config_from_dict
-from hil.config.plant import node_cfg_from_scenario
+from plant_emulator.trace import PlantTrace, truth_hook
 
 TRACE_SUFFIXES = (".npz", ".csv")
 DEFAULT_LOCKSTEP_TIMEOUT_S = 0.5
 
 
 def add_plant_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--scenario", metavar="FILE",
-                   help="scenario TOML (default: the default machine, 1-ms period, lockstep, until stopped)")
-    p.add_argument("--bus", metavar="SPEC",
-                   help="bus spec, e.g. socketcan:vcan0, virtual:bench (default: python-can's configuration)")
-    p.add_argument("--node-id", type=int, default=1, help=f"bench node ID 0..{NODE_ID_MAX} (default 1)")
-    p.add_argument("--mode", choices=MODES, help="override [run] mode")
+    options.add_scenario(p, positional=False)
+    options.add_bus(p)
+    options.add_node_id(p)
+    options.add_mode(p)
     p.add_argument("--watchdog-periods", type=int, metavar="N",
                    help="control periods without a valid VOLTAGE before 0 V and a fault (default: plant.watchdog_periods, 3)")
     p.add_argument("--lockstep-timeout", type=float, metavar="S", default=DEFAULT_LOCKSTEP_TIMEOUT_S,
                    help=f"lockstep: wall-clock wait for VOLTAGE k before the watchdog trips (default {DEFAULT_LOCKSTEP_TIMEOUT_S} s)")
-    p.add_argument("--duration", type=float, metavar="S", help="simulated time to run (default: [run] duration; "
-                   "without a scenario: until stopped)")
+    options.add_duration(p, "[run] duration; without a scenario: until stopped")
     p.add_argument("--trace", metavar="PATH", help="write the per-period applied voltage and true state (.npz or .csv)")
     p.add_argument("--no-rt", action="store_true", help="real time: do not ask for SCHED_FIFO / frozen gc")
-    p.add_argument("--json", action="store_true", help="print the exit summary as one JSON object on stdout")
-    add_rerun_argument(p, default="off")
+    options.add_json(p, "the exit summary")
+    options.add_rerun(p, default="off")
     p.add_argument("--parent-pid", type=int, metavar="PID",
                    help="stop as on SIGTERM when process PID, the one that started this plant, exits "
                         "(even by SIGKILL); `up` passes its own")
@@ -63,8 +59,6 @@ def node_settings(args: argparse.Namespace) -> tuple[PlantConfig, NodeCfg, str]:
     """(plant, node settings, mode) from the scenario and the command line; ConfigError on bad input."""
     overrides = {}
     if args.duration is not None:
-        if not (math.isfinite(args.duration) and args.duration > 0.0):
-            raise ConfigError("--duration", f"must be a time > 0 s, got {args.duration!r}")
         overrides["duration_s"] = args.duration
     if args.watchdog_periods is not None:
         if args.watchdog_periods < 1:
@@ -72,8 +66,6 @@ def node_settings(args: argparse.Namespace) -> tuple[PlantConfig, NodeCfg, str]:
         overrides["watchdog_periods"] = args.watchdog_periods
     if not (math.isfinite(args.lockstep_timeout) and args.lockstep_timeout > 0.0):
         raise ConfigError("--lockstep-timeout", f"must be a time > 0 s, got {args.lockstep_timeout!r}")
-    if not 0 <= args.node_id <= NODE_ID_MAX:
-        raise ConfigError("--node-id", f"must be in 0..{NODE_ID_MAX}, got {args.node_id}")
     if args.trace:
         trace = Path(args.trace)
         if trace.suffix not in TRACE_SUFFIXES:
@@ -132,7 +124,8 @@ def run_plant(args: argparse.Namespace) -> int:
     if args.parent_pid is not None:
         signal_when_parent_exits(args.parent_pid, signal.SIGTERM)
     try:
-        bus = open_bus(args.bus, receive_ids=[frame_id(cfg.node_id, m) for m in CONSUMES])
+        spec = choose_bus(args.bus, embedded_fallback=False)[0]
+        bus = open_bus(spec, receive_ids=[frame_id(cfg.node_id, m) for m in CONSUMES])
         try:
             node = PlantNode(bus, plant, cfg, hooks=hooks)
             run_node(node, mode, stop, realtime_priority=not args.no_rt)

@@ -11,22 +11,22 @@ from __future__ import annotations
 import argparse
 import sys
 
-from hil.telemetry.sink import add_rerun_argument
+from hil.commands import options, status
 from hil.results.report import table, to_json
 from hil.config.scenario import CONTROLLERS, load_scenario
 from hil.engine.sil import run_sil
-from hil.session.outputs import out_dir_for
-from hil.results.verdict import EXIT_FAILED, EXIT_FAULT, evaluate
+from hil.session.outputs import out_dir_for, write_report
+from hil.results.verdict import evaluate
 
 
 def add_simulate_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("scenario", help="scenario TOML file, e.g. scenarios/speed-step.toml")
-    p.add_argument("--controller", choices=CONTROLLERS, help="override [run] controller")
+    options.add_scenario(p)
+    options.add_controller(p)
     p.add_argument("--compare", action="store_true", help="run both controllers on the same scenario, side by side")
-    p.add_argument("--json", action="store_true", help="print the report as one JSON object")
-    p.add_argument("--out", help="directory for report.json, recording.rrd, figures/ (default runs/<scenario>-<time>)")
+    options.add_json(p)
+    options.add_out(p, "report.json, recording.rrd, figures/")
     p.add_argument("--figures", action="store_true", help="also write the static PNG figure set")
-    add_rerun_argument(p, default="save")
+    options.add_rerun(p, default="save")
 
 
 def run_simulate(args: argparse.Namespace) -> int:
@@ -59,7 +59,7 @@ def run_simulate(args: argparse.Namespace) -> int:
 
         runs = {name: run_from_columns(cols) for name, cols in traces.items()}
         summary["figures"] = [str(p) for p in write_figures(runs, out_dir / "figures")]
-    (out_dir / "report.json").write_text(to_json(summary) + "\n")
+    write_report(out_dir, summary)
     if args.json:
         print(to_json(summary))
     else:
@@ -71,5 +71,5 @@ def run_simulate(args: argparse.Namespace) -> int:
         print(f"report: {out_dir / 'report.json'}" + (f"   recording: {recording}" if recording else ""))
     sys.stdout.flush()
     if any(r["faults"] for r in reports):
-        return EXIT_FAULT
-    return 0 if all(r["passed"] for r in reports) else EXIT_FAILED
+        return status.FAULT
+    return status.PASSED if all(r["passed"] for r in reports) else status.FAILED

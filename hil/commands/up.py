@@ -12,24 +12,23 @@ import argparse
 import dataclasses
 import sys
 
-from hil.config.scenario import CONTROLLERS, MODES, Scenario, load_scenario
+from hil.config.scenario import Scenario, load_scenario
 from hil.errors import ConfigError
-from hil.telemetry.sink import add_rerun_argument
+from hil.commands import options, status
 
 
 def add_up_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("scenario", help="scenario TOML file, e.g. scenarios/speed-step.toml")
-    p.add_argument("--bus", help="bus spec: socketcan:vcan0, socketcan:can0@1000000, virtual:NAME, pcan:PCAN_USBBUS1@500000 "
-                                 "(default: vcan0 if present or creatable, else the embedded virtual-bus fallback)")
-    p.add_argument("--mode", choices=MODES, help="override [run] mode")
-    p.add_argument("--controller", choices=CONTROLLERS, help="override [run] controller")
-    p.add_argument("--duration", type=float, help="override [run] duration [s]")
-    p.add_argument("--node-id", type=int, default=1, help="bench node id on the bus (frame ID = node_id << 5 | cmd)")
-    p.add_argument("--out", help="directory for report.json (default runs/<scenario>-<time>)")
-    p.add_argument("--json", action="store_true", help="print the report as one JSON object")
+    options.add_scenario(p)
+    options.add_bus(p, embedded_fallback=True)
+    options.add_mode(p)
+    options.add_controller(p)
+    options.add_duration(p)
+    options.add_node_id(p)
+    options.add_out(p)
+    options.add_json(p)
     p.add_argument("--no-progress", action="store_true", help="no progress line on stderr")
     p.add_argument("--figures", action="store_true", help="also write the static PNG figure set under <out>/figures/")
-    add_rerun_argument(p, default="save")
+    options.add_rerun(p, default="save")
 
 
 def _override(scenario: Scenario, args: argparse.Namespace) -> Scenario:
@@ -46,7 +45,6 @@ def _override(scenario: Scenario, args: argparse.Namespace) -> Scenario:
 
 def run_up(args: argparse.Namespace) -> int:
     from hil.results.report import table, to_json
-    from hil.results.verdict import EXIT_FAILED, EXIT_FAULT
     from hil.session.bench import choose_bus, run_bench
     from hil.session.outputs import out_dir_for
 
@@ -66,7 +64,7 @@ def run_up(args: argparse.Namespace) -> int:
     if run.died:
         print(f"pmsm-bench up: error: {run.died}", file=sys.stderr)
     if run.interrupted:
-        return 128 + run.interrupted[0]
+        return status.interrupted(run.interrupted[0])
     if run.died or report["faults"]:
-        return EXIT_FAULT
-    return 0 if report["passed"] else EXIT_FAILED
+        return status.FAULT
+    return status.PASSED if report["passed"] else status.FAILED

@@ -1,4 +1,4 @@
-"""`pmsm-bench paper manipulator`: the paper's one-link manipulator (control-law.md §3) with the generic law.
+"""The paper's one-link manipulator (`pmsm-bench paper manipulator`) (control-law.md §3) with the generic law.
 
 Plant x1 = q, x2 = q', x3 = τ (torque), u = V:
     x1' = x2,   x2' = (x3 − B x2 − N sin x1)/D,   x3' = (V − H x3 − K_m x2)/M
@@ -16,17 +16,13 @@ sample (sampled).
 
 from __future__ import annotations
 
-import argparse
-import json
 import math
-import sys
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, replace
 
 import numpy as np
 
 from controllers.backstepping import AdaptiveBackstepping, BacksteppingGains, SampledBackstepping, StrictFeedbackModel
-from hil.errors import ConfigError
 
 #: parameter groups of the sweep, each varied alone from BASE
 SWEEP = (("k", (1.0, 1.1, 1.2)), ("xi", (1.0, 5.0, 10.0)), ("r", (1.0, 2.0, 3.0)),
@@ -176,35 +172,3 @@ def manipulator_sweep(duration: float = 20.0, sampled: float | None = None, eps_
         row.update(results[unique.index(params)])
         out.append(row)
     return out
-
-
-def add_paper_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("example", choices=("manipulator",), help="which example of the paper")
-    parser.add_argument("--json", action="store_true", help="one JSON object per row")
-    parser.add_argument("--sampled", type=float, metavar="TS", default=None,
-                        help="run the sampled controller with period TS [s] (ZOH) instead of continuous time")
-    parser.add_argument("--duration", type=float, default=20.0, help="simulated time [s] (default 20)")
-    parser.add_argument("--eps-floor", type=float, default=0.0, help="floor on ε(t) (default 0: the paper's law)")
-    parser.add_argument("--jobs", type=int, default=2, help="worker processes (default 2)")
-
-
-def run_paper(args: argparse.Namespace) -> int:
-    if args.sampled is not None and not (0.0 < args.sampled <= 0.05):
-        raise ConfigError("--sampled", f"must be a sample period in (0, 0.05] s, got {args.sampled}")
-    if not (args.duration > 0.0 and math.isfinite(args.duration)):
-        raise ConfigError("--duration", f"must be a positive time in s, got {args.duration}")
-    if not args.eps_floor >= 0.0:
-        raise ConfigError("--eps-floor", f"must be >= 0, got {args.eps_floor}")
-    if args.jobs < 1:
-        raise ConfigError("--jobs", f"must be >= 1, got {args.jobs}")
-    rows = manipulator_sweep(args.duration, args.sampled, args.eps_floor, args.jobs)
-    if args.json:
-        for row in rows:
-            print(json.dumps(row))
-    else:
-        keys = ("k", "xi", "r", "o", "lam", "mean_abs_eta1", "mean_abs_e1", "mean_abs_e2", "rms_eta1", "max_e_over_w")
-        print("  ".join(f"{k:>13}" for k in keys))
-        for row in rows:
-            print("  ".join(f"{row[k]:13.4g}" for k in keys))
-    sys.stdout.flush()
-    return 0 if all(row["max_e_over_w"] < 1.0 for row in rows) else 1

@@ -5,11 +5,6 @@ from __future__ import annotations
 from typing import Mapping
 
 
-#: exit status of a run (`up`, `simulate`) that failed a criterion; 0 passed, 2 bad input (hil.errors)
-EXIT_FAILED = 1
-#: exit status of a run in which a safety fault latched or the plant tripped (listed in `faults`)
-EXIT_FAULT = 3
-
 #: criterion key -> metric it bounds from above
 CRITERIA = {
     "max_final_abs_speed_error": "final_abs_speed_error",

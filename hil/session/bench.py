@@ -39,14 +39,24 @@ LOCKSTEP_TIMEOUT_S = 10.0
 PLANT_RECORDING = "plant.rrd"
 
 
-def choose_bus(spec: str | None) -> tuple[str, bool, str]:
-    """(bus spec, embedded?, a line saying which bus and why)."""
+def choose_bus(spec: str | None, *, embedded_fallback: bool = True) -> tuple[str, bool, str]:
+    """(bus spec, embedded?, a line saying which bus and why) — the one rule every command follows.
+
+    A given spec wins; else python-can's configuration (can.rc, CAN_INTERFACE/…, ~/.canrc) when it
+    names a bus; else socketcan:vcan0 when vcan0 is up or can be created; else, for `up` only
+    (`embedded_fallback`), a python-can virtual bus with the plant emulator in this process.
+    Otherwise a BusSpecError says what to do.
+    """
+    from drivers import vcan
+    from drivers.bus import configured_bus_spec
+    from drivers.errors import BusSpecError
+
+    source = "" if spec else " (from python-can's configuration)"
+    spec = spec or configured_bus_spec()
     if spec:
         embedded = spec.split(":", 1)[0] == "virtual"
-        note = f"bus {spec}" + (" (virtual: plant emulator runs in this process)" if embedded else "")
-        return spec, embedded, note
-    from drivers import vcan
-
+        where = " (virtual: plant emulator runs in this process)" if embedded and embedded_fallback else ""
+        return spec, embedded, f"bus {spec}{source}{where}"
     status = vcan.probe("vcan0")
     if not status.ready and status.creatable:
         try:
@@ -56,6 +66,9 @@ def choose_bus(spec: str | None) -> tuple[str, bool, str]:
         status = vcan.probe("vcan0")
     if status.ready:
         return "socketcan:vcan0", False, "bus socketcan:vcan0 (SocketCAN vcan; plant emulator as a separate process)"
+    if not embedded_fallback:
+        raise BusSpecError("no CAN bus given, python-can has no configuration and there is no usable vcan0: "
+                           f"pass --bus (e.g. socketcan:can0, pcan:PCAN_USBBUS1@500000). {vcan.explain(status)}")
     return (f"virtual:pmsm-bench-{os.getpid()}", True,
             "no usable vcan0 -> embedded fallback: python-can virtual bus, plant emulator in this process. "
             f"{vcan.explain(status)}")

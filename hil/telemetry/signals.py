@@ -14,6 +14,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import controllers.signals as controller_signals
+
 #: the one timeline every time series is logged on (Rerun duration timeline)
 TIMELINE = "bench_time"
 
@@ -32,35 +34,43 @@ def _group(*rows: tuple[str, str, str, str]) -> tuple[Signal, ...]:
     return tuple(Signal(*row) for row in rows)
 
 
-#: the controller's `signals.snapshot()` per tick, first part (attribute names of the FOC contract)
-CONTROLLER = _group(
-    ("omega_m_ref", "speed/omega_m_ref", "rad/s", "speed reference ω_ref (prefilter output), mechanical"),
-    ("omega_m", "speed/omega_m", "rad/s", "measured mechanical speed ω_m"),
-    ("eta_1", "speed/eta_1", "rad/s", "speed tracking error η_1 = ω_m − ω_ref"),
-    ("eta_2", "current/eta_2", "A", "q-current tracking error η_2 = i_q − αhat_1"),
-    ("i_d", "current/i_d", "A", "measured d-axis current"),
-    ("i_q", "current/i_q", "A", "measured q-axis current"),
-    ("i_d_ref", "current/i_d_ref", "A", "d-axis current reference i_d* (0 for the PMSM law)"),
-    ("i_q_ref", "current/i_q_ref", "A", "q-current reference i_q* = α_1 after the current limit"),
-    ("alpha_hat_1", "filter/alpha_hat_1", "A", "command-filter output αhat_1 (filtered i_q*)"),
-    ("e_1", "filter/e_1", "A", "command-filter error e_1 = αhat_1 − α_1"),
-    ("w_1", "filter/w_1", "A", "command-filter barrier w_1 (|e_1| < w_1)"),
-    ("theta_hat_1", "adaptive/theta_hat_1", "1", "adaptive estimate θhat_1 (speed subsystem)"),
-    ("theta_hat_2", "adaptive/theta_hat_2", "1", "adaptive estimate θhat_2 (current subsystem)"),
-    ("epsilon", "adaptive/epsilon", "1", "smoothing function ε(t) = o/(t² + λ), floored"),
-    ("u_d", "voltage/u_d", "V", "d-axis voltage command"),
-    ("u_q", "voltage/u_q", "V", "q-axis voltage command"),
-    ("u_abs", "voltage/u_abs", "V", "voltage magnitude |u_dq| after the limit"),
-    ("u_max", "voltage/u_max", "V", "voltage limit u_dc/√3 (linear modulation range)"),
-    ("sat_voltage", "saturation/voltage", "0/1", "1 while the voltage limit is active"),
-    ("sat_current", "saturation/current", "0/1", "1 while the current limit on i_q* is active"),
-)
+#: entity path of each controller signal (name, unit and meaning: controllers.signals, the one table)
+CONTROLLER_PATHS = {
+    "omega_m_ref": "speed/omega_m_ref",
+    "omega_m": "speed/omega_m",
+    "eta_1": "speed/eta_1",
+    "eta_2": "current/eta_2",
+    "i_d": "current/i_d",
+    "i_q": "current/i_q",
+    "i_d_ref": "current/i_d_ref",
+    "i_q_ref": "current/i_q_ref",
+    "alpha_hat_1": "filter/alpha_hat_1",
+    "e_1": "filter/e_1",
+    "w_1": "filter/w_1",
+    "theta_hat_1": "adaptive/theta_hat_1",
+    "theta_hat_2": "adaptive/theta_hat_2",
+    "epsilon": "adaptive/epsilon",
+    "u_d": "voltage/u_d",
+    "u_q": "voltage/u_q",
+    "u_abs": "voltage/u_abs",
+    "u_max": "voltage/u_max",
+    "sat_voltage": "saturation/voltage",
+    "sat_current": "saturation/current",
+}
+OBSERVER_PATHS = {
+    "d_hat_1": "observer/d_hat_1",
+    "d_hat_2": "observer/d_hat_2",
+}
 
+
+def _with_paths(specs, paths: dict[str, str]) -> tuple[Signal, ...]:
+    return tuple(Signal(s.name, paths[s.name], s.unit, s.meaning) for s in specs)
+
+
+#: the controller's `signals.snapshot()` per tick, first part (the FOC contract)
+CONTROLLER = _with_paths(controller_signals.CONTRACT, CONTROLLER_PATHS)
 #: the rest of `signals.snapshot()` (disturbance observers; NaN when off)
-OBSERVER = _group(
-    ("d_hat_1", "observer/d_hat_1", "rad/s²", "speed-layer disturbance estimate (observer), NaN when off"),
-    ("d_hat_2", "observer/d_hat_2", "A/s", "current-layer disturbance estimate (observer), NaN when off"),
-)
+OBSERVER = _with_paths(controller_signals.EXTRA, OBSERVER_PATHS)
 
 #: computed by the recorder from CONTROLLER columns (name = "-" + source name)
 DERIVED = _group(

@@ -19,7 +19,6 @@ viewer cannot start or cannot be reached the stream falls back to a file (the ca
 
 from __future__ import annotations
 
-import argparse
 import os
 import re
 import signal
@@ -77,21 +76,6 @@ def parse_sink_spec(text: str) -> SinkSpec:
     if sep:
         raise ConfigError("--rerun", f"{kind!r} takes no value (got {text!r})", _HINT)
     return SinkSpec(kind)
-
-
-def add_rerun_argument(parser: argparse.ArgumentParser, default: str = "off") -> None:
-    """Add `--rerun SPEC` (parsed into a SinkSpec) to a subcommand's parser."""
-    parser.add_argument(
-        "--rerun", type=_argparse_spec, default=parse_sink_spec(default), metavar="SINK",
-        help=f"telemetry sink: spawn | connect[=URL] | serve | save[=PATH.rrd] | off (default: {default})",
-    )
-
-
-def _argparse_spec(text: str) -> SinkSpec:
-    try:
-        return parse_sink_spec(text)
-    except ConfigError as exc:
-        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 def viewer_executable() -> Path | None:

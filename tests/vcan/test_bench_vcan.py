@@ -18,6 +18,7 @@ import pytest
 
 from tests.support.can_tools import Candump
 from drivers.protocol import Codec, Fault, Msg, NodeState
+from hil.commands.status import NO_ANSWER
 
 ROOT = Path(__file__).resolve().parents[2]
 BUS = "socketcan:vcan0"
@@ -226,7 +227,7 @@ def test_host_commands_steer_a_running_bench(tmp_path):
         enable = _host("enable")
         assert enable.returncode == 0 and "RUNNING" in enable.stdout
         _inject_plant_fault(codec)
-        assert _host("enable").returncode == 3  # FAULT is latched: enable alone does nothing
+        assert _host("enable").returncode == NO_ANSWER  # FAULT is latched: enable alone does nothing
         clear = _host("clear")
         assert clear.returncode == 0 and "DISABLED" in clear.stdout
         assert _host("enable").returncode == 0

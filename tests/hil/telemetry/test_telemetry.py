@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
 import io
 import json
 import subprocess
@@ -16,7 +15,7 @@ from hil.telemetry import signals as sig
 from hil.errors import ConfigError
 from hil.telemetry.recording import read_rrd
 from hil.telemetry.sink import (
-    DEFAULT_CONNECT_URL, SinkSpec, add_rerun_argument, free_port, open_sink, parse_sink_spec, viewer_env,
+    DEFAULT_CONNECT_URL, SinkSpec, free_port, open_sink, parse_sink_spec, viewer_env,
 )
 from hil.telemetry.recorder import TelemetryRecorder
 from tests.support.telemetry_fakes import TS, FakeSignals
@@ -55,15 +54,6 @@ def test_bad_sink_spec_names_the_option(text, problem):
         parse_sink_spec(text)
     assert info.value.key == "--rerun"
     assert problem in str(info.value)
-
-
-def test_rerun_argument_parses_and_rejects():
-    parser = argparse.ArgumentParser()
-    add_rerun_argument(parser, default="save")
-    assert parser.parse_args([]).rerun == SinkSpec("save")
-    assert parser.parse_args(["--rerun", "save=x.rrd"]).rerun == SinkSpec("save", path=Path("x.rrd"))
-    with pytest.raises(SystemExit):
-        parser.parse_args(["--rerun", "nope"])
 
 
 def test_off_opens_nothing():

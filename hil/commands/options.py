@@ -1,0 +1,106 @@
+"""Every option that more than one `pmsm-bench` command takes, defined once with one default and one check
+(python-can's ``can/cli.py::add_bus_arguments`` and pip's ``cmdoptions`` are the models).
+
+A command adds what it needs: ``options.add_bus(p)``, ``options.add_json(p, "the report")``, … and reads
+``args.bus``, ``args.json``, …. A value that fails its check is an argparse error (exit 2) naming the option.
+The heavier modules (the controller registry, the DBC, Rerun) are imported only by the options that need
+them, so `pmsm-bench doctor --help` stays light.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+
+BUS_DEFAULT_HELP = ("default: python-can's configuration (can.rc, CAN_INTERFACE/CAN_CHANNEL/CAN_BITRATE, "
+                    "~/.canrc) when it has one, else socketcan:vcan0 when vcan0 exists or can be created")
+
+
+def add_scenario(p: argparse.ArgumentParser, *, positional: bool = True) -> None:
+    """SCENARIO (a TOML file); `--scenario FILE` where the scenario is optional (the plant)."""
+    if positional:
+        p.add_argument("scenario", help="scenario TOML file, e.g. scenarios/speed-step.toml")
+    else:
+        p.add_argument("--scenario", metavar="FILE",
+                       help="scenario TOML (default: the default machine, 1-ms period, lockstep, until stopped)")
+
+
+def add_bus(p: argparse.ArgumentParser, *, embedded_fallback: bool = False) -> None:
+    """--bus SPEC (INTERFACE:CHANNEL[@BITRATE]); unset: see BUS_DEFAULT_HELP (and the embedded fallback of `up`)."""
+    default = BUS_DEFAULT_HELP + (", else the embedded virtual-bus fallback" if embedded_fallback else "")
+    p.add_argument("--bus", metavar="SPEC",
+                   help="bus spec: socketcan:vcan0, socketcan:can0@1000000, virtual:NAME, pcan:PCAN_USBBUS1@500000 "
+                        f"({default})")
+
+
+def node_id(text: str) -> int:
+    """argparse type of --node-id: an integer in 0..NODE_ID_MAX (frame ID = node_id << 5 | cmd)."""
+    from drivers.protocol import NODE_ID_MAX
+
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer in 0..{NODE_ID_MAX}, got {text!r}") from None
+    if not 0 <= value <= NODE_ID_MAX:
+        raise argparse.ArgumentTypeError(f"must be an integer in 0..{NODE_ID_MAX}, got {value}")
+    return value
+
+
+def add_node_id(p: argparse.ArgumentParser) -> None:
+    from drivers.protocol import NODE_ID_MAX
+
+    p.add_argument("--node-id", type=node_id, default=1, metavar="N",
+                   help=f"bench node id 0..{NODE_ID_MAX} on the bus (frame ID = node_id << 5 | cmd; default 1)")
+
+
+def add_json(p: argparse.ArgumentParser, what: str = "the report") -> None:
+    p.add_argument("--json", action="store_true", help=f"print {what} as one JSON object on stdout")
+
+
+def add_out(p: argparse.ArgumentParser, contents: str = "report.json and recording.rrd") -> None:
+    p.add_argument("--out", metavar="DIR",
+                   help=f"directory for {contents} (default runs/<scenario>-<controller or label>-<time>)")
+
+
+def add_controller(p: argparse.ArgumentParser) -> None:
+    from hil.config.controllers import CONTROLLERS
+
+    p.add_argument("--controller", choices=CONTROLLERS, help="override [run] controller")
+
+
+def add_mode(p: argparse.ArgumentParser) -> None:
+    from hil.config.scenario import MODES
+
+    p.add_argument("--mode", choices=MODES, help="override [run] mode")
+
+
+def duration_s(text: str) -> float:
+    """argparse type of --duration: a finite time > 0 s (scenario checks, e.g. ≥ 10 periods, follow)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a time in s, got {text!r}") from None
+    if not (math.isfinite(value) and value > 0.0):
+        raise argparse.ArgumentTypeError(f"must be a finite time > 0 s, got {text!r}")
+    return value
+
+
+def add_duration(p: argparse.ArgumentParser, default_help: str = "[run] duration") -> None:
+    p.add_argument("--duration", type=duration_s, metavar="S", help=f"override the simulated time [s] (default: {default_help})")
+
+
+def sink_spec(text: str):
+    """argparse type of --rerun: a hil.telemetry.sink.SinkSpec."""
+    from hil.errors import ConfigError
+    from hil.telemetry.sink import parse_sink_spec
+
+    try:
+        return parse_sink_spec(text)
+    except ConfigError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def add_rerun(p: argparse.ArgumentParser, default: str = "off") -> None:
+    """--rerun SINK: where telemetry goes (spawn | connect[=URL] | serve | save[=PATH.rrd] | off)."""
+    p.add_argument("--rerun", type=sink_spec, default=sink_spec(default), metavar="SINK",
+                   help=f"telemetry sink: spawn | connect[=URL] | serve | save[=PATH.rrd] | off (default: {default})")
