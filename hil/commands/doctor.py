@@ -22,7 +22,8 @@ from pathlib import Path
 
 from drivers.vcan import HARNESS, VcanStatus, explain, probe, setup_commands
 
-CHECKOUT = Path(__file__).resolve().parent.parent
+#: the source checkout this module runs from (hil/commands/doctor.py → the repository root)
+CHECKOUT = Path(__file__).resolve().parents[2]
 HARNESS_CHECK_TIMEOUT_S = 60.0
 
 

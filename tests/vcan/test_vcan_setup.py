@@ -153,3 +153,9 @@ def test_fixture_users_are_vcan_tests_and_require_vcan_fails_their_skips(tmp_pat
     required = run_pytest_on(tmp_path, "-m", "vcan", "--require-vcan")
     assert "skipped" not in required and "passed" not in required
     assert sum(int(n) for n in re.findall(r"(\d+) (?:failed|errors?)\b", required)) == 2
+
+
+def test_doctor_finds_the_harness_of_this_checkout(capsys):
+    cli_main(["doctor", "--json"])
+    advice = json.loads(capsys.readouterr().out)["advice"]["vm_harness"]
+    assert "ships with the source checkout only" not in advice
