@@ -43,9 +43,20 @@ def _command_module(name: str):
         raise
 
 
+def _version() -> str:
+    """The installed distribution's version (pyproject.toml's `version`)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("pmsm-bench")
+    except PackageNotFoundError:
+        return "unknown (not installed: run `pip install -e .`)"
+
+
 def build_parser(argv: list[str]) -> argparse.ArgumentParser:
     """Build the parser; only the module of the chosen subcommand is imported."""
     parser = argparse.ArgumentParser(prog="pmsm-bench", description=__doc__.splitlines()[0])
+    parser.add_argument("--version", action="version", version=f"pmsm-bench {_version()}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     chosen = next((a for a in argv if not a.startswith("-")), None)
     for name, (_, help_text) in COMMANDS.items():

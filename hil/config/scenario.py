@@ -9,7 +9,6 @@ lists them all.
 from __future__ import annotations
 
 import dataclasses
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import MappingProxyType
@@ -17,6 +16,7 @@ from typing import Any, Mapping
 
 from controllers.prefilter import PrefilterPars
 from controllers.reference import RampSetpoint, Setpoint, SineSetpoint, StepSetpoint, TableSetpoint
+from hil.config.files import read_toml, scenario_path
 from hil.config.controllers import CONTROLLER_OF_SECTION, CONTROLLERS, parse_gains, parse_prefilter
 from hil.config.plant import plant_config_from_dict
 from hil.config.table import Table
@@ -156,14 +156,9 @@ def parse_scenario(data: dict[str, Any], path: str = "<scenario>") -> Scenario:
 
 
 def load_scenario(path: str | Path) -> Scenario:
-    """Read and validate a scenario file; errors name the file and the key."""
-    p = Path(path)
-    if not p.is_file():
-        raise ConfigError("SCENARIO", f"no such file: {p}", "pass a scenario file, e.g. scenarios/speed-step.toml")
-    try:
-        data = tomllib.loads(p.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(str(p), f"not valid TOML: {exc}") from None
+    """Read and validate a scenario file (or a built-in scenario's name); errors name the file and the key."""
+    p = scenario_path(path)
+    data = read_toml(p)
     try:
         return parse_scenario(data, str(p))
     except ConfigError as exc:

@@ -1,0 +1,52 @@
+"""Finding and reading configuration files: a path, or the name of a scenario shipped with the package.
+
+Built-in scenarios are the files of the checkout's ``scenarios/`` (the package carries them as
+``hil/scenarios/*.toml``), so ``pmsm-bench up speed-step`` works in a pip-installed copy too.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from hil.errors import ConfigError
+
+SCENARIO_SUFFIX = ".toml"
+
+
+def builtin_scenarios() -> dict[str, Path]:
+    """name → file of every scenario shipped with the package (e.g. ``speed-step``)."""
+    folder = Path(str(resources.files("hil") / "scenarios"))
+    return {p.stem: p for p in sorted(folder.glob(f"*{SCENARIO_SUFFIX}"))} if folder.is_dir() else {}
+
+
+def scenario_path(text: str | Path) -> Path:
+    """The scenario file `text` names: an existing file, else a built-in scenario's name; ConfigError otherwise."""
+    path = Path(text)
+    if path.is_file():
+        return path
+    builtin = builtin_scenarios()
+    if path.suffix == "" and len(path.parts) == 1 and str(text) in builtin:
+        return builtin[str(text)]
+    known = ", ".join(builtin) or "none in this installation"
+    raise ConfigError("SCENARIO", f"no such file: {path}",
+                      f"pass a scenario file (e.g. scenarios/speed-step.toml) or a built-in name: {known}")
+
+
+def read_toml(path: Path) -> dict[str, Any]:
+    """The TOML document in `path`; ConfigError naming the file for unreadable, non-UTF-8 or invalid TOML."""
+    try:
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise ConfigError(str(path), f"cannot be read: {exc.strerror or exc}") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ConfigError(str(path), f"is not UTF-8 text (byte {exc.start}: {raw[exc.start:exc.start + 1]!r})",
+                          "TOML files are UTF-8; save it as UTF-8") from None
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(str(path), f"not valid TOML: {exc}") from None
