@@ -15,7 +15,7 @@ import sys
 
 from hil.commands import options, status
 from hil.config.scenario import load_scenario
-from hil.session.outputs import out_dir_for, write_report
+from hil.session.outputs import claim_run_dir, write_report
 
 
 def add_controller_arguments(p: argparse.ArgumentParser) -> None:
@@ -44,10 +44,9 @@ def run_controller(args: argparse.Namespace) -> int:
     if args.controller:
         scenario = scenario.with_controller(args.controller)
     codec = Codec(args.node_id)
-    out_dir = out_dir_for(args.out, scenario, "controller")
     args.bus = choose_bus(args.bus, embedded_fallback=False)[0]
     bus = open_bus(args.bus, receive_ids=[codec.ids[m] for m in CONSUMES])
-    out_dir.mkdir(parents=True, exist_ok=True)
+    out_dir = claim_run_dir(args.out, scenario, "controller")
     telemetry = RunTelemetry(args.rerun, out_dir)
     node = ControllerNode(bus, codec, scenario, stop_on_fault=args.stop_on_fault, forever=args.forever,
                           recorder=telemetry.recorder())

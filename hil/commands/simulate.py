@@ -15,7 +15,7 @@ from hil.commands import options, status
 from hil.results.report import table, to_json
 from hil.config.scenario import CONTROLLERS, load_scenario
 from hil.engine.sil import run_sil
-from hil.session.outputs import out_dir_for, write_report
+from hil.session.outputs import run_dir, write_report
 from hil.results.verdict import evaluate
 
 
@@ -30,16 +30,19 @@ def add_simulate_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run_simulate(args: argparse.Namespace) -> int:
-    from hil.results.comparison import comparison_table
-    from hil.telemetry.run import RunTelemetry
-
     scenario = load_scenario(args.scenario)
     if args.controller:
         scenario = scenario.with_controller(args.controller)
     compare = args.compare or scenario.compare
     names = CONTROLLERS if compare else (scenario.run.controller,)
-    out_dir = out_dir_for(args.out, scenario, "compare" if compare else names[0])
-    out_dir.mkdir(parents=True, exist_ok=True)
+    with run_dir(args.out, scenario, "compare" if compare else names[0]) as out_dir:
+        return _simulate(args, scenario, names, compare, out_dir)
+
+
+def _simulate(args: argparse.Namespace, scenario, names: tuple[str, ...], compare: bool, out_dir) -> int:
+    from hil.results.comparison import comparison_table
+    from hil.telemetry.run import RunTelemetry
+
     prefixes = names if compare else ("",)
     reports, traces = [], {}
     with RunTelemetry(args.rerun, out_dir, prefixes) as telemetry:

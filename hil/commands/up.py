@@ -46,14 +46,14 @@ def _override(scenario: Scenario, args: argparse.Namespace) -> Scenario:
 def run_up(args: argparse.Namespace) -> int:
     from hil.results.report import table, to_json
     from hil.session.bench import choose_bus, run_bench
-    from hil.session.outputs import out_dir_for
+    from hil.session.outputs import run_dir
 
     scenario = _override(load_scenario(args.scenario), args)
     spec, embedded, note = choose_bus(args.bus)
     print(f"pmsm-bench up: {note}", file=sys.stderr)
-    out_dir = out_dir_for(args.out, scenario, scenario.run.controller)
-    run = run_bench(scenario, spec, embedded, out_dir, node_id=args.node_id, rerun=args.rerun,
-                    progress=not args.no_progress, figures=args.figures)
+    with run_dir(args.out, scenario, scenario.run.controller) as out_dir:
+        run = run_bench(scenario, spec, embedded, out_dir, node_id=args.node_id, rerun=args.rerun,
+                        progress=not args.no_progress, figures=args.figures)
     report = run.report
     if args.json:
         print(to_json(report))

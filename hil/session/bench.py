@@ -220,7 +220,8 @@ class BenchRun:
 
 def run_bench(scenario: Scenario, spec: str, embedded: bool, out_dir: Path, *, node_id: int = 1,
               rerun=None, progress: bool = True, figures: bool = False) -> BenchRun:
-    """Run `scenario` over the bus `spec` (from choose_bus) and judge it; writes out_dir/report.json.
+    """Run `scenario` over the bus `spec` (from choose_bus) and judge it; writes out_dir/report.json
+    (out_dir exists: hil.session.outputs.run_dir claims it).
 
     `rerun` is a hil.telemetry.sink.SinkSpec (None: no telemetry). SIGINT/SIGTERM end the run
     early (zero voltage sent, report kept); the signals are listed in `BenchRun.interrupted`.
@@ -236,7 +237,6 @@ def run_bench(scenario: Scenario, spec: str, embedded: bool, out_dir: Path, *, n
 
     codec = Codec(node_id)
     nominal_load = nominal_bus_load(spec, scenario.run.ts_s)
-    out_dir.mkdir(parents=True, exist_ok=True)
     bus = open_bus(spec, receive_ids=[codec.ids[m] for m in CONSUMES])
     interrupted: list[int] = []
     telemetry = RunTelemetry(rerun or SinkSpec("off"), out_dir)
