@@ -16,7 +16,7 @@ from hil.results.report import table, to_json
 from hil.config.scenario import CONTROLLERS, load_scenario
 from hil.engine.sil import run_sil
 from hil.session.outputs import run_dir, write_report
-from hil.results.verdict import evaluate
+from hil.results.verdict import evaluate, verdict
 
 
 def add_simulate_arguments(p: argparse.ArgumentParser) -> None:
@@ -53,7 +53,8 @@ def _simulate(args: argparse.Namespace, scenario, names: tuple[str, ...], compar
             failures = evaluate(scenario.criteria, {"controller": name, **result.metrics})
             reports.append({"controller": name, "scenario": scenario.path, **result.metrics,
                             "sim_s_per_cpu_s": scenario.run.duration_s / max(result.cpu_s, 1e-9),
-                            "failures": failures, "passed": not failures and not result.metrics["faults"]})
+                            "failures": failures, "verdict": verdict(failures, result.metrics["faults"], False),
+                            "passed": not failures and not result.metrics["faults"]})
     recording = telemetry.path
     summary = reports[0] if len(reports) == 1 else {"runs": reports, "passed": all(r["passed"] for r in reports)}
     summary["recording"] = str(recording) if recording else None
@@ -67,7 +68,7 @@ def _simulate(args: argparse.Namespace, scenario, names: tuple[str, ...], compar
         print(to_json(summary))
     else:
         for report in reports:
-            print(f"{report['controller']} on {scenario.path}: {'PASS' if report['passed'] else 'FAIL'}")
+            print(f"{report['controller']} on {scenario.path}: {report['verdict']}")
             print(table(report))
         if compare:
             print(comparison_table({r["controller"]: r for r in reports}, title=scenario.path))

@@ -59,7 +59,7 @@ def run_up(args: argparse.Namespace) -> int:
         print(to_json(report))
     else:
         print(f"{report['controller']} on {scenario.path} over {spec} ({scenario.run.mode}): "
-              f"{'PASS' if report['passed'] else 'FAIL'}  (report: {out_dir / 'report.json'})")
+              f"{report['verdict']}  (report: {out_dir / 'report.json'})")
         print(table(report))
     if run.died:
         print(f"pmsm-bench up: error: {run.died}", file=sys.stderr)

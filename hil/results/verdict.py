@@ -16,9 +16,19 @@ CRITERIA = {
     "max_peak_abs_u": "peak_abs_u",
     "max_saturated_fraction": "saturated_fraction",
     "max_deadline_misses": "deadline_misses",
+    "max_deadline_miss_fraction": "deadline_miss_fraction",
+    "max_lateness_p99_us": "lateness_p99_us",
     "max_frames_lost": "frames_lost",
 }
 
+
+#: criteria every real-time run is judged by unless its scenario's [criteria] sets them: a bench that
+#: misses more than 1 % of its deadlines does not hold its period (max_lateness_p99_us is there to tighten it)
+REALTIME_DEFAULTS = {"max_deadline_miss_fraction": 0.01}
+
+#: the verdict of a run: passed its criteria / ran but failed one / a fault latched or a process died /
+#: ended early by a signal (not judged: the ticks it ran are reported, not a pass or a fail)
+VERDICTS = ("PASS", "FAIL", "FAULT", "INTERRUPTED")
 
 #: criteria that only mean something for one controller (the command filter is the backstepping law's)
 ONLY_FOR = {"max_e1_over_w1": "backstepping"}
@@ -41,3 +51,19 @@ def evaluate(criteria: Mapping[str, float], metrics: Mapping) -> list[str]:
         elif value > bound:
             failures.append(f"{metric} = {value:.6g} > {bound:.6g} ({key})")
     return failures
+
+
+def effective_criteria(criteria: Mapping[str, float], mode: str) -> dict[str, float]:
+    """The scenario's criteria plus, in real time, REALTIME_DEFAULTS for the ones it does not set."""
+    out = dict(REALTIME_DEFAULTS) if mode == "realtime" else {}
+    out.update(criteria)
+    return out
+
+
+def verdict(failures: list[str], faults: list[str], interrupted: bool) -> str:
+    """One of VERDICTS: INTERRUPTED before FAULT before FAIL before PASS."""
+    if interrupted:
+        return "INTERRUPTED"
+    if faults:
+        return "FAULT"
+    return "FAIL" if failures else "PASS"

@@ -230,7 +230,7 @@ def run_bench(scenario: Scenario, spec: str, embedded: bool, out_dir: Path, *, n
     from drivers.protocol import Codec
     from hil.clock.scheduler import FixedPeriodScheduler
     from hil.engine.controller_node import CONSUMES, ControllerNode
-    from hil.results.verdict import evaluate
+    from hil.results.verdict import effective_criteria, evaluate, verdict
     from hil.session.outputs import write_report
     from hil.telemetry.run import RunTelemetry
     from hil.telemetry.sink import SinkSpec
@@ -287,9 +287,19 @@ def run_bench(scenario: Scenario, spec: str, embedded: bool, out_dir: Path, *, n
     report["telemetry"] = telemetry.stats()
     if died:
         report["faults"].append(died)
-    failures = evaluate(scenario.criteria, report) if report["ticks"] >= 2 else ["no control ticks recorded"]
+    report["ticks_planned"] = scenario.run.n_ticks
+    report["deadline_miss_fraction"] = report["deadline_misses"] / max(report["ticks"], 1)
+    report["interrupted"] = bool(interrupted)
+    report["criteria"] = criteria = effective_criteria(scenario.criteria, scenario.run.mode)
+    if interrupted:
+        failures = []
+    elif report["ticks"] >= 2:
+        failures = evaluate(criteria, report)
+    else:
+        failures = ["no control ticks recorded"]
     report["failures"] = failures
-    report["passed"] = not failures and not report["faults"] and not interrupted
+    report["verdict"] = verdict(failures, report["faults"], bool(interrupted))
+    report["passed"] = report["verdict"] == "PASS"
     if figures and report["ticks"] >= 2:
         from hil.telemetry.figures import run_from_columns, write_figures
 

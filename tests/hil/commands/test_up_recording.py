@@ -94,6 +94,8 @@ def test_an_interrupted_run_still_leaves_every_tick_in_its_recording(tmp_path, s
     assert proc.returncode == 128 + signum, err
     report = json.loads(out)
     assert report["ticks"] > 500
+    assert report["interrupted"] is True and report["verdict"] == "INTERRUPTED" and report["failures"] == []
+    assert report["ticks_planned"] == 600_000 and not report["passed"]
     series = read_rrd(report["recording"]).run("")
     for s in sig.CONTROLLER + sig.LOOP + sig.BUS:
         assert series[s.name][0].size == report["ticks"], s.name
