@@ -12,8 +12,7 @@ import argparse
 import dataclasses
 import sys
 
-from hil.config.scenario import Scenario, load_scenario
-from hil.errors import ConfigError
+from hil.config.scenario import Scenario, check_duration, load_scenario
 from hil.commands import options, status
 
 
@@ -34,9 +33,7 @@ def add_up_arguments(p: argparse.ArgumentParser) -> None:
 def _override(scenario: Scenario, args: argparse.Namespace) -> Scenario:
     run = scenario.run
     if args.duration is not None:
-        if not args.duration > 10 * run.ts_s:
-            raise ConfigError("--duration", f"must be > 10 periods ({10 * run.ts_s} s), got {args.duration}")
-        run = dataclasses.replace(run, duration_s=args.duration)
+        run = dataclasses.replace(run, duration_s=check_duration(args.duration, run.ts_s, "--duration"))
     if args.mode:
         run = dataclasses.replace(run, mode=args.mode)
     scenario = dataclasses.replace(scenario, run=run)

@@ -12,7 +12,7 @@ import dataclasses
 from types import MappingProxyType
 from typing import Any, Mapping
 
-from hil.config.table import Table
+from hil.config.table import REQUIRED, Table
 from hil.errors import ConfigError
 from plant_emulator.config import ParameterDrift, PlantConfig
 from plant_emulator.inverter import LIMITS
@@ -59,7 +59,7 @@ def plant_config_from_dict(scenario: Mapping[str, Any]) -> PlantConfig:
     plant.finish()
 
     load_t = Table(scenario.get("load", {}), "load")
-    load = _load(load_t) if "load" in scenario else ConstantLoad()
+    load = _load(load_t, true_pars) if "load" in scenario else ConstantLoad()
     load_t.finish()
     return PlantConfig(nominal=nominal, deviation=MappingProxyType(deviation), true_pars=true_pars, substeps=substeps,
                sensors=sensors, load=load, drift=drift, **settings)
@@ -149,19 +149,36 @@ def _check_drift_combined(t: Table, true_pars: PmsmPars, drift: list[ParameterDr
                               "the drifts together must keep the machine physical at every time") from None
 
 
-def _load(t: Table) -> LoadProfile:
+#: load torques are refused beyond this multiple of the machine's peak torque 1.5·n_p·ψ_f·i_trip
+LOAD_PEAK_MULTIPLE = 10.0
+
+
+def _torque(t: Table, name: str, default, limit: float, positive: bool = False) -> float:
+    """A load torque [N·m] within ±limit (LOAD_PEAK_MULTIPLE × the machine's peak torque)."""
+    value = t.number(name, default, positive=positive)
+    if abs(value) > limit:
+        raise ConfigError(t.key(name), f"{value:g} N·m is beyond ±{limit:.0f} N·m",
+                          f"{LOAD_PEAK_MULTIPLE:g}× the machine's peak torque 1.5·n_p·ψ_f·i_trip: "
+                          "the shaft would reach the over-speed trip within a period")
+    return value
+
+
+def _load(t: Table, pars: PmsmPars) -> LoadProfile:
     """[load]: profile and its keys (torques in N·m, times in s, slope in N·m/s, coefficient in N·m·s/rad)."""
+    limit = LOAD_PEAK_MULTIPLE * 1.5 * pars.n_p * pars.psi_f * pars.i_trip
     profile = t.choice("profile", LOAD_PROFILES)
     if profile == "constant":
-        return ConstantLoad(t.number("torque"))
+        return ConstantLoad(_torque(t, "torque", REQUIRED, limit))
     if profile == "step":
-        return StepLoad(t_step=t.number("t_step", min_value=0.0), tau_after=t.number("torque_after"),
-                        tau_before=t.number("torque_before", 0.0))
+        return StepLoad(t_step=t.number("t_step", min_value=0.0), tau_after=_torque(t, "torque_after", REQUIRED, limit),
+                        tau_before=_torque(t, "torque_before", 0.0, limit))
     if profile == "ramp":
         return RampLoad(slope=t.number("slope"), t_start=t.number("t_start", 0.0, min_value=0.0),
-                        tau_start=t.number("torque_start", 0.0),
-                        tau_limit=t.number("torque_limit", positive=True) if t.has("torque_limit") else float("inf"))
-    return SpeedProportionalLoad(coefficient=t.number("coefficient", min_value=0.0), tau_offset=t.number("torque", 0.0))
+                        tau_start=_torque(t, "torque_start", 0.0, limit),
+                        tau_limit=_torque(t, "torque_limit", REQUIRED, limit, positive=True) if t.has("torque_limit")
+                        else float("inf"))
+    coefficient = t.number("coefficient", min_value=0.0, max_value=limit / pars.omega_m_trip)
+    return SpeedProportionalLoad(coefficient=coefficient, tau_offset=_torque(t, "torque", 0.0, limit))
 
 
 def node_cfg_from_scenario(scenario, **overrides) -> NodeCfg:

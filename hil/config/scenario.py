@@ -19,7 +19,7 @@ from controllers.reference import RampSetpoint, Setpoint, SineSetpoint, StepSetp
 from hil.config.files import read_toml, scenario_path
 from hil.config.controllers import CONTROLLER_OF_SECTION, CONTROLLERS, parse_gains, parse_prefilter
 from hil.config.plant import plant_config_from_dict
-from hil.config.table import Table
+from hil.config.table import REQUIRED, Table
 from hil.errors import ConfigError
 from hil.results.verdict import CRITERIA
 from plant_emulator.config import PlantConfig
@@ -67,11 +67,26 @@ class Scenario:
         return dataclasses.replace(self, run=dataclasses.replace(self.run, controller=name))
 
 
+#: a run keeps every tick in memory: at most 3.6 M ticks (1 h at 1 kHz, ≈ 0.9 GB of trace)
+MAX_TICKS = 3_600_000
+#: set-points are refused beyond this multiple of the machine's over-speed trip: they can only end in a trip
+SETPOINT_TRIP_MULTIPLE = 2.0
+
+
+def check_duration(duration_s: float, ts_s: float, key: str) -> float:
+    """A run's duration: at least 10 periods, at most MAX_TICKS periods; ConfigError naming `key`."""
+    if duration_s < 10 * ts_s:
+        raise ConfigError(key, f"must cover at least 10 periods ({10 * ts_s:g} s), got {duration_s:g}")
+    if duration_s > MAX_TICKS * ts_s:
+        raise ConfigError(key, f"{duration_s:g} s is {duration_s / ts_s:.3g} periods; a run keeps every tick in memory",
+                          f"at most {MAX_TICKS:,} periods ({MAX_TICKS * ts_s:g} s at ts = {ts_s:g} s); "
+                          "split a longer test into runs or a campaign")
+    return duration_s
+
+
 def _run(t: Table) -> RunCfg:
     ts = t.number("ts", 0.001, min_value=1e-4, max_value=0.01)
-    duration = t.number("duration", positive=True)
-    if duration < 10 * ts:
-        raise ConfigError(t.key("duration"), f"must cover at least 10 periods ({10 * ts} s)")
+    duration = check_duration(t.number("duration", positive=True), ts, t.key("duration"))
     return RunCfg(
         duration_s=duration,
         ts_s=ts,
@@ -81,18 +96,31 @@ def _run(t: Table) -> RunCfg:
     )
 
 
-def _setpoint(t: Table) -> Setpoint:
+def _speed(t: Table, name: str, default, limit: float) -> float:
+    """A set-point speed [rad/s] within ±limit (SETPOINT_TRIP_MULTIPLE × the over-speed trip)."""
+    value = t.number(name, default)
+    if abs(value) > limit:
+        raise ConfigError(t.key(name), f"{value:g} rad/s is beyond ±{limit:.0f} rad/s",
+                          f"{SETPOINT_TRIP_MULTIPLE:g}× the machine's over-speed trip: such a set-point can only end in a trip")
+    return value
+
+
+def _setpoint(t: Table, omega_trip: float) -> Setpoint:
+    limit = SETPOINT_TRIP_MULTIPLE * omega_trip
     profile = t.choice("profile", ("step", "ramp", "sine", "table"))
     if profile == "step":
-        sp: Setpoint = StepSetpoint(t.number("t_step", min_value=0.0), t.number("initial", 0.0), t.number("final"))
+        sp: Setpoint = StepSetpoint(t.number("t_step", min_value=0.0), _speed(t, "initial", 0.0, limit),
+                                    _speed(t, "final", REQUIRED, limit))
     elif profile == "ramp":
         t_start = t.number("t_start", min_value=0.0)
         t_end = t.number("t_end", min_value=0.0)
         if t_end <= t_start:
             raise ConfigError(t.key("t_end"), f"must be after reference.t_start ({t_start} s)")
-        sp = RampSetpoint(t_start, t_end, t.number("initial", 0.0), t.number("final"))
+        sp = RampSetpoint(t_start, t_end, _speed(t, "initial", 0.0, limit), _speed(t, "final", REQUIRED, limit))
     elif profile == "sine":
-        sp = SineSetpoint(t.number("offset", 0.0), t.number("amplitude"), t.number("frequency_hz", positive=True),
+        offset = _speed(t, "offset", 0.0, limit)
+        amplitude = _speed(t, "amplitude", REQUIRED, limit - abs(offset))
+        sp = SineSetpoint(offset, amplitude, t.number("frequency_hz", positive=True, max_value=0.5 / 1e-4),
                           t.number("t_start", 0.0, min_value=0.0))
     else:
         times = t.numbers("times")
@@ -101,6 +129,10 @@ def _setpoint(t: Table) -> Setpoint:
             raise ConfigError(t.key("speeds"), f"needs one speed per time ({len(times)}), got {len(speeds)}")
         if any(b <= a for a, b in zip(times, times[1:])):
             raise ConfigError(t.key("times"), "must be strictly increasing")
+        for i, speed in enumerate(speeds):
+            if abs(speed) > limit:
+                raise ConfigError(f"{t.key('speeds')}[{i}]", f"{speed:g} rad/s is beyond ±{limit:.0f} rad/s",
+                                  f"{SETPOINT_TRIP_MULTIPLE:g}× the machine's over-speed trip: such a set-point can only end in a trip")
         sp = TableSetpoint(times, speeds)
     return sp
 
@@ -133,7 +165,7 @@ def parse_scenario(data: dict[str, Any], path: str = "<scenario>") -> Scenario:
     for k in ("machine", "plant", "load"):
         top.sub(k)
     ref = top.sub("reference")
-    setpoint = _setpoint(ref)
+    setpoint = _setpoint(ref, plant.true_pars.omega_m_trip)
     prefilter = parse_prefilter(ref.sub("prefilter").remaining(), run.ts_s)
     ref.finish()
     ctrl = top.sub("controller")

@@ -10,7 +10,8 @@ from controllers.gains import GainError
 
 from hil.errors import ConfigError
 
-_MISSING = object()
+#: the default of a key that must be given
+REQUIRED = object()
 G = TypeVar("G")
 
 
@@ -44,18 +45,21 @@ class Table:
         self._read.add(name)
         return Table(self._data.get(name, {}), self.key(name))
 
-    def raw(self, name: str, default: Any = _MISSING) -> Any:
+    def raw(self, name: str, default: Any = REQUIRED) -> Any:
         self._read.add(name)
         if name not in self._data:
-            if default is _MISSING:
-                raise ConfigError(self.key(name), "missing value", "add it to the scenario file")
+            if default is REQUIRED:
+                spelt = nearest(name, [k for k in self._data if k not in self._read])
+                hint = (f"the file has {self.key(spelt)!r}: misspelt? write {self.key(name)!r}" if spelt
+                        else "add it to the scenario file")
+                raise ConfigError(self.key(name), "missing value", hint)
             return default
         return self._data[name]
 
     def number(
         self,
         name: str,
-        default: Any = _MISSING,
+        default: Any = REQUIRED,
         *,
         min_value: float | None = None,
         max_value: float | None = None,
@@ -76,7 +80,7 @@ class Table:
             raise ConfigError(self.key(name), f"must be ≤ {max_value}, got {value!r}")
         return value
 
-    def integer(self, name: str, default: Any = _MISSING, *, min_value: int | None = None) -> int:
+    def integer(self, name: str, default: Any = REQUIRED, *, min_value: int | None = None) -> int:
         value = self.raw(name, default)
         if isinstance(value, bool) or not isinstance(value, int):
             raise ConfigError(self.key(name), f"must be an integer, got {value!r}")
@@ -84,13 +88,13 @@ class Table:
             raise ConfigError(self.key(name), f"must be ≥ {min_value}, got {value!r}")
         return value
 
-    def boolean(self, name: str, default: Any = _MISSING) -> bool:
+    def boolean(self, name: str, default: Any = REQUIRED) -> bool:
         value = self.raw(name, default)
         if not isinstance(value, bool):
             raise ConfigError(self.key(name), f"must be true or false, got {value!r}")
         return value
 
-    def choice(self, name: str, choices: tuple[str, ...], default: Any = _MISSING) -> str:
+    def choice(self, name: str, choices: tuple[str, ...], default: Any = REQUIRED) -> str:
         value = self.raw(name, default)
         if value not in choices:
             raise ConfigError(self.key(name), f"must be one of {', '.join(choices)}; got {value!r}")
@@ -116,7 +120,17 @@ class Table:
     def finish(self) -> None:
         unknown = sorted(set(self._data) - self._read)
         if unknown:
-            raise ConfigError(self.key(unknown[0]), "unknown key", "check the spelling against docs/scenarios.md")
+            spelt = nearest(unknown[0], sorted(self._read))
+            hint = f"did you mean {self.key(spelt)!r}?" if spelt else "check the spelling against docs/scenarios.md"
+            raise ConfigError(self.key(unknown[0]), "unknown key", hint)
+
+
+def nearest(name: str, candidates: list[str]) -> str | None:
+    """The candidate closest to a misspelt `name` (difflib ratio ≥ 0.75), or None."""
+    import difflib
+
+    close = difflib.get_close_matches(name, candidates, n=1, cutoff=0.75)
+    return close[0] if close else None
 
 
 def _typed(field: dataclasses.Field, value: Any, key: str) -> Any:
