@@ -1,7 +1,11 @@
 """Open a python-can bus from a spec string, with kernel receive filters; watch error frames and bus state.
 
 Spec strings: ``INTERFACE:CHANNEL[@BITRATE]``, e.g. ``socketcan:vcan0``, ``socketcan:can0@1000000``,
-``virtual:bench``, ``pcan:PCAN_USBBUS1@500000``. With no spec, python-can's own configuration decides
+``virtual:bench``, ``pcan:PCAN_USBBUS1@500000``. For python-can's serial-line adapters (slcan) the
+``@…`` belongs to the channel, as python-can itself reads it: ``slcan:/dev/ttyACM0@115200`` is the
+serial port at 115200 baud, and the CAN bit rate is a bus option (``bitrate=500000``). Any other
+python-can bus argument is a bus option (`parse_bus_options`: ``fd=true``, ``data_bitrate=2000000``,
+``tty_baudrate=115200``, …). With no spec, python-can's own configuration decides
 (``can.rc``, then ``CAN_INTERFACE``/``CAN_CHANNEL``/``CAN_BITRATE``/``CAN_CONFIG``, then ``~/.canrc``-style
 files). The ``udp_multicast`` interface is always refused: its traffic leaves the machine.
 On SocketCAN the bit rate is a property of the link (``ip link set can0 type can bitrate 1000000``); the
@@ -11,14 +15,30 @@ On SocketCAN the bit rate is a property of the link (``ip link set can0 type can
 from __future__ import annotations
 
 import errno
+import tomllib
 from collections.abc import Iterable
 from dataclasses import dataclass
+from typing import Any
 
 import can
 
 from drivers.errors import BusOpenError, BusSpecError
 
 FORBIDDEN_INTERFACES = frozenset({"udp_multicast"})
+#: interfaces whose channel carries its own ``@BAUD`` (python-can parses it): no bit rate in the spec
+_AT_IN_CHANNEL = frozenset({"slcan"})
+#: what an interface needs beyond python-can, and how to get it (shown when opening fails for lack of it)
+ADAPTER_NEEDS = {
+    "slcan": "the Python package pyserial: pip install 'pmsm-bench[slcan]'",
+    "serial": "the Python package pyserial: pip install 'pmsm-bench[serial]'",
+    "seeedstudio": "the Python package pyserial: pip install 'pmsm-bench[serial]'",
+    "robotell": "the Python package pyserial: pip install 'pmsm-bench[serial]'",
+    "gs_usb": "the Python packages gs-usb and pyusb: pip install 'pmsm-bench[gs_usb]' (and libusb-1.0)",
+    "kvaser": "Kvaser's CANlib driver and library (kvaser.com: linuxcan), then pip install 'pmsm-bench[kvaser]'",
+    "pcan": "PEAK's PCAN-Basic library (libpcanbasic) and the peak_usb kernel driver",
+    "vector": "Vector's XL Driver Library (Windows)",
+    "ixxat": "IXXAT's VCI driver",
+}
 #: Interfaces whose channel is a name even when it looks like a number.
 _NAMED_CHANNELS = frozenset({"socketcan", "virtual", "socketcand"})
 STANDARD_ID_MASK = 0x7FF
@@ -38,7 +58,8 @@ class BusSpec:
     def parse(cls, spec: str) -> BusSpec:
         """Parse ``INTERFACE:CHANNEL[@BITRATE]``; a BusSpecError naming the spec on any mistake."""
         interface, sep, rest = spec.strip().partition(":")
-        channel, at, bitrate_text = rest.rpartition("@") if "@" in rest else (rest, "", "")
+        at_in_channel = interface in _AT_IN_CHANNEL
+        channel, at, bitrate_text = rest.rpartition("@") if "@" in rest and not at_in_channel else (rest, "", "")
         if not sep or not interface or not channel:
             raise BusSpecError(f"bad bus spec {spec!r}: {_SPEC_HELP}")
         _check_interface(interface, spec)
@@ -74,11 +95,38 @@ def receive_filters(receive_ids: Iterable[int]) -> list[dict] | None:
     return [{"can_id": fid, "can_mask": STANDARD_ID_MASK, "extended": False} for fid in ids] or None
 
 
-def open_bus(spec: str | None, *, receive_ids: Iterable[int] = (), fd: bool = False) -> can.BusABC:
+def parse_bus_options(items: Iterable[str]) -> dict[str, Any]:
+    """``KEY=VALUE`` bus options → python-can keyword arguments; VALUE is a TOML value (int, float,
+    true/false, a quoted string) or else taken as a plain string. BusSpecError naming the item."""
+    options: dict[str, Any] = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        key = key.strip()
+        if not sep or not key.isidentifier():
+            raise BusSpecError(f"bad bus option {item!r}: use KEY=VALUE, e.g. fd=true, data_bitrate=2000000")
+        if key in _RESERVED_OPTIONS:
+            raise BusSpecError(f"bus option {key!r} is set by the bench itself ({_RESERVED_OPTIONS[key]})")
+        try:
+            options[key] = tomllib.loads(f"v = {text.strip()}")["v"]
+        except tomllib.TOMLDecodeError:
+            options[key] = text.strip()
+    return options
+
+
+#: python-can arguments a bus option may not set, and why
+_RESERVED_OPTIONS = {"interface": "give it in --bus", "channel": "give it in --bus",
+                     "can_filters": "the node installs its own receive filters",
+                     "ignore_config": "the bench decides from --bus"}
+
+
+def open_bus(spec: str | None, *, receive_ids: Iterable[int] = (), fd: bool = False,
+             options: dict[str, Any] | None = None) -> can.BusABC:
     """Open the bus described by `spec` (None: python-can's configuration) accepting only `receive_ids`.
 
-    The filters go to the kernel on SocketCAN (other interfaces filter in the driver or in python-can).
-    Raises BusOpenError naming the interface and what to do when it cannot be opened.
+    `options` are further python-can bus arguments (parse_bus_options), e.g. ``fd=True`` for CAN FD
+    where the interface has it. The filters go to the kernel on SocketCAN (other interfaces filter
+    in the driver or in python-can). Raises BusOpenError naming the interface and what to do when it
+    cannot be opened — for a missing driver package, which package and how to install it.
     """
     filters = receive_filters(receive_ids)
     if spec is None:
@@ -91,6 +139,7 @@ def open_bus(spec: str | None, *, receive_ids: Iterable[int] = (), fd: bool = Fa
         kwargs = {"interface": parsed.interface, "channel": parsed.channel, "ignore_config": True}
         if parsed.bitrate is not None:
             kwargs["bitrate"] = parsed.bitrate
+    kwargs.update(options or {})
     kwargs["can_filters"] = filters
     if fd:
         kwargs["fd"] = True
@@ -130,6 +179,11 @@ def _configured_bus() -> dict:
 
 def _open_failure_message(where: str, interface: str, channel, exc: Exception) -> str:
     code = getattr(exc, "errno", None)
+    missing = isinstance(exc, (ImportError, can.CanInterfaceNotImplementedError, NameError)) or (
+        "library not found" in str(exc).lower())
+    if missing and interface in ADAPTER_NEEDS:
+        return (f"cannot open {where}: python-can's {interface} interface needs {ADAPTER_NEEDS[interface]} ({exc}); "
+                "then check with `pmsm-bench doctor`")
     if interface == "socketcan" and code == errno.EAFNOSUPPORT:
         return (
             f"cannot open {where}: this kernel has no SocketCAN (AF_CAN unsupported). Run `pmsm-bench doctor` "

@@ -45,7 +45,7 @@ def run_controller(args: argparse.Namespace) -> int:
         scenario = scenario.with_controller(args.controller)
     codec = Codec(args.node_id)
     args.bus = choose_bus(args.bus, embedded_fallback=False)[0]
-    bus = open_bus(args.bus, receive_ids=[codec.ids[m] for m in CONSUMES])
+    bus = open_bus(args.bus, receive_ids=[codec.ids[m] for m in CONSUMES], options=options.bus_options(args))
     out_dir = claim_run_dir(args.out, scenario, "controller")
     telemetry = RunTelemetry(args.rerun, out_dir)
     node = ControllerNode(bus, codec, scenario, stop_on_fault=args.stop_on_fault, forever=args.forever,

@@ -57,7 +57,7 @@ class Host:
         self.msg = Msg
         self.timeout_s = args.timeout
         listen = (Msg.CTRL_STATUS, Msg.HEARTBEAT_CTRL, Msg.PLANT_STATUS, Msg.HEARTBEAT_PLANT)
-        self.bus = open_bus(args.bus, receive_ids=[self.codec.ids[m] for m in listen])
+        self.bus = open_bus(args.bus, receive_ids=[self.codec.ids[m] for m in listen], options=options.bus_options(args))
 
     def send(self, command, **signals) -> None:
         import can

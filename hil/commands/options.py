@@ -29,8 +29,18 @@ def add_bus(p: argparse.ArgumentParser, *, embedded_fallback: bool = False) -> N
     """--bus SPEC (INTERFACE:CHANNEL[@BITRATE]); unset: see BUS_DEFAULT_HELP (and the embedded fallback of `up`)."""
     default = BUS_DEFAULT_HELP + (", else the embedded virtual-bus fallback" if embedded_fallback else "")
     p.add_argument("--bus", metavar="SPEC",
-                   help="bus spec: socketcan:vcan0, socketcan:can0@1000000, virtual:NAME, pcan:PCAN_USBBUS1@500000 "
-                        f"({default})")
+                   help="bus spec: socketcan:vcan0, socketcan:can0@1000000, virtual:NAME, pcan:PCAN_USBBUS1@500000, "
+                        f"slcan:/dev/ttyACM0@115200 ({default})")
+    p.add_argument("--bus-opt", action="append", default=[], metavar="KEY=VALUE",
+                   help="any further python-can bus argument, repeatable: fd=true (CAN FD where the interface has it), "
+                        "data_bitrate=2000000, bitrate=500000, tty_baudrate=115200, …")
+
+
+def bus_options(args: argparse.Namespace) -> dict:
+    """The --bus-opt items as python-can keyword arguments (BusSpecError naming a bad one)."""
+    from drivers.bus import parse_bus_options
+
+    return parse_bus_options(args.bus_opt)
 
 
 def node_id(text: str) -> int:

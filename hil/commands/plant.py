@@ -125,7 +125,7 @@ def run_plant(args: argparse.Namespace) -> int:
         signal_when_parent_exits(args.parent_pid, signal.SIGTERM)
     try:
         spec = choose_bus(args.bus, embedded_fallback=False)[0]
-        bus = open_bus(spec, receive_ids=[frame_id(cfg.node_id, m) for m in CONSUMES])
+        bus = open_bus(spec, receive_ids=[frame_id(cfg.node_id, m) for m in CONSUMES], options=options.bus_options(args))
         try:
             node = PlantNode(bus, plant, cfg, hooks=hooks)
             run_node(node, mode, stop, realtime_priority=not args.no_rt)

@@ -46,11 +46,12 @@ def run_up(args: argparse.Namespace) -> int:
     from hil.session.outputs import run_dir
 
     scenario = _override(load_scenario(args.scenario), args)
+    options.bus_options(args)  # checked before anything starts
     spec, embedded, note = choose_bus(args.bus)
     print(f"pmsm-bench up: {note}", file=sys.stderr)
     with run_dir(args.out, scenario, scenario.run.controller) as out_dir:
         run = run_bench(scenario, spec, embedded, out_dir, node_id=args.node_id, rerun=args.rerun,
-                        progress=not args.no_progress, figures=args.figures)
+                        progress=not args.no_progress, figures=args.figures, bus_options=args.bus_opt)
     report = run.report
     if args.json:
         print(to_json(report))

@@ -78,8 +78,9 @@ class PlantHandle:
     """The plant emulator, as a child process or a thread of this one; says whether it is alive and why not."""
 
     def __init__(self, scenario: Scenario, spec: str, embedded: bool, node_id: int, recorder=None,
-                 plant_rerun: tuple[str, ...] = ()) -> None:
-        """`recorder`: the embedded plant's truth goes there; `plant_rerun`: --rerun arguments for a plant process."""
+                 plant_rerun: tuple[str, ...] = (), bus_options: tuple[str, ...] = ()) -> None:
+        """`recorder`: the embedded plant's truth goes there; `plant_rerun`: --rerun arguments for a plant process;
+        `bus_options`: KEY=VALUE python-can bus arguments, the same as the controller's."""
         self.embedded = embedded
         self.name = "plant emulator (in-process thread)" if embedded else "plant emulator process"
         self.proc: subprocess.Popen | None = None
@@ -88,24 +89,25 @@ class PlantHandle:
         self.before_tick = None
         self._stop = threading.Event()
         if embedded:
-            self._start_thread(scenario, spec, node_id, recorder)
+            self._start_thread(scenario, spec, node_id, recorder, bus_options)
         else:
             cmd = [sys.executable, "-m", "hil", "plant", "--scenario", scenario.path, "--bus", spec,
                    "--mode", scenario.run.mode, "--node-id", str(node_id),
                    "--duration", repr(scenario.run.duration_s), "--lockstep-timeout", str(LOCKSTEP_TIMEOUT_S),
-                   "--parent-pid", str(os.getpid()), *plant_rerun]
+                   "--parent-pid", str(os.getpid()), *plant_rerun,
+                   *(arg for option in bus_options for arg in ("--bus-opt", option))]
             self.proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL)
             self.name = f"plant emulator process (PID {self.proc.pid})"
 
-    def _start_thread(self, scenario: Scenario, spec: str, node_id: int, recorder) -> None:
-        from drivers.bus import open_bus
+    def _start_thread(self, scenario: Scenario, spec: str, node_id: int, recorder, bus_options) -> None:
+        from drivers.bus import open_bus, parse_bus_options
         from hil.engine.plant_loops import run_node
         from plant_emulator.node import CONSUMES, PlantNode
         from plant_emulator.trace import truth_hook
         from drivers.protocol import Codec
 
         codec = Codec(node_id)
-        bus = open_bus(spec, receive_ids=[codec.ids[m] for m in CONSUMES])
+        bus = open_bus(spec, receive_ids=[codec.ids[m] for m in CONSUMES], options=parse_bus_options(bus_options))
         cfg = node_cfg_from_scenario(scenario, node_id=node_id, lockstep_timeout_s=LOCKSTEP_TIMEOUT_S)
         node = PlantNode(bus, scenario.plant, cfg, hooks=(truth_hook(recorder),) if recorder is not None else ())
         self._plant_node = node
@@ -219,14 +221,15 @@ class BenchRun:
 
 
 def run_bench(scenario: Scenario, spec: str, embedded: bool, out_dir: Path, *, node_id: int = 1,
-              rerun=None, progress: bool = True, figures: bool = False) -> BenchRun:
+              rerun=None, progress: bool = True, figures: bool = False, bus_options: tuple[str, ...] = ()) -> BenchRun:
     """Run `scenario` over the bus `spec` (from choose_bus) and judge it; writes out_dir/report.json
     (out_dir exists: hil.session.outputs.run_dir claims it).
 
-    `rerun` is a hil.telemetry.sink.SinkSpec (None: no telemetry). SIGINT/SIGTERM end the run
+    `bus_options` are KEY=VALUE python-can bus arguments (drivers.bus.parse_bus_options), given to both
+    nodes. `rerun` is a hil.telemetry.sink.SinkSpec (None: no telemetry). SIGINT/SIGTERM end the run
     early (zero voltage sent, report kept); the signals are listed in `BenchRun.interrupted`.
     """
-    from drivers.bus import open_bus
+    from drivers.bus import open_bus, parse_bus_options
     from drivers.protocol import Codec
     from hil.clock.scheduler import FixedPeriodScheduler
     from hil.engine.controller_node import CONSUMES, ControllerNode
@@ -236,8 +239,9 @@ def run_bench(scenario: Scenario, spec: str, embedded: bool, out_dir: Path, *, n
     from hil.telemetry.sink import SinkSpec
 
     codec = Codec(node_id)
-    nominal_load = nominal_bus_load(spec, scenario.run.ts_s)
-    bus = open_bus(spec, receive_ids=[codec.ids[m] for m in CONSUMES])
+    options = parse_bus_options(bus_options)
+    nominal_load = nominal_bus_load(spec, scenario.run.ts_s, options.get("bitrate"))
+    bus = open_bus(spec, receive_ids=[codec.ids[m] for m in CONSUMES], options=options)
     interrupted: list[int] = []
     telemetry = RunTelemetry(rerun or SinkSpec("off"), out_dir)
     telemetry.log_machine(scenario.plant.nominal, scenario.plant.true_pars)
@@ -251,7 +255,7 @@ def run_bench(scenario: Scenario, spec: str, embedded: bool, out_dir: Path, *, n
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     plant_rrd = out_dir / PLANT_RECORDING
     plant_rerun = () if recorder is None else ("--rerun", f"save={plant_rrd}", "--recording-id", telemetry.recording_id)
-    plant = PlantHandle(scenario, spec, embedded, node_id, recorder, plant_rerun)
+    plant = PlantHandle(scenario, spec, embedded, node_id, recorder, plant_rerun, bus_options)
     node.plant_alive = plant.alive
     shown = Progress(node, scenario.run.duration_s, progress)
     died: str | None = None
@@ -309,13 +313,13 @@ def run_bench(scenario: Scenario, spec: str, embedded: bool, out_dir: Path, *, n
     return BenchRun(report, node, spec, interrupted, died)
 
 
-def nominal_bus_load(spec: str, ts_s: float) -> float:
+def nominal_bus_load(spec: str, ts_s: float, bitrate: int | None = None) -> float:
     """The bench traffic's worst-case load on a classic bus at the spec's bit rate (default 1 Mbit/s);
     above 70 % it says so on stderr (frames would queue on a real bus)."""
     from drivers.bus import BusSpec
     from drivers.busload import DEFAULT_BITRATE, bench_traffic, bus_load
 
-    load = bus_load(bench_traffic(ts_s), BusSpec.parse(spec).bitrate or DEFAULT_BITRATE)
+    load = bus_load(bench_traffic(ts_s), bitrate or BusSpec.parse(spec).bitrate or DEFAULT_BITRATE)
     if load.warning:
         print(f"pmsm-bench up: warning: {load.warning}", file=sys.stderr)
     return load.load

@@ -147,3 +147,46 @@ def test_error_frames_travel_on_virtual_bus():
         tx.send(_error_frame(0x040))
         assert not monitor.observe(rx.recv(1.0))
         assert monitor.state == "ERROR" and monitor.error_frames == 1
+
+
+def test_serial_line_adapters_keep_their_baud_rate_in_the_channel():
+    from drivers.bus import BusSpec
+
+    spec = BusSpec.parse("slcan:/dev/ttyACM0@115200")
+    assert spec.channel == "/dev/ttyACM0@115200" and spec.bitrate is None
+    assert BusSpec.parse("pcan:PCAN_USBBUS1@500000").bitrate == 500000
+
+
+def test_bus_options_are_typed_python_can_arguments():
+    from drivers.bus import parse_bus_options
+
+    assert parse_bus_options(["fd=true", "data_bitrate=2000000", "sjw_abr=1.5", "name=abc", 'app="x y"']) == {
+        "fd": True, "data_bitrate": 2000000, "sjw_abr": 1.5, "name": "abc", "app": "x y"}
+    for bad, message in (("fd", "use KEY=VALUE"), ("2x=1", "use KEY=VALUE"), ("can_filters=[]", "receive filters"),
+                         ("channel=can1", "give it in --bus")):
+        with pytest.raises(DriverError, match=message):
+            parse_bus_options([bad])
+
+
+def test_bus_options_reach_python_can():
+    bus = open_bus("virtual:opts", options={"receive_own_messages": True})
+    try:
+        bus.send(can.Message(arbitration_id=0x12, data=b"\x01", is_extended_id=False))
+        assert bus.recv(1.0).arbitration_id == 0x12  # only with receive_own_messages
+    finally:
+        bus.shutdown()
+
+
+@pytest.mark.parametrize("spec, module, needs", [
+    ("slcan:/dev/ttyNOPE0@115200", "serial", "pyserial: pip install 'pmsm-bench[slcan]'"),
+    ("gs_usb:0", "usb", "gs-usb and pyusb: pip install 'pmsm-bench[gs_usb]'"),
+    ("kvaser:0", "canlib", "Kvaser's CANlib"),
+])
+def test_a_missing_adapter_package_is_named_with_how_to_install_it(spec, module, needs):
+    import importlib.util
+
+    if importlib.util.find_spec(module) is not None:
+        pytest.skip(f"{module} is installed here: the adapter itself is missing instead")
+    with pytest.raises(DriverError) as info:
+        open_bus(spec)
+    assert needs in str(info.value) and "NameError" not in str(info.value)
