@@ -1,17 +1,20 @@
 """Host commands for a running bench: `set speed`, `enable`, `disable`, `clear`, `status`.
 
-Each opens the bus (default socketcan:vcan0; the embedded fallback's virtual bus lives inside the
+Each opens the bus (--bus, else python-can's configuration, else vcan0; the embedded fallback's virtual bus lives inside the
 `up` process and cannot be reached from another one), sends one HOST_COMMAND and then reads the
-controller's CTRL_STATUS until the command shows (or `--timeout` passes: exit 4, NO_ANSWER).
+controller's CTRL_STATUS until the command shows (or `--timeout` passes: exit 4, NO_ANSWER), then the plant's
+state for PLANT_SETTLE_S: a plant that reports a fault then (a trip the command caused) exits 3, FAULT.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 
 from hil.commands import options
+from hil.commands import status as status_codes
 from hil.commands.status import NO_ANSWER
 from hil.errors import BenchError
 
@@ -92,10 +95,42 @@ class Host:
         self.bus.shutdown()
 
 
+#: after the controller confirmed a command, the plant's state is read for this long, so a trip the
+#: command caused (e.g. an over-current right after a DISABLE) is reported, not missed
+PLANT_SETTLE_S = 0.3
+
+
 def _state_name(value) -> str:
     from drivers.protocol import NodeState
 
     return NodeState(int(value)).name
+
+
+def _fault_names(value) -> str:
+    from drivers.protocol import Fault
+
+    names = [f.name for f in Fault if f & int(value)]
+    return ", ".join(names) or "none"
+
+
+def _shown(key: str, value):
+    """A status signal as a user reads it: states, fault bits and the controller kind by name."""
+    from drivers.protocol import ControllerKind
+
+    if key == "state":
+        return _state_name(value)
+    if key == "faults":
+        return _fault_names(value)
+    if key == "controller":
+        return ControllerKind(int(value)).name.lower().replace("_", "-")
+    return value
+
+
+def _plant_state(status: dict) -> tuple[str, int] | None:
+    for key in ("plant_status_page0", "heartbeat_plant"):
+        if key in status:
+            return _state_name(status[key]["state"]), int(status[key]["faults"])
+    return None
 
 
 def _command_and_confirm(args, command, expect, **signals) -> int:
@@ -103,15 +138,25 @@ def _command_and_confirm(args, command, expect, **signals) -> int:
     try:
         host.send(command, **signals)
         status = host.collect(lambda s: expect(s))
+        if expect(status):
+            host.timeout_s = PLANT_SETTLE_S
+            status.pop("plant_status_page0", None)
+            status.pop("heartbeat_plant", None)
+            status.update(host.collect(lambda s: False))
     finally:
         host.close()
     if not expect(status):
         print(f"pmsm-bench: no confirmation from the controller within {args.timeout} s "
-              f"(is a bench running on {args.bus} with node id {args.node_id}?)")
+              f"(is a bench running on {args.bus} with node id {args.node_id}?)", file=sys.stderr)
         return NO_ANSWER
     page0 = status.get("ctrl_status_page0") or status.get("heartbeat_ctrl")
-    print(f"controller state {_state_name(page0['state'])}" if page0 else "controller answered")
-    return 0
+    line = f"controller state {_state_name(page0['state'])}" if page0 else "controller answered"
+    plant = _plant_state(status)
+    if plant is None:
+        print(f"{line}; plant: nothing heard within {PLANT_SETTLE_S} s")
+        return 0
+    print(f"{line}; plant state {plant[0]}, faults {_fault_names(plant[1])}")
+    return status_codes.FAULT if plant[1] else 0
 
 
 def _ctrl_state(status: dict) -> int | None:
@@ -157,12 +202,13 @@ def run_status(args: argparse.Namespace) -> int:
     finally:
         host.close()
     if not status:
-        print(f"pmsm-bench status: nothing heard on {args.bus} within {args.timeout} s")
+        print(f"pmsm-bench status: nothing heard on {args.bus} within {args.timeout} s "
+              f"(is a bench running there with node id {args.node_id}?)", file=sys.stderr)
         return NO_ANSWER
     if args.json:
         print(json.dumps(status))
         return 0
     for key, values in sorted(status.items()):
-        shown = {k: (_state_name(v) if k == "state" else v) for k, v in values.items() if k not in ("counter", "page")}
+        shown = {k: _shown(k, v) for k, v in values.items() if k not in ("counter", "page")}
         print(f"{key}: " + ", ".join(f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}" for k, v in shown.items()))
     return 0

@@ -222,10 +222,11 @@ def test_host_commands_steer_a_running_bench(tmp_path):
         assert setp.returncode == 0, setp.stdout + setp.stderr
         status = json.loads(_host("status", "--json").stdout)
         assert status["ctrl_status_page4"]["omega_m_ref"] == pytest.approx(50.0, abs=0.01)
-        disable = _host("disable")
-        assert disable.returncode == 0 and "DISABLED" in disable.stdout
+        disable = _host("disable")  # at speed: the motor must coast (pulse inhibit), not trip on an active short
+        assert disable.returncode == 0 and "DISABLED" in disable.stdout, disable.stdout + disable.stderr
+        assert "plant state DISABLED, faults none" in disable.stdout, disable.stdout
         enable = _host("enable")
-        assert enable.returncode == 0 and "RUNNING" in enable.stdout
+        assert enable.returncode == 0 and "RUNNING" in enable.stdout, enable.stdout + enable.stderr
         _inject_plant_fault(codec)
         assert _host("enable").returncode == NO_ANSWER  # FAULT is latched: enable alone does nothing
         clear = _host("clear")
