@@ -52,7 +52,7 @@ def run_controller(args: argparse.Namespace) -> int:
                           recorder=telemetry.recorder())
     previous = {s: signal.signal(s, lambda *_: node.stop_event.set()) for s in (signal.SIGINT, signal.SIGTERM)}
     print(f"pmsm-bench controller: {scenario.run.controller} on {args.bus}, node {args.node_id}, "
-          f"{scenario.run.mode}, ts {scenario.run.ts_s * 1e3:g} ms", file=sys.stderr)
+          f"{scenario.run.mode}, ts {scenario.run.ts_s * 1e3:g} ms{options.in_process_note(args.bus)}", file=sys.stderr)
     try:
         if args.enable:
             node.enable()

@@ -114,3 +114,10 @@ def add_rerun(p: argparse.ArgumentParser, default: str = "off") -> None:
     """--rerun SINK: where telemetry goes (spawn | connect[=URL] | serve | save[=PATH.rrd] | off)."""
     p.add_argument("--rerun", type=sink_spec, default=sink_spec(default), metavar="SINK",
                    help=f"telemetry sink: spawn | connect[=URL] | serve | save[=PATH.rrd] | off (default: {default})")
+
+
+def in_process_note(spec: str) -> str:
+    """A warning for a python-can virtual bus: only this process can reach it (no other node ever will)."""
+    if spec.split(":", 1)[0] != "virtual":
+        return ""
+    return " (a virtual bus exists only inside this process: a controller elsewhere cannot reach it; use vcan0 or an adapter)"

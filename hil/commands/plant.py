@@ -126,6 +126,8 @@ def run_plant(args: argparse.Namespace) -> int:
     try:
         spec = choose_bus(args.bus, embedded_fallback=False)[0]
         bus = open_bus(spec, receive_ids=[frame_id(cfg.node_id, m) for m in CONSUMES], options=options.bus_options(args))
+        print(f"plant: {mode} on {spec}, node {cfg.node_id}, ts {cfg.ts_s * 1e3:g} ms"
+              f"{options.in_process_note(spec)}; waiting for a controller", file=sys.stderr)
         try:
             node = PlantNode(bus, plant, cfg, hooks=hooks)
             run_node(node, mode, stop, realtime_priority=not args.no_rt)
@@ -145,3 +147,4 @@ def run_plant(args: argparse.Namespace) -> int:
         print(f"plant: {mode}, {result['periods']} periods ({result['t_s']:.3f} s simulated), final state "
               f"{result['state']}, faults {result['faults'] or 'none'}, rx {result['rx']}", file=sys.stderr)
     return 0
+

@@ -12,6 +12,7 @@ import argparse
 import sys
 
 from hil.commands import options, status
+from hil.errors import ConfigError
 from hil.results.report import table, to_json
 from hil.config.scenario import CONTROLLERS, load_scenario
 from hil.engine.sil import run_sil
@@ -31,9 +32,12 @@ def add_simulate_arguments(p: argparse.ArgumentParser) -> None:
 
 def run_simulate(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario)
+    compare = args.compare or scenario.compare
+    if args.controller and compare:
+        where = "--compare" if args.compare else f"{scenario.path}: run.compare = true"
+        raise ConfigError("--controller", f"{where} runs every controller", "drop --controller, or run without --compare")
     if args.controller:
         scenario = scenario.with_controller(args.controller)
-    compare = args.compare or scenario.compare
     names = CONTROLLERS if compare else (scenario.run.controller,)
     with run_dir(args.out, scenario, "compare" if compare else names[0]) as out_dir:
         return _simulate(args, scenario, names, compare, out_dir)

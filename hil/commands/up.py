@@ -61,8 +61,28 @@ def run_up(args: argparse.Namespace) -> int:
         print(table(report))
     if run.died:
         print(f"pmsm-bench up: error: {run.died}", file=sys.stderr)
+    if not args.json:
+        print(next_steps(report, out_dir))
     if run.interrupted:
         return status.interrupted(run.interrupted[0])
     if run.died or report["faults"]:
         return status.FAULT
     return status.PASSED if report["passed"] else status.FAILED
+
+
+def next_steps(report: dict, out_dir) -> str:
+    """The closing lines: where the results are, how to open them, what to try next."""
+    lines = [f"results in {out_dir}/:"]
+    if report.get("recording"):
+        plant = f" {report['recording_plant']}" if report.get("recording_plant") else ""
+        lines.append(f"  open the recording:   rerun {report['recording']}{plant}")
+    lines.append(f"  the report:           {out_dir}/report.json")
+    if report["verdict"] == "FAULT":
+        lines.append("  next: the faults above say what tripped; `pmsm-bench simulate` of the same scenario runs it offline")
+    elif report["verdict"] == "FAIL":
+        lines.append("  next: the failures above name each criterion; compare the controllers with "
+                     f"`pmsm-bench simulate {report['scenario']} --compare`")
+    else:
+        lines.append(f"  next: `pmsm-bench simulate {report['scenario']} --compare` (both controllers offline), "
+                     "`pmsm-bench up … --mode realtime`")
+    return "\n".join(lines)

@@ -69,9 +69,10 @@ def choose_bus(spec: str | None, *, embedded_fallback: bool = True) -> tuple[str
     if not embedded_fallback:
         raise BusSpecError("no CAN bus given, python-can has no configuration and there is no usable vcan0: "
                            f"pass --bus (e.g. socketcan:can0, pcan:PCAN_USBBUS1@500000). {vcan.explain(status)}")
+    why = vcan.explain(status).split(". ")[0].removeprefix("vcan0: ")
     return (f"virtual:pmsm-bench-{os.getpid()}", True,
-            "no usable vcan0 -> embedded fallback: python-can virtual bus, plant emulator in this process. "
-            f"{vcan.explain(status)}")
+            f"embedded fallback (python-can virtual bus, plant emulator in this process): no usable vcan0 — {why}; "
+            "`pmsm-bench doctor` says how to get a real bus")
 
 
 class PlantHandle:
