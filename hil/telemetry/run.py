@@ -4,11 +4,15 @@
 `<out_dir>/recording.rrd`; live sinks also tee into that file), sends the default blueprint, and
 gives a TelemetryRecorder per prefix ('' for a single run, the controller names for --compare).
 `close()` ships every queued row and flushes the file; it runs on every exit path (context
-manager), including SIGINT/SIGTERM, which the commands turn into a normal return.
+manager), including SIGINT/SIGTERM, which the commands turn into a normal return. With `--rerun serve`
+in an interactive session the web viewer keeps serving after the run until Ctrl-C (it says so).
 """
 
 from __future__ import annotations
 
+import signal
+import sys
+import threading
 from pathlib import Path
 
 RECORDING_NAME = "recording.rrd"
@@ -59,7 +63,24 @@ class RunTelemetry:
         for rec in self.recorders.values():
             rec.close()
         if self.sink is not None:
+            if self.sink.kind == "serve" and sys.stdin.isatty() and sys.stderr.isatty():
+                self._serve_until_interrupted()
             self.sink.close()
+
+    def _serve_until_interrupted(self) -> None:
+        """A `serve` viewer outlives a short run until Ctrl-C (interactive sessions only: a script's run
+        ends when the run does), so the person who started it can still open the URL."""
+        self.sink.stream.flush(timeout_sec=10.0)
+        stop = threading.Event()
+        handlers = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
+        print(f"pmsm-bench: the run has ended; still serving it at {self.sink.web_url} — Ctrl-C to stop",
+              file=sys.stderr, flush=True)
+        try:
+            while not stop.wait(0.5) and self.sink.server.process.poll() is None:
+                pass
+        finally:
+            for s, handler in handlers.items():
+                signal.signal(s, handler)
 
     def __enter__(self) -> RunTelemetry:
         return self
