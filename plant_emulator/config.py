@@ -1,4 +1,4 @@
-"""What the emulated machine is made of: PlantConfig (machine data, limits, sensors, load, drift).
+"""What the emulated machine is made of: PlantConfig (machine data, limits, safe state, sensors, load, drift).
 
 Plain frozen dataclasses; reading them from a scenario's [machine], [plant] and [load] sections is the
 configuration layer's job (``hil.config.plant``). docs/plant.md lists every key.
@@ -10,8 +10,10 @@ from dataclasses import dataclass
 from typing import Mapping
 
 from plant_emulator.loads import LoadProfile
+from plant_emulator.off_state import SafeState
 from plant_emulator.params import PmsmPars
 from plant_emulator.sensors import SensorCfg
+
 
 @dataclass(frozen=True)
 class ParameterDrift:
@@ -32,7 +34,11 @@ class ParameterDrift:
 
 @dataclass(frozen=True)
 class PlantConfig:
-    """Everything the emulated machine needs; ``true_pars`` = ``nominal.deviated(**deviation)``."""
+    """Everything the emulated machine needs; ``true_pars`` = ``nominal.deviated(**deviation)``.
+
+    ``safe_state``: what the inverter does in every zero-voltage node state (pulse inhibit by default);
+    the plant steps the model with ``model.step_off(safe_state, tau_load, dt)`` there.
+    """
 
     nominal: PmsmPars
     deviation: Mapping[str, float]
@@ -46,6 +52,7 @@ class PlantConfig:
     sensors: SensorCfg
     load: LoadProfile
     drift: tuple[ParameterDrift, ...] = ()
+    safe_state: SafeState = SafeState()
 
     def pars_at(self, t: float) -> PmsmPars:
         """The true machine at time t [s] with the configured drift applied."""

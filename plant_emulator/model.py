@@ -12,12 +12,17 @@ the *current* angle, inside every RK stage):
 This is control-law.md §4 with x1 = ω_m, x2 = i_q, x3 = i_d (the paper's q-axis cross term
 n_p (L_d/L_q) x1 x3 is written here as n_p ω_m L_d i_d / L_q). The load torque opposes motion
 and is held constant over the sample, like the voltage.
+
+``step()`` is the modulating inverter (u_αβ applied); ``step_off()`` is the inverter in its safe
+state — the active short circuit (u_αβ = 0) or pulse inhibit, where the diode bridge of
+``off_state.py`` decides the voltage.
 """
 
 from __future__ import annotations
 
 import math
 
+from plant_emulator.off_state import DiodeBridge, SafeState
 from plant_emulator.params import PmsmPars
 
 #: default largest RK4 sub-step [s]; docs/plant.md has the error/cost measurement behind it
@@ -43,6 +48,7 @@ class PmsmModel:
         self.h_max = h_max
         self._dt_cached = -1.0
         self._n_cached = 1
+        self.diodes = DiodeBridge(pars)
         self.set_pars(pars)
         self.reset()
 
@@ -62,6 +68,7 @@ class PmsmModel:
         self._kt_J = 1.5 * n_p * pars.psi_f / pars.J
         self._kr_J = 1.5 * n_p * (pars.L_d - pars.L_q) / pars.J
         self._B_J = pars.B / pars.J
+        self.diodes.set_pars(pars)
 
     def reset(
         self, i_d: float = 0.0, i_q: float = 0.0, omega_m: float = 0.0, theta_e: float = 0.0, t: float = 0.0
@@ -100,14 +107,30 @@ class PmsmModel:
         i_b = -0.5 * i_alpha + _SQRT3_2 * i_beta
         return i_alpha, i_b, -i_alpha - i_b
 
-    def step(self, u_alpha: float, u_beta: float, tau_load: float, dt: float) -> None:
-        """Integrate the state over dt [s] with u_αβ [V] and τ_load [N·m] held (classic RK4)."""
+    def _substeps_for(self, dt: float) -> int:
+        """RK4 sub-steps for a sample of dt [s] (cached for the last dt)."""
         if dt != self._dt_cached:
             if not (dt > 0.0 and math.isfinite(dt)):
                 raise ValueError(f"dt must be a finite time > 0 s, got {dt!r}")
             self._n_cached = self.substeps or max(1, math.ceil(dt / self.h_max - 1e-9))
             self._dt_cached = dt
-        n = self._n_cached
+        return self._n_cached
+
+    def step_off(self, safe_state: SafeState, tau_load: float, dt: float) -> None:
+        """Integrate over dt [s] with the inverter in its safe state and τ_load [N·m] held.
+
+        Active short circuit (``safe_state.short_circuits(ω_m)`` at the sample start): ``step(0, 0, …)``.
+        Pulse inhibit: the diode bridge (``self.diodes``) on the same RK4 sub-steps; the currents
+        die out through the diodes into u_dc and stay exactly 0 below the rectifier onset speed.
+        """
+        if safe_state.short_circuits(self.omega_m):
+            self.step(0.0, 0.0, tau_load, dt)
+        else:
+            self.diodes.advance(self, tau_load, dt, self._substeps_for(dt))
+
+    def step(self, u_alpha: float, u_beta: float, tau_load: float, dt: float) -> None:
+        """Integrate the state over dt [s] with u_αβ [V] and τ_load [N·m] held (classic RK4)."""
+        n = self._substeps_for(dt)
         h = dt / n
         h2 = 0.5 * h
         h6 = h / 6.0

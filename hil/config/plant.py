@@ -18,6 +18,7 @@ from plant_emulator.config import ParameterDrift, PlantConfig
 from plant_emulator.inverter import LIMITS
 from plant_emulator.loads import ConstantLoad, LoadProfile, RampLoad, SpeedProportionalLoad, StepLoad
 from plant_emulator.node import NodeCfg
+from plant_emulator.off_state import SAFE_STATES, SafeState, rectifier_onset_speed
 from plant_emulator.params import I_TRIP_RATIO, OMEGA_TRIP_RATIO, ParameterError, PmsmPars, default_pmsm
 from plant_emulator.sensors import SPEED_SOURCES, SensorCfg
 
@@ -50,6 +51,7 @@ def plant_config_from_dict(scenario: Mapping[str, Any]) -> PlantConfig:
     )
     if abs(settings["omega_m_initial"]) > true_pars.omega_m_trip:
         raise ConfigError("plant.omega_m_initial", f"beyond the over-speed trip {true_pars.omega_m_trip:.1f} rad/s")
+    settings["safe_state"] = _safe_state(plant, nominal)
     sensors_t = plant.sub("sensors")
     sensors = _sensors(sensors_t)
     sensors_t.finish()
@@ -93,6 +95,18 @@ def _deviation(t: Table) -> dict[str, float]:
     if t.has("n_p"):
         raise ConfigError(t.key("n_p"), "pole pairs cannot be deviated", "set machine.n_p instead")
     return out
+
+
+def _safe_state(t: Table, nominal: PmsmPars) -> SafeState:
+    """[plant] safe_state and asc_speed_threshold [rad/s]; the threshold defaults to the nominal machine's
+    rectifier onset u_dc / (√3 n_p ψ_f) and is refused with any other safe state."""
+    kind = t.choice("safe_state", SAFE_STATES, "pulse-inhibit")
+    if kind != "asc-above-speed":
+        if t.has("asc_speed_threshold"):
+            raise ConfigError(t.key("asc_speed_threshold"), f"only used with safe_state = 'asc-above-speed', "
+                              f"not {kind!r}", "remove it or set safe_state = 'asc-above-speed'")
+        return SafeState(kind)
+    return SafeState(kind, t.number("asc_speed_threshold", rectifier_onset_speed(nominal), positive=True))
 
 
 def _sensors(t: Table) -> SensorCfg:

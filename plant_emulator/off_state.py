@@ -1,0 +1,392 @@
+"""The inverter when it does not modulate: the safe state (pulse inhibit or active short circuit) and the
+diode bridge that pulse inhibit leaves between the machine and the DC link.
+
+**Active short circuit (ASC)**: all three low-side (or high-side) switches on, the terminals shorted,
+u_αβ = 0 — the model's ordinary ``step(0, 0, …)``.
+
+**Pulse inhibit** (gates off): the six freewheeling diodes form an uncontrolled six-pulse rectifier
+into the stiff DC link. Phase x (unit vector x̂ = e^{jφ_x}, φ = 0, 2π/3, −2π/3) is in one of three
+diode states s_x: +1 (i_x > 0 through the low-side diode, pole voltage v_x = −u_dc/2), −1 (i_x < 0
+through the high-side diode, v_x = +u_dc/2) or 0 (blocked, i_x = 0, v_x floating inside ±u_dc/2);
+pole voltages are measured from the DC-link midpoint, the star point floats. The conduction modes:
+
+- three phases conduct: u_αβ = (2/3) Σ v_x x̂ = −(u_dc/3) Σ s_x x̂, a hexagon vertex (|u| = 2u_dc/3)
+  opposing the currents; the dq equations of ``model.py`` with that u_αβ held.
+- two conduct (x, y), z blocked: u_αβ = (2/3)(v_x x̂ + v_y ŷ) + (2/3) v_z ẑ with the floating pole
+  voltage v_z the one that holds i_z = ẑ_dq·i_dq = 0, ẑ_dq = ẑ e^{−jθ_e} = (z_d, z_q):
+
+      v_z = −1.5 [ω_e (z_q i_d − z_d i_q) + z_d f_d + z_q f_q] / (z_d²/L_d + z_q²/L_q)
+
+  (f_d, f_q: the dq current derivatives without v_z); the RK4 solution is projected back onto
+  i_z = 0 after every piece.
+- none conducts: i_dq = 0, τ_e = 0, the terminals show the back-EMF e_x = ω_e ψ_f (−x̂_α sin θ_e
+  + x̂_β cos θ_e); the motor coasts, J ω_m' = −B ω_m − τ_load.
+
+Switching (the complementarity of an ideal diode): a conducting phase turns off when its current
+reaches zero (s_x i_x = 0, both phases together in the two-phase mode); a blocked phase turns on when
+its pole voltage would leave the DC-link band, |v_z| > u_dc/2 (s_z = −sign v_z), and with all three
+blocked the pair with the largest and smallest back-EMF turns on when e_max − e_min > u_dc, which
+can happen only above the rectifier onset speed u_dc / (√3 n_p ψ_f). Every switching instant is
+located inside the RK4 sub-step (Illinois regula falsi on the RK4 solution, to 1e-10 s) and the
+sub-step continues in the new mode, so a current stops exactly at zero and never chatters through
+it. docs/plant.md has the error against a fine-step reference.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from plant_emulator.params import PmsmPars
+
+SAFE_STATES = ("pulse-inhibit", "asc", "asc-above-speed")
+
+#: a phase current at or below this at a sample start [A] is a blocked diode (its exact value is
+#: zero up to the rounding of the projection, ~1e-15 A)
+BLOCKED_CURRENT_A = 1e-9
+#: switching instants are located to this [s]
+EVENT_TIME_TOL_S = 1e-10
+#: switching events handled inside one RK4 sub-step; a six-pulse rectifier has at most a few
+MAX_EVENTS_PER_SUBSTEP = 12
+#: a phase that has just turned on has zero current: its turn-off is bracketed from this fraction of the piece on
+_PROBE_FRACTION = 1e-3
+_ILLINOIS_MAX_ITER = 60
+
+_SQRT3 = math.sqrt(3.0)
+_SECTOR = math.pi / 3.0
+#: phase unit vectors (x̂_α, x̂_β) of a, b, c in the amplitude-invariant αβ frame
+PHASE_UNIT = ((1.0, 0.0), (-0.5, 0.5 * _SQRT3), (-0.5, -0.5 * _SQRT3))
+
+
+def rectifier_onset_speed(pars: PmsmPars) -> float:
+    """u_dc / (√3 n_p ψ_f) [mechanical rad/s]: the speed where the line-to-line back-EMF peak reaches u_dc."""
+    return pars.u_dc / (_SQRT3 * pars.n_p * pars.psi_f)
+
+
+@dataclass(frozen=True)
+class SafeState:
+    """What the inverter does when it must not modulate (DISABLED, FAULT, watchdog, STOPPED, INIT).
+
+    kind: "pulse-inhibit" (gates off, the default), "asc" (active short circuit) or
+    "asc-above-speed" (ASC while |ω_m| ≥ asc_speed_threshold [rad/s] at the sample start,
+    pulse inhibit below); asc_speed_threshold is given exactly for "asc-above-speed".
+    """
+
+    kind: str = "pulse-inhibit"
+    asc_speed_threshold: float | None = None
+    _asc_from: float = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        if self.kind not in SAFE_STATES:
+            raise ValueError(f"safe state must be one of {', '.join(SAFE_STATES)}, got {self.kind!r}")
+        threshold = self.asc_speed_threshold
+        if self.kind == "asc-above-speed":
+            if isinstance(threshold, bool) or not isinstance(threshold, (int, float)) or not (
+                math.isfinite(threshold) and threshold > 0.0
+            ):
+                raise ValueError(f"asc_speed_threshold must be a finite speed > 0 rad/s, got {threshold!r}")
+            asc_from = float(threshold)
+        elif threshold is not None:
+            raise ValueError(f"asc_speed_threshold is only used with 'asc-above-speed', not {self.kind!r}")
+        else:
+            asc_from = 0.0 if self.kind == "asc" else math.inf
+        object.__setattr__(self, "_asc_from", asc_from)
+
+    def short_circuits(self, omega_m: float) -> bool:
+        """True when the safe state at speed ω_m [rad/s] is the active short circuit, False for pulse inhibit."""
+        return abs(omega_m) >= self._asc_from
+
+
+class DiodeBridge:
+    """The gates-off inverter: ``advance(model, tau_load, dt, substeps)`` integrates a PmsmModel's
+    state in place over dt [s] with the diodes deciding the voltage (see the module docstring).
+
+    The diode states are read from the phase currents at every call (|i_x| ≤ BLOCKED_CURRENT_A:
+    blocked), so the bridge keeps no state of its own between samples and may follow any other
+    inverter mode. ``conducting`` holds (s_a, s_b, s_c) after the last call.
+    """
+
+    def __init__(self, pars: PmsmPars) -> None:
+        self._s = [0, 0, 0]
+        self._tl = 0.0
+        self.set_pars(pars)
+
+    @property
+    def conducting(self) -> tuple[int, int, int]:
+        """Diode state per phase: +1 low-side diode (i_x > 0), −1 high-side (i_x < 0), 0 blocked."""
+        s = self._s
+        return s[0], s[1], s[2]
+
+    def set_pars(self, pars: PmsmPars) -> None:
+        """Switch to other machine data keeping the diode states."""
+        n_p = float(pars.n_p)
+        self._n_p = n_p
+        self._inv_L_d = 1.0 / pars.L_d
+        self._inv_L_q = 1.0 / pars.L_q
+        self._R_L_d = pars.R_s / pars.L_d
+        self._R_L_q = pars.R_s / pars.L_q
+        self._pLq_Ld = n_p * pars.L_q / pars.L_d
+        self._pLd_Lq = n_p * pars.L_d / pars.L_q
+        self._ppsi_Lq = n_p * pars.psi_f / pars.L_q
+        self._ppsi = n_p * pars.psi_f
+        self._inv_J = 1.0 / pars.J
+        self._kt_J = 1.5 * n_p * pars.psi_f / pars.J
+        self._kr_J = 1.5 * n_p * (pars.L_d - pars.L_q) / pars.J
+        self._B_J = pars.B / pars.J
+        self._u_dc = pars.u_dc
+        self._u_half = 0.5 * pars.u_dc
+        self._omega_onset = rectifier_onset_speed(pars)
+        self._set_mode()
+
+    # ---- one sample -----------------------------------------------------------------------------
+
+    def advance(self, model, tau_load: float, dt: float, substeps: int) -> None:
+        """Integrate ``model`` (i_d, i_q, omega_m, theta_e, t) over dt [s] with τ_load [N·m] held, in
+        ``substeps`` RK4 sub-steps."""
+        self._tl = tau_load * self._inv_J
+        if model.i_d == 0.0 and model.i_q == 0.0 and self._coasts(model, dt, substeps):
+            return
+        h = dt / substeps
+        x = self._settle(self._read_diodes(model.i_d, model.i_q, model.omega_m, model.theta_e))
+        for _ in range(substeps):
+            x = self._substep(x, h)
+        model.i_d, model.i_q, model.omega_m = x[0], x[1], x[2]
+        model.theta_e = math.remainder(x[3], 2.0 * math.pi)
+        model.t += dt
+
+    def _coasts(self, model, dt: float, n: int) -> bool:
+        """Zero current below the rectifier onset: RK4 of J ω_m' = −B ω_m − τ_load, θ_e' = n_p ω_m over n
+        sub-steps, written to the model if |ω_m| stayed below the onset (ω_m is monotone over a sample, so
+        no line-to-line back-EMF reached u_dc); False, the model untouched, otherwise."""
+        w = model.omega_m
+        onset = self._omega_onset
+        if not abs(w) < onset:
+            return False
+        a = self._B_J
+        tl = self._tl
+        h = dt / n
+        h2 = 0.5 * h
+        h6 = h / 6.0
+        p_h6 = self._n_p * h6
+        th = model.theta_e
+        for _ in range(n):
+            k1 = -a * w - tl
+            w2 = w + h2 * k1
+            k2 = -a * w2 - tl
+            w3 = w + h2 * k2
+            k3 = -a * w3 - tl
+            w4 = w + h * k3
+            th += p_h6 * (w + 2.0 * (w2 + w3) + w4)
+            w += h6 * (k1 + 2.0 * (k2 + k3) - a * w4 - tl)
+        if not abs(w) < onset:
+            return False
+        s = self._s
+        if s[0] or s[1] or s[2]:
+            s[0] = s[1] = s[2] = 0
+            self._set_mode()
+        model.omega_m = w
+        model.theta_e = math.remainder(th, 2.0 * math.pi)
+        model.t += dt
+        return True
+
+    # ---- diode states -----------------------------------------------------------------------------
+
+    def _read_diodes(self, i_d: float, i_q: float, w: float, th: float) -> tuple[float, float, float, float]:
+        """Diode states from the phase currents; the state with blocked phases' currents exactly removed."""
+        s = self._s
+        for k, i_x in enumerate(self._phase_currents(i_d, i_q, th)):
+            s[k] = 0 if abs(i_x) <= BLOCKED_CURRENT_A else (1 if i_x > 0.0 else -1)
+        self._set_mode()
+        return self._project(i_d, i_q, w, th)
+
+    def _settle(self, x: tuple[float, float, float, float]) -> tuple[float, float, float, float]:
+        """Make the diode states consistent with the state x: conducting phases whose current is at
+        or past zero turn off, then blocked phases whose voltage leaves the DC-link band turn on."""
+        s = self._s
+        i_x = self._phase_currents(x[0], x[1], x[3])
+        for k in range(3):
+            if s[k] and s[k] * i_x[k] <= 0.0:
+                s[k] = 0
+        self._set_mode()
+        x = self._project(*x)
+        if self._n_on == 0:
+            pair = self._line_conduction(x[2], x[3])
+            if pair is None:
+                return x
+            s[pair[0]], s[pair[1]] = -1, 1
+            self._set_mode()
+        if self._n_on == 2:
+            v_z = self._derivatives(*x)[4]
+            if abs(v_z) > self._u_half:
+                s[self._z] = -1 if v_z > 0.0 else 1
+                self._set_mode()
+        return x
+
+    def _set_mode(self) -> None:
+        """Derive the mode from the diode states: conducting count, the fixed part of u_αβ, the blocked phase."""
+        s = self._s
+        n_on = (s[0] != 0) + (s[1] != 0) + (s[2] != 0)
+        if n_on == 1:  # one phase alone cannot carry current
+            s[0] = s[1] = s[2] = 0
+            n_on = 0
+        k_u = -self._u_dc / 3.0
+        self._n_on = n_on
+        self._u_alpha = k_u * sum(s[k] * PHASE_UNIT[k][0] for k in range(3))
+        self._u_beta = k_u * sum(s[k] * PHASE_UNIT[k][1] for k in range(3))
+        self._z = s.index(0) if n_on == 2 else -1
+        self._z_alpha, self._z_beta = PHASE_UNIT[self._z] if n_on == 2 else (0.0, 0.0)
+
+    def _project(self, i_d: float, i_q: float, w: float, th: float) -> tuple[float, float, float, float]:
+        """Remove the current of the blocked phase (two-phase mode); no current at all with none conducting."""
+        if self._n_on == 0:
+            return 0.0, 0.0, w, th
+        if self._n_on == 2:
+            c = math.cos(th)
+            s = math.sin(th)
+            z_d = self._z_alpha * c + self._z_beta * s
+            z_q = self._z_beta * c - self._z_alpha * s
+            i_z = z_d * i_d + z_q * i_q
+            return i_d - i_z * z_d, i_q - i_z * z_q, w, th
+        return i_d, i_q, w, th
+
+    def _line_conduction(self, w: float, th: float) -> tuple[int, int] | None:
+        """All diodes blocked: (phase of the largest, of the smallest back-EMF) if their difference exceeds u_dc."""
+        e = self._back_emf(w, th)
+        hi = max(range(3), key=e.__getitem__)
+        lo = min(range(3), key=e.__getitem__)
+        return (hi, lo) if e[hi] - e[lo] > self._u_dc else None
+
+    # ---- equations ----------------------------------------------------------------------------------
+
+    def _phase_currents(self, i_d: float, i_q: float, th: float) -> tuple[float, float, float]:
+        c = math.cos(th)
+        s = math.sin(th)
+        i_alpha = i_d * c - i_q * s
+        i_beta = i_d * s + i_q * c
+        i_b = -0.5 * i_alpha + 0.5 * _SQRT3 * i_beta
+        return i_alpha, i_b, -i_alpha - i_b
+
+    def _back_emf(self, w: float, th: float) -> tuple[float, float, float]:
+        """e_x = ω_e ψ_f (−x̂_α sin θ_e + x̂_β cos θ_e) [V], the terminal voltages with zero current."""
+        e = self._ppsi * w
+        e_alpha = -e * math.sin(th)
+        e_beta = e * math.cos(th)
+        return tuple(ua * e_alpha + ub * e_beta for ua, ub in PHASE_UNIT)
+
+    def _derivatives(self, i_d: float, i_q: float, w: float, th: float) -> tuple[float, float, float, float, float]:
+        """(i_d', i_q', ω_m', θ_e', v_z) in the present mode; v_z is the blocked pole voltage (two-phase mode)."""
+        d_w_mech = -self._B_J * w - self._tl
+        if self._n_on == 0:
+            return 0.0, 0.0, d_w_mech, self._n_p * w, 0.0
+        c = math.cos(th)
+        s = math.sin(th)
+        u_d = self._u_alpha * c + self._u_beta * s
+        u_q = self._u_beta * c - self._u_alpha * s
+        f_d = u_d * self._inv_L_d - self._R_L_d * i_d + self._pLq_Ld * w * i_q
+        f_q = u_q * self._inv_L_q - self._R_L_q * i_q - self._pLd_Lq * w * i_d - self._ppsi_Lq * w
+        v_z = 0.0
+        if self._n_on == 2:
+            z_d = self._z_alpha * c + self._z_beta * s
+            z_q = self._z_beta * c - self._z_alpha * s
+            k_d = z_d * self._inv_L_d
+            k_q = z_q * self._inv_L_q
+            w_e = self._n_p * w
+            v_z = -1.5 * (w_e * (z_q * i_d - z_d * i_q) + z_d * f_d + z_q * f_q) / (z_d * k_d + z_q * k_q)
+            f_d += 2.0 / 3.0 * v_z * k_d
+            f_q += 2.0 / 3.0 * v_z * k_q
+        d_w = (self._kt_J + self._kr_J * i_d) * i_q + d_w_mech
+        return f_d, f_q, d_w, self._n_p * w, v_z
+
+    def _margin(self, x: tuple[float, float, float, float]) -> float:
+        """The smallest distance to a switching event in the present mode (negative: an event is passed).
+
+        Conducting phases: s_x i_x [A]; the blocked phase: u_dc/2 − |v_z| [V]; none conducting:
+        u_dc − (e_max − e_min) [V]. Only its sign and its zero crossing matter.
+        """
+        if self._n_on == 0:
+            e = self._back_emf(x[2], x[3])
+            return self._u_dc - (max(e) - min(e))
+        s = self._s
+        i_x = self._phase_currents(x[0], x[1], x[3])
+        margin = min(s[k] * i_x[k] for k in range(3) if s[k])
+        if self._n_on == 2:
+            margin = min(margin, self._u_half - abs(self._derivatives(*x)[4]))
+        return margin
+
+    # ---- integration with events ----------------------------------------------------------------------
+
+    def _piece(self, x: tuple[float, float, float, float], h: float) -> tuple[float, float, float, float]:
+        """One classic RK4 step of length h in the present mode, projected onto its constraint."""
+        i_d, i_q, w, th = x
+        f = self._derivatives
+        h2 = 0.5 * h
+        d1, q1, w1, t1, _ = f(i_d, i_q, w, th)
+        d2, q2, w2, t2, _ = f(i_d + h2 * d1, i_q + h2 * q1, w + h2 * w1, th + h2 * t1)
+        d3, q3, w3, t3, _ = f(i_d + h2 * d2, i_q + h2 * q2, w + h2 * w2, th + h2 * t2)
+        d4, q4, w4, t4, _ = f(i_d + h * d3, i_q + h * q3, w + h * w3, th + h * t3)
+        h6 = h / 6.0
+        return self._project(i_d + h6 * (d1 + 2.0 * (d2 + d3) + d4), i_q + h6 * (q1 + 2.0 * (q2 + q3) + q4),
+                             w + h6 * (w1 + 2.0 * (w2 + w3) + w4), th + h6 * (t1 + 2.0 * (t2 + t3) + t4))
+
+    def _substep(self, x: tuple[float, float, float, float], h: float) -> tuple[float, float, float, float]:
+        """One RK4 sub-step of length h, cut at every switching instant inside it."""
+        for _ in range(MAX_EVENTS_PER_SUBSTEP):
+            x_end = self._piece(x, h)
+            g_end = self._margin(x_end)
+            tau = h
+            if g_end >= 0.0 and self._n_on == 0:
+                tau, x_end, g_end = self._line_peak_inside(x, x_end, h)
+            if g_end >= 0.0:
+                return x_end
+            tau, x_event = self._locate(x, tau, x_end, g_end)
+            x = self._settle(x_event)
+            h -= tau
+            if h <= 0.0:
+                return x
+        return self._piece(x, h)
+
+    def _line_peak_inside(self, x: tuple, x_end: tuple, h: float) -> tuple[float, tuple, float]:
+        """No conduction: the line-to-line back-EMF peaks where θ_e crosses a multiple of π/3; a peak inside the
+        piece that exceeds u_dc is an event the end point misses. Returns (τ, state, margin) to bracket."""
+        k0 = math.floor(x[3] / _SECTOR)
+        k1 = math.floor(x_end[3] / _SECTOR)
+        if k0 == k1 or abs(max(x[2], x_end[2], key=abs)) < self._omega_onset:
+            return h, x_end, 0.0
+        theta_peak = (max(k0, k1)) * _SECTOR
+        tau = h * (theta_peak - x[3]) / (x_end[3] - x[3])
+        x_peak = self._piece(x, tau)
+        g_peak = self._margin(x_peak)
+        return (tau, x_peak, g_peak) if g_peak < 0.0 else (h, x_end, 0.0)
+
+    def _locate(self, x0: tuple, tau_b: float, x_b: tuple, g_b: float) -> tuple[float, tuple]:
+        """The first switching instant in (0, tau_b] (margin ≥ 0 at 0, < 0 at tau_b) by Illinois regula
+        falsi on the RK4 solution from x0; returns the end of the bracket just past the event."""
+        tau_a = 0.0
+        g_a = self._margin(x0)
+        if g_a <= 0.0:  # a phase that has just turned on: its current starts at zero
+            tau_p = _PROBE_FRACTION * tau_b
+            x_p = self._piece(x0, tau_p)
+            g_p = self._margin(x_p)
+            if g_p < 0.0:
+                return tau_p, x_p
+            tau_a, g_a = tau_p, g_p
+        side = 0
+        for _ in range(_ILLINOIS_MAX_ITER):
+            if tau_b - tau_a <= EVENT_TIME_TOL_S:
+                break
+            tau_c = tau_b - g_b * (tau_b - tau_a) / (g_b - g_a)
+            if not tau_a < tau_c < tau_b:
+                tau_c = 0.5 * (tau_a + tau_b)
+            x_c = self._piece(x0, tau_c)
+            g_c = self._margin(x_c)
+            if g_c < 0.0:
+                tau_b, x_b, g_b = tau_c, x_c, g_c
+                if side == -1:
+                    g_a *= 0.5
+                side = -1
+            else:
+                tau_a, g_a = tau_c, g_c
+                if side == 1:
+                    g_b *= 0.5
+                side = 1
+        return tau_b, x_b
