@@ -27,7 +27,7 @@ reaches zero (s_x i_x = 0, both phases together in the two-phase mode); a blocke
 its pole voltage would leave the DC-link band, |v_z| > u_dc/2 (s_z = −sign v_z), and with all three
 blocked the pair with the largest and smallest back-EMF turns on when e_max − e_min > u_dc, which
 can happen only above the rectifier onset speed u_dc / (√3 n_p ψ_f). Every switching instant is
-located inside the RK4 sub-step (Illinois regula falsi on the RK4 solution, to 1e-10 s) and the
+located inside the RK4 sub-step (Illinois regula falsi on the RK4 solution, to 1e-12 s) and the
 sub-step continues in the new mode, so a current stops exactly at zero and never chatters through
 it. docs/plant.md has the error against a fine-step reference.
 """
@@ -45,7 +45,7 @@ SAFE_STATES = ("pulse-inhibit", "asc", "asc-above-speed")
 #: zero up to the rounding of the projection, ~1e-15 A)
 BLOCKED_CURRENT_A = 1e-9
 #: switching instants are located to this [s]
-EVENT_TIME_TOL_S = 1e-10
+EVENT_TIME_TOL_S = 1e-12
 #: switching events handled inside one RK4 sub-step; a six-pulse rectifier has at most a few
 MAX_EVENTS_PER_SUBSTEP = 12
 #: a phase that has just turned on has zero current: its turn-off is bracketed from this fraction of the piece on
