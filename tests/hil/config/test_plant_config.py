@@ -10,6 +10,7 @@ import pytest
 
 from hil.errors import ConfigError
 from plant_emulator.loads import ConstantLoad, RampLoad, SpeedProportionalLoad, StepLoad
+from plant_emulator.off_state import SafeState, rectifier_onset_speed
 from plant_emulator.params import default_pmsm
 from hil.config.plant import plant_config_from_dict
 
@@ -23,6 +24,7 @@ def test_empty_scenario_is_the_default_machine_unloaded():
     assert cfg.inverter_limit == "circle"
     assert cfg.load == ConstantLoad(0.0)
     assert cfg.pars_at(5.0) is cfg.true_pars
+    assert cfg.safe_state == SafeState("pulse-inhibit")
 
 
 def test_other_sections_are_ignored():
@@ -55,6 +57,22 @@ def test_plant_and_sensor_settings():
     assert (cfg.omega_m_initial, cfg.theta_e_initial, cfg.inverter_limit) == (10.0, 1.0, "hexagon")
     assert cfg.sensors.encoder_counts == 4096 and cfg.sensors.speed_source == "encoder"
     assert cfg.sensors.current_lsb == 0.005
+
+
+@pytest.mark.parametrize("plant, expected", [
+    ({"safe_state": "pulse-inhibit"}, SafeState()),
+    ({"safe_state": "asc"}, SafeState("asc")),
+    ({"safe_state": "asc-above-speed", "asc_speed_threshold": 120}, SafeState("asc-above-speed", 120.0)),
+    ({"safe_state": "asc-above-speed"}, SafeState("asc-above-speed", rectifier_onset_speed(default_pmsm()))),
+])
+def test_safe_state(plant, expected):
+    assert plant_config_from_dict({"plant": plant}).safe_state == expected
+
+
+def test_asc_threshold_defaults_to_the_nominal_rectifier_onset():
+    cfg = plant_config_from_dict({"machine": {"u_dc": 600.0, "deviation": {"psi_f": 0.9}},
+                                  "plant": {"safe_state": "asc-above-speed"}})
+    assert cfg.safe_state.asc_speed_threshold == pytest.approx(600.0 / (math.sqrt(3.0) * 3 * 0.545))
 
 
 @pytest.mark.parametrize(
@@ -112,6 +130,12 @@ def test_drift_ramps_the_true_parameter():
         ({"plant": {"substeps": 2.0}}, "plant.substeps"),
         ({"plant": {"plant_period_divider": 0}}, "plant.plant_period_divider"),
         ({"plant": {"inverter_limit": "square"}}, "plant.inverter_limit"),
+        ({"plant": {"safe_state": "gates-off"}}, "plant.safe_state"),
+        ({"plant": {"safe_state": 1}}, "plant.safe_state"),
+        ({"plant": {"asc_speed_threshold": 150.0}}, "plant.asc_speed_threshold"),
+        ({"plant": {"safe_state": "asc", "asc_speed_threshold": 150.0}}, "plant.asc_speed_threshold"),
+        ({"plant": {"safe_state": "asc-above-speed", "asc_speed_threshold": 0.0}}, "plant.asc_speed_threshold"),
+        ({"plant": {"safe_state": "asc-above-speed", "asc_speed_threshold": "fast"}}, "plant.asc_speed_threshold"),
         ({"plant": {"omega_m_initial": 1e4}}, "plant.omega_m_initial"),
         ({"plant": {"sub_steps": 2}}, "plant.sub_steps"),
         ({"plant": {"sensors": {"current_noise_std": -1.0}}}, "plant.sensors.current_noise_std"),
