@@ -102,7 +102,7 @@ class DiodeBridge:
     state in place over dt [s] with the diodes deciding the voltage (see the module docstring).
 
     The diode states are read from the phase currents at every call (|i_x| ≤ BLOCKED_CURRENT_A:
-    blocked), so the bridge keeps no state of its own between samples and may follow any other
+    blocked), so nothing carries over between samples and pulse inhibit may follow any other
     inverter mode. ``conducting`` holds (s_a, s_b, s_c) after the last call.
     """
 
@@ -336,7 +336,7 @@ class DiodeBridge:
             tau = h
             if g_end >= 0.0 and self._n_on == 0:
                 tau, x_end, g_end = self._line_peak_inside(x, x_end, h)
-            if g_end >= 0.0:
+            if not g_end < 0.0:  # no event (or a non-finite state, left to the caller's trip check)
                 return x_end
             tau, x_event = self._locate(x, tau, x_end, g_end)
             x = self._settle(x_event)

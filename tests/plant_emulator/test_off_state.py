@@ -437,3 +437,10 @@ def test_pulse_inhibit_after_asc_and_back_to_modulation():
 def test_step_off_rejects_a_bad_dt():
     with pytest.raises(ValueError, match="dt"):
         PmsmModel(PARS).step_off(PULSE_INHIBIT, 0.0, 0.0)
+
+
+def test_non_finite_state_is_left_to_the_trip_check():
+    model = PmsmModel(PARS)
+    model.reset(i_d=float("nan"), omega_m=100.0)
+    model.step_off(PULSE_INHIBIT, 0.0, 1e-3)
+    assert model.trip() == "non_finite"
