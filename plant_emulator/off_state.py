@@ -35,7 +35,7 @@ it. docs/plant.md has the error against a fine-step reference.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 from plant_emulator.params import PmsmPars
 
@@ -74,27 +74,24 @@ class SafeState:
 
     kind: str = "pulse-inhibit"
     asc_speed_threshold: float | None = None
-    _asc_from: float = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         if self.kind not in SAFE_STATES:
             raise ValueError(f"safe state must be one of {', '.join(SAFE_STATES)}, got {self.kind!r}")
         threshold = self.asc_speed_threshold
-        if self.kind == "asc-above-speed":
-            if isinstance(threshold, bool) or not isinstance(threshold, (int, float)) or not (
-                math.isfinite(threshold) and threshold > 0.0
-            ):
-                raise ValueError(f"asc_speed_threshold must be a finite speed > 0 rad/s, got {threshold!r}")
-            asc_from = float(threshold)
-        elif threshold is not None:
-            raise ValueError(f"asc_speed_threshold is only used with 'asc-above-speed', not {self.kind!r}")
-        else:
-            asc_from = 0.0 if self.kind == "asc" else math.inf
-        object.__setattr__(self, "_asc_from", asc_from)
+        if self.kind != "asc-above-speed":
+            if threshold is not None:
+                raise ValueError(f"asc_speed_threshold is only used with 'asc-above-speed', not {self.kind!r}")
+        elif isinstance(threshold, bool) or not isinstance(threshold, (int, float)) or not (
+            math.isfinite(threshold) and threshold > 0.0
+        ):
+            raise ValueError(f"asc_speed_threshold must be a finite speed > 0 rad/s, got {threshold!r}")
 
     def short_circuits(self, omega_m: float) -> bool:
         """True when the safe state at speed ω_m [rad/s] is the active short circuit, False for pulse inhibit."""
-        return abs(omega_m) >= self._asc_from
+        if self.kind == "pulse-inhibit":
+            return False
+        return self.kind == "asc" or abs(omega_m) >= self.asc_speed_threshold
 
 
 class DiodeBridge:
