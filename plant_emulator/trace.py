@@ -18,7 +18,7 @@ def truth_hook(recorder):
 
 
 #: columns of PlantTrace, one row per plant period: the state at t and what is held over [t, t + dt]
-TRACE_COLUMNS = ("t", "u_alpha", "u_beta", "tau_load", "i_d", "i_q", "omega_m", "theta_e", "state", "faults")
+TRACE_COLUMNS = ("t", "u_alpha", "u_beta", "tau_load", "i_d", "i_q", "omega_m", "theta_e", "tau_e", "state", "faults")
 
 
 class PlantTrace:
@@ -42,8 +42,9 @@ class PlantTrace:
         a[5](m.i_q)
         a[6](m.omega_m)
         a[7](m.theta_e)
-        a[8](node.state)
-        a[9](node.faults)
+        a[8](m.tau_e)
+        a[9](node.state)
+        a[10](node.faults)
 
     def __len__(self) -> int:
         return len(self.columns["t"])

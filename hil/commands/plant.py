@@ -22,6 +22,7 @@ from drivers.protocol import NODE_ID_MAX, Fault, NodeState, frame_id
 from hil.errors import ConfigError
 from hil.telemetry.sink import add_rerun_argument
 from hil.clock.rt import signal_when_parent_exits
+from hil.config.overrides import SET_HELP, parse_assignments
 from hil.config.scenario import MODES, load_scenario
 from plant_emulator.config import PlantConfig
 from hil.engine.plant_loops import run_node
@@ -40,6 +41,7 @@ def add_plant_arguments(p: argparse.ArgumentParser) -> None:
                    help="scenario TOML (default: the default machine, 1-ms period, lockstep, until stopped)")
     p.add_argument("--bus", metavar="SPEC",
                    help="bus spec, e.g. socketcan:vcan0, virtual:bench (default: python-can's configuration)")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE", help=SET_HELP + " (needs --scenario)")
     p.add_argument("--node-id", type=int, default=1, help=f"bench node ID 0..{NODE_ID_MAX} (default 1)")
     p.add_argument("--mode", choices=MODES, help="override [run] mode")
     p.add_argument("--watchdog-periods", type=int, metavar="N",
@@ -81,8 +83,10 @@ def node_settings(args: argparse.Namespace) -> tuple[PlantConfig, NodeCfg, str]:
         if not trace.parent.is_dir():
             raise ConfigError("--trace", f"{trace}: directory {trace.parent} does not exist")
     overrides.update(node_id=args.node_id, lockstep_timeout_s=args.lockstep_timeout)
+    if args.set and not args.scenario:
+        raise ConfigError("--set", "overrides keys of a scenario", "pass --scenario FILE as well")
     if args.scenario:
-        scenario = load_scenario(args.scenario)
+        scenario = load_scenario(args.scenario, parse_assignments(args.set))
         return scenario.plant, node_cfg_from_scenario(scenario, **overrides), args.mode or scenario.run.mode
     plant = plant_config_from_dict({})
     overrides.setdefault("watchdog_periods", plant.watchdog_periods)

@@ -13,6 +13,8 @@ import sys
 
 from hil.telemetry.sink import add_rerun_argument
 from hil.results.report import table, to_json
+from hil.results.truth import scenario_truth_metrics
+from hil.config.overrides import SET_HELP, parse_assignments
 from hil.config.scenario import CONTROLLERS, load_scenario
 from hil.engine.sil import run_sil
 from hil.session.outputs import out_dir_for
@@ -21,6 +23,7 @@ from hil.results.verdict import EXIT_FAILED, EXIT_FAULT, evaluate
 
 def add_simulate_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("scenario", help="scenario TOML file, e.g. scenarios/speed-step.toml")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE", help=SET_HELP)
     p.add_argument("--controller", choices=CONTROLLERS, help="override [run] controller")
     p.add_argument("--compare", action="store_true", help="run both controllers on the same scenario, side by side")
     p.add_argument("--json", action="store_true", help="print the report as one JSON object")
@@ -33,7 +36,7 @@ def run_simulate(args: argparse.Namespace) -> int:
     from hil.results.comparison import comparison_table
     from hil.telemetry.run import RunTelemetry
 
-    scenario = load_scenario(args.scenario)
+    scenario = load_scenario(args.scenario, parse_assignments(args.set))
     if args.controller:
         scenario = scenario.with_controller(args.controller)
     compare = args.compare or scenario.compare
@@ -46,6 +49,7 @@ def run_simulate(args: argparse.Namespace) -> int:
         telemetry.log_machine(scenario.plant.nominal, scenario.plant.true_pars)
         for name, prefix in zip(names, prefixes):
             result = run_sil(scenario, name, recorder=telemetry.recorder(prefix))
+            result.metrics.update(scenario_truth_metrics(scenario, result.traces, bool(result.metrics["faults"])))
             traces[name] = result.traces
             failures = evaluate(scenario.criteria, {"controller": name, **result.metrics})
             reports.append({"controller": name, "scenario": scenario.path, **result.metrics,

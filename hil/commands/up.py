@@ -12,6 +12,7 @@ import argparse
 import dataclasses
 import sys
 
+from hil.config.overrides import SET_HELP, parse_assignments
 from hil.config.scenario import CONTROLLERS, MODES, Scenario, load_scenario
 from hil.errors import ConfigError
 from hil.telemetry.sink import add_rerun_argument
@@ -21,6 +22,7 @@ def add_up_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("scenario", help="scenario TOML file, e.g. scenarios/speed-step.toml")
     p.add_argument("--bus", help="bus spec: socketcan:vcan0, socketcan:can0@1000000, virtual:NAME, pcan:PCAN_USBBUS1@500000 "
                                  "(default: vcan0 if present or creatable, else the embedded virtual-bus fallback)")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE", help=SET_HELP)
     p.add_argument("--mode", choices=MODES, help="override [run] mode")
     p.add_argument("--controller", choices=CONTROLLERS, help="override [run] controller")
     p.add_argument("--duration", type=float, help="override [run] duration [s]")
@@ -50,7 +52,7 @@ def run_up(args: argparse.Namespace) -> int:
     from hil.session.bench import choose_bus, run_bench
     from hil.session.outputs import out_dir_for
 
-    scenario = _override(load_scenario(args.scenario), args)
+    scenario = _override(load_scenario(args.scenario, parse_assignments(args.set)), args)
     spec, embedded, note = choose_bus(args.bus)
     print(f"pmsm-bench up: {note}", file=sys.stderr)
     out_dir = out_dir_for(args.out, scenario, scenario.run.controller)

@@ -18,6 +18,7 @@ from typing import Any, Mapping
 from controllers.prefilter import PrefilterPars
 from controllers.reference import RampSetpoint, Setpoint, SineSetpoint, StepSetpoint, TableSetpoint
 from hil.config.controllers import CONTROLLER_OF_SECTION, CONTROLLERS, parse_gains, parse_prefilter
+from hil.config.overrides import OverrideError, apply_overrides, owning_override
 from hil.config.plant import plant_config_from_dict
 from hil.config.table import Table
 from hil.errors import ConfigError
@@ -60,6 +61,8 @@ class Scenario:
     faults: FaultsCfg
     criteria: Mapping[str, float] = field(default_factory=dict)
     compare: bool = False
+    #: the dotted-key overrides (hil.config.overrides) applied to the file at `path`, in order
+    overrides: Mapping[str, Any] = field(default_factory=lambda: MappingProxyType({}))
 
     def with_controller(self, name: str) -> Scenario:
         if name not in CONTROLLERS:
@@ -155,16 +158,37 @@ def parse_scenario(data: dict[str, Any], path: str = "<scenario>") -> Scenario:
                     MappingProxyType(criteria), compare)
 
 
-def load_scenario(path: str | Path) -> Scenario:
-    """Read and validate a scenario file; errors name the file and the key."""
+def read_scenario_data(path: str | Path) -> dict[str, Any]:
+    """The TOML data of a scenario file (not yet validated); errors name the file."""
     p = Path(path)
     if not p.is_file():
         raise ConfigError("SCENARIO", f"no such file: {p}", "pass a scenario file, e.g. scenarios/speed-step.toml")
     try:
-        data = tomllib.loads(p.read_text())
+        return tomllib.loads(p.read_text())
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(str(p), f"not valid TOML: {exc}") from None
+
+
+def resolve_scenario(data: Mapping[str, Any], path: str, overrides: Mapping[str, Any] = MappingProxyType({}),
+                     origin: str = "--set") -> Scenario:
+    """parse_scenario of `data` with `overrides` (hil.config.overrides) applied.
+
+    An error caused by an override is an OverrideError naming `origin` and the override's key,
+    e.g. ``--set machine.deviaton.J: machine.deviaton: unknown key``; other errors name the file.
+    """
+    merged = apply_overrides(data, overrides, origin)
     try:
-        return parse_scenario(data, str(p))
+        scenario = parse_scenario(merged, path)
     except ConfigError as exc:
-        raise ConfigError(f"{p}: {exc.key}", exc.problem, exc.hint) from None
+        culprit = owning_override(exc.key, overrides)
+        if culprit is None:
+            raise ConfigError(f"{path}: {exc.key}", exc.problem, exc.hint) from None
+        where = exc.key if exc.key == culprit else f"{culprit} ({exc.key})"
+        raise OverrideError(culprit, f"{origin} {where}", exc.problem, exc.hint) from None
+    return dataclasses.replace(scenario, overrides=MappingProxyType(dict(overrides))) if overrides else scenario
+
+
+def load_scenario(path: str | Path, overrides: Mapping[str, Any] = MappingProxyType({}),
+                  origin: str = "--set") -> Scenario:
+    """Read and validate a scenario file with `overrides` (dotted key → value) applied; errors name the key."""
+    return resolve_scenario(read_scenario_data(path), str(path), overrides, origin)

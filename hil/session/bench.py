@@ -24,6 +24,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from hil.config.overrides import format_value
 from hil.config.plant import node_cfg_from_scenario
 from hil.config.scenario import Scenario
 
@@ -37,6 +38,8 @@ LINGER_S = 0.15
 LOCKSTEP_TIMEOUT_S = 10.0
 #: the plant process's own recording (same recording id: `rerun recording.rrd plant.rrd` shows both)
 PLANT_RECORDING = "plant.rrd"
+#: the plant process's per-period true state (`plant --trace`), read back for the truth metrics
+PLANT_TRACE = "plant-trace.npz"
 
 
 def choose_bus(spec: str | None) -> tuple[str, bool, str]:
@@ -65,9 +68,14 @@ class PlantHandle:
     """The plant emulator, as a child process or a thread of this one; says whether it is alive and why not."""
 
     def __init__(self, scenario: Scenario, spec: str, embedded: bool, node_id: int, recorder=None,
-                 plant_rerun: tuple[str, ...] = ()) -> None:
-        """`recorder`: the embedded plant's truth goes there; `plant_rerun`: --rerun arguments for a plant process."""
+                 plant_rerun: tuple[str, ...] = (), trace_path: Path | None = None) -> None:
+        """`recorder`: the embedded plant's truth goes there; `plant_rerun`: --rerun arguments for a plant process;
+        `trace_path`: where a plant process writes its per-period true state (an embedded plant keeps it in memory)."""
+        from plant_emulator.trace import PlantTrace
+
         self.embedded = embedded
+        self.trace_path = trace_path
+        self.trace = PlantTrace() if embedded else None
         self.name = "plant emulator (in-process thread)" if embedded else "plant emulator process"
         self.proc: subprocess.Popen | None = None
         self.thread: threading.Thread | None = None
@@ -80,7 +88,9 @@ class PlantHandle:
             cmd = [sys.executable, "-m", "hil", "plant", "--scenario", scenario.path, "--bus", spec,
                    "--mode", scenario.run.mode, "--node-id", str(node_id),
                    "--duration", repr(scenario.run.duration_s), "--lockstep-timeout", str(LOCKSTEP_TIMEOUT_S),
-                   "--parent-pid", str(os.getpid()), *plant_rerun]
+                   "--parent-pid", str(os.getpid()), *plant_rerun,
+                   *(("--trace", str(trace_path)) if trace_path is not None else ()),
+                   *(f"--set={key}={format_value(value)}" for key, value in scenario.overrides.items())]
             self.proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL)
             self.name = f"plant emulator process (PID {self.proc.pid})"
 
@@ -94,7 +104,8 @@ class PlantHandle:
         codec = Codec(node_id)
         bus = open_bus(spec, receive_ids=[codec.ids[m] for m in CONSUMES])
         cfg = node_cfg_from_scenario(scenario, node_id=node_id, lockstep_timeout_s=LOCKSTEP_TIMEOUT_S)
-        node = PlantNode(bus, scenario.plant, cfg, hooks=(truth_hook(recorder),) if recorder is not None else ())
+        hooks = (self.trace, truth_hook(recorder)) if recorder is not None else (self.trace,)
+        node = PlantNode(bus, scenario.plant, cfg, hooks=hooks)
         self._plant_node = node
         self._plant_bus = bus
         if scenario.run.mode == "realtime":
@@ -126,6 +137,17 @@ class PlantHandle:
             executed[0] = j + 1
 
         self.before_tick = before_tick
+
+    def truth(self) -> dict | None:
+        """The plant's per-period true state (plant_emulator.trace.TRACE_COLUMNS arrays); None when there is none."""
+        if self.trace is not None:
+            return self.trace.arrays() if len(self.trace) else None
+        if self.trace_path is None or not self.trace_path.is_file():
+            return None
+        import numpy as np
+
+        with np.load(self.trace_path) as data:
+            return {name: data[name] for name in data.files}
 
     def alive(self) -> bool:
         if self.proc is not None:
@@ -238,7 +260,7 @@ def run_bench(scenario: Scenario, spec: str, embedded: bool, out_dir: Path, *, n
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     plant_rrd = out_dir / PLANT_RECORDING
     plant_rerun = () if recorder is None else ("--rerun", f"save={plant_rrd}", "--recording-id", telemetry.recording_id)
-    plant = PlantHandle(scenario, spec, embedded, node_id, recorder, plant_rerun)
+    plant = PlantHandle(scenario, spec, embedded, node_id, recorder, plant_rerun, out_dir / PLANT_TRACE)
     node.plant_alive = plant.alive
     shown = Progress(node, scenario.run.duration_s, progress)
     died: str | None = None
@@ -274,6 +296,7 @@ def run_bench(scenario: Scenario, spec: str, embedded: bool, out_dir: Path, *, n
     report["telemetry"] = telemetry.stats()
     if died:
         report["faults"].append(died)
+    report.update(_truth_metrics(scenario, node, plant.truth(), bool(report["faults"])))
     failures = evaluate(scenario.criteria, report) if report["ticks"] >= 2 else ["no control ticks recorded"]
     report["failures"] = failures
     report["passed"] = not failures and not report["faults"] and not interrupted
@@ -284,6 +307,18 @@ def run_bench(scenario: Scenario, spec: str, embedded: bool, out_dir: Path, *, n
         report["figures"] = [str(p) for p in write_figures(run, out_dir / "figures")]
     write_report(out_dir, report)
     return BenchRun(report, node, spec, interrupted, died)
+
+
+def _truth_metrics(scenario: Scenario, node, plant_trace: dict | None, tripped: bool) -> dict:
+    """hil.results.truth metrics of the run: the controller's trace joined with the plant's true state."""
+    from hil.results.truth import first_controlled_period, no_truth_metrics, plant_truth_at_ticks, scenario_truth_metrics
+
+    first = first_controlled_period(plant_trace, scenario.run.ts_s, scenario.run.mode) if plant_trace else None
+    if first is None:
+        return no_truth_metrics(tripped)
+    columns = node.trace.view()
+    columns.update(plant_truth_at_ticks(plant_trace, scenario.run.ts_s, node.trace.rows, first))
+    return scenario_truth_metrics(scenario, columns, tripped)
 
 
 def nominal_bus_load(spec: str, ts_s: float) -> float:
