@@ -4,4 +4,5 @@ import sys
 
 from hil.commands.main import main
 
-sys.exit(main())
+if __name__ == "__main__":  # spawned worker processes (Dask) import this module too
+    sys.exit(main())

@@ -11,8 +11,9 @@ of the same layer or anything above):
     4  hil.config · hil.paper
     5  hil.engine
     6  hil.session
-    7  hil.commands
-    8  hil.__main__
+    7  hil.campaign
+    8  hil.commands
+    9  hil.__main__
 """
 
 from __future__ import annotations
@@ -32,8 +33,9 @@ LAYERS = {
     "hil.config": 4, "hil.paper": 4,
     "hil.engine": 5,
     "hil.session": 6,
-    "hil.commands": 7,
-    "hil.__main__": 8,
+    "hil.campaign": 7,
+    "hil.commands": 8,
+    "hil.__main__": 9,
 }
 
 
@@ -144,7 +146,7 @@ def test_every_module_has_a_layer():
 @pytest.mark.parametrize("importer, source, expected", [
     ("controllers.pi", "from hil.errors import ConfigError\n", "controllers.pi (layer 0) imports hil.errors (layer 2)"),
     ("drivers.bus", "def f():\n    import controllers.pi\n", "drivers.bus (layer 0) imports controllers.pi (layer 0)"),
-    ("hil.engine.sil", "from hil.commands.main import main\n", "hil.engine.sil (layer 5) imports hil.commands.main (layer 7)"),
+    ("hil.engine.sil", "from hil.commands.main import main\n", "hil.engine.sil (layer 5) imports hil.commands.main (layer 8)"),
 ])
 def test_a_planted_upward_import_is_caught(importer, source, expected):
     sources = project_sources()

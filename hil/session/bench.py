@@ -257,7 +257,8 @@ def run_bench(scenario: Scenario, spec: str, embedded: bool, out_dir: Path, *, n
         interrupted.append(signum)
         node.stop_event.set()
 
-    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    in_main_thread = threading.current_thread() is threading.main_thread()  # a Dask worker thread cannot trap signals
+    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)} if in_main_thread else {}
     plant_rrd = out_dir / PLANT_RECORDING
     plant_rerun = () if recorder is None else ("--rerun", f"save={plant_rrd}", "--recording-id", telemetry.recording_id)
     plant = PlantHandle(scenario, spec, embedded, node_id, recorder, plant_rerun, out_dir / PLANT_TRACE)

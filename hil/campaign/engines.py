@@ -1,0 +1,186 @@
+"""Where a campaign's cells run: a local process pool (default) or a Dask distributed cluster.
+
+Both take CellTasks and yield (task, row) as cells finish, in any order; a row is what
+hil.campaign.cell.run_cell returned, so every engine gives the same rows for the same cells.
+
+ProcessPool: `workers` forked processes, one cell in flight each (a cell is ≥ 0.01 s of work; a
+round trip through a pipe is ≈ 0.1 ms).  A worker that dies (killed, out of memory) is replaced;
+the cell it was running is retried on a fresh worker and recorded as an "error" row only when its
+worker dies MAX_ATTEMPTS times.  Workers ignore SIGINT: Ctrl-C reaches the parent, which stops them.
+
+DaskEngine: `scheduler` joins a running cluster (tcp://HOST:PORT; its workers must be able to
+import this package), `local_workers` starts a LocalCluster on 127.0.0.1 only, one thread per
+worker process, no dashboard.  At most IN_FLIGHT_PER_WORKER cells per worker are submitted at
+a time, so a large campaign never sits in the scheduler's memory.  Dask reschedules the cells of a
+dead worker itself; a cell that kills its workers repeatedly ends as KilledWorker, an "error" row.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import multiprocessing.connection
+import os
+import signal
+import sys
+from collections import deque
+from collections.abc import Iterable, Iterator
+
+from hil.campaign.cell import CellTask, lost_cell, run_cell
+
+MAX_ATTEMPTS = 2
+IN_FLIGHT_PER_WORKER = 2
+_STOP_TIMEOUT_S = 5.0
+
+
+def default_workers() -> int:
+    """All cores this process may use."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+
+
+def _worker_main(conn) -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    while True:
+        task = conn.recv()
+        if task is None:
+            return
+        conn.send(run_cell(task))
+
+
+def _death(process) -> str:
+    code = process.exitcode
+    if code is not None and code < 0:
+        return f"killed by signal {-code} ({signal.Signals(-code).name})"
+    return f"exited with status {code}"
+
+
+class _Worker:
+    def __init__(self, ctx) -> None:
+        self.conn, child = ctx.Pipe()
+        self.process = ctx.Process(target=_worker_main, args=(child,), daemon=True)
+        self.process.start()
+        child.close()
+        self.task: CellTask | None = None
+
+
+class ProcessPool:
+    """A pool of forked worker processes; see the module docstring."""
+
+    def __init__(self, workers: int) -> None:
+        if workers < 1:
+            raise ValueError(f"workers must be ≥ 1, got {workers}")
+        self.workers = workers
+        self.label = f"process pool, {workers} worker{'s' * (workers != 1)}"
+        self._ctx = multiprocessing.get_context("fork")
+        self._pool: list[_Worker] = []
+
+    def run(self, tasks: Iterable[CellTask]) -> Iterator[tuple[CellTask, dict]]:
+        pending = deque(tasks)
+        attempts: dict[int, int] = {}
+        self._pool = [_Worker(self._ctx) for _ in range(min(self.workers, len(pending)))]
+        try:
+            while pending or any(w.task is not None for w in self._pool):
+                for worker in self._pool:
+                    if worker.task is None and pending:
+                        worker.task = pending.popleft()
+                        worker.conn.send(worker.task)
+                busy = [w for w in self._pool if w.task is not None]
+                ready = multiprocessing.connection.wait([w.conn for w in busy] + [w.process.sentinel for w in busy])
+                for i, worker in enumerate(self._pool):
+                    if worker.task is None:
+                        continue
+                    if worker.conn in ready or worker.conn.poll():
+                        try:
+                            row = worker.conn.recv()
+                        except (EOFError, OSError):  # the worker is gone: its pipe closed
+                            worker.process.join(_STOP_TIMEOUT_S)
+                        else:
+                            task, worker.task = worker.task, None
+                            yield task, row
+                            continue
+                    if worker.process.sentinel in ready or not worker.process.is_alive():
+                        worker.process.join()
+                        task, why = worker.task, _death(worker.process)
+                        attempts[task.index] = attempts.get(task.index, 0) + 1
+                        self._pool[i] = _Worker(self._ctx)
+                        if attempts[task.index] < MAX_ATTEMPTS:
+                            print(f"campaign: worker PID {worker.process.pid} {why} during cell {task.index}; "
+                                  "retrying it on a new worker", file=sys.stderr)
+                            pending.appendleft(task)
+                        else:
+                            yield task, lost_cell(f"worker process {why}, on each of {MAX_ATTEMPTS} attempts")
+        finally:
+            self.close()
+
+    def close(self) -> None:
+        """Stop every worker of this pool (by PID: SIGTERM, then SIGKILL after a grace time)."""
+        pool, self._pool = self._pool, []
+        for worker in pool:
+            if worker.process.is_alive():
+                if worker.task is None:
+                    try:
+                        worker.conn.send(None)
+                    except OSError:
+                        pass
+                else:
+                    worker.process.terminate()
+        for worker in pool:
+            worker.process.join(_STOP_TIMEOUT_S)
+            if worker.process.is_alive():
+                worker.process.kill()
+                worker.process.join()
+            worker.conn.close()
+
+
+class DaskEngine:
+    """Cells as Dask tasks on a cluster joined (`scheduler`) or started on 127.0.0.1 (`local_workers`)."""
+
+    def __init__(self, scheduler: str | None = None, local_workers: int | None = None) -> None:
+        import logging
+
+        from distributed import Client, LocalCluster
+
+        self.cluster = None
+        if scheduler is not None:
+            self.client = Client(scheduler, timeout="10s")
+            self.label = f"Dask cluster {scheduler}"
+        else:
+            self.cluster = LocalCluster(n_workers=local_workers, threads_per_worker=1, processes=True,
+                                        host="127.0.0.1", dashboard_address=None, silence_logs=logging.ERROR)
+            self.client = Client(self.cluster)
+            self.label = f"Dask LocalCluster on 127.0.0.1, {local_workers} workers"
+        self.workers = max(1, sum(self.client.nthreads().values()))
+
+    def run(self, tasks: Iterable[CellTask]) -> Iterator[tuple[CellTask, dict]]:
+        from distributed import as_completed
+
+        pending = deque(tasks)
+        futures = {}
+        window = as_completed()
+        try:
+            while pending or futures:
+                while pending and len(futures) < IN_FLIGHT_PER_WORKER * self.workers:
+                    task = pending.popleft()
+                    future = self.client.submit(run_cell, task, key=f"cell-{task.index}-{task.cell_id}", pure=False)
+                    futures[future] = task
+                    window.add(future)
+                future = next(window)
+                task = futures.pop(future)
+                if future.status == "finished":
+                    yield task, future.result()
+                else:
+                    exc = future.exception()
+                    yield task, lost_cell(f"Dask: {type(exc).__name__}: {exc}")
+                future.release()
+        finally:
+            for future in futures:
+                future.cancel()
+            self.close()
+
+    def close(self) -> None:
+        """Leave the cluster (and stop a LocalCluster this engine started); idempotent."""
+        if self.client.status != "closed":
+            self.client.close()
+        if self.cluster is not None:
+            self.cluster.close()
+            self.cluster = None

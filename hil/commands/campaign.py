@@ -1,0 +1,90 @@
+"""`pmsm-bench campaign CAMPAIGN.toml`: a base scenario run over grids and Monte Carlo samples (docs/campaigns.md).
+
+Every cell's scenario is validated before any runs (a bad axis key exits 2 naming it).  Cells run
+offline (SIL) or, with --lockstep, over the embedded virtual bus; on a local process pool
+(--workers, default all cores) or Dask (--dask-local N starts a cluster on 127.0.0.1,
+--scheduler tcp://HOST:PORT joins one).  Results go to --out: rows.jsonl (a row per finished
+cell, as it finishes), results.parquet, results.csv, report.md, summary.json, heat-map PNGs and,
+with --record-worst N, Rerun recordings of the N worst cells under worst/.
+
+Exit status: 0 every cell has a row (cells that fail or trip are results, not errors); 1 some
+cells could not run (status "error"); 2 bad input, nothing ran; 130 interrupted (the rows so far
+are kept: re-run with --resume).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+from hil.errors import ConfigError
+
+
+def add_campaign_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("campaign", help="campaign TOML file, e.g. campaigns/quick.toml")
+    p.add_argument("--out", help="output directory (default runs/campaign-<name>-<time>)")
+    engine = p.add_mutually_exclusive_group()
+    engine.add_argument("--workers", type=int, metavar="N", help="local process pool size (default: all cores)")
+    engine.add_argument("--dask-local", type=int, metavar="N", help="run on a Dask LocalCluster of N worker processes "
+                                                                    "bound to 127.0.0.1")
+    engine.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="run on a running Dask cluster (its workers "
+                                                                        "must have this package installed)")
+    p.add_argument("--lockstep", action="store_true", help="run each cell in lockstep over the embedded virtual bus "
+                                                            "instead of offline")
+    p.add_argument("--resume", action="store_true", help="continue the campaign in --out: skip the cells with a row")
+    p.add_argument("--record-worst", type=int, default=0, metavar="N",
+                   help="re-run the N worst cells with a Rerun recording each (under <out>/worst/)")
+    p.add_argument("--dry-run", action="store_true", help="validate and list the cells, run nothing")
+    p.add_argument("--no-progress", action="store_true", help="no progress line on stderr")
+
+
+def _engine(args: argparse.Namespace):
+    from hil.campaign.engines import DaskEngine, ProcessPool, default_workers
+
+    if args.scheduler:
+        if not args.scheduler.startswith(("tcp://", "tls://")):
+            raise ConfigError("--scheduler", f"{args.scheduler!r} is not a scheduler address", "e.g. tcp://127.0.0.1:8786")
+        return DaskEngine(scheduler=args.scheduler)
+    if args.dask_local is not None:
+        if args.dask_local < 1:
+            raise ConfigError("--dask-local", f"needs at least 1 worker, got {args.dask_local}")
+        return DaskEngine(local_workers=args.dask_local)
+    workers = default_workers() if args.workers is None else args.workers
+    if workers < 1:
+        raise ConfigError("--workers", f"needs at least 1 worker, got {workers}")
+    return ProcessPool(workers)
+
+
+def run_campaign(args: argparse.Namespace) -> int:
+    from hil.campaign.cell import METRICS
+    from hil.campaign.cells import plan_campaign
+    from hil.campaign.report import rerun_command
+    from hil.campaign.run import execute_campaign
+    from hil.campaign.spec import load_campaign
+
+    if args.record_worst < 0:
+        raise ConfigError("--record-worst", f"must be ≥ 0, got {args.record_worst}")
+    campaign = load_campaign(args.campaign, METRICS)
+    plan = plan_campaign(campaign, lockstep=args.lockstep)
+    if args.dry_run:
+        for cell in plan.cells:
+            print(f"{cell.index:5d} {cell.cell_id} [{cell.group}]  {rerun_command(plan, cell)}")
+        print(f"{len(plan.cells)} cells ({plan.duplicates} duplicates merged)", file=sys.stderr)
+        return 0
+    out = Path(args.out) if args.out else Path("runs") / f"campaign-{Path(args.campaign).stem}-{time.strftime('%Y%m%d-%H%M%S')}"
+    engine = _engine(args)
+    try:
+        print(f"campaign: {len(plan.cells)} cells on {engine.label} -> {out}", file=sys.stderr)
+        run = execute_campaign(plan, engine, out, resume=args.resume, progress=not args.no_progress,
+                           record_worst=args.record_worst)
+    finally:
+        engine.close()
+    print(run.report)
+    print(f"rows: {run.files['parquet']}  {run.files['csv']}  report: {run.files['report']}")
+    if run.interrupted:
+        print(f"campaign: interrupted after {run.ran} cells; {len(run.rows)} of {len(plan.cells)} rows kept. "
+              f"Continue with: pmsm-bench campaign {args.campaign} --out {out} --resume", file=sys.stderr)
+        return 130
+    return 1 if any(r["status"] == "error" for r in run.rows) else 0
