@@ -17,6 +17,7 @@ names the override it came from (`OverrideError.override_key`).
 from __future__ import annotations
 
 import copy
+import json
 import math
 import re
 import tomllib
@@ -116,7 +117,7 @@ def format_value(value: Any) -> str:
     if isinstance(value, str):
         if _BARE_WORD.fullmatch(value) and value not in _TOML_WORDS:
             return value
-        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
+        return _toml_string(value)
     if isinstance(value, (list, tuple)):
         return "[" + ", ".join(_toml_literal(v) for v in value) + "]"
     if isinstance(value, Mapping):
@@ -126,9 +127,12 @@ def format_value(value: Any) -> str:
 
 def _toml_literal(value: Any) -> str:
     """A TOML literal (strings always quoted: bare words are a command-line convenience only)."""
-    if isinstance(value, str):
-        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
-    return format_value(value)
+    return _toml_string(value) if isinstance(value, str) else format_value(value)
+
+
+def _toml_string(value: str) -> str:
+    """A TOML basic string: JSON's escapes are TOML's, DEL is escaped too."""
+    return json.dumps(value, ensure_ascii=False).replace("\x7f", "\\u007f")
 
 
 def _toml_key(key: str) -> str:

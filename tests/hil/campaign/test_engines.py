@@ -1,0 +1,173 @@
+"""Campaign runs end to end: the same rows on every engine, Dask on loopback only, nothing lost when a
+worker dies or the campaign is interrupted, --resume runs only what is missing."""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pyarrow.parquet as pq
+import pytest
+
+from hil.campaign.cell import METRICS, TIMING_COLUMNS, CellTask, run_cell
+from hil.config.scenario import read_scenario_data
+
+ROOT = Path(__file__).resolve().parents[3]
+BASE = ROOT / "scenarios" / "speed-step.toml"
+
+
+def _campaign_cmd(*args: str) -> list[str]:
+    return [sys.executable, "-m", "hil", "campaign", *args, "--no-progress"]
+
+
+def _run(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run(_campaign_cmd(*args), cwd=ROOT, capture_output=True, text=True, timeout=300)
+
+
+def _rows(out: Path):
+    return pq.read_table(out / "results.parquet")
+
+
+def _descendants(pid: int) -> set[int]:
+    parents = {}
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        parents[int(stat.parent.name)] = int(fields[1])
+    found, frontier = set(), {pid}
+    while frontier:
+        frontier = {child for child, parent in parents.items() if parent in frontier} - found
+        found |= frontier
+    return found
+
+
+def _listeners(pids: set[int]) -> set[str]:
+    """Local addresses of the TCP listening sockets of `pids` (ss -ltnp)."""
+    out = subprocess.run(["ss", "-ltnpH"], capture_output=True, text=True).stdout
+    found = set()
+    for line in out.splitlines():
+        owners = {int(p) for p in re.findall(r"pid=(\d+)", line)}
+        if owners & pids:
+            found.add(line.split()[3])
+    return found
+
+
+def _slow_campaign(tmp_path: Path, cells: int, duration_s: float) -> Path:
+    path = tmp_path / "slow.toml"
+    seeds = ", ".join(str(s) for s in range(1, cells + 1))
+    path.write_text(f'[campaign]\nscenario = "{BASE}"\n[set]\n"run.duration" = {duration_s}\n'
+                    f'"plant.sensors.speed_noise_std" = 0.01\n[grid]\n"run.seed" = [{seeds}]\n')
+    return path
+
+
+@pytest.fixture(scope="module")
+def pool_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("campaign") / "A"
+    proc = _run("campaigns/quick.toml", "--out", str(out), "--workers", "2")
+    assert proc.returncode == 0, proc.stderr
+    return out, proc
+
+
+def test_the_pool_run_writes_every_file(pool_run):
+    out, proc = pool_run
+    table = _rows(out)
+    assert table.num_rows == len((out / "rows.jsonl").read_text().splitlines()) >= 20
+    assert set(METRICS) <= set(table.column_names)
+    assert set(table.column("status").to_pylist()) <= {"ok", "failed", "tripped"}
+    assert (out / "results.csv").read_text().count("\n") == table.num_rows + 1
+    assert "## Worst" in (out / "report.md").read_text() and "pmsm-bench simulate" in proc.stdout
+    assert list(out.glob("heatmap-*.png"))
+
+
+def test_dask_local_gives_the_same_rows_and_listens_on_loopback_only(pool_run, tmp_path):
+    out_a, _ = pool_run
+    out_b = tmp_path / "B"
+    proc = subprocess.Popen(_campaign_cmd("campaigns/quick.toml", "--out", str(out_b), "--dask-local", "2"), cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    seen: set[str] = set()
+    while proc.poll() is None:
+        seen |= _listeners(_descendants(proc.pid) | {proc.pid})
+        time.sleep(0.1)
+    stdout, stderr = proc.communicate()
+    assert proc.returncode == 0, stderr
+    assert seen, "no listening socket of the Dask cluster was seen"
+    assert all(addr.startswith("127.0.0.1:") for addr in seen), seen
+    a, b = _rows(out_a).drop(list(TIMING_COLUMNS)), _rows(out_b).drop(list(TIMING_COLUMNS))
+    assert a.num_rows == b.num_rows and a.equals(b)
+
+
+def test_a_killed_worker_costs_a_retry_not_the_campaign(tmp_path):
+    campaign = _slow_campaign(tmp_path, cells=6, duration_s=6.0)
+    out = tmp_path / "out"
+    proc = subprocess.Popen(_campaign_cmd(str(campaign), "--out", str(out), "--workers", "2"), cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    rows = out / "rows.jsonl"
+    deadline = time.monotonic() + 120
+    while not (rows.exists() and rows.read_text().count("\n") >= 1) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    workers = _descendants(proc.pid)
+    assert workers, "no worker process found"
+    os.kill(min(workers), signal.SIGKILL)
+    stdout, stderr = proc.communicate(timeout=300)
+    assert proc.returncode == 0, stderr
+    assert "retrying it on a new worker" in stderr
+    table = _rows(out)
+    assert table.num_rows == 6 and set(table.column("status").to_pylist()) == {"ok"}
+
+
+def test_an_interrupted_campaign_keeps_its_rows_and_resumes_without_rerunning_them(tmp_path):
+    campaign = _slow_campaign(tmp_path, cells=8, duration_s=4.0)
+    out = tmp_path / "out"
+    proc = subprocess.Popen(_campaign_cmd(str(campaign), "--out", str(out), "--workers", "1"), cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    rows = out / "rows.jsonl"
+    deadline = time.monotonic() + 120
+    while not (rows.exists() and rows.read_text().count("\n") >= 2) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGINT)
+    _, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 130, stderr
+    assert "--resume" in stderr
+    kept = _rows(out).column("cell_id").to_pylist()
+    assert 2 <= len(kept) < 8
+    first_lines = rows.read_text().splitlines()
+
+    again = _run(str(campaign), "--out", str(out), "--workers", "2", "--resume")
+    assert again.returncode == 0, again.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["skipped"] == len(first_lines) and summary["ran"] == 8 - len(first_lines)
+    lines = rows.read_text().splitlines()
+    assert lines[: len(first_lines)] == first_lines and len(lines) == 8
+    assert _rows(out).num_rows == 8
+
+    fresh = _run(str(campaign), "--out", str(out), "--workers", "1")
+    assert fresh.returncode == 2 and "--resume" in fresh.stderr
+
+
+def test_lockstep_cells_run_over_the_embedded_bus(tmp_path):
+    campaign = tmp_path / "lockstep.toml"
+    campaign.write_text(f'[campaign]\nscenario = "{BASE}"\n[set]\n"run.duration" = 0.5\n'
+                        '[grid]\n"run.controller" = ["backstepping", "cascade-pi"]\n')
+    out = tmp_path / "out"
+    proc = _run(str(campaign), "--out", str(out), "--workers", "2", "--lockstep", "--record-worst", "1")
+    assert proc.returncode == 0, proc.stderr
+    table = _rows(out).to_pylist()
+    assert [r["run.controller"] for r in table] == ["backstepping", "cascade-pi"]
+    assert all(r["rmse_speed_true"] is not None and r["frames_lost"] == 0 for r in table)
+    assert "pmsm-bench up" in proc.stdout and list((out / "worst").rglob("*.rrd"))
+
+
+def test_a_cell_that_raises_or_trips_is_a_row():
+    data = read_scenario_data(BASE)
+    bad = run_cell(CellTask(0, "x", str(BASE), data, (("machine.deviation.J", -1.0),), False))
+    assert bad["status"] == "error" and "must be > 0" in bad["error"] and bad["rmse_speed_true"] is None
+    tripped = run_cell(CellTask(1, "y", str(BASE), data, (("run.duration", 0.3), ("machine.deviation.J", 0.05)), False))
+    assert tripped["status"] == "tripped" and tripped["tripped"] is True and "over_current" in tripped["error"]
