@@ -3,7 +3,9 @@ command, and heat-maps (PNG) of chosen metrics over two grid axes.
 
 Per-axis summary: for each level of an axis (per value of `split_by`, e.g. per controller), the
 number of cells of each status and, for each report metric, its worst (largest) value over every
-other axis.  A random axis is cut into RANDOM_BINS bins of equal counts.
+other axis among the cells that ran without a trip (a tripped run's metrics measure the trip, and
+the trips are counted in their own column).  A random axis is cut into RANDOM_BINS bins of equal
+counts.  Heat-maps aggregate the same way and write the number of tripped cells into each square.
 Worst cells: cells that tripped first, then the others by `rank_by`, largest first; cells that
 did not run (status "error") are listed apart.  Each comes with the command that re-runs it alone:
 ``pmsm-bench simulate BASE --set KEY=VALUE …`` (``pmsm-bench up BASE --bus virtual:rerun …`` for a
@@ -30,6 +32,8 @@ from hil.results.report import UNITS
 
 RANDOM_BINS = 4
 STATUS_ORDER = ("ok", "failed", "tripped", "error")
+#: the statuses whose metrics are aggregated in summaries and heat-maps (the run itself ended normally)
+JUDGED = ("ok", "failed")
 _AGGREGATE: dict[str, Callable[[np.ndarray], float]] = {
     "max": np.max, "mean": np.mean, "min": np.min, "median": np.median,
 }
@@ -118,7 +122,7 @@ def axis_summary(plan: CampaignPlan, rows: list[dict], axis: str, split_values: 
     split = campaign.report.split_by
     random = any(r.key == axis for g in campaign.groups for r in g.random)
     metrics = campaign.report.metrics
-    header = ([split] if split else []) + [axis, "cells", *STATUS_ORDER, *(f"max {m}" for m in metrics)]
+    header = ([split] if split else []) + [axis, "cells", *STATUS_ORDER, *(f"max {m} (no trip)" for m in metrics)]
     table = []
     varying = rows_varying(plan, rows, [axis])
     for split_value in split_values:
@@ -127,8 +131,9 @@ def axis_summary(plan: CampaignPlan, rows: list[dict], axis: str, split_values: 
             cells = [r for r in subset if member(r)]
             line = ([_label(split_value)] if split else []) + [label, str(len(cells))]
             line += [str(sum(r["status"] == s for r in cells)) for s in STATUS_ORDER]
+            judged = [r for r in cells if r["status"] in JUDGED]
             for m in metrics:
-                values = [v for v in (_metric(r, m) for r in cells) if v is not None]
+                values = [v for v in (_metric(r, m) for r in judged) if v is not None]
                 line.append(_fmt(max(values)) if values else "—")
             table.append(line)
     return _markdown(header, table)
@@ -161,7 +166,8 @@ def heatmap_png(plan: CampaignPlan, rows: list[dict], spec: Heatmap, path: Path)
             for j, x in enumerate(xs):
                 cells = [r for r in rows if r.get(spec.x) == x and r.get(spec.y) == y
                          and (spec.facet is None or r.get(spec.facet) == facet)]
-                values = np.array([v for v in (_metric(r, spec.metric) for r in cells) if v is not None])
+                values = np.array([v for v in (_metric(r, spec.metric) for r in cells if r["status"] in JUDGED)
+                                   if v is not None])
                 if values.size:
                     grid[i, j] = _AGGREGATE[spec.aggregate](values)
                 tripped[i, j] = sum(r["status"] in ("tripped", "error") for r in cells)
@@ -185,7 +191,7 @@ def heatmap_png(plan: CampaignPlan, rows: list[dict], spec: Heatmap, path: Path)
             for j in range(len(xs)):
                 text = "—" if not np.isfinite(grid[i, j]) else f"{grid[i, j]:.3g}"
                 if tripped[i, j]:
-                    text += f"\n{tripped[i, j]} tripped"
+                    text += f"\n{tripped[i, j]} tripped/error"
                 shade = norm(grid[i, j]) if np.isfinite(grid[i, j]) else 1.0
                 ax.text(j, i, text, ha="center", va="center", fontsize=8,
                         color="white" if shade < 0.55 else "black")
@@ -195,7 +201,8 @@ def heatmap_png(plan: CampaignPlan, rows: list[dict], spec: Heatmap, path: Path)
         ax.set_ylabel(spec.y)
         if spec.facet:
             ax.set_title(f"{spec.facet} = {_label(facet)}", fontsize=10)
-    fig.suptitle(f"{spec.metric} — {spec.aggregate} over the other axes ({Path(plan.campaign.path).name})",
+    fig.suptitle(f"{spec.metric} — {spec.aggregate} over the other axes, cells without a trip "
+                 f"({Path(plan.campaign.path).name})",
                  fontsize=11)
     unit = UNITS.get(spec.metric)
     fig.colorbar(image, ax=list(axes[0]), label=f"{spec.metric} [{unit}]" if unit else spec.metric, shrink=0.9)

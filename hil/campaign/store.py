@@ -70,15 +70,21 @@ def cell_columns(plan: CampaignPlan, cell: Cell) -> dict[str, Any]:
     return row
 
 
+def check_out_dir(out_dir: Path, resume: bool) -> None:
+    """An --out that already holds rows needs --resume (ConfigError otherwise)."""
+    rows = out_dir / ROWS_FILE
+    if rows.exists() and not resume:
+        raise ConfigError("--out", f"{out_dir} already holds a campaign's rows ({rows})",
+                          "pass --resume to continue that campaign, or choose another --out")
+
+
 class RowStore:
     """rows.jsonl of one output directory."""
 
     def __init__(self, out_dir: Path, resume: bool) -> None:
         self.out_dir = out_dir
         self.path = out_dir / ROWS_FILE
-        if self.path.exists() and not resume:
-            raise ConfigError("--out", f"{out_dir} already holds a campaign's rows ({self.path})",
-                              "pass --resume to continue that campaign, or choose another --out")
+        check_out_dir(out_dir, resume)
         out_dir.mkdir(parents=True, exist_ok=True)
         self.rows: dict[str, dict] = {}
         if self.path.exists():

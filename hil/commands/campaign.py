@@ -63,6 +63,7 @@ def run_campaign(args: argparse.Namespace) -> int:
     from hil.campaign.report import rerun_command
     from hil.campaign.run import execute_campaign
     from hil.campaign.spec import load_campaign
+    from hil.campaign.store import check_out_dir
 
     if args.record_worst < 0:
         raise ConfigError("--record-worst", f"must be ≥ 0, got {args.record_worst}")
@@ -70,10 +71,11 @@ def run_campaign(args: argparse.Namespace) -> int:
     plan = plan_campaign(campaign, lockstep=args.lockstep)
     if args.dry_run:
         for cell in plan.cells:
-            print(f"{cell.index:5d} {cell.cell_id} [{cell.group}]  {rerun_command(plan, cell)}")
+            print(f"{cell.index:5d} {cell.cell_id} [{'+'.join(cell.groups)}]  {rerun_command(plan, cell)}")
         print(f"{len(plan.cells)} cells ({plan.duplicates} duplicates merged)", file=sys.stderr)
         return 0
     out = Path(args.out) if args.out else Path("runs") / f"campaign-{Path(args.campaign).stem}-{time.strftime('%Y%m%d-%H%M%S')}"
+    check_out_dir(out, args.resume)
     engine = _engine(args)
     try:
         print(f"campaign: {len(plan.cells)} cells on {engine.label} -> {out}", file=sys.stderr)

@@ -47,3 +47,9 @@ def test_telemetry_cost_reports_on_off_and_drops():
     assert {"tick_us_off", "tick_us_on", "rows_dropped"} <= set(out)
     assert out["rows_dropped"] == 0
     assert 0 < out["rows_recorded"] == out["rows_shipped"] < out["ticks"]
+
+
+def test_campaign_throughput_reports_speedup_and_overhead():
+    out = _bench("campaign_throughput.py", "--runs", "4", "--duration", "0.2", "--workers", "2")
+    assert out["runs"] == 4 and out["workers"] == 2
+    assert out["runs_per_s"] > 0 and out["speedup_vs_serial"] > 0 and out["overhead_fraction"] > -1.0
