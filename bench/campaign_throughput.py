@@ -1,7 +1,9 @@
 """Campaign throughput: the same cells run serially in this process, then on the process pool.
 
-Prints one JSON object: {"runs", "workers", "duration_s", "serial_s", "pool_s", "runs_per_s",
-"speedup_vs_serial", "overhead_fraction", "cell_cpu_s_mean"}, all from one invocation.
+Prints one JSON object: {"runs", "workers", "duration_s", "repeat", "serial_s", "pool_s", "runs_per_s",
+"speedup_vs_serial", "overhead_fraction", "cell_cpu_s_mean", "load_avg_1min"}, all from one invocation:
+serial and pool runs alternate `repeat` times and the fastest of each counts (the machine is shared;
+`load_avg_1min` at the start says how much).
 
 - runs_per_s         cells per wall second on the pool
 - speedup_vs_serial  serial wall time / pool wall time (goal on 2 cores, 2 workers: ≥ 1.8)
@@ -16,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import tempfile
 import time
@@ -44,20 +47,25 @@ def main() -> None:
     parser.add_argument("--runs", type=int, default=40, help="cells per measurement")
     parser.add_argument("--duration", type=float, default=2.0, help="simulated seconds per cell")
     parser.add_argument("--workers", type=int, default=default_workers(), help="process pool size")
+    parser.add_argument("--repeat", type=int, default=3, help="alternating serial/pool measurements; the fastest counts")
     args = parser.parse_args()
+    load_avg = os.getloadavg()[0]
     with tempfile.TemporaryDirectory() as folder:
         plan = _plan(args.runs, args.duration, Path(folder))
     tasks = [plan.task(c) for c in plan.cells]
 
-    start = time.perf_counter()
-    for task in tasks:
-        run_cell(task)
-    serial_s = time.perf_counter() - start
-
-    pool = ProcessPool(args.workers)
-    start = time.perf_counter()
-    rows = [row for _, row in pool.run(tasks)]
-    pool_s = time.perf_counter() - start
+    serial_s = pool_s = float("inf")
+    rows: list[dict] = []
+    for _ in range(args.repeat):
+        start = time.perf_counter()
+        for task in tasks:
+            run_cell(task)
+        serial_s = min(serial_s, time.perf_counter() - start)
+        start = time.perf_counter()
+        these = [row for _, row in ProcessPool(args.workers).run(tasks)]
+        elapsed = time.perf_counter() - start
+        if elapsed < pool_s:
+            pool_s, rows = elapsed, these
 
     busy_s = sum(r["wall_s"] for r in rows)
     cpu_s = sum(r["cpu_s"] for r in rows)
@@ -65,12 +73,14 @@ def main() -> None:
         "runs": len(rows),
         "workers": args.workers,
         "duration_s": args.duration,
+        "repeat": args.repeat,
         "serial_s": serial_s,
         "pool_s": pool_s,
         "runs_per_s": len(rows) / pool_s,
         "speedup_vs_serial": serial_s / pool_s,
         "overhead_fraction": (args.workers * pool_s - busy_s) / cpu_s,
         "cell_cpu_s_mean": cpu_s / len(rows),
+        "load_avg_1min": load_avg,
     }))
 
 

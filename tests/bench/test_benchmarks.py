@@ -50,6 +50,6 @@ def test_telemetry_cost_reports_on_off_and_drops():
 
 
 def test_campaign_throughput_reports_speedup_and_overhead():
-    out = _bench("campaign_throughput.py", "--runs", "4", "--duration", "0.2", "--workers", "2")
+    out = _bench("campaign_throughput.py", "--runs", "4", "--duration", "0.2", "--workers", "2", "--repeat", "1")
     assert out["runs"] == 4 and out["workers"] == 2
     assert out["runs_per_s"] > 0 and out["speedup_vs_serial"] > 0 and out["overhead_fraction"] > -1.0

@@ -18,6 +18,7 @@ import pytest
 
 from tests.support.can_tools import Candump
 from drivers.protocol import Codec, Fault, Msg, NodeState
+from hil.results.truth import TRUTH_KEYS
 
 ROOT = Path(__file__).resolve().parents[2]
 BUS = "socketcan:vcan0"
@@ -87,6 +88,20 @@ def test_lockstep_over_vcan_matches_offline_simulation(tmp_path):
     assert bus_run["max_e1_over_w1"] == pytest.approx(sim["max_e1_over_w1"], abs=0.05)
     assert bus_run["final_abs_speed_error"] < 0.5
     assert bus_run["frames_lost"] == 0
+
+
+def test_the_plant_process_gets_the_overrides_and_reports_its_truth(tmp_path):
+    sets = ("--set", "run.duration=0.8", "--set", "machine.deviation.J=1.3", "--set", "load.t_step=0.5")
+    up = _cli("up", "scenarios/speed-step.toml", "--bus", BUS, *QUIET, "--json", "--out", str(tmp_path / "up"), *sets)
+    assert up.returncode in (0, 1), up.stderr
+    bus_run = json.loads(up.stdout)
+    sim = json.loads(_cli("simulate", "scenarios/speed-step.toml", "--json", "--rerun", "off",
+                          "--out", str(tmp_path / "sim"), *sets).stdout)
+    assert (tmp_path / "up" / "plant-trace.npz").is_file() and bus_run["ticks"] == 800
+    assert set(TRUTH_KEYS) <= set(bus_run) and bus_run["tripped"] is False
+    # the plant ran the overridden machine (J × 1.3): the true trajectories agree to a few LSB
+    for key in ("rmse_speed_true", "load_dip_true", "peak_abs_i_true"):
+        assert bus_run[key] == pytest.approx(sim[key], abs=0.1), key
 
 
 def test_frame_loss_scenario_runs_and_reports_the_losses(tmp_path):

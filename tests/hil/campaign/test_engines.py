@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import os
 import re
+import shlex
 import signal
 import subprocess
 import sys
@@ -85,6 +86,32 @@ def test_the_pool_run_writes_every_file(pool_run):
     assert (out / "results.csv").read_text().count("\n") == table.num_rows + 1
     assert "## Worst" in (out / "report.md").read_text() and "pmsm-bench simulate" in proc.stdout
     assert list(out.glob("heatmap-*.png"))
+
+
+def test_a_worst_cells_rerun_command_reproduces_its_row(pool_run):
+    out, proc = pool_run
+    lines = proc.stdout.splitlines()
+    at = next(i for i, line in enumerate(lines) if re.match(r"1\. cell \d+ ", line))
+    cell = int(lines[at].split()[2])
+    argv = shlex.split(lines[at + 1].strip().strip("`"))
+    assert argv[:2] == ["pmsm-bench", "simulate"]
+    rerun = subprocess.run([sys.executable, "-m", "hil", *argv[1:], "--json", "--rerun", "off", "--out",
+                            str(out / "rerun")], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    report = json.loads(rerun.stdout)
+    row = _rows(out).to_pylist()[cell]
+    assert row["cell"] == cell
+    assert {key: row[key] for key in METRICS} == {key: report[key] for key in METRICS}
+
+
+def test_a_running_dask_scheduler_can_be_joined(tmp_path):
+    from distributed import LocalCluster
+
+    campaign = _slow_campaign(tmp_path, cells=3, duration_s=0.3)
+    with LocalCluster(n_workers=1, threads_per_worker=1, host="127.0.0.1", dashboard_address=None) as cluster:
+        proc = _run(str(campaign), "--out", str(tmp_path / "out"), "--scheduler", cluster.scheduler_address)
+    assert proc.returncode == 0, proc.stderr
+    assert "Dask cluster tcp://127.0.0.1:" in proc.stdout
+    assert _rows(tmp_path / "out").num_rows == 3
 
 
 def test_dask_local_gives_the_same_rows_and_listens_on_loopback_only(pool_run, tmp_path):
