@@ -60,6 +60,14 @@ def cell_id_of(scenario: Scenario, lockstep: bool) -> str:
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
+def _then(overrides: dict[str, Any], later: Mapping[str, Any]) -> dict[str, Any]:
+    """`later` applied after `overrides`: a key given again moves to the end, so it is applied last."""
+    for key, value in later.items():
+        overrides.pop(key, None)
+        overrides[key] = value
+    return overrides
+
+
 def _group_cells(campaign: Campaign, group: Group, group_index: int):
     """(params, overrides, source of each override key) of every cell of `group`, in order."""
     rng = np.random.default_rng([campaign.seed, group_index])
@@ -69,16 +77,16 @@ def _group_cells(campaign: Campaign, group: Group, group_index: int):
     for levels in itertools.product(*(axis.levels for axis in group.axes)):
         for sample in range(group.samples):
             params: dict[str, Any] = {}
-            overrides = {**campaign.overrides, **group.overrides}
+            overrides = _then(dict(campaign.overrides), group.overrides)
             source = dict(sources)
             for axis, level in zip(group.axes, levels):
                 params[axis.name] = level.label
-                overrides.update(level.overrides)
+                _then(overrides, level.overrides)
                 where = f'grid "{axis.name}"' if axis.keyed else f'grid "{axis.name}" level "{level.label}"'
                 source.update(dict.fromkeys(level.overrides, where))
             for axis, values in zip(group.random, draws):
                 params[axis.key] = values[sample]
-                overrides[axis.key] = values[sample]
+                _then(overrides, {axis.key: values[sample]})
                 source[axis.key] = f'random "{axis.key}" sample {sample}'
             yield params, overrides, source
 

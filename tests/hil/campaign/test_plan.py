@@ -128,3 +128,12 @@ def test_the_command_exits_2_before_any_cell_runs(tmp_path, capsys):
     assert main(["campaign", str(path), "--out", str(out), "--workers", "1"]) == 2
     assert 'grid "machine.deviation.Jay"' in capsys.readouterr().err
     assert not out.exists()
+
+
+def test_an_axis_applies_after_the_set_that_it_overrides(tmp_path):
+    plan = _plan(tmp_path, '[set]\n"machine.deviation" = { J = 1.0 }\n"machine.deviation.R_s" = 1.0\n'
+                           '[grid]\n"machine.deviation" = [{ J = 1.3 }]\n')
+    overrides = plan.cells[0].overrides
+    assert list(overrides) == ["machine.deviation.R_s", "machine.deviation"]
+    scenario = load_scenario(BASE, dict(overrides))
+    assert scenario.plant.true_pars.J == pytest.approx(1.3 * scenario.plant.nominal.J)
