@@ -26,6 +26,7 @@ from collections import deque
 from collections.abc import Iterable, Iterator
 
 from hil.campaign.cell import CellTask, lost_cell, run_cell
+from hil.errors import ConfigError
 
 MAX_ATTEMPTS = 2
 IN_FLIGHT_PER_WORKER = 2
@@ -138,11 +139,19 @@ class DaskEngine:
     def __init__(self, scheduler: str | None = None, local_workers: int | None = None) -> None:
         import logging
 
-        from distributed import Client, LocalCluster
-
+        option = "--scheduler" if scheduler is not None else "--dask-local"
+        try:
+            from distributed import Client, LocalCluster
+        except ImportError:
+            raise ConfigError(option, "needs Dask distributed, which is not installed",
+                              "pip install 'pmsm-bench[dask]', or run on the process pool (--workers N)") from None
         self.cluster = None
         if scheduler is not None:
-            self.client = Client(scheduler, timeout="10s")
+            try:
+                self.client = Client(scheduler, timeout="10s")
+            except (OSError, TimeoutError) as exc:
+                raise ConfigError(option, f"no Dask scheduler reachable at {scheduler} ({exc})",
+                                  "start one (dask scheduler --host 127.0.0.1) or use --dask-local N") from None
             self.label = f"Dask cluster {scheduler}"
         else:
             self.cluster = LocalCluster(n_workers=local_workers, threads_per_worker=1, processes=True,

@@ -13,8 +13,8 @@ of the run:
 - torque_ripple_std            std(τ_e) over F                                        [N·m]
 - u_q_chatter_rms              sqrt(mean((u_q,k − u_q,k−1)²)) over F                  [V]
 - u_q_limit_cycle_hz           frequency of the largest peak of the Hann-windowed amplitude
-                               spectrum of u_q − mean(u_q) over F (DC excluded, parabolic
-                               interpolation between bins)                            [Hz]
+                               spectrum of u_q minus its least-squares line over F (DC
+                               excluded, parabolic interpolation between bins)        [Hz]
 - u_q_limit_cycle_amplitude    that peak as the amplitude of a sine: 2·|U(f)| / Σw     [V]
 - peak_abs_i_true              max sqrt(i_d² + i_q²) over the whole run               [A]
 - tripped                      the plant tripped or a safety fault latched (`faults` not empty)
@@ -59,14 +59,17 @@ def _or_none(value: float) -> float | None:
 def dominant_frequency(x: np.ndarray, ts_s: float) -> tuple[float | None, float | None]:
     """(frequency [Hz], sine amplitude) of the largest non-DC peak of x's Hann-windowed spectrum.
 
-    The peak bin's neighbours refine the frequency by a parabola through the three magnitudes;
+    x is detrended first (its least-squares line removed), so a slow drift or the tail of a
+    transient does not pose as a low-frequency oscillation.  The peak bin's neighbours refine the frequency by a parabola through the three magnitudes;
     the amplitude is that of a sine at the bin: 2·|X_k| / Σ w.
     """
     n = x.size
     if n < _MIN_WINDOW_TICKS or not np.all(np.isfinite(x)):
         return None, None
     window = np.hanning(n)
-    spectrum = np.abs(np.fft.rfft((x - x.mean()) * window))
+    k_axis = np.arange(n, dtype=float)
+    slope, offset = np.polyfit(k_axis, x, 1)
+    spectrum = np.abs(np.fft.rfft((x - (slope * k_axis + offset)) * window))
     spectrum[0] = 0.0
     k = int(np.argmax(spectrum))
     if spectrum[k] == 0.0:
