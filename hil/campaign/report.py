@@ -6,8 +6,9 @@ number of cells of each status and, for each report metric, its worst (largest) 
 other axis among the cells that ran without a trip (a tripped run's metrics measure the trip, and
 the trips are counted in their own column).  A random axis is cut into RANDOM_BINS bins of equal
 counts.  Heat-maps aggregate the same way and write the number of tripped cells into each square.
-Worst cells: cells that tripped first, then the others by `rank_by`, largest first; cells that
-did not run (status "error") are listed apart.  Each comes with the command that re-runs it alone:
+Worst cells: cells that tripped first, then the others by `rank_by`, largest first (and, when
+trips fill that list, the worst cells without a trip as a second list); cells that did not run
+(status "error") are listed apart.  Each comes with the command that re-runs it alone:
 ``pmsm-bench simulate BASE --set KEY=VALUE …`` (``pmsm-bench up BASE --bus virtual:rerun …`` for a
 lockstep campaign), the cell's every override in order.
 """
@@ -220,6 +221,21 @@ def write_heatmaps(plan: CampaignPlan, rows: list[dict], out_dir: Path) -> list[
     return paths
 
 
+def _cell_list(plan: CampaignPlan, rows: list[dict], rank_by: str, recordings: dict[str, Path]) -> list[str]:
+    """Numbered cells with their parameters, status, `rank_by` value, reason and re-run command."""
+    by_id = {c.cell_id: c for c in plan.cells}
+    lines = []
+    for rank, row in enumerate(rows, 1):
+        cell = by_id[row["cell_id"]]
+        params = ", ".join(f"{k} = {_label(v)}" for k, v in cell.params.items()) or "(base)"
+        lines.append(f"{rank}. cell {cell.index} [{row['group']}] {params}: {row['status']}, "
+                     f"{rank_by} = {_fmt(_metric(row, rank_by))}" + (f" — {row['error']}" if row.get("error") else ""))
+        lines.append(f"   `{rerun_command(plan, cell)}`")
+        if row["cell_id"] in recordings:
+            lines.append(f"   recording: {recordings[row['cell_id']]}")
+    return lines + [""]
+
+
 def campaign_report(plan: CampaignPlan, rows: list[dict], *, wall_s: float, engine: str, interrupted: bool,
                     heatmaps: Sequence[Path] = (), recordings: dict[str, Path] | None = None) -> str:
     """The report as markdown (also readable as plain text)."""
@@ -245,16 +261,12 @@ def campaign_report(plan: CampaignPlan, rows: list[dict], *, wall_s: float, engi
     worst = worst_rows(rows, spec.rank_by, spec.worst)
     if worst:
         lines += [f"## Worst {len(worst)} cells (tripped first, then by {spec.rank_by})", ""]
-        for rank, row in enumerate(worst, 1):
-            cell = by_id[row["cell_id"]]
-            params = ", ".join(f"{k} = {_label(v)}" for k, v in cell.params.items()) or "(base)"
-            lines.append(f"{rank}. cell {cell.index} [{row['group']}] {params}: {row['status']}, "
-                         f"{spec.rank_by} = {_fmt(_metric(row, spec.rank_by))}"
-                         + (f" — {row['error']}" if row.get("error") else ""))
-            lines.append(f"   `{rerun_command(plan, cell)}`")
-            if recordings and row["cell_id"] in recordings:
-                lines.append(f"   recording: {recordings[row['cell_id']]}")
-        lines.append("")
+        lines += _cell_list(plan, worst, spec.rank_by, recordings or {})
+    if any(r["status"] == "tripped" for r in worst):
+        untripped = worst_rows([r for r in rows if r["status"] != "tripped"], spec.rank_by, spec.worst)
+        if untripped:
+            lines += [f"## Worst {len(untripped)} cells that ran without a trip (by {spec.rank_by})", ""]
+            lines += _cell_list(plan, untripped, spec.rank_by, recordings or {})
     errors = [r for r in rows if r["status"] == "error"]
     if errors:
         lines += [f"## Cells that did not run ({len(errors)})", ""]
