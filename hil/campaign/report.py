@@ -97,8 +97,21 @@ def worst_rows(rows: list[dict], rank_by: str, count: int) -> list[dict]:
     return sorted(ran, key=key)[:count]
 
 
-def _levels(rows: list[dict], axis: str, random: bool) -> list[tuple[str, Callable[[dict], bool]]]:
-    """(label, membership test) per level of `axis`, in order of appearance (random axes: quantile bins)."""
+def axis_values(plan: CampaignPlan, rows: list[dict], axis: str) -> list[Any]:
+    """The values of `axis` in `rows`: in the order the campaign file gives its levels, then any other."""
+    declared = [_plain_label(level.label) for g in plan.campaign.groups for a in g.axes if a.name == axis
+                for level in a.levels]
+    present = dict.fromkeys(r.get(axis) for r in rows)
+    return [v for v in dict.fromkeys(declared) if v in present] + [v for v in present if v not in declared]
+
+
+def _plain_label(label: Any) -> Any:
+    """A level's label as the rows hold it (tables and lists as TOML text)."""
+    return format_value(label) if isinstance(label, (dict, list, tuple)) else label
+
+
+def _levels(plan: CampaignPlan, rows: list[dict], axis: str, random: bool) -> list[tuple[str, Callable[[dict], bool]]]:
+    """(label, membership test) per level of `axis`, in file order (random axes: quantile bins)."""
     if random:
         values = np.array([r[axis] for r in rows if isinstance(r.get(axis), (int, float))], dtype=float)
         if values.size == 0:
@@ -111,10 +124,7 @@ def _levels(rows: list[dict], axis: str, random: bool) -> list[tuple[str, Callab
                       (r[axis] <= hi if last else r[axis] < hi))(lo, hi, last)
             bins.append((f"[{lo:.3g}, {hi:.3g}{']' if last else ')'}", inside))
         return bins
-    seen: dict[Any, None] = {}
-    for r in rows:
-        seen.setdefault(r.get(axis), None)
-    return [(_label(v), (lambda v: lambda r: r.get(axis) == v)(v)) for v in seen]
+    return [(_label(v), (lambda v: lambda r: r.get(axis) == v)(v)) for v in axis_values(plan, rows, axis)]
 
 
 def axis_summary(plan: CampaignPlan, rows: list[dict], axis: str, split_values: list[Any]) -> list[str]:
@@ -128,7 +138,7 @@ def axis_summary(plan: CampaignPlan, rows: list[dict], axis: str, split_values: 
     varying = rows_varying(plan, rows, [axis])
     for split_value in split_values:
         subset = [r for r in varying if split is None or r.get(split) == split_value]
-        for label, member in _levels(subset, axis, random):
+        for label, member in _levels(plan, subset, axis, random):
             cells = [r for r in subset if member(r)]
             line = ([_label(split_value)] if split else []) + [label, str(len(cells))]
             line += [str(sum(r["status"] == s for r in cells)) for s in STATUS_ORDER]
@@ -155,7 +165,7 @@ def heatmap_png(plan: CampaignPlan, rows: list[dict], spec: Heatmap, path: Path)
     rows = rows_varying(plan, rows, [spec.x, spec.y] + ([spec.facet] if spec.facet else []))
 
     def levels(axis: str) -> list[Any]:
-        return list(dict.fromkeys(r.get(axis) for r in rows))
+        return axis_values(plan, rows, axis)
 
     xs, ys = levels(spec.x), levels(spec.y)
     facets = levels(spec.facet) if spec.facet else [None]
@@ -253,7 +263,7 @@ def campaign_report(plan: CampaignPlan, rows: list[dict], *, wall_s: float, engi
               f"wall time {wall_s:.1f} s" + ("; INTERRUPTED" if interrupted else ""), "",
               f"rows: {len(rows)} — " + ", ".join(f"{s} {n}" for s, n in counts.items()), ""]
     split = spec.split_by
-    split_values = list(dict.fromkeys(r.get(split) for r in rows)) if split else [None]
+    split_values = axis_values(plan, rows, split) if split else [None]
     for axis in campaign.axis_names:
         if axis == split or not rows:
             continue
