@@ -81,11 +81,20 @@ class ProcessPool:
         self._pool = [_Worker(self._ctx) for _ in range(min(self.workers, len(pending)))]
         try:
             while pending or any(w.task is not None for w in self._pool):
-                for worker in self._pool:
+                for i, worker in enumerate(self._pool):
                     if worker.task is None and pending:
+                        try:
+                            worker.conn.send(pending[0])
+                        except OSError:  # it died idle, between two cells: replace it, the cell waits
+                            worker.process.join()
+                            print(f"campaign: worker PID {worker.process.pid} {_death(worker.process)} while idle; "
+                                  "replaced", file=sys.stderr)
+                            self._pool[i] = _Worker(self._ctx)
+                            continue
                         worker.task = pending.popleft()
-                        worker.conn.send(worker.task)
                 busy = [w for w in self._pool if w.task is not None]
+                if not busy:  # every free worker was just replaced: assign again
+                    continue
                 ready = multiprocessing.connection.wait([w.conn for w in busy] + [w.process.sentinel for w in busy])
                 for i, worker in enumerate(self._pool):
                     if worker.task is None:
@@ -112,6 +121,10 @@ class ProcessPool:
                             yield task, lost_cell(f"worker process {why}, on each of {MAX_ATTEMPTS} attempts")
         finally:
             self.close()
+
+    def worker_pids(self) -> list[int]:
+        """The PIDs of the running workers (none outside `run`)."""
+        return [w.process.pid for w in self._pool]
 
     def close(self) -> None:
         """Stop every worker of this pool (by PID: SIGTERM, then SIGKILL after a grace time)."""

@@ -17,6 +17,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from hil.campaign.cell import METRICS, TIMING_COLUMNS, CellTask, run_cell
+from hil.campaign.engines import ProcessPool
 from hil.config.scenario import read_scenario_data
 
 ROOT = Path(__file__).resolve().parents[3]
@@ -145,7 +146,8 @@ def test_a_killed_worker_costs_a_retry_not_the_campaign(tmp_path):
     os.kill(min(workers), signal.SIGKILL)
     stdout, stderr = proc.communicate(timeout=300)
     assert proc.returncode == 0, stderr
-    assert "retrying it on a new worker" in stderr
+    assert re.search(rf"worker PID {min(workers)} killed by signal 9 \(SIGKILL\) (during cell \d+; retrying it on a "
+                     r"new worker|while idle; replaced)", stderr), stderr
     table = _rows(out)
     assert table.num_rows == 6 and set(table.column("status").to_pylist()) == {"ok"}
 
@@ -198,3 +200,18 @@ def test_a_cell_that_raises_or_trips_is_a_row():
     assert bad["status"] == "error" and "must be > 0" in bad["error"] and bad["rmse_speed_true"] is None
     tripped = run_cell(CellTask(1, "y", str(BASE), data, (("run.duration", 0.3), ("machine.deviation.J", 0.05)), False))
     assert tripped["status"] == "tripped" and tripped["tripped"] is True and "over_current" in tripped["error"]
+
+
+def test_a_worker_that_dies_between_two_cells_is_replaced():
+    data = read_scenario_data(BASE)
+    tasks = [CellTask(i, f"c{i}", str(BASE), data, (("run.duration", 0.05), ("run.seed", i + 1)), False) for i in range(3)]
+    pool = ProcessPool(1)
+    results = pool.run(tasks)
+    first = next(results)          # the worker is idle until the next cell is asked for
+    (pid,) = pool.worker_pids()
+    os.kill(pid, signal.SIGKILL)
+    time.sleep(0.2)
+    rest = list(results)
+    assert [t.index for t, _ in [first, *rest]] == [0, 1, 2]
+    assert all(row["status"] == "ok" for _, row in [first, *rest])
+    assert pool.worker_pids() == []
