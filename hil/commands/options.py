@@ -56,6 +56,21 @@ def node_id(text: str) -> int:
     return value
 
 
+def add_set(p: argparse.ArgumentParser, *, needs_scenario: bool = False) -> None:
+    """--set KEY=VALUE, repeatable: a scenario key overridden as if the file said so (hil.config.overrides)."""
+    from hil.config.overrides import SET_HELP
+
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help=SET_HELP + (" (needs --scenario)" if needs_scenario else ""))
+
+
+def overrides(args: argparse.Namespace) -> dict:
+    """The --set items as {dotted key: value} (ConfigError naming a malformed one)."""
+    from hil.config.overrides import parse_assignments
+
+    return parse_assignments(args.set)
+
+
 def add_node_id(p: argparse.ArgumentParser) -> None:
     from drivers.protocol import NODE_ID_MAX
 

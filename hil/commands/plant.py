@@ -39,6 +39,7 @@ def add_plant_arguments(p: argparse.ArgumentParser) -> None:
     options.add_bus(p)
     options.add_node_id(p)
     options.add_mode(p)
+    options.add_set(p, needs_scenario=True)
     p.add_argument("--watchdog-periods", type=int, metavar="N",
                    help="control periods without a valid VOLTAGE before 0 V and a fault (default: plant.watchdog_periods, 3)")
     p.add_argument("--lockstep-timeout", type=float, metavar="S", default=DEFAULT_LOCKSTEP_TIMEOUT_S,
@@ -73,8 +74,10 @@ def node_settings(args: argparse.Namespace) -> tuple[PlantConfig, NodeCfg, str]:
         if not trace.parent.is_dir():
             raise ConfigError("--trace", f"{trace}: directory {trace.parent} does not exist")
     overrides.update(node_id=args.node_id, lockstep_timeout_s=args.lockstep_timeout)
+    if args.set and not args.scenario:
+        raise ConfigError("--set", "overrides keys of a scenario", "pass --scenario FILE as well")
     if args.scenario:
-        scenario = load_scenario(args.scenario)
+        scenario = load_scenario(args.scenario, options.overrides(args))
         return scenario.plant, node_cfg_from_scenario(scenario, **overrides), args.mode or scenario.run.mode
     plant = plant_config_from_dict({})
     overrides.setdefault("watchdog_periods", plant.watchdog_periods)

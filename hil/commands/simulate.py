@@ -14,6 +14,7 @@ import sys
 from hil.commands import options, status
 from hil.errors import ConfigError
 from hil.results.report import table, to_json
+from hil.results.truth import scenario_truth_metrics
 from hil.config.scenario import CONTROLLERS, load_scenario
 from hil.engine.sil import run_sil
 from hil.session.outputs import run_dir, write_report
@@ -23,6 +24,7 @@ from hil.results.verdict import evaluate, verdict
 def add_simulate_arguments(p: argparse.ArgumentParser) -> None:
     options.add_scenario(p)
     options.add_controller(p)
+    options.add_set(p)
     p.add_argument("--compare", action="store_true", help="run both controllers on the same scenario, side by side")
     options.add_json(p)
     options.add_out(p, "report.json, recording.rrd, figures/")
@@ -31,7 +33,7 @@ def add_simulate_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run_simulate(args: argparse.Namespace) -> int:
-    scenario = load_scenario(args.scenario)
+    scenario = load_scenario(args.scenario, options.overrides(args))
     compare = args.compare or scenario.compare
     if args.controller and compare:
         where = "--compare" if args.compare else f"{scenario.path}: run.compare = true"
@@ -53,6 +55,7 @@ def _simulate(args: argparse.Namespace, scenario, names: tuple[str, ...], compar
         telemetry.log_machine(scenario.plant.nominal, scenario.plant.true_pars)
         for name, prefix in zip(names, prefixes):
             result = run_sil(scenario, name, recorder=telemetry.recorder(prefix))
+            result.metrics.update(scenario_truth_metrics(scenario, result.traces, bool(result.metrics["faults"])))
             traces[name] = result.traces
             failures = evaluate(scenario.criteria, {"controller": name, **result.metrics})
             reports.append({"controller": name, "scenario": scenario.path, **result.metrics,

@@ -25,6 +25,7 @@ def add_up_arguments(p: argparse.ArgumentParser) -> None:
     options.add_node_id(p)
     options.add_out(p)
     options.add_json(p)
+    options.add_set(p)
     p.add_argument("--no-progress", action="store_true", help="no progress line on stderr")
     p.add_argument("--figures", action="store_true", help="also write the static PNG figure set under <out>/figures/")
     options.add_rerun(p, default="save")
@@ -45,7 +46,7 @@ def run_up(args: argparse.Namespace) -> int:
     from hil.session.bench import choose_bus, run_bench
     from hil.session.outputs import run_dir
 
-    scenario = _override(load_scenario(args.scenario), args)
+    scenario = _override(load_scenario(args.scenario, options.overrides(args)), args)
     options.bus_options(args)  # checked before anything starts
     spec, embedded, note = choose_bus(args.bus)
     print(f"pmsm-bench up: {note}", file=sys.stderr)
