@@ -6,6 +6,7 @@ import importlib.machinery
 import importlib.util
 import json
 import os
+import time
 import re
 import subprocess
 import sys
@@ -159,3 +160,16 @@ def test_doctor_finds_the_harness_of_this_checkout(capsys):
     cli_main(["doctor", "--json"])
     advice = json.loads(capsys.readouterr().out)["advice"]["vm_harness"]
     assert "ships with the source checkout only" not in advice
+
+
+def test_harness_job_stops_itself_before_the_host_timeout(tmp_path):
+    """The guest's own deadline ends a command that runs too long with timeout's status 124, so the
+    guest still syncs its 9p share and powers off before the host would kill QEMU."""
+    harness = load_harness()
+    script = harness.job_script(["sh", "-c", f"echo written > {tmp_path}/out; sleep 30"], str(tmp_path),
+                                {"PATH": os.environ["PATH"]}, timeout_s=1.0)
+    started = time.monotonic()
+    result = subprocess.run(["sh", "-c", script], capture_output=True, text=True)
+    assert result.returncode == harness.EXIT_TIMEOUT == 124 and time.monotonic() - started < 10
+    assert (tmp_path / "out").read_text() == "written\n"
+    assert "timeout" not in harness.job_script(["true"], str(tmp_path), {"PATH": os.environ["PATH"]})
