@@ -6,8 +6,9 @@ run cooperatively before each tick, `FixedPeriodScheduler` at 1 kHz).  The node'
 switched on and off in alternating 37-tick segments (not a divisor of the 50-ms batch period, so
 shipping falls in both kinds), so both sides see the same machine noise; the shipper thread sends
 to a temporary .rrd file throughout.  Timed with perf_counter_ns around the node's own tick
-(`realtime_tick`: drain, control step, trace row, VOLTAGE, telemetry row, slow frames), and, inside
-it, around the telemetry call alone (`_telemetry`: loop and bus tuples, `record_controller`).
+(`hil.engine.loops.FixedPeriodTick`: drain, control step, trace row, VOLTAGE, telemetry row, slow
+frames), and, inside it, around the telemetry call alone (`_telemetry`: loop and bus tuples,
+`record_controller`).
 The plant records no truth here (in the vcan bench it is another process).
 
 Prints one JSON object:
@@ -44,6 +45,7 @@ sys.path.insert(0, str(ROOT))
 from drivers.bus import open_bus  # noqa: E402
 from drivers.protocol import Codec  # noqa: E402
 from hil.engine.controller_node import CONSUMES, ControllerNode  # noqa: E402
+from hil.engine.loops import FixedPeriodTick  # noqa: E402
 from hil.telemetry.sink import SinkSpec, open_sink  # noqa: E402
 from hil.config.scenario import load_scenario  # noqa: E402
 from hil.clock.scheduler import FixedPeriodScheduler  # noqa: E402
@@ -61,20 +63,22 @@ def percentile(values: list[int], q: float) -> float:
 
 
 class SegmentTimer:
-    """Wraps the node's tick and telemetry call: recorder on in odd segments, both calls timed."""
+    """The node's fixed-period tick, preceded by the embedded plant's: recorder on in odd segments, the
+    node's tick and its telemetry call timed."""
 
-    def __init__(self, node: ControllerNode, recorder: TelemetryRecorder) -> None:
+    def __init__(self, node: ControllerNode, recorder: TelemetryRecorder, stats, before_tick) -> None:
         self.node = node
         self.recorder = recorder
         self.tick_ns: tuple[list[int], list[int]] = ([], [])
         self.call_ns: tuple[list[int], list[int]] = ([], [])
-        self._tick = node.realtime_tick
+        self._tick = FixedPeriodTick(node, node.stop_event.is_set, stats)
+        self._before_tick = before_tick
         self._telemetry = node._telemetry
         self._on = 0
-        node.realtime_tick = self.tick
         node._telemetry = self.telemetry
 
     def tick(self, k: int, t_due_s: float) -> bool:
+        self._before_tick(k)
         self._on = (k // SEGMENT_TICKS) % 2
         self.node.recorder = self.recorder if self._on else None
         a = time.perf_counter_ns()
@@ -82,9 +86,9 @@ class SegmentTimer:
         self.tick_ns[self._on].append(time.perf_counter_ns() - a)
         return keep_going
 
-    def telemetry(self, lateness_s: float, t_wake: float) -> None:
+    def telemetry(self) -> None:
         a = time.perf_counter_ns()
-        self._telemetry(lateness_s, t_wake)
+        self._telemetry()
         self.call_ns[self._on].append(time.perf_counter_ns() - a)
 
 
@@ -108,14 +112,15 @@ def run(seconds: float) -> dict:
         recorder = TelemetryRecorder(sink.stream, prefix="bench")
         bus = open_bus(spec, receive_ids=[codec.ids[m] for m in CONSUMES])
         node = ControllerNode(bus, codec, scenario)
-        timer = SegmentTimer(node, recorder)
         plant = PlantHandle(scenario, spec, True, NODE_ID)
         node.plant_alive = plant.alive
+        scheduler = FixedPeriodScheduler(scenario.run.ts_s)
+        timer = SegmentTimer(node, recorder, scheduler.stats, plant.before_tick)
         cpu0 = recorder.ship_cpu_s
         t0 = time.perf_counter()
         try:
             node.enable()
-            node.run_realtime(FixedPeriodScheduler(scenario.run.ts_s), before_tick=plant.before_tick)
+            scheduler.run(timer.tick, stop=node.stop_event)
         finally:
             wall_s = time.perf_counter() - t0
             ship_cpu_s = recorder.ship_cpu_s - cpu0

@@ -9,12 +9,16 @@ the 3-bit interframe space, for a frame with n data bytes and a g-bit stuffable 
 Load = sum over flows of rate * C(n) / bit rate. The traffic table comes from the DBC: messages with
 BenchSend = "period" once per control period, the others at 1 / GenMsgCycleTime (for the event-driven
 HOST_COMMAND, GenMsgCycleTime is the budgeted minimum spacing).
+
+BusLoadMeter measures instead of predicting: a node counts C(n) of every frame it sends or receives and
+reads load = bits / bit rate / window for the frames seen over the last window.
 """
 
 from __future__ import annotations
 
+import time
 import warnings
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 
 from drivers.protocol import Codec, Msg
@@ -33,6 +37,40 @@ def frame_bits_worst_case(dlc: int, extended_id: bool = False) -> int:
         raise ValueError(f"classic CAN DLC must be 0..8, got {dlc}")
     header = 54 if extended_id else 34
     return 8 * dlc + header + 13 + (header + 8 * dlc - 1) // 4
+
+
+#: C(n) of a classic 11-bit frame by DLC n = 0..8 (one lookup per frame on a node's hot path)
+FRAME_BITS = tuple(frame_bits_worst_case(dlc) for dlc in range(9))
+
+
+class BusLoadMeter:
+    """Busy fraction of a `bitrate` bus from the frames a node saw: `count(dlc)` per frame (C(n) above),
+    `update(window_s)` at the end of a window: load = bits counted in it / bitrate / window_s, the window
+    being the wall time since the last update (`clock`) unless given (lockstep: simulated time)."""
+
+    __slots__ = ("bitrate", "bits", "load", "_clock", "_t_last", "_bits_last")
+
+    def __init__(self, bitrate: int = DEFAULT_BITRATE, clock: Callable[[], float] = time.perf_counter) -> None:
+        self.bitrate = bitrate
+        self.bits = 0
+        self.load = 0.0
+        self._clock = clock
+        self._t_last = clock()
+        self._bits_last = 0
+
+    def count(self, dlc: int) -> None:
+        """One frame of `dlc` data bytes seen on the bus."""
+        self.bits += FRAME_BITS[dlc]
+
+    def update(self, window_s: float | None = None) -> float:
+        """Close the window (wall time since the last update, or `window_s`); the load over it."""
+        now = self._clock()
+        elapsed = now - self._t_last if window_s is None else window_s
+        if elapsed > 0:
+            self.load = (self.bits - self._bits_last) / self.bitrate / elapsed
+        self._t_last = now
+        self._bits_last = self.bits
+        return self.load
 
 
 @dataclass(frozen=True)

@@ -26,11 +26,13 @@ import math
 import operator
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-
-import cantools.database.can as cdb
+from typing import TYPE_CHECKING
 
 from drivers.e2e import CRC8_TABLE, data_id_crc
 from drivers.frames import FrameError
+
+if TYPE_CHECKING:
+    import cantools.database.can as cdb
 
 
 @dataclass(frozen=True)

@@ -30,6 +30,9 @@ Final API (what nodes code against)::
 
 Encoding raises FrameError("nan") for a non-finite value and FrameError("range") for one outside the
 signal's range or enumeration; nothing is ever clipped. theta_e is wrapped into [0, 2*pi) (an angle).
+
+cantools (and with it python-can) is imported when the DBC is first loaded, not with this module: the
+enums and frame_id serve code that never touches a bus (the scenario loader, the offline engine).
 """
 
 from __future__ import annotations
@@ -41,14 +44,15 @@ import operator
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-
-import cantools
-import cantools.database.can as cdb
+from typing import TYPE_CHECKING
 
 from drivers import fastcodec
 from drivers.e2e import COUNTER_MODULO, CounterTracker, protect, e2e_crc
 from drivers.frames import ERROR_KINDS, FrameCounters, FrameError
 from drivers.errors import DbcError, NodeIdError
+
+if TYPE_CHECKING:
+    import cantools.database.can as cdb
 
 __all__ = [
     "CMD_ID_BITS", "Codec", "Command", "ControllerKind", "CounterTracker", "DBC_NODE_ID", "DBC_PATH",
@@ -125,6 +129,8 @@ def frame_id(node_id: int, msg: Msg) -> int:
 @functools.lru_cache(maxsize=4)
 def load_database(dbc_path: str | None = None) -> cdb.Database:
     """The parsed DBC (cached per path); a DbcError naming the file if it cannot be read."""
+    import cantools
+
     path = Path(dbc_path) if dbc_path else DBC_PATH
     try:
         db = cantools.database.load_file(str(path), database_format="dbc", strict=True)
@@ -155,9 +161,12 @@ class Codec:
     """
 
     def __init__(self, node_id: int = 1, dbc_path: str | None = None) -> None:
+        from cantools.database import DecodeError
+
         self.node_id = node_id
         self.ids: dict[Msg, int] = {msg: frame_id(node_id, msg) for msg in Msg}
         self.db = load_database(str(dbc_path) if dbc_path else None)
+        self._decode_error = DecodeError
         self._messages = {msg: self.db.get_message_by_name(msg.name) for msg in Msg}
         self._msg_of_id = {fid: msg for msg, fid in self.ids.items()}
         self._limits = {msg: {s.name: _Limit.of(s) for s in m.signals} for msg, m in self._messages.items()}
@@ -272,7 +281,7 @@ class Codec:
             raise FrameError("crc", f"{self._where(msg)}: CRC mismatch", fid)
         try:
             values = message.decode(bytes(data), decode_choices=False)
-        except cantools.database.DecodeError as exc:
+        except self._decode_error as exc:
             raise FrameError("decode", f"{self._where(msg)}: {exc}", fid) from None
         del values["crc"]
         limits = self._limits[msg]

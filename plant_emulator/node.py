@@ -1,4 +1,4 @@
-"""The plant emulator as a node on the CAN bus: PMSM model, inverter, sensors and load behind SENSORS/VOLTAGE.
+"""The plant emulator as a node on the CAN bus: a plant_emulator.plant.Plant behind SENSORS/VOLTAGE.
 
 One control period k (t_k = k·T) in either mode, the timing of hil/engine/sil.py and of a real drive:
 
@@ -7,14 +7,18 @@ One control period k (t_k = k·T) in either mode, the timing of hil/engine/sil.p
     x over [t_k, t_k+1] with u_{k−1} held (ZOH)     one period of computational delay
     u_k becomes the applied voltage for the next period
 
-- Lockstep (`hil.engine.plant_loops.run_lockstep`): send SENSORS k, wait for VOLTAGE k, advance exactly one period. Only the
-  bus traffic paces the run, so two runs fed the same voltages give bit-identical trajectories.
-- Real time (`run_realtime`): `hil.clock.scheduler.FixedPeriodScheduler` ticks every T/plant_period_divider;
-  each tick takes the newest valid VOLTAGE (applied from this plant period on), sends SENSORS on
-  control-period boundaries and integrates one plant period. Deadlines the scheduler skipped are
-  integrated afterwards with the voltage held, so simulated time stays wall time.
+The loops of hil.engine.loops drive the node period by period through `start` (hold the newest valid
+voltage, send SENSORS k on control-period boundaries and the slow frames due), `read` (frames in) and
+`update` (one plant period of the machine); the clock decides their order and how to wait:
 
-`PlantNode` itself does not know the mode: the two runners call the same primitives.
+- lockstep: start → read (wait for VOLTAGE k) → update, one control period each. Only the bus traffic
+  paces the run, so two runs fed the same voltages give bit-identical trajectories. Before a controller
+  answered (INIT, DISABLED) SENSORS k is repeated every HANDSHAKE_RESEND_S; RUNNING and no VOLTAGE k
+  within `lockstep_timeout_s` (wall clock) trips the watchdog and the period runs at 0 V.
+- fixed period (real time): read (drain, the newest valid VOLTAGE) → start → update, one plant period
+  (T / plant_period_divider) per scheduler tick; deadlines the scheduler skipped are integrated first
+  with the voltage held (`skip`, counted in `overruns`), so simulated time stays wall time. The watchdog
+  counts executed plant ticks without a valid VOLTAGE, so a stall of this process alone is no trip.
 
 State machine (NodeState of the DBC; every state but RUNNING applies 0 V):
 
@@ -23,47 +27,44 @@ State machine (NodeState of the DBC; every state but RUNNING applies 0 V):
       │                       ▼                                                                  │
       └──ENABLE/CLEAR_FAULT── DISABLED ◀───────────── (FAULT is latched) ──ENABLE/CLEAR_FAULT────┘  (both to INIT)
 
-Watchdog: RUNNING and no valid VOLTAGE for `watchdog_periods` control periods (real time: counted in
-plant ticks actually executed, so a stall of this process alone is an overrun, not a trip; lockstep:
-a wall-clock `lockstep_timeout_s` while waiting for VOLTAGE k) → FAULT with Fault.WATCHDOG, 0 V.
+The machine's own trips (over-current, over-speed, non-finite state: reset to rest) are the Plant's
+rules, the same offline; here they also latch FAULT with the matching fault bit.
 
-Received frames go through `drivers.protocol.Receiver` (unknown ID, DLC, CRC, decode, range, rolling
-counter); a decoded VOLTAGE is then checked here: its seq_echo must answer one of the last
-`watchdog_periods` SENSORS frames (lockstep: exactly the last one) and be newer than the last accepted
-one ("seq"), and |u_αβ| must not exceed u_dc ("range": no inverter command is that large; commands
-between u_dc/√3 and u_dc are limited by the inverter, as physics would). Every rejected frame counts
-once, per kind, in `counters` and in PLANT_STATUS; none is ever applied.
+Received frames go through the endpoint's `drivers.protocol.Receiver` (unknown ID, DLC, CRC, decode,
+range, rolling counter); a decoded VOLTAGE is then checked here: its seq_echo must answer the SENSORS
+frame of this plant period or one of the `answer_window` frames before it (lockstep: none before),
+newer than the last accepted one ("seq"), and |u_αβ| must not exceed u_dc ("range": no inverter command
+is that large; commands between u_dc/√3 and u_dc are limited by the inverter, as physics would). Every
+rejected frame counts once, per kind, in `counters` and in PLANT_STATUS; none is ever applied.
 """
 
 from __future__ import annotations
 
 import math
-import random
-import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
-import can
-
-from drivers.protocol import Codec, Command, Fault, FrameError, Msg, NodeState, Receiver
+from drivers.protocol import Codec, Command, Fault, FrameError, Msg, NodeState
 from plant_emulator.config import PlantConfig
-from plant_emulator.inverter import Inverter
-from plant_emulator.model import PmsmModel
-from plant_emulator.sensors import SensorModel
+from plant_emulator.plant import Plant, PlantHook
+
+if TYPE_CHECKING:
+    import can
 
 #: frames the plant consumes (kernel receive filters are installed for exactly these)
 CONSUMES = (Msg.VOLTAGE, Msg.HOST_COMMAND, Msg.HEARTBEAT_CTRL)
 #: seq_echo and SENSORS seq are 4-bit: an answer is identified modulo 16
 SEQ_MODULO = 16
-#: longest a lockstep wait blocks in one recv, so heartbeats keep flowing and a stop is seen
-_POLL_S = 0.01
+#: longest a lockstep wait blocks in one read, so heartbeats keep flowing and a stop is seen
+POLL_S = 0.01
 #: lockstep, before any controller answered: repeat SENSORS k this often
 HANDSHAKE_RESEND_S = 0.05
-#: hil/engine/sil.py draws its frame losses from Random(seed + this); the plant uses the same stream
-FRAME_LOSS_SEED_OFFSET = 7919
+#: the fault bit of each trip reason of plant_emulator.plant.Plant
+TRIP_FAULT = {"over_current": Fault.OVERCURRENT, "over_speed": Fault.OVERSPEED, "non_finite": Fault.NONFINITE}
 
-_TRIP_FAULT = {"over_current": Fault.OVERCURRENT, "over_speed": Fault.OVERSPEED, "non_finite": Fault.NONFINITE}
 _ZERO_VOLTAGE_STATES = (NodeState.INIT, NodeState.DISABLED, NodeState.FAULT, NodeState.STOPPED)
+_WAITING_STATES = (NodeState.INIT, NodeState.DISABLED)
 
 
 @dataclass(frozen=True)
@@ -73,8 +74,8 @@ class NodeCfg:
     ts_s: control period T [s]; plant_period_divider: plant ticks per control period (real time);
     watchdog_periods: control periods without a valid VOLTAGE before the watchdog trips;
     lockstep_timeout_s: wall-clock wait for VOLTAGE k in lockstep before the same trip;
-    duration_s: simulated time to run (None: until stopped); frame_loss: probability that a
-    valid VOLTAGE is dropped, drawn twice per frame like hil/engine/sil.py (one draw per direction);
+    duration_s: simulated time to run (None: until stopped); frame_loss: probability that a frame is
+    lost per direction (plant_emulator.faults, drawn once per valid VOLTAGE);
     seed: the scenario seed (sensor noise, frame loss).
     """
 
@@ -110,54 +111,32 @@ class NodeCfg:
         return None if self.duration_s is None else int(round(self.duration_s / self.ts_s))
 
 
-#: a per-plant-period observer: hook(node, t_s, tau_load), called before the step over [t_s, t_s + dt]
-StepHook = Callable[["PlantNode", float, float], None]
-
-
 class PlantNode:
-    """The emulated drive on the bus; the loops of hil.engine.plant_loops drive it.
+    """The emulated drive on the bus; the loops of hil.engine.loops drive it (module docstring).
 
-    Attributes read by hooks and tests: `model` (true state), `state`, `faults`, `u_alpha`/`u_beta`
-    (the voltage applied over the current plant period, after the inverter), `tau_load`, `k` (next
-    control period to sample), `counters` (per-kind frame counts), `pars` (true machine data).
+    Attributes read by hooks and tests: `plant` (the Plant: `model` is the true state), `state`,
+    `faults`, `u_alpha`/`u_beta` (the voltage applied over the current plant period, after the
+    inverter), `k` (next control period to sample), `counters` (per-kind frame counts), `pars` (true
+    machine data), `endpoint` (the bus face: tx_errors, rx_errors).
+    `hooks` are plant_emulator.plant.PlantHook observers, called with this node as their subject.
     """
 
-    def __init__(self, bus: can.BusABC, plant: PlantConfig, cfg: NodeCfg, hooks: Sequence[StepHook] = (),
-                 clock: Callable[[], float] = time.perf_counter) -> None:
-        self.bus = bus
-        self.plant = plant
+    def __init__(self, bus: can.BusABC, plant: PlantConfig, cfg: NodeCfg, hooks: Sequence[PlantHook] = ()) -> None:
+        from drivers.endpoint import Endpoint, SlowFrames  # python-can: loaded with a bus, not with NodeCfg
+
         self.cfg = cfg
-        self.hooks = tuple(hooks)
-        self.clock = clock
         self.codec = Codec(cfg.node_id)
-        self.receiver = Receiver(self.codec, CONSUMES)
-        self.counters = self.receiver.counters
+        self.endpoint = Endpoint(bus, self.codec, CONSUMES, self._bus_failed)
+        self.counters = self.endpoint.counters
+        self.slow = SlowFrames(self.endpoint, Msg.PLANT_STATUS, Msg.HEARTBEAT_PLANT, self.status_values)
+        self.plant = Plant(plant, cfg.seed, cfg.frame_loss, hooks, subject=self)
         self.pars = plant.true_pars
-        self.model = PmsmModel(self.pars, substeps=plant.substeps)
-        self.model.reset(omega_m=plant.omega_m_initial, theta_e=plant.theta_e_initial)
-        self.sensors = SensorModel(plant.sensors, seed=cfg.seed)
-        self.inverter = Inverter(self.pars.u_dc, plant.inverter_limit)
-        self.load = plant.load
-        self._loss_rng = random.Random(cfg.seed + FRAME_LOSS_SEED_OFFSET)
-        self._ids = self.codec.ids
-        self._id_sensors = self._ids[Msg.SENSORS]
         self._sensor_bounds = tuple(self.codec.signal_range(Msg.SENSORS, n) for n in ("i_a", "i_b", "omega_m"))
         self._tau_load_bounds = self.codec.signal_range(Msg.PLANT_STATUS, "tau_load")
-        self._status_period_s = self.codec.cycle_time_s(Msg.PLANT_STATUS)
-        self._heartbeat_period_s = self.codec.cycle_time_s(Msg.HEARTBEAT_PLANT)
-        self._status_pages = _page_count(self.codec, Msg.PLANT_STATUS)
-        self._max_age = 0
         self._n_periods = cfg.n_periods  # read several times per tick; cfg is frozen
-        self._drift = plant.drift_applier()
         self.state = self.state_at_stop = NodeState.INIT
         self.faults = Fault(0)
-        self.u_alpha = 0.0
-        self.u_beta = 0.0
-        self.tau_load = 0.0
         self.k = 0
-        self.frames_lost_injected = 0
-        self.tx_errors = 0
-        self.rx_errors = 0  # reads the bus refused (e.g. ENETDOWN: the interface went down)
         self.bus_errors = 0
         self.overruns = 0
         self.voltages_accepted = 0
@@ -165,43 +144,143 @@ class PlantNode:
         self._k_sent = -1
         self._k_accepted = -1
         self._u_new = (0.0, 0.0)
-        self._next_status = 0.0
-        self._next_heartbeat = 0.0
-        self._status_page = 0
         self.transitions: list[tuple[float, NodeState, Fault]] = []
+        # the clock's settings (begin_lockstep / begin_fixed_period) and its per-period bookkeeping
+        self._window = 0
+        self._sent_this_period = False
+        self._divider = 1
+        self._dt = cfg.ts_s
+        self._j = 0
+        self._watchdog_ticks = 0
+        self._idle_ticks = 0
+        self._accepted_before = 0
+        self._resend_at = self._deadline = 0.0
 
-    # ---- receiving --------------------------------------------------------------------------
+    # ---- what hooks and the report read ------------------------------------------------------
 
-    def receive(self, timeout_s: float) -> bool:
-        """Handle frames arriving within `timeout_s` (0: only those already queued); True once a
-        valid VOLTAGE was accepted (it stops there, the rest stay queued)."""
-        bus = self.bus
-        try:
-            msg = bus.recv(timeout_s)
-            while msg is not None:
-                if self.handle(msg):
-                    return True
-                msg = bus.recv(0.0)
-        except can.CanError:
-            self._bus_failed(timeout_s)
+    @property
+    def model(self):
+        """The true machine state (plant_emulator.model.PmsmModel)."""
+        return self.plant.model
+
+    @property
+    def inverter(self):
+        return self.plant.inverter
+
+    @property
+    def u_alpha(self) -> float:
+        return self.plant.u_alpha
+
+    @property
+    def u_beta(self) -> float:
+        return self.plant.u_beta
+
+    @property
+    def frames_lost_injected(self) -> int:
+        return self.plant.frame_loss.count
+
+    def truth(self) -> tuple[float, float, float, float, float]:
+        """The plant's truth row (plant_emulator.plant.TRUTH_SIGNALS)."""
+        return self.plant.truth()
+
+    @property
+    def finished(self) -> bool:
+        n = self._n_periods
+        return n is not None and self.k >= n
+
+    # ---- the loops' node protocol (hil.engine.loops) ---------------------------------------------
+
+    def begin_lockstep(self) -> None:
+        """One control period per update, the answer to this period's SENSORS only, the wall-clock watchdog."""
+        self._set_clock(window=0, divider=1, watchdog_ticks=0)
+
+    def begin_fixed_period(self, stats=None) -> None:
+        """One plant period per tick, answers to the last `watchdog_periods` SENSORS, the tick-count watchdog."""
+        cfg = self.cfg
+        self._set_clock(cfg.watchdog_periods, cfg.plant_period_divider, cfg.watchdog_periods * cfg.plant_period_divider)
+
+    def _set_clock(self, window: int, divider: int, watchdog_ticks: int) -> None:
+        self.set_answer_window(window)
+        self._divider = divider
+        self._dt = self.cfg.ts_s / divider
+        self._watchdog_ticks = watchdog_ticks
+
+    def done(self) -> bool:
+        return self.finished
+
+    def start(self, t_s: float) -> None:
+        """Open a plant period at `t_s`: hold the newest valid voltage, send SENSORS k on a control-period
+        boundary and the slow frames due; a lockstep wait for the answer is timed from here."""
+        self.latch_voltage()
+        self._sent_this_period = False
+        if self._j % self._divider == 0:
+            self.sample_and_send()
+        self.slow.service(t_s)
+        self._resend_at = t_s + HANDSHAKE_RESEND_S
+        self._deadline = t_s + self.cfg.lockstep_timeout_s
+
+    def read(self, timeout_s: float) -> bool:
+        """Handle the frames arriving within `timeout_s` and those queued; True if a valid VOLTAGE was among them."""
+        drain, handle = self.endpoint.drain, self.handle
+        got = drain(handle, timeout_s)
+        if got:
+            while drain(handle, 0.0):
+                pass
+        return got
+
+    def update(self) -> None:
+        """One plant period: the tick-count watchdog (fixed period), then the machine over the period."""
+        if self._watchdog_ticks:
+            if self.voltages_accepted != self._accepted_before or self.state is not NodeState.RUNNING:
+                self._idle_ticks = 0
+            else:
+                self._idle_ticks += 1
+                if self._idle_ticks >= self._watchdog_ticks:
+                    self.watchdog_expired()
+            self._accepted_before = self.voltages_accepted
+        self._advance()
+
+    def skip(self) -> None:
+        """A deadline the scheduler skipped: the machine advances one plant period with the voltage held."""
+        self._advance()
+        self.overruns += 1
+
+    def poll_s(self, now_s: float) -> float:
+        """Lockstep: send the slow frames due; how long the next read may block (until a resend or the deadline)."""
+        self.slow.service(now_s)
+        wake = min(self._deadline, self._resend_at) if self.state in _WAITING_STATES else self._deadline
+        return max(0.0, min(POLL_S, wake - now_s))
+
+    def silence(self, now_s: float) -> bool:
+        """Lockstep, no VOLTAGE yet: while no controller answers (INIT, DISABLED) repeat SENSORS k every
+        HANDSHAKE_RESEND_S and wait; past the deadline trip the watchdog: True, the period runs at 0 V."""
+        if self.state in _WAITING_STATES:
+            if now_s >= self._resend_at:
+                self.resend_sensors()
+                self._resend_at = now_s + HANDSHAKE_RESEND_S
+                self._deadline = now_s + self.cfg.lockstep_timeout_s
+            return False
+        if now_s >= self._deadline:
+            self.watchdog_expired()
+            return True
         return False
 
-    def _bus_failed(self, timeout_s: float) -> None:
+    # ---- frames in ------------------------------------------------------------------------------
+
+    def _bus_failed(self, exc: Exception) -> None:
         """The bus refused a read (interface down, bus-off): latch BUS (zero voltage) and keep going."""
-        self.rx_errors += 1
         if self.state is not NodeState.STOPPED:
             self.trip(Fault.BUS)
-        time.sleep(timeout_s)  # a downed interface fails at once: keep the caller's pace
 
     def handle(self, frame: can.Message) -> bool:
-        """Classify one received frame; True if it was a valid VOLTAGE now pending for the next period."""
+        """Classify one received frame; True if it was a valid VOLTAGE (applied from the next period, or lost)."""
         if frame.is_error_frame:
             self.bus_errors += 1
             return False
         if frame.is_remote_frame or frame.is_extended_id:
             self.counters.count("unknown_id")
             return False
-        result = self.receiver.receive(frame.arbitration_id, frame.data)
+        result = self.endpoint.receiver.receive(frame.arbitration_id, frame.data)
         if result is None:
             return False
         msg, values = result
@@ -215,16 +294,15 @@ class PlantNode:
         seq_echo, _, u_alpha, u_beta = values
         age = (self._k_sent - seq_echo) % SEQ_MODULO
         k_echo = self._k_sent - age
-        if age > self._max_age or k_echo <= self._k_accepted:
+        limit = self._window if self._sent_this_period else self._window - 1
+        if age > limit or k_echo <= self._k_accepted:
             self._reclassify("seq")
             return False
         if math.hypot(u_alpha, u_beta) > self.pars.u_dc:
             self._reclassify("range")
             return False
         self._k_accepted = k_echo
-        p = self.cfg.frame_loss
-        if p and (self._loss_rng.random() < p or self._loss_rng.random() < p):
-            self.frames_lost_injected += 1
+        if self.plant.frame_loss.lost():
             self.counters.lost += 1
             return True
         self.voltages_accepted += 1
@@ -243,6 +321,7 @@ class PlantNode:
         if command in (Command.ENABLE, Command.CLEAR_FAULT):
             if self.state in (NodeState.FAULT, NodeState.DISABLED):
                 self.faults = Fault(0)
+                self.plant.clear_trip()
                 self._set_state(NodeState.INIT)
         elif command == Command.DISABLE and self.state in (NodeState.INIT, NodeState.RUNNING):
             self._set_state(NodeState.DISABLED)
@@ -253,7 +332,7 @@ class PlantNode:
         self.state = state
         if state in _ZERO_VOLTAGE_STATES:
             self._u_new = (0.0, 0.0)
-            self.u_alpha = self.u_beta = 0.0
+            self.plant.hold(0.0, 0.0)
         self.transitions.append((self.model.t, state, self.faults))
 
     def trip(self, fault: Fault) -> None:
@@ -271,26 +350,23 @@ class PlantNode:
         """Zero voltage, STOPPED, and every status page (final counters) and a heartbeat on the bus."""
         self.state_at_stop = self.state
         self._set_state(NodeState.STOPPED)
-        for page in range(self._status_pages):
-            self._status_page = page
-            self._send_status()
-        self._status_page = 0
-        self._send_heartbeat()
+        self.slow.flush()
 
     # ---- one period ---------------------------------------------------------------------------
 
     def latch_voltage(self) -> None:
         """The newest valid voltage becomes the applied one for the next plant period (via the inverter)."""
         if self.state is NodeState.RUNNING:
-            self.u_alpha, self.u_beta = self.inverter.apply(*self._u_new)
+            self.plant.hold(*self._u_new)
 
     def sample_and_send(self) -> None:
         """Measure the machine at t_k and send SENSORS k (sensor full scale = the wire range)."""
-        i_a, i_b, theta_e, omega_m = self.sensors.measure(self.model)
+        i_a, i_b, theta_e, omega_m = self.plant.measure()
         (lo_i, hi_i), (lo_b, hi_b), (lo_w, hi_w) = self._sensor_bounds
         self._last_measurement = (min(max(i_a, lo_i), hi_i), min(max(i_b, lo_b), hi_b), theta_e,
                                   min(max(omega_m, lo_w), hi_w))
         self._k_sent = self.k
+        self._sent_this_period = True
         self.resend_sensors()
 
     def resend_sensors(self) -> None:
@@ -300,74 +376,33 @@ class PlantNode:
         except FrameError:
             self.trip(Fault.NONFINITE)
             return
-        self._send(self._id_sensors, data)
+        self.endpoint.send(Msg.SENSORS, data)
 
     def integrate(self, dt: float) -> None:
         """Advance the machine over [t, t + dt] with the applied voltage and the load torque held."""
-        model = self.model
-        t = model.t
-        if self._drift is not None:
-            self._drift.apply(model, t)
-        self.tau_load = tau_load = self.load.torque(t, model.omega_m)
-        for hook in self.hooks:
-            hook(self, t, tau_load)
-        model.step(self.u_alpha, self.u_beta, tau_load, dt)
-        reason = model.trip()
+        reason = self.plant.advance(dt)
         if reason:
-            self.trip(_TRIP_FAULT[reason])
-            if reason == "non_finite":
-                model.reset(theta_e=0.0, t=model.t)
+            self.trip(TRIP_FAULT[reason])
 
-    @property
-    def finished(self) -> bool:
-        n = self._n_periods
-        return n is not None and self.k >= n
+    def _advance(self) -> None:
+        """One plant period of the clock in use; the control period k moves on at its boundaries."""
+        self.integrate(self._dt)
+        self._j += 1
+        if self._j % self._divider == 0:
+            self.k = self._j // self._divider
 
     # ---- slow frames --------------------------------------------------------------------------
-
-    def service(self, now: float) -> None:
-        """Send PLANT_STATUS (one page per DBC cycle time, round robin) and HEARTBEAT_PLANT when due."""
-        if now >= self._next_status:
-            self._next_status = now + self._status_period_s
-            self._send_status()
-            self._status_page = (self._status_page + 1) % self._status_pages
-        if now >= self._next_heartbeat:
-            self._next_heartbeat = now + self._heartbeat_period_s
-            self._send_heartbeat()
 
     def status_values(self) -> dict[str, float]:
         """Every PLANT_STATUS signal (all pages) as it would be sent now."""
         values = self.counters.status_signals()
-        tau_load = self.tau_load
+        tau_load = self.plant.tau_load
         lo, hi = self._tau_load_bounds
         values.update(state=int(self.state), faults=int(self.faults), u_dc=self.pars.u_dc,
                       tau_load=min(max(tau_load, lo), hi) if math.isfinite(tau_load) else 0.0)
         return values
 
-    def _send_status(self) -> None:
-        try:
-            data = self.codec.encode_page(Msg.PLANT_STATUS, self._status_page, self.status_values())
-        except FrameError:
-            self.tx_errors += 1
-            return
-        self._send(self._ids[Msg.PLANT_STATUS], data)
-
-    def _send_heartbeat(self) -> None:
-        data = self.codec.encode(Msg.HEARTBEAT_PLANT, {"state": int(self.state), "faults": int(self.faults)})
-        self._send(self._ids[Msg.HEARTBEAT_PLANT], data)
-
-    def _send(self, arbitration_id: int, data: bytes) -> None:
-        try:
-            self.bus.send(can.Message(arbitration_id=arbitration_id, data=data, is_extended_id=False))
-        except can.CanError:
-            self.tx_errors += 1
-
-    def set_answer_window(self, max_age: int) -> None:
-        """VOLTAGE may answer SENSORS k−max_age..k (the runner's choice: lockstep 0, real time
-        watchdog_periods − 1; at most 7 so that an answer is unambiguous modulo 16)."""
-        self._max_age = max(0, min(max_age, SEQ_MODULO // 2 - 1))
-
-
-def _page_count(codec: Codec, msg: Msg) -> int:
-    page = codec.message(msg).get_signal_by_name("page")
-    return int(page.maximum) + 1
+    def set_answer_window(self, frames_before: int) -> None:
+        """VOLTAGE may answer the SENSORS of this plant period or one of the `frames_before` sent before it
+        (lockstep 0, real time watchdog_periods; at most 7 so that an answer is unambiguous modulo 16)."""
+        self._window = max(0, min(frames_before, SEQ_MODULO // 2 - 1))

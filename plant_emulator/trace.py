@@ -8,11 +8,10 @@ import numpy as np
 
 
 def truth_hook(recorder):
-    """hook(node, t_s, tau_load) for PlantNode: one row (ω_m, i_d, i_q, τ_load, τ_e) in hil.telemetry.signals.PLANT order."""
+    """A plant_emulator.plant.PlantHook sending `recorder` one `truth()` row (TRUTH_SIGNALS order) per step."""
 
-    def hook(node, t_s: float, tau_load: float) -> None:
-        m = node.model
-        recorder.record_plant(t_s, (m.omega_m, m.i_d, m.i_q, tau_load, m.tau_e))
+    def hook(subject, t_s: float, tau_load: float) -> None:
+        recorder.record_plant(t_s, subject.truth())
 
     return hook
 
@@ -22,7 +21,8 @@ TRACE_COLUMNS = ("t", "u_alpha", "u_beta", "tau_load", "i_d", "i_q", "omega_m", 
 
 
 class PlantTrace:
-    """StepHook recording the applied voltage and the true state per plant period (for tests and --trace).
+    """PlantHook of a PlantNode recording the applied voltage, the true state and the node's state per
+    plant period (for tests and --trace).
 
     Rows go into growing `array('d')` columns (no per-row objects besides the floats).
     """

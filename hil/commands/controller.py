@@ -37,6 +37,7 @@ def run_controller(args: argparse.Namespace) -> int:
     from drivers.bus import open_bus
     from drivers.protocol import Codec, NodeState
     from hil.engine.controller_node import CONSUMES, ControllerNode
+    from hil.engine.loops import run_fixed_period, run_lockstep
     from hil.results.report import table, to_json
     from hil.telemetry.run import RunTelemetry
     from hil.clock.scheduler import FixedPeriodScheduler
@@ -49,8 +50,8 @@ def run_controller(args: argparse.Namespace) -> int:
     bus = open_bus(args.bus, receive_ids=[codec.ids[m] for m in CONSUMES])
     out_dir.mkdir(parents=True, exist_ok=True)
     telemetry = RunTelemetry(args.rerun, out_dir)
-    node = ControllerNode(bus, codec, scenario, stop_on_fault=args.stop_on_fault, forever=args.forever,
-                          recorder=telemetry.recorder())
+    node = ControllerNode(bus, codec, scenario, peer_timeout_s=float("inf"), stop_on_fault=args.stop_on_fault,
+                          forever=args.forever, recorder=telemetry.recorder())
     previous = {s: signal.signal(s, lambda *_: node.stop_event.set()) for s in (signal.SIGINT, signal.SIGTERM)}
     print(f"pmsm-bench controller: {scenario.run.controller} on {args.bus}, node {args.node_id}, "
           f"{scenario.run.mode}, ts {scenario.run.ts_s * 1e3:g} ms", file=sys.stderr)
@@ -58,9 +59,9 @@ def run_controller(args: argparse.Namespace) -> int:
         if args.enable:
             node.enable()
         if scenario.run.mode == "lockstep":
-            node.run_lockstep(timeout_s=float("inf"))
+            run_lockstep(node, node.stop_event.is_set)
         else:
-            node.run_realtime(FixedPeriodScheduler(scenario.run.ts_s))
+            run_fixed_period(node, FixedPeriodScheduler(scenario.run.ts_s), node.stop_event)
     finally:
         node.shutdown()
         bus.shutdown()

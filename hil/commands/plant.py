@@ -24,7 +24,7 @@ from hil.telemetry.sink import add_rerun_argument
 from hil.clock.rt import signal_when_parent_exits
 from hil.config.scenario import MODES, load_scenario
 from plant_emulator.config import PlantConfig
-from hil.engine.plant_loops import run_node
+from hil.engine.loops import run_node
 from plant_emulator.node import CONSUMES, NodeCfg, PlantNode
 from plant_emulator.trace import PlantTrace
 from plant_emulator.trace import truth_hook
@@ -111,8 +111,8 @@ def summary(node: PlantNode, mode: str) -> dict:
         "faults": [f.name for f in Fault if f & node.faults],
         "rx": node.counters.as_dict(),
         "frames_lost_injected": node.frames_lost_injected,
-        "tx_errors": node.tx_errors,
-        "rx_errors": node.rx_errors,
+        "tx_errors": node.endpoint.tx_errors,
+        "rx_errors": node.endpoint.rx_errors,
         "bus_errors": node.bus_errors,
         "overruns": node.overruns,
         "transitions": [

@@ -8,9 +8,14 @@ from __future__ import annotations
 
 from collections import deque
 
+from controllers.faults import ControllerFault
 from controllers.prefilter import SpeedPrefilter
 from hil.config.controllers import controller_from_gains
 from hil.config.scenario import Scenario
+
+#: what `ControlTask.step` raises when the controller cannot go on (a non-finite value inside the law,
+#: a math domain error, an impossible argument); every mode latches FAULT and answers 0 V from then on
+CONTROL_FAULTS = (ControllerFault, ArithmeticError, ValueError)
 
 
 class ControlTask:

@@ -1,33 +1,30 @@
 """Offline software-in-the-loop: controller and plant in one process, no bus, as fast as the CPU allows.
 
 Timing per tick k (t_k = k·Ts), the same as on the bench:
-    measure y_k = sensors(x(t_k))          (SENSORS k)
+    measure y_k = plant.measure()          (SENSORS k)
     u_k = ControlTask.step(t_k, y_k)       (VOLTAGE k)
-    integrate x over [t_k, t_k+1] with u_{k−1} held (ZOH): one sample of computational delay.
-A lost frame (scenario [faults] frame_loss, either direction) leaves the plant holding its previous voltage.
-The inverter limits what is applied; a plant trip (over-current, over-speed, non-finite state) latches
-zero voltage for the rest of the run and is reported in `faults`.
+    plant.advance(Ts): x over [t_k, t_k+1] with u_{k−1} held (ZOH): one sample of computational delay,
+    then u_k is held from t_k+1 on, unless frame loss lost period k (the plant keeps u_{k−1}).
+The plant is plant_emulator.plant.Plant, the object the plant node drives on the bus, so its rules are
+the bench's: the inverter limits what is applied; a plant trip (over-current, over-speed, non-finite
+state, which is also reset to rest) latches 0 V for the rest of the run and is reported in `faults`.
+A controller fault (hil.engine.control_task.CONTROL_FAULTS) latches FAULT as on the bus
+(hil.engine.controller_node): no more control steps or trace rows, 0 V answers, the reason in `faults`.
 """
 
 from __future__ import annotations
 
 import math
-import random
 import time
 from dataclasses import dataclass
 
 import numpy as np
 
-from hil.engine.control_task import ControlTask
 from hil.config.scenario import Scenario
+from hil.engine.control_task import CONTROL_FAULTS, ControlTask
 from hil.results.trace import TraceBuffer, scenario_metrics
-from plant_emulator.inverter import Inverter
-from plant_emulator.model import PmsmModel
-from plant_emulator.node import FRAME_LOSS_SEED_OFFSET
-from plant_emulator.sensors import SensorModel
-
-#: plant truth traced per tick (hil.telemetry.signals.PLANT order, as the telemetry takes it)
-PLANT_SIGNALS = ("omega_m_true", "i_d_true", "i_q_true", "tau_load", "tau_e")
+from plant_emulator.plant import TRUTH_SIGNALS, Plant
+from plant_emulator.trace import truth_hook
 
 
 @dataclass
@@ -44,56 +41,56 @@ def run_sil(scenario: Scenario, controller_name: str | None = None, recorder=Non
     `recorder` (hil.telemetry.recorder.TelemetryRecorder) gets the controller's signals and the plant's truth each tick.
     """
     task = ControlTask(scenario, controller_name)
-    cfg = scenario.plant
-    model = PmsmModel(cfg.true_pars, substeps=cfg.substeps)
-    model.reset(omega_m=cfg.omega_m_initial, theta_e=cfg.theta_e_initial)
-    inverter = Inverter(cfg.true_pars.u_dc, cfg.inverter_limit)
-    sensors = SensorModel(cfg.sensors, seed=scenario.run.seed)
-    load = cfg.load
-    loss = scenario.faults.frame_loss
-    rng = random.Random(scenario.run.seed + FRAME_LOSS_SEED_OFFSET)
     ts = scenario.run.ts_s
     n = scenario.run.n_ticks
-    sig = task.signals
-    trace = TraceBuffer(n, PLANT_SIGNALS)
-    truth: list[tuple] = [()] * n
-    drift = cfg.drift_applier()
-    measure, control, torque, record = sensors.measure, task.step, load.torque, trace.record
-    snapshot = sig.snapshot
-    u_alpha_applied = 0.0
-    u_beta_applied = 0.0
-    lost = 0
-    trip = ""
+    truth: list[tuple] = []
+    hooks = (_truth_rows(truth),) + (() if recorder is None else (truth_hook(recorder),))
+    plant = Plant(scenario.plant, scenario.run.seed, scenario.faults.frame_loss, hooks)
+    trace = TraceBuffer(n, TRUTH_SIGNALS)
+    measure, advance, hold, lost = plant.measure, plant.advance, plant.hold, plant.frame_loss.lost
+    control, snapshot, record = task.step, task.signals.snapshot, trace.record
+    faults: list[str] = []
+    running = True
+    trip_reported = False
+    u_alpha = u_beta = 0.0
     cpu0 = time.process_time()
     for k in range(n):
         t = k * ts
-        i_a, i_b, theta_e, omega_m = measure(model)
-        u_alpha, u_beta = control(t, i_a, i_b, theta_e, omega_m)
-        tau_load = torque(t, model.omega_m)
-        values = snapshot()
-        record(k, t, values)
-        truth[k] = row = (model.omega_m, model.i_d, model.i_q, tau_load, model.tau_e)
-        if recorder is not None:
-            recorder.record_controller(t, values)
-            recorder.record_plant(t, row)
-        if drift is not None:
-            drift.apply(model, t)
-        model.step(*inverter.apply(u_alpha_applied, u_beta_applied), tau_load, ts)
-        if loss and (rng.random() < loss or rng.random() < loss):
-            lost += 1
-        else:
-            u_alpha_applied, u_beta_applied = u_alpha, u_beta
-        if not trip:
-            trip = model.trip()
-        if trip:
-            u_alpha_applied = u_beta_applied = 0.0
+        i_a, i_b, theta_e, omega_m = measure()
+        if running:
+            try:
+                u_alpha, u_beta = control(t, i_a, i_b, theta_e, omega_m)
+            except CONTROL_FAULTS as exc:
+                running = False
+                u_alpha = u_beta = 0.0
+                faults.append(f"t={t:.4f} s: {exc}")
+            else:
+                values = snapshot()
+                record(k, t, values)
+                if recorder is not None:
+                    recorder.record_controller(t, values)
+        if advance(ts) and not trip_reported:
+            trip_reported = True
+            faults.append(f"plant trip: {plant.tripped}")
+        if not lost():
+            hold(u_alpha, u_beta)
     cpu_s = time.process_time() - cpu0
-    for name, column in zip(PLANT_SIGNALS, np.array(truth, dtype=float).reshape(n, len(PLANT_SIGNALS)).T):
+    for name, column in zip(TRUTH_SIGNALS, np.array(truth, dtype=float).reshape(n, len(TRUTH_SIGNALS)).T):
         trace.columns[name][:] = column
     cols = trace.view()
-    metrics = scenario_metrics(scenario, cols)
-    metrics["frames_lost"] = lost
-    metrics["faults"] = [f"plant trip: {trip}"] if trip else []
-    if not math.isfinite(metrics["rmse_speed"]):
+    metrics = scenario_metrics(scenario, cols) if trace.rows >= 2 else {}
+    metrics["frames_lost"] = plant.frame_loss.count
+    metrics["faults"] = faults
+    if "rmse_speed" in metrics and not math.isfinite(metrics["rmse_speed"]):
         metrics["rmse_speed"] = None
     return SilResult(task.controller_name, metrics, cols, cpu_s)
+
+
+def _truth_rows(rows: list):
+    """A PlantHook appending the plant's `truth()` row of every step to `rows`."""
+    append = rows.append
+
+    def hook(plant: Plant, t_s: float, tau_load: float) -> None:
+        append(plant.truth())
+
+    return hook

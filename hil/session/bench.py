@@ -5,7 +5,7 @@ fallback (python-can `virtual` bus, plant emulator in this process).  With a rea
 a separate process (`python -m hil plant`); the controller node runs in this process.
 Embedded, lockstep runs the plant in its own thread; embedded real time runs the plant's ticks
 in the controller's scheduler thread just before each control tick (two spinning loops in one
-process would fight over the GIL), so a period still carries SENSORS k → VOLTAGE k over the bus
+process would fight over the GIL; hil.engine.loops.embedded_plant_ticks), so a period still carries SENSORS k → VOLTAGE k over the bus
 and the plant applies VOLTAGE k from period k+1 on.  There a stall of the process stalls both
 sides alike, so the plant advances by executed control periods only: a skipped deadline pauses
 simulated time instead of holding a voltage for the length of the stall; the skips are counted
@@ -20,7 +20,6 @@ import signal
 import subprocess
 import sys
 import threading
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -86,10 +85,10 @@ class PlantHandle:
 
     def _start_thread(self, scenario: Scenario, spec: str, node_id: int, recorder) -> None:
         from drivers.bus import open_bus
-        from hil.engine.plant_loops import run_node
+        from drivers.protocol import Codec
+        from hil.engine.loops import embedded_plant_ticks, run_node
         from plant_emulator.node import CONSUMES, PlantNode
         from plant_emulator.trace import truth_hook
-        from drivers.protocol import Codec
 
         codec = Codec(node_id)
         bus = open_bus(spec, receive_ids=[codec.ids[m] for m in CONSUMES])
@@ -98,7 +97,7 @@ class PlantHandle:
         self._plant_node = node
         self._plant_bus = bus
         if scenario.run.mode == "realtime":
-            self._start_cooperative(node, cfg.plant_period_divider)
+            self.before_tick = embedded_plant_ticks(node, self._stop.is_set, cfg.plant_period_divider)
             return
 
         def body() -> None:
@@ -111,21 +110,6 @@ class PlantHandle:
 
         self.thread = threading.Thread(target=body, name="plant-emulator", daemon=True)
         self.thread.start()
-
-    def _start_cooperative(self, node, divider: int) -> None:
-        from hil.engine.plant_loops import RealtimeTick
-
-        plant_tick = RealtimeTick(node, self._stop.is_set)
-        executed = [0]
-        clock = time.perf_counter
-
-        def before_tick(_k: int) -> None:
-            j = executed[0]
-            for i in range(divider):
-                plant_tick(j * divider + i, clock())
-            executed[0] = j + 1
-
-        self.before_tick = before_tick
 
     def alive(self) -> bool:
         if self.proc is not None:
@@ -216,6 +200,7 @@ def run_bench(scenario: Scenario, spec: str, embedded: bool, out_dir: Path, *, n
     from drivers.protocol import Codec
     from hil.clock.scheduler import FixedPeriodScheduler
     from hil.engine.controller_node import CONSUMES, ControllerNode
+    from hil.engine.loops import await_first_sensors, collect_status, run_fixed_period, run_lockstep
     from hil.results.verdict import evaluate
     from hil.session.outputs import write_report
     from hil.telemetry.run import RunTelemetry
@@ -229,7 +214,7 @@ def run_bench(scenario: Scenario, spec: str, embedded: bool, out_dir: Path, *, n
     telemetry = RunTelemetry(rerun or SinkSpec("off"), out_dir)
     telemetry.log_machine(scenario.plant.nominal, scenario.plant.true_pars)
     recorder = telemetry.recorder()
-    node = ControllerNode(bus, codec, scenario, recorder=recorder)
+    node = ControllerNode(bus, codec, scenario, peer_timeout_s=LOCKSTEP_TIMEOUT_S, recorder=recorder)
 
     def on_signal(signum, _frame) -> None:
         interrupted.append(signum)
@@ -244,15 +229,15 @@ def run_bench(scenario: Scenario, spec: str, embedded: bool, out_dir: Path, *, n
     died: str | None = None
     try:
         node.enable()
-        if plant.before_tick is None and not node.await_first_sensors(STARTUP_TIMEOUT_S):
+        if plant.before_tick is None and not await_first_sensors(node, STARTUP_TIMEOUT_S):
             died = f"{plant.name} sent no SENSORS within {STARTUP_TIMEOUT_S:.0f} s ({plant.why()})"
         elif scenario.run.mode == "lockstep":
-            node.run_lockstep(timeout_s=LOCKSTEP_TIMEOUT_S)
+            run_lockstep(node, node.stop_event.is_set)
         else:
-            node.run_realtime(FixedPeriodScheduler(scenario.run.ts_s), before_tick=plant.before_tick)
+            run_fixed_period(node, FixedPeriodScheduler(scenario.run.ts_s), node.stop_event, plant.before_tick)
         if died is None and not plant.alive() and not interrupted:
             died = f"{plant.name} died: {plant.why()}"
-        node.collect_status(LINGER_S)
+        collect_status(node, LINGER_S)
     finally:
         node.shutdown()
         shown.close()

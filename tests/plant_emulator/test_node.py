@@ -12,7 +12,7 @@ from drivers.e2e import protect
 from drivers.protocol import Codec, Command, Fault, Msg, NodeState
 from plant_emulator.config import PlantConfig
 from plant_emulator.model import PmsmModel
-from hil.engine.plant_loops import RealtimeTick, run_lockstep
+from hil.engine.loops import FixedPeriodTick, run_lockstep
 from plant_emulator.node import CONSUMES, NodeCfg, PlantNode
 from plant_emulator.trace import PlantTrace
 from tests.support.plant_node_helpers import ScriptedController, on_wire, rotating_voltage
@@ -216,9 +216,9 @@ def test_a_bus_that_refuses_reads_latches_bus_and_zero_voltage(node, monkeypatch
     def down(timeout=None):
         raise can.CanOperationError("Error receiving: Network is down [Error Code 100]")
 
-    monkeypatch.setattr(node.bus, "recv", down)
-    assert node.receive(0.0) is False and node.receive(0.001) is False
-    assert node.rx_errors == 2
+    monkeypatch.setattr(node.endpoint.bus, "recv", down)
+    assert node.read(0.0) is False and node.read(0.001) is False
+    assert node.endpoint.rx_errors == 2
     assert node.state is NodeState.FAULT and node.faults == Fault.BUS
     assert (node.u_alpha, node.u_beta) == (0.0, 0.0)
 
@@ -280,9 +280,9 @@ def test_status_pages_round_robin_with_counters(buses, node):
     _, ctrl_bus = buses
     codec = Codec(1)
     node.counters.crc = 7
-    node.tau_load = 3.25
+    node.plant.tau_load = 3.25
     for i in range(4):
-        node.service(i * 0.02)
+        node.slow.service(i * 0.02)
     pages = {}
     for _ in range(6):
         msg = ctrl_bus.recv(0.5)
@@ -300,7 +300,7 @@ def test_status_pages_round_robin_with_counters(buses, node):
 def realtime_node(plant_bus, divider=1, watchdog_periods=3):
     plant = plant_config_from_dict({"plant": {"plant_period_divider": divider}})
     n = PlantNode(plant_bus, plant, NodeCfg(plant_period_divider=divider, watchdog_periods=watchdog_periods))
-    return n, RealtimeTick(n, lambda: False)
+    return n, FixedPeriodTick(n)
 
 
 def answer(ctrl_bus, codec, seq, u=(50.0, 0.0)):
@@ -368,7 +368,7 @@ def test_realtime_divider_and_overrun_catch_up(buses):
 
 
 def test_realtime_run_on_the_scheduler(buses):
-    from hil.engine.plant_loops import run_node
+    from hil.engine.loops import run_node
 
     plant_bus, ctrl_bus = buses
     node = PlantNode(plant_bus, plant_config_from_dict({}), NodeCfg(duration_s=0.1))

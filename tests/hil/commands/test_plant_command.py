@@ -90,7 +90,7 @@ def test_the_trace_is_written_when_the_run_dies_with_an_error(tmp_path, monkeypa
 
     def run_then_fail(node, mode, stop, realtime_priority):
         for k in range(5):
-            for hook in node.hooks:
+            for hook in node.plant.hooks:
                 hook(node, k * 1e-3, 0.0)
         raise can.CanOperationError("bus went away")
 

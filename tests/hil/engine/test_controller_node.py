@@ -16,7 +16,7 @@ from drivers.protocol import Codec, Command, Fault, Msg, NodeState
 from hil.engine.controller_node import ControllerNode
 from hil.config.scenario import load_scenario
 from hil.engine.sil import run_sil
-from hil.engine.plant_loops import run_lockstep
+from hil.engine.loops import FixedPeriodTick, await_first_sensors, run_lockstep
 from plant_emulator.node import NodeCfg, PlantNode
 
 SCENARIO = "scenarios/speed-step.toml"
@@ -43,14 +43,14 @@ def _short(scenario, duration_s):
 
 def _lockstep(scenario, buses):
     ctrl_bus, plant_bus = buses
-    node = ControllerNode(ctrl_bus, Codec(1), scenario)
+    node = ControllerNode(ctrl_bus, Codec(1), scenario, peer_timeout_s=10.0)
     plant = PlantNode(plant_bus, scenario.plant, NodeCfg(ts_s=scenario.run.ts_s, seed=scenario.run.seed))
     stop = threading.Event()
     thread = threading.Thread(target=run_lockstep, args=(plant, stop.is_set))
     thread.start()
     node.enable()
     try:
-        node.run_lockstep(timeout_s=10.0)
+        run_lockstep(node, node.stop_event.is_set)
     finally:
         node.shutdown()
         stop.set()
@@ -92,14 +92,15 @@ def test_stale_sensors_trip_within_three_ticks_and_zero_voltage(scenario, buses)
     ctrl_bus, peer = buses
     codec = Codec(1)
     node = ControllerNode(ctrl_bus, codec, scenario)
+    tick = FixedPeriodTick(node)
     node.enable()
     _feed_sensors(peer, codec, 0)
-    node.realtime_tick(0, 0.0)
+    tick(0, 0.0)
     assert node.state is NodeState.RUNNING
     for k in range(1, 3):
-        node.realtime_tick(k, 0.0)
+        tick(k, 0.0)
         assert node.state is NodeState.RUNNING
-    node.realtime_tick(3, 0.0)
+    tick(3, 0.0)
     assert node.state is NodeState.FAULT and node.faults & Fault.WATCHDOG
     assert "3 ticks" in node.report()["faults"][0]
     voltages = _sent_voltages(peer, codec)
@@ -127,14 +128,15 @@ def test_a_bus_that_fails_mid_run_latches_bus_and_zero_voltage_follows(scenario,
     codec = Codec(1)
     bus = FailingReads(ctrl_bus)
     node = ControllerNode(bus, codec, scenario)
+    tick = FixedPeriodTick(node)
     node.enable()
     for seq in range(3):
         _feed_sensors(peer, codec, seq, omega_m=0.0)
-        node.realtime_tick(seq, 0.0)
+        tick(seq, 0.0)
     assert node.state is NodeState.RUNNING
     bus.down = True
     for k in range(3, 8):
-        assert node.realtime_tick(k, 0.0)  # the node keeps running
+        assert tick(k, 0.0)  # the node keeps running
     assert node.state is NodeState.FAULT and node.faults == Fault.BUS  # the first fault latched
     report = node.report()
     assert report["frames"]["receive_errors"] == 5
@@ -143,7 +145,7 @@ def test_a_bus_that_fails_mid_run_latches_bus_and_zero_voltage_follows(scenario,
     _sent_voltages(peer, codec)
     for seq in range(3, 6):
         _feed_sensors(peer, codec, seq)
-        node.realtime_tick(seq + 10, 0.0)
+        tick(seq + 10, 0.0)
     assert [v[2:] for v in _sent_voltages(peer, codec)] == [(0.0, 0.0)] * 3
 
 
@@ -153,14 +155,15 @@ def test_a_bus_that_fails_in_lockstep_is_reported_not_raised(scenario, buses):
     bus.down = True
     node = ControllerNode(bus, Codec(1), scenario)
     node.enable()
-    assert node.await_first_sensors(0.2) is False
-    assert node.faults & Fault.BUS and node.receive_errors >= 2
+    assert await_first_sensors(node, 0.2) is False
+    assert node.faults & Fault.BUS and node.endpoint.rx_errors >= 2
 
 
 def test_controller_fault_latches_and_only_zero_voltage_follows(scenario, buses, monkeypatch):
     ctrl_bus, peer = buses
     codec = Codec(1)
     node = ControllerNode(ctrl_bus, codec, scenario)
+    tick = FixedPeriodTick(node)
     node.enable()
 
     def broken(*_args):
@@ -169,7 +172,7 @@ def test_controller_fault_latches_and_only_zero_voltage_follows(scenario, buses,
     monkeypatch.setattr(node.task, "step", broken)
     for seq in range(5):
         _feed_sensors(peer, codec, seq)
-        node.realtime_tick(seq, 0.0)
+        tick(seq, 0.0)
     assert node.state is NodeState.FAULT and node.faults & Fault.NONFINITE
     assert all(v[2:] == (0.0, 0.0) for v in _sent_voltages(peer, codec) if v)
     # ENABLE does not leave FAULT; CLEAR_FAULT does, into DISABLED
@@ -183,21 +186,22 @@ def test_disable_set_speed_and_plant_fault(scenario, buses):
     ctrl_bus, peer = buses
     codec = Codec(1)
     node = ControllerNode(ctrl_bus, codec, scenario)
+    tick = FixedPeriodTick(node)
     node.enable()
     node.command({"command": Command.SET_SPEED, "omega_m_ref": 42.0})
     _feed_sensors(peer, codec, 0)
-    node.realtime_tick(0, 0.0)
+    tick(0, 0.0)
     assert node.task.omega_sp == 42.0
     node.command({"command": Command.DISABLE})
     _feed_sensors(peer, codec, 1)
-    node.realtime_tick(1, 0.0)
+    tick(1, 0.0)
     assert node.state is NodeState.DISABLED
     assert _sent_voltages(peer, codec)[-1][2:] == (0.0, 0.0)
     node.enable()
     peer.send(can.Message(arbitration_id=codec.ids[Msg.HEARTBEAT_PLANT], is_extended_id=False,
                           data=Codec(1).encode(Msg.HEARTBEAT_PLANT, {"state": int(NodeState.FAULT),
                                                                      "faults": int(Fault.OVERCURRENT)})))
-    node.realtime_tick(2, 0.0)
+    tick(2, 0.0)
     assert node.state is NodeState.FAULT and node.faults & Fault.PEER
 
 
@@ -205,7 +209,7 @@ def test_lockstep_trips_when_the_plant_is_gone(scenario, buses):
     ctrl_bus, _ = buses
     node = ControllerNode(ctrl_bus, Codec(1), _short(scenario, 0.1), plant_alive=lambda: False)
     node.enable()
-    node.run_lockstep()
+    run_lockstep(node)
     assert node.state is NodeState.FAULT and node.faults & Fault.PEER
     assert "plant" in node.report()["faults"][0]
 
@@ -216,11 +220,11 @@ def test_lockstep_keeps_answering_while_disabled_by_a_host(scenario):
     name = f"ctrl-node-test-{next(_channels)}"
     ctrl_bus, plant_bus, host_bus = (can.Bus(interface="virtual", channel=name) for _ in range(3))
     scenario = _short(scenario, 0.6)
-    node = ControllerNode(ctrl_bus, Codec(1), scenario)
+    node = ControllerNode(ctrl_bus, Codec(1), scenario, peer_timeout_s=10.0)
     plant = PlantNode(plant_bus, scenario.plant, NodeCfg(ts_s=scenario.run.ts_s, seed=scenario.run.seed))
     stop = threading.Event()
     plant_thread = threading.Thread(target=run_lockstep, args=(plant, stop.is_set))
-    ctrl_thread = threading.Thread(target=node.run_lockstep, kwargs={"timeout_s": 10.0})
+    ctrl_thread = threading.Thread(target=run_lockstep, args=(node, node.stop_event.is_set))
     host = Codec(1)
 
     def command(cmd):
@@ -241,8 +245,8 @@ def test_lockstep_keeps_answering_while_disabled_by_a_host(scenario):
         assert wait(lambda: node.rows >= 200)
         command(Command.DISABLE)
         assert wait(lambda: node.state is NodeState.DISABLED)
-        ticks = node._tick_count
-        assert wait(lambda: node._tick_count > ticks + 50), "lockstep stalled while disabled"
+        ticks = node.periods
+        assert wait(lambda: node.periods > ticks + 50), "lockstep stalled while disabled"
         assert node.rows < scenario.run.n_ticks
         command(Command.ENABLE)
         ctrl_thread.join(20.0)
@@ -262,10 +266,11 @@ def test_realtime_plant_death_trips_within_three_ticks_and_ends_the_run(scenario
     codec = Codec(1)
     alive = [True]
     node = ControllerNode(ctrl_bus, codec, scenario, plant_alive=lambda: alive[0])
+    tick = FixedPeriodTick(node)
     node.enable()
     _feed_sensors(peer, codec, 0)
-    assert node.realtime_tick(0, 0.0)
+    assert tick(0, 0.0)
     alive[0] = False
-    results = [node.realtime_tick(k, 0.0) for k in (1, 2, 3)]
+    results = [tick(k, 0.0) for k in (1, 2, 3)]
     assert results == [True, True, False]
     assert node.state is NodeState.FAULT and node.faults & Fault.WATCHDOG and node.plant_gone

@@ -1,0 +1,112 @@
+"""One emulated drive: the PMSM model behind its inverter, with sensors, load, drift, trip latch and frame loss.
+
+The offline engine (`hil.engine.sil`) and the plant node on the bus (`plant_emulator.node`) drive this
+one object, so a scenario's machine follows the same rules offline, in lockstep and in real time:
+
+    measure() -> (i_a, i_b, θ_e, ω_m)      y = sensors(x(t))                  (SENSORS)
+    hold(u_α, u_β)                          the voltage applied from now on, through the inverter (ZOH)
+    advance(dt) -> trip reason or ""        x over [t, t + dt] with the held voltage and τ_load held
+    truth() -> TRUTH row                    (ω_m, i_d, i_q, τ_load, τ_e) of the true machine, now
+
+Each advance first applies [plant.drift] for time t, evaluates τ_load(t, ω_m(t)) and calls the step
+hooks, then integrates (PmsmModel.step) and checks the protections (PmsmModel.trip). The clock counts
+steps, t = t_0 + n·dt, instead of adding dt up, so an event at a multiple of the period (a load step
+at 4.0 s) falls on the tick the controller's t = k·T puts it on.
+
+
+- a trip ("over_current", "over_speed", "non_finite") latches in `tripped` (the first reason): the
+  held voltage becomes 0 V at once and `hold` is ignored until `clear_trip()`;
+- a non-finite state is also reset to rest (i_dq = 0, ω_m = 0, θ_e = 0, the clock kept), so neither the
+  sensors nor the integrator ever see NaN again.
+
+`frame_loss` is the seeded stream of plant_emulator.faults (one `lost()` draw per control period).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from typing import Any
+
+from plant_emulator.config import PlantConfig
+from plant_emulator.faults import FrameLoss
+from plant_emulator.inverter import Inverter
+from plant_emulator.model import PmsmModel
+from plant_emulator.sensors import SensorModel
+
+#: the plant-truth row of `truth()`, by name: the one definition of its order (hil.engine.sil's trace
+#: columns and the telemetry's plant group, hil.telemetry.signals.PLANT, follow it)
+TRUTH_SIGNALS = ("omega_m_true", "i_d_true", "i_q_true", "tau_load", "tau_e")
+
+#: an observer of each advance: hook(subject, t_s, tau_load), called before the step over [t_s, t_s + dt];
+#: `subject` is the object the hooks were given to (the Plant, or the PlantNode that drives it)
+PlantHook = Callable[[Any, float, float], None]
+
+
+class Plant:
+    """The true machine of `config` and everything between it and the wire (see the module docstring).
+
+    Attributes: `model` (true state), `pars` (true machine data at t = 0), `u_alpha`/`u_beta` (the
+    voltage held, after the inverter), `tau_load` (the load torque held over the current step),
+    `tripped` (first trip reason, "" when none), `frame_loss` (FrameLoss).
+    """
+
+    def __init__(self, config: PlantConfig, seed: int, frame_loss: float = 0.0, hooks: Sequence[PlantHook] = (),
+                 subject: Any = None) -> None:
+        self.config = config
+        self.pars = config.true_pars
+        self.model = PmsmModel(self.pars, substeps=config.substeps)
+        self.model.reset(omega_m=config.omega_m_initial, theta_e=config.theta_e_initial)
+        self.inverter = Inverter(self.pars.u_dc, config.inverter_limit)
+        self.sensors = SensorModel(config.sensors, seed=seed)
+        self.load = config.load
+        self.frame_loss = FrameLoss(frame_loss, seed)
+        self.hooks = tuple(hooks)
+        self._subject = self if subject is None else subject
+        self._drift = config.drift_applier()
+        self.u_alpha = 0.0
+        self.u_beta = 0.0
+        self.tau_load = 0.0
+        self.tripped = ""
+        self._dt = 0.0
+        self._t_base = self.model.t
+        self._steps = 0
+
+    def measure(self) -> tuple[float, float, float, float]:
+        """(i_a [A], i_b [A], θ_e [electrical rad], ω_m [mechanical rad/s]) as the sensors see the machine now."""
+        return self.sensors.measure(self.model)
+
+    def hold(self, u_alpha: float, u_beta: float) -> None:
+        """Apply the αβ command [V] (through the inverter's limit) from now on; ignored while tripped (0 V)."""
+        if not self.tripped:
+            self.u_alpha, self.u_beta = self.inverter.apply(u_alpha, u_beta)
+
+    def advance(self, dt: float) -> str:
+        """Integrate over [t, t + dt] (rules in the module docstring); the trip reason of this step or ""."""
+        model = self.model
+        t = model.t
+        if dt != self._dt:
+            self._dt, self._t_base, self._steps = dt, t, 0
+        if self._drift is not None:
+            self._drift.apply(model, t)
+        self.tau_load = tau_load = self.load.torque(t, model.omega_m)
+        for hook in self.hooks:
+            hook(self._subject, t, tau_load)
+        model.step(self.u_alpha, self.u_beta, tau_load, dt)
+        self._steps += 1
+        model.t = self._t_base + self._steps * dt
+        reason = model.trip()
+        if reason:
+            self.tripped = self.tripped or reason
+            self.u_alpha = self.u_beta = 0.0
+            if reason == "non_finite":
+                model.reset(theta_e=0.0, t=model.t)
+        return reason
+
+    def clear_trip(self) -> None:
+        """Release the trip latch (the voltage stays 0 V until the next `hold`)."""
+        self.tripped = ""
+
+    def truth(self) -> tuple[float, float, float, float, float]:
+        """The TRUTH_SIGNALS row now: (ω_m [rad/s], i_d [A], i_q [A], τ_load [N·m], τ_e [N·m])."""
+        m = self.model
+        return m.omega_m, m.i_d, m.i_q, self.tau_load, m.tau_e
