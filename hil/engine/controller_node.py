@@ -117,6 +117,7 @@ class ControllerNode:
         self._load_window_s: float | None = None
         self._t_due: float | None = None
         self._t_wake = 0.0
+        self._heard = False
         self._heard_at = 0.0
 
     @property
@@ -332,6 +333,7 @@ class ControllerNode:
             return self._fresh
         if not self._fresh:
             frame = self.endpoint.recv(timeout_s)
+            self._heard = frame is not None
             if frame is not None:
                 self._heard_at = self._t_wake = time.perf_counter()
                 self.handle(frame)
@@ -360,8 +362,11 @@ class ControllerNode:
         return 3.0 * self.ts_s
 
     def silence(self, now_s: float) -> bool:
-        """Lockstep, no SENSORS yet: the plant is gone when `plant_alive()` is False or it has been silent
-        for `peer_timeout_s`; the run then ends (`done`). Never advances without an input (False)."""
+        """Lockstep, no SENSORS yet: after a read that brought no frame at all, the plant is gone when
+        `plant_alive()` is False or it has been silent for `peer_timeout_s`; the run then ends (`done`).
+        Never advances without an input (False)."""
+        if self._heard:
+            return False
         if not self.plant_alive():
             self._plant_gone("plant process gone")
         elif now_s - self._heard_at > self.peer_timeout_s:

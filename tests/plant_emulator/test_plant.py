@@ -1,0 +1,93 @@
+"""The one Plant of every mode: hold through the inverter, trip latch, non-finite reset, clock, hooks;
+and the seeded frame-loss stream."""
+
+import math
+import random
+
+import pytest
+
+from hil.config.plant import plant_config_from_dict
+from plant_emulator.faults import FRAME_LOSS_SEED_OFFSET, FrameLoss
+from plant_emulator.plant import TRUTH_SIGNALS, Plant
+
+
+def plant(scenario=None, **kw):
+    return Plant(plant_config_from_dict(scenario or {}), seed=1, **kw)
+
+
+def test_frame_loss_draws_twice_per_period_the_second_only_when_the_first_passes():
+    p, seed = 0.3, 4
+    loss = FrameLoss(p, seed)
+    reference = random.Random(seed + FRAME_LOSS_SEED_OFFSET)
+    expected = [reference.random() < p or reference.random() < p for _ in range(2000)]
+    assert [loss.lost() for _ in range(2000)] == expected
+    assert loss.count == sum(expected)
+    assert 0.4 < loss.count / 2000 < 0.6  # 1 − (1 − p)² = 0.51
+
+
+def test_no_frame_loss_draws_nothing_and_bad_probabilities_are_refused():
+    loss = FrameLoss(0.0, 1)
+    assert not any(loss.lost() for _ in range(100)) and loss.count == 0
+    for p in (-0.1, 1.0):
+        with pytest.raises(ValueError, match="frame loss"):
+            FrameLoss(p, 1)
+
+
+def test_hold_goes_through_the_inverter_and_acts_from_the_next_step():
+    p = plant()
+    p.hold(1000.0, 0.0)
+    assert p.u_alpha == pytest.approx(p.inverter.u_max) and p.u_beta == 0.0
+    assert p.inverter.saturated
+
+
+def test_a_trip_latches_zero_voltage_until_cleared():
+    p = plant()
+    p.hold(50.0, 0.0)
+    p.model.i_q = 100.0  # beyond i_trip
+    assert p.advance(1e-3) == "over_current"
+    assert p.tripped == "over_current" and (p.u_alpha, p.u_beta) == (0.0, 0.0)
+    p.hold(50.0, 0.0)
+    assert p.u_alpha == 0.0  # ignored while tripped
+    p.model.reset(omega_m=1e3)  # beyond omega_m_trip
+    assert p.advance(1e-3) and p.tripped == "over_current"  # the first reason stays
+    p.clear_trip()
+    p.hold(50.0, 0.0)
+    assert p.u_alpha == 50.0
+
+
+def test_a_non_finite_state_trips_and_is_reset_to_rest_keeping_the_clock():
+    p = plant()
+    p.advance(1e-3)
+    p.model.i_d = math.nan
+    assert p.advance(1e-3) == "non_finite"
+    m = p.model
+    assert (m.i_d, m.i_q, m.omega_m, m.theta_e) == (0.0, 0.0, 0.0, 0.0)
+    assert m.t == pytest.approx(2e-3)
+    assert all(math.isfinite(v) for v in p.measure()) and all(math.isfinite(v) for v in p.truth()[:3])
+
+
+def test_the_clock_counts_steps_so_events_fall_on_their_tick():
+    p = plant({"load": {"profile": "step", "t_step": 4.0, "torque_after": 1.0}})
+    for _ in range(4000):
+        p.advance(1e-3)
+    assert p.model.t == 4.0  # 4000 additions of 1e-3 would give 3.9999999999997
+    p.advance(1e-3)
+    assert p.tau_load == 1.0  # the step over [4.0 s, 4.001 s] already carries the new torque
+
+
+def test_hooks_see_the_state_and_torque_held_over_each_step():
+    seen = []
+    owner = object()
+
+    def hook(subject, t_s, tau_load):
+        seen.append((subject, t_s, tau_load, subject.truth() if subject is not owner else None))
+
+    p = plant({"load": {"profile": "constant", "torque": 2.5}}, hooks=(hook,))
+    p.advance(1e-3)
+    p.advance(1e-3)
+    assert [(s is p, t, tau) for s, t, tau, _ in seen] == [(True, 0.0, 2.5), (True, 1e-3, 2.5)]
+    row = seen[0][3]
+    assert len(row) == len(TRUTH_SIGNALS) and row[TRUTH_SIGNALS.index("tau_load")] == 2.5
+    other = plant(hooks=(hook,), subject=owner)
+    other.advance(1e-3)
+    assert seen[-1][0] is owner
