@@ -404,5 +404,6 @@ class PlantNode:
 
     def set_answer_window(self, frames_before: int) -> None:
         """VOLTAGE may answer the SENSORS of this plant period or one of the `frames_before` sent before it
-        (lockstep 0, real time watchdog_periods; at most 7 so that an answer is unambiguous modulo 16)."""
-        self._window = max(0, min(frames_before, SEQ_MODULO // 2 - 1))
+        (lockstep 0, real time watchdog_periods; at most 8, so that an answer to a frame before this
+        period is never more than 7 frames older than the newest one before it: unambiguous modulo 16)."""
+        self._window = max(0, min(frames_before, SEQ_MODULO // 2))
