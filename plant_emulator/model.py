@@ -1,7 +1,8 @@
 """The PMSM in the rotor (dq) frame, integrated with a fixed-step RK4 under a zero-order-hold αβ voltage.
 
 State (plain floats): i_d, i_q [A], omega_m [mechanical rad/s], theta_e [electrical rad, wrapped
-to [−π, π]]; ``t`` counts the simulated time [s]. With u_d + j u_q = (u_α + j u_β) e^{−jθ_e} (the held αβ voltage rotated into dq at
+to [−π, π]]; ``t`` is the simulated time [s], counted in steps since the last reset or change of
+the step length, t = t_0 + n·dt (not a running sum: an event at 4.0 s falls on step 4000 at 1 ms). With u_d + j u_q = (u_α + j u_β) e^{−jθ_e} (the held αβ voltage rotated into dq at
 the *current* angle, inside every RK stage):
 
     L_d i_d' = u_d − R_s i_d + n_p ω_m L_q i_q
@@ -62,6 +63,9 @@ class PmsmModel:
         self._kt_J = 1.5 * n_p * pars.psi_f / pars.J
         self._kr_J = 1.5 * n_p * (pars.L_d - pars.L_q) / pars.J
         self._B_J = pars.B / pars.J
+        self._tau_scale = 1.5 * pars.n_p
+        self._psi_f = pars.psi_f
+        self._L_d_minus_L_q = pars.L_d - pars.L_q
 
     def reset(
         self, i_d: float = 0.0, i_q: float = 0.0, omega_m: float = 0.0, theta_e: float = 0.0, t: float = 0.0
@@ -71,13 +75,13 @@ class PmsmModel:
         self.i_q = float(i_q)
         self.omega_m = float(omega_m)
         self.theta_e = math.remainder(float(theta_e), _TAU)
-        self.t = float(t)
+        self.t = self._t_0 = float(t)
+        self._steps = 0
 
     @property
     def tau_e(self) -> float:
         """Electromagnetic torque τ_e = 1.5 n_p (ψ_f i_q + (L_d − L_q) i_d i_q) [N·m]."""
-        p = self.pars
-        return 1.5 * p.n_p * (p.psi_f + (p.L_d - p.L_q) * self.i_d) * self.i_q
+        return self._tau_scale * (self._psi_f + self._L_d_minus_L_q * self.i_d) * self.i_q
 
     def trip(self) -> str:
         """The protection that fires on the present state: "over_current" (|i_dq| > i_trip),
@@ -107,10 +111,17 @@ class PmsmModel:
                 raise ValueError(f"dt must be a finite time > 0 s, got {dt!r}")
             self._n_cached = self.substeps or max(1, math.ceil(dt / self.h_max - 1e-9))
             self._dt_cached = dt
+            self._t_0 = self.t
+            self._steps = 0
         n = self._n_cached
         h = dt / n
         h2 = 0.5 * h
         h6 = h / 6.0
+        p = self._n_p
+        # θ_e' = n_p ω_m: the step sizes times n_p, formed once (h2 * p * w is (h2 * p) * w: the same floats)
+        h2p = h2 * p
+        hp = h * p
+        h6p = h6 * p
         cos = math.cos
         sin = math.sin
         ua_Ld = u_alpha * self._inv_L_d
@@ -126,7 +137,6 @@ class PmsmModel:
         kr = self._kr_J
         B_J = self._B_J
         tl = tau_load * self._inv_J
-        p = self._n_p
         i_d = self.i_d
         i_q = self.i_q
         w = self.omega_m
@@ -141,7 +151,7 @@ class PmsmModel:
             x_d = i_d + h2 * d1
             x_q = i_q + h2 * q1
             x_w = w + h2 * w1
-            x_th = th + h2 * p * w
+            x_th = th + h2p * w
             c = cos(x_th)
             s = sin(x_th)
             d2 = ua_Ld * c + ub_Ld * s - R_L_d * x_d + pLq_Ld * x_w * x_q
@@ -151,7 +161,7 @@ class PmsmModel:
             y_d = i_d + h2 * d2
             y_q = i_q + h2 * q2
             y_w = w + h2 * w2
-            y_th = th + h2 * p * x_w
+            y_th = th + h2p * x_w
             c = cos(y_th)
             s = sin(y_th)
             d3 = ua_Ld * c + ub_Ld * s - R_L_d * y_d + pLq_Ld * y_w * y_q
@@ -161,7 +171,7 @@ class PmsmModel:
             z_d = i_d + h * d3
             z_q = i_q + h * q3
             z_w = w + h * w3
-            z_th = th + h * p * y_w
+            z_th = th + hp * y_w
             c = cos(z_th)
             s = sin(z_th)
             d4 = ua_Ld * c + ub_Ld * s - R_L_d * z_d + pLq_Ld * z_w * z_q
@@ -170,10 +180,11 @@ class PmsmModel:
 
             i_d += h6 * (d1 + 2.0 * (d2 + d3) + d4)
             i_q += h6 * (q1 + 2.0 * (q2 + q3) + q4)
-            th += h6 * p * (w + 2.0 * (x_w + y_w) + z_w)
+            th += h6p * (w + 2.0 * (x_w + y_w) + z_w)
             w += h6 * (w1 + 2.0 * (w2 + w3) + w4)
         self.i_d = i_d
         self.i_q = i_q
         self.omega_m = w
         self.theta_e = math.remainder(th, _TAU)
-        self.t += dt
+        self._steps += 1
+        self.t = self._t_0 + self._steps * dt

@@ -6,12 +6,14 @@ one object, so a scenario's machine follows the same rules offline, in lockstep 
     measure() -> (i_a, i_b, θ_e, ω_m)      y = sensors(x(t))                  (SENSORS)
     hold(u_α, u_β)                          the voltage applied from now on, through the inverter (ZOH)
     advance(dt) -> trip reason or ""        x over [t, t + dt] with the held voltage and τ_load held
-    truth() -> TRUTH row                    (ω_m, i_d, i_q, τ_load, τ_e) of the true machine, now
+    truth() -> TRUTH row                    (ω_m, i_d, i_q, τ_load, τ_e): the true machine now and the
+                                            load torque it will be held at over the next step
 
-Each advance first applies [plant.drift] for time t, evaluates τ_load(t, ω_m(t)) and calls the step
-hooks, then integrates (PmsmModel.step) and checks the protections (PmsmModel.trip). The clock counts
-steps, t = t_0 + n·dt, instead of adding dt up, so an event at a multiple of the period (a load step
-at 4.0 s) falls on the tick the controller's t = k·T puts it on.
+τ_load(t, ω_m(t)) is evaluated whenever the machine arrives at a time t (at the start and after each
+step), so it is the torque of the step that begins there. Each advance applies [plant.drift] for time
+t, calls the step hooks, integrates (PmsmModel.step) and checks the protections (PmsmModel.trip). The
+model's clock counts steps, t = t_0 + n·dt, so an event at a multiple of the period (a load step at
+4.0 s) falls on the tick the controller's t = k·T puts it on.
 
 
 - a trip ("over_current", "over_speed", "non_finite") latches in `tripped` (the first reason): the
@@ -24,6 +26,7 @@ at 4.0 s) falls on the tick the controller's t = k·T puts it on.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -48,6 +51,7 @@ class Plant:
     Attributes: `model` (true state), `pars` (true machine data at t = 0), `u_alpha`/`u_beta` (the
     voltage held, after the inverter), `tau_load` (the load torque held over the current step),
     `tripped` (first trip reason, "" when none), `frame_loss` (FrameLoss).
+    Change the state only through these methods: τ_load is evaluated when the machine arrives at a time.
     """
 
     def __init__(self, config: PlantConfig, seed: int, frame_loss: float = 0.0, hooks: Sequence[PlantHook] = (),
@@ -65,41 +69,41 @@ class Plant:
         self._drift = config.drift_applier()
         self.u_alpha = 0.0
         self.u_beta = 0.0
-        self.tau_load = 0.0
+        self.tau_load = self.load.torque(self.model.t, self.model.omega_m)
         self.tripped = ""
-        self._dt = 0.0
-        self._t_base = self.model.t
-        self._steps = 0
-
-    def measure(self) -> tuple[float, float, float, float]:
-        """(i_a [A], i_b [A], θ_e [electrical rad], ω_m [mechanical rad/s]) as the sensors see the machine now."""
-        return self.sensors.measure(self.model)
+        # bound once: each is called every step
+        self._limit = self.inverter.apply
+        self._step = self.model.step
+        self._trip = self.model.trip
+        self._torque = self.load.torque
+        #: measure() -> (i_a [A], i_b [A], θ_e [electrical rad], ω_m [mechanical rad/s]) as the sensors see
+        #: the machine now (the sensor model bound to this machine: one call on the hot path)
+        self.measure: Callable[[], tuple[float, float, float, float]] = functools.partial(self.sensors.measure,
+                                                                                          self.model)
 
     def hold(self, u_alpha: float, u_beta: float) -> None:
         """Apply the αβ command [V] (through the inverter's limit) from now on; ignored while tripped (0 V)."""
         if not self.tripped:
-            self.u_alpha, self.u_beta = self.inverter.apply(u_alpha, u_beta)
+            self.u_alpha, self.u_beta = self._limit(u_alpha, u_beta)
 
     def advance(self, dt: float) -> str:
         """Integrate over [t, t + dt] (rules in the module docstring); the trip reason of this step or ""."""
         model = self.model
-        t = model.t
-        if dt != self._dt:
-            self._dt, self._t_base, self._steps = dt, t, 0
         if self._drift is not None:
-            self._drift.apply(model, t)
-        self.tau_load = tau_load = self.load.torque(t, model.omega_m)
-        for hook in self.hooks:
-            hook(self._subject, t, tau_load)
-        model.step(self.u_alpha, self.u_beta, tau_load, dt)
-        self._steps += 1
-        model.t = self._t_base + self._steps * dt
-        reason = model.trip()
+            self._drift.apply(model, model.t)
+        tau_load = self.tau_load
+        if self.hooks:
+            t = model.t
+            for hook in self.hooks:
+                hook(self._subject, t, tau_load)
+        self._step(self.u_alpha, self.u_beta, tau_load, dt)
+        reason = self._trip()
         if reason:
             self.tripped = self.tripped or reason
             self.u_alpha = self.u_beta = 0.0
             if reason == "non_finite":
                 model.reset(theta_e=0.0, t=model.t)
+        self.tau_load = self._torque(model.t, model.omega_m)
         return reason
 
     def clear_trip(self) -> None:

@@ -24,7 +24,6 @@ from hil.config.scenario import Scenario
 from hil.engine.control_task import CONTROL_FAULTS, ControlTask
 from hil.results.trace import TraceBuffer, scenario_metrics
 from plant_emulator.plant import TRUTH_SIGNALS, Plant
-from plant_emulator.trace import truth_hook
 
 
 @dataclass
@@ -43,12 +42,13 @@ def run_sil(scenario: Scenario, controller_name: str | None = None, recorder=Non
     task = ControlTask(scenario, controller_name)
     ts = scenario.run.ts_s
     n = scenario.run.n_ticks
-    truth: list[tuple] = []
-    hooks = (_truth_rows(truth),) + (() if recorder is None else (truth_hook(recorder),))
-    plant = Plant(scenario.plant, scenario.run.seed, scenario.faults.frame_loss, hooks)
+    truth: list[tuple] = [()] * n
+    plant = Plant(scenario.plant, scenario.run.seed, scenario.faults.frame_loss)
     trace = TraceBuffer(n, TRUTH_SIGNALS)
-    measure, advance, hold, lost = plant.measure, plant.advance, plant.hold, plant.frame_loss.lost
+    measure, advance, hold, lost, truth_now = (plant.measure, plant.advance, plant.hold, plant.frame_loss.lost,
+                                               plant.truth)
     control, snapshot, record = task.step, task.signals.snapshot, trace.record
+    lossy = plant.frame_loss.p > 0.0
     faults: list[str] = []
     running = True
     trip_reported = False
@@ -69,10 +69,13 @@ def run_sil(scenario: Scenario, controller_name: str | None = None, recorder=Non
                 record(k, t, values)
                 if recorder is not None:
                     recorder.record_controller(t, values)
+        truth[k] = row = truth_now()
+        if recorder is not None:
+            recorder.record_plant(t, row)
         if advance(ts) and not trip_reported:
             trip_reported = True
             faults.append(f"plant trip: {plant.tripped}")
-        if not lost():
+        if not (lossy and lost()):
             hold(u_alpha, u_beta)
     cpu_s = time.process_time() - cpu0
     for name, column in zip(TRUTH_SIGNALS, np.array(truth, dtype=float).reshape(n, len(TRUTH_SIGNALS)).T):
@@ -84,13 +87,3 @@ def run_sil(scenario: Scenario, controller_name: str | None = None, recorder=Non
     if "rmse_speed" in metrics and not math.isfinite(metrics["rmse_speed"]):
         metrics["rmse_speed"] = None
     return SilResult(task.controller_name, metrics, cols, cpu_s)
-
-
-def _truth_rows(rows: list):
-    """A PlantHook appending the plant's `truth()` row of every step to `rows`."""
-    append = rows.append
-
-    def hook(plant: Plant, t_s: float, tau_load: float) -> None:
-        append(plant.truth())
-
-    return hook
