@@ -164,10 +164,6 @@ class PlantNode:
         return self.plant.model
 
     @property
-    def inverter(self):
-        return self.plant.inverter
-
-    @property
     def u_alpha(self) -> float:
         return self.plant.u_alpha
 

@@ -234,7 +234,7 @@ def test_random_frames_never_raise_and_each_counts_once(node):
             data = protect(fid, data)
         node.handle(frame(fid, data))
         node.latch_voltage()
-        assert abs(complex(node.u_alpha, node.u_beta)) <= node.inverter.u_max + 1e-9
+        assert abs(complex(node.u_alpha, node.u_beta)) <= node.plant.inverter.u_max + 1e-9
     assert node.counters.received == n
 
 
