@@ -5,7 +5,7 @@ fallback (python-can `virtual` bus, plant emulator in this process).  With a rea
 a separate process (`python -m hil plant`); the controller node runs in this process.
 Embedded, lockstep runs the plant in its own thread; embedded real time runs the plant's ticks
 in the controller's scheduler thread just before each control tick (two spinning loops in one
-process would fight over the GIL; hil.engine.loops.embedded_plant_ticks), so a period still carries SENSORS k → VOLTAGE k over the bus
+process would fight over the GIL), so a period still carries SENSORS k → VOLTAGE k over the bus
 and the plant applies VOLTAGE k from period k+1 on.  There a stall of the process stalls both
 sides alike, so the plant advances by executed control periods only: a skipped deadline pauses
 simulated time instead of holding a voltage for the length of the stall; the skips are counted
@@ -85,10 +85,10 @@ class PlantHandle:
 
     def _start_thread(self, scenario: Scenario, spec: str, node_id: int, recorder) -> None:
         from drivers.bus import open_bus
-        from drivers.protocol import Codec
         from hil.engine.loops import embedded_plant_ticks, run_node
         from plant_emulator.node import CONSUMES, PlantNode
         from plant_emulator.trace import truth_hook
+        from drivers.protocol import Codec
 
         codec = Codec(node_id)
         bus = open_bus(spec, receive_ids=[codec.ids[m] for m in CONSUMES])
