@@ -149,7 +149,7 @@ class DiodeBridge:
             x = self._substep(x, h)
         model.i_d, model.i_q, model.omega_m = x[0], x[1], x[2]
         model.theta_e = math.remainder(x[3], 2.0 * math.pi)
-        model.t += dt
+        model._advance_clock(dt)
 
     def _coasts(self, model, dt: float, n: int) -> bool:
         """Zero current below the rectifier onset: RK4 of J ω_m' = −B ω_m − τ_load, θ_e' = n_p ω_m over n
@@ -183,7 +183,7 @@ class DiodeBridge:
             self._set_mode()
         model.omega_m = w
         model.theta_e = math.remainder(th, 2.0 * math.pi)
-        model.t += dt
+        model._advance_clock(dt)
         return True
 
     # ---- diode states -----------------------------------------------------------------------------

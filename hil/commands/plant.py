@@ -23,7 +23,7 @@ from hil.clock.rt import signal_when_parent_exits
 from hil.commands import options
 from hil.config.plant import node_cfg_from_scenario, plant_config_from_dict
 from hil.config.scenario import load_scenario
-from hil.engine.plant_loops import run_node
+from hil.engine.loops import run_node
 from hil.session.bench import choose_bus
 from hil.errors import ConfigError
 from plant_emulator.config import PlantConfig
@@ -106,8 +106,8 @@ def summary(node: PlantNode, mode: str) -> dict:
         "faults": [f.name for f in Fault if f & node.faults],
         "rx": node.counters.as_dict(),
         "frames_lost_injected": node.frames_lost_injected,
-        "tx_errors": node.tx_errors,
-        "rx_errors": node.rx_errors,
+        "tx_errors": node.endpoint.tx_errors,
+        "rx_errors": node.endpoint.rx_errors,
         "bus_errors": node.bus_errors,
         "overruns": node.overruns,
         "transitions": [
