@@ -144,6 +144,9 @@ class PlantNode:
         self._k_sent = -1
         self._k_accepted = -1
         self._u_new = (0.0, 0.0)
+        #: what the controller's last HEARTBEAT_CTRL said (True until one says otherwise: a controller that
+        #: sends no heartbeat, e.g. a scripted test peer, is taken at its VOLTAGE frames)
+        self.controller_running = True
         self.transitions: list[tuple[float, NodeState, Fault]] = []
         # the clock's settings (begin_lockstep / begin_fixed_period) and its per-period bookkeeping
         self._window = 0
@@ -284,7 +287,17 @@ class PlantNode:
             return self._take_voltage(values)
         if msg is Msg.HOST_COMMAND:
             self._command(values["command"])
+        elif msg is Msg.HEARTBEAT_CTRL:
+            self._controller_state(int(values["state"]))
         return False
+
+    def _controller_state(self, state: int) -> None:
+        """The controller announces its state (cyclically, and at once on a change): outside RUNNING it only
+        answers zero voltage, which an active inverter would apply as a short circuit — so from the next
+        period on (as a VOLTAGE frame would) the inverter goes to its safe state, until it is RUNNING again."""
+        self.controller_running = state == NodeState.RUNNING
+        if not self.controller_running:
+            self._u_new = (0.0, 0.0)
 
     def _take_voltage(self, values: tuple) -> bool:
         seq_echo, _, u_alpha, u_beta = values
@@ -328,7 +341,7 @@ class PlantNode:
         self.state = state
         if state in _ZERO_VOLTAGE_STATES:
             self._u_new = (0.0, 0.0)
-            self.plant.hold(0.0, 0.0)
+            self.plant.release()
         self.transitions.append((self.model.t, state, self.faults))
 
     def trip(self, fault: Fault) -> None:
@@ -351,9 +364,13 @@ class PlantNode:
     # ---- one period ---------------------------------------------------------------------------
 
     def latch_voltage(self) -> None:
-        """The newest valid voltage becomes the applied one for the next plant period (via the inverter)."""
+        """The newest valid voltage becomes the applied one for the next plant period (via the inverter);
+        the inverter modulates only while this node and the controller are both RUNNING."""
         if self.state is NodeState.RUNNING:
-            self.plant.hold(*self._u_new)
+            if self.controller_running:
+                self.plant.hold(*self._u_new)
+            else:
+                self.plant.release()
 
     def sample_and_send(self) -> None:
         """Measure the machine at t_k and send SENSORS k (sensor full scale = the wire range)."""

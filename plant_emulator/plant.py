@@ -16,8 +16,11 @@ model's clock counts steps, t = t_0 + n·dt, so an event at a multiple of the pe
 4.0 s) falls on the tick the controller's t = k·T puts it on.
 
 
+- the inverter modulates only between a `hold` and the next `release()` (or trip): released, it is in the
+  scenario's safe state ([plant] safe_state, default pulse inhibit: gates off, the motor coasts and current
+  flows only through the diodes above the rectifier onset; or an active short circuit), PmsmModel.step_off;
 - a trip ("over_current", "over_speed", "non_finite") latches in `tripped` (the first reason): the
-  held voltage becomes 0 V at once and `hold` is ignored until `clear_trip()`;
+  inverter is released at once and `hold` is ignored until `clear_trip()`;
 - a non-finite state is also reset to rest (i_dq = 0, ω_m = 0, θ_e = 0, the clock kept), so neither the
   sensors nor the integrator ever see NaN again.
 
@@ -69,11 +72,15 @@ class Plant:
         self._drift = config.drift_applier()
         self.u_alpha = 0.0
         self.u_beta = 0.0
+        #: True while the inverter modulates the held voltage; False: gates in the safe state (no voltage command)
+        self.modulating = False
+        self.safe_state = config.safe_state
         self.tau_load = self.load.torque(self.model.t, self.model.omega_m)
         self.tripped = ""
         # bound once: each is called every step
         self._limit = self.inverter.apply
         self._step = self.model.step
+        self._step_off = self.model.step_off
         self._trip = self.model.trip
         self._torque = self.load.torque
         #: measure() -> (i_a [A], i_b [A], θ_e [electrical rad], ω_m [mechanical rad/s]) as the sensors see
@@ -82,9 +89,15 @@ class Plant:
                                                                                           self.model)
 
     def hold(self, u_alpha: float, u_beta: float) -> None:
-        """Apply the αβ command [V] (through the inverter's limit) from now on; ignored while tripped (0 V)."""
+        """Modulate the αβ command [V] (through the inverter's limit) from now on; ignored while tripped."""
         if not self.tripped:
             self.u_alpha, self.u_beta = self._limit(u_alpha, u_beta)
+            self.modulating = True
+
+    def release(self) -> None:
+        """Stop modulating: the inverter goes to its safe state (pulse inhibit or ASC) until the next `hold`."""
+        self.modulating = False
+        self.u_alpha = self.u_beta = 0.0
 
     def advance(self, dt: float) -> str:
         """Integrate over [t, t + dt] (rules in the module docstring); the trip reason of this step or ""."""
@@ -96,18 +109,24 @@ class Plant:
             t = model.t
             for hook in self.hooks:
                 hook(self._subject, t, tau_load)
-        self._step(self.u_alpha, self.u_beta, tau_load, dt)
-        reason = self._trip()
+        if self.modulating:
+            self._step(self.u_alpha, self.u_beta, tau_load, dt)
+            reason = self._trip()
+        else:
+            # gates off, the diodes only take current out: the step's peak current is at its start
+            at_start = self._trip()
+            self._step_off(self.safe_state, tau_load, dt)
+            reason = at_start or self._trip()
         if reason:
             self.tripped = self.tripped or reason
-            self.u_alpha = self.u_beta = 0.0
+            self.release()
             if reason == "non_finite":
                 model.reset(theta_e=0.0, t=model.t)
         self.tau_load = self._torque(model.t, model.omega_m)
         return reason
 
     def clear_trip(self) -> None:
-        """Release the trip latch (the voltage stays 0 V until the next `hold`)."""
+        """Release the trip latch (the inverter stays in its safe state until the next `hold`)."""
         self.tripped = ""
 
     def truth(self) -> tuple[float, float, float, float, float]:

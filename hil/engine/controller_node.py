@@ -178,7 +178,7 @@ class ControllerNode:
             self.enable()
         elif cmd == Command.DISABLE:
             if self.state is NodeState.RUNNING:
-                self.state = NodeState.DISABLED
+                self._set_state(NodeState.DISABLED)
                 self._event("DISABLED by host command")
         elif cmd == Command.CLEAR_FAULT:
             self.clear()
@@ -195,15 +195,22 @@ class ControllerNode:
     def enable(self) -> None:
         if self.state is NodeState.DISABLED:
             self.task.reset()
-            self.state = NodeState.RUNNING
+            self._set_state(NodeState.RUNNING)
             self._event(f"RUNNING ({self.task.controller_name})")
 
     def clear(self) -> None:
         if self.state is NodeState.FAULT:
             self.faults = Fault(0)
             self._stale = 0
-            self.state = NodeState.DISABLED
+            self._set_state(NodeState.DISABLED)
             self._event("fault cleared: DISABLED")
+
+    def _set_state(self, state: NodeState) -> None:
+        """Enter `state`; a change is announced at once with a HEARTBEAT_CTRL (besides the cyclic ones), so the
+        plant turns its inverter off (its safe state) within a period of the controller leaving RUNNING."""
+        if state is not self.state:
+            self.state = state
+            self.slow.send_heartbeat()
 
     def _bench_time(self) -> float:
         return (self._k - self._k0) * self.ts_s if self._k0 is not None else 0.0
@@ -221,7 +228,7 @@ class ControllerNode:
         """
         new = fault & ~self.faults
         self.faults |= fault
-        self.state = NodeState.FAULT
+        self._set_state(NodeState.FAULT)
         if new:
             self.fault_log.append(f"t={self._bench_time():.4f} s: {reason}")
             self._event(f"FAULT: {reason}", "ERROR")

@@ -45,8 +45,8 @@ def run_sil(scenario: Scenario, controller_name: str | None = None, recorder=Non
     truth: list[tuple] = [()] * n
     plant = Plant(scenario.plant, scenario.run.seed, scenario.faults.frame_loss)
     trace = TraceBuffer(n, TRUTH_SIGNALS)
-    measure, advance, hold, lost, truth_now = (plant.measure, plant.advance, plant.hold, plant.frame_loss.lost,
-                                               plant.truth)
+    measure, advance, hold, release, lost, truth_now = (plant.measure, plant.advance, plant.hold, plant.release,
+                                                        plant.frame_loss.lost, plant.truth)
     control, snapshot, record = task.step, task.signals.snapshot, trace.record
     lossy = plant.frame_loss.p > 0.0
     faults: list[str] = []
@@ -76,7 +76,10 @@ def run_sil(scenario: Scenario, controller_name: str | None = None, recorder=Non
             trip_reported = True
             faults.append(f"plant trip: {plant.tripped}")
         if not (lossy and lost()):
-            hold(u_alpha, u_beta)
+            if running:
+                hold(u_alpha, u_beta)
+            else:
+                release()  # a faulted controller only answers zero: the inverter goes to its safe state
     cpu_s = time.process_time() - cpu0
     for name, column in zip(TRUTH_SIGNALS, np.array(truth, dtype=float).reshape(n, len(TRUTH_SIGNALS)).T):
         trace.columns[name][:] = column

@@ -48,7 +48,9 @@ def lockstep_run(plant_bus, ctrl_bus, plant=None, script=rotating_voltage, answe
 
 
 def offline(plant: PlantConfig, voltages, ts_s: float):
-    """PmsmModel fed u_{k-1} over [t_k, t_k+1] (the bench's one period of delay); rows of the state at t_k."""
+    """PmsmModel fed u_{k-1} over [t_k, t_k+1] (the bench's one period of delay); rows of the state at t_k.
+
+    Before the first VOLTAGE (period 0) the inverter is in its safe state (pulse inhibit by default)."""
     model = PmsmModel(plant.true_pars, substeps=plant.substeps)
     rows = []
     u_prev = (0.0, 0.0)
@@ -56,7 +58,10 @@ def offline(plant: PlantConfig, voltages, ts_s: float):
         t = k * ts_s
         tau = plant.load.torque(t, model.omega_m)
         rows.append((t, *u_prev, tau, model.i_d, model.i_q, model.omega_m, model.theta_e))
-        model.step(*u_prev, tau, ts_s)
+        if k == 0:
+            model.step_off(plant.safe_state, tau, ts_s)
+        else:
+            model.step(*u_prev, tau, ts_s)
         u_prev = u
     return np.array(rows)
 

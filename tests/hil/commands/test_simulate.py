@@ -19,6 +19,9 @@ def test_a_controller_fault_exits_3_with_a_fault_verdict_and_no_traceback(tmp_pa
     assert "Traceback" not in proc.stderr
     report = json.loads(proc.stdout)
     assert report["passed"] is False
-    (fault,) = report["faults"]
+    fault, *after = report["faults"]
     assert fault.startswith("t=0.1360 s: controller fault: u_alpha = nan is not finite")
-    assert json.loads((tmp_path / "out" / "report.json").read_text())["faults"] == [fault]
+    # the inverter then goes to its safe state (pulse inhibit): the motor coasts, and the scenario's
+    # active 14-N·m load from 1 s on drives it backwards to the over-speed trip — physics, reported too
+    assert after == ["plant trip: over_speed"]
+    assert json.loads((tmp_path / "out" / "report.json").read_text())["faults"] == report["faults"]
