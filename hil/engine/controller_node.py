@@ -30,6 +30,7 @@ from collections.abc import Callable
 import can
 
 from drivers.bus import BusMonitor
+from drivers.busload import FRAME_BITS
 from drivers.e2e import COUNTER_MODULO
 from drivers.endpoint import Endpoint, SlowFrames
 from drivers.protocol import Codec, Command, ControllerKind, Fault, Msg, NodeState
@@ -75,6 +76,10 @@ class ControllerNode:
         self.endpoint = Endpoint(bus, codec, CONSUMES, self._bus_failed, send_timeout_s=SEND_TIMEOUT_S)
         self.slow = SlowFrames(self.endpoint, Msg.CTRL_STATUS, Msg.HEARTBEAT_CTRL, self.status_values,
                                tick_s=scenario.run.ts_s)
+        # looked up once: each is used every period
+        self._rx, self._meter = self.endpoint.counters, self.endpoint.meter
+        self._receive, self._drain = self.endpoint.receiver.receive, self.endpoint.drain
+        self._handle, self._service_slow = self.handle, self.slow.service
         self.monitor = BusMonitor(bus)  # error frames, bus state, frames that are not ours
         self._lateness_max_s = codec.signal_range(Msg.CTRL_STATUS, "worst_lateness")[1]
         self._setpoint_range = codec.signal_range(Msg.CTRL_STATUS, "omega_m_ref")
@@ -113,9 +118,8 @@ class ControllerNode:
         self._row_values: tuple = ()
         # the clock's settings (begin_lockstep / begin_fixed_period) and per-period timing
         self._loop_stats = None
-        self._on_deadlines = False
         self._load_window_s: float | None = None
-        self._t_due: float | None = None
+        self._t_due = 0.0
         self._t_wake = 0.0
         self._heard = False
         self._heard_at = 0.0
@@ -127,7 +131,7 @@ class ControllerNode:
     @property
     def bus_load(self) -> float:
         """Busy fraction of the bus over the last window (drivers.busload.BusLoadMeter)."""
-        return self.endpoint.meter.load
+        return self._meter.load
 
     # -- frames in -------------------------------------------------------------------------------
 
@@ -135,8 +139,8 @@ class ControllerNode:
         """Classify one received frame and act on it; never raises for bad input."""
         if not self.monitor.observe(msg):
             return
-        self.endpoint.meter.count(len(msg.data))
-        got = self.endpoint.receiver.receive(msg.arbitration_id, msg.data)
+        self._meter.bits += FRAME_BITS[len(msg.data)]
+        got = self._receive(msg.arbitration_id, msg.data)
         if got is None:
             return
         kind, values = got
@@ -279,12 +283,10 @@ class ControllerNode:
         if self.recorder is None or self._row_t is None:
             return
         t_wake = self._t_wake
-        lateness_s = 0.0 if self._t_due is None else t_wake - self._t_due
-        ep = self.endpoint
-        rx = ep.counters
+        ep, rx = self.endpoint, self._rx
         self.recorder.record_controller(
-            self._row_t, self._row_values, (lateness_s, time.perf_counter() - t_wake, self.deadline_misses),
-            (ep.frames_tx, rx.ok + rx.rejected, rx.crc + rx.counter, rx.lost + ep.tx_errors, ep.meter.load))
+            self._row_t, self._row_values, (t_wake - self._t_due, time.perf_counter() - t_wake, self.deadline_misses),
+            (ep.frames_tx, rx.ok + rx.rejected, rx.crc + rx.counter, rx.lost + ep.tx_errors, self._meter.load))
 
     def status_values(self) -> dict:
         """Every CTRL_STATUS signal (all pages) as it would be sent now."""
@@ -296,7 +298,7 @@ class ControllerNode:
             "faults": int(self.faults),
             "deadline_misses": min(self.deadline_misses, 0xFFFF),
             "worst_lateness": min(self.worst_lateness_s, self._lateness_max_s),
-            **self.endpoint.counters.status_signals(),
+            **self._rx.status_signals(),
             "controller": int(KIND_OF_CONTROLLER[self.task.controller_name]),
             "omega_m_ref": min(max(setpoint, self._setpoint_range[0]), self._setpoint_range[1]),
         }
@@ -304,10 +306,9 @@ class ControllerNode:
     # -- the loops' node protocol (hil.engine.loops) ---------------------------------------------------
 
     def begin_lockstep(self) -> None:
-        """No deadlines (lateness 0, no loop statistics); bus load per simulated second; the peer's silence timed from now."""
+        """No deadlines: a period is due when its SENSORS frame arrives (lateness 0), no loop statistics;
+        bus load per simulated second; the peer's silence timed from now."""
         self._loop_stats = None
-        self._on_deadlines = False
-        self._t_due = None
         self._load_window_s = LOAD_WINDOW_TICKS * self.ts_s
         self._heard_at = time.perf_counter()
 
@@ -315,30 +316,32 @@ class ControllerNode:
         """Lateness from each tick's deadline; `stats` (hil.clock.loopstats.LoopStats of the scheduler, if
         any) feeds the deadline figures of CTRL_STATUS and the report; bus load per wall second."""
         self._loop_stats = stats
-        self._on_deadlines = True
         self._load_window_s = None
 
     def start(self, t_s: float) -> None:
-        """A period begins; in real time `t_s` is its deadline, which the wake lateness is measured from."""
-        if self._on_deadlines:
-            self._t_due = t_s
+        """A period begins; `t_s` is its deadline, which the wake lateness is measured from (a lockstep
+        read moves it to the arrival of the SENSORS frame)."""
+        self._t_due = t_s
 
     def read(self, timeout_s: float) -> bool:
         """Frames in; True once a fresh SENSORS frame waits for its answer. read(0) drains the queue (a
         real-time tick, timed from here); a read that may wait takes one frame, timed from its arrival,
-        and answers a repeat of the SENSORS frame already answered again (the lockstep hand-shake)."""
+        and answers a repeat of the SENSORS frame already answered again (the lockstep hand-shake);
+        there the frame's arrival is the period's due time."""
         if timeout_s <= 0.0:
             self._t_wake = time.perf_counter()
-            self.endpoint.drain(self.handle)
+            self._drain(self._handle)
             return self._fresh
-        if not self._fresh:
-            frame = self.endpoint.recv(timeout_s)
-            self._heard = frame is not None
-            if frame is not None:
-                self._heard_at = self._t_wake = time.perf_counter()
-                self.handle(frame)
-                if not self._fresh and self._is_repeat(frame):
-                    self.send_voltage(self._sensors[0], self._last_u_alpha, self._last_u_beta)
+        if self._fresh:  # read before the loop (await_first_sensors): due now
+            self._t_wake = self._t_due = time.perf_counter()
+            return True
+        frame = self.endpoint.recv(timeout_s)
+        self._heard = frame is not None
+        if frame is not None:
+            self._heard_at = self._t_wake = self._t_due = time.perf_counter()
+            self.handle(frame)
+            if not self._fresh and self._is_repeat(frame):
+                self.send_voltage(self._sensors[0], self._last_u_alpha, self._last_u_beta)
         return self._fresh
 
     def update(self) -> None:
@@ -350,7 +353,7 @@ class ControllerNode:
             self._telemetry()
         elif self._sensors is not None:
             self._stale_tick()
-        self.slow.service(n)
+        self._service_slow(n)
         if n % LOAD_WINDOW_TICKS == 0:
             self._sample_load()
 
@@ -400,7 +403,7 @@ class ControllerNode:
             snap = self._loop_stats.snapshot()
             self.deadline_misses = snap.deadline_misses
             self.worst_lateness_s = snap.lateness_max_s
-        self.endpoint.meter.update(self._load_window_s)
+        self._meter.update(self._load_window_s)
 
     def shutdown(self) -> None:
         """Zero voltage, then every status page (final counters) and a heartbeat with state STOPPED."""

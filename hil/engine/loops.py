@@ -92,29 +92,42 @@ class FixedPeriodTick:
     """The fixed-period loop body for one node: `tick(k, t_due_s)` runs period k, False when the run is over.
 
     A jump in k (deadlines the scheduler skipped) is caught up first with `skip`; then
-    read(0) → start(t_due_s) → update.
+    read(0) → start(t_due_s) → update. Once the node is done (or `stop()`), every later call returns
+    False at once, so a caller that ignores the answer (an embedded plant) runs nothing more.
     """
 
     def __init__(self, node: Node, stop: Callable[[], bool] = _never, stats: LoopStats | None = None) -> None:
         self.node = node
         self.stop = stop
         self._k_next = 0
+        self._over = False
+        # bound once: the tick runs every period
+        self._read, self._start, self._update, self._done = node.read, node.start, node.update, node.done
         node.begin_fixed_period(stats)
 
     def __call__(self, k: int, t_due_s: float) -> bool:
-        node = self.node
-        if self.stop() or node.done():
+        if self._over or self.stop():
             return False
+        if self._k_next < k:
+            self._catch_up(k)
+            if self._over:
+                return False
+        self._k_next = k + 1
+        self._read(0.0)
+        self._start(t_due_s)
+        self._update()
+        self._over = over = self._done()
+        return not over
+
+    def _catch_up(self, k: int) -> None:
+        """The deadlines before k that the scheduler skipped, one `skip` each, until the node is done."""
+        node = self.node
         while self._k_next < k:
             node.skip()
             self._k_next += 1
             if node.done():
-                return False
-        self._k_next = k + 1
-        node.read(0.0)
-        node.start(t_due_s)
-        node.update()
-        return not node.done()
+                self._over = True
+                return
 
 
 def run_fixed_period(node: Node, scheduler: FixedPeriodScheduler, stop: threading.Event,
