@@ -18,6 +18,7 @@ import errno
 import tomllib
 from collections.abc import Iterable
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import can
@@ -120,13 +121,14 @@ _RESERVED_OPTIONS = {"interface": "give it in --bus", "channel": "give it in --b
 
 
 def open_bus(spec: str | None, *, receive_ids: Iterable[int] = (), fd: bool = False,
-             options: dict[str, Any] | None = None) -> can.BusABC:
+             options: dict[str, Any] | None = None, log_path: str | Path | None = None) -> can.BusABC:
     """Open the bus described by `spec` (None: python-can's configuration) accepting only `receive_ids`.
 
     `options` are further python-can bus arguments (parse_bus_options), e.g. ``fd=True`` for CAN FD
     where the interface has it. The filters go to the kernel on SocketCAN (other interfaces filter
     in the driver or in python-can). Raises BusOpenError naming the interface and what to do when it
     cannot be opened — for a missing driver package, which package and how to install it.
+    With `log_path`, every frame sent and received is also logged there (drivers.canlog.LoggedBus).
     """
     filters = receive_filters(receive_ids)
     if spec is None:
@@ -144,9 +146,21 @@ def open_bus(spec: str | None, *, receive_ids: Iterable[int] = (), fd: bool = Fa
     if fd:
         kwargs["fd"] = True
     try:
-        return can.Bus(**kwargs)
+        bus = can.Bus(**kwargs)
     except Exception as exc:  # backends raise OSError, CanError, ImportError and even NameError
         raise BusOpenError(_open_failure_message(where, kwargs["interface"], kwargs.get("channel"), exc)) from exc
+    return bus if log_path is None else _logged(bus, log_path, kwargs["interface"], kwargs.get("channel"))
+
+
+def _logged(bus: can.BusABC, log_path: str | Path, interface: str, channel) -> can.BusABC:
+    """`bus` wrapped so that its frames go to the CAN log `log_path`; the bus is shut again if the log cannot start."""
+    from drivers.canlog import FrameLog, LoggedBus, log_channel
+
+    try:
+        return LoggedBus(bus, FrameLog(log_path, log_channel(interface, channel if channel is not None else 0)))
+    except BaseException:
+        bus.shutdown()
+        raise
 
 
 def configured_bus_spec() -> str | None:

@@ -4,6 +4,7 @@
      ├── BusSpecError           a bad ``INTERFACE:CHANNEL[@BITRATE]`` spec or a refused interface
      ├── BusOpenError           python-can could not open the bus (missing driver, interface down, …)
      ├── DbcError               the protocol DBC cannot be read or does not match the protocol
+ ├── CanLogError            a CAN log file that cannot be written (format, missing package, directory)
      ├── NodeIdError            a node ID outside 0..NODE_ID_MAX (also a ValueError)
      └── VcanUnavailable        a vcan interface is missing and cannot be created here
 
@@ -26,6 +27,10 @@ class BusOpenError(DriverError):
 
 class DbcError(DriverError):
     """The protocol DBC is unreadable or lacks a message the protocol needs."""
+
+
+class CanLogError(DriverError):
+    """A CAN log file (``--can-log``) that cannot be written: unknown format, a missing package, no such directory."""
 
 
 class NodeIdError(DriverError, ValueError):

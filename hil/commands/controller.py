@@ -15,7 +15,7 @@ import sys
 
 from hil.commands import options, status
 from hil.config.scenario import load_scenario
-from hil.session.outputs import claim_run_dir, write_report
+from hil.session.outputs import run_dir, write_report
 
 
 def add_controller_arguments(p: argparse.ArgumentParser) -> None:
@@ -29,10 +29,12 @@ def add_controller_arguments(p: argparse.ArgumentParser) -> None:
     options.add_out(p)
     options.add_json(p)
     options.add_rerun(p, default="off")
+    options.add_can_log(p)
 
 
 def run_controller(args: argparse.Namespace) -> int:
     from drivers.bus import open_bus
+    from drivers.canlog import log_stats
     from drivers.protocol import Codec, NodeState
     from hil.engine.controller_node import CONSUMES, ControllerNode
     from hil.results.report import table, to_json
@@ -45,8 +47,9 @@ def run_controller(args: argparse.Namespace) -> int:
         scenario = scenario.with_controller(args.controller)
     codec = Codec(args.node_id)
     args.bus = choose_bus(args.bus, embedded_fallback=False)[0]
-    bus = open_bus(args.bus, receive_ids=[codec.ids[m] for m in CONSUMES], options=options.bus_options(args))
-    out_dir = claim_run_dir(args.out, scenario, "controller")
+    with run_dir(args.out, scenario, "controller") as out_dir:  # removed again if the bus cannot be opened
+        bus = open_bus(args.bus, receive_ids=[codec.ids[m] for m in CONSUMES], options=options.bus_options(args),
+                       log_path=options.can_log_in(args, out_dir))
     telemetry = RunTelemetry(args.rerun, out_dir)
     node = ControllerNode(bus, codec, scenario, stop_on_fault=args.stop_on_fault, forever=args.forever,
                           recorder=telemetry.recorder())
@@ -67,6 +70,8 @@ def run_controller(args: argparse.Namespace) -> int:
         for s, handler in previous.items():
             signal.signal(s, handler)
     report = node.report()
+    report["frames"]["controller_tx"] = node.frames_tx
+    report["can_log"] = log_stats(bus)
     write_report(out_dir, report)
     print(to_json(report) if args.json else table(report))
     return status.FAULT if args.stop_on_fault and node.state is NodeState.FAULT else status.PASSED

@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import argparse
 import math
+from dataclasses import dataclass
+from pathlib import Path
 
 BUS_DEFAULT_HELP = ("default: python-can's configuration (can.rc, CAN_INTERFACE/CAN_CHANNEL/CAN_BITRATE, "
                     "~/.canrc) when it has one, else socketcan:vcan0 when vcan0 exists or can be created")
@@ -121,3 +123,47 @@ def in_process_note(spec: str) -> str:
     if spec.split(":", 1)[0] != "virtual":
         return ""
     return " (a virtual bus exists only inside this process: a controller elsewhere cannot reach it; use vcan0 or an adapter)"
+
+
+@dataclass(frozen=True)
+class InRunDir:
+    """A file in the run's folder, named before the folder exists (the value of a bare --can-log)."""
+
+    name: str
+
+
+#: what a bare `--can-log` writes: bus.blf in the run's folder
+CAN_LOG_DEFAULT = InRunDir("bus.blf")
+
+
+def can_log_path(text: str):
+    """argparse type of --can-log: a writable CAN log path whose suffix picks the format (drivers.canlog)."""
+    from drivers.canlog import check_log_path
+    from drivers.errors import CanLogError
+
+    try:
+        return check_log_path(text)
+    except CanLogError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def add_can_log(p: argparse.ArgumentParser, *, in_run_dir: bool = True) -> None:
+    """--can-log PATH: every frame this node sends and receives, in the format of PATH's suffix
+    (.blf .asc .log .csv .trc .mf4); `in_run_dir`: a bare --can-log writes <out>/bus.blf."""
+    from drivers.canlog import LOG_FORMATS
+
+    formats = " ".join(LOG_FORMATS)
+    if in_run_dir:
+        p.add_argument("--can-log", nargs="?", const=CAN_LOG_DEFAULT, type=can_log_path, metavar="PATH",
+                       help=f"log every frame this node sends and receives to PATH, format by suffix ({formats}); "
+                            f"bare --can-log: <out>/{CAN_LOG_DEFAULT.name} (docs/logs.md)")
+    else:
+        p.add_argument("--can-log", type=can_log_path, metavar="PATH",
+                       help=f"log every frame this node sends and receives to PATH, format by suffix ({formats}; docs/logs.md)")
+
+
+def can_log_in(args: argparse.Namespace, out_dir: Path) -> Path | None:
+    """The CAN log file of this run (None without --can-log): a bare --can-log is <out_dir>/bus.blf."""
+    if isinstance(args.can_log, InRunDir):
+        return out_dir / args.can_log.name
+    return args.can_log

@@ -18,6 +18,7 @@ import threading
 from pathlib import Path
 
 from drivers.bus import open_bus
+from drivers.canlog import log_stats
 from drivers.protocol import Fault, NodeState, frame_id
 from hil.clock.rt import signal_when_parent_exits
 from hil.commands import options
@@ -48,6 +49,7 @@ def add_plant_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-rt", action="store_true", help="real time: do not ask for SCHED_FIFO / frozen gc")
     options.add_json(p, "the exit summary")
     options.add_rerun(p, default="off")
+    options.add_can_log(p, in_run_dir=False)
     p.add_argument("--parent-pid", type=int, metavar="PID",
                    help="stop as on SIGTERM when process PID, the one that started this plant, exits "
                         "(even by SIGKILL); `up` passes its own")
@@ -125,7 +127,8 @@ def run_plant(args: argparse.Namespace) -> int:
         signal_when_parent_exits(args.parent_pid, signal.SIGTERM)
     try:
         spec = choose_bus(args.bus, embedded_fallback=False)[0]
-        bus = open_bus(spec, receive_ids=[frame_id(cfg.node_id, m) for m in CONSUMES], options=options.bus_options(args))
+        bus = open_bus(spec, receive_ids=[frame_id(cfg.node_id, m) for m in CONSUMES], options=options.bus_options(args),
+                       log_path=args.can_log)
         print(f"plant: {mode} on {spec}, node {cfg.node_id}, ts {cfg.ts_s * 1e3:g} ms"
               f"{options.in_process_note(spec)}; waiting for a controller", file=sys.stderr)
         try:
@@ -141,6 +144,7 @@ def run_plant(args: argparse.Namespace) -> int:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
     result = summary(node, mode)
+    result["can_log"] = log_stats(bus)
     if args.json:
         print(json.dumps(result))
     else:

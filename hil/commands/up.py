@@ -28,6 +28,7 @@ def add_up_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-progress", action="store_true", help="no progress line on stderr")
     p.add_argument("--figures", action="store_true", help="also write the static PNG figure set under <out>/figures/")
     options.add_rerun(p, default="save")
+    options.add_can_log(p)
 
 
 def _override(scenario: Scenario, args: argparse.Namespace) -> Scenario:
@@ -51,7 +52,8 @@ def run_up(args: argparse.Namespace) -> int:
     print(f"pmsm-bench up: {note}", file=sys.stderr)
     with run_dir(args.out, scenario, scenario.run.controller) as out_dir:
         run = run_bench(scenario, spec, embedded, out_dir, node_id=args.node_id, rerun=args.rerun,
-                        progress=not args.no_progress, figures=args.figures, bus_options=args.bus_opt)
+                        progress=not args.no_progress, figures=args.figures, bus_options=args.bus_opt,
+                        can_log=options.can_log_in(args, out_dir))
     report = run.report
     if args.json:
         print(to_json(report))
@@ -77,6 +79,8 @@ def next_steps(report: dict, out_dir) -> str:
         plant = f" {report['recording_plant']}" if report.get("recording_plant") else ""
         lines.append(f"  open the recording:   rerun {report['recording']}{plant}")
     lines.append(f"  the report:           {out_dir}/report.json")
+    if report.get("can_log"):
+        lines.append(f"  the CAN log:          {report['can_log']['path']} (`pmsm-bench replay` it)")
     if report["verdict"] == "FAULT":
         lines.append("  next: the faults above say what tripped; `pmsm-bench simulate` of the same scenario runs it offline")
     elif report["verdict"] == "FAIL":

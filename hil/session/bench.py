@@ -222,15 +222,18 @@ class BenchRun:
 
 
 def run_bench(scenario: Scenario, spec: str, embedded: bool, out_dir: Path, *, node_id: int = 1,
-              rerun=None, progress: bool = True, figures: bool = False, bus_options: tuple[str, ...] = ()) -> BenchRun:
+              rerun=None, progress: bool = True, figures: bool = False, bus_options: tuple[str, ...] = (),
+              can_log: Path | None = None) -> BenchRun:
     """Run `scenario` over the bus `spec` (from choose_bus) and judge it; writes out_dir/report.json
     (out_dir exists: hil.session.outputs.run_dir claims it).
 
     `bus_options` are KEY=VALUE python-can bus arguments (drivers.bus.parse_bus_options), given to both
-    nodes. `rerun` is a hil.telemetry.sink.SinkSpec (None: no telemetry). SIGINT/SIGTERM end the run
+    nodes. `rerun` is a hil.telemetry.sink.SinkSpec (None: no telemetry). `can_log`: the controller's
+    frames go to this CAN log (drivers.canlog; embedded, that is every frame on the bus). SIGINT/SIGTERM end the run
     early (zero voltage sent, report kept); the signals are listed in `BenchRun.interrupted`.
     """
     from drivers.bus import open_bus, parse_bus_options
+    from drivers.canlog import log_stats
     from drivers.protocol import Codec
     from hil.clock.scheduler import FixedPeriodScheduler
     from hil.engine.controller_node import CONSUMES, ControllerNode
@@ -242,7 +245,7 @@ def run_bench(scenario: Scenario, spec: str, embedded: bool, out_dir: Path, *, n
     codec = Codec(node_id)
     options = parse_bus_options(bus_options)
     nominal_load = nominal_bus_load(spec, scenario.run.ts_s, options.get("bitrate"))
-    bus = open_bus(spec, receive_ids=[codec.ids[m] for m in CONSUMES], options=options)
+    bus = open_bus(spec, receive_ids=[codec.ids[m] for m in CONSUMES], options=options, log_path=can_log)
     interrupted: list[int] = []
     telemetry = RunTelemetry(rerun or SinkSpec("off"), out_dir)
     telemetry.log_machine(scenario.plant.nominal, scenario.plant.true_pars)
@@ -281,6 +284,8 @@ def run_bench(scenario: Scenario, spec: str, embedded: bool, out_dir: Path, *, n
             signal.signal(s, handler)
 
     report = node.report()
+    report["frames"]["controller_tx"] = node.frames_tx
+    report["can_log"] = log_stats(bus)
     report["bus"] = spec
     report["bus_load_nominal"] = nominal_load
     report["embedded"] = embedded

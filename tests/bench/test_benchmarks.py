@@ -47,3 +47,9 @@ def test_telemetry_cost_reports_on_off_and_drops():
     assert {"tick_us_off", "tick_us_on", "rows_dropped"} <= set(out)
     assert out["rows_dropped"] == 0
     assert 0 < out["rows_recorded"] == out["rows_shipped"] < out["ticks"]
+
+
+def test_canlog_cost_reports_frame_cost_and_drops():
+    out = _bench("canlog_cost.py", "--seconds", "0.5", "--frames", "1000")
+    assert {"frame_us", "write_us", "tick_us_off", "tick_us_on", "lateness_us_on_p99"} <= set(out)
+    assert out["frames_dropped"] == 0 and out["frames_logged"] > 0

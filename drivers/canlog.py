@@ -1,0 +1,233 @@
+"""A CAN log of one node: every frame it sends and receives, in one of python-can's file formats.
+
+`LoggedBus(bus, FrameLog(path, channel))` stands in for the opened bus (``drivers.bus.open_bus(...,
+log_path=PATH)`` builds it): its `send` and `recv` are the bus's, and each frame that was sent
+(``is_rx=False``, stamped with the wall-clock time it left) or received (``is_rx=True``, the
+driver's timestamp) is handed to the log, with the log's channel name set.  Frames a send refused
+are not on the bus and are not logged.  Anything else (``state``, ``channel_info``, filters) is the
+wrapped bus's.
+
+The format follows the file suffix, as python-can's ``can.Logger`` picks it (LOG_FORMATS).  The
+per-frame cost in the node is one ``deque.append`` (bench/canlog_cost.py); a writer thread formats
+and writes the frames every WRITE_PERIOD_S, in slices of at most WRITE_SLICE_S of work with a short
+sleep between, so a control loop waking meanwhile waits for the interpreter lock for one slice at
+most.  `FrameLog.close()` writes what is queued and closes the file (BLF and MF4 write their
+headers there); it is idempotent and also runs at interpreter exit.  `LoggedBus.shutdown()`
+shuts the bus down and closes the log.
+
+If the file cannot be written (disk full, …) the log stops writing, says why in `stats()`
+(``write_error``) and counts what it could not write; the node's loop never sees the failure.
+"""
+
+from __future__ import annotations
+
+import atexit
+import importlib.util
+import re
+import threading
+import time
+from collections import deque
+from pathlib import Path
+from typing import Any
+
+import can
+
+from drivers.errors import CanLogError
+
+#: file suffix → what it is (the formats can.Logger writes and can.LogReader reads back)
+LOG_FORMATS = {
+    ".blf": "Vector binary logging format (CANalyzer, CANoe, python-can)",
+    ".asc": "Vector ASCII trace",
+    ".log": "candump -l / -L format of can-utils (canplayer, cantools decode)",
+    ".csv": "python-can CSV: timestamp, ID, flags, DLC, data (no direction or channel column)",
+    ".trc": "PEAK-System trace (PCAN-View)",
+    ".mf4": "ASAM MDF 4 bus logging (needs the Python package asammdf)",
+}
+#: formats that need a package python-can does not install: suffix → (import name, how to install)
+NEEDS_PACKAGE = {".mf4": ("asammdf", "pip install 'pmsm-bench[mf4]'")}
+#: the writer thread wakes this often [s]
+WRITE_PERIOD_S = 0.05
+#: longest stretch of writing before the writer sleeps WRITE_PAUSE_S and lets a waiting loop run [s]
+WRITE_SLICE_S = 50e-6
+WRITE_PAUSE_S = 100e-6
+#: frames queued for the writer at most (10 minutes of the bench's 4.3 frames per 1-ms period);
+#: beyond it a frame is counted in `frames_dropped` instead of growing memory without bound
+MAX_BACKLOG_FRAMES = 2_600_000
+#: python-can's text and binary formats store a channel number ≤ this (BLF: 16 bit, 1-based)
+_CHANNEL_NUMBER_MAX = 255
+_NUMBERED_CHANNEL = re.compile(r"[A-Za-z_][A-Za-z_]*?(\d+)")
+
+
+def check_log_path(path: str | Path) -> Path:
+    """`path` as a CAN log file the bench can write: a known suffix, its package installed, an existing
+    directory.  Raises CanLogError saying what is wrong and what to do; nothing is created."""
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix not in LOG_FORMATS:
+        known = ", ".join(LOG_FORMATS)
+        raise CanLogError(f"{path}: unknown CAN log format {path.suffix or '(no suffix)'!r}; the suffix picks it: {known}")
+    if suffix in NEEDS_PACKAGE:
+        package, how = NEEDS_PACKAGE[suffix]
+        if importlib.util.find_spec(package) is None:
+            raise CanLogError(f"{path}: the {suffix} format needs the Python package {package}, which is not "
+                              f"installed: {how} (or log to .blf and convert later with "
+                              "`python -m can.logconvert`)")
+    if path.is_dir():
+        raise CanLogError(f"{path} is a directory; give a file name such as {path / 'bus.blf'}")
+    if not path.parent.is_dir():
+        raise CanLogError(f"{path}: directory {path.parent} does not exist")
+    return path
+
+
+def log_channel(interface: str, channel: str | int) -> str | int:
+    """The channel name frames are logged under: the bus's own when it is a numbered interface name
+    (``vcan0``, ``can1``, ``PCAN_USBBUS1``) or a small number, else ``<interface>0`` (``virtual0``),
+    so every format can store it (BLF and ASC keep only a channel number)."""
+    if isinstance(channel, int):
+        return channel if 0 <= channel <= _CHANNEL_NUMBER_MAX else 0
+    match = _NUMBERED_CHANNEL.fullmatch(channel)
+    if match and int(match.group(1)) <= _CHANNEL_NUMBER_MAX:
+        return channel
+    return f"{interface}0"
+
+
+class FrameLog:
+    """Frames queued by the node (`add`), written to `path` by a writer thread; `close()` ends it."""
+
+    def __init__(self, path: str | Path, channel: str | int) -> None:
+        self.path = check_log_path(path)
+        self.channel = channel
+        self.format = self.path.suffix.lower()
+        try:
+            self._writer = can.Logger(self.path)
+        except Exception as exc:  # OSError, or a writer that cannot start (its package's own error)
+            raise CanLogError(f"cannot write the CAN log {self.path}: {type(exc).__name__}: {exc}") from exc
+        self._queue: deque[can.Message] = deque()
+        #: the per-frame call: `add(msg)` queues one frame (the deque's own append while there is room)
+        self.add = self._queue.append
+        self.frames_rx = 0
+        self.frames_tx = 0
+        self.frames_dropped = 0
+        self.write_cpu_s = 0.0
+        self.write_error = ""
+        self._stop = threading.Event()
+        self._closed = False
+        self._thread = threading.Thread(target=self._write_loop, name=f"canlog-{self.path.name}", daemon=True)
+        self._thread.start()
+        atexit.register(self.close)
+
+    # ---- writer side -----------------------------------------------------------------------
+    def _write_loop(self) -> None:
+        while not self._stop.wait(WRITE_PERIOD_S):
+            if len(self._queue) >= MAX_BACKLOG_FRAMES:
+                self.add = self._count_dropped
+            self.write_pending(WRITE_SLICE_S)
+            if len(self._queue) < MAX_BACKLOG_FRAMES:
+                self.add = self._queue.append
+
+    def _count_dropped(self, _msg: can.Message) -> None:
+        self.frames_dropped += 1
+
+    def write_pending(self, slice_s: float | None = None) -> int:
+        """Write the frames queued so far; with `slice_s`, pause WRITE_PAUSE_S after each `slice_s` of
+        work.  Returns the number of frames written (after a write error: counted as dropped)."""
+        cpu0 = time.thread_time()
+        queue, on_message = self._queue, self._writer.on_message_received
+        clock = time.perf_counter
+        written = 0
+        slice_end = clock() + slice_s if slice_s is not None else float("inf")
+        for _ in range(len(queue)):
+            msg = queue.popleft()
+            if self.write_error:
+                self.frames_dropped += 1
+                continue
+            try:
+                on_message(msg)
+            except Exception as exc:  # noqa: BLE001 - a full disk must not reach the control loop
+                self.write_error = f"{type(exc).__name__}: {exc}"
+                self.frames_dropped += 1
+                continue
+            if msg.is_rx:
+                self.frames_rx += 1
+            else:
+                self.frames_tx += 1
+            written += 1
+            if clock() >= slice_end:
+                time.sleep(WRITE_PAUSE_S)
+                slice_end = clock() + slice_s
+        self.write_cpu_s += time.thread_time() - cpu0
+        return written
+
+    # ---- end -------------------------------------------------------------------------------
+    def stats(self) -> dict[str, Any]:
+        """What the log holds (exact after close()): path, format, frames received / sent / written,
+        frames it could not keep (goal 0) and the write error, if any."""
+        return {"path": str(self.path), "format": self.format.lstrip("."), "channel": self.channel,
+                "frames_rx": self.frames_rx, "frames_tx": self.frames_tx,
+                "frames_written": self.frames_rx + self.frames_tx, "frames_dropped": self.frames_dropped,
+                "frames_queued": len(self._queue), "write_cpu_s": self.write_cpu_s, "write_error": self.write_error}
+
+    def close(self) -> None:
+        """Write every queued frame and close the file. Safe to call more than once, from any thread."""
+        if self._closed:
+            return
+        self._closed = True
+        self._stop.set()
+        if self._thread.is_alive() and threading.current_thread() is not self._thread:
+            self._thread.join()
+        self.write_pending()
+        try:
+            self._writer.stop()
+        except Exception as exc:  # noqa: BLE001 - the file could not be finished; say so in stats()
+            self.write_error = self.write_error or f"{type(exc).__name__}: {exc}"
+        atexit.unregister(self.close)
+
+
+class LoggedBus:
+    """`bus` whose sent and received frames also go to `log` (python-can's BusABC surface otherwise)."""
+
+    def __init__(self, bus: can.BusABC, log: FrameLog) -> None:
+        self.bus = bus
+        self.log = log
+        self._channel = log.channel
+        self._bus_send = bus.send
+        self._bus_recv = bus.recv
+        self._clock = time.time
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        """Send `msg` on the bus; once sent, stamp it (time, is_rx=False, channel) and log it."""
+        self._bus_send(msg, timeout)
+        msg.timestamp = self._clock()
+        msg.is_rx = False
+        msg.channel = self._channel
+        self.log.add(msg)
+
+    def recv(self, timeout: float | None = None) -> can.Message | None:
+        """The bus's next frame (None after `timeout`), logged with is_rx=True and the log's channel."""
+        msg = self._bus_recv(timeout)
+        if msg is not None:
+            msg.is_rx = True
+            msg.channel = self._channel
+            self.log.add(msg)
+        return msg
+
+    def shutdown(self) -> None:
+        """Shut the bus down, then write what is queued and close the log (also when the bus fails to)."""
+        try:
+            self.bus.shutdown()
+        finally:
+            self.log.close()
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.bus, name)
+
+    def __enter__(self) -> LoggedBus:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.shutdown()
+
+
+def log_stats(bus: can.BusABC) -> dict[str, Any] | None:
+    """`FrameLog.stats()` of a LoggedBus (exact once it is shut down), None for a bus without a log."""
+    return bus.log.stats() if isinstance(bus, LoggedBus) else None
