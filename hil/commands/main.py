@@ -28,6 +28,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "disable": ("hil.commands.host", "disable a running controller (zero voltage)"),
     "clear": ("hil.commands.host", "clear a latched fault on a running bench"),
     "status": ("hil.commands.host", "print the status of a running bench"),
+    "replay": ("hil.commands.replay", "replay a CAN log open loop against a controller (or --plant) and compare the answers"),
+    "export": ("hil.commands.export", "export a run's recording as a table (Parquet or CSV), one column per signal"),
     "paper": ("hil.commands.paper", "reproduce the paper's examples (e.g. `paper manipulator --json`)"),
     "doctor": ("hil.commands.doctor", "check SocketCAN, vcan, the micro-VM harness and real-time permissions"),
 }

@@ -1,0 +1,495 @@
+"""Open-loop replay of a CAN log: the recorded inputs of one node fed to a fresh copy, its answers compared.
+
+- Controller (`replay_controller`): each logged VOLTAGE answers one SENSORS frame (its ``seq_echo``);
+  that SENSORS frame goes through the controller node's own steps — the Receiver's checks, k
+  unwrapped from the 4-bit seq, the clock started at the first SENSORS answered while RUNNING
+  (t = (k − k0)·Ts), ``ControlTask.step(t, i_a, i_b, θ_e, ω_m)``, ``Codec.encode_voltage`` — and
+  the VOLTAGE it would send is compared with the logged one.  HOST_COMMAND frames (enable,
+  disable, clear, set speed, select controller) and the plant's state frames (a plant fault trips
+  PEER) act on the copy as on the node, in log order.  Whether the node started RUNNING (`up`,
+  `controller --enable`) or DISABLED is read from its first state report (CTRL_STATUS page 0 or
+  HEARTBEAT_CTRL).  A fault the node latched for a reason a log cannot show (watchdog, bus,
+  plant gone) is taken from its state reports: from that report on the copy is in FAULT too, and
+  the zero answers just before it are left out of the comparison (they follow the trip).
+  Repeated answers (a lockstep resend, the zero frame at shutdown) are not ticks.
+- Plant (`replay_plant`): the logged frames the plant consumes (VOLTAGE, HOST_COMMAND,
+  HEARTBEAT_CTRL) go to a plant emulator node built from the scenario, period by period, and the
+  SENSORS it sends are compared with the logged ones.  Lockstep is exact: SENSORS k, the frames
+  logged up to SENSORS k+1, one period integrated.  Real time is the same cut (a frame logged
+  between SENSORS k−1 and k is applied from plant tick k·divider on); a real-time answer that
+  arrived mid-period, or a deadline the plant skipped, is not in a log, so it may differ there.
+
+Values are compared as they are on the wire: both sides are encoded and decoded with the DBC's
+scaling, and a tick diverges when an axis differs by more than `tolerance_lsb` of its LSB.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import can
+import numpy as np
+
+from controllers import ControllerFault
+from drivers.e2e import COUNTER_MODULO
+from drivers.protocol import Codec, Command, ControllerKind, Fault, Msg, NodeState, Receiver
+from hil.config.plant import node_cfg_from_scenario
+from hil.config.scenario import Scenario
+from hil.engine.control_task import ControlTask
+from hil.errors import BenchError
+
+#: the frames a controller node consumes (hil.engine.controller_node.CONSUMES)
+CONTROLLER_CONSUMES = (Msg.SENSORS, Msg.HOST_COMMAND, Msg.PLANT_STATUS, Msg.HEARTBEAT_PLANT)
+#: the frames a plant node consumes (plant_emulator.node.CONSUMES)
+PLANT_CONSUMES = (Msg.VOLTAGE, Msg.HOST_COMMAND, Msg.HEARTBEAT_CTRL)
+CONTROLLER_OF_KIND = {ControllerKind.BACKSTEPPING: "backstepping", ControllerKind.CASCADE_PI: "cascade-pi"}
+VOLTAGE_SIGNALS = ("u_alpha", "u_beta")
+SENSOR_SIGNALS = ("i_a", "i_b", "theta_e", "omega_m")
+#: signals that are angles: a difference wraps at the signal's span
+_ANGLES = {"theta_e": 2.0 * math.pi}
+
+
+@dataclass(frozen=True)
+class LoggedFrame:
+    """One frame of this bench's node in a CAN log: its kind, payload and timestamp [s]."""
+
+    msg: Msg
+    data: bytes
+    timestamp_s: float
+
+
+def read_can_log(path: str | Path, node_id: int = 1) -> list[LoggedFrame]:
+    """The data frames of bench `node_id` in the CAN log `path`, in file order (python-can's can.LogReader
+    picks the format by suffix). BenchError naming the file when it cannot be read or holds none."""
+    path = Path(path)
+    if not path.is_file():
+        raise BenchError(f"{path}: no such CAN log file")
+    codec = Codec(node_id)
+    frames = []
+    try:
+        with can.LogReader(path) as reader:
+            for msg in reader:
+                if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id:
+                    continue
+                kind = codec.msg_of_id(msg.arbitration_id)
+                if kind is not None:
+                    frames.append(LoggedFrame(kind, bytes(msg.data), float(msg.timestamp)))
+    except ValueError as exc:
+        raise BenchError(f"{path}: cannot read it as a CAN log: {exc}") from None
+    except Exception as exc:  # a truncated or foreign file: each reader fails its own way
+        raise BenchError(f"{path}: cannot read it as a CAN log ({type(exc).__name__}: {exc})") from None
+    if not any(f.msg is Msg.SENSORS for f in frames):
+        raise BenchError(f"{path}: no SENSORS frames of node {node_id} (ID {codec.ids[Msg.SENSORS]:#05x}); "
+                         "is it a bench log, and the right --node-id?")
+    return frames
+
+
+@dataclass(frozen=True)
+class Comparison:
+    """Logged and replayed values of one node, row by row, and where they part.
+
+    `tick`: the node's tick (controller: k − k0, the trace row; plant: the period k) of each row;
+    `t_s`: its bench time; `logged`, `replayed`: (rows, signals) as decoded from the wire;
+    `compared`: rows inside the comparison (False: after a fault the log cannot explain);
+    `lsb`: each signal's resolution on the wire; `tolerance_lsb`: what still counts as equal.
+    """
+
+    node: str
+    signals: tuple[str, ...]
+    units: tuple[str, ...]
+    lsb: tuple[float, ...]
+    tick: np.ndarray
+    t_s: np.ndarray
+    logged: np.ndarray
+    replayed: np.ndarray
+    compared: np.ndarray
+    tolerance_lsb: float = 1.0
+    notes: tuple[str, ...] = field(default_factory=tuple)
+
+    @property
+    def delta(self) -> np.ndarray:
+        """replayed − logged per row and signal (angles wrapped to ±half a turn)."""
+        d = self.replayed - self.logged
+        for j, name in enumerate(self.signals):
+            if name in _ANGLES:
+                span = _ANGLES[name]
+                d[:, j] = (d[:, j] + span / 2) % span - span / 2
+        return d
+
+    @property
+    def diverged(self) -> np.ndarray:
+        """Per row: some signal differs by more than `tolerance_lsb` LSB (rows outside the comparison: False)."""
+        within = np.abs(self.delta) <= (self.tolerance_lsb + 1e-6) * np.asarray(self.lsb)
+        return self.compared & ~within.all(axis=1)
+
+    @property
+    def first_divergent_row(self) -> int | None:
+        rows = np.flatnonzero(self.diverged)
+        return int(rows[0]) if rows.size else None
+
+    @property
+    def agree(self) -> bool:
+        return self.first_divergent_row is None
+
+    def summary(self) -> dict:
+        """The verdict: rows compared, bit-exact or not, max |Δ| per signal, the first divergent tick."""
+        delta = np.abs(self.delta[self.compared])
+        row = self.first_divergent_row
+        first = None
+        if row is not None:
+            first = {"tick": int(self.tick[row]), "t_s": float(self.t_s[row]),
+                     **{f"{name}_logged": float(self.logged[row, j]) for j, name in enumerate(self.signals)},
+                     **{f"{name}_replayed": float(self.replayed[row, j]) for j, name in enumerate(self.signals)}}
+        return {
+            "node": self.node,
+            "rows": int(len(self.tick)),
+            "rows_compared": int(self.compared.sum()),
+            "agree": self.agree,
+            "bit_exact": bool(delta.size == 0 or not delta.any()),
+            "tolerance_lsb": self.tolerance_lsb,
+            "max_abs_delta": {name: float(delta[:, j].max()) if delta.size else 0.0
+                              for j, name in enumerate(self.signals)},
+            "units": dict(zip(self.signals, self.units)),
+            "lsb": dict(zip(self.signals, self.lsb)),
+            "first_divergent": first,
+            "notes": list(self.notes),
+        }
+
+
+def _lsb_and_units(codec: Codec, msg: Msg, names: Sequence[str]) -> tuple[tuple[float, ...], tuple[str, ...]]:
+    signals = [codec.message(msg).get_signal_by_name(n) for n in names]
+    return tuple(abs(s.scale) for s in signals), tuple(s.unit or "" for s in signals)
+
+
+# ---- controller ------------------------------------------------------------------------------
+
+
+class _ControllerCopy:
+    """The controller node's reaction to frames, mirrored from hil.engine.controller_node.ControllerNode
+    (handle → command/_plant_state, control_step, send_voltage, trip): no bus, no timing."""
+
+    def __init__(self, scenario: Scenario, controller: str | None, codec: Codec, running: bool) -> None:
+        self.scenario = scenario
+        self.codec = codec
+        self.ts_s = scenario.run.ts_s
+        self.task = ControlTask(scenario, controller)
+        self.state = NodeState.DISABLED
+        self.faults = Fault(0)
+        self.fault_log: list[str] = []
+        self.k = -1
+        self.k0: int | None = None
+        if running:
+            self.enable()
+
+    def enable(self) -> None:
+        if self.state is NodeState.DISABLED:
+            self.task.reset()
+            self.state = NodeState.RUNNING
+
+    def trip(self, fault: Fault, reason: str) -> None:
+        if fault & ~self.faults:
+            self.fault_log.append(f"tick {self.k - (self.k0 or 0)}: {reason}")
+        self.faults |= fault
+        self.state = NodeState.FAULT
+
+    def command(self, values: dict) -> None:
+        cmd = int(values["command"])
+        if cmd == Command.ENABLE:
+            self.enable()
+        elif cmd == Command.DISABLE:
+            if self.state is NodeState.RUNNING:
+                self.state = NodeState.DISABLED
+        elif cmd == Command.CLEAR_FAULT:
+            if self.state is NodeState.FAULT:
+                self.faults = Fault(0)
+                self.state = NodeState.DISABLED
+        elif cmd == Command.SET_SPEED:
+            self.task.override_setpoint = float(values["omega_m_ref"])
+        elif cmd == Command.SELECT_CONTROLLER and self.state is not NodeState.RUNNING:
+            name = CONTROLLER_OF_KIND[ControllerKind(int(values["controller"]))]
+            if name != self.task.controller_name:
+                override = self.task.override_setpoint
+                self.task = ControlTask(self.scenario, name)
+                self.task.override_setpoint = override
+
+    def plant_state(self, state: int, faults: int) -> None:
+        if faults and self.state is NodeState.RUNNING:
+            self.trip(Fault.PEER, f"plant reports faults {faults:#x} (state {NodeState(state).name})")
+
+    def answer(self, sensors: tuple) -> tuple[int | None, float, float]:
+        """(trace row or None when not RUNNING, u_α, u_β as decoded from the VOLTAGE frame it sends)."""
+        seq, i_a, i_b, theta_e, omega_m = sensors
+        if self.k < 0:
+            self.k = seq
+        else:
+            self.k += (seq - self.k) % COUNTER_MODULO or COUNTER_MODULO
+        u_alpha = u_beta = 0.0
+        row = None
+        if self.state is NodeState.RUNNING:
+            if self.k0 is None:
+                self.k0 = self.k
+            row = self.k - self.k0
+            try:
+                u_alpha, u_beta = self.task.step(row * self.ts_s, i_a, i_b, theta_e, omega_m)
+            except (ControllerFault, ArithmeticError, ValueError) as exc:
+                self.trip(Fault.NONFINITE, str(exc))
+                u_alpha = u_beta = 0.0
+        try:
+            data = self.codec.encode_voltage(seq, u_alpha, u_beta)
+        except Exception as exc:  # as the node: a value the wire cannot carry is never sent
+            self.trip(Fault.RANGE, f"VOLTAGE not encodable ({exc}); sent zero instead")
+            data = self.codec.encode_voltage(seq, 0.0, 0.0)
+        _, _, u_alpha, u_beta = self.codec.decode_voltage(data)
+        return row, u_alpha, u_beta
+
+
+def _first_state_report(frames: Iterable[LoggedFrame], codec: Codec) -> NodeState | None:
+    """The controller's state in its first CTRL_STATUS page 0 or HEARTBEAT_CTRL, unless a HOST_COMMAND came first."""
+    for frame in frames:
+        if frame.msg is Msg.HOST_COMMAND:
+            return None
+        state = _reported_state(frame, codec)
+        if state is not None:
+            return state
+    return None
+
+
+def _reported_state(frame: LoggedFrame, codec: Codec) -> NodeState | None:
+    """The state a CTRL_STATUS page 0 or HEARTBEAT_CTRL frame reports (None for other frames, bad ones)."""
+    if frame.msg not in (Msg.CTRL_STATUS, Msg.HEARTBEAT_CTRL):
+        return None
+    try:
+        values = codec.decode(frame.msg, frame.data)
+    except Exception:  # noqa: BLE001 - a frame the node would not have sent: no report
+        return None
+    if frame.msg is Msg.CTRL_STATUS and int(values["page"]) != 0:
+        return None
+    return NodeState(int(values["state"]))
+
+
+def replay_controller(frames: Sequence[LoggedFrame], scenario: Scenario, *, controller: str | None = None,
+                      node_id: int = 1, tolerance_lsb: float = 1.0) -> Comparison:
+    """Feed the logged SENSORS frames to the scenario's controller (or `controller`) and compare its VOLTAGE answers."""
+    codec = Codec(node_id)
+    first_state = _first_state_report(frames, codec)
+    copy = _ControllerCopy(scenario, controller, Codec(node_id), running=first_state is NodeState.RUNNING)
+    receiver = Receiver(codec, CONTROLLER_CONSUMES)
+    notes = [f"controller {copy.task.controller_name}, started "
+             f"{'RUNNING' if first_state is NodeState.RUNNING else 'DISABLED'} (the node's first state report)"]
+    accepted: dict[int, tuple[int, tuple]] = {}  # seq → (index of the accepted SENSORS frame, values)
+    n_accepted = 0
+    answered = -1
+    ks: list[int] = []
+    rows: list[int | None] = []
+    logged: list[tuple[float, float]] = []
+    replayed: list[tuple[float, float]] = []
+    compared: list[bool] = []
+    since_report = 0  # rows since the node's last state report
+    for frame in frames:
+        kind = frame.msg
+        if kind in CONTROLLER_CONSUMES:
+            got = receiver.receive(codec.ids[kind], frame.data)
+            if got is None:
+                continue
+            values = got[1]
+            if kind is Msg.SENSORS:
+                accepted[values[0]] = (n_accepted, values)
+                n_accepted += 1
+            elif kind is Msg.HOST_COMMAND:
+                copy.command(values)
+            elif kind is Msg.HEARTBEAT_PLANT or int(values["page"]) == 0:
+                copy.plant_state(int(values["state"]), int(values["faults"]))
+        elif kind is Msg.VOLTAGE:
+            try:
+                seq_echo, _, u_alpha, u_beta = codec.decode_voltage(frame.data)
+            except Exception:  # noqa: BLE001 - not a frame the node sent
+                continue
+            index, sensors = accepted.get(seq_echo, (-1, None))
+            if sensors is None or index <= answered:
+                continue  # a repeated answer (lockstep resend, zero at shutdown, watchdog zero)
+            answered = index
+            row, u_alpha_r, u_beta_r = copy.answer(sensors)
+            ks.append(copy.k)
+            rows.append(row)
+            logged.append((u_alpha, u_beta))
+            replayed.append((u_alpha_r, u_beta_r))
+            compared.append(True)
+            since_report += 1
+        else:
+            state = _reported_state(frame, codec)
+            if state is None:
+                continue
+            if state is NodeState.FAULT and copy.state is not NodeState.FAULT:
+                _leave_out_zero_answers(logged, compared, since_report)
+                copy.state = NodeState.FAULT
+                notes.append(f"the recorded node reports FAULT after tick {_last_tick(rows)}; "
+                             "its zero answers since its previous state report are not compared")
+            since_report = 0
+    if not ks:
+        raise BenchError("the log has no VOLTAGE frame answering a SENSORS frame: nothing to compare "
+                         "(a log of this controller node, or of the whole bus, has both)")
+    notes.extend(copy.fault_log)
+    lsb, units = _lsb_and_units(codec, Msg.VOLTAGE, VOLTAGE_SIGNALS)
+    k0 = copy.k0 if copy.k0 is not None else ks[0]
+    tick = np.array([k - k0 for k in ks], dtype=np.int64)
+    return Comparison("controller", VOLTAGE_SIGNALS, units, lsb, tick, tick * scenario.run.ts_s,
+                      np.array(logged, dtype=float), np.array(replayed, dtype=float), np.array(compared, dtype=bool),
+                      tolerance_lsb, tuple(notes))
+
+
+def _leave_out_zero_answers(logged: list, compared: list, window: int) -> None:
+    """Exclude the trailing exactly-zero logged answers among the last `window` rows (they follow a trip)."""
+    for i in range(len(logged) - 1, len(logged) - 1 - window, -1):
+        if logged[i] != (0.0, 0.0):
+            return
+        compared[i] = False
+
+
+def _last_tick(rows: list) -> str:
+    tick = next((r for r in reversed(rows) if r is not None), None)
+    return "none" if tick is None else str(tick)
+
+
+# ---- plant -------------------------------------------------------------------------------------
+
+
+class _LogBus:
+    """A stand-in bus for the plant node: `recv` hands out the frames released so far, `send` keeps SENSORS."""
+
+    def __init__(self, codec: Codec) -> None:
+        self._codec = codec
+        self._ids = {msg: codec.ids[msg] for msg in PLANT_CONSUMES}
+        self._pending: list[can.Message] = []
+        self._next = 0
+        self._sent: bytes | None = None
+
+    def release(self, frames: Iterable[LoggedFrame]) -> None:
+        for f in frames:
+            if f.msg in self._ids:
+                self._pending.append(can.Message(arbitration_id=self._ids[f.msg], data=f.data, is_extended_id=False,
+                                                 timestamp=f.timestamp_s))
+
+    def recv(self, timeout: float | None = None) -> can.Message | None:
+        if self._next < len(self._pending):
+            self._next += 1
+            return self._pending[self._next - 1]
+        return None
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        if msg.arbitration_id == self._codec.ids[Msg.SENSORS]:
+            self._sent = bytes(msg.data)
+
+    def take_sensors(self) -> bytes | None:
+        """The SENSORS frame the plant sent since the last call (None: it sent none)."""
+        sent, self._sent = self._sent, None
+        return sent
+
+    @property
+    def state(self) -> can.BusState:
+        return can.BusState.ACTIVE
+
+    def shutdown(self) -> None:
+        """Nothing to release."""
+
+
+def _periods(frames: Sequence[LoggedFrame], codec: Codec) -> tuple[list[int], list[LoggedFrame], list[list[LoggedFrame]]]:
+    """(k of each logged period, its first SENSORS frame, the frames logged before it since the previous one);
+    a repeated SENSORS frame (a lockstep hand-shake resend: same seq) stays in its period."""
+    ks: list[int] = []
+    sensors: list[LoggedFrame] = []
+    groups: list[list[LoggedFrame]] = [[]]
+    k = -1
+    for frame in frames:
+        if frame.msg is Msg.SENSORS:
+            seq = frame.data[1] & 0x0F
+            if k >= 0 and seq == k % COUNTER_MODULO:
+                continue
+            k = seq if k < 0 else k + ((seq - k) % COUNTER_MODULO)
+            ks.append(k)
+            sensors.append(frame)
+            groups.append([])
+        else:
+            groups[-1].append(frame)
+    return ks, sensors, groups
+
+
+def replay_plant(frames: Sequence[LoggedFrame], scenario: Scenario, *, node_id: int = 1, mode: str | None = None,
+                 tolerance_lsb: float = 1.0) -> Comparison:
+    """Feed the logged VOLTAGE (and command) frames to the scenario's plant emulator and compare its SENSORS."""
+    from plant_emulator.node import PlantNode
+
+    codec = Codec(node_id)
+    mode = mode or scenario.run.mode
+    ks, logged_frames, groups = _periods(frames, codec)
+    cfg = node_cfg_from_scenario(scenario, node_id=node_id)
+    bus = _LogBus(codec)
+    node = PlantNode(bus, scenario.plant, cfg)
+    notes = [f"plant of {scenario.path}, {mode}"]
+    if ks[0] != 0:
+        notes.append(f"the log starts at period {ks[0]}: the plant emulator starts at period 0, "
+                     "so its SENSORS are compared from there on as if the log had started the run")
+    run = _plant_lockstep if mode == "lockstep" else _plant_realtime
+    sent = run(node, bus, groups, len(ks))
+    decode = codec.decode_sensors
+    missing = (math.nan,) * len(SENSOR_SIGNALS)
+    logged = np.array([decode(f.data)[1:] for f in logged_frames], dtype=float)
+    replayed = np.array([decode(d)[1:] if d is not None else missing for d in sent], dtype=float)
+    lsb, units = _lsb_and_units(codec, Msg.SENSORS, SENSOR_SIGNALS)
+    tick = np.array(ks, dtype=np.int64)
+    return Comparison("plant", SENSOR_SIGNALS, units, lsb, tick, tick * scenario.run.ts_s, logged, replayed,
+                      np.ones(len(ks), dtype=bool), tolerance_lsb, tuple(notes))
+
+
+def _plant_lockstep(node, bus: _LogBus, groups: list[list[LoggedFrame]], n_periods: int) -> list[bytes | None]:
+    """hil.engine.plant_loops.run_lockstep without the waiting: SENSORS k, the frames logged up to
+    SENSORS k+1 (the first valid VOLTAGE k ends the wait), one period with the voltage held.
+    Returns the SENSORS frame of each period (None where the plant sent none)."""
+    node.set_answer_window(0)
+    bus.release(groups[0])
+    ts = node.cfg.ts_s
+    sent = []
+    for k in range(n_periods):
+        node.sample_and_send()
+        sent.append(bus.take_sensors())
+        bus.release(groups[k + 1])
+        if not node.receive(0.0) and node.state is NodeState.RUNNING:
+            node.watchdog_expired()  # the recorded plant waited for VOLTAGE k in vain
+        node.integrate(ts)
+        node.latch_voltage()
+        node.k += 1
+    return sent
+
+
+def _plant_realtime(node, bus: _LogBus, groups: list[list[LoggedFrame]], n_periods: int) -> list[bytes | None]:
+    """hil.engine.plant_loops.RealtimeTick without the clock: the frames logged before SENSORS k are in
+    at plant tick k·divider; every tick takes the newest valid VOLTAGE, then the watchdog, latch, integrate.
+    Returns the SENSORS frame of each period (None where the plant sent none)."""
+    cfg = node.cfg
+    divider = cfg.plant_period_divider
+    dt = cfg.plant_period_s
+    watchdog_ticks = cfg.watchdog_periods * divider
+    node.set_answer_window(cfg.watchdog_periods - 1)
+    idle = 0
+    sent = []
+    for k in range(n_periods):
+        bus.release(groups[k])
+        for i in range(divider):
+            accepted = node.voltages_accepted
+            while node.receive(0.0):
+                pass
+            if node.voltages_accepted != accepted or node.state is not NodeState.RUNNING:
+                idle = 0
+            else:
+                idle += 1
+                if idle >= watchdog_ticks:
+                    node.watchdog_expired()
+            node.latch_voltage()
+            if i == 0:
+                node.sample_and_send()
+                sent.append(bus.take_sensors())
+            node.integrate(dt)
+        node.k = k + 1
+    return sent
