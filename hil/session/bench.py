@@ -137,8 +137,13 @@ class PlantHandle:
 
         def before_tick(_k: int) -> None:
             j = executed[0]
+            if j < 0:
+                return
             for i in range(divider):
-                plant_tick(j * divider + i, clock())
+                if not plant_tick(j * divider + i, clock()) and not self._stop.is_set():
+                    node.stop()  # its duration is done: STOPPED ends a run whose controller faulted
+                    executed[0] = -1
+                    return
             executed[0] = j + 1
 
         self.before_tick = before_tick
