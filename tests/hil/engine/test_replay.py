@@ -1,0 +1,218 @@
+"""Open-loop replay of CAN logs (hil.engine.replay and `pmsm-bench replay`): a run's own log agrees bit for
+bit, a changed gain or plant is caught at its first divergent tick, host commands and faults are followed."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import threading
+import time
+from pathlib import Path
+
+import can
+import numpy as np
+import pytest
+
+from drivers.bus import open_bus
+from drivers.protocol import Codec, Command, Msg, NodeState
+from hil.commands import status
+from hil.commands.main import main
+from hil.config.scenario import load_scenario
+from hil.engine.controller_node import CONSUMES, ControllerNode
+from hil.engine.replay import LoggedFrame, read_can_log, replay_controller, replay_plant
+from hil.errors import BenchError
+from hil.session.bench import PlantHandle
+
+ROOT = Path(__file__).resolve().parents[3]
+SPEED_STEP = ROOT / "scenarios" / "speed-step.toml"
+
+
+def _up(out: Path, scenario: str, *extra: str) -> dict:
+    """`up` in this process with a bare --can-log; its report."""
+    main(["up", scenario, "--bus", f"virtual:replay-{out.name}", "--rerun", "off", "--no-progress", "--json",
+          "--out", str(out), "--can-log", *extra])
+    return json.loads((out / "report.json").read_text())
+
+
+@pytest.fixture(scope="module")
+def lockstep_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("lockstep")
+    return out, _up(out, "scenarios/speed-step.toml", "--duration", "1.0")
+
+
+def _with(tmp_path: Path, name: str, text: str) -> Path:
+    """speed-step.toml with `text` added before [criteria]."""
+    path = tmp_path / name
+    path.write_text(SPEED_STEP.read_text().replace("[criteria]", f"{text}\n\n[criteria]"))
+    return path
+
+
+def test_a_lockstep_log_replays_bit_for_bit_against_its_controller_and_plant(lockstep_run):
+    out, report = lockstep_run
+    frames = read_can_log(out / "bus.blf")
+    scenario = load_scenario(SPEED_STEP)
+    controller = replay_controller(frames, scenario)
+    assert controller.agree and controller.summary()["bit_exact"]
+    assert controller.tick.tolist() == list(range(report["ticks"]))
+    assert np.allclose(controller.t_s, np.arange(report["ticks"]) * 1e-3)
+    plant = replay_plant(frames, scenario)
+    assert plant.agree and plant.summary()["bit_exact"] and len(plant.tick) == report["ticks"]
+
+
+def test_the_command_agrees_with_exit_0_and_draws_both(lockstep_run, capsys):
+    out, _ = lockstep_run
+    assert main(["replay", str(out / "bus.blf"), "--json"]) == status.PASSED
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["agree"] and summary["bit_exact"] and summary["first_divergent"] is None
+    assert summary["settings_from"].endswith("report.json") and summary["max_abs_delta"] == {"u_alpha": 0.0, "u_beta": 0.0}
+    assert Path(summary["figure"]).stat().st_size > 10_000
+
+
+def test_one_gain_changed_diverges_at_the_first_tick_it_matters(lockstep_run, tmp_path, capsys):
+    out, _ = lockstep_run
+    changed = _with(tmp_path, "k1.toml", "[controller.backstepping]\nk1 = 12.0")
+    code = main(["replay", str(out / "bus.blf"), "--scenario", str(changed), "--json", "--figure", str(tmp_path / "k1.png")])
+    summary = json.loads(capsys.readouterr().out)
+    assert code == status.FAILED and not summary["agree"]
+    first = summary["first_divergent"]
+    result = replay_controller(read_can_log(out / "bus.blf"), load_scenario(changed))
+    lsb = np.asarray(result.lsb)
+    apart = np.flatnonzero((np.abs(result.replayed - result.logged) > lsb * 1.000001).any(axis=1))
+    assert first["tick"] == int(result.tick[apart[0]]) and first["tick"] > 0  # nothing differs before the set-point step
+    assert summary["max_abs_delta"]["u_alpha"] > 1.0
+    assert (tmp_path / "k1.png").is_file()
+    assert main(["replay", str(out / "bus.blf"), "--scenario", str(changed), "--tolerance-lsb", "1e6"]) == status.PASSED
+
+
+def test_the_plant_replay_catches_a_different_machine(lockstep_run, tmp_path, capsys):
+    out, _ = lockstep_run
+    assert main(["replay", str(out / "bus.blf"), "--plant", "--no-figure"]) == status.PASSED
+    heavier = tmp_path / "heavier.toml"
+    heavier.write_text(SPEED_STEP.read_text().replace("J = 1.1", "J = 1.3"))
+    assert main(["replay", str(out / "bus.blf"), "--plant", "--scenario", str(heavier), "--json", "--no-figure"]) == status.FAILED
+    summary = json.loads(capsys.readouterr().out.splitlines()[-1])
+    assert summary["node"] == "plant" and summary["first_divergent"]["tick"] > 0
+
+
+@pytest.mark.parametrize(("scenario", "extra"), [
+    ("scenarios/frame-loss.toml", ("--duration", "1.0")),
+    ("scenarios/realtime-10s.toml", ("--duration", "1.0")),
+])
+def test_frame_loss_and_real_time_logs_replay_bit_for_bit(tmp_path, scenario, extra):
+    report = _up(tmp_path / "run", scenario, *extra)
+    frames = read_can_log(tmp_path / "run" / "bus.blf")
+    sc = load_scenario(ROOT / scenario)
+    controller, plant = replay_controller(frames, sc), replay_plant(frames, sc, mode=report["mode"])
+    assert controller.agree and controller.summary()["bit_exact"] and len(controller.tick) == report["ticks"]
+    assert plant.agree and plant.summary()["bit_exact"]
+
+
+def test_another_node_id_replays_with_its_node_id(tmp_path, capsys):
+    _up(tmp_path / "run", "scenarios/speed-step.toml", "--duration", "0.3", "--node-id", "5")
+    log = str(tmp_path / "run" / "bus.blf")
+    assert main(["replay", log, "--node-id", "5", "--no-figure"]) == status.PASSED
+    assert main(["replay", log, "--no-figure"]) == status.BAD_INPUT
+    assert "no SENSORS frames of node 1" in capsys.readouterr().err
+
+
+def test_host_commands_in_the_log_act_on_the_replayed_controller(tmp_path):
+    """A daemon-style run: DISABLED at first, then ENABLE, SET_SPEED, DISABLE and ENABLE from a host, mid-run."""
+    scenario = load_scenario(SPEED_STEP)
+    scenario = dataclasses.replace(scenario, run=dataclasses.replace(scenario.run, duration_s=0.6))
+    spec = f"virtual:replay-host-{tmp_path.name}"
+    codec = Codec(1)
+    bus = open_bus(spec, receive_ids=[codec.ids[m] for m in CONSUMES], log_path=tmp_path / "daemon.log")
+    node = ControllerNode(bus, codec, scenario)
+    plant = PlantHandle(scenario, spec, True, 1)
+    node.plant_alive = plant.alive
+    host, host_codec = can.Bus(interface="virtual", channel=spec.split(":", 1)[1]), Codec(1)
+
+    def command(cmd: Command, **values) -> None:
+        signals = {"command": int(cmd), "controller": 0, "omega_m_ref": 0.0, **values}
+        host.send(can.Message(arbitration_id=codec.ids[Msg.HOST_COMMAND], data=host_codec.encode(Msg.HOST_COMMAND, signals),
+                              is_extended_id=False))
+
+    def steer() -> None:
+        for when, cmd, values in ((lambda: node._k >= 40, Command.ENABLE, {}),
+                                  (lambda: node.rows >= 150, Command.SET_SPEED, {"omega_m_ref": 50.0}),
+                                  (lambda: node.rows >= 300, Command.DISABLE, {}),
+                                  (lambda: node._k >= node._k0 + 340, Command.ENABLE, {})):
+            while not when() and not node.done():
+                time.sleep(0.001)
+            command(cmd, **values)
+
+    steering = threading.Thread(target=steer, daemon=True)
+    try:
+        node.await_first_sensors(30.0)
+        steering.start()
+        node.run_lockstep(timeout_s=10.0)
+    finally:
+        steering.join(10.0)
+        node.shutdown()
+        plant.stop()
+        bus.shutdown()
+        host.shutdown()
+    frames = read_can_log(tmp_path / "daemon.log")
+    assert sum(f.msg is Msg.HOST_COMMAND for f in frames) == 4
+    result = replay_controller(frames, scenario)
+    assert result.agree and result.summary()["bit_exact"], result.summary()
+    assert "started DISABLED" in result.notes[0]
+    assert np.count_nonzero(result.logged.any(axis=1)) > 300  # it did run
+    assert (result.tick < 0).sum() >= 40  # the zero answers while DISABLED, before its clock started
+
+
+def _zeroed_after(frames: list[LoggedFrame], tick: int, report_after: int | None) -> list[LoggedFrame]:
+    """The log as if the node had latched a fault the log cannot show at VOLTAGE number `tick`: zero voltage
+    from there on, and (unless None) a CTRL_STATUS reporting FAULT `report_after` answers later."""
+    codec = Codec(1)
+    out, answers = [], 0
+    for f in frames:
+        if f.msg is Msg.VOLTAGE:
+            seq_echo, _, _, _ = codec.decode_voltage(f.data)
+            if answers >= tick:
+                f = dataclasses.replace(f, data=codec.encode_voltage(seq_echo, 0.0, 0.0))
+            answers += 1
+            out.append(f)
+            if report_after is not None and answers == tick + report_after:
+                values = {"state": int(NodeState.FAULT), "faults": 1, "deadline_misses": 0, "worst_lateness": 0.0}
+                out.append(LoggedFrame(Msg.CTRL_STATUS, codec.encode_page(Msg.CTRL_STATUS, 0, values), f.timestamp_s))
+        elif f.msg is not Msg.CTRL_STATUS and f.msg is not Msg.HEARTBEAT_CTRL or answers < tick:
+            out.append(f)
+    return out
+
+
+def test_a_fault_the_log_cannot_explain_ends_the_comparison_at_the_nodes_report(lockstep_run):
+    out, _ = lockstep_run
+    frames = read_can_log(out / "bus.blf")
+    scenario = load_scenario(SPEED_STEP)
+    reported = replay_controller(_zeroed_after(frames, 500, 7), scenario)
+    assert reported.agree, reported.summary()
+    assert reported.summary()["rows_compared"] == len(reported.tick) - 7  # the zero answers before the report
+    assert any("reports FAULT" in note for note in reported.notes)
+    unreported = replay_controller(_zeroed_after(frames, 500, None), scenario)
+    assert unreported.summary()["first_divergent"]["tick"] == 500
+
+
+def test_bad_input_exits_2_saying_what_to_do(tmp_path, capsys):
+    assert main(["replay", str(tmp_path / "none.blf")]) == status.BAD_INPUT
+    assert "no such CAN log" in capsys.readouterr().err
+    garbage = tmp_path / "garbage.blf"
+    garbage.write_bytes(b"not a blf file at all" * 10)
+    assert main(["replay", str(garbage), "--scenario", str(SPEED_STEP)]) == status.BAD_INPUT
+    assert "cannot read it as a CAN log" in capsys.readouterr().err
+    alone = tmp_path / "alone.log"
+    with can.Logger(alone) as log:
+        log(can.Message(arbitration_id=Codec(1).ids[Msg.SENSORS], data=Codec(1).encode_sensors(0, 0, 0, 0, 0),
+                        is_extended_id=False, timestamp=1.0))
+    assert main(["replay", str(alone)]) == status.BAD_INPUT
+    assert "--scenario" in capsys.readouterr().err
+    assert main(["replay", str(alone), "--scenario", str(SPEED_STEP)]) == status.BAD_INPUT
+    assert "no VOLTAGE frame answering" in capsys.readouterr().err
+
+
+def test_read_can_log_refuses_a_log_without_bench_frames(tmp_path):
+    path = tmp_path / "other.asc"
+    with can.Logger(path) as log:
+        log(can.Message(arbitration_id=0x7FF, data=b"\x00", is_extended_id=False, timestamp=1.0))
+    with pytest.raises(BenchError, match="no SENSORS frames"):
+        read_can_log(path)
