@@ -1,0 +1,96 @@
+"""`pmsm-bench export`: the recording as a Parquet or CSV table that reproduces the report's metrics."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pyarrow.csv as pcsv
+import pyarrow.parquet as pq
+import pytest
+
+from hil.commands import status
+from hil.commands.main import main
+from hil.telemetry import signals as sig
+from hil.telemetry.export import TIME_COLUMN, recording_table
+
+CONTROLLER_AND_PLANT = [s.name for s in sig.CONTROLLER + sig.LOOP + sig.BUS + sig.PLANT]
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("export") / "run"
+    main(["up", "scenarios/speed-step.toml", "--bus", "virtual:export-test", "--rerun", "save", "--no-progress", "--json",
+          "--out", str(out), "--duration", "1.0"])
+    return out
+
+
+def _rmse(table, ref: str = "omega_m_ref", measured: str = "omega_m") -> float:
+    error = np.asarray(table[ref]) - np.asarray(table[measured])
+    return float(np.sqrt(np.mean(error ** 2)))
+
+
+def test_parquet_holds_every_signal_per_tick_and_reproduces_the_report(run_dir, capsys):
+    assert main(["export", str(run_dir), "--json"]) == status.PASSED
+    written = json.loads(capsys.readouterr().out)["written"]
+    assert written == [str(run_dir / "recording.parquet")]
+    table = pq.read_table(written[0])
+    report = json.loads((run_dir / "report.json").read_text())
+    assert table.column_names[0] == TIME_COLUMN and set(CONTROLLER_AND_PLANT) <= set(table.column_names)
+    assert table.num_rows == report["ticks"]
+    assert np.allclose(table[TIME_COLUMN].to_numpy(), np.arange(report["ticks"]) * 1e-3)
+    assert _rmse(table.to_pydict()) == pytest.approx(report["rmse_speed"], rel=1e-12)
+    assert np.max(np.abs(table["u_abs"].to_numpy())) == pytest.approx(report["peak_abs_u"], rel=1e-12)
+    metadata = table.schema.metadata
+    assert json.loads(metadata[b"pmsm_bench.report"]) == report
+    columns = json.loads(metadata[b"pmsm_bench.columns"])
+    assert columns["omega_m"] == {"unit": "rad/s", "meaning": sig.signal("omega_m").meaning,
+                                  "entity_path": "/speed/omega_m"}
+    assert table.schema.field("tau_e").metadata[b"unit"] == "N·m".encode()
+    assert "/params/true/R_s" in json.loads(metadata[b"pmsm_bench.static"])
+    assert any("RUNNING" in e["text"] for e in json.loads(metadata[b"pmsm_bench.events"])["/events"])
+
+
+def test_csv_and_its_sidecar_carry_the_same(run_dir, tmp_path, capsys):
+    out = tmp_path / "run.csv"
+    assert main(["export", str(run_dir / "recording.rrd"), "--format", "csv", "-o", str(out)]) == status.PASSED
+    assert "rows" in capsys.readouterr().err
+    table = pcsv.read_csv(out)
+    report = json.loads((run_dir / "report.json").read_text())
+    assert table.num_rows == report["ticks"]
+    assert _rmse(table.to_pydict()) == pytest.approx(report["rmse_speed"], rel=1e-12)
+    sidecar = json.loads(Path(f"{out}.json").read_text())
+    assert sidecar["report"] == report and sidecar["columns"]["i_q_true"]["unit"] == "A"
+
+
+def test_a_compare_recording_prefixes_each_controller(tmp_path):
+    from hil.telemetry.recorder import TelemetryRecorder
+    from hil.telemetry.sink import SinkSpec, open_sink
+
+    sink = open_sink(SinkSpec("save", path=tmp_path / "two.rrd"))
+    width = len(sig.CONTROLLER + sig.OBSERVER)
+    for prefix, value in (("a", 1.0), ("b", 2.0)):
+        with TelemetryRecorder(sink.stream, prefix) as rec:
+            for k in range(3 if prefix == "a" else 2):
+                rec.record_controller(k * 1e-3, (value,) * width)
+    sink.close()
+    table = recording_table([tmp_path / "two.rrd"])
+    assert table.t_s.tolist() == [0.0, 0.001, 0.002]
+    assert table.values["a/omega_m"].tolist() == [1.0] * 3
+    b = table.values["b/omega_m"]
+    assert b[:2].tolist() == [2.0, 2.0] and np.isnan(b[2])  # no sample: NaN (CSV: an empty cell)
+    assert "a/-w_1" not in table.values and "a/frames_tx" not in table.values
+
+
+@pytest.mark.parametrize(("argv", "words"), [
+    (["/nonexistent-run"], "no such run folder"),
+    (["{tmp}"], "no recording.rrd"),
+    (["{tmp}/report.json"], "not a Rerun recording"),
+    (["{run}", "-o", "/nonexistent-dir/x.parquet"], "--output"),
+])
+def test_bad_input_exits_2_naming_it(run_dir, tmp_path, capsys, argv, words):
+    (tmp_path / "report.json").write_text("{}")
+    argv = [a.format(tmp=tmp_path, run=run_dir) for a in argv]
+    assert main(["export", *argv]) == status.BAD_INPUT
+    assert words in capsys.readouterr().err
