@@ -149,3 +149,10 @@ def test_a_backlog_beyond_its_cap_is_counted_not_grown(tmp_path, monkeypatch):
     del log.write_pending
     log.close()
     assert log.stats()["frames_written"] == 10
+
+
+def test_docs_list_every_format():
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parents[2] / "docs" / "logs.md").read_text()
+    assert all(f"| `{suffix}` |" in text for suffix in canlog.LOG_FORMATS)

@@ -17,7 +17,7 @@ from hil.telemetry.sink import SinkSpec
 ROOT = Path(__file__).resolve().parents[3]
 #: a positional each command needs before its options parse
 POSITIONAL = {"up": ["x.toml"], "simulate": ["x.toml"], "controller": ["x.toml"], "set": ["speed", "1"],
-              "paper": ["manipulator"]}
+              "paper": ["manipulator"], "replay": ["bus.blf"], "export": ["run"]}
 SHARED = ("bus", "node_id", "json", "out", "rerun", "controller", "duration", "mode")
 
 
