@@ -26,6 +26,14 @@ FORMATS = [".blf", ".asc", ".log", ".csv", ".trc",
 pytestmark = pytest.mark.usefixtures("vcan_channel")
 
 
+@pytest.fixture(scope="module", autouse=True)
+def warm_imports():
+    """Import what the plant process needs once, before the first run: in a fresh micro-VM the first
+    reads of the checkout and of rerun's library over 9p take longer than `up`'s 30-s start-up wait."""
+    subprocess.run([sys.executable, "-c", "import hil.commands.plant, hil.commands.up, hil.telemetry.recorder"],
+                   cwd=ROOT, check=True, timeout=600)
+
+
 def _cli(*args: str, timeout: float = 300.0) -> subprocess.CompletedProcess:
     return subprocess.run([*CLI, *args], cwd=ROOT, capture_output=True, text=True, timeout=timeout)
 
