@@ -79,8 +79,10 @@ def next_steps(report: dict, out_dir) -> str:
         plant = f" {report['recording_plant']}" if report.get("recording_plant") else ""
         lines.append(f"  open the recording:   rerun {report['recording']}{plant}")
     lines.append(f"  the report:           {out_dir}/report.json")
-    if report.get("can_log"):
-        lines.append(f"  the CAN log:          {report['can_log']['path']} (`pmsm-bench replay` it)")
+    log = report.get("can_log")
+    if log:
+        lost = f"; {log['frames_dropped']} frames NOT logged: {log['write_error'] or 'backlog full'}" if log["frames_dropped"] else ""
+        lines.append(f"  the CAN log:          {log['path']} (`pmsm-bench replay` it){lost}")
     if report["verdict"] == "FAULT":
         lines.append("  next: the faults above say what tripped; `pmsm-bench simulate` of the same scenario runs it offline")
     elif report["verdict"] == "FAIL":

@@ -181,3 +181,25 @@ def test_the_plant_logs_what_it_sends_and_receives(tmp_path):
     assert kinds["SENSORS"] >= 2  # the lockstep hand-shake, repeated until a controller answers
     assert {"PLANT_STATUS", "HEARTBEAT_PLANT"} <= kinds.keys()
     assert all(not m.is_rx for m in frames) and len(frames) == summary["can_log"]["frames_tx"]
+
+
+def test_the_controller_daemon_logs_its_last_frames_on_sigterm(tmp_path):
+    path = tmp_path / "daemon.asc"
+    proc = subprocess.Popen([sys.executable, "-m", "hil.commands.main", "controller", "scenarios/speed-step.toml",
+                             "--bus", "virtual:daemon-alone", "--forever", "--json", "--out", str(tmp_path / "run"),
+                             "--can-log", str(path)], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(3.0)
+    proc.send_signal(signal.SIGTERM)
+    out, err = proc.communicate(timeout=60)
+    assert proc.returncode == status.PASSED, err
+    report = json.loads(out)
+    kinds = assert_counts_match_the_report(path, report)
+    assert kinds == {"VOLTAGE": 1, "CTRL_STATUS": 1, "HEARTBEAT_CTRL": 1}  # no plant: only the zero voltage and STOPPED
+
+
+def test_next_steps_say_when_frames_were_not_logged():
+    from hil.commands.up import next_steps
+
+    report = {"verdict": "PASS", "scenario": "s.toml",
+              "can_log": {"path": "b.blf", "frames_dropped": 3, "write_error": "OSError: [Errno 28] No space left"}}
+    assert "3 frames NOT logged: OSError" in next_steps(report, Path("out"))
