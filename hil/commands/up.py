@@ -29,6 +29,7 @@ def add_up_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-progress", action="store_true", help="no progress line on stderr")
     p.add_argument("--figures", action="store_true", help="also write the static PNG figure set under <out>/figures/")
     options.add_rerun(p, default="save")
+    options.add_can_log(p)
 
 
 def _override(scenario: Scenario, args: argparse.Namespace) -> Scenario:
@@ -52,7 +53,8 @@ def run_up(args: argparse.Namespace) -> int:
     print(f"pmsm-bench up: {note}", file=sys.stderr)
     with run_dir(args.out, scenario, scenario.run.controller) as out_dir:
         run = run_bench(scenario, spec, embedded, out_dir, node_id=args.node_id, rerun=args.rerun,
-                        progress=not args.no_progress, figures=args.figures, bus_options=args.bus_opt)
+                        progress=not args.no_progress, figures=args.figures, bus_options=args.bus_opt,
+                        can_log=options.can_log_in(args, out_dir))
     report = run.report
     if args.json:
         print(to_json(report))
@@ -78,6 +80,10 @@ def next_steps(report: dict, out_dir) -> str:
         plant = f" {report['recording_plant']}" if report.get("recording_plant") else ""
         lines.append(f"  open the recording:   rerun {report['recording']}{plant}")
     lines.append(f"  the report:           {out_dir}/report.json")
+    log = report.get("can_log")
+    if log:
+        lost = f"; {log['frames_dropped']} frames NOT logged: {log['write_error'] or 'backlog full'}" if log["frames_dropped"] else ""
+        lines.append(f"  the CAN log:          {log['path']} (`pmsm-bench replay` it){lost}")
     if report["verdict"] == "FAULT":
         lines.append("  next: the faults above say what tripped; `pmsm-bench simulate` of the same scenario runs it offline")
     elif report["verdict"] == "FAIL":

@@ -157,9 +157,14 @@ def embedded_plant_ticks(plant: Node, stop: Callable[[], bool], periods_per_tick
 
     def before_tick(_k: int) -> None:
         nonlocal executed
+        if executed < 0:
+            return
         j = executed * periods_per_tick
         for i in range(periods_per_tick):
-            tick(j + i, clock())
+            if not tick(j + i, clock()) and not stop():
+                plant.stop()  # its duration is done: STOPPED ends a run whose controller faulted
+                executed = -1
+                return
         executed += 1
 
     return before_tick

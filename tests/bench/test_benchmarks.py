@@ -53,3 +53,9 @@ def test_campaign_throughput_reports_speedup_and_overhead():
     out = _bench("campaign_throughput.py", "--runs", "4", "--duration", "0.2", "--workers", "2", "--repeat", "1")
     assert out["runs"] == 4 and out["workers"] == 2
     assert out["runs_per_s"] > 0 and out["speedup_vs_serial"] > 0 and out["overhead_fraction"] > -1.0
+
+
+def test_canlog_cost_reports_frame_cost_and_drops():
+    out = _bench("canlog_cost.py", "--seconds", "0.5", "--frames", "1000")
+    assert {"frame_us", "write_us", "tick_us_off", "tick_us_on", "lateness_us_on_p99"} <= set(out)
+    assert out["frames_dropped"] == 0 and out["frames_logged"] > 0
