@@ -45,6 +45,7 @@ from drivers.protocol import Codec  # noqa: E402
 from hil.clock.scheduler import FixedPeriodScheduler  # noqa: E402
 from hil.config.scenario import load_scenario  # noqa: E402
 from hil.engine.controller_node import CONSUMES, ControllerNode  # noqa: E402
+from hil.engine.loops import FixedPeriodTick  # noqa: E402
 from hil.session.bench import PlantHandle  # noqa: E402
 
 SCENARIO = ROOT / "scenarios" / "realtime-10s.toml"
@@ -95,17 +96,18 @@ def _burst_ns(sender, receiver) -> int:
 class SegmentSwitch:
     """Wraps the node's tick: the plain bus in even segments, the logged one in odd; tick and lateness timed."""
 
-    def __init__(self, node: ControllerNode, plain, logged: LoggedBus) -> None:
+    def __init__(self, node: ControllerNode, plain, logged: LoggedBus, stats, before_tick) -> None:
         self.node = node
         self.buses = (plain, logged)
         self.tick_ns: tuple[list[int], list[int]] = ([], [])
         self.late_ns: tuple[list[int], list[int]] = ([], [])
-        self._tick = node.realtime_tick
-        node.realtime_tick = self.tick
+        self._tick = FixedPeriodTick(node, node.stop_event.is_set, stats)
+        self._before_tick = before_tick
 
     def tick(self, k: int, t_due_s: float) -> bool:
+        self._before_tick(k)
         on = (k // SEGMENT_TICKS) % 2
-        self.node.bus = self.buses[on]
+        self.node.endpoint.bus = self.buses[on]
         a = time.perf_counter_ns()
         self.late_ns[on].append(a - round(t_due_s * 1e9))
         keep_going = self._tick(k, t_due_s)
@@ -121,14 +123,15 @@ def paced(path: Path, seconds: float) -> dict:
     plain = open_bus(spec, receive_ids=[codec.ids[m] for m in CONSUMES])
     logged = LoggedBus(plain, FrameLog(path, "virtual0"))
     node = ControllerNode(plain, codec, scenario)
-    switch = SegmentSwitch(node, plain, logged)
     plant = PlantHandle(scenario, spec, True, NODE_ID)
     node.plant_alive = plant.alive
+    scheduler = FixedPeriodScheduler(scenario.run.ts_s)
+    switch = SegmentSwitch(node, plain, logged, scheduler.stats, plant.before_tick)
     try:
         node.enable()
-        node.run_realtime(FixedPeriodScheduler(scenario.run.ts_s), before_tick=plant.before_tick)
+        scheduler.run(switch.tick, stop=node.stop_event)
     finally:
-        node.bus = plain
+        node.endpoint.bus = plain
         node.shutdown()
         plant.stop()
         logged.shutdown()

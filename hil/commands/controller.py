@@ -71,7 +71,7 @@ def run_controller(args: argparse.Namespace) -> int:
         for s, handler in previous.items():
             signal.signal(s, handler)
     report = node.report()
-    report["frames"]["controller_tx"] = node.frames_tx
+    report["frames"]["controller_tx"] = node.endpoint.frames_tx
     report["can_log"] = log_stats(bus)
     write_report(out_dir, report)
     print(to_json(report) if args.json else table(report))

@@ -444,52 +444,39 @@ def replay_plant(frames: Sequence[LoggedFrame], scenario: Scenario, *, node_id: 
 
 
 def _plant_lockstep(node, bus: _LogBus, groups: list[list[LoggedFrame]], n_periods: int) -> list[bytes | None]:
-    """hil.engine.plant_loops.run_lockstep without the waiting: SENSORS k, the frames logged up to
+    """hil.engine.loops.run_lockstep without the waiting: start (hold, SENSORS k), the frames logged up to
     SENSORS k+1 (the first valid VOLTAGE k ends the wait), one period with the voltage held.
     Returns the SENSORS frame of each period (None where the plant sent none)."""
-    node.set_answer_window(0)
+    node.begin_lockstep()
     bus.release(groups[0])
     ts = node.cfg.ts_s
     sent = []
     for k in range(n_periods):
-        node.sample_and_send()
+        node.start(k * ts)
         sent.append(bus.take_sensors())
         bus.release(groups[k + 1])
-        if not node.receive(0.0) and node.state is NodeState.RUNNING:
+        if not node.read(0.0) and node.state is NodeState.RUNNING:
             node.watchdog_expired()  # the recorded plant waited for VOLTAGE k in vain
-        node.integrate(ts)
-        node.latch_voltage()
-        node.k += 1
+        node.update()
     return sent
 
 
 def _plant_realtime(node, bus: _LogBus, groups: list[list[LoggedFrame]], n_periods: int) -> list[bytes | None]:
-    """hil.engine.plant_loops.RealtimeTick without the clock: the frames logged before SENSORS k are in
-    at plant tick k·divider; every tick takes the newest valid VOLTAGE, then the watchdog, latch, integrate.
+    """hil.engine.loops.FixedPeriodTick without the clock: the frames logged before SENSORS k are in at
+    plant tick k·divider; every tick reads the newest valid VOLTAGE, then start (hold, SENSORS on a
+    control-period boundary) and update (tick-count watchdog, one plant period).
     Returns the SENSORS frame of each period (None where the plant sent none)."""
     cfg = node.cfg
     divider = cfg.plant_period_divider
     dt = cfg.plant_period_s
-    watchdog_ticks = cfg.watchdog_periods * divider
-    node.set_answer_window(cfg.watchdog_periods - 1)
-    idle = 0
+    node.begin_fixed_period()
     sent = []
     for k in range(n_periods):
         bus.release(groups[k])
         for i in range(divider):
-            accepted = node.voltages_accepted
-            while node.receive(0.0):
-                pass
-            if node.voltages_accepted != accepted or node.state is not NodeState.RUNNING:
-                idle = 0
-            else:
-                idle += 1
-                if idle >= watchdog_ticks:
-                    node.watchdog_expired()
-            node.latch_voltage()
+            node.read(0.0)
+            node.start((k * divider + i) * dt)
             if i == 0:
-                node.sample_and_send()
                 sent.append(bus.take_sensors())
-            node.integrate(dt)
-        node.k = k + 1
+            node.update()
     return sent

@@ -293,7 +293,7 @@ def run_bench(scenario: Scenario, spec: str, embedded: bool, out_dir: Path, *, n
             signal.signal(s, handler)
 
     report = node.report()
-    report["frames"]["controller_tx"] = node.frames_tx
+    report["frames"]["controller_tx"] = node.endpoint.frames_tx
     report["can_log"] = log_stats(bus)
     report["bus"] = spec
     report["bus_load_nominal"] = nominal_load

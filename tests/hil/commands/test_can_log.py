@@ -154,12 +154,12 @@ def test_a_bus_that_fails_mid_run_keeps_what_went_through(tmp_path, capsys, monk
 
 
 def test_an_exception_after_the_run_still_closes_the_log(tmp_path, capsys, monkeypatch):
-    from hil.engine.controller_node import ControllerNode
+    from hil.engine import loops
 
-    def boom(self, seconds):
+    def boom(node, seconds):
         raise RuntimeError("late failure")
 
-    monkeypatch.setattr(ControllerNode, "collect_status", boom)
+    monkeypatch.setattr(loops, "collect_status", boom)
     with pytest.raises(RuntimeError, match="late failure"):
         main(["up", "scenarios/speed-step.toml", "--bus", f"virtual:can-log-boom-{tmp_path.name}", *QUIET,
               "--duration", "0.3", "--out", str(tmp_path / "run"), "--can-log", str(tmp_path / "bus.blf")])
@@ -194,7 +194,11 @@ def test_the_controller_daemon_logs_its_last_frames_on_sigterm(tmp_path):
     assert proc.returncode == status.PASSED, err
     report = json.loads(out)
     kinds = assert_counts_match_the_report(path, report)
-    assert kinds == {"VOLTAGE": 1, "CTRL_STATUS": 1, "HEARTBEAT_CTRL": 1}  # no plant: only the zero voltage and STOPPED
+    from drivers.endpoint import page_count
+    from drivers.protocol import Codec, Msg
+
+    # no plant: only the zero voltage, then STOPPED with the final counters (every status page) and a heartbeat
+    assert kinds == {"VOLTAGE": 1, "CTRL_STATUS": page_count(Codec(1), Msg.CTRL_STATUS), "HEARTBEAT_CTRL": 1}
 
 
 def test_next_steps_say_when_frames_were_not_logged():

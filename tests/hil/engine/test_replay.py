@@ -18,6 +18,7 @@ from drivers.protocol import Codec, Command, Msg, NodeState
 from hil.commands import status
 from hil.commands.main import main
 from hil.config.scenario import load_scenario
+from hil.engine.loops import await_first_sensors, run_lockstep
 from hil.engine.controller_node import CONSUMES, ControllerNode
 from hil.engine.replay import LoggedFrame, read_can_log, replay_controller, replay_plant
 from hil.errors import BenchError
@@ -143,9 +144,9 @@ def test_host_commands_in_the_log_act_on_the_replayed_controller(tmp_path):
 
     steering = threading.Thread(target=steer, daemon=True)
     try:
-        node.await_first_sensors(30.0)
+        await_first_sensors(node, 30.0)
         steering.start()
-        node.run_lockstep(timeout_s=10.0)
+        run_lockstep(node, node.stop_event.is_set)
     finally:
         steering.join(10.0)
         node.shutdown()
