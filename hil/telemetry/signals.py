@@ -15,6 +15,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import controllers.signals as controller_signals
+from plant_emulator.plant import TRUTH_SIGNALS
 
 #: the one timeline every time series is logged on (Rerun duration timeline)
 TIMELINE = "bench_time"
@@ -94,13 +95,15 @@ BUS = _group(
 )
 
 #: plant truth, a tuple in this order per tick (`record_plant(t_s, row)`)
-PLANT = _group(
-    ("omega_m_true", "plant/omega_m", "rad/s", "true mechanical speed of the emulated machine"),
-    ("i_d_true", "plant/i_d", "A", "true d-axis current"),
-    ("i_q_true", "plant/i_q", "A", "true q-axis current"),
-    ("tau_load", "plant/tau_load", "N·m", "true load torque applied to the shaft"),
-    ("tau_e", "plant/tau_e", "N·m", "electromagnetic torque of the emulated machine"),
-)
+#: path, unit and meaning of each plant-truth signal; the row order is plant_emulator.plant.TRUTH_SIGNALS
+PLANT_PATHS = {
+    "omega_m_true": ("plant/omega_m", "rad/s", "true mechanical speed of the emulated machine"),
+    "i_d_true": ("plant/i_d", "A", "true d-axis current"),
+    "i_q_true": ("plant/i_q", "A", "true q-axis current"),
+    "tau_load": ("plant/tau_load", "N·m", "true load torque applied to the shaft"),
+    "tau_e": ("plant/tau_e", "N·m", "electromagnetic torque of the emulated machine"),
+}
+PLANT = tuple(Signal(name, *PLANT_PATHS[name]) for name in TRUTH_SIGNALS)
 
 #: every time series, in table order
 TIME_SERIES = CONTROLLER + OBSERVER + DERIVED + LOOP + BUS + PLANT
