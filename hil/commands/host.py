@@ -139,10 +139,15 @@ def _command_and_confirm(args, command, expect, **signals) -> int:
         host.send(command, **signals)
         status = host.collect(lambda s: expect(s))
         if expect(status):
-            host.timeout_s = PLANT_SETTLE_S
+            # the plant's state after the command: at least PLANT_SETTLE_S (a trip it caused shows), and
+            # until the plant has been heard (a slow host), at most --timeout
             status.pop("plant_status_page0", None)
             status.pop("heartbeat_plant", None)
+            host.timeout_s = PLANT_SETTLE_S
             status.update(host.collect(lambda s: False))
+            if _plant_state(status) is None:
+                host.timeout_s = args.timeout
+                status.update(host.collect(lambda s: _plant_state(s) is not None))
     finally:
         host.close()
     if not expect(status):
@@ -153,7 +158,7 @@ def _command_and_confirm(args, command, expect, **signals) -> int:
     line = f"controller state {_state_name(page0['state'])}" if page0 else "controller answered"
     plant = _plant_state(status)
     if plant is None:
-        print(f"{line}; plant: nothing heard within {PLANT_SETTLE_S} s")
+        print(f"{line}; plant: nothing heard within {PLANT_SETTLE_S + args.timeout:g} s")
         return 0
     print(f"{line}; plant state {plant[0]}, faults {_fault_names(plant[1])}")
     return status_codes.FAULT if plant[1] else 0
