@@ -28,9 +28,12 @@ from hil.config.plant import node_cfg_from_scenario
 from hil.config.scenario import Scenario
 
 #: how long the controller waits for the plant's first SENSORS frame [s] (the micro-VM is slow)
-STARTUP_TIMEOUT_S = 30.0
+STARTUP_TIMEOUT_S = 60.0
 #: after the run, frames are still read this long so the plant's last status pages arrive [s]
 LINGER_S = 0.15
+#: how long a plant process gets after SIGTERM to send its last frames and flush its recording and trace
+#: before SIGKILL: generous, since a killed plant loses plant.rrd (the micro-VM runs Python 8–30× slower)
+PLANT_STOP_TIMEOUT_S = 30.0
 #: lockstep wall-clock wait for the peer's next frame before either side trips [s].  Waiting is
 #: safe in lockstep (the plant's time stands still, nothing is applied meanwhile), so this only has
 #: to be longer than any stall of a loaded host or the micro-VM; a dead process is seen at once.
@@ -167,7 +170,7 @@ class PlantHandle:
             return f"exited with status {rc}"
         return f"stopped: {self.error!r}" if self.error else "stopped"
 
-    def stop(self, timeout_s: float = 5.0) -> int | None:
+    def stop(self, timeout_s: float = PLANT_STOP_TIMEOUT_S) -> int | None:
         """SIGTERM (or the thread's stop flag), wait, SIGKILL if needed; the exit status (None for a thread)."""
         if self.proc is not None:
             if self.proc.poll() is None:
