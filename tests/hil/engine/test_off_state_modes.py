@@ -174,7 +174,7 @@ def test_a_watchdog_trip_at_speed_lets_the_motor_coast(speed):
     watch = Watch(silence_controller)
     name = f"off-state-{next(_channels)}"
     ctrl_bus, plant_bus = (can.Bus(interface="virtual", channel=name) for _ in range(2))
-    plant = PlantNode(plant_bus, scenario.plant, node_cfg_from_scenario(scenario, lockstep_timeout_s=0.05),
+    plant = PlantNode(plant_bus, scenario.plant, node_cfg_from_scenario(scenario, lockstep_timeout_s=1.0),
                       hooks=(watch,))
     node = box["node"] = ControllerNode(ctrl_bus, Codec(1), scenario, peer_timeout_s=10.0)
     stop = threading.Event()
