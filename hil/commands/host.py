@@ -43,6 +43,10 @@ def add_status_arguments(p: argparse.ArgumentParser) -> None:
     options.add_json(p, "the status")
 
 
+#: where collect() keeps the newest state-carrying frame of each node
+LATEST = {}
+
+
 class Host:
     """A short-lived HOST node on the bench's bus."""
 
@@ -58,6 +62,8 @@ class Host:
                              "run the bench on vcan0 or a real adapter to steer it from here")
         self.codec = Codec(args.node_id)
         self.msg = Msg
+        LATEST.update({Msg.CTRL_STATUS: "controller_latest", Msg.HEARTBEAT_CTRL: "controller_latest",
+                       Msg.PLANT_STATUS: "plant_latest", Msg.HEARTBEAT_PLANT: "plant_latest"})
         self.timeout_s = args.timeout
         listen = (Msg.CTRL_STATUS, Msg.HEARTBEAT_CTRL, Msg.PLANT_STATUS, Msg.HEARTBEAT_PLANT)
         self.bus = open_bus(args.bus, receive_ids=[self.codec.ids[m] for m in listen], options=options.bus_options(args))
@@ -87,6 +93,8 @@ class Host:
                 continue
             key = kind.name.lower() + (f"_page{int(values['page'])}" if "page" in values else "")
             status[key] = values
+            if "page" not in values or int(values["page"]) == 0:  # state and faults: the newest frame wins
+                status[LATEST[kind]] = values
             if until(status):
                 break
         return status
@@ -127,10 +135,9 @@ def _shown(key: str, value):
 
 
 def _plant_state(status: dict) -> tuple[str, int] | None:
-    for key in ("plant_status_page0", "heartbeat_plant"):
-        if key in status:
-            return _state_name(status[key]["state"]), int(status[key]["faults"])
-    return None
+    """(state name, fault bits) of the newest of the plant's PLANT_STATUS page 0 and HEARTBEAT_PLANT frames."""
+    latest = status.get("plant_latest")
+    return None if latest is None else (_state_name(latest["state"]), int(latest["faults"]))
 
 
 def _command_and_confirm(args, command, expect, **signals) -> int:
@@ -141,8 +148,8 @@ def _command_and_confirm(args, command, expect, **signals) -> int:
         if expect(status):
             # the plant's state after the command: at least PLANT_SETTLE_S (a trip it caused shows), and
             # until the plant has been heard (a slow host), at most --timeout
-            status.pop("plant_status_page0", None)
-            status.pop("heartbeat_plant", None)
+            for key in ("plant_status_page0", "heartbeat_plant", "plant_latest"):
+                status.pop(key, None)
             host.timeout_s = PLANT_SETTLE_S
             status.update(host.collect(lambda s: False))
             if _plant_state(status) is None:
@@ -154,8 +161,8 @@ def _command_and_confirm(args, command, expect, **signals) -> int:
         print(f"pmsm-bench: no confirmation from the controller within {args.timeout} s "
               f"(is a bench running on {args.bus} with node id {args.node_id}?)", file=sys.stderr)
         return NO_ANSWER
-    page0 = status.get("ctrl_status_page0") or status.get("heartbeat_ctrl")
-    line = f"controller state {_state_name(page0['state'])}" if page0 else "controller answered"
+    latest = status.get("controller_latest")
+    line = f"controller state {_state_name(latest['state'])}" if latest else "controller answered"
     plant = _plant_state(status)
     if plant is None:
         print(f"{line}; plant: nothing heard within {PLANT_SETTLE_S + args.timeout:g} s")
@@ -165,10 +172,9 @@ def _command_and_confirm(args, command, expect, **signals) -> int:
 
 
 def _ctrl_state(status: dict) -> int | None:
-    for key in ("ctrl_status_page0", "heartbeat_ctrl"):
-        if key in status:
-            return int(status[key]["state"])
-    return None
+    """The controller's state in the newest of its CTRL_STATUS page 0 and HEARTBEAT_CTRL frames."""
+    latest = status.get("controller_latest")
+    return None if latest is None else int(latest["state"])
 
 
 def run_set(args: argparse.Namespace) -> int:
@@ -210,6 +216,7 @@ def run_status(args: argparse.Namespace) -> int:
         print(f"pmsm-bench status: nothing heard on {args.bus} within {args.timeout} s "
               f"(is a bench running there with node id {args.node_id}?)", file=sys.stderr)
         return NO_ANSWER
+    status = {k: v for k, v in status.items() if not k.endswith("_latest")}
     if args.json:
         print(json.dumps(status))
         return 0
