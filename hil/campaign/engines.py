@@ -167,8 +167,8 @@ class DaskEngine:
                                   "start one (dask scheduler --host 127.0.0.1) or use --dask-local N") from None
             self.label = f"Dask cluster {scheduler}"
         else:
-            self.cluster = LocalCluster(n_workers=local_workers, threads_per_worker=1, processes=True,
-                                        host="127.0.0.1", dashboard_address=None, silence_logs=logging.ERROR)
+            self.cluster = LocalCluster(host="127.0.0.1", n_workers=local_workers, threads_per_worker=1,
+                                        processes=True, dashboard_address=None, silence_logs=logging.ERROR)
             self.client = Client(self.cluster)
             self.label = f"Dask LocalCluster on 127.0.0.1, {local_workers} workers"
         self.workers = max(1, sum(self.client.nthreads().values()))
