@@ -210,11 +210,13 @@ class ControllerNode:
             self._event("fault cleared: DISABLED")
 
     def _set_state(self, state: NodeState) -> None:
-        """Enter `state`; a change is announced at once with a HEARTBEAT_CTRL (besides the cyclic ones), so the
-        plant turns its inverter off (its safe state) within a period of the controller leaving RUNNING."""
+        """Enter `state`. Entering FAULT is announced at once with a HEARTBEAT_CTRL (besides the cyclic ones), so
+        the plant turns its inverter off (its safe state) from the next period instead of applying the faulted
+        controller's zero-voltage answers as a short circuit; a host DISABLE/ENABLE reaches the plant directly."""
         if state is not self.state:
             self.state = state
-            self.slow.send_heartbeat()
+            if state is NodeState.FAULT:
+                self.slow.send_heartbeat()
 
     def _bench_time(self) -> float:
         return (self._k - self._k0) * self.ts_s if self._k0 is not None else 0.0
