@@ -66,26 +66,30 @@ class Watch:
         self.last = (m.i_d, m.i_q, m.omega_m)
 
 
-def lockstep(scenario, watch: Watch, plant_timeout_s: float = 10.0):
+def lockstep(scenario, watch: Watch, *, lockstep_timeout_s: float = 10.0, box: dict | None = None):
+    """The scenario in lockstep over a fresh virtual channel, as `up` runs it embedded; `box` gets the
+    controller node ("node") and a host bus on the same channel ("bus") before the run starts."""
     name = f"off-state-{next(_channels)}"
     ctrl_bus, plant_bus, host_bus = (can.Bus(interface="virtual", channel=name) for _ in range(3))
-    plant = PlantNode(plant_bus, scenario.plant, node_cfg_from_scenario(scenario, lockstep_timeout_s=plant_timeout_s),
-                      hooks=(watch,))
+    plant = PlantNode(plant_bus, scenario.plant,
+                      node_cfg_from_scenario(scenario, lockstep_timeout_s=lockstep_timeout_s), hooks=(watch,))
     stop = threading.Event()
     thread = threading.Thread(target=run_node, args=(plant, "lockstep", stop), daemon=True)
     node = ControllerNode(ctrl_bus, Codec(1), scenario, peer_timeout_s=10.0, plant_alive=thread.is_alive)
+    if box is not None:
+        box.update(node=node, bus=host_bus)
     thread.start()
     node.enable()
     try:
         run_lockstep(node, node.stop_event.is_set)
-        thread.join(30.0)
+        thread.join(60.0)
     finally:
         node.shutdown()
         stop.set()
         thread.join(10.0)
         for bus in (ctrl_bus, plant_bus, host_bus):
             bus.shutdown()
-    return node, plant, host_bus
+    return node, plant
 
 
 def assert_coasted(watch: Watch, plant_faults, i_trip: float) -> None:
@@ -109,33 +113,10 @@ def test_disable_at_speed_over_the_bus_lets_the_motor_coast(speed):
         host["bus"].send(can.Message(arbitration_id=codec.ids[Msg.HOST_COMMAND], data=data, is_extended_id=False))
 
     watch = Watch(disable)
-    node, plant, _ = _lockstep_with_host(scenario, watch, host)
+    node, plant = lockstep(scenario, watch, box=host)
     assert plant.state_at_stop is NodeState.DISABLED and plant.faults == Fault(0) and node.fault_log == []
     assert abs(watch.omega_at_off - speed) < 0.05 * speed
     assert_coasted(watch, plant.faults, scenario.plant.true_pars.i_trip)
-
-
-def _lockstep_with_host(scenario, watch, host):
-    name = f"off-state-{next(_channels)}"
-    ctrl_bus, plant_bus = (can.Bus(interface="virtual", channel=name) for _ in range(2))
-    host["bus"] = can.Bus(interface="virtual", channel=name)
-    plant = PlantNode(plant_bus, scenario.plant, node_cfg_from_scenario(scenario, lockstep_timeout_s=10.0),
-                      hooks=(watch,))
-    stop = threading.Event()
-    thread = threading.Thread(target=run_node, args=(plant, "lockstep", stop), daemon=True)
-    node = ControllerNode(ctrl_bus, Codec(1), scenario, peer_timeout_s=10.0, plant_alive=thread.is_alive)
-    thread.start()
-    node.enable()
-    try:
-        run_lockstep(node, node.stop_event.is_set)
-        thread.join(30.0)
-    finally:
-        node.shutdown()
-        stop.set()
-        thread.join(10.0)
-        for bus in (ctrl_bus, plant_bus, host["bus"]):
-            bus.shutdown()
-    return node, plant, host["bus"]
 
 
 @pytest.mark.parametrize("speed", SPEEDS)
@@ -157,7 +138,7 @@ def test_a_controller_fault_at_speed_lets_the_motor_coast_offline_and_on_the_bus
     assert len(i_true) == k  # the trace holds the ticks the controller ran
 
     watch = Watch()
-    node, plant, _ = lockstep(scenario, watch)
+    node, plant = lockstep(scenario, watch)
     assert node.faults & Fault.NONFINITE and any("u_q = nan" in f for f in node.fault_log)
     assert abs(watch.omega_at_off - speed) < 0.05 * speed
     assert_coasted(watch, plant.faults, scenario.plant.true_pars.i_trip)
@@ -172,23 +153,7 @@ def test_a_watchdog_trip_at_speed_lets_the_motor_coast(speed):
         box["node"].stop_event.set()  # the controller stops answering mid-run
 
     watch = Watch(silence_controller)
-    name = f"off-state-{next(_channels)}"
-    ctrl_bus, plant_bus = (can.Bus(interface="virtual", channel=name) for _ in range(2))
-    plant = PlantNode(plant_bus, scenario.plant, node_cfg_from_scenario(scenario, lockstep_timeout_s=1.0),
-                      hooks=(watch,))
-    node = box["node"] = ControllerNode(ctrl_bus, Codec(1), scenario, peer_timeout_s=10.0)
-    stop = threading.Event()
-    thread = threading.Thread(target=run_node, args=(plant, "lockstep", stop), daemon=True)
-    thread.start()
-    node.enable()
-    try:
-        run_lockstep(node, node.stop_event.is_set)
-        thread.join(60.0)
-    finally:
-        stop.set()
-        thread.join(10.0)
-        ctrl_bus.shutdown()
-        plant_bus.shutdown()
+    node, plant = lockstep(scenario, watch, lockstep_timeout_s=1.0, box=box)
     assert plant.faults & Fault.WATCHDOG
     assert abs(watch.omega_at_off - speed) < 0.05 * speed
     assert_coasted(watch, plant.faults, scenario.plant.true_pars.i_trip)
