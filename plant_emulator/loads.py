@@ -1,5 +1,9 @@
 """Load-torque profiles: ``torque(t, omega_m) -> τ_load`` [N·m], positive opposing positive speed.
 
+Active loads (a dynamometer in torque control, a hoist): the torque does not depend on the sign of the
+speed, so a machine whose inverter is off is braked through zero and driven backwards by a non-zero
+load (docs/plant.md, "Safe state"); only SpeedProportionalLoad with no offset lets it coast to rest.
+
 Each profile is a frozen dataclass; ``event_times()`` lists the instants where the load changes
 abruptly (metrics window their settling-time measurements on them).
 """

@@ -2,8 +2,10 @@
 
 Each opens the bus (--bus, else python-can's configuration, else vcan0; the embedded fallback's virtual bus lives inside the
 `up` process and cannot be reached from another one), sends one HOST_COMMAND and then reads the
-controller's CTRL_STATUS until the command shows (or `--timeout` passes: exit 4, NO_ANSWER), then the plant's
-state for PLANT_SETTLE_S: a plant that reports a fault then (a trip the command caused) exits 3, FAULT.
+controller's CTRL_STATUS until the command shows, then the plant's state for PLANT_SETTLE_S: a plant that
+reports a fault then (a trip the command caused) exits 3, FAULT. A command that does not show within
+`--timeout` exits 3 (FAULT) when the controller was heard in FAULT (it refuses ENABLE until CLEAR_FAULT),
+else 4 (NO_ANSWER).
 """
 
 from __future__ import annotations
@@ -158,9 +160,7 @@ def _command_and_confirm(args, command, expect, **signals) -> int:
     finally:
         host.close()
     if not expect(status):
-        print(f"pmsm-bench: no confirmation from the controller within {args.timeout} s "
-              f"(is a bench running on {args.bus} with node id {args.node_id}?)", file=sys.stderr)
-        return NO_ANSWER
+        return _unconfirmed(args, status)
     latest = status.get("controller_latest")
     line = f"controller state {_state_name(latest['state'])}" if latest else "controller answered"
     plant = _plant_state(status)
@@ -169,6 +169,28 @@ def _command_and_confirm(args, command, expect, **signals) -> int:
         return 0
     print(f"{line}; plant state {plant[0]}, faults {_fault_names(plant[1])}")
     return status_codes.FAULT if plant[1] else 0
+
+
+def _unconfirmed(args, status: dict) -> int:
+    """The command never showed within --timeout. A controller heard in FAULT refused it (FAULT, with the
+    fault bits and the plant's state: clear first); one heard in another state did not take it, and one
+    not heard at all may not be running (NO_ANSWER both)."""
+    latest = status.get("controller_latest")
+    if latest is None:
+        print(f"pmsm-bench: no confirmation from the controller within {args.timeout} s "
+              f"(is a bench running on {args.bus} with node id {args.node_id}?)", file=sys.stderr)
+        return NO_ANSWER
+    state = _state_name(latest["state"])
+    plant = _plant_state(status)
+    plant_text = "plant: nothing heard" if plant is None else f"plant state {plant[0]}, faults {_fault_names(plant[1])}"
+    if state == "FAULT":
+        print(f"pmsm-bench: the controller is in FAULT (faults {_fault_names(latest['faults'])}) and did not carry "
+              f"the command out; {plant_text}. The run's report names the cause; `pmsm-bench clear` "
+              "releases the latch", file=sys.stderr)
+        return status_codes.FAULT
+    print(f"pmsm-bench: the controller stayed in {state} for {args.timeout} s: the command did not take effect "
+          f"({plant_text})", file=sys.stderr)
+    return NO_ANSWER
 
 
 def _ctrl_state(status: dict) -> int | None:

@@ -5,8 +5,8 @@
 | 0      | PASSED      | the command did what it was asked; a run passed its [criteria] |
 | 1      | FAILED      | a run ran to the end but failed a criterion; a check (doctor, paper) found a problem |
 | 2      | BAD_INPUT   | bad input or environment (scenario key, argument, missing interface): nothing was started |
-| 3      | FAULT       | a safety fault latched during the run, the plant tripped, a process died or the bus failed |
-| 4      | NO_ANSWER   | a host command got no confirmation from the running bench within --timeout |
+| 3      | FAULT       | a safety fault latched during the run, the plant tripped, a process died, the bus failed, or a host command was refused by a controller in FAULT |
+| 4      | NO_ANSWER   | a host command got no confirmation from the running bench within --timeout (and the controller was not heard in FAULT) |
 | 128+n  | interrupted | ended by signal n (SIGINT 130, SIGTERM 143): zero voltage sent, report kept |
 | 141    | PIPE        | the reader of standard output went away (`… | head`) |
 """

@@ -91,3 +91,29 @@ def test_hooks_see_the_state_and_torque_held_over_each_step():
     other = plant(hooks=(hook,), subject=owner)
     other.advance(1e-3)
     assert seen[-1][0] is owner
+
+
+def test_an_active_load_drives_a_disabled_machine_into_the_reverse_over_speed_trip():
+    """speed-step's machine (J × 1.1) disabled at 50 rad/s under its rated 14 N·m: the constant load torque
+    brakes it through zero and reverses it (pulse inhibit: the rectifier above its onset does not hold
+    14 N·m) until |ω_m| > ω_trip latches over_speed; with no load it only coasts down on friction."""
+    scenario = {"machine": {"deviation": {"J": 1.1, "B": 1.1, "psi_f": 0.9}},
+                "load": {"profile": "constant", "torque": 14.0}}
+    results = {}
+    for torque in (14.0, 0.0):
+        scenario["load"]["torque"] = torque
+        p = plant(scenario)
+        p.model.reset(omega_m=50.0)
+        p.tau_load = p.load.torque(0.0, 50.0)
+        t_zero = reason = None
+        while p.model.t < 2.0 and not reason:
+            reason = p.advance(1e-3)
+            if t_zero is None and p.model.omega_m <= 0.0:
+                t_zero = p.model.t
+        results[torque] = (reason, t_zero, p.model.t, p.model.omega_m)
+    reason, t_zero, t_trip, omega = results[14.0]
+    assert reason == "over_speed" and p.tripped == ""  # the no-load plant never tripped
+    assert t_zero == pytest.approx(0.059, abs=0.002) and t_trip == pytest.approx(0.34, abs=0.01)
+    assert omega < -p.pars.omega_m_trip
+    reason, t_zero, _, omega = results[0.0]
+    assert reason == "" and t_zero is None and 40.0 < omega < 50.0

@@ -1,7 +1,8 @@
-"""can-utils from the tests: find a tool, and candump -L collected by a thread."""
+"""can-utils from the tests: find a tool, and candump -L collected by a thread; the CAN-log formats under test."""
 
 from __future__ import annotations
 
+import importlib.util
 import shutil
 import signal
 import subprocess
@@ -10,6 +11,12 @@ import time
 
 import can
 import pytest
+
+#: every --can-log format; .mf4 is marked mf4 (tests/run-all runs it with the overlay venv that has asammdf)
+#: and skipped, with the extra to install, where asammdf is missing
+CAN_LOG_FORMATS = [".blf", ".asc", ".log", ".csv", ".trc",
+                   pytest.param(".mf4", marks=[pytest.mark.mf4, pytest.mark.skipif(
+                       importlib.util.find_spec("asammdf") is None, reason="asammdf is not installed (pmsm-bench[mf4])")])]
 
 
 def tool(name: str) -> str:

@@ -18,7 +18,7 @@ import pytest
 
 from tests.support.can_tools import Candump
 from drivers.protocol import Codec, Fault, Msg, NodeState
-from hil.commands.status import NO_ANSWER
+from hil.commands.status import FAULT
 from hil.results.truth import TRUTH_KEYS
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -47,8 +47,9 @@ def _children(pid: int) -> list[int]:
     return [int(x) for x in path.read_text().split()] if path.exists() else []
 
 
-def _wait_running(codec: Codec, timeout_s: float = STARTUP_S) -> None:
-    """Until CTRL_STATUS says RUNNING and VOLTAGE frames carry a real voltage (the set-point has stepped)."""
+def _wait_running(codec: Codec, proc: subprocess.Popen, timeout_s: float = STARTUP_S) -> None:
+    """Until CTRL_STATUS says RUNNING and VOLTAGE frames carry a real voltage (the set-point has stepped);
+    else the test fails with what `proc` (the `up` process, stopped by SIGTERM) wrote to stderr."""
     wanted = {codec.ids[Msg.CTRL_STATUS], codec.ids[Msg.VOLTAGE]}
     with can.Bus(interface="socketcan", channel="vcan0",
                  can_filters=[{"can_id": i, "can_mask": 0x7FF} for i in wanted]) as bus:
@@ -64,7 +65,12 @@ def _wait_running(codec: Codec, timeout_s: float = STARTUP_S) -> None:
             else:
                 values = codec.decode(Msg.CTRL_STATUS, msg.data)
                 running = running or (values["page"] == 0 and values["state"] == NodeState.RUNNING)
-    assert seen_voltage and running, "the bench never reached RUNNING on vcan0"
+    if not (seen_voltage and running):
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=120)
+        pytest.fail(f"the bench never reached RUNNING on vcan0 within {timeout_s} s (voltage seen: {seen_voltage}); "
+                    f"up exited {proc.returncode}, its stderr ends:\n{err[-3000:]}")
 
 
 def _finish(proc: subprocess.Popen, timeout_s: float = 120.0) -> tuple[int, dict, str]:
@@ -119,7 +125,7 @@ def test_frame_loss_scenario_runs_and_reports_the_losses(tmp_path):
 def test_kill_9_of_the_plant_trips_the_controller_and_up_names_the_plant(tmp_path):
     proc = _start_up(tmp_path, "--duration", "600")
     try:
-        _wait_running(Codec(1))
+        _wait_running(Codec(1), proc)
         plants = _children(proc.pid)
         assert len(plants) == 1
         os.kill(plants[0], signal.SIGKILL)
@@ -141,7 +147,7 @@ def test_kill_9_of_up_stops_its_plant_process_with_a_final_stopped_status(tmp_pa
     proc = _start_up(tmp_path, "--duration", "600")
     plants: list[int] = []
     try:
-        _wait_running(codec)
+        _wait_running(codec, proc)
         plants = _children(proc.pid)
         assert len(plants) == 1
         proc.kill()
@@ -168,7 +174,7 @@ def test_sigterm_puts_a_zero_voltage_frame_on_the_bus_before_exit(tmp_path):
         dump = Candump("vcan0", probe)
     proc = _start_up(tmp_path, "--duration", "600")
     try:
-        _wait_running(codec)
+        _wait_running(codec, proc)
         proc.send_signal(signal.SIGTERM)
         status, report, _ = _finish(proc)
     finally:
@@ -189,7 +195,7 @@ def test_vcan0_going_down_mid_run_latches_bus_on_both_nodes_and_neither_dies(tmp
     latch BUS (zero voltage), keep running, and the run is still reported when it ends."""
     proc = _start_up(tmp_path, "--duration", "600")
     try:
-        _wait_running(Codec(1))
+        _wait_running(Codec(1), proc)
         subprocess.run(["ip", "link", "set", "vcan0", "down"], check=True)
         time.sleep(2.0)
         subprocess.run(["ip", "link", "set", "vcan0", "up"], check=True)
@@ -229,10 +235,13 @@ def _inject_plant_fault(codec: Codec) -> None:
 
 
 def test_host_commands_steer_a_running_bench(tmp_path):
+    """Without load torque, so a DISABLE coasts for as long as the host takes (speed-step's 14 N·m is an
+    active load: disabled, the machine is driven backwards into the over-speed trip within 0.34 s,
+    tests/plant_emulator/test_plant.py)."""
     codec = Codec(1)
-    proc = _start_up(tmp_path, "--duration", "600")
+    proc = _start_up(tmp_path, "--duration", "600", "--set", "load.torque_after=0")
     try:
-        _wait_running(codec)
+        _wait_running(codec, proc)
         setp = _host("set", "speed", "50")
         assert setp.returncode == 0, setp.stdout + setp.stderr
         status = json.loads(_host("status", "--json").stdout)
@@ -243,7 +252,9 @@ def test_host_commands_steer_a_running_bench(tmp_path):
         enable = _host("enable")
         assert enable.returncode == 0 and "RUNNING" in enable.stdout, enable.stdout + enable.stderr
         _inject_plant_fault(codec)
-        assert _host("enable").returncode == NO_ANSWER  # FAULT is latched: enable alone does nothing
+        refused = _host("enable")  # FAULT is latched: enable alone does nothing, and says why
+        assert refused.returncode == FAULT and "the controller is in FAULT (faults PEER)" in refused.stderr, (
+            refused.stdout + refused.stderr)
         clear = _host("clear")
         assert clear.returncode == 0 and "DISABLED" in clear.stdout
         assert _host("enable").returncode == 0

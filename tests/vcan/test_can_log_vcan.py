@@ -4,7 +4,6 @@ bit for bit against the controller and the plant; the run exported with the plan
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import subprocess
 import sys
@@ -15,12 +14,11 @@ import pyarrow.parquet as pq
 import pytest
 
 from tests.hil.commands.test_can_log import assert_counts_match_the_report
+from tests.support.can_tools import CAN_LOG_FORMATS
 
 ROOT = Path(__file__).resolve().parents[2]
 CLI = [sys.executable, "-m", "hil.commands.main"]
-FORMATS = [".blf", ".asc", ".log", ".csv", ".trc",
-           pytest.param(".mf4", marks=pytest.mark.skipif(importlib.util.find_spec("asammdf") is None,
-                                                         reason="asammdf is not installed (pmsm-bench[mf4])"))]
+FORMATS = CAN_LOG_FORMATS
 
 #: vcan tests are marked one way: through the vcan_channel fixture (tests/conftest.py)
 pytestmark = pytest.mark.usefixtures("vcan_channel")

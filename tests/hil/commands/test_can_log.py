@@ -18,11 +18,10 @@ import pytest
 from drivers.protocol import DBC_PATH
 from hil.commands import status
 from hil.commands.main import main
+from tests.support.can_tools import CAN_LOG_FORMATS
 
 ROOT = Path(__file__).resolve().parents[3]
-FORMATS = [".blf", ".asc", ".log", ".csv", ".trc",
-           pytest.param(".mf4", marks=pytest.mark.skipif(importlib.util.find_spec("asammdf") is None,
-                                                         reason="asammdf is not installed (pmsm-bench[mf4])"))]
+FORMATS = CAN_LOG_FORMATS
 QUIET = ["--rerun", "off", "--no-progress", "--json"]
 #: what the controller node sends and what it receives (hil.engine.controller_node)
 SENT = {"VOLTAGE", "CTRL_STATUS", "HEARTBEAT_CTRL"}
