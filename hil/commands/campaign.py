@@ -19,6 +19,7 @@ import sys
 import time
 from pathlib import Path
 
+from hil.commands import options
 from hil.errors import ConfigError
 
 
@@ -38,7 +39,7 @@ def add_campaign_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--record-worst", type=int, default=0, metavar="N",
                    help="re-run the N worst cells with a Rerun recording each (under <out>/worst/)")
     p.add_argument("--dry-run", action="store_true", help="validate and list the cells, run nothing")
-    p.add_argument("--no-progress", action="store_true", help="no progress line on stderr")
+    options.add_no_progress(p)
 
 
 def _engine(args: argparse.Namespace):

@@ -84,6 +84,11 @@ def add_json(p: argparse.ArgumentParser, what: str = "the report") -> None:
     p.add_argument("--json", action="store_true", help=f"print {what} as one JSON object on stdout")
 
 
+def add_no_progress(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--no-progress", action="store_true",
+                   help="no progress line on stderr (otherwise one a second once a run has taken 2 s)")
+
+
 def add_out(p: argparse.ArgumentParser, contents: str = "report.json and recording.rrd") -> None:
     p.add_argument("--out", metavar="DIR",
                    help=f"directory for {contents} (default runs/<scenario>-<controller or label>-<time>)")

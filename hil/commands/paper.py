@@ -12,6 +12,7 @@ import sys
 from hil.commands import options, status
 from hil.errors import ConfigError
 from hil.paper.manipulator import manipulator_sweep
+from hil.session.progress import Progress
 
 
 def add_paper_arguments(parser: argparse.ArgumentParser) -> None:
@@ -23,6 +24,7 @@ def add_paper_arguments(parser: argparse.ArgumentParser) -> None:
                         help="simulated time of each row [s] (default 20, the paper's)")
     parser.add_argument("--eps-floor", type=float, default=0.0, help="floor on ε(t) (default 0: the paper's law)")
     parser.add_argument("--jobs", type=int, default=2, help="worker processes (default 2)")
+    options.add_no_progress(parser)
 
 
 def run_paper(args: argparse.Namespace) -> int:
@@ -32,7 +34,14 @@ def run_paper(args: argparse.Namespace) -> int:
         raise ConfigError("--eps-floor", f"must be >= 0, got {args.eps_floor}")
     if args.jobs < 1:
         raise ConfigError("--jobs", f"must be >= 1, got {args.jobs}")
-    rows = manipulator_sweep(args.duration, args.sampled, args.eps_floor, args.jobs)
+    position = [0, 0]
+
+    def at(done: int, total: int) -> None:
+        position[:] = done, total
+
+    with Progress(lambda: f"  paper manipulator: {position[0]} of {position[1] or '?'} parameter sets done",
+                  not args.no_progress):
+        rows = manipulator_sweep(args.duration, args.sampled, args.eps_floor, args.jobs, at)
     if args.json:
         for row in rows:
             print(json.dumps(row))

@@ -18,6 +18,7 @@ from hil.results.truth import scenario_truth_metrics
 from hil.config.scenario import CONTROLLERS, load_scenario
 from hil.engine.sil import run_sil
 from hil.session.outputs import run_dir, write_report
+from hil.session.progress import Progress
 from hil.results.verdict import evaluate, verdict
 
 
@@ -30,6 +31,7 @@ def add_simulate_arguments(p: argparse.ArgumentParser) -> None:
     options.add_out(p, "report.json, recording.rrd, figures/")
     p.add_argument("--figures", action="store_true", help="also write the static PNG figure set")
     options.add_rerun(p, default="save")
+    options.add_no_progress(p)
 
 
 def run_simulate(args: argparse.Namespace) -> int:
@@ -45,6 +47,21 @@ def run_simulate(args: argparse.Namespace) -> int:
         return _simulate(args, scenario, names, compare, out_dir)
 
 
+def _run_sil_with_progress(scenario, name: str, recorder, progress: bool):
+    """run_sil, with a progress line (simulated time of the duration, the controller) once it has taken 2 s."""
+    ticks = [0]
+    duration_s, ts_s = scenario.run.duration_s, scenario.run.ts_s
+
+    def line() -> str:
+        return f"  {name}: t = {ticks[0] * ts_s:6.2f} / {duration_s:.2f} s simulated"
+
+    def at(done: int) -> None:
+        ticks[0] = done
+
+    with Progress(line, progress):
+        return run_sil(scenario, name, recorder=recorder, on_chunk=at)
+
+
 def _simulate(args: argparse.Namespace, scenario, names: tuple[str, ...], compare: bool, out_dir) -> int:
     from hil.results.comparison import comparison_table
     from hil.telemetry.run import RunTelemetry
@@ -54,7 +71,7 @@ def _simulate(args: argparse.Namespace, scenario, names: tuple[str, ...], compar
     with RunTelemetry(args.rerun, out_dir, prefixes) as telemetry:
         telemetry.log_machine(scenario.plant.nominal, scenario.plant.true_pars)
         for name, prefix in zip(names, prefixes):
-            result = run_sil(scenario, name, recorder=telemetry.recorder(prefix))
+            result = _run_sil_with_progress(scenario, name, telemetry.recorder(prefix), not args.no_progress)
             result.metrics.update(scenario_truth_metrics(scenario, result.traces, bool(result.metrics["faults"])))
             traces[name] = result.traces
             failures = evaluate(scenario.criteria, {"controller": name, **result.metrics})

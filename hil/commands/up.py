@@ -26,7 +26,7 @@ def add_up_arguments(p: argparse.ArgumentParser) -> None:
     options.add_out(p)
     options.add_json(p)
     options.add_set(p)
-    p.add_argument("--no-progress", action="store_true", help="no progress line on stderr")
+    options.add_no_progress(p)
     p.add_argument("--figures", action="store_true", help="also write the static PNG figure set under <out>/figures/")
     options.add_rerun(p, default="save")
     options.add_can_log(p)

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -24,6 +25,9 @@ from hil.config.scenario import Scenario
 from hil.engine.control_task import CONTROL_FAULTS, ControlTask
 from hil.results.trace import TraceBuffer, scenario_metrics
 from plant_emulator.plant import TRUTH_SIGNALS, Plant
+
+#: ticks between two calls of run_sil's `on_chunk` (outside the per-tick loop: no cost per tick)
+CHUNK_TICKS = 1000
 
 
 @dataclass
@@ -34,10 +38,12 @@ class SilResult:
     cpu_s: float
 
 
-def run_sil(scenario: Scenario, controller_name: str | None = None, recorder=None) -> SilResult:
+def run_sil(scenario: Scenario, controller_name: str | None = None, recorder=None,
+            on_chunk: Callable[[int], None] | None = None) -> SilResult:
     """Close the loop offline for the scenario's duration; returns metrics and per-tick traces.
 
-    `recorder` (hil.telemetry.recorder.TelemetryRecorder) gets the controller's signals and the plant's truth each tick.
+    `recorder` (hil.telemetry.recorder.TelemetryRecorder) gets the controller's signals and the plant's truth each tick;
+    `on_chunk(ticks_done)` is called after every CHUNK_TICKS ticks and at the end (a progress line's position).
     """
     task = ControlTask(scenario, controller_name)
     ts = scenario.run.ts_s
@@ -54,32 +60,35 @@ def run_sil(scenario: Scenario, controller_name: str | None = None, recorder=Non
     trip_reported = False
     u_alpha = u_beta = 0.0
     cpu0 = time.process_time()
-    for k in range(n):
-        t = k * ts
-        i_a, i_b, theta_e, omega_m = measure()
-        if running:
-            try:
-                u_alpha, u_beta = control(t, i_a, i_b, theta_e, omega_m)
-            except CONTROL_FAULTS as exc:
-                running = False
-                u_alpha = u_beta = 0.0
-                faults.append(f"t={t:.4f} s: {exc}")
-            else:
-                values = snapshot()
-                record(k, t, values)
-                if recorder is not None:
-                    recorder.record_controller(t, values)
-        truth[k] = row = truth_now()
-        if recorder is not None:
-            recorder.record_plant(t, row)
-        if advance(ts) and not trip_reported:
-            trip_reported = True
-            faults.append(f"plant trip: {plant.tripped}")
-        if not (lossy and lost()):
+    for k0 in range(0, n, CHUNK_TICKS):
+        for k in range(k0, min(n, k0 + CHUNK_TICKS)):
+            t = k * ts
+            i_a, i_b, theta_e, omega_m = measure()
             if running:
-                hold(u_alpha, u_beta)
-            else:
-                release()  # a faulted controller only answers zero: the inverter goes to its safe state
+                try:
+                    u_alpha, u_beta = control(t, i_a, i_b, theta_e, omega_m)
+                except CONTROL_FAULTS as exc:
+                    running = False
+                    u_alpha = u_beta = 0.0
+                    faults.append(f"t={t:.4f} s: {exc}")
+                else:
+                    values = snapshot()
+                    record(k, t, values)
+                    if recorder is not None:
+                        recorder.record_controller(t, values)
+            truth[k] = row = truth_now()
+            if recorder is not None:
+                recorder.record_plant(t, row)
+            if advance(ts) and not trip_reported:
+                trip_reported = True
+                faults.append(f"plant trip: {plant.tripped}")
+            if not (lossy and lost()):
+                if running:
+                    hold(u_alpha, u_beta)
+                else:
+                    release()  # a faulted controller only answers zero: the inverter goes to its safe state
+        if on_chunk is not None:
+            on_chunk(min(n, k0 + CHUNK_TICKS))
     cpu_s = time.process_time() - cpu0
     for name, column in zip(TRUTH_SIGNALS, np.array(truth, dtype=float).reshape(n, len(TRUTH_SIGNALS)).T):
         trace.columns[name][:] = column

@@ -17,7 +17,8 @@ sample (sampled).
 from __future__ import annotations
 
 import math
-from concurrent.futures import ProcessPoolExecutor
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -152,19 +153,27 @@ def run_row(params: dict[str, float], duration: float, sampled: float | None, ep
 
 
 def manipulator_sweep(duration: float = 20.0, sampled: float | None = None, eps_floor: float = 0.0,
-                      jobs: int = 2) -> list[dict]:
-    """The 15 rows; identical parameter sets (the base) are computed once."""
+                      jobs: int = 2, on_done: Callable[[int, int], None] | None = None) -> list[dict]:
+    """The 15 rows; identical parameter sets (the base) are computed once. `on_done(done, total)` after each
+    computed parameter set (a progress line's position)."""
     rows = sweep_rows()
     unique = []
     for _, params in rows:
         if params not in unique:
             unique.append(params)
     args = [(p, duration, sampled, eps_floor) for p in unique]
+    report = on_done or (lambda done, total: None)
+    results: list[dict] = [{}] * len(args)
     if jobs > 1:
         with ProcessPoolExecutor(max_workers=jobs) as pool:
-            results = list(pool.map(run_row, *zip(*args)))
+            futures = {pool.submit(run_row, *a): i for i, a in enumerate(args)}
+            for done, future in enumerate(as_completed(futures), 1):
+                results[futures[future]] = future.result()
+                report(done, len(args))
     else:
-        results = [run_row(*a) for a in args]
+        for i, a in enumerate(args):
+            results[i] = run_row(*a)
+            report(i + 1, len(args))
     mode = "continuous" if sampled is None else "sampled"
     out = []
     for group, params in rows:

@@ -26,6 +26,7 @@ from pathlib import Path
 from hil.config.overrides import format_value
 from hil.config.plant import node_cfg_from_scenario
 from hil.config.scenario import Scenario
+from hil.session.progress import Progress
 
 #: how long the controller waits for the plant's first SENSORS frame [s] (the micro-VM is slow)
 STARTUP_TIMEOUT_S = 60.0
@@ -190,36 +191,6 @@ class PlantHandle:
         return None
 
 
-class Progress:
-    """A progress line on stderr, once a second, for runs longer than a few seconds."""
-
-    def __init__(self, node, duration_s: float, enabled: bool) -> None:
-        self.node = node
-        self.duration_s = duration_s
-        self._done = threading.Event()
-        self._thread = None
-        if enabled and duration_s > 3.0:
-            self._thread = threading.Thread(target=self._loop, name="progress", daemon=True)
-            self._thread.start()
-
-    def _loop(self) -> None:
-        end = "\r" if sys.stderr.isatty() else "\n"
-        while not self._done.wait(1.0):
-            t = self.node.rows * self.node.ts_s
-            print(f"  t = {t:6.2f} / {self.duration_s:.2f} s  state {self.node.state.name}  "
-                  f"deadline misses {self.node.deadline_misses}", end=end, file=sys.stderr, flush=True)
-
-    def close(self) -> None:
-        self._done.set()
-        if self._thread is not None:
-            self._thread.join()
-            if sys.stderr.isatty():
-                print(file=sys.stderr)
-
-
-
-
-
 @dataclass
 class BenchRun:
     """What one bench run left: the report, the controller node, and how it ended."""
@@ -273,7 +244,9 @@ def run_bench(scenario: Scenario, spec: str, embedded: bool, out_dir: Path, *, n
     plant_rerun = () if recorder is None else ("--rerun", f"save={plant_rrd}", "--recording-id", telemetry.recording_id)
     plant = PlantHandle(scenario, spec, embedded, node_id, recorder, plant_rerun, bus_options, out_dir / PLANT_TRACE)
     node.plant_alive = plant.alive
-    shown = Progress(node, scenario.run.duration_s, progress)
+    duration_s = scenario.run.duration_s
+    shown = Progress(lambda: f"  t = {node.rows * node.ts_s:6.2f} / {duration_s:.2f} s  state {node.state.name}  "
+                            f"deadline misses {node.deadline_misses}", progress)
     died: str | None = None
     try:
         node.enable()

@@ -25,3 +25,11 @@ def test_the_plant_truth_row_has_one_order_everywhere():
     assert set(TRUTH_SIGNALS) <= set(traces)
     # omega_m_true is the true speed at t_k; the measured omega_m is it exactly (no speed noise here)
     assert (traces["omega_m_true"] == traces["omega_m"]).all()
+
+
+def test_on_chunk_reports_the_ticks_done_between_chunks_and_changes_nothing():
+    scenario = load_scenario(ROOT / "scenarios/speed-step.toml", {"run.duration": 2.5})
+    seen: list[int] = []
+    with_progress = run_sil(scenario, on_chunk=seen.append)
+    assert seen == [1000, 2000, 2500]
+    assert with_progress.metrics == run_sil(scenario).metrics
