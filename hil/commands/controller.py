@@ -34,12 +34,11 @@ def add_controller_arguments(p: argparse.ArgumentParser) -> None:
 
 def run_controller(args: argparse.Namespace) -> int:
     from drivers.bus import open_bus
-    from drivers.canlog import log_stats
     from drivers.protocol import Codec, NodeState
     from hil.engine.controller_node import CONSUMES, ControllerNode
     from hil.engine.loops import run_fixed_period, run_lockstep
     from hil.results.report import table, to_json
-    from hil.session.bench import choose_bus
+    from hil.session.bench import choose_bus, node_report
     from hil.telemetry.run import RunTelemetry
     from hil.clock.scheduler import FixedPeriodScheduler
 
@@ -70,9 +69,7 @@ def run_controller(args: argparse.Namespace) -> int:
         telemetry.close()
         for s, handler in previous.items():
             signal.signal(s, handler)
-    report = node.report()
-    report["frames"]["controller_tx"] = node.endpoint.frames_tx
-    report["can_log"] = log_stats(bus)
+    report = node_report(node, bus, scenario)
     write_report(out_dir, report)
     print(to_json(report) if args.json else table(report))
     return status.FAULT if args.stop_on_fault and node.state is NodeState.FAULT else status.PASSED

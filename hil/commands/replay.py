@@ -3,9 +3,10 @@
 The logged SENSORS frames go to the scenario's controller, exactly as the controller node would
 take them, and its VOLTAGE answers are compared with the logged ones (hil.engine.replay); with
 `--plant` the logged VOLTAGE frames go to the scenario's plant emulator and its SENSORS are
-compared.  The scenario, controller and mode default to the run's own (report.json beside the
-log, as `up --can-log` leaves it); `--scenario`, `--controller` and `--mode` replace them, e.g.
-to check a gain change against a recorded run.
+compared.  The scenario (with the run's --set overrides), controller and mode default to the run's own
+(report.json beside the log, as `up`/`controller --can-log` leave it); `--scenario`, `--controller` and
+`--mode` replace them and `--set KEY=VALUE` changes one key on top, e.g. to check a gain change against
+a recorded run: `pmsm-bench replay runs/…/bus.blf --set controller.backstepping.k1=900`.
 
 Exit status: 0 every tick agrees within --tolerance-lsb of the wire's resolution; 1 they diverge
 (the first divergent tick is printed); 2 bad input (no such log, no scenario, no frames).
@@ -28,6 +29,7 @@ def add_replay_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scenario", metavar="FILE",
                    help="scenario TOML whose controller (or plant) to replay, e.g. with one gain changed "
                         "(default: the run's, from report.json beside LOG)")
+    options.add_set(p)
     options.add_controller(p)
     options.add_mode(p)
     options.add_node_id(p)
@@ -59,7 +61,11 @@ def _settings(args: argparse.Namespace, log: Path):
         raise ConfigError("--scenario", f"{log}: no report.json beside the log to take the run's scenario from",
                           "pass --scenario FILE")
     source = "--scenario" if args.scenario else f"{log.parent / 'report.json'}"
-    scenario = load_scenario(scenario_path)
+    run_overrides = {} if args.scenario else dict(report.get("overrides") or {})
+    changes = options.overrides(args)
+    if changes:
+        source += " with --set " + ", ".join(f"{key}={value!r}" for key, value in changes.items())
+    scenario = load_scenario(scenario_path, {**run_overrides, **changes})
     controller = args.controller or (None if args.scenario else report.get("controller"))
     if controller:
         scenario = scenario.with_controller(controller)

@@ -75,7 +75,8 @@ def _simulate(args: argparse.Namespace, scenario, names: tuple[str, ...], compar
             result.metrics.update(scenario_truth_metrics(scenario, result.traces, bool(result.metrics["faults"])))
             traces[name] = result.traces
             failures = evaluate(scenario.criteria, {"controller": name, **result.metrics})
-            reports.append({"controller": name, "scenario": scenario.path, **result.metrics,
+            reports.append({"controller": name, "scenario": scenario.path, "overrides": dict(scenario.overrides),
+                            **result.metrics,
                             "sim_s_per_cpu_s": scenario.run.duration_s / max(result.cpu_s, 1e-9),
                             "failures": failures, "verdict": verdict(failures, result.metrics["faults"], False),
                             "passed": not failures and not result.metrics["faults"]})

@@ -202,6 +202,20 @@ class BenchRun:
     died: str | None = None
 
 
+def node_report(node, bus, scenario: Scenario) -> dict:
+    """The controller node's report after a bus run (`up`, `controller`), with what `replay` takes from it:
+    frames sent, the CAN log's counts, the scenario, its --set overrides and the mode."""
+    from drivers.canlog import log_stats
+
+    report = node.report()
+    report["frames"]["controller_tx"] = node.endpoint.frames_tx
+    report["can_log"] = log_stats(bus)
+    report["scenario"] = scenario.path
+    report["overrides"] = dict(scenario.overrides)
+    report["mode"] = scenario.run.mode
+    return report
+
+
 def run_bench(scenario: Scenario, spec: str, embedded: bool, out_dir: Path, *, node_id: int = 1,
               rerun=None, progress: bool = True, figures: bool = False, bus_options: tuple[str, ...] = (),
               can_log: Path | None = None) -> BenchRun:
@@ -214,7 +228,6 @@ def run_bench(scenario: Scenario, spec: str, embedded: bool, out_dir: Path, *, n
     early (zero voltage sent, report kept); the signals are listed in `BenchRun.interrupted`.
     """
     from drivers.bus import open_bus, parse_bus_options
-    from drivers.canlog import log_stats
     from drivers.protocol import Codec
     from hil.clock.scheduler import FixedPeriodScheduler
     from hil.engine.controller_node import CONSUMES, ControllerNode
@@ -268,14 +281,10 @@ def run_bench(scenario: Scenario, spec: str, embedded: bool, out_dir: Path, *, n
         for s, handler in previous.items():
             signal.signal(s, handler)
 
-    report = node.report()
-    report["frames"]["controller_tx"] = node.endpoint.frames_tx
-    report["can_log"] = log_stats(bus)
+    report = node_report(node, bus, scenario)
     report["bus"] = spec
     report["bus_load_nominal"] = nominal_load
     report["embedded"] = embedded
-    report["mode"] = scenario.run.mode
-    report["scenario"] = scenario.path
     report["plant_exit_status"] = plant_status
     report["recording"] = str(telemetry.path) if telemetry.path else None
     report["recording_plant"] = str(plant_rrd) if plant_rerun and not embedded else None
