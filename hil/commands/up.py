@@ -29,6 +29,9 @@ def add_up_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--figures", action="store_true", help="also write the static PNG figure set under <out>/figures/")
     options.add_rerun(p, default="save")
     options.add_can_log(p)
+    p.add_argument("--recorder", choices=("thread", "process"), default="thread",
+                   help="ship telemetry and write the CAN log from threads of the bench process (default) or from a "
+                        "recorder process fed through shared memory, off the control loop's interpreter lock")
 
 
 def _override(scenario: Scenario, args: argparse.Namespace) -> Scenario:
@@ -53,7 +56,7 @@ def run_up(args: argparse.Namespace) -> int:
     with run_dir(args.out, scenario, scenario.run.controller) as out_dir:
         run = run_bench(scenario, spec, embedded, out_dir, node_id=args.node_id, rerun=args.rerun,
                         progress=not args.no_progress, figures=args.figures, bus_options=args.bus_opt,
-                        can_log=options.can_log_in(args, out_dir))
+                        can_log=options.can_log_in(args, out_dir), recorder=args.recorder)
     report = run.report
     if args.json:
         print(to_json(report))
@@ -63,6 +66,12 @@ def run_up(args: argparse.Namespace) -> int:
         print(table(report))
     if run.died:
         print(f"pmsm-bench up: error: {run.died}", file=sys.stderr)
+    for name, stats in report["telemetry"].items():
+        if stats.get("recorder_exit"):
+            lost = stats["lost_from_t_s"]
+            what = (f"telemetry ({name}) lost from bench time {lost:.3f} s on; what it shipped before is in the recording"
+                    if lost is not None else "after it had shipped everything")
+            print(f"pmsm-bench up: warning: the telemetry recorder process {stats['recorder_exit']}: {what}", file=sys.stderr)
     if not args.json:
         print(next_steps(report, out_dir))
     if run.interrupted:

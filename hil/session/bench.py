@@ -228,17 +228,19 @@ class BenchRun:
 
 def run_bench(scenario: Scenario, spec: str, embedded: bool, out_dir: Path, *, node_id: int = 1,
               rerun=None, progress: bool = True, figures: bool = False, bus_options: tuple[str, ...] = (),
-              can_log: Path | None = None) -> BenchRun:
+              can_log: Path | None = None, recorder: str = "thread") -> BenchRun:
     """Run `scenario` over the bus `spec` (from choose_bus) and judge it; writes out_dir/report.json
     (out_dir exists: hil.session.outputs.run_dir claims it).
 
     `bus_options` are KEY=VALUE python-can bus arguments (drivers.bus.parse_bus_options), given to both
     nodes. `rerun` is a hil.telemetry.sink.SinkSpec (None: no telemetry). `can_log`: the controller's
-    frames go to this CAN log (drivers.canlog; embedded, that is every frame on the bus). SIGINT/SIGTERM end the run
+    frames go to this CAN log (drivers.canlog; embedded, that is every frame on the bus). `recorder`: "thread"
+    ships telemetry and writes the log from threads of this process, "process" from a recorder process
+    fed through shared memory (hil.telemetry.recorder_client). SIGINT/SIGTERM end the run
     early (zero voltage sent, report kept); the signals are listed in `BenchRun.interrupted`.
     """
-    from drivers.bus import open_bus, parse_bus_options
-    from drivers.canlog import log_stats
+    from drivers.bus import BusSpec, open_bus, parse_bus_options
+    from drivers.canlog import LoggedBus, log_channel, log_stats
     from drivers.protocol import Codec
     from hil.clock.scheduler import FixedPeriodScheduler
     from hil.engine.controller_node import CONSUMES, ControllerNode
@@ -250,9 +252,15 @@ def run_bench(scenario: Scenario, spec: str, embedded: bool, out_dir: Path, *, n
     codec = Codec(node_id)
     options = parse_bus_options(bus_options)
     nominal_load = nominal_bus_load(spec, scenario.run.ts_s, options.get("bitrate"))
-    bus = open_bus(spec, receive_ids=[codec.ids[m] for m in CONSUMES], options=options, log_path=can_log)
+    off_loop = recorder == "process"
+    bus = open_bus(spec, receive_ids=[codec.ids[m] for m in CONSUMES], options=options,
+                   log_path=None if off_loop else can_log)
     interrupted: list[int] = []
-    telemetry = RunTelemetry(rerun or SinkSpec("off"), out_dir)
+    parsed = BusSpec.parse(spec)
+    telemetry = RunTelemetry(rerun or SinkSpec("off"), out_dir, process=off_loop,
+                             can_log=(can_log, log_channel(parsed.interface, parsed.channel)) if off_loop and can_log else None)
+    if telemetry.frame_log is not None:
+        bus = LoggedBus(bus, telemetry.frame_log)
     telemetry.log_machine(scenario.plant.nominal, scenario.plant.true_pars)
     recorder = telemetry.recorder()
     node = ControllerNode(bus, codec, scenario, recorder=recorder)

@@ -6,6 +6,11 @@ gives a TelemetryRecorder per prefix ('' for a single run, the controller names 
 `close()` ships every queued row and flushes the file; it runs on every exit path (context
 manager), including SIGINT/SIGTERM, which the commands turn into a normal return. With `--rerun serve`
 in an interactive session the web viewer keeps serving after the run until Ctrl-C (it says so).
+
+With `process=True` the sink, the shipping and (given `can_log`) the CAN log's writing happen in a
+recorder process fed through shared memory (hil.telemetry.recorder_client): the recorders are
+`ShmRecorder`s, `frame_log` is the CAN log's end for drivers.canlog.LoggedBus, and `close()` waits
+for that process to finish (a `serve` viewer then ends with the run).
 """
 
 from __future__ import annotations
@@ -20,13 +25,24 @@ RECORDING_NAME = "recording.rrd"
 
 class RunTelemetry:
     def __init__(self, spec, out_dir: Path, prefixes: tuple[str, ...] = ("",), *,
-                 recording_id: str | None = None, blueprint: bool = True) -> None:
+                 recording_id: str | None = None, blueprint: bool = True, process: bool = False,
+                 can_log: tuple[Path, str | int] | None = None) -> None:
         """`spec`: a hil.telemetry.sink.SinkSpec; with kind "off" Rerun is not even imported.
-        `recording_id`: join that recording (another process's); `blueprint`: send the dashboard."""
+        `recording_id`: join that recording (another process's); `blueprint`: send the dashboard;
+        `process`: record from a recorder process, which also writes `can_log` = (path, channel)."""
         self.save_path = out_dir / RECORDING_NAME
         self.recording_id = recording_id
         self.sink = None
         self.recorders = {}
+        self.process = None
+        if process and (spec.kind != "off" or can_log is not None):
+            from hil.telemetry.recorder_client import RecorderProcess
+
+            self.process = RecorderProcess(spec, save_path=self.save_path, prefixes=prefixes if spec.kind != "off" else (),
+                                           recording_id=recording_id, blueprint=blueprint, can_log=can_log)
+            self.recording_id = self.process.recording_id
+            self.recorders = dict(self.process.recorders)
+            return
         if spec.kind == "off":
             return
         from hil.telemetry.dashboard import build_blueprint
@@ -42,9 +58,16 @@ class RunTelemetry:
     @property
     def path(self) -> Path | None:
         """The .rrd file the run is recorded to (None with --rerun off or a live-only sink)."""
+        if self.process is not None:
+            return self.process.save_path
         if self.sink is None:
             return None
         return self.sink.save_path
+
+    @property
+    def frame_log(self):
+        """The recorder process's end of the CAN log (hil.telemetry.recorder_client.ShmFrameLog), else None."""
+        return self.process.frame_log if self.process is not None else None
 
     def recorder(self, prefix: str = ""):
         """The hil.telemetry.recorder.TelemetryRecorder of `prefix`, None without telemetry."""
@@ -60,6 +83,9 @@ class RunTelemetry:
         return {p or "run": rec.stats() for p, rec in self.recorders.items()}
 
     def close(self) -> None:
+        if self.process is not None:
+            self.process.close()
+            return
         for rec in self.recorders.values():
             rec.close()
         if self.sink is not None:
