@@ -10,7 +10,11 @@ to a temporary .rrd file throughout.  Timed with perf_counter_ns around the node
 it, around the telemetry call alone (`_telemetry`: loop and bus tuples, `record_controller`).
 The plant records no truth here (in the vcan bench it is another process).
 
+`--recorder process` measures the recorder process instead (hil.telemetry.recorder_client: rows
+into shared memory, shipping in another process); `ship_cpu_fraction` is then that process's.
+
 Prints one JSON object:
+    recorder                       thread | process
     tick_us_off, tick_us_on        median µs of the node's whole tick without / with the recorder
     tick_delta_us                  tick_us_on − tick_us_off; on this VM it moves by ±1 µs from run
                                    to run (a 65-µs tick whose host noise is far larger than the
@@ -20,7 +24,8 @@ Prints one JSON object:
                                    (off: the call and its early return)
     record_us                      telemetry_call_us_on − telemetry_call_us_off: what the loop pays
                                    per tick for telemetry (the goal is ≤ 2 µs); stable to ±0.2 µs
-    tick_us_off_p99, tick_us_on_p99
+    tick_us_off_p99, tick_us_on_p99, tick_p99_delta_us (on − off: what shipping adds at p99; goal ≤ 5 µs
+                                   with --recorder process)
     record_us_tight                µs per record_controller call in a tight loop (no pacing)
     rows_recorded, rows_shipped, rows_dropped (goal 0)
     ship_cpu_fraction              shipper-thread CPU seconds per wall second while recording
@@ -48,6 +53,7 @@ from hil.telemetry.sink import SinkSpec, open_sink  # noqa: E402
 from hil.config.scenario import load_scenario  # noqa: E402
 from hil.clock.scheduler import FixedPeriodScheduler  # noqa: E402
 from hil.telemetry.recorder import TelemetryRecorder  # noqa: E402
+from hil.telemetry.recorder_client import RecorderProcess  # noqa: E402
 from hil.session.bench import PlantHandle  # noqa: E402
 
 SCENARIO = ROOT / "scenarios" / "realtime-10s.toml"
@@ -88,48 +94,82 @@ class SegmentTimer:
         self.call_ns[self._on].append(time.perf_counter_ns() - a)
 
 
-def tight_record_us(stream, signals, n: int = 20000) -> float:
+def tight_record_us(recorder, signals, n: int = 20000) -> float:
     """µs per snapshot + record_controller call, back to back (warm caches), on a recorder of its own."""
-    with TelemetryRecorder(stream, prefix="tight") as recorder:
-        clock = time.perf_counter_ns
-        a = clock()
-        for k in range(n):
-            recorder.record_controller(k * 1e-3, signals.snapshot(), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 0.0, 0.0))
-        return (clock() - a) / n / 1e3
+    clock = time.perf_counter_ns
+    a = clock()
+    for k in range(n):
+        recorder.record_controller(k * 1e-3, signals.snapshot(), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 0.0, 0.0))
+    return (clock() - a) / n / 1e3
 
 
-def run(seconds: float) -> dict:
+class _InProcess:
+    """The in-process recorder (hil.telemetry.recorder): a shipper thread of this process."""
+
+    def __init__(self, path: Path) -> None:
+        self.sink = open_sink(SinkSpec("save", path=path))
+        self.recorder = TelemetryRecorder(self.sink.stream, prefix="bench")
+        self.tight = TelemetryRecorder(self.sink.stream, prefix="tight")
+
+    def ship_cpu_s(self) -> float:
+        return self.recorder.ship_cpu_s
+
+    def close(self) -> dict:
+        self.recorder.close()
+        self.tight.close()
+        self.sink.close()
+        return self.recorder.stats()
+
+
+class _OffLoop:
+    """The recorder process (hil.telemetry.recorder_client): shipping in another process, fed through shared memory."""
+
+    def __init__(self, path: Path) -> None:
+        self.process = RecorderProcess(SinkSpec("save", path=path), save_path=path, prefixes=("bench", "tight"))
+        self.recorder = self.process.recorders["bench"]
+        self.tight = self.process.recorders["tight"]
+
+    def ship_cpu_s(self) -> float:
+        return 0.0  # not this process's: the recorder process reports its own at the end
+
+    def close(self) -> dict:
+        self.process.close()
+        return self.recorder.stats()
+
+
+def run(seconds: float, recorder_kind: str) -> dict:
     scenario = load_scenario(SCENARIO)
     scenario = dataclasses.replace(scenario, run=dataclasses.replace(scenario.run, duration_s=seconds))
     spec = f"virtual:telemetry-cost-{os.getpid()}"
     codec = Codec(NODE_ID)
     with tempfile.TemporaryDirectory(prefix="telemetry-cost-") as tmp:
-        sink = open_sink(SinkSpec("save", path=Path(tmp) / "cost.rrd"))
-        recorder = TelemetryRecorder(sink.stream, prefix="bench")
+        telemetry = (_OffLoop if recorder_kind == "process" else _InProcess)(Path(tmp) / "cost.rrd")
+        recorder = telemetry.recorder
         bus = open_bus(spec, receive_ids=[codec.ids[m] for m in CONSUMES])
         node = ControllerNode(bus, codec, scenario)
         timer = SegmentTimer(node, recorder)
         plant = PlantHandle(scenario, spec, True, NODE_ID)
         node.plant_alive = plant.alive
-        cpu0 = recorder.ship_cpu_s
+        cpu0 = telemetry.ship_cpu_s()
         t0 = time.perf_counter()
         try:
             node.enable()
             node.run_realtime(FixedPeriodScheduler(scenario.run.ts_s), before_tick=plant.before_tick)
         finally:
             wall_s = time.perf_counter() - t0
-            ship_cpu_s = recorder.ship_cpu_s - cpu0
+            ship_cpu_s = telemetry.ship_cpu_s() - cpu0
             node.shutdown()
             plant.stop()
             bus.shutdown()
-        recorder.close()
-        stats = recorder.stats()
-        tight_us = tight_record_us(sink.stream, node.task.signals)
-        sink.close()
+        tight_us = tight_record_us(telemetry.tight, node.task.signals)
+        stats = telemetry.close()
+    if recorder_kind == "process":
+        ship_cpu_s = stats["ship_cpu_s"]
     (tick_off, tick_on), (call_off, call_on) = timer.tick_ns, timer.call_ns
     off_us, on_us = percentile(tick_off, 0.5) / 1e3, percentile(tick_on, 0.5) / 1e3
     call_off_us, call_on_us = percentile(call_off, 0.5) / 1e3, percentile(call_on, 0.5) / 1e3
     return {
+        "recorder": recorder_kind,
         "tick_us_off": round(off_us, 3),
         "tick_us_on": round(on_us, 3),
         "tick_delta_us": round(on_us - off_us, 3),
@@ -138,6 +178,7 @@ def run(seconds: float) -> dict:
         "record_us": round(call_on_us - call_off_us, 3),
         "tick_us_off_p99": round(percentile(tick_off, 0.99) / 1e3, 3),
         "tick_us_on_p99": round(percentile(tick_on, 0.99) / 1e3, 3),
+        "tick_p99_delta_us": round((percentile(tick_on, 0.99) - percentile(tick_off, 0.99)) / 1e3, 3),
         "record_us_tight": round(tight_us, 3),
         "rows_recorded": stats["rows_recorded"],
         "rows_shipped": stats["rows_shipped"],
@@ -153,8 +194,10 @@ def run(seconds: float) -> dict:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=6.0, help="paced run length (default 6 s)")
+    parser.add_argument("--recorder", choices=("thread", "process"), default="thread",
+                        help="the in-process recorder (a shipper thread, the default) or the recorder process")
     args = parser.parse_args(argv)
-    print(json.dumps(run(args.seconds)))
+    print(json.dumps(run(args.seconds, args.recorder)))
     return 0
 
 

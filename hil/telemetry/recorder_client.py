@@ -9,9 +9,12 @@ in the file.  The control loop's process shares no interpreter lock with it.
 
 The loop's side is `ShmRecorder` (TelemetryRecorder's calls: `record_controller`, `record_plant`,
 `event`, `log_parameters`, `stats`, `close`) and `ShmFrameLog` (drivers.canlog.FrameLog's `add`,
-`stats`, `close`): one `struct.pack_into` and one index store per row or frame — no lock, no
-system call, never a wait.  A full ring (the recorder process stalled or died) drops the row and
-counts it; the loop goes on.  `RecorderProcess.close()` tells the process to finish and waits for
+`stats`, `close`): one `deque.append` per row or frame, as the in-process recorder — packing a row
+into shared memory in the tick would cost 3–4 µs there (a cold `struct.pack_into`, measured).  A
+packer thread of this process moves them into the rings every PACK_PERIOD_S, in slices of at most
+PACK_SLICE_S with a PACK_PAUSE_S sleep between: it holds the interpreter lock for microseconds at a
+time, mostly while the loop sleeps, and does nothing else (no Rerun, no file).  A full ring (the
+recorder process stalled or died) drops the row and counts it; the loop goes on.  `RecorderProcess.close()` tells the process to finish and waits for
 it; if it died (even by SIGKILL) the stats say how (`recorder_exit`) and from which bench time the
 telemetry was lost (`lost_from_t_s`: the first row not shipped); what it shipped before is readable.
 """
@@ -26,6 +29,8 @@ import signal
 import subprocess
 import sys
 import threading
+import time
+from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -33,14 +38,20 @@ import can
 
 from hil.errors import BenchError
 from hil.telemetry import signals as sig
-from hil.telemetry.shm_ring import CAN_FRAME, CONTROLLER_ROW, HAS_BUS, HAS_LOOP, HEADER_BYTES, MESSAGE_BYTES, \
-    MESSAGE_HEAD, PLANT_ROW, Ring
+from hil.telemetry.shm_ring import CAN_FRAME, CONTROLLER_ROW, CONTROLLER_VALUES, HAS_BUS, HAS_LOOP, HEADER_BYTES, MESSAGE_BYTES, \
+    MESSAGE_HEAD, PLANT_ROW, SEQUENCE, Ring
 
 #: ring capacities: 2^17 rows ≈ 2 min of backlog at 1 kHz (the in-process recorder's cap); frames for 4.3 per tick
 CONTROLLER_CAPACITY = 1 << 17
 PLANT_CAPACITY = 1 << 17
 FRAME_CAPACITY = 1 << 19
 MESSAGE_CAPACITY = 256
+#: the packer thread moves queued rows into the rings this often [s], in slices of this much work with a pause between
+PACK_PERIOD_S = 0.005
+PACK_SLICE_S = 20e-6
+PACK_PAUSE_S = 50e-6
+#: rows queued for the packer at most (2 min at 1 kHz, as the in-process recorder); beyond it a row is dropped
+MAX_BACKLOG_ROWS = 120_000
 #: how long the recorder process may take to open its sink and say so [s] (the micro-VM is slow)
 START_TIMEOUT_S = 120.0
 #: how long close() waits for the recorder process to ship the rest and exit [s]
@@ -56,6 +67,7 @@ class _Producer:
         self.ring = ring
         self.buf = ring.buf
         self.capacity = ring.capacity
+        self.mask = ring.capacity - 1
         self.size = ring.record_size
         self.next = 0
         self.consumed = 0
@@ -99,45 +111,59 @@ class ShmRecorder:
         self.prefix = prefix
         self._ctrl = _Producer(controller)
         self._plant = _Producer(plant)
+        self._ctrl_q: deque = deque()
+        self._plant_q: deque = deque()
         self._messages = messages
         self._outcome: RecorderOutcome | None = None
 
     # ---- tick side -------------------------------------------------------------------------
     def record_controller(self, t_s: float, values: tuple, loop: tuple | None = None, bus: tuple | None = None) -> None:
-        """One row (hil.telemetry.signals CONTROLLER + OBSERVER order, optional LOOP and BUS tuples) into the ring.
+        """One row (hil.telemetry.signals CONTROLLER + OBSERVER order, optional LOOP and BUS tuples), queued.
 
         The first call checks the row's length (ValueError naming the signals), as TelemetryRecorder does."""
-        if len(values) != len(sig.CONTROLLER + sig.OBSERVER):
-            raise ValueError(f"record_controller: a controller row has {len(sig.CONTROLLER + sig.OBSERVER)} values, "
+        if len(values) != CONTROLLER_VALUES:
+            raise ValueError(f"record_controller: a controller row has {CONTROLLER_VALUES} values, "
                              f"got {len(values)}; pass controller.signals.snapshot()")
         self.record_controller = self._record_controller
         self._record_controller(t_s, values, loop, bus)
 
     def _record_controller(self, t_s: float, values: tuple, loop: tuple | None = None, bus: tuple | None = None) -> None:
-        p = self._ctrl
-        if p.next - p.consumed >= p.capacity and not p.has_room():
-            p.drop(t_s)
-            return
-        i = p.next
-        offset = HEADER_BYTES + (i % p.capacity) * p.size
-        if loop is not None and bus is not None:
-            CONTROLLER_ROW.pack_into(p.buf, offset, t_s, 3.0, *values, *loop, *bus)
+        q = self._ctrl_q
+        if len(q) < MAX_BACKLOG_ROWS:
+            q.append((t_s, values, loop, bus))
         else:
-            present = (HAS_LOOP if loop is not None else 0) | (HAS_BUS if bus is not None else 0)
-            CONTROLLER_ROW.pack_into(p.buf, offset, t_s, float(present), *values, *(loop or _NO_LOOP), *(bus or _NO_BUS))
-        p.next = i + 1
-        p.ring.commit(i + 1)
+            self._ctrl.drop(t_s)
 
     def record_plant(self, t_s: float, row: tuple) -> None:
-        """One row of plant truth (hil.telemetry.signals.PLANT order) into the ring."""
-        p = self._plant
-        if p.next - p.consumed >= p.capacity and not p.has_room():
+        """One row of plant truth (hil.telemetry.signals.PLANT order), queued."""
+        q = self._plant_q
+        if len(q) < MAX_BACKLOG_ROWS:
+            q.append((t_s, row))
+        else:
+            self._plant.drop(t_s)
+
+    # ---- packer side ----------------------------------------------------------------------
+    def _pack_controller(self, item: tuple, _pack=CONTROLLER_ROW.pack_into) -> None:
+        t_s, values, loop, bus = item
+        p = self._ctrl
+        i = p.next
+        if i - p.consumed >= p.capacity and not p.has_room():
             p.drop(t_s)
             return
-        i = p.next
-        PLANT_ROW.pack_into(p.buf, HEADER_BYTES + (i % p.capacity) * p.size, t_s, *row)
+        present = (HAS_LOOP if loop is not None else 0) | (HAS_BUS if bus is not None else 0)
+        _pack(p.buf, HEADER_BYTES + (i & p.mask) * p.size, t_s, float(present), *values, *(loop or _NO_LOOP),
+              *(bus or _NO_BUS), i + 1)
         p.next = i + 1
-        p.ring.commit(i + 1)
+
+    def _pack_plant(self, item: tuple, _pack=PLANT_ROW.pack_into) -> None:
+        t_s, row = item
+        p = self._plant
+        i = p.next
+        if i - p.consumed >= p.capacity and not p.has_room():
+            p.drop(t_s)
+            return
+        _pack(p.buf, HEADER_BYTES + (i & p.mask) * p.size, t_s, *row, i + 1)
+        p.next = i + 1
 
     # ---- occasional ------------------------------------------------------------------------
     def event(self, t_s: float, text: str, level: str = "INFO") -> None:
@@ -152,7 +178,8 @@ class ShmRecorder:
     def stats(self) -> dict:
         """Rows recorded / shipped / dropped (final once the recorder process has ended), and if it died, how and
         from which bench time on telemetry was lost."""
-        recorded = self._ctrl.next + self._plant.next + self._ctrl.dropped + self._plant.dropped
+        recorded = (self._ctrl.next + self._plant.next + self._ctrl.dropped + self._plant.dropped
+                    + len(self._ctrl_q) + len(self._plant_q))
         outcome = self._outcome
         if outcome is None:
             shipped = self._ctrl.ring.counter("shipped") + self._plant.ring.counter("shipped")
@@ -196,7 +223,7 @@ class _MessageChannel:
 
     def send(self, prefix: str, method: str, args: tuple) -> None:
         payload = pickle.dumps((prefix, method, args))
-        room = MESSAGE_BYTES - MESSAGE_HEAD.size
+        room = MESSAGE_BYTES - MESSAGE_HEAD.size - SEQUENCE.size
         if len(payload) > room:
             raise ValueError(f"telemetry message {method!r} is {len(payload)} bytes, more than {room}")
         with self._lock:
@@ -208,8 +235,8 @@ class _MessageChannel:
             MESSAGE_HEAD.pack_into(p.buf, offset, len(payload))
             start = offset + MESSAGE_HEAD.size
             p.buf[start:start + len(payload)] = payload
+            SEQUENCE.pack_into(p.buf, offset + p.size - SEQUENCE.size, p.next + 1)  # last: the record is whole
             p.next += 1
-            p.ring.commit(p.next)
 
     def finish(self) -> None:
         self._producer.ring.set_closing()
@@ -223,21 +250,22 @@ class ShmFrameLog:
         self.channel = channel
         self.format = path.suffix.lower()
         self._producer = _Producer(ring)
+        self._queue: deque[can.Message] = deque()
+        #: the per-frame call of drivers.canlog.LoggedBus: queue one frame
+        self.add = self._queue.append
         self._final: dict | None = None
 
-    def add(self, msg: can.Message) -> None:
-        """Queue one frame (the per-frame call of drivers.canlog.LoggedBus)."""
+    def _pack_frame(self, msg: can.Message, _pack=CAN_FRAME.pack_into) -> None:
         p = self._producer
-        if p.next - p.consumed >= p.capacity and not p.has_room():
+        i = p.next
+        if i - p.consumed >= p.capacity and not p.has_room():
             p.dropped += 1
             return
-        i = p.next
         flags = (msg.is_rx | msg.is_extended_id << 1 | msg.is_remote_frame << 2 | msg.is_error_frame << 3
                  | msg.is_fd << 4 | msg.bitrate_switch << 5 | msg.error_state_indicator << 6)
-        CAN_FRAME.pack_into(p.buf, HEADER_BYTES + (i % p.capacity) * p.size, msg.timestamp, msg.arbitration_id,
-                            flags, msg.dlc, bytes(msg.data))
+        _pack(p.buf, HEADER_BYTES + (i & p.mask) * p.size, msg.timestamp, msg.arbitration_id, flags, msg.dlc,
+              bytes(msg.data), i + 1)
         p.next = i + 1
-        p.ring.commit(i + 1)
 
     def stats(self) -> dict:
         """As FrameLog.stats() (final once the recorder process has ended)."""
@@ -298,6 +326,30 @@ class RecorderProcess:
         self.recorders = {p: ShmRecorder(p, c, pl, self._messages) for p, (c, pl) in rings.items()}
         self.frame_log = None if frames is None else ShmFrameLog(Path(can_log[0]), can_log[1], frames)
         self.outcome: RecorderOutcome | None = None
+        self._sources = [(r._ctrl_q, r._pack_controller) for r in self.recorders.values()]  # noqa: SLF001
+        self._sources += [(r._plant_q, r._pack_plant) for r in self.recorders.values()]  # noqa: SLF001
+        if self.frame_log is not None:
+            self._sources.append((self.frame_log._queue, self.frame_log._pack_frame))  # noqa: SLF001
+        self._stop_packing = threading.Event()
+        self._packer = threading.Thread(target=self._pack_loop, name="telemetry-packer", daemon=True)
+        self._packer.start()
+
+    # ---- the packer thread -------------------------------------------------------------------
+    def _pack_loop(self) -> None:
+        while not self._stop_packing.wait(PACK_PERIOD_S):
+            self.pack_pending(PACK_SLICE_S)
+
+    def pack_pending(self, slice_s: float | None = None) -> None:
+        """Move every queued row and frame into its ring; with `slice_s`, sleep PACK_PAUSE_S after each
+        `slice_s` of work, so that a waking loop waits for the interpreter lock one slice at most."""
+        clock = time.perf_counter
+        slice_end = clock() + slice_s if slice_s is not None else float("inf")
+        for queue, pack in self._sources:
+            for _ in range(len(queue)):
+                pack(queue.popleft())
+                if clock() >= slice_end:
+                    time.sleep(PACK_PAUSE_S)
+                    slice_end = clock() + slice_s
 
     def _ring(self, record_size: int, capacity: int) -> Ring:
         ring = Ring.create(record_size, capacity)
@@ -341,6 +393,9 @@ class RecorderProcess:
         FINISH_TIMEOUT_S). Idempotent. Afterwards every stats() is final."""
         if self.outcome is not None:
             return
+        self._stop_packing.set()
+        self._packer.join()
+        self.pack_pending()
         for recorder in self.recorders.values():
             recorder._finish()  # noqa: SLF001 - the process's own recorders
         self._messages.finish()

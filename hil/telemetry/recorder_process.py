@@ -50,20 +50,22 @@ class _Drain:
         """Hand every committed row to the recorder; (controller, plant) indices up to which they were taken."""
         rec = self.recorder
         ring = self.controller
-        end_c = ring.written()
+        start = ring.consumed()
+        end_c = ring.written(start)
         n_loop = len(sig.LOOP)
-        for i in range(ring.consumed(), end_c):
+        for i in range(start, end_c):
             row = CONTROLLER_ROW.unpack_from(ring.buf, ring.offset(i))
             present = int(row[1])
             values = row[2:2 + CONTROLLER_VALUES]
             loop = row[2 + CONTROLLER_VALUES:2 + CONTROLLER_VALUES + n_loop] if present & HAS_LOOP else None
-            bus = row[2 + CONTROLLER_VALUES + n_loop:] if present & HAS_BUS else None
+            bus = row[2 + CONTROLLER_VALUES + n_loop:-1] if present & HAS_BUS else None
             rec.record_controller(row[0], values, loop, bus)
         ring = self.plant
-        end_p = ring.written()
-        for i in range(ring.consumed(), end_p):
+        start = ring.consumed()
+        end_p = ring.written(start)
+        for i in range(start, end_p):
             row = PLANT_ROW.unpack_from(ring.buf, ring.offset(i))
-            rec.record_plant(row[0], row[1:])
+            rec.record_plant(row[0], row[1:-1])
         return end_c, end_p
 
     def shipped(self, end_c: int, end_p: int) -> None:
@@ -73,9 +75,7 @@ class _Drain:
             ring.set_consumed(end)
 
     def closed(self) -> bool:
-        return (self.controller.closing() and self.plant.closing()
-                and self.controller.consumed() == self.controller.written()
-                and self.plant.consumed() == self.plant.written())
+        return all(r.closing() and not r.committed(r.consumed()) for r in (self.controller, self.plant))
 
 
 class _FrameDrain:
@@ -92,10 +92,11 @@ class _FrameDrain:
     def write(self) -> None:
         """Write every committed frame; count them; free their slots (a write error keeps counting them as lost)."""
         ring = self.ring
-        end = ring.written()
+        start = ring.consumed()
+        end = ring.written(start)
         on_message = self.writer.on_message_received
-        for i in range(ring.consumed(), end):
-            timestamp, arbitration_id, flags, dlc, data = CAN_FRAME.unpack_from(ring.buf, ring.offset(i))
+        for i in range(start, end):
+            timestamp, arbitration_id, flags, dlc, data, _ = CAN_FRAME.unpack_from(ring.buf, ring.offset(i))
             kwargs = frame_kwargs(flags)
             size = can.util.dlc2len(dlc) if kwargs["is_fd"] else min(dlc, 8)
             msg = can.Message(timestamp=timestamp, arbitration_id=arbitration_id, dlc=dlc, data=data[:size],
@@ -133,7 +134,7 @@ class _FrameDrain:
             self.write_error = f"{type(exc).__name__}: {exc}"
 
     def closed(self) -> bool:
-        return self.ring.closing() and self.ring.consumed() == self.ring.written()
+        return self.ring.closing() and not self.ring.committed(self.ring.consumed())
 
     def stop(self) -> None:
         try:
@@ -144,8 +145,9 @@ class _FrameDrain:
 
 def _messages(ring, recorders: dict) -> None:
     """Apply every committed message (event, static parameters) to its prefix's recorder."""
-    end = ring.written()
-    for i in range(ring.consumed(), end):
+    start = ring.consumed()
+    end = ring.written(start)
+    for i in range(start, end):
         offset = ring.offset(i)
         (size,) = MESSAGE_HEAD.unpack_from(ring.buf, offset)
         start = offset + MESSAGE_HEAD.size
@@ -205,9 +207,7 @@ def run(config: dict, status_out) -> int:
             for p, d in drains.items():
                 d.shipped(*taken[p])
         else:
-            messages.set_consumed(messages.written())
-            for d in drains.values():
-                d.shipped(d.controller.written(), d.plant.written())
+            messages.set_consumed(messages.written(messages.consumed()))
         if frames is not None:
             frames.write()
         if finishing:
