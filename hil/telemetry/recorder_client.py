@@ -317,6 +317,10 @@ class RecorderProcess:
                                      stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, text=True)
         status = self._read_status(START_TIMEOUT_S)
         if status is None or "error" in status:
+            try:
+                self.proc.wait(1.0)
+            except subprocess.TimeoutExpired:
+                pass
             why = status["error"] if status else self._why()
             self._abandon()
             raise BenchError(f"the telemetry recorder process did not start: {why}")

@@ -77,7 +77,8 @@ class Ring:
 
     @classmethod
     def attach(cls, name: str, record_size: int, capacity: int) -> Ring:
-        """The ring `name` made by another process (which stays its owner: this one never unlinks it)."""
+        """The ring `name` made by another process (which stays its owner: this one never unlinks it; not for
+        the creating process itself, whose resource tracker would then lose track of it)."""
         shm = shared_memory.SharedMemory(name=name)
         # Python < 3.13 registers an attached segment for removal at this process's exit: it is not ours
         resource_tracker.unregister(shm._name, "shared_memory")  # noqa: SLF001 - the documented work-around

@@ -1,0 +1,167 @@
+"""Recording off the loop: shared-memory rings, the recorder process, and a recorder process killed mid-run."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import can
+import numpy as np
+import pytest
+
+from drivers.canlog import LoggedBus
+from hil.errors import BenchError
+from hil.telemetry import signals as sig
+from hil.telemetry.recorder_client import RecorderProcess
+from hil.telemetry.recording import read_rrd
+from hil.telemetry.shm_ring import PLANT_ROW, Ring
+from hil.telemetry.sink import SinkSpec
+from plant_emulator.params import default_pmsm
+from tests.hil.commands.test_can_log import assert_counts_match_the_report
+
+ROOT = Path(__file__).resolve().parents[3]
+WIDTH = len(sig.CONTROLLER + sig.OBSERVER)
+
+
+def test_a_record_is_committed_by_its_sequence_number_and_the_ring_wraps():
+    ring = Ring.create(PLANT_ROW.size, 4)
+    reader = ring  # the consumer's calls (Ring.attach is for another process: it hands the segment to its owner)
+    try:
+        assert reader.written(0) == 0
+        for i in range(6):
+            if i >= 4:
+                reader.set_consumed(i - 3)
+            PLANT_ROW.pack_into(ring.buf, ring.offset(i), i * 1e-3, 1.0, 2.0, 3.0, 4.0, 5.0, i + 1)
+        assert reader.written(2) == 6 and not reader.committed(6)
+        assert PLANT_ROW.unpack_from(reader.buf, reader.offset(5))[0] == pytest.approx(5e-3)
+        reader.set_counter("shipped", 6)
+        assert ring.counter("shipped") == 6 and not ring.closing()
+        ring.set_closing()
+        assert reader.closing()
+    finally:
+        ring.close()
+    with pytest.raises(ValueError, match="power-of-two"):
+        Ring.create(PLANT_ROW.size, 3)
+
+
+def _record(process: RecorderProcess, n: int, *, kill_at: int | None = None, period_s: float = 1e-3) -> list[float]:
+    """n paced ticks of controller rows, plant rows and frames; the recorder process SIGKILLed at tick `kill_at`.
+    Returns the µs each record_controller call took."""
+    rec = process.recorders[""]
+    took = []
+    t0 = time.perf_counter()
+    for k in range(n):
+        if k == kill_at:
+            os.kill(process.pid, signal.SIGKILL)
+        a = time.perf_counter()
+        rec.record_controller(k * 1e-3, (float(k),) * WIDTH, (0.0, 1e-5, 0.0), (k, k, 0, 0, 0.1))
+        took.append((time.perf_counter() - a) * 1e6)
+        rec.record_plant(k * 1e-3, (float(k), 1.0, 2.0, 3.0, 4.0))
+        if process.frame_log is not None:
+            process.frame_log.add(can.Message(arbitration_id=0x23, data=bytes([k % 256]) * 8, is_extended_id=False,
+                                              timestamp=1e9 + k * 1e-3, channel="vcan0"))
+        time.sleep(max(0.0, t0 + (k + 1) * period_s - time.perf_counter()))
+    return took
+
+
+def test_the_recorder_process_ships_every_row_event_and_frame(tmp_path):
+    with RecorderProcess(SinkSpec("save"), save_path=tmp_path / "recording.rrd",
+                         can_log=(tmp_path / "bus.log", "vcan0")) as process:
+        assert process.alive() and process.save_path == tmp_path / "recording.rrd" and process.recording_id
+        process.recorders[""].log_parameters("nominal", default_pmsm(), default_pmsm())
+        process.recorders[""].event(0.0, "RUNNING (test)")
+        _record(process, 600)
+    stats = process.recorders[""].stats()
+    assert stats["recorder"] == "process" and stats["recorder_exit"] is None and stats["lost_from_t_s"] is None
+    assert stats["rows_recorded"] == stats["rows_shipped"] == 1200 and stats["rows_dropped"] == 0
+    rec = read_rrd(tmp_path / "recording.rrd")
+    t_s, omega_m = rec.series["/speed/omega_m"]
+    assert np.array_equal(omega_m, np.arange(600.0)) and np.allclose(t_s, np.arange(600) * 1e-3)
+    assert rec.series["/bus/frames_tx"][1][-1] == 599 and rec.series["/plant/omega_m"][1].size == 600
+    assert rec.events["/events"] == [(0.0, "RUNNING (test)", "INFO")] and "/params/nominal/R_s" in rec.static
+    frames = list(can.LogReader(tmp_path / "bus.log"))
+    assert len(frames) == 600 == process.frame_log.stats()["frames_rx"]
+    assert bytes(frames[-1].data) == bytes([599 % 256]) * 8 and frames[0].channel == "vcan0"
+
+
+def test_a_recorder_killed_mid_run_never_stops_the_loop_and_says_from_when_it_lost(tmp_path):
+    process = RecorderProcess(SinkSpec("save"), save_path=tmp_path / "recording.rrd",
+                              can_log=(tmp_path / "bus.blf", "can0"))
+    took = _record(process, 1500, kill_at=700)
+    process.close()
+    assert max(took[700:]) < 1000.0  # never a wait on the dead process (a scheduling hiccup at most)
+    stats = process.recorders[""].stats()
+    assert stats["recorder_exit"] == "killed by signal 9 (SIGKILL)"
+    lost = stats["lost_from_t_s"]
+    assert lost is not None and 0.4 < lost <= 0.7 + 1e-9
+    assert stats["rows_recorded"] == 3000 and stats["rows_dropped"] == 3000 - stats["rows_shipped"] > 0
+    t_s, _ = read_rrd(tmp_path / "recording.rrd").series["/speed/omega_m"]  # what was shipped before is readable
+    assert np.allclose(t_s, np.arange(t_s.size) * 1e-3) and t_s[-1] < lost
+    log = process.frame_log.stats()
+    assert "SIGKILL" in log["write_error"] and log["frames_dropped"] == 1500 - log["frames_written"]
+    assert len(list(can.LogReader(tmp_path / "bus.blf"))) == log["frames_written"] > 0
+
+
+def test_a_recorder_that_cannot_open_its_sink_says_why(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    with pytest.raises(BenchError, match="did not start"):
+        RecorderProcess(SinkSpec("save", path=blocker / "x.rrd"), save_path=tmp_path / "recording.rrd")
+
+
+def test_up_with_the_recorder_process_logs_and_records_every_tick(tmp_path, capsys):
+    from hil.commands.main import main
+    from hil.engine.replay import read_can_log, replay_controller
+    from hil.config.scenario import load_scenario
+
+    code = main(["up", "scenarios/speed-step.toml", "--bus", f"virtual:rp-{tmp_path.name}", "--recorder", "process",
+                 "--rerun", "save", "--no-progress", "--json", "--out", str(tmp_path / "run"), "--duration", "1.0",
+                 "--can-log"])
+    report = json.loads(capsys.readouterr().out)
+    assert code in (0, 1) and report["telemetry"]["run"]["recorder"] == "process"
+    assert report["telemetry"]["run"]["rows_dropped"] == 0 and report["telemetry"]["run"]["recorder_exit"] is None
+    assert_counts_match_the_report(tmp_path / "run" / "bus.blf", report)
+    assert read_rrd(report["recording"]).series["/speed/omega_m"][0].size == report["ticks"] == 1000
+    replayed = replay_controller(read_can_log(tmp_path / "run" / "bus.blf"), load_scenario(ROOT / "scenarios/speed-step.toml"))
+    assert replayed.agree and replayed.summary()["bit_exact"]
+
+
+def _recorder_pid(parent: int, timeout_s: float = 60.0) -> int:
+    """The PID of `parent`'s recorder process, once it runs."""
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        for task in Path(f"/proc/{parent}/task").iterdir():
+            for pid in (task / "children").read_text().split():
+                if b"hil.telemetry.recorder_process" in Path(f"/proc/{pid}/cmdline").read_bytes():
+                    return int(pid)
+        time.sleep(0.05)
+    raise AssertionError("no recorder process")
+
+
+def test_up_goes_on_when_its_recorder_process_is_killed(tmp_path):
+    proc = subprocess.Popen([sys.executable, "-m", "hil.commands.main", "up", "scenarios/realtime-10s.toml", "--bus",
+                             f"virtual:rp-kill-{tmp_path.name}", "--recorder", "process", "--duration", "4",
+                             "--no-progress", "--json", "--out", str(tmp_path / "run"), "--can-log"],
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    recorder = _recorder_pid(proc.pid)
+    log = tmp_path / "run" / "bus.blf"
+    end = time.monotonic() + 60.0
+    while not (log.exists() and log.stat().st_size > 1000) and time.monotonic() < end:  # the run is on, logged
+        time.sleep(0.05)
+    time.sleep(1.0)
+    os.kill(recorder, signal.SIGKILL)
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode in (0, 1), err
+    report = json.loads(out)
+    assert report["ticks"] == 4000 and report["faults"] == []
+    telemetry = report["telemetry"]["run"]
+    assert telemetry["recorder_exit"] == "killed by signal 9 (SIGKILL)" and 0 < telemetry["lost_from_t_s"] < 4
+    assert "recorder process killed by signal 9" in err and "lost from bench time" in err
+    t_s, _ = read_rrd(report["recording"]).series["/speed/omega_m"]
+    assert 0 < t_s.size < 4000 and t_s[-1] < telemetry["lost_from_t_s"]
+    assert "SIGKILL" in report["can_log"]["write_error"]
