@@ -24,8 +24,10 @@ Prints one JSON object:
                                    (off: the call and its early return)
     record_us                      telemetry_call_us_on − telemetry_call_us_off: what the loop pays
                                    per tick for telemetry (the goal is ≤ 2 µs); stable to ±0.2 µs
-    tick_us_off_p99, tick_us_on_p99, tick_p99_delta_us (on − off: what shipping adds at p99; goal ≤ 5 µs
-                                   with --recorder process)
+    tick_us_off_p99, tick_us_on_p99, tick_p99_delta_us (on − off; with --segment-ticks 500 --settle-ticks 60
+                                   the shipping stays in the on segments: what shipping adds at p99,
+                                   goal ≤ 5 µs with --recorder process)
+    lateness_us_off_p99, lateness_us_on_p99   the tick's wake-up lateness (deadline → tick start) at p99
     record_us_tight                µs per record_controller call in a tight loop (no pacing)
     rows_recorded, rows_shipped, rows_dropped (goal 0)
     ship_cpu_fraction              shipper-thread CPU seconds per wall second while recording
@@ -69,10 +71,14 @@ def percentile(values: list[int], q: float) -> float:
 class SegmentTimer:
     """Wraps the node's tick and telemetry call: recorder on in odd segments, both calls timed."""
 
-    def __init__(self, node: ControllerNode, recorder: TelemetryRecorder) -> None:
+    def __init__(self, node: ControllerNode, recorder: TelemetryRecorder, segment_ticks: int = SEGMENT_TICKS,
+                 settle_ticks: int = 0) -> None:
         self.node = node
         self.recorder = recorder
+        self.segment_ticks = segment_ticks
+        self.settle_ticks = settle_ticks
         self.tick_ns: tuple[list[int], list[int]] = ([], [])
+        self.late_ns: tuple[list[int], list[int]] = ([], [])
         self.call_ns: tuple[list[int], list[int]] = ([], [])
         self._tick = node.realtime_tick
         self._telemetry = node._telemetry
@@ -81,11 +87,13 @@ class SegmentTimer:
         node._telemetry = self.telemetry
 
     def tick(self, k: int, t_due_s: float) -> bool:
-        self._on = (k // SEGMENT_TICKS) % 2
+        self._on = (k // self.segment_ticks) % 2
         self.node.recorder = self.recorder if self._on else None
         a = time.perf_counter_ns()
         keep_going = self._tick(k, t_due_s)
-        self.tick_ns[self._on].append(time.perf_counter_ns() - a)
+        if k % self.segment_ticks >= self.settle_ticks:
+            self.tick_ns[self._on].append(time.perf_counter_ns() - a)
+            self.late_ns[self._on].append(a - round(t_due_s * 1e9))
         return keep_going
 
     def telemetry(self, lateness_s: float, t_wake: float) -> None:
@@ -137,7 +145,7 @@ class _OffLoop:
         return self.recorder.stats()
 
 
-def run(seconds: float, recorder_kind: str) -> dict:
+def run(seconds: float, recorder_kind: str, segment_ticks: int = SEGMENT_TICKS, settle_ticks: int = 0) -> dict:
     scenario = load_scenario(SCENARIO)
     scenario = dataclasses.replace(scenario, run=dataclasses.replace(scenario.run, duration_s=seconds))
     spec = f"virtual:telemetry-cost-{os.getpid()}"
@@ -147,7 +155,7 @@ def run(seconds: float, recorder_kind: str) -> dict:
         recorder = telemetry.recorder
         bus = open_bus(spec, receive_ids=[codec.ids[m] for m in CONSUMES])
         node = ControllerNode(bus, codec, scenario)
-        timer = SegmentTimer(node, recorder)
+        timer = SegmentTimer(node, recorder, segment_ticks, settle_ticks)
         plant = PlantHandle(scenario, spec, True, NODE_ID)
         node.plant_alive = plant.alive
         cpu0 = telemetry.ship_cpu_s()
@@ -179,6 +187,8 @@ def run(seconds: float, recorder_kind: str) -> dict:
         "tick_us_off_p99": round(percentile(tick_off, 0.99) / 1e3, 3),
         "tick_us_on_p99": round(percentile(tick_on, 0.99) / 1e3, 3),
         "tick_p99_delta_us": round((percentile(tick_on, 0.99) - percentile(tick_off, 0.99)) / 1e3, 3),
+        "lateness_us_off_p99": round(percentile(timer.late_ns[0], 0.99) / 1e3, 3),
+        "lateness_us_on_p99": round(percentile(timer.late_ns[1], 0.99) / 1e3, 3),
         "record_us_tight": round(tight_us, 3),
         "rows_recorded": stats["rows_recorded"],
         "rows_shipped": stats["rows_shipped"],
@@ -196,8 +206,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seconds", type=float, default=6.0, help="paced run length (default 6 s)")
     parser.add_argument("--recorder", choices=("thread", "process"), default="thread",
                         help="the in-process recorder (a shipper thread, the default) or the recorder process")
+    parser.add_argument("--segment-ticks", type=int, default=SEGMENT_TICKS,
+                        help=f"ticks per on/off segment (default {SEGMENT_TICKS}); long segments (500) with --settle-ticks "
+                             "60 keep the shipping of an on segment out of the next off one, for the p99 figures")
+    parser.add_argument("--settle-ticks", type=int, default=0, help="ticks left out of the statistics at each segment start")
     args = parser.parse_args(argv)
-    print(json.dumps(run(args.seconds, args.recorder)))
+    print(json.dumps(run(args.seconds, args.recorder, args.segment_ticks, args.settle_ticks)))
     return 0
 
 
