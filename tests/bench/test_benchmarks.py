@@ -53,3 +53,15 @@ def test_canlog_cost_reports_frame_cost_and_drops():
     out = _bench("canlog_cost.py", "--seconds", "0.5", "--frames", "1000")
     assert {"frame_us", "write_us", "tick_us_off", "tick_us_on", "lateness_us_on_p99"} <= set(out)
     assert out["frames_dropped"] == 0 and out["frames_logged"] > 0
+
+
+def test_telemetry_cost_of_the_recorder_process_reports_on_off_and_drops():
+    out = _bench("telemetry_cost.py", "--seconds", "0.5", "--recorder", "process")
+    assert out["recorder"] == "process" and out["rows_dropped"] == 0
+    assert 0 < out["rows_recorded"] == out["rows_shipped"] < out["ticks"]
+
+
+def test_telemetry_soak_reports_nothing_lost():
+    out = _bench("telemetry_soak.py", "--seconds", "1")
+    assert out["lost"] is False and out["rows_in_recording"] == out["ticks"] == 1000
+    assert out["frames_in_log"] == out["frames_logged"] > 0
