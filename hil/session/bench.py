@@ -27,8 +27,9 @@ from pathlib import Path
 from hil.config.plant import node_cfg_from_scenario
 from hil.config.scenario import Scenario
 
-#: how long the controller waits for the plant's first SENSORS frame [s] (the micro-VM is slow)
-STARTUP_TIMEOUT_S = 30.0
+#: how long the controller waits for the plant's first SENSORS frame [s] (the micro-VM on a loaded host takes 20–30 s
+#: just to import the plant command)
+STARTUP_TIMEOUT_S = 60.0
 #: after the run, frames are still read this long so the plant's last status pages arrive [s]
 LINGER_S = 0.15
 #: lockstep wall-clock wait for the peer's next frame before either side trips [s].  Waiting is

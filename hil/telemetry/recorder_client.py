@@ -102,6 +102,8 @@ class RecorderOutcome:
     status: dict
     shipped: dict[str, int]
     lost_from_t_s: dict[str, float | None]
+    pack_errors: int = 0
+    last_pack_error: str = ""
 
 
 class ShmRecorder:
@@ -189,8 +191,10 @@ class ShmRecorder:
         shipped = outcome.shipped[self.prefix]
         return {"recorder": "process", "rows_recorded": recorded, "rows_shipped": shipped,
                 "rows_dropped": recorded - shipped, "batches_sent": status.get("batches_sent", 0),
-                "ship_cpu_s": status.get("ship_cpu_s", 0.0), "ship_errors": status.get("ship_errors", 0),
-                "last_ship_error": status.get("last_ship_error", ""), "recorder_exit": outcome.exit,
+                "ship_cpu_s": status.get("ship_cpu_s", 0.0),
+                "ship_errors": status.get("ship_errors", 0) + outcome.pack_errors,
+                "last_ship_error": status.get("last_ship_error", "") or outcome.last_pack_error,
+                "recorder_exit": outcome.exit,
                 "lost_from_t_s": outcome.lost_from_t_s[self.prefix]}
 
     def _seal(self, outcome: RecorderOutcome) -> None:
@@ -330,10 +334,16 @@ class RecorderProcess:
         self.recorders = {p: ShmRecorder(p, c, pl, self._messages) for p, (c, pl) in rings.items()}
         self.frame_log = None if frames is None else ShmFrameLog(Path(can_log[0]), can_log[1], frames)
         self.outcome: RecorderOutcome | None = None
-        self._sources = [(r._ctrl_q, r._pack_controller) for r in self.recorders.values()]  # noqa: SLF001
-        self._sources += [(r._plant_q, r._pack_plant) for r in self.recorders.values()]  # noqa: SLF001
+        # (queue, pack one item, count one item that could not be packed)
+        self._sources = [(r._ctrl_q, r._pack_controller, lambda item, r=r: r._ctrl.drop(item[0]))  # noqa: SLF001
+                         for r in self.recorders.values()]
+        self._sources += [(r._plant_q, r._pack_plant, lambda item, r=r: r._plant.drop(item[0]))  # noqa: SLF001
+                          for r in self.recorders.values()]
         if self.frame_log is not None:
-            self._sources.append((self.frame_log._queue, self.frame_log._pack_frame))  # noqa: SLF001
+            log = self.frame_log
+            self._sources.append((log._queue, log._pack_frame, lambda _msg: log._producer.drop(0.0)))  # noqa: SLF001
+        self.pack_errors = 0
+        self.last_pack_error = ""
         self._stop_packing = threading.Event()
         self._packer = threading.Thread(target=self._pack_loop, name="telemetry-packer", daemon=True)
         self._packer.start()
@@ -348,9 +358,15 @@ class RecorderProcess:
         `slice_s` of work, so that a waking loop waits for the interpreter lock one slice at most."""
         clock = time.perf_counter
         slice_end = clock() + slice_s if slice_s is not None else float("inf")
-        for queue, pack in self._sources:
+        for queue, pack, lost in self._sources:
             for _ in range(len(queue)):
-                pack(queue.popleft())
+                item = queue.popleft()
+                try:
+                    pack(item)
+                except Exception as exc:  # noqa: BLE001 - a malformed row is counted; the packer goes on
+                    lost(item)
+                    self.pack_errors += 1
+                    self.last_pack_error = f"{type(exc).__name__}: {exc}"
                 if clock() >= slice_end:
                     time.sleep(PACK_PAUSE_S)
                     slice_end = clock() + slice_s
@@ -419,7 +435,7 @@ class RecorderProcess:
         shipped, lost = {}, {}
         for prefix, recorder in self.recorders.items():
             shipped[prefix], lost[prefix] = recorder._shipped_and_lost()  # noqa: SLF001
-        self.outcome = RecorderOutcome(exit_text, status, shipped, lost)
+        self.outcome = RecorderOutcome(exit_text, status, shipped, lost, self.pack_errors, self.last_pack_error)
         for recorder in self.recorders.values():
             recorder._seal(self.outcome)  # noqa: SLF001
         if self.frame_log is not None:

@@ -14,7 +14,6 @@ import can
 import numpy as np
 import pytest
 
-from drivers.canlog import LoggedBus
 from hil.errors import BenchError
 from hil.telemetry import signals as sig
 from hil.telemetry.recorder_client import RecorderProcess
@@ -165,3 +164,14 @@ def test_up_goes_on_when_its_recorder_process_is_killed(tmp_path):
     t_s, _ = read_rrd(report["recording"]).series["/speed/omega_m"]
     assert 0 < t_s.size < 4000 and t_s[-1] < telemetry["lost_from_t_s"]
     assert "SIGKILL" in report["can_log"]["write_error"]
+
+
+def test_a_row_that_cannot_be_packed_is_counted_and_the_rest_go_on(tmp_path):
+    with RecorderProcess(SinkSpec("save"), save_path=tmp_path / "recording.rrd") as process:
+        rec = process.recorders[""]
+        rec.record_controller(0.0, (1.0,) * WIDTH, (0.0, 0.0, 0.0), (0, 0, 0, 0, 0.0))
+        rec.record_controller(0.001, (1.0,) * WIDTH, (0.0, 0.0), (0, 0, 0, 0, 0.0))  # a loop tuple one short
+        rec.record_controller(0.002, (1.0,) * WIDTH, (0.0, 0.0, 0.0), (0, 0, 0, 0, 0.0))
+    stats = process.recorders[""].stats()
+    assert (stats["rows_recorded"], stats["rows_shipped"], stats["rows_dropped"]) == (3, 2, 1)
+    assert stats["ship_errors"] == 1 and "pack_into expected" in stats["last_ship_error"]
