@@ -16,7 +16,9 @@ PACK_SLICE_S with a PACK_PAUSE_S sleep between: it holds the interpreter lock fo
 time, mostly while the loop sleeps, and does nothing else (no Rerun, no file).  A full ring (the
 recorder process stalled or died) drops the row and counts it; the loop goes on.  `RecorderProcess.close()` tells the process to finish and waits for
 it; if it died (even by SIGKILL) the stats say how (`recorder_exit`) and from which bench time the
-telemetry was lost (`lost_from_t_s`: the first row not shipped); what it shipped before is readable.
+telemetry was lost (`lost_from_t_s`: the first row it had not confirmed shipped — the recording holds
+every row before it, and may hold that last batch too if the process died between writing and
+counting it); what it shipped before is readable.
 """
 
 from __future__ import annotations

@@ -100,11 +100,11 @@ def test_a_recorder_killed_mid_run_never_stops_the_loop_and_says_from_when_it_lo
     lost = stats["lost_from_t_s"]
     assert lost is not None and 0.0 < lost <= 0.7 + 1e-9  # the first row of the batch it never finished
     assert stats["rows_recorded"] == 3000 and stats["rows_dropped"] == 3000 - stats["rows_shipped"] > 0
-    t_s, _ = read_rrd(tmp_path / "recording.rrd").series["/speed/omega_m"]  # what was shipped before is readable
-    assert np.allclose(t_s, np.arange(t_s.size) * 1e-3) and t_s[-1] < lost
+    t_s, _ = read_rrd(tmp_path / "recording.rrd").series["/speed/omega_m"]  # what was shipped before is readable:
+    assert np.allclose(t_s, np.arange(t_s.size) * 1e-3) and t_s.size >= round(lost / 1e-3)  # every row before `lost`
     log = process.frame_log.stats()
     assert "SIGKILL" in log["write_error"] and log["frames_dropped"] == 1500 - log["frames_written"]
-    assert len(list(can.LogReader(tmp_path / "bus.blf"))) == log["frames_written"] > 0
+    assert len(list(can.LogReader(tmp_path / "bus.blf"))) >= log["frames_written"] > 0  # (+ a batch not yet counted)
 
 
 def test_a_recorder_that_cannot_open_its_sink_says_why(tmp_path):
@@ -163,7 +163,7 @@ def test_up_goes_on_when_its_recorder_process_is_killed(tmp_path):
     assert telemetry["recorder_exit"] == "killed by signal 9 (SIGKILL)" and 0 < telemetry["lost_from_t_s"] < 4
     assert "recorder process killed by signal 9" in err and "lost from bench time" in err
     t_s, _ = read_rrd(report["recording"]).series["/speed/omega_m"]
-    assert 0 < t_s.size < 4000 and t_s[-1] < telemetry["lost_from_t_s"]
+    assert np.allclose(t_s, np.arange(t_s.size) * 1e-3) and round(telemetry["lost_from_t_s"] / 1e-3) <= t_s.size < 4000
     assert "SIGKILL" in report["can_log"]["write_error"]
 
 
