@@ -210,13 +210,14 @@ class ControllerNode:
             self._event("fault cleared: DISABLED")
 
     def _set_state(self, state: NodeState) -> None:
-        """Enter `state`. Entering FAULT is announced at once with a HEARTBEAT_CTRL (besides the cyclic ones), so
-        the plant turns its inverter off (its safe state) from the next period instead of applying the faulted
-        controller's zero-voltage answers as a short circuit; a host DISABLE/ENABLE reaches the plant directly."""
+        """Enter `state`, announced at once with a HEARTBEAT_CTRL (besides the cyclic ones) ahead of the next
+        VOLTAGE: the plant's inverter follows the controller's state (plant_emulator.node: it modulates only
+        while both are RUNNING), so on FAULT/DISABLED it goes to its safe state from the next period instead of
+        applying zero-voltage answers as a short circuit, and on RUNNING it applies the very first answer — a
+        controller never integrates against gates that are still off."""
         if state is not self.state:
             self.state = state
-            if state is NodeState.FAULT:
-                self.slow.send_heartbeat()
+            self.slow.send_heartbeat()
 
     def _bench_time(self) -> float:
         return (self._k - self._k0) * self.ts_s if self._k0 is not None else 0.0

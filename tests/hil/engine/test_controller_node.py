@@ -261,6 +261,61 @@ def test_lockstep_keeps_answering_while_disabled_by_a_host(scenario):
             bus.shutdown()
 
 
+def test_enable_after_a_cleared_fault_regates_the_plant_at_once_and_nothing_trips(scenario):
+    """Controller FAULT (a plant fault it heard) → the plant's inverter goes to its safe state; CLEAR and ENABLE
+    at speed: the controller announces RUNNING at once, so the plant modulates its very first answer — no
+    period of a controller integrating against a gated-off plant, no over-current when the gates come back."""
+    name = f"ctrl-node-test-{next(_channels)}"
+    ctrl_bus, plant_bus, host_bus = (can.Bus(interface="virtual", channel=name) for _ in range(3))
+    scenario = _short(scenario, 0.9)  # ends before speed-step's load step at 1 s
+    node = ControllerNode(ctrl_bus, Codec(1), scenario, peer_timeout_s=10.0)
+    plant = PlantNode(plant_bus, scenario.plant, NodeCfg(ts_s=scenario.run.ts_s, seed=scenario.run.seed))
+    stop = threading.Event()
+    threads = [threading.Thread(target=run_lockstep, args=(plant, stop.is_set)),
+               threading.Thread(target=run_lockstep, args=(node, node.stop_event.is_set))]
+    host = Codec(1)
+
+    def send(msg, values):
+        host_bus.send(can.Message(arbitration_id=host.ids[msg], is_extended_id=False, data=host.encode(msg, values)))
+
+    def command(cmd):
+        send(Msg.HOST_COMMAND, {"command": int(cmd), "controller": 0, "omega_m_ref": 0.0})
+
+    def wait(predicate, timeout_s=10.0):
+        end = time.monotonic() + timeout_s
+        while not predicate() and time.monotonic() < end:
+            time.sleep(0.002)
+        return predicate()
+
+    node.enable()
+    for thread in threads:
+        thread.start()
+    try:
+        assert wait(lambda: node.rows >= 350)  # at the 100-rad/s set-point
+        for _ in range(16):  # one per counter value: one passes the rolling-counter check
+            send(Msg.HEARTBEAT_PLANT, {"state": int(NodeState.FAULT), "faults": int(Fault.OVERCURRENT)})
+        assert wait(lambda: node.state is NodeState.FAULT)
+        assert wait(lambda: not plant.plant.modulating)  # gates off: the motor coasts
+        command(Command.CLEAR_FAULT)
+        assert wait(lambda: node.state is NodeState.DISABLED)
+        command(Command.ENABLE)
+        assert wait(lambda: node.state is NodeState.RUNNING)
+        k_enabled = plant.k
+        assert wait(lambda: plant.k > k_enabled + 2)
+        assert plant.controller_running and plant.plant.modulating
+        threads[1].join(30.0)
+        assert not threads[1].is_alive()
+    finally:
+        node.stop_event.set()
+        stop.set()
+        for thread in threads:
+            thread.join(10.0)
+        for bus in (ctrl_bus, plant_bus, host_bus):
+            bus.shutdown()
+    assert plant.faults == Fault(0) and plant.plant.tripped == "", plant.transitions
+    assert [f for f in node.report()["faults"] if "plant" not in f] == []
+
+
 def test_realtime_plant_death_trips_within_three_ticks_and_ends_the_run(scenario, buses):
     ctrl_bus, peer = buses
     codec = Codec(1)
