@@ -1,33 +1,43 @@
 """PMSM speed control by command-filtered adaptive backstepping (control-law.md §4), sampled.
 
-Per step, with measured i_d, i_q (Clarke → Park), ω_m, ω_e = n_p ω_m and t_k = k T:
+Per step, with measured i_d, i_q (Clarke → Park), θ_e, ω_m and t_k = k T:
 
-  ε      = max(o / (t_k² + λ), eps_floor)
-  η_1    = ω_m − ω_ref,     g_1 = 1.5 n_p ((L_d − L_q) i_d + ψ_f)/J,   f_1 = −(B/J) ω_m + dhat_1
-  α_1    = (−k_1 η_1 − f_1 + ω_ref' − θhat_1 η_1/√(η_1²+ε²))/g_1 − η_1 d_1²/√(η_1² d_1²+ε²)
-  i_q*   = clamp(α_1, ±√(i_max² − i_d*²))                      (sat_current)
+  ω      = ωhat_m of the speed estimator (controllers/speed_estimator.py) if `speed_estimator`,
+           else the measured ω_m;   ω_e = n_p ω
+  ε_i    = max(o / (t_k² + λ), floor_i),   floor_1 = eps_floor_1 (speed layer), floor_2 = eps_floor
+  η_1    = ω − ω_ref,     g_1 = 1.5 n_p ((L_d − L_q) i_d + ψ_f)/J,   f_1 = −(B/J) ω + dhat_1
+  α_1    = (−k_1 η_1 − f_1 + ω_ref' − θhat_1 η_1/√(η_1²+ε_1²))/g_1 − η_1 d_1²/√(η_1² d_1²+ε_1²)
+  i_q*   = clamp(α_1, ±i_max)                                   (sat_current)
   αhat_1, αhat_1' = command filter (backward Euler, |e_1| < w_1) of i_q*
-  η_2    = i_q − αhat_1,   f_2 = −(R_s/L_q) i_q − n_p (L_d/L_q) ω_m i_d − n_p ψ_f ω_m/L_q + dhat_2
-  u_q    = L_q (−k_2 η_2 − f_2 + αhat_1' − g_1 (η_1 − ζ_1) − θhat_2 η_2/√(η_2²+ε²))
+  η_2    = i_q − αhat_1
+  f_2    = −(R_s/L_q) i_q − n_p (L_d/L_q) ω i_d^c − n_p ψ_f ω/L_q + dhat_2,
+           i_d^c = i_d* = 0 if `reference_decoupling`, else the measured i_d
+  u_q    = L_q (−k_2 η_2 − f_2 + αhat_1' − c g_1 (η_1 − ζ_1) − θhat_2 η_2/√(η_2²+ε_2²)),
+           c = `cross_term_weight` (the Lyapunov function ½η_1² + η_2²/(2c); c = 1 is the paper's)
   ζ_1   += T (−k_1 ζ_1 + g_1 (i_q* − α_1))    (if `saturation_compensation`; ζ_1 = 0 while the
            current limit is not active, so the law is unchanged there)
-  u_d    = PI(i_d* − i_d) − ω_e L_q i_q  (feed-forward optional),  i_d* = 0
+  u_d    = PI_d(i_d* − i_d) − ω_e L_q i_q^c   (if `decoupling`),  i_d* = 0,
+           i_q^c = αhat_1 and the PI integrand + (−α_c ω_e L_q (αhat_1 − i_q)) if `reference_decoupling`
+           (a complex-vector PI: decoupling that carries one unknown extra sample of delay),
+           else i_q^c = the measured i_q
   |u_dq| ≤ u_dc/√3, d axis first (sat_voltage), PI back-calculation from the limited u_d
-  θhat_i += T η_i²/(r_i √(η_i²+ε²)), frozen while |η_1| < dead_zone or either limit is active,
-            and bounded by theta_max_i
-  dhat_1 : speed-layer disturbance observer on ω_m driven by g_1 i_q + f_1 (if `observer`)
+  θhat_i += T (η_i²/(r_i √(η_i²+ε_i²)) − σ θhat_i), the first term frozen while |η_1| < dead_zone or
+            either limit is active, and θhat_i ≤ theta_max_i (σ-modification with projection)
+  dhat_1 : the speed estimator's disturbance estimate if `speed_estimator`, else a disturbance
+           observer on the measured ω_m driven by g_1 i_q + f_1 (if `observer`)
   dhat_2 : current-layer disturbance observer on i_q driven by u_q/L_q + f_2, with u_q the
            limited command that is applied over the next interval, i.e. the one computed
            `delay_samples` ticks ago (if `current_observer`)
   u_αβ   = inverse Park of the limited u_dq at θ_e + (delay_samples + ½) ω_e T
            (if `delay_compensation`; the angle the rotor has mid-way through application)
 
-dhat_i = 0 with the observers off gives the paper's law unchanged.  ζ_1 is the compensating
-signal of command-filtered backstepping for the clamped part of α_1: while the current limit
-holds i_q* below α_1, the cross term −g_1 η_1 (which exists to cancel g_1 η_1 η_2 in the
-Lyapunov derivative) would otherwise push i_q past the limit in proportion to the speed error
-the limit itself causes, and trip the drive on over-current.  Gains and the reasons for their
-defaults: docs/controller.md.
+With the speed estimator, both observers and σ off, c = 1, measured decoupling and floor_1 = floor_2
+this is the paper's law with the sampled-implementation additions only (preset
+"backstepping-paper", hil/config/controllers.py).  ζ_1 is the compensating signal of
+command-filtered backstepping for the clamped part of α_1: while the current limit holds i_q*
+below α_1, the cross term (which exists to cancel g_1 η_1 η_2 in the Lyapunov derivative) would
+otherwise push i_q past the limit in proportion to the speed error the limit itself causes, and
+trip the drive on over-current.  Gains and the reasons for their defaults: docs/controller.md.
 """
 
 from __future__ import annotations
@@ -42,6 +52,7 @@ from controllers.gains import GainError, require_below_sample_rate, require_non_
 from controllers.observer import DisturbanceObserver
 from controllers.pi import PiController, PiPars
 from controllers.signals import FocSignals
+from controllers.speed_estimator import SpeedEstimator, SpeedEstimatorPars
 from controllers.smoothing import adaptation_rate, filter_compensation, robust_term, smoothing_epsilon
 from controllers.transforms import clarke, park
 
@@ -60,13 +71,20 @@ class BacksteppingFocGains:
     o: float = 1.0
     lam: float = 1.0
     eps_floor: float = 0.5
+    eps_floor_1: float = 0.5
+    cross_term_weight: float = 1.0
     dead_zone: float = 0.2
     theta_max_1: float = 50.0
     theta_max_2: float = 50.0
+    sigma: float = 0.0
     current_bandwidth: float = 250.0
     decoupling: bool = True
+    reference_decoupling: bool = False
     delay_compensation: bool = True
     delay_samples: int = 1
+    speed_estimator: bool = False
+    estimator_bandwidth: float = 100.0
+    estimator_disturbance_ratio: float = 1.0
     observer: bool = True
     observer_bandwidth: float = 60.0
     current_observer: bool = True
@@ -75,15 +93,19 @@ class BacksteppingFocGains:
 
     def __post_init__(self) -> None:
         require_positive(self, "k1", "k2", "w1", "d1", "xi1", "r1", "r2", "o", "lam", "current_bandwidth",
-                         "observer_bandwidth", "current_observer_bandwidth")
-        require_non_negative(self, "eps_floor", "dead_zone", "theta_max_1", "theta_max_2", "delay_samples")
+                         "observer_bandwidth", "current_observer_bandwidth", "cross_term_weight",
+                         "estimator_bandwidth", "estimator_disturbance_ratio")
+        require_non_negative(self, "eps_floor", "eps_floor_1", "dead_zone", "theta_max_1", "theta_max_2",
+                             "sigma", "delay_samples")
         if self.d1 < self.w1:
             raise GainError("d1", f"the law needs d1 >= w1 = {self.w1}, got {self.d1}")
+        if self.cross_term_weight > 1.0:
+            raise GainError("cross_term_weight", f"must be in (0, 1] (1: the paper's law), got {self.cross_term_weight}")
 
     def check_sample_period(self, ts: float) -> None:
         """Loops that a controller sampled at ts with one sample of delay cannot carry raise GainError."""
         require_below_sample_rate(self, ts, "k2", "current_bandwidth", "observer_bandwidth",
-                                  "current_observer_bandwidth")
+                                  "current_observer_bandwidth", "estimator_bandwidth", "sigma")
 
 
 class BacksteppingFoc:
@@ -97,17 +119,24 @@ class BacksteppingFoc:
         self.filter = CommandFilter(CommandFilterPars(w=gains.w1, xi=gains.xi1))
         self.pi_d = PiController(PiPars(kp=gains.current_bandwidth * machine.L_d,
                                         ki=gains.current_bandwidth * machine.R_s))
-        self.observer = DisturbanceObserver(gains.observer_bandwidth) if gains.observer else None
+        self._B_J = machine.B / machine.J
+        self.estimator = (SpeedEstimator(SpeedEstimatorPars(gains.estimator_bandwidth,
+                                                            gains.estimator_disturbance_ratio),
+                                         machine.n_p, self._B_J)
+                          if gains.speed_estimator else None)
+        self.observer = (DisturbanceObserver(gains.observer_bandwidth)
+                         if gains.observer and not gains.speed_estimator else None)
         self.current_observer = (DisturbanceObserver(gains.current_observer_bandwidth)
                                  if gains.current_observer else None)
         self._kt_J = machine.kt_J
         self._kr_J = machine.kr_J
-        self._B_J = machine.B / machine.J
         self._R_Lq = machine.R_s / machine.L_q
         self._pLd_Lq = machine.n_p * machine.L_d / machine.L_q
         self._ppsi_Lq = machine.n_p * machine.psi_f / machine.L_q
         self._advance = gains.delay_samples + 0.5 if gains.delay_compensation else 0.0
         self._decoupling = 1.0 if gains.decoupling else 0.0
+        self._measured_coupling = 0.0 if gains.reference_decoupling else 1.0
+        self._d_hat_1_gain = 1.0 if gains.observer else 0.0
         self.reset()
 
     def reset(self) -> None:
@@ -133,21 +162,29 @@ class BacksteppingFoc:
         gains = self.gains
         machine = self.machine
         i_d, i_q = park(*clarke(i_a, i_b), theta_e)
+        g_1 = self._kt_J + self._kr_J * i_d
+        estimator = self.estimator
+        if estimator is not None:
+            if not self._started:
+                estimator.reset(omega_m)
+            omega_m = estimator.update(theta_e, i_q, g_1, dt)[1]
+            d_hat_1 = estimator.d_hat
         omega_e = machine.n_p * omega_m
         t = self.t
-        eps = smoothing_epsilon(t, gains.o, gains.lam, gains.eps_floor)
+        eps_1 = smoothing_epsilon(t, gains.o, gains.lam, gains.eps_floor_1)
+        eps_2 = smoothing_epsilon(t, gains.o, gains.lam, gains.eps_floor)
         theta_1 = self.theta_hat_1
         theta_2 = self.theta_hat_2
         observer = self.observer
-        d_hat_1 = observer.d_hat if observer is not None else 0.0
+        if estimator is None:
+            d_hat_1 = observer.d_hat if observer is not None else 0.0
         current_observer = self.current_observer
         d_hat_2 = current_observer.d_hat if current_observer is not None else 0.0
 
-        g_1 = self._kt_J + self._kr_J * i_d
-        f_1 = d_hat_1 - self._B_J * omega_m
+        f_1 = self._d_hat_1_gain * d_hat_1 - self._B_J * omega_m
         eta_1 = omega_m - omega_m_ref
-        alpha_1 = ((-gains.k1 * eta_1 - f_1 + omega_m_ref_dot - robust_term(theta_1, eta_1, eps)) / g_1
-                   - filter_compensation(eta_1, gains.d1, eps))
+        alpha_1 = ((-gains.k1 * eta_1 - f_1 + omega_m_ref_dot - robust_term(theta_1, eta_1, eps_1)) / g_1
+                   - filter_compensation(eta_1, gains.d1, eps_1))
         i_q_limit = machine.i_max
         sat_current = abs(alpha_1) > i_q_limit
         i_q_ref = math.copysign(i_q_limit, alpha_1) if sat_current else alpha_1
@@ -159,20 +196,30 @@ class BacksteppingFoc:
             self._started = True
 
         eta_2 = i_q - alpha_hat_1
-        f_2_model = -self._R_Lq * i_q - (self._pLd_Lq * i_d + self._ppsi_Lq) * omega_m
+        f_2_model = (-self._R_Lq * i_q
+                     - (self._pLd_Lq * self._measured_coupling * i_d + self._ppsi_Lq) * omega_m)
         zeta_1 = self.zeta_1
-        u_q = machine.L_q * (-gains.k2 * eta_2 - f_2_model - d_hat_2 + alpha_hat_1_dot - g_1 * (eta_1 - zeta_1)
-                             - robust_term(theta_2, eta_2, eps))
+        u_q = machine.L_q * (-gains.k2 * eta_2 - f_2_model - d_hat_2 + alpha_hat_1_dot
+                             - gains.cross_term_weight * g_1 * (eta_1 - zeta_1)
+                             - robust_term(theta_2, eta_2, eps_2))
         error_d = -i_d
         u_d_pi = self.pi_d.output(error_d)
-        u_d = u_d_pi - self._decoupling * omega_e * machine.L_q * i_q
+        coupling_current = i_q if self._measured_coupling else alpha_hat_1
+        u_d = u_d_pi - self._decoupling * omega_e * machine.L_q * coupling_current
         u_alpha, u_beta, u_d_lim, u_q_lim, sat_voltage = output_stage(
             u_d, u_q, theta_e, omega_e, dt, machine.u_max, self._advance)
-        self.pi_d.update(error_d, u_d, u_d_lim, dt)
+        if self._measured_coupling:
+            self.pi_d.update(error_d, u_d, u_d_lim, dt)
+        else:
+            self.pi_d.update(error_d, u_d, u_d_lim, dt,
+                             self._decoupling * gains.current_bandwidth * omega_e * machine.L_q * eta_2)
 
-        if not (sat_voltage or sat_current or abs(eta_1) < gains.dead_zone):
-            self.theta_hat_1 = min(theta_1 + dt * adaptation_rate(eta_1, gains.r1, eps), gains.theta_max_1)
-            self.theta_hat_2 = min(theta_2 + dt * adaptation_rate(eta_2, gains.r2, eps), gains.theta_max_2)
+        frozen = sat_voltage or sat_current or abs(eta_1) < gains.dead_zone
+        sigma = gains.sigma
+        rate_1 = 0.0 if frozen else adaptation_rate(eta_1, gains.r1, eps_1)
+        rate_2 = 0.0 if frozen else adaptation_rate(eta_2, gains.r2, eps_2)
+        self.theta_hat_1 = min(theta_1 + dt * (rate_1 - sigma * theta_1), gains.theta_max_1)
+        self.theta_hat_2 = min(theta_2 + dt * (rate_2 - sigma * theta_2), gains.theta_max_2)
         if observer is not None:
             observer.update(omega_m, g_1 * i_q - self._B_J * omega_m, dt)
         history = self._u_q_history
@@ -197,7 +244,7 @@ class BacksteppingFoc:
         s.e_1 = self.filter.e
         s.theta_hat_1 = theta_1
         s.theta_hat_2 = theta_2
-        s.epsilon = eps
-        s.d_hat_1 = d_hat_1 if observer is not None else math.nan
+        s.epsilon = eps_1
+        s.d_hat_1 = d_hat_1 if (observer is not None or estimator is not None) else math.nan
         s.d_hat_2 = d_hat_2 if current_observer is not None else math.nan
         return u_alpha, u_beta

@@ -1,18 +1,27 @@
 """Cascaded-PI field-oriented speed control: the conventional baseline on the FOC interface.
 
-Per step, with measured i_d, i_q (Clarke → Park), ω_m, ω_e = n_p ω_m,
-g_1 = 1.5 n_p ψ_f / J (nominal torque-to-acceleration gain):
+Per step, with measured i_d, i_q (Clarke → Park), θ_e, ω_m, g_1 = 1.5 n_p ψ_f / J (nominal
+torque-to-acceleration gain); ω = ωhat_m of the speed estimator (controllers/speed_estimator.py)
+if `speed_estimator`, else the measured ω_m; ω_e = n_p ω:
 
-  i_q* = clamp(PI_ω(ω_ref − ω_m) + (ω_ref' + (B/J) ω_m)/g_1, ±i_max)   (feed-forward optional)
-  u_d  = PI_d(0 − i_d) − ω_e L_q i_q                      (decoupling optional)
-  u_q  = PI_q(i_q* − i_q) + ω_e (L_d i_d + ψ_f)           (decoupling optional)
+  i_q* = clamp(PI_ω(ω_ref − ω) + (ω_ref' + (B/J) ω)/g_1, ±i_max)   (feed-forward optional)
+  e_d  = 0 − i_d,   e_q = i_q* − i_q
+  measured decoupling (optional):
+    u_d = PI_d(e_d) − ω_e L_q i_q,            u_q = PI_q(e_q) + ω_e (L_d i_d + ψ_f)
+  `reference_decoupling` (a complex-vector PI: feed-forward from the references, the cross-coupling
+  on the integrators, α_c = current_bandwidth):
+    u_d = PI_d(e_d) − ω_e L_q i_q*,           I_d' = k_i e_d − α_c ω_e L_q e_q
+    u_q = PI_q(e_q) + ω_e ψ_f,                I_q' = k_i e_q + α_c ω_e L_d e_d
   |u_dq| ≤ u_dc/√3 (d axis first), then inverse Park at θ_e + (delay_samples + ½) ω_e T (delay compensation)
 
 Each PI back-calculates from its limited output (controllers/pi.py).  Gains by
 bandwidth (internal model / pole placement on the nominal machine):
 current PIs k_p = α_c L, k_i = α_c R_s (the PI zero cancels the R/L pole, loop
 bandwidth α_c); speed PI k_p = 2 α_s / g_1, k_i = α_s² / g_1 (a double closed-loop
-pole at −α_s for ω' = g_1 i_q).
+pole at −α_s for ω' = g_1 i_q).  The complex-vector form makes the open current loop α_c/s in the
+rotor frame at every speed (the PI zero cancels the plant's pole at −R_s/L − jω_e); decoupling
+from the measured currents instead closes a loop through the delay that one extra sample of it
+turns unstable above ≈ 100 rad/s (docs/controller.md).
 """
 
 from __future__ import annotations
@@ -24,6 +33,7 @@ from controllers.foc_common import FocMachine, check_finite, output_stage
 from controllers.gains import GainError, require_below_sample_rate, require_non_negative, require_positive
 from controllers.pi import PiController, PiPars
 from controllers.signals import FocSignals
+from controllers.speed_estimator import SpeedEstimator, SpeedEstimatorPars
 from controllers.transforms import clarke, park
 
 
@@ -35,18 +45,23 @@ class CascadePiGains:
     current_bandwidth: float = 250.0
     feedforward: bool = True
     decoupling: bool = True
+    reference_decoupling: bool = False
     delay_compensation: bool = True
     delay_samples: int = 1
+    speed_estimator: bool = False
+    estimator_bandwidth: float = 100.0
+    estimator_disturbance_ratio: float = 1.0
 
     def __post_init__(self) -> None:
-        require_positive(self, "speed_bandwidth", "current_bandwidth")
+        require_positive(self, "speed_bandwidth", "current_bandwidth", "estimator_bandwidth",
+                         "estimator_disturbance_ratio")
         require_non_negative(self, "delay_samples")
         if self.speed_bandwidth >= self.current_bandwidth:
             raise GainError("speed_bandwidth", f"must be below current_bandwidth = {self.current_bandwidth} rad/s, "
                                                f"got {self.speed_bandwidth}")
 
     def check_sample_period(self, ts: float) -> None:
-        require_below_sample_rate(self, ts, "current_bandwidth")
+        require_below_sample_rate(self, ts, "current_bandwidth", "estimator_bandwidth")
 
 
 class CascadePiFoc:
@@ -60,6 +75,11 @@ class CascadePiFoc:
         g_1 = machine.kt_J
         self._inv_g_1 = 1.0 / g_1
         self._B_J = machine.B / machine.J
+        self._g_1 = g_1
+        self.estimator = (SpeedEstimator(SpeedEstimatorPars(gains.estimator_bandwidth,
+                                                            gains.estimator_disturbance_ratio),
+                                         machine.n_p, self._B_J)
+                          if gains.speed_estimator else None)
         a_s = gains.speed_bandwidth
         a_c = gains.current_bandwidth
         self.pi_speed = PiController(PiPars(kp=2.0 * a_s / g_1, ki=a_s * a_s / g_1))
@@ -67,12 +87,14 @@ class CascadePiFoc:
         self.pi_q = PiController(PiPars(kp=a_c * machine.L_q, ki=a_c * machine.R_s))
         self._feedforward = 1.0 if gains.feedforward else 0.0
         self._decoupling = 1.0 if gains.decoupling else 0.0
+        self._measured_coupling = 0.0 if gains.reference_decoupling else 1.0
         self._advance = gains.delay_samples + 0.5 if gains.delay_compensation else 0.0
         self.reset()
 
     def reset(self) -> None:
         for pi in (self.pi_speed, self.pi_d, self.pi_q):
             pi.reset()
+        self._started = False
         self.signals.clear()
         self.signals.u_max = self.machine.u_max
         self.signals.i_d_ref = 0.0
@@ -81,6 +103,12 @@ class CascadePiFoc:
              omega_m_ref: float, omega_m_ref_dot: float, dt: float) -> tuple[float, float]:
         machine = self.machine
         i_d, i_q = park(*clarke(i_a, i_b), theta_e)
+        estimator = self.estimator
+        if estimator is not None:
+            if not self._started:
+                estimator.reset(omega_m)
+                self._started = True
+            omega_m = estimator.update(theta_e, i_q, self._g_1, dt)[1]
         omega_e = machine.n_p * omega_m
 
         error_speed = omega_m_ref - omega_m
@@ -94,12 +122,21 @@ class CascadePiFoc:
         error_d = -i_d
         error_q = i_q_ref - i_q
         decoupling = self._decoupling * omega_e
-        u_d = self.pi_d.output(error_d) - decoupling * machine.L_q * i_q
-        u_q = self.pi_q.output(error_q) + decoupling * (machine.L_d * i_d + machine.psi_f)
+        if self._measured_coupling:
+            u_d = self.pi_d.output(error_d) - decoupling * machine.L_q * i_q
+            u_q = self.pi_q.output(error_q) + decoupling * (machine.L_d * i_d + machine.psi_f)
+        else:
+            u_d = self.pi_d.output(error_d) - decoupling * machine.L_q * i_q_ref
+            u_q = self.pi_q.output(error_q) + decoupling * machine.psi_f
         u_alpha, u_beta, u_d_lim, u_q_lim, sat_voltage = output_stage(
             u_d, u_q, theta_e, omega_e, dt, machine.u_max, self._advance)
-        self.pi_d.update(error_d, u_d, u_d_lim, dt)
-        self.pi_q.update(error_q, u_q, u_q_lim, dt)
+        if self._measured_coupling:
+            self.pi_d.update(error_d, u_d, u_d_lim, dt)
+            self.pi_q.update(error_q, u_q, u_q_lim, dt)
+        else:
+            cross = self.gains.current_bandwidth * decoupling
+            self.pi_d.update(error_d, u_d, u_d_lim, dt, -cross * machine.L_q * error_q)
+            self.pi_q.update(error_q, u_q, u_q_lim, dt, cross * machine.L_d * error_d)
 
         if not math.isfinite(u_alpha + u_beta + self.pi_speed.integral + self.pi_d.integral + self.pi_q.integral):
             check_finite({"u_alpha": u_alpha, "u_beta": u_beta, "pi_speed.integral": self.pi_speed.integral,

@@ -1,0 +1,116 @@
+"""Rotor speed and angle from the measured angle: a model-based tracking observer with torque feed-forward.
+
+Why: the bench's speed measurement may be the backward difference of a quantised encoder angle
+(a 2048-count encoder at 1 kHz moves in 3.07 rad/s steps) or a noisy tachometer; fed straight into
+a high-gain speed law that turns into tens of volts of u_q chatter (docs/controller.md §4).  A drive
+derives speed from the angle through an observer (ODrive: a PLL at 8 kHz; VESC: a PLL at the FOC
+rate; InstaSPIN: an observer).  This one runs at the controller's rate and uses the mechanical
+model, so the known electrical torque does not have to be "discovered" by the observer:
+
+    θ_e' = n_p ω_m,     ω_m' = a + d,     d' = 0,     a = g_1(i_d) i_q − (B/J) ω_m   (nominal)
+
+with d the unknown acceleration (−τ_L/J plus the model error).  Sampled, as a current estimator
+(the measurement of tick k corrects the estimate that tick k uses), with the innovation taken on
+the circle:
+
+    ν_k    = wrap(θ_e,meas,k − θhat⁻_e,k)                                   [electrical rad]
+    θhat_e = θhat⁻_e,k + l_θ ν_k,   ωhat_m = ωhat⁻_m,k + l_ω ν_k,   dhat = dhat⁻_k + l_d ν_k
+    a_k    = g_1 i_q,k − (B/J) ωhat_m + dhat
+    θhat⁻_e,k+1 = θhat_e + n_p T ωhat_m + ½ n_p T² a_k,   ωhat⁻_m,k+1 = ωhat_m + T a_k,   dhat⁻_k+1 = dhat
+
+Gains: in per-sample units (angle, n_p T ω, n_p T² d) the error of the prediction obeys
+e_{k+1} = A (I − l C) e_k with A = [[1, 1, ½], [0, 1, 1], [0, 0, 1]], C = [1, 0, 0], whose
+characteristic polynomial in w = z − 1 is w³ + a_1 w² + (a_2 + a_3/2) w + a_3 with
+a_1 = l_1 + l_2 + l_3/2, a_2 = l_2 + l_3, a_3 = l_3.  Three poles at z = e^{−p_i T}, c_i = 1 − e^{−p_i T}:
+
+    l_3 = c_1 c_2 c_3,   l_2 = (c_1 c_2 + c_1 c_3 + c_2 c_3) − 1.5 l_3,   l_1 = (c_1 + c_2 + c_3) − l_2 − l_3/2
+    l_θ = l_1,   l_ω = l_2 / (n_p T),   l_d = l_3 / (n_p T²)
+
+(friction left out of the gain design: (B/J) T ≈ 10⁻⁵).  `bandwidth` p places the angle and speed
+poles at p and the disturbance pole at `disturbance_ratio` · p.  A constant d is estimated without
+error; a load step shows in ωhat with the lag of the slowest pole.  The quantisation of the angle
+passes to ωhat as the sample-to-sample correction l_ω ν: at p = 100 rad/s, 0.03 rad/s per sample for
+a 2048-count encoder (its 3 rad/s in the raw difference).  Per tick: plain floats and `math`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from controllers.gains import require_positive
+
+_TAU = 2.0 * math.pi
+
+
+@dataclass(frozen=True)
+class SpeedEstimatorPars:
+    """bandwidth p [rad/s] of the angle and speed poles; the disturbance pole at disturbance_ratio · p."""
+
+    bandwidth: float = 100.0
+    disturbance_ratio: float = 1.0
+
+    def __post_init__(self) -> None:
+        require_positive(self, "bandwidth", "disturbance_ratio")
+
+
+def estimator_gains(bandwidths: tuple[float, float, float], n_p: float, dt: float) -> tuple[float, float, float]:
+    """(l_θ, l_ω, l_d) placing the prediction-error poles at z = e^{−p_i dt} (module docstring)."""
+    c_1, c_2, c_3 = (1.0 - math.exp(-p * dt) for p in bandwidths)
+    l_3 = c_1 * c_2 * c_3
+    l_2 = (c_1 * c_2 + c_1 * c_3 + c_2 * c_3) - 1.5 * l_3
+    l_1 = (c_1 + c_2 + c_3) - l_2 - 0.5 * l_3
+    return l_1, l_2 / (n_p * dt), l_3 / (n_p * dt * dt)
+
+
+class SpeedEstimator:
+    """`update(θ_e,meas, i_q, g_1, dt)` → (θhat_e, ωhat_m) for this tick; `d_hat` [rad/s²] after it.
+
+    The first update after `reset(ω_m)` starts at the measured angle and the given speed.
+    """
+
+    __slots__ = ("pars", "n_p", "B_J", "theta_e", "omega_m", "d_hat", "_theta_pred", "_omega_pred",
+                 "_dt", "_l_theta", "_l_omega", "_l_d", "_started")
+
+    def __init__(self, pars: SpeedEstimatorPars, n_p: float, B_J: float) -> None:
+        if not n_p > 0.0:
+            raise ValueError(f"n_p must be > 0, got {n_p!r}")
+        self.pars = pars
+        self.n_p = n_p
+        self.B_J = B_J
+        self._dt = -1.0
+        self._l_theta = self._l_omega = self._l_d = 0.0
+        self.reset()
+
+    def reset(self, omega_m: float = 0.0) -> None:
+        self.theta_e = 0.0
+        self.omega_m = omega_m
+        self.d_hat = 0.0
+        self._theta_pred = 0.0
+        self._omega_pred = omega_m
+        self._started = False
+
+    def _gains(self, dt: float) -> None:
+        p = self.pars.bandwidth
+        self._dt = dt
+        self._l_theta, self._l_omega, self._l_d = estimator_gains(
+            (p, p, p * self.pars.disturbance_ratio), self.n_p, dt)
+
+    def update(self, theta_e_meas: float, i_q: float, g_1: float, dt: float) -> tuple[float, float]:
+        """Correct with the angle of this tick, predict the next; returns (θhat_e, ωhat_m) of this tick."""
+        if dt != self._dt:
+            self._gains(dt)
+        if not self._started:
+            self._theta_pred = theta_e_meas
+            self._started = True
+        innovation = math.remainder(theta_e_meas - self._theta_pred, _TAU)
+        theta_e = self._theta_pred + self._l_theta * innovation
+        omega_m = self._omega_pred + self._l_omega * innovation
+        d_hat = self.d_hat + self._l_d * innovation
+        accel = g_1 * i_q - self.B_J * omega_m + d_hat
+        self._theta_pred = math.remainder(theta_e + self.n_p * dt * (omega_m + 0.5 * dt * accel), _TAU)
+        self._omega_pred = omega_m + dt * accel
+        self.theta_e = theta_e
+        self.omega_m = omega_m
+        self.d_hat = d_hat
+        return theta_e, omega_m
