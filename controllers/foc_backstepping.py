@@ -6,20 +6,24 @@ Per step, with measured i_d, i_q (Clarke → Park), θ_e, ω_m and t_k = k T:
            else the measured ω_m;   ω_e = n_p ω
   ε_i    = max(o / (t_k² + λ), floor_i),   floor_1 = eps_floor_1 (speed layer), floor_2 = eps_floor
   η_1    = ω − ω_ref,     g_1 = 1.5 n_p ((L_d − L_q) i_d + ψ_f)/J,   f_1 = −(B/J) ω + dhat_1
-  α_1    = (−k_1 η_1 − f_1 + ω_ref' − θhat_1 η_1/√(η_1²+ε_1²))/g_1 − η_1 d_1²/√(η_1² d_1²+ε_1²)
+  α_1    = (−k_1 η_1 − k_n η_1³/(η_1² + δ²) − f_1 + ω_ref' − θhat_1 η_1/√(η_1²+ε_1²))/g_1
+           − η_1 d_1²/√(η_1² d_1²+ε_1²)
+           k_n = `nonlinear_damping`, δ = `quiet_band`: nonlinear damping, slope 0 at η_1 = 0 and k_n for
+           |η_1| ≫ δ, so the speed layer is soft inside the speed estimate's noise and stiff outside it
+           (it adds −k_n η_1⁴/(η_1² + δ²) ≤ 0 to the Lyapunov derivative)
   i_q*   = clamp(α_1, ±i_max)                                   (sat_current)
   αhat_1, αhat_1' = command filter (backward Euler, |e_1| < w_1) of i_q*
   η_2    = i_q − αhat_1
-  f_2    = −(R_s/L_q) i_q − n_p (L_d/L_q) ω i_d^c − n_p ψ_f ω/L_q + dhat_2,
-           i_d^c = i_d* = 0 if `reference_decoupling`, else the measured i_d
+  f_2    = −(R_s/L_q) i_q − n_p (L_d/L_q) ω i_d^c − n_p ψ_f ω/L_q + dhat_2
   u_q    = L_q (−k_2 η_2 − f_2 + αhat_1' − c g_1 (η_1 − ζ_1) − θhat_2 η_2/√(η_2²+ε_2²)),
            c = `cross_term_weight` (the Lyapunov function ½η_1² + η_2²/(2c); c = 1 is the paper's)
   ζ_1   += T (−k_1 ζ_1 + g_1 (i_q* − α_1))    (if `saturation_compensation`; ζ_1 = 0 while the
            current limit is not active, so the law is unchanged there)
-  u_d    = PI_d(i_d* − i_d) − ω_e L_q i_q^c   (if `decoupling`),  i_d* = 0,
-           i_q^c = αhat_1 and the PI integrand + (−α_c ω_e L_q (αhat_1 − i_q)) if `reference_decoupling`
-           (a complex-vector PI: decoupling that carries one unknown extra sample of delay),
-           else i_q^c = the measured i_q
+  u_d    = PI_d(i_d* − i_d) − ω_e L_q i_q^c   (if `decoupling`),  i_d* = 0
+           the cross-coupling currents i^c = κ i + (1 − κ) i* blend the measured currents and
+           their references (i_q* here: αhat_1), κ = `decoupling_feedback` (1: measured, as before;
+           the measured coupling closes a loop through the delay that one extra sample of it
+           destabilises above ω_e ≈ 300 rad/s)
   |u_dq| ≤ u_dc/√3, d axis first (sat_voltage), PI back-calculation from the limited u_d
   θhat_i += T (η_i²/(r_i √(η_i²+ε_i²)) − σ θhat_i), the first term frozen while |η_1| < dead_zone or
             either limit is active, and θhat_i ≤ theta_max_i (σ-modification with projection)
@@ -28,10 +32,11 @@ Per step, with measured i_d, i_q (Clarke → Park), θ_e, ω_m and t_k = k T:
   dhat_2 : current-layer disturbance observer on i_q driven by u_q/L_q + f_2, with u_q the
            limited command that is applied over the next interval, i.e. the one computed
            `delay_samples` ticks ago (if `current_observer`)
-  u_αβ   = inverse Park of the limited u_dq at θ_e + (delay_samples + ½) ω_e T
-           (if `delay_compensation`; the angle the rotor has mid-way through application)
+  u_αβ   = inverse Park of the limited u_dq at θ_e + a ω_e T, a = delay_samples + ½ + advance_margin
+           (if `delay_compensation`; a = delay_samples + ½: the angle the rotor has mid-way through
+           application; advance_margin = ½ centres it between delay_samples and one more)
 
-With the speed estimator, both observers and σ off, c = 1, measured decoupling and floor_1 = floor_2
+With the speed estimator, both observers and σ off, c = 1, κ = 1, no advance margin and floor_1 = floor_2
 this is the paper's law with the sampled-implementation additions only (preset
 "backstepping-paper", hil/config/controllers.py).  ζ_1 is the compensating signal of
 command-filtered backstepping for the clamped part of α_1: while the current limit holds i_q*
@@ -48,7 +53,8 @@ from dataclasses import dataclass
 
 from controllers.command_filter import CommandFilter, CommandFilterPars
 from controllers.foc_common import FocMachine, check_finite, output_stage
-from controllers.gains import GainError, require_below_sample_rate, require_non_negative, require_positive
+from controllers.gains import (GainError, require_below_sample_rate, require_fraction, require_non_negative,
+                               require_positive)
 from controllers.observer import DisturbanceObserver
 from controllers.pi import PiController, PiPars
 from controllers.signals import FocSignals
@@ -62,6 +68,8 @@ class BacksteppingFocGains:
     """Gains of `BacksteppingFoc` ([controller.backstepping] in a scenario); units in docs/controller.md."""
 
     k1: float = 20.0
+    nonlinear_damping: float = 0.0
+    quiet_band: float = 0.3
     k2: float = 250.0
     w1: float = 1.0
     d1: float = 1.0
@@ -79,9 +87,10 @@ class BacksteppingFocGains:
     sigma: float = 0.0
     current_bandwidth: float = 250.0
     decoupling: bool = True
-    reference_decoupling: bool = False
+    decoupling_feedback: float = 1.0
     delay_compensation: bool = True
     delay_samples: int = 1
+    advance_margin: float = 0.0
     speed_estimator: bool = False
     estimator_bandwidth: float = 100.0
     estimator_disturbance_ratio: float = 1.0
@@ -92,11 +101,12 @@ class BacksteppingFocGains:
     saturation_compensation: bool = True
 
     def __post_init__(self) -> None:
-        require_positive(self, "k1", "k2", "w1", "d1", "xi1", "r1", "r2", "o", "lam", "current_bandwidth",
+        require_positive(self, "k1", "quiet_band", "k2", "w1", "d1", "xi1", "r1", "r2", "o", "lam", "current_bandwidth",
                          "observer_bandwidth", "current_observer_bandwidth", "cross_term_weight",
                          "estimator_bandwidth", "estimator_disturbance_ratio")
-        require_non_negative(self, "eps_floor", "eps_floor_1", "dead_zone", "theta_max_1", "theta_max_2",
-                             "sigma", "delay_samples")
+        require_non_negative(self, "nonlinear_damping", "eps_floor", "eps_floor_1", "dead_zone", "theta_max_1", "theta_max_2",
+                             "sigma", "delay_samples", "advance_margin")
+        require_fraction(self, "decoupling_feedback")
         if self.d1 < self.w1:
             raise GainError("d1", f"the law needs d1 >= w1 = {self.w1}, got {self.d1}")
         if self.cross_term_weight > 1.0:
@@ -133,9 +143,10 @@ class BacksteppingFoc:
         self._R_Lq = machine.R_s / machine.L_q
         self._pLd_Lq = machine.n_p * machine.L_d / machine.L_q
         self._ppsi_Lq = machine.n_p * machine.psi_f / machine.L_q
-        self._advance = gains.delay_samples + 0.5 if gains.delay_compensation else 0.0
+        self._advance = (gains.delay_samples + 0.5 + gains.advance_margin) if gains.delay_compensation else 0.0
         self._decoupling = 1.0 if gains.decoupling else 0.0
-        self._measured_coupling = 0.0 if gains.reference_decoupling else 1.0
+        self._kappa = gains.decoupling_feedback
+        self._quiet_band_sq = gains.quiet_band * gains.quiet_band
         self._d_hat_1_gain = 1.0 if gains.observer else 0.0
         self.reset()
 
@@ -183,7 +194,9 @@ class BacksteppingFoc:
 
         f_1 = self._d_hat_1_gain * d_hat_1 - self._B_J * omega_m
         eta_1 = omega_m - omega_m_ref
-        alpha_1 = ((-gains.k1 * eta_1 - f_1 + omega_m_ref_dot - robust_term(theta_1, eta_1, eps_1)) / g_1
+        eta_1_sq = eta_1 * eta_1
+        damping = gains.k1 + gains.nonlinear_damping * eta_1_sq / (eta_1_sq + self._quiet_band_sq)
+        alpha_1 = ((-damping * eta_1 - f_1 + omega_m_ref_dot - robust_term(theta_1, eta_1, eps_1)) / g_1
                    - filter_compensation(eta_1, gains.d1, eps_1))
         i_q_limit = machine.i_max
         sat_current = abs(alpha_1) > i_q_limit
@@ -196,23 +209,19 @@ class BacksteppingFoc:
             self._started = True
 
         eta_2 = i_q - alpha_hat_1
-        f_2_model = (-self._R_Lq * i_q
-                     - (self._pLd_Lq * self._measured_coupling * i_d + self._ppsi_Lq) * omega_m)
+        kappa = self._kappa
+        f_2_model = -self._R_Lq * i_q - (self._pLd_Lq * kappa * i_d + self._ppsi_Lq) * omega_m
         zeta_1 = self.zeta_1
         u_q = machine.L_q * (-gains.k2 * eta_2 - f_2_model - d_hat_2 + alpha_hat_1_dot
                              - gains.cross_term_weight * g_1 * (eta_1 - zeta_1)
                              - robust_term(theta_2, eta_2, eps_2))
         error_d = -i_d
         u_d_pi = self.pi_d.output(error_d)
-        coupling_current = i_q if self._measured_coupling else alpha_hat_1
-        u_d = u_d_pi - self._decoupling * omega_e * machine.L_q * coupling_current
+        i_q_coupling = alpha_hat_1 + kappa * (i_q - alpha_hat_1) if kappa != 1.0 else i_q
+        u_d = u_d_pi - self._decoupling * omega_e * machine.L_q * i_q_coupling
         u_alpha, u_beta, u_d_lim, u_q_lim, sat_voltage = output_stage(
             u_d, u_q, theta_e, omega_e, dt, machine.u_max, self._advance)
-        if self._measured_coupling:
-            self.pi_d.update(error_d, u_d, u_d_lim, dt)
-        else:
-            self.pi_d.update(error_d, u_d, u_d_lim, dt,
-                             self._decoupling * gains.current_bandwidth * omega_e * machine.L_q * eta_2)
+        self.pi_d.update(error_d, u_d, u_d_lim, dt)
 
         frozen = sat_voltage or sat_current or abs(eta_1) < gains.dead_zone
         sigma = gains.sigma

@@ -5,23 +5,21 @@ torque-to-acceleration gain); ω = ωhat_m of the speed estimator (controllers/s
 if `speed_estimator`, else the measured ω_m; ω_e = n_p ω:
 
   i_q* = clamp(PI_ω(ω_ref − ω) + (ω_ref' + (B/J) ω)/g_1, ±i_max)   (feed-forward optional)
-  e_d  = 0 − i_d,   e_q = i_q* − i_q
-  measured decoupling (optional):
-    u_d = PI_d(e_d) − ω_e L_q i_q,            u_q = PI_q(e_q) + ω_e (L_d i_d + ψ_f)
-  `reference_decoupling` (a complex-vector PI: feed-forward from the references, the cross-coupling
-  on the integrators, α_c = current_bandwidth):
-    u_d = PI_d(e_d) − ω_e L_q i_q*,           I_d' = k_i e_d − α_c ω_e L_q e_q
-    u_q = PI_q(e_q) + ω_e ψ_f,                I_q' = k_i e_q + α_c ω_e L_d e_d
-  |u_dq| ≤ u_dc/√3 (d axis first), then inverse Park at θ_e + (delay_samples + ½) ω_e T (delay compensation)
+  u_d  = PI_d(0 − i_d) − ω_e L_q i_q^c                    (decoupling optional)
+  u_q  = PI_q(i_q* − i_q) + ω_e (L_d i_d^c + ψ_f)        (decoupling optional)
+         with i^c = κ i + (1 − κ) i*: the cross-coupling computed from the measured currents i
+         (κ = `decoupling_feedback` = 1) or from the references i* (κ = 0), or a blend
+  |u_dq| ≤ u_dc/√3 (d axis first), then inverse Park at θ_e + a ω_e T,
+  a = delay_samples + ½ + advance_margin (delay compensation)
 
 Each PI back-calculates from its limited output (controllers/pi.py).  Gains by
 bandwidth (internal model / pole placement on the nominal machine):
 current PIs k_p = α_c L, k_i = α_c R_s (the PI zero cancels the R/L pole, loop
 bandwidth α_c); speed PI k_p = 2 α_s / g_1, k_i = α_s² / g_1 (a double closed-loop
-pole at −α_s for ω' = g_1 i_q).  The complex-vector form makes the open current loop α_c/s in the
-rotor frame at every speed (the PI zero cancels the plant's pole at −R_s/L − jω_e); decoupling
-from the measured currents instead closes a loop through the delay that one extra sample of it
-turns unstable above ≈ 100 rad/s (docs/controller.md).
+pole at −α_s for ω' = g_1 i_q).  Decoupling from the measured currents closes a loop through
+the delay: with one unknown extra sample of delay it is unstable above ω_e ≈ 300 rad/s
+(100 rad/s mechanical); κ < 1 and an advance centred between one and two samples of delay
+(advance_margin = ½) keep the loop stable for either (docs/controller.md §4).
 """
 
 from __future__ import annotations
@@ -30,7 +28,8 @@ import math
 from dataclasses import dataclass
 
 from controllers.foc_common import FocMachine, check_finite, output_stage
-from controllers.gains import GainError, require_below_sample_rate, require_non_negative, require_positive
+from controllers.gains import (GainError, require_below_sample_rate, require_fraction, require_non_negative,
+                               require_positive)
 from controllers.pi import PiController, PiPars
 from controllers.signals import FocSignals
 from controllers.speed_estimator import SpeedEstimator, SpeedEstimatorPars
@@ -45,9 +44,10 @@ class CascadePiGains:
     current_bandwidth: float = 250.0
     feedforward: bool = True
     decoupling: bool = True
-    reference_decoupling: bool = False
+    decoupling_feedback: float = 1.0
     delay_compensation: bool = True
     delay_samples: int = 1
+    advance_margin: float = 0.0
     speed_estimator: bool = False
     estimator_bandwidth: float = 100.0
     estimator_disturbance_ratio: float = 1.0
@@ -55,7 +55,8 @@ class CascadePiGains:
     def __post_init__(self) -> None:
         require_positive(self, "speed_bandwidth", "current_bandwidth", "estimator_bandwidth",
                          "estimator_disturbance_ratio")
-        require_non_negative(self, "delay_samples")
+        require_non_negative(self, "delay_samples", "advance_margin")
+        require_fraction(self, "decoupling_feedback")
         if self.speed_bandwidth >= self.current_bandwidth:
             raise GainError("speed_bandwidth", f"must be below current_bandwidth = {self.current_bandwidth} rad/s, "
                                                f"got {self.speed_bandwidth}")
@@ -87,8 +88,8 @@ class CascadePiFoc:
         self.pi_q = PiController(PiPars(kp=a_c * machine.L_q, ki=a_c * machine.R_s))
         self._feedforward = 1.0 if gains.feedforward else 0.0
         self._decoupling = 1.0 if gains.decoupling else 0.0
-        self._measured_coupling = 0.0 if gains.reference_decoupling else 1.0
-        self._advance = gains.delay_samples + 0.5 if gains.delay_compensation else 0.0
+        self._kappa = gains.decoupling_feedback
+        self._advance = (gains.delay_samples + 0.5 + gains.advance_margin) if gains.delay_compensation else 0.0
         self.reset()
 
     def reset(self) -> None:
@@ -122,21 +123,14 @@ class CascadePiFoc:
         error_d = -i_d
         error_q = i_q_ref - i_q
         decoupling = self._decoupling * omega_e
-        if self._measured_coupling:
-            u_d = self.pi_d.output(error_d) - decoupling * machine.L_q * i_q
-            u_q = self.pi_q.output(error_q) + decoupling * (machine.L_d * i_d + machine.psi_f)
-        else:
-            u_d = self.pi_d.output(error_d) - decoupling * machine.L_q * i_q_ref
-            u_q = self.pi_q.output(error_q) + decoupling * machine.psi_f
+        kappa = self._kappa
+        i_q_coupling = i_q_ref + kappa * (i_q - i_q_ref) if kappa != 1.0 else i_q
+        u_d = self.pi_d.output(error_d) - decoupling * machine.L_q * i_q_coupling
+        u_q = self.pi_q.output(error_q) + decoupling * (machine.L_d * kappa * i_d + machine.psi_f)
         u_alpha, u_beta, u_d_lim, u_q_lim, sat_voltage = output_stage(
             u_d, u_q, theta_e, omega_e, dt, machine.u_max, self._advance)
-        if self._measured_coupling:
-            self.pi_d.update(error_d, u_d, u_d_lim, dt)
-            self.pi_q.update(error_q, u_q, u_q_lim, dt)
-        else:
-            cross = self.gains.current_bandwidth * decoupling
-            self.pi_d.update(error_d, u_d, u_d_lim, dt, -cross * machine.L_q * error_q)
-            self.pi_q.update(error_q, u_q, u_q_lim, dt, cross * machine.L_d * error_d)
+        self.pi_d.update(error_d, u_d, u_d_lim, dt)
+        self.pi_q.update(error_q, u_q, u_q_lim, dt)
 
         if not math.isfinite(u_alpha + u_beta + self.pi_speed.integral + self.pi_d.integral + self.pi_q.integral):
             check_finite({"u_alpha": u_alpha, "u_beta": u_beta, "pi_speed.integral": self.pi_speed.integral,

@@ -33,6 +33,14 @@ def require_non_negative(gains: Any, *names: str) -> None:
             raise GainError(name, f"must be >= 0, got {value!r}")
 
 
+def require_fraction(gains: Any, *names: str) -> None:
+    """Each named field must lie in [0, 1]."""
+    for name in names:
+        value = getattr(gains, name)
+        if not 0.0 <= value <= 1.0:
+            raise GainError(name, f"must be in [0, 1], got {value!r}")
+
+
 def require_below_sample_rate(gains: Any, ts: float, *names: str) -> None:
     """Rates [1/s] that a loop sampled at ts with one sample of delay can carry: rate·ts < 1."""
     for name in names:

@@ -1,13 +1,12 @@
 """PI controller with back-calculation anti-windup.
 
-    u = k_p e + I,        I_{k+1} = I_k + T (k_i e_k + c_k + (k_i / k_p)(u_applied − u))
+    u = k_p e + I,        I_{k+1} = I_k + T (k_i e_k + (k_i / k_p)(u_applied − u))
 
 u is the unsaturated output; u_applied is what was actually applied after the
 caller's limit.  While u_applied = u this is the plain PI; while the output is
 limited, the back-calculation term (tracking gain k_i/k_p, the "realisable
 reference" form) makes the integrator follow the limited output instead of
-winding up.  c_k (default 0) is an extra integrand: the cross-coupling term of a
-complex-vector current PI (controllers/foc_common.py).
+winding up.
 """
 
 from __future__ import annotations
@@ -48,6 +47,6 @@ class PiController:
         """u = k_p e + I."""
         return self.kp * error + self.integral
 
-    def update(self, error: float, u: float, u_applied: float, dt: float, coupling: float = 0.0) -> None:
-        """I += T (k_i e + c + (k_i/k_p)(u_applied − u))."""
-        self.integral += dt * (self.ki * error + coupling + self.k_track * (u_applied - u))
+    def update(self, error: float, u: float, u_applied: float, dt: float) -> None:
+        """I += T (k_i e + (k_i/k_p)(u_applied − u))."""
+        self.integral += dt * (self.ki * error + self.k_track * (u_applied - u))

@@ -1,14 +1,27 @@
 """THE controller registry and the builders that turn scenario mappings into typed gains and controllers.
 
 One entry per controller: its name (``run.controller``, ``--controller``), its scenario section under
-[controller], its gains dataclass, its class, and the ControllerKind it has on the wire. Every other
-list of controllers (argparse choices, the CTRL_STATUS code, SELECT_CONTROLLER) is derived from it.
-Errors name the scenario key (``controller.<section>.<gain>``, ``reference.prefilter.<key>``).
+[controller], its gains dataclass, its class, the ControllerKind it has on the wire, and its preset:
+the gains it changes from the dataclass defaults (a section's gains override the preset).  Every
+other list of controllers (argparse choices, the CTRL_STATUS code, SELECT_CONTROLLER) is derived
+from it.  Several entries share a kind (a preset of the same law): on the wire a kind selects the
+first entry of that kind.  Errors name the scenario key (``controller.<section>.<gain>``,
+``reference.prefilter.<key>``).
+
+Presets (docs/controller.md §6, §7):
+
+- ``backstepping``        the law with its engineering additions, as tuned on campaigns/robustness.toml
+- ``backstepping-paper``  the paper's law alone (no observers, no speed estimator, c = 1, one ε floor)
+                          with only what a sampled inverter needs (control-law.md §5)
+- ``backstepping-v1``     the defaults shipped before issue #12 (both disturbance observers, measured speed)
+- ``cascade-pi``          the cascaded PI tuned by bandwidth separation (docs/controller.md §7)
+- ``cascade-pi-slow``     the cascaded PI shipped before issue #12 (20-rad/s speed loop, measured speed)
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from types import MappingProxyType
 from typing import Any, Mapping
 
 from controllers.foc_backstepping import BacksteppingFoc, BacksteppingFocGains
@@ -29,18 +42,40 @@ class ControllerEntry:
     gains_cls: type
     controller_cls: type
     kind: ControllerKind
+    preset: Mapping[str, Any] = field(default_factory=lambda: MappingProxyType({}))
 
+
+#: the gains of the law shipped before issue #12: the paper's law plus both disturbance observers
+BACKSTEPPING_V1 = MappingProxyType({
+    "eps_floor_1": 0.5, "cross_term_weight": 1.0, "sigma": 0.0, "decoupling_feedback": 1.0, "advance_margin": 0.0,
+    "speed_estimator": False,
+})
+#: the paper's law alone: v1 without the observers
+BACKSTEPPING_PAPER = MappingProxyType({**BACKSTEPPING_V1, "observer": False, "current_observer": False})
+#: the cascaded PI shipped before issue #12
+CASCADE_PI_SLOW = MappingProxyType({
+    "speed_bandwidth": 20.0, "decoupling_feedback": 1.0, "advance_margin": 0.0, "speed_estimator": False,
+})
 
 REGISTRY: dict[str, ControllerEntry] = {
     e.name: e for e in (
         ControllerEntry("backstepping", "backstepping", BacksteppingFocGains, BacksteppingFoc, ControllerKind.BACKSTEPPING),
         ControllerEntry("cascade-pi", "cascade_pi", CascadePiGains, CascadePiFoc, ControllerKind.CASCADE_PI),
+        ControllerEntry("backstepping-paper", "backstepping_paper", BacksteppingFocGains, BacksteppingFoc,
+                        ControllerKind.BACKSTEPPING, BACKSTEPPING_PAPER),
+        ControllerEntry("backstepping-v1", "backstepping_v1", BacksteppingFocGains, BacksteppingFoc,
+                        ControllerKind.BACKSTEPPING, BACKSTEPPING_V1),
+        ControllerEntry("cascade-pi-slow", "cascade_pi_slow", CascadePiGains, CascadePiFoc,
+                        ControllerKind.CASCADE_PI, CASCADE_PI_SLOW),
     )
 }
 #: the controller names, in registry order (argparse choices, `simulate --compare`)
 CONTROLLERS: tuple[str, ...] = tuple(REGISTRY)
-#: wire code (CTRL_STATUS.controller, HOST_COMMAND SELECT_CONTROLLER) → name, and back
-CONTROLLER_OF_KIND: dict[ControllerKind, str] = {e.kind: e.name for e in REGISTRY.values()}
+#: wire code (CTRL_STATUS.controller, HOST_COMMAND SELECT_CONTROLLER) → the first name of that kind, and back
+CONTROLLER_OF_KIND: dict[ControllerKind, str] = {}
+for _e in REGISTRY.values():
+    CONTROLLER_OF_KIND.setdefault(_e.kind, _e.name)
+del _e
 KIND_OF_CONTROLLER: dict[str, ControllerKind] = {e.name: e.kind for e in REGISTRY.values()}
 #: [controller.<section>] → name
 CONTROLLER_OF_SECTION: dict[str, str] = {e.section: e.name for e in REGISTRY.values()}
@@ -61,12 +96,33 @@ def parse_gains(name: str, gains: Mapping[str, Any], ts: float):
     """
     e = entry(name)
     prefix = f"controller.{e.section}"
-    parsed = dataclass_from_mapping(e.gains_cls, gains, prefix)
+    parsed = dataclass_from_mapping(e.gains_cls, {**e.preset, **gains}, prefix)
     try:
         parsed.check_sample_period(ts)
     except GainError as exc:
         raise ConfigError(f"{prefix}.{exc.field}", exc.problem) from None
     return parsed
+
+
+def controller_notes(name: str, gains) -> tuple[str, ...]:
+    """Warnings a report of controller `name` with parsed `gains` carries ("notes"), empty when none apply.
+
+    The backstepping law's load rejection comes from its disturbance observers (docs/controller.md
+    §5): without them a report says so.
+    """
+    if entry(name).gains_cls is not BacksteppingFocGains:
+        return ()
+    notes = []
+    if not gains.observer and not gains.current_observer:
+        notes.append("both disturbance observers are off: the paper's law alone, which leaves a steady speed "
+                     "error under load (4-8 rad/s at rated load, docs/controller.md §5)")
+    elif not gains.observer:
+        notes.append("the speed-layer disturbance estimate is off: the law has no integral action on the load "
+                     "(docs/controller.md §5)")
+    elif not gains.current_observer:
+        notes.append("the current-layer disturbance observer is off: the back-EMF and resistance errors of the "
+                     "nominal model stay uncompensated (docs/controller.md §5)")
+    return tuple(notes)
 
 
 def controller_from_gains(name: str, nominal, gains):
