@@ -8,9 +8,13 @@ Per step, with measured i_d, i_q (Clarke → Park), θ_e, ω_m and t_k = k T:
   η_1    = ω − ω_ref,     g_1 = 1.5 n_p ((L_d − L_q) i_d + ψ_f)/J,   f_1 = −(B/J) ω + dhat_1
   α_1    = (−k_1 η_1 − k_n η_1³/(η_1² + δ²) − f_1 + ω_ref' − θhat_1 η_1/√(η_1²+ε_1²))/g_1
            − η_1 d_1²/√(η_1² d_1²+ε_1²)
-           k_n = `nonlinear_damping`, δ = `quiet_band`: nonlinear damping, slope 0 at η_1 = 0 and k_n for
-           |η_1| ≫ δ, so the speed layer is soft inside the speed estimate's noise and stiff outside it
-           (it adds −k_n η_1⁴/(η_1² + δ²) ≤ 0 to the Lyapunov derivative)
+           k_n = `nonlinear_damping`: nonlinear damping, slope 0 at η_1 = 0 and k_n for |η_1| ≫ δ, so
+           the speed layer is soft inside the speed estimate's noise and stiff outside it (it adds
+           −k_n η_1⁴/(η_1² + δ²) ≤ 0 to the Lyapunov derivative); the quiet band
+           δ = quiet_band_per_resolution · ρ with ρ the speed resolution the estimator measures
+           (≈ 1.5 × one angle count per sample: 4.6 rad/s for 2048 counts, 1.1 for 8192), 0 while
+           ρ < `exact_resolution` (an exact angle: k_n then acts at every η_1), `quiet_band` without
+           the estimator
   i_q*   = clamp(α_1, ±i_max)                                   (sat_current)
   αhat_1, αhat_1' = command filter (backward Euler, |e_1| < w_1) of i_q*
   η_2    = i_q − αhat_1
@@ -25,8 +29,10 @@ Per step, with measured i_d, i_q (Clarke → Park), θ_e, ω_m and t_k = k T:
            the measured coupling closes a loop through the delay that one extra sample of it
            destabilises above ω_e ≈ 300 rad/s)
   |u_dq| ≤ u_dc/√3, d axis first (sat_voltage), PI back-calculation from the limited u_d
-  θhat_i += T (η_i²/(r_i √(η_i²+ε_i²)) − σ θhat_i), the first term frozen while |η_1| < dead_zone or
-            either limit is active, and θhat_i ≤ theta_max_i (σ-modification with projection)
+  θhat_i += T (η_i²/(r_i √(η_i²+ε_i²)) − σ θhat_i), the first term frozen while |η_1| < dead_zone,
+            with the estimator while |η_1| < max(dead_zone, δ) (a dead zone scaled to the sensor's
+            resolution), or while either limit is active, and
+            θhat_i ≤ theta_max_i (σ-modification with projection)
   dhat_1 : the speed estimator's disturbance estimate if `speed_estimator`, else a disturbance
            observer on the measured ω_m driven by g_1 i_q + f_1 (if `observer`)
   dhat_2 : current-layer disturbance observer on i_q driven by u_q/L_q + f_2, with u_q the
@@ -70,6 +76,8 @@ class BacksteppingFocGains:
     k1: float = 20.0
     nonlinear_damping: float = 0.0
     quiet_band: float = 0.3
+    quiet_band_per_resolution: float = 0.0
+    exact_resolution: float = 0.1
     k2: float = 250.0
     w1: float = 1.0
     d1: float = 1.0
@@ -104,7 +112,7 @@ class BacksteppingFocGains:
         require_positive(self, "k1", "quiet_band", "k2", "w1", "d1", "xi1", "r1", "r2", "o", "lam", "current_bandwidth",
                          "observer_bandwidth", "current_observer_bandwidth", "cross_term_weight",
                          "estimator_bandwidth", "estimator_disturbance_ratio")
-        require_non_negative(self, "nonlinear_damping", "eps_floor", "eps_floor_1", "dead_zone", "theta_max_1", "theta_max_2",
+        require_non_negative(self, "nonlinear_damping", "quiet_band_per_resolution", "exact_resolution", "eps_floor", "eps_floor_1", "dead_zone", "theta_max_1", "theta_max_2",
                              "sigma", "delay_samples", "advance_margin")
         require_fraction(self, "decoupling_feedback")
         if self.d1 < self.w1:
@@ -146,7 +154,6 @@ class BacksteppingFoc:
         self._advance = (gains.delay_samples + 0.5 + gains.advance_margin) if gains.delay_compensation else 0.0
         self._decoupling = 1.0 if gains.decoupling else 0.0
         self._kappa = gains.decoupling_feedback
-        self._quiet_band_sq = gains.quiet_band * gains.quiet_band
         self._d_hat_1_gain = 1.0 if gains.observer else 0.0
         self.reset()
 
@@ -194,8 +201,14 @@ class BacksteppingFoc:
 
         f_1 = self._d_hat_1_gain * d_hat_1 - self._B_J * omega_m
         eta_1 = omega_m - omega_m_ref
+        if estimator is None:
+            quiet_band = gains.quiet_band
+        else:
+            resolution = estimator.speed_resolution
+            quiet_band = gains.quiet_band_per_resolution * resolution if resolution >= gains.exact_resolution else 0.0
         eta_1_sq = eta_1 * eta_1
-        damping = gains.k1 + gains.nonlinear_damping * eta_1_sq / (eta_1_sq + self._quiet_band_sq)
+        outside = eta_1_sq / (eta_1_sq + quiet_band * quiet_band) if quiet_band > 0.0 else 1.0
+        damping = gains.k1 + gains.nonlinear_damping * outside
         alpha_1 = ((-damping * eta_1 - f_1 + omega_m_ref_dot - robust_term(theta_1, eta_1, eps_1)) / g_1
                    - filter_compensation(eta_1, gains.d1, eps_1))
         i_q_limit = machine.i_max
@@ -223,7 +236,8 @@ class BacksteppingFoc:
             u_d, u_q, theta_e, omega_e, dt, machine.u_max, self._advance)
         self.pi_d.update(error_d, u_d, u_d_lim, dt)
 
-        frozen = sat_voltage or sat_current or abs(eta_1) < gains.dead_zone
+        adaptation_band = gains.dead_zone if estimator is None else max(gains.dead_zone, quiet_band)
+        frozen = sat_voltage or sat_current or abs(eta_1) < adaptation_band
         sigma = gains.sigma
         rate_1 = 0.0 if frozen else adaptation_rate(eta_1, gains.r1, eps_1)
         rate_2 = 0.0 if frozen else adaptation_rate(eta_2, gains.r2, eps_2)

@@ -26,7 +26,16 @@ a_1 = l_1 + l_2 + l_3/2, a_2 = l_2 + l_3, a_3 = l_3.  Three poles at z = e^{−p
     l_3 = c_1 c_2 c_3,   l_2 = (c_1 c_2 + c_1 c_3 + c_2 c_3) − 1.5 l_3,   l_1 = (c_1 + c_2 + c_3) − l_2 − l_3/2
     l_θ = l_1,   l_ω = l_2 / (n_p T),   l_d = l_3 / (n_p T²)
 
-(friction left out of the gain design: (B/J) T ≈ 10⁻⁵).  `bandwidth` p places the angle and speed
+(friction left out of the gain design: (B/J) T ≈ 10⁻⁵).
+
+Angle resolution, measured online: a quantised angle leaves white-ish noise of variance q²/12 in ν
+(q the quantisation step), whose second difference Δ²ν_k = ν_k − 2ν_{k−1} + ν_{k−2} has variance q²/2;
+a smooth transient (a load step) leaves almost nothing there.  So
+
+    s_k = s_{k−1} + (1 − e^{−T/τ_q}) ((Δ²ν_k)² − s_{k−1}),     qhat = √(2 s_k),     τ_q = RESOLUTION_TIME_S
+
+estimates q (0 for an ideal angle, 9.2 mrad electrical for 2048 counts, the bus's 12-bit angle 1.5 mrad),
+and `speed_resolution` = qhat / (n_p T) is the speed step one count per sample means [rad/s].  `bandwidth` p places the angle and speed
 poles at p and the disturbance pole at `disturbance_ratio` · p.  A constant d is estimated without
 error; a load step shows in ωhat with the lag of the slowest pole.  The quantisation of the angle
 passes to ωhat as the sample-to-sample correction l_ω ν: at p = 100 rad/s, 0.03 rad/s per sample for
@@ -41,6 +50,8 @@ from dataclasses import dataclass
 from controllers.gains import require_positive
 
 _TAU = 2.0 * math.pi
+#: time constant of the running estimate of the angle's quantisation step [s]
+RESOLUTION_TIME_S = 0.2
 
 
 @dataclass(frozen=True)
@@ -69,8 +80,9 @@ class SpeedEstimator:
     The first update after `reset(ω_m)` starts at the measured angle and the given speed.
     """
 
-    __slots__ = ("pars", "n_p", "B_J", "theta_e", "omega_m", "d_hat", "_theta_pred", "_omega_pred",
-                 "_dt", "_l_theta", "_l_omega", "_l_d", "_started")
+    __slots__ = ("pars", "n_p", "B_J", "theta_e", "omega_m", "d_hat", "speed_resolution", "_theta_pred",
+                 "_omega_pred", "_dt", "_l_theta", "_l_omega", "_l_d", "_started", "_nu_1", "_nu_2",
+                 "_second_difference_power", "_resolution_weight")
 
     def __init__(self, pars: SpeedEstimatorPars, n_p: float, B_J: float) -> None:
         if not n_p > 0.0:
@@ -86,15 +98,19 @@ class SpeedEstimator:
         self.theta_e = 0.0
         self.omega_m = omega_m
         self.d_hat = 0.0
+        self.speed_resolution = 0.0
         self._theta_pred = 0.0
         self._omega_pred = omega_m
         self._started = False
+        self._nu_1 = self._nu_2 = 0.0
+        self._second_difference_power = 0.0
 
     def _gains(self, dt: float) -> None:
         p = self.pars.bandwidth
         self._dt = dt
         self._l_theta, self._l_omega, self._l_d = estimator_gains(
             (p, p, p * self.pars.disturbance_ratio), self.n_p, dt)
+        self._resolution_weight = 1.0 - math.exp(-dt / RESOLUTION_TIME_S)
 
     def update(self, theta_e_meas: float, i_q: float, g_1: float, dt: float) -> tuple[float, float]:
         """Correct with the angle of this tick, predict the next; returns (θhat_e, ωhat_m) of this tick."""
@@ -104,6 +120,13 @@ class SpeedEstimator:
             self._theta_pred = theta_e_meas
             self._started = True
         innovation = math.remainder(theta_e_meas - self._theta_pred, _TAU)
+        second_difference = innovation - 2.0 * self._nu_1 + self._nu_2
+        self._nu_2 = self._nu_1
+        self._nu_1 = innovation
+        power = self._second_difference_power
+        power += self._resolution_weight * (second_difference * second_difference - power)
+        self._second_difference_power = power
+        self.speed_resolution = math.sqrt(2.0 * power) / (self.n_p * dt)
         theta_e = self._theta_pred + self._l_theta * innovation
         omega_m = self._omega_pred + self._l_omega * innovation
         d_hat = self.d_hat + self._l_d * innovation
