@@ -21,8 +21,9 @@ Per step, with measured i_d, i_q (Clarke → Park), θ_e, ω_m and t_k = k T:
   f_2    = −(R_s/L_q) i_q − n_p (L_d/L_q) ω i_d^c − n_p ψ_f ω/L_q + dhat_2
   u_q    = L_q (−k_2 η_2 − f_2 + αhat_1' − c g_1 (η_1 − ζ_1) − θhat_2 η_2/√(η_2²+ε_2²)),
            c = `cross_term_weight` (the Lyapunov function ½η_1² + η_2²/(2c); c = 1 is the paper's)
-  ζ_1   += T (−k_1 ζ_1 + g_1 (i_q* − α_1))    (if `saturation_compensation`; ζ_1 = 0 while the
-           current limit is not active, so the law is unchanged there)
+  ζ_1   += T (−k ζ_1 + g_1 (i_q* − α_1)),  k = k_1 + k_n η_1²/(η_1² + δ²) the damping of this tick
+           (if `saturation_compensation`; ζ_1 = 0 while the current limit is not active, so the law
+           is unchanged there)
   u_d    = PI_d(i_d* − i_d) − ω_e L_q i_q^c   (if `decoupling`),  i_d* = 0
            the cross-coupling currents i^c = κ i + (1 − κ) i* blend the measured currents and
            their references (i_q* here: αhat_1), κ = `decoupling_feedback` (1: measured, as before;
@@ -58,7 +59,7 @@ from collections import deque
 from dataclasses import dataclass
 
 from controllers.command_filter import CommandFilter, CommandFilterPars
-from controllers.foc_common import FocMachine, check_finite, output_stage
+from controllers.foc_common import FocMachine, advance_samples, check_finite, output_stage
 from controllers.gains import (GainError, require_below_sample_rate, require_fraction, require_non_negative,
                                require_positive)
 from controllers.observer import DisturbanceObserver
@@ -73,11 +74,11 @@ from controllers.transforms import clarke, park
 class BacksteppingFocGains:
     """Gains of `BacksteppingFoc` ([controller.backstepping] in a scenario); units in docs/controller.md."""
 
-    k1: float = 20.0
-    nonlinear_damping: float = 0.0
+    k1: float = 10.0
+    nonlinear_damping: float = 80.0
     quiet_band: float = 0.3
-    quiet_band_per_resolution: float = 0.0
-    exact_resolution: float = 0.1
+    quiet_band_per_resolution: float = 0.1
+    exact_resolution: float = 0.3
     k2: float = 250.0
     w1: float = 1.0
     d1: float = 1.0
@@ -87,21 +88,21 @@ class BacksteppingFocGains:
     o: float = 1.0
     lam: float = 1.0
     eps_floor: float = 0.5
-    eps_floor_1: float = 0.5
-    cross_term_weight: float = 1.0
+    eps_floor_1: float = 20.0
+    cross_term_weight: float = 0.1
     dead_zone: float = 0.2
     theta_max_1: float = 50.0
     theta_max_2: float = 50.0
-    sigma: float = 0.0
+    sigma: float = 1.0
     current_bandwidth: float = 250.0
     decoupling: bool = True
-    decoupling_feedback: float = 1.0
+    decoupling_feedback: float = 0.4
     delay_compensation: bool = True
     delay_samples: int = 1
-    advance_margin: float = 0.0
-    speed_estimator: bool = False
-    estimator_bandwidth: float = 100.0
-    estimator_disturbance_ratio: float = 1.0
+    advance_margin: float = 1.0
+    speed_estimator: bool = True
+    estimator_bandwidth: float = 150.0
+    estimator_disturbance_ratio: float = 1.5
     observer: bool = True
     observer_bandwidth: float = 60.0
     current_observer: bool = True
@@ -151,7 +152,9 @@ class BacksteppingFoc:
         self._R_Lq = machine.R_s / machine.L_q
         self._pLd_Lq = machine.n_p * machine.L_d / machine.L_q
         self._ppsi_Lq = machine.n_p * machine.psi_f / machine.L_q
-        self._advance = (gains.delay_samples + 0.5 + gains.advance_margin) if gains.delay_compensation else 0.0
+        self._advance = gains.delay_samples + 0.5 if gains.delay_compensation else 0.0
+        self._advance_margin = gains.advance_margin if gains.delay_compensation else 0.0
+        self._omega_m_voltage_limit = machine.omega_m_voltage_limit
         self._decoupling = 1.0 if gains.decoupling else 0.0
         self._kappa = gains.decoupling_feedback
         self._d_hat_1_gain = 1.0 if gains.observer else 0.0
@@ -233,7 +236,8 @@ class BacksteppingFoc:
         i_q_coupling = alpha_hat_1 + kappa * (i_q - alpha_hat_1) if kappa != 1.0 else i_q
         u_d = u_d_pi - self._decoupling * omega_e * machine.L_q * i_q_coupling
         u_alpha, u_beta, u_d_lim, u_q_lim, sat_voltage = output_stage(
-            u_d, u_q, theta_e, omega_e, dt, machine.u_max, self._advance)
+            u_d, u_q, theta_e, omega_e, dt, machine.u_max,
+            advance_samples(self._advance, self._advance_margin, omega_m, self._omega_m_voltage_limit))
         self.pi_d.update(error_d, u_d, u_d_lim, dt)
 
         adaptation_band = gains.dead_zone if estimator is None else max(gains.dead_zone, quiet_band)
@@ -250,7 +254,7 @@ class BacksteppingFoc:
         if current_observer is not None:
             current_observer.update(i_q, history[-1] / machine.L_q + f_2_model, dt)
         if gains.saturation_compensation:
-            self.zeta_1 = zeta_1 + dt * (-gains.k1 * zeta_1 + g_1 * (i_q_ref - alpha_1))
+            self.zeta_1 = zeta_1 + dt * (-damping * zeta_1 + g_1 * (i_q_ref - alpha_1))
         self.t = t + dt
 
         if not math.isfinite(u_alpha + u_beta + self.theta_hat_1 + self.theta_hat_2

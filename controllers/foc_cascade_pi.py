@@ -27,7 +27,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from controllers.foc_common import FocMachine, check_finite, output_stage
+from controllers.foc_common import FocMachine, advance_samples, check_finite, output_stage
 from controllers.gains import (GainError, require_below_sample_rate, require_fraction, require_non_negative,
                                require_positive)
 from controllers.pi import PiController, PiPars
@@ -40,16 +40,16 @@ from controllers.transforms import clarke, park
 class CascadePiGains:
     """[controller.cascade_pi]: bandwidths [rad/s] and switches."""
 
-    speed_bandwidth: float = 20.0
+    speed_bandwidth: float = 50.0
     current_bandwidth: float = 250.0
     feedforward: bool = True
     decoupling: bool = True
-    decoupling_feedback: float = 1.0
+    decoupling_feedback: float = 0.4
     delay_compensation: bool = True
     delay_samples: int = 1
-    advance_margin: float = 0.0
-    speed_estimator: bool = False
-    estimator_bandwidth: float = 100.0
+    advance_margin: float = 0.5
+    speed_estimator: bool = True
+    estimator_bandwidth: float = 150.0
     estimator_disturbance_ratio: float = 1.0
 
     def __post_init__(self) -> None:
@@ -89,7 +89,9 @@ class CascadePiFoc:
         self._feedforward = 1.0 if gains.feedforward else 0.0
         self._decoupling = 1.0 if gains.decoupling else 0.0
         self._kappa = gains.decoupling_feedback
-        self._advance = (gains.delay_samples + 0.5 + gains.advance_margin) if gains.delay_compensation else 0.0
+        self._advance = gains.delay_samples + 0.5 if gains.delay_compensation else 0.0
+        self._advance_margin = gains.advance_margin if gains.delay_compensation else 0.0
+        self._omega_m_voltage_limit = machine.omega_m_voltage_limit
         self.reset()
 
     def reset(self) -> None:
@@ -128,7 +130,8 @@ class CascadePiFoc:
         u_d = self.pi_d.output(error_d) - decoupling * machine.L_q * i_q_coupling
         u_q = self.pi_q.output(error_q) + decoupling * (machine.L_d * kappa * i_d + machine.psi_f)
         u_alpha, u_beta, u_d_lim, u_q_lim, sat_voltage = output_stage(
-            u_d, u_q, theta_e, omega_e, dt, machine.u_max, self._advance)
+            u_d, u_q, theta_e, omega_e, dt, machine.u_max,
+            advance_samples(self._advance, self._advance_margin, omega_m, self._omega_m_voltage_limit))
         self.pi_d.update(error_d, u_d, u_d_lim, dt)
         self.pi_q.update(error_q, u_q, u_q_lim, dt)
 

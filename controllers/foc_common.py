@@ -43,6 +43,11 @@ class FocMachine:
         return 1.5 * self.n_p * self.psi_f / self.J
 
     @property
+    def omega_m_voltage_limit(self) -> float:
+        """u_max / (n_p ψ_f): the mechanical speed at which the back-EMF alone takes the whole voltage [rad/s]."""
+        return self.u_max / (self.n_p * self.psi_f)
+
+    @property
     def kr_J(self) -> float:
         return 1.5 * self.n_p * (self.L_d - self.L_q) / self.J
 
@@ -56,6 +61,26 @@ def output_stage(u_d: float, u_q: float, theta_e: float, omega_e: float, dt: flo
     u_d, u_q, saturated = limit_voltage_d_first(u_d, u_q, u_max)
     u_alpha, u_beta = inverse_park(u_d, u_q, theta_e + advance * omega_e * dt)
     return u_alpha, u_beta, u_d, u_q, saturated
+
+
+#: the advance margin fades out between these fractions of the voltage-limit speed u_max / (n_p ψ_f)
+MARGIN_FADE_START = 0.8
+MARGIN_FADE_END = 1.0
+
+
+def advance_samples(nominal: float, margin: float, omega_m: float, omega_m_voltage_limit: float) -> float:
+    """The angle advance a [samples] of `output_stage`: nominal + margin · fade(|ω_m|).
+
+    nominal = delay_samples + ½ is exact for the modelled delay; the margin hedges one unknown extra
+    sample.  fade = 1 below MARGIN_FADE_START · ω_lim, 0 above MARGIN_FADE_END · ω_lim, linear
+    between, ω_lim = u_max / (n_p ψ_f) (no-load speed at the voltage limit): at the voltage limit the
+    current loop cannot correct a rotation of the applied voltage any more, and an over-advance there
+    acts as uncontrolled field weakening (measured: half a sample of it trips the drive at 193 rad/s).
+    """
+    if margin == 0.0:
+        return nominal
+    x = (abs(omega_m) / omega_m_voltage_limit - MARGIN_FADE_START) / (MARGIN_FADE_END - MARGIN_FADE_START)
+    return nominal + margin * min(1.0, max(0.0, 1.0 - x))
 
 
 def check_finite(values: dict[str, float]) -> None:

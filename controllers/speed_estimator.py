@@ -34,8 +34,11 @@ a smooth transient (a load step) leaves almost nothing there.  So
 
     s_k = s_{k−1} + (1 − e^{−T/τ_q}) ((Δ²ν_k)² − s_{k−1}),     qhat = √(2 s_k),     τ_q = RESOLUTION_TIME_S
 
-estimates q (0 for an ideal angle, 9.2 mrad electrical for 2048 counts, the bus's 12-bit angle 1.5 mrad),
-and `speed_resolution` = qhat / (n_p T) is the speed step one count per sample means [rad/s].  `bandwidth` p places the angle and speed
+estimates q, and `speed_resolution` = qhat / (n_p T) is in the units of the speed step that one count
+per sample means [rad/s].  The innovation is not quite white (the corrections correlate it), so the
+estimate runs high: measured at 100 rad/s, 4.6 rad/s for 2048 counts (one count per sample: 3.07),
+1.1 for 8192, ≈ 0.7 for the bus's 12-bit angle, below 0.1 for an exact angle (the model error
+after a load step).  `bandwidth` p places the angle and speed
 poles at p and the disturbance pole at `disturbance_ratio` · p.  A constant d is estimated without
 error; a load step shows in ωhat with the lag of the slowest pole.  The quantisation of the angle
 passes to ωhat as the sample-to-sample correction l_ω ν: at p = 100 rad/s, 0.03 rad/s per sample for

@@ -45,10 +45,11 @@ class ControllerEntry:
     preset: Mapping[str, Any] = field(default_factory=lambda: MappingProxyType({}))
 
 
-#: the gains of the law shipped before issue #12: the paper's law plus both disturbance observers
+#: the gains of the law shipped before issue #12: the paper's law plus both disturbance observers, on the
+#: measured speed (every gain whose default changed since, at its old value)
 BACKSTEPPING_V1 = MappingProxyType({
-    "eps_floor_1": 0.5, "cross_term_weight": 1.0, "sigma": 0.0, "decoupling_feedback": 1.0, "advance_margin": 0.0,
-    "speed_estimator": False,
+    "k1": 20.0, "nonlinear_damping": 0.0, "eps_floor_1": 0.5, "cross_term_weight": 1.0, "sigma": 0.0,
+    "decoupling_feedback": 1.0, "advance_margin": 0.0, "speed_estimator": False,
 })
 #: the paper's law alone: v1 without the observers
 BACKSTEPPING_PAPER = MappingProxyType({**BACKSTEPPING_V1, "observer": False, "current_observer": False})
