@@ -99,7 +99,7 @@ class BacksteppingFocGains:
     decoupling_feedback: float = 0.4
     delay_compensation: bool = True
     delay_samples: int = 1
-    advance_margin: float = 1.0
+    advance_margin: float = 0.75
     speed_estimator: bool = True
     estimator_bandwidth: float = 150.0
     estimator_disturbance_ratio: float = 1.5

@@ -35,12 +35,26 @@ def chatter(result):
     return float(np.sqrt(np.mean(np.diff(u_q) ** 2)))
 
 
-def test_backstepping_meets_the_speed_step_requirement():
-    result = speed_step()
+def test_backstepping_v1_meets_the_speed_step_requirement():
+    """The law shipped before issue #12 (preset backstepping-v1) on the speed step it was tuned on."""
+    result = speed_step("backstepping-v1")
     m = result.metrics
     assert m["final_abs_speed_error"] < 0.5
     assert m["max_e1_over_w1"] < 1.0
     assert m["saturated_fraction"] == 0.0
+    assert chatter(result) < 0.1
+    assert np.nanmax(result.traces["theta_hat_1"]) < 5.0
+
+
+def test_backstepping_meets_the_speed_step_requirement():
+    """The default law: within the filter barrier, no chatter, θhat small; it may use the current limit
+    for a few ms after the load step (nonlinear damping), never more than i_max."""
+    result = speed_step()
+    m = result.metrics
+    assert m["final_abs_speed_error"] < 0.5
+    assert m["max_e1_over_w1"] < 1.0
+    assert m["saturated_fraction"] < 0.01
+    assert np.max(np.abs(result.traces["i_q"])) < 1.05 * NOMINAL.i_max
     assert chatter(result) < 0.1
     assert np.nanmax(result.traces["theta_hat_1"]) < 5.0
 
@@ -52,8 +66,16 @@ def test_pure_law_leaves_a_steady_error_under_load():
     assert result.metrics["max_e1_over_w1"] < 1.0
 
 
+def test_paper_preset_is_the_pure_law_and_leaves_a_steady_error_under_load():
+    result = speed_step("backstepping-paper")
+    assert result.metrics["final_abs_speed_error"] > 2.0
+    assert result.metrics["max_e1_over_w1"] < 1.0
+
+
 def test_without_delay_compensation_the_current_loop_fails_at_speed():
-    result = speed_step(delay_compensation=False)
+    """Pinned on the law shipped before issue #12: the default's current loop (decoupling_feedback < 1)
+    holds 100 rad/s without the angle advance."""
+    result = speed_step("backstepping-v1", delay_compensation=False)
     assert result.metrics["final_abs_speed_error"] > 5.0
 
 
@@ -97,14 +119,23 @@ def test_at_the_voltage_limit_the_d_axis_comes_first_and_i_d_stays_at_zero(contr
 
 
 def test_without_saturation_compensation_the_cross_term_trips_the_drive():
-    """Why ζ_1 is on by default (docs/controller.md): −g_1 η_1 pushes i_q past i_max while α_1 is clamped."""
-    result = beyond_the_limits(UNREACHABLE, saturation_compensation=False)
+    """Why ζ_1 is on by default (docs/controller.md): −g_1 η_1 pushes i_q past i_max while α_1 is clamped
+    (the paper's cross-term weight c = 1, preset backstepping-v1; the default's c = 0.1 pushes less)."""
+    result = beyond_the_limits(UNREACHABLE, "backstepping-v1", saturation_compensation=False)
     assert result.metrics["faults"] == ["plant trip: over_current"]
     assert np.max(np.abs(result.traces["i_q"])) > 1.4 * NOMINAL.i_max
 
 
 def test_saturation_compensation_leaves_runs_within_the_current_limit_unchanged():
-    on, off = speed_step(), speed_step(saturation_compensation=False)
+    on, off = speed_step("backstepping-v1"), speed_step("backstepping-v1", saturation_compensation=False)
+    assert on.metrics["saturated_fraction"] == 0.0
+    for name in ("omega_m", "i_q", "u_q"):
+        assert np.array_equal(on.traces[name], off.traces[name]), name
+
+
+def test_saturation_compensation_leaves_the_default_law_unchanged_within_the_current_limit():
+    within = {"times": [0.0, 0.1], "speeds": [0.0, 100.0]}
+    on, off = beyond_the_limits(within), beyond_the_limits(within, saturation_compensation=False)
     assert on.metrics["saturated_fraction"] == 0.0
     for name in ("omega_m", "i_q", "u_q"):
         assert np.array_equal(on.traces[name], off.traces[name]), name
@@ -182,10 +213,10 @@ def test_voltage_limit_keeps_the_d_axis_integrator_bounded():
     assert abs(ctl.pi_d.integral) < 2.0 * U_MAX
 
 
-@pytest.mark.parametrize("cls", [BacksteppingFoc, CascadePiFoc])
-def test_delay_compensation_advances_the_angle_by_one_and_a_half_samples(cls):
+@pytest.mark.parametrize("name", ["backstepping-v1", "cascade-pi-slow"])
+def test_delay_compensation_advances_the_angle_by_one_and_a_half_samples(name):
     theta_e, omega_m = 0.4, 80.0
-    ctl = cls(NOMINAL)
+    ctl = build_controller(name, NOMINAL, {}, TS)
     u_alpha, u_beta = ctl.step(0.0, 0.0, theta_e, omega_m, omega_m, 0.0, TS)
     s = ctl.signals
     expected = theta_e + 1.5 * NOMINAL.n_p * omega_m * TS + math.atan2(s.u_q, s.u_d)
