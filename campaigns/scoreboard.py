@@ -1,6 +1,6 @@
 """Scoreboard of issue #12: each candidate cell against the baseline cell of the same other axes.
 
-    python campaigns/scoreboard.py RESULTS.parquet [--candidate backstepping] [--baseline cascade-pi]
+    python campaigns/scoreboard.py RESULTS.parquet [--candidate backstepping] [--baseline cascade-pi] [--ties]
 
 Pairs every cell of the candidate controller (`run.controller`) with the baseline's cell that has
 the same group and the same value on every other axis, and checks, on the truth metrics:
@@ -13,7 +13,11 @@ the same group and the same value on every other axis, and checks, on the truth 
 - dip_and_rmse  both of the last two in the same cell                               (≥ 80 % of cells)
 
 and prints the pass rate of each, the verdict, and for every failing check the axis levels that
-hold its failures.  Exit status 0 when every goal holds, 1 otherwise, 2 on bad input.
+hold its failures.  `--ties` adds the rates of load_dip, rmse and dip_and_rmse with differences
+within TIE_RELATIVE of the baseline's value plus TIE_ABSOLUTE_RAD_S counted as ties (held): without a
+load the "dip" is the residual of an already settled run, a few 10⁻⁴ rad/s that both controllers
+share to five digits.  The verdict is always the strict one.  Exit status 0 when every goal holds,
+1 otherwise, 2 on bad input.
 """
 
 from __future__ import annotations
@@ -34,6 +38,11 @@ CHATTER_FACTOR = 2.0
 RIPPLE_FACTOR = 2.0
 RIPPLE_ALLOWANCE_NM = 0.05
 MAJORITY = 0.8
+#: --ties: a difference below TIE_RELATIVE · |baseline| + TIE_ABSOLUTE_RAD_S is a tie [1, rad/s]
+TIE_RELATIVE = 0.01
+TIE_ABSOLUTE_RAD_S = 1e-3
+#: the goals whose tie-aware rates --ties reports
+TIE_GOALS = ("load_dip", "rmse", "dip_and_rmse")
 
 
 @dataclass(frozen=True)
@@ -60,20 +69,25 @@ def _value(row: Mapping, key: str) -> float:
     return math.nan if value is None else float(value)
 
 
-def _le(a: float, b: float) -> bool:
-    """a <= b with a missing value (null: no load event, no window) on both sides counting as a tie."""
+def _le(a: float, b: float, tie: float = 0.0) -> bool:
+    """a <= b + tie with a missing value (null: no load event, no window) on both sides counting as a tie."""
     if math.isnan(a) and math.isnan(b):
         return True
-    return a <= b
+    return a <= b + tie
 
 
-def check_pair(candidate: Mapping, baseline: Mapping) -> dict[str, bool]:
-    """The checks of one candidate cell against its baseline cell."""
+def _tie(b: float, ties: bool) -> float:
+    return TIE_RELATIVE * abs(b) + TIE_ABSOLUTE_RAD_S if ties and math.isfinite(b) else 0.0
+
+
+def check_pair(candidate: Mapping, baseline: Mapping, ties: bool = False) -> dict[str, bool]:
+    """The checks of one candidate cell against its baseline cell (`ties`: see --ties)."""
     c_trip, b_trip = bool(candidate.get("tripped")), bool(baseline.get("tripped"))
     chatter_bound = max(CHATTER_FACTOR * _value(baseline, "u_q_chatter_rms"), CHATTER_FLOOR_V)
     ripple_bound = RIPPLE_FACTOR * _value(baseline, "torque_ripple_std") + RIPPLE_ALLOWANCE_NM
-    dip = _le(_value(candidate, "load_dip_true"), _value(baseline, "load_dip_true"))
-    rmse = _le(_value(candidate, "rmse_speed_true"), _value(baseline, "rmse_speed_true"))
+    base_dip, base_rmse = _value(baseline, "load_dip_true"), _value(baseline, "rmse_speed_true")
+    dip = _le(_value(candidate, "load_dip_true"), base_dip, _tie(base_dip, ties))
+    rmse = _le(_value(candidate, "rmse_speed_true"), base_rmse, _tie(base_rmse, ties))
     return {
         "no_new_trip": b_trip or not c_trip,
         "chatter": _le(_value(candidate, "u_q_chatter_rms"), chatter_bound),
@@ -128,11 +142,11 @@ class Score:
         return all(self.holds(goal) for goal in GOALS)
 
 
-def score(pairs: Sequence[tuple[Mapping, Mapping]]) -> Score:
+def score(pairs: Sequence[tuple[Mapping, Mapping]], ties: bool = False) -> Score:
     passed = Counter({goal.name: 0 for goal in GOALS})
     failures: dict[str, list] = {goal.name: [] for goal in GOALS}
     for cand, base in pairs:
-        for name, ok in check_pair(cand, base).items():
+        for name, ok in check_pair(cand, base, ties).items():
             if ok:
                 passed[name] += 1
             else:
@@ -160,7 +174,7 @@ def where(failures: Sequence[tuple[Mapping, Mapping]], everything: Sequence[tupl
 
 
 def report(result: Score, pairs: Sequence[tuple[Mapping, Mapping]], rows: Sequence[Mapping],
-           candidate: str, baseline: str) -> str:
+           candidate: str, baseline: str, with_ties: Score | None = None) -> str:
     axes = [a for a in axis_columns(rows) if a not in (CONTROLLER_AXIS, "group")]
     lines = [f"{candidate} vs {baseline}: {result.pairs} paired cells"]
     for goal in GOALS:
@@ -171,6 +185,10 @@ def report(result: Score, pairs: Sequence[tuple[Mapping, Mapping]], rows: Sequen
         if verdict == "FAIL":
             lines.append(f"  {'':<13} {len(result.failures[goal.name])} failing: "
                          f"{where(result.failures[goal.name], pairs, axes)}")
+    if with_ties is not None:
+        lines.append(f"  with ties (|difference| <= {100 * TIE_RELATIVE:g} % of the baseline + "
+                     f"{TIE_ABSOLUTE_RAD_S:g} rad/s): " + ", ".join(
+                         f"{name} {100 * with_ties.rate(name):.1f} %" for name in TIE_GOALS))
     lines.append("all goals hold" if result.all_hold else "some goals do not hold")
     return "\n".join(lines)
 
@@ -186,6 +204,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("results", type=Path, help="results.parquet of a campaign with both controllers")
     parser.add_argument("--candidate", default="backstepping")
     parser.add_argument("--baseline", default="cascade-pi")
+    parser.add_argument("--ties", action="store_true", help="also report the tie-aware rates (module docstring)")
     args = parser.parse_args(argv)
     if not args.results.is_file():
         print(f"scoreboard: no such file: {args.results}", file=sys.stderr)
@@ -196,7 +215,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"scoreboard: no {args.candidate} cell has a {args.baseline} cell of the same axes", file=sys.stderr)
         return 2
     result = score(pairs)
-    print(report(result, pairs, rows, args.candidate, args.baseline))
+    print(report(result, pairs, rows, args.candidate, args.baseline, score(pairs, ties=True) if args.ties else None))
     return 0 if result.all_hold else 1
 
 
