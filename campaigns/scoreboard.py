@@ -1,6 +1,7 @@
 """Scoreboard of issue #12: each candidate cell against the baseline cell of the same other axes.
 
     python campaigns/scoreboard.py RESULTS.parquet [--candidate backstepping] [--baseline cascade-pi] [--ties]
+                                   [--baseline-results OTHER.parquet] [--split AXIS]
 
 Pairs every cell of the candidate controller (`run.controller`) with the baseline's cell that has
 the same group and the same value on every other axis, and checks, on the truth metrics:
@@ -13,7 +14,10 @@ the same group and the same value on every other axis, and checks, on the truth 
 - dip_and_rmse  both of the last two in the same cell                               (≥ 80 % of cells)
 
 and prints the pass rate of each, the verdict, and for every failing check the axis levels that
-hold its failures.  `--ties` adds the rates of load_dip, rmse and dip_and_rmse with differences
+hold its failures.  `--baseline-results` takes the baseline's cells from another campaign of the same
+matrix (campaigns/ablation.toml against campaigns/robustness.toml); `--split AXIS` scores every level
+of AXIS (e.g. ablation.toml's `variant`) on its own, that axis left out of the pairing, and
+`--candidate '*'` takes every controller but the baseline as the candidate.  `--ties` adds the rates of load_dip, rmse and dip_and_rmse with differences
 within TIE_RELATIVE of the baseline's value plus TIE_ABSOLUTE_RAD_S counted as ties (held): without a
 load the "dip" is the residual of an already settled run, a few 10⁻⁴ rad/s that both controllers
 share to five digits.  The verdict is always the strict one.  Exit status 0 when every goal holds,
@@ -38,6 +42,8 @@ CHATTER_FACTOR = 2.0
 RIPPLE_FACTOR = 2.0
 RIPPLE_ALLOWANCE_NM = 0.05
 MAJORITY = 0.8
+#: --candidate '*': every controller but the baseline (with --split: each level's controller)
+ANY_CANDIDATE = "*"
 #: --ties: a difference below TIE_RELATIVE · |baseline| + TIE_ABSOLUTE_RAD_S is a tie [1, rad/s]
 TIE_RELATIVE = 0.01
 TIE_ABSOLUTE_RAD_S = 1e-3
@@ -115,12 +121,20 @@ def _key(row: Mapping, axes: Iterable[str]) -> tuple:
     return tuple(out)
 
 
-def pair_cells(rows: Sequence[Mapping], candidate: str, baseline: str) -> list[tuple[Mapping, Mapping]]:
-    """(candidate row, baseline row) for every candidate cell that has a baseline cell of the same other axes."""
-    axes = [a for a in axis_columns(rows) if a != CONTROLLER_AXIS]
-    base = {_key(r, axes): r for r in rows if r.get(CONTROLLER_AXIS) == baseline}
+def pair_cells(rows: Sequence[Mapping], candidate: str, baseline: str, baseline_rows: Sequence[Mapping] | None = None,
+               ignore: Sequence[str] = ()) -> list[tuple[Mapping, Mapping]]:
+    """(candidate row, baseline row) for every candidate cell that has a baseline cell of the same other axes.
+
+    The baseline's cells come from `baseline_rows` (default: `rows`); the axes in `ignore` and the
+    group are left out of the pairing when the baseline comes from another campaign.
+    """
+    skip = {CONTROLLER_AXIS, *ignore} | ({"group"} if baseline_rows is not None else set())
+    baseline_rows = rows if baseline_rows is None else baseline_rows
+    axes = [a for a in axis_columns(rows) if a not in skip]
+    base = {_key(r, axes): r for r in baseline_rows if r.get(CONTROLLER_AXIS) == baseline}
     return [(r, base[_key(r, axes)]) for r in rows
-            if r.get(CONTROLLER_AXIS) == candidate and _key(r, axes) in base]
+            if (r.get(CONTROLLER_AXIS) == candidate or candidate == ANY_CANDIDATE and r.get(CONTROLLER_AXIS) != baseline)
+            and _key(r, axes) in base]
 
 
 @dataclass(frozen=True)
@@ -205,18 +219,36 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--candidate", default="backstepping")
     parser.add_argument("--baseline", default="cascade-pi")
     parser.add_argument("--ties", action="store_true", help="also report the tie-aware rates (module docstring)")
+    parser.add_argument("--baseline-results", type=Path, help="the baseline's cells from this results.parquet")
+    parser.add_argument("--split", metavar="AXIS", help="score every level of AXIS on its own")
     args = parser.parse_args(argv)
     if not args.results.is_file():
         print(f"scoreboard: no such file: {args.results}", file=sys.stderr)
         return 2
+    for path in (args.results, args.baseline_results):
+        if path is not None and not path.is_file():
+            print(f"scoreboard: no such file: {path}", file=sys.stderr)
+            return 2
     rows = read_rows(args.results)
-    pairs = pair_cells(rows, args.candidate, args.baseline)
-    if not pairs:
+    baseline_rows = read_rows(args.baseline_results) if args.baseline_results else None
+    levels = list(dict.fromkeys(r.get(args.split) for r in rows)) if args.split else [None]
+    ignore = [args.split] if args.split else []
+    scored = 0
+    all_hold = True
+    for level in levels:
+        subset = [r for r in rows if r.get(args.split) == level] if args.split else rows
+        pairs = pair_cells(subset, args.candidate, args.baseline, baseline_rows, ignore)
+        if not pairs:
+            continue
+        scored += 1
+        result = score(pairs)
+        name = f"{args.candidate} [{args.split} = {level}]" if args.split else args.candidate
+        print(report(result, pairs, subset, name, args.baseline, score(pairs, ties=True) if args.ties else None))
+        all_hold = all_hold and result.all_hold
+    if not scored:
         print(f"scoreboard: no {args.candidate} cell has a {args.baseline} cell of the same axes", file=sys.stderr)
         return 2
-    result = score(pairs)
-    print(report(result, pairs, rows, args.candidate, args.baseline, score(pairs, ties=True) if args.ties else None))
-    return 0 if result.all_hold else 1
+    return 0 if all_hold else 1
 
 
 if __name__ == "__main__":

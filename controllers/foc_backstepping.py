@@ -102,7 +102,7 @@ class BacksteppingFocGains:
     advance_margin: float = 0.75
     speed_estimator: bool = True
     estimator_bandwidth: float = 150.0
-    estimator_disturbance_ratio: float = 1.5
+    estimator_disturbance_ratio: float = 1.0
     observer: bool = True
     observer_bandwidth: float = 60.0
     current_observer: bool = True
