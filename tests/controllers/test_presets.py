@@ -1,0 +1,115 @@
+"""The controller registry's presets, the notes a report carries, and the speed-scheduled angle advance."""
+
+import dataclasses
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from controllers import BacksteppingFocGains, CascadePiGains
+from controllers.foc_common import MARGIN_FADE_END, MARGIN_FADE_START, FocMachine, advance_samples
+from drivers.protocol import ControllerKind
+from hil.config.controllers import (CONTROLLER_OF_KIND, CONTROLLERS, KIND_OF_CONTROLLER, build_controller,
+                                    controller_notes, parse_gains)
+from plant_emulator.params import default_pmsm
+
+ROOT = Path(__file__).resolve().parents[2]
+NOMINAL = default_pmsm()
+TS = 1e-3
+
+#: the defaults shipped before issue #12, field by field (backstepping-v1 and cascade-pi-slow keep them)
+V1 = dict(k1=20.0, k2=250.0, w1=1.0, d1=1.0, xi1=400.0, r1=1.0, r2=1.0, o=1.0, lam=1.0, eps_floor=0.5,
+          dead_zone=0.2, theta_max_1=50.0, theta_max_2=50.0, current_bandwidth=250.0, decoupling=True,
+          delay_compensation=True, delay_samples=1, observer=True, observer_bandwidth=60.0, current_observer=True,
+          current_observer_bandwidth=200.0, saturation_compensation=True)
+#: the additions of issue #12 at the values that make them inactive
+V1_ADDITIONS_OFF = dict(nonlinear_damping=0.0, eps_floor_1=0.5, cross_term_weight=1.0, sigma=0.0,
+                        decoupling_feedback=1.0, advance_margin=0.0, speed_estimator=False)
+PI_SLOW = dict(speed_bandwidth=20.0, current_bandwidth=250.0, feedforward=True, decoupling=True, delay_compensation=True,
+               delay_samples=1, decoupling_feedback=1.0, advance_margin=0.0, speed_estimator=False)
+
+
+def test_every_registered_controller_builds():
+    assert CONTROLLERS[:2] == ("backstepping", "cascade-pi")
+    for name in CONTROLLERS:
+        ctl = build_controller(name, NOMINAL, {}, TS)
+        assert math.isfinite(sum(ctl.step(0.5, -0.2, 0.1, 10.0, 12.0, 0.0, TS)))
+
+
+def test_v1_is_the_law_shipped_before_issue_12():
+    gains = parse_gains("backstepping-v1", {}, TS)
+    assert {k: getattr(gains, k) for k in V1} == V1
+    assert {k: getattr(gains, k) for k in V1_ADDITIONS_OFF} == V1_ADDITIONS_OFF
+
+
+def test_paper_preset_is_v1_without_the_observers():
+    paper, v1 = parse_gains("backstepping-paper", {}, TS), parse_gains("backstepping-v1", {}, TS)
+    assert dataclasses.replace(v1, observer=False, current_observer=False) == paper
+
+
+def test_slow_pi_is_the_pi_shipped_before_issue_12():
+    gains = parse_gains("cascade-pi-slow", {}, TS)
+    assert {k: getattr(gains, k) for k in PI_SLOW} == PI_SLOW
+
+
+def test_the_default_entries_are_the_dataclass_defaults():
+    assert parse_gains("backstepping", {}, TS) == BacksteppingFocGains()
+    assert parse_gains("cascade-pi", {}, TS) == CascadePiGains()
+
+
+def test_a_section_overrides_its_preset():
+    gains = parse_gains("backstepping-paper", {"k1": 30, "current_observer": True}, TS)
+    assert gains.k1 == 30.0 and gains.current_observer and not gains.observer and not gains.speed_estimator
+
+
+def test_a_wire_kind_selects_the_first_entry_of_that_kind():
+    assert CONTROLLER_OF_KIND == {ControllerKind.BACKSTEPPING: "backstepping", ControllerKind.CASCADE_PI: "cascade-pi"}
+    assert KIND_OF_CONTROLLER["backstepping-paper"] is ControllerKind.BACKSTEPPING
+    assert KIND_OF_CONTROLLER["cascade-pi-slow"] is ControllerKind.CASCADE_PI
+
+
+@pytest.mark.parametrize("name, gains, words", [
+    ("backstepping", {}, None),
+    ("cascade-pi", {}, None),
+    ("backstepping-v1", {}, None),
+    ("backstepping-paper", {}, "both disturbance observers are off"),
+    ("backstepping", {"observer": False, "current_observer": False}, "both disturbance observers are off"),
+    ("backstepping", {"observer": False}, "speed-layer disturbance estimate is off"),
+    ("backstepping", {"current_observer": False}, "current-layer disturbance observer is off"),
+])
+def test_notes_say_when_the_observers_are_off(name, gains, words):
+    notes = controller_notes(name, parse_gains(name, gains, TS))
+    assert (notes == ()) if words is None else (len(notes) == 1 and words in notes[0])
+
+
+def test_simulate_report_carries_the_notes(tmp_path):
+    proc = subprocess.run([sys.executable, "-m", "hil", "simulate", "scenarios/speed-step.toml", "--json", "--rerun", "off",
+                           "--controller", "backstepping-paper", "--set", "run.duration=0.2", "--out", str(tmp_path)],
+                          cwd=ROOT, capture_output=True, text=True, timeout=120)
+    report = json.loads(proc.stdout)
+    assert report["controller"] == "backstepping-paper"
+    assert report["notes"] and "paper's law alone" in report["notes"][0]
+
+
+def test_advance_margin_fades_out_towards_the_voltage_limit_speed():
+    limit = FocMachine.from_pmsm(NOMINAL).omega_m_voltage_limit
+    assert limit == pytest.approx(NOMINAL.u_dc / math.sqrt(3.0) / (NOMINAL.n_p * NOMINAL.psi_f))
+    assert advance_samples(1.5, 0.75, 0.0, limit) == 1.5 + 0.75
+    assert advance_samples(1.5, 0.75, -MARGIN_FADE_START * limit, limit) == pytest.approx(1.5 + 0.75)
+    assert advance_samples(1.5, 0.75, 0.5 * (MARGIN_FADE_START + MARGIN_FADE_END) * limit, limit) == pytest.approx(
+        1.5 + 0.375)
+    assert advance_samples(1.5, 0.75, MARGIN_FADE_END * limit, limit) == 1.5
+    assert advance_samples(1.5, 0.0, 0.5 * limit, limit) == 1.5
+
+
+@pytest.mark.parametrize("name, margin", [("backstepping", 0.75), ("cascade-pi", 0.5)])
+def test_the_default_controllers_advance_by_one_and_a_half_samples_plus_their_margin(name, margin):
+    theta_e, omega_m = 0.4, 80.0
+    ctl = build_controller(name, NOMINAL, {}, TS)
+    u_alpha, u_beta = ctl.step(0.0, 0.0, theta_e, omega_m, omega_m, 0.0, TS)
+    s = ctl.signals
+    expected = theta_e + (1.5 + margin) * NOMINAL.n_p * omega_m * TS + math.atan2(s.u_q, s.u_d)
+    assert math.remainder(math.atan2(u_beta, u_alpha) - expected, 2 * math.pi) == pytest.approx(0.0, abs=1e-12)
