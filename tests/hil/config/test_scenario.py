@@ -93,7 +93,15 @@ profile = "table"
 times = [0.0, 0.2]
 speeds = [0.0, 400.0]
 
-[controller.backstepping]
+[controller.backstepping]     # the law shipped before issue #12 (preset backstepping-v1), without ζ_1
+k1 = 20.0
+nonlinear_damping = 0.0
+eps_floor_1 = 0.5
+cross_term_weight = 1.0
+sigma = 0.0
+decoupling_feedback = 1.0
+advance_margin = 0.0
+speed_estimator = false
 saturation_compensation = false
 """
 
