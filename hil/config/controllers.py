@@ -48,7 +48,7 @@ class ControllerEntry:
 #: the gains of the law shipped before issue #12: the paper's law plus both disturbance observers, on the
 #: measured speed (every gain whose default changed since, at its old value)
 BACKSTEPPING_V1 = MappingProxyType({
-    "k1": 20.0, "nonlinear_damping": 0.0, "eps_floor_1": 0.5, "cross_term_weight": 1.0, "sigma": 0.0,
+    "k1": 20.0, "nonlinear_damping": 0.0, "w1": 1.0, "d1": 1.0, "eps_floor_1": 0.5, "cross_term_weight": 1.0, "sigma": 0.0,
     "decoupling_feedback": 1.0, "advance_margin": 0.0, "speed_estimator": False,
 })
 #: the paper's law alone: v1 without the observers
