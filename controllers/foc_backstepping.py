@@ -39,9 +39,10 @@ Per step, with measured i_d, i_q (Clarke → Park), θ_e, ω_m and t_k = k T:
   dhat_2 : current-layer disturbance observer on i_q driven by u_q/L_q + f_2, with u_q the
            limited command that is applied over the next interval, i.e. the one computed
            `delay_samples` ticks ago (if `current_observer`)
-  u_αβ   = inverse Park of the limited u_dq at θ_e + a ω_e T, a = delay_samples + ½ + advance_margin
-           (if `delay_compensation`; a = delay_samples + ½: the angle the rotor has mid-way through
-           application; advance_margin = ½ centres it between delay_samples and one more)
+  u_αβ   = inverse Park of the limited u_dq at θ_e + a ω_e T, a = delay_samples + ½ + advance_margin · fade(|ω|)
+           (if `delay_compensation`; delay_samples + ½: the angle the rotor has mid-way through
+           application; the margin hedges one unknown extra sample and fades out towards the
+           voltage-limit speed, controllers/foc_common.advance_samples)
 
 With the speed estimator, both observers and σ off, c = 1, κ = 1, no advance margin and floor_1 = floor_2
 this is the paper's law with the sampled-implementation additions only (preset

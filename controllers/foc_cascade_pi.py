@@ -10,7 +10,7 @@ if `speed_estimator`, else the measured ω_m; ω_e = n_p ω:
          with i^c = κ i + (1 − κ) i*: the cross-coupling computed from the measured currents i
          (κ = `decoupling_feedback` = 1) or from the references i* (κ = 0), or a blend
   |u_dq| ≤ u_dc/√3 (d axis first), then inverse Park at θ_e + a ω_e T,
-  a = delay_samples + ½ + advance_margin (delay compensation)
+  a = delay_samples + ½ + advance_margin · fade(|ω|) (delay compensation, controllers/foc_common.advance_samples)
 
 Each PI back-calculates from its limited output (controllers/pi.py).  Gains by
 bandwidth (internal model / pole placement on the nominal machine):
@@ -18,8 +18,9 @@ current PIs k_p = α_c L, k_i = α_c R_s (the PI zero cancels the R/L pole, loop
 bandwidth α_c); speed PI k_p = 2 α_s / g_1, k_i = α_s² / g_1 (a double closed-loop
 pole at −α_s for ω' = g_1 i_q).  Decoupling from the measured currents closes a loop through
 the delay: with one unknown extra sample of delay it is unstable above ω_e ≈ 300 rad/s
-(100 rad/s mechanical); κ < 1 and an advance centred between one and two samples of delay
-(advance_margin = ½) keep the loop stable for either (docs/controller.md §4).
+(100 rad/s mechanical); κ < 1 and an advance margin of half a sample keep the loop stable for
+either (docs/controller.md §4.5).  The defaults are the tuning rule of docs/controller.md §7:
+α_c = 250 rad/s (α_c T = 0.25), α_s = α_c / 5, the speed estimate at 150 rad/s.
 """
 
 from __future__ import annotations
