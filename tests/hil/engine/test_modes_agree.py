@@ -122,11 +122,14 @@ def test_a_controller_fault_latches_fault_and_zero_voltage_in_both():
 
 
 def test_a_plant_trip_latches_in_the_plant_and_faults_both_runs():
-    """Saturation compensation off and an unreachable set-point: −g_1 η_1 drives i_q past i_trip."""
+    """The law shipped before issue #12 (backstepping-v1) with saturation compensation off and an unreachable
+    set-point: −g_1 η_1 drives i_q past i_trip (today's default law does not trip there)."""
+    data = tomllib.loads((ROOT / "scenarios" / "speed-step.toml").read_text())
     scenario = scenario_from(
         "speed-step", 1.0, load={"profile": "constant", "torque": 0.0},
+        run={**data["run"], "duration": 1.0, "controller": "backstepping-v1"},
         reference={"profile": "table", "times": [0.0, 0.2], "speeds": [0.0, 400.0]},
-        controller={"backstepping": {"saturation_compensation": False}})
+        controller={"backstepping_v1": {"saturation_compensation": False}})
     bus, plant = lockstep(scenario)
     sil = run_sil(scenario)
     assert sil.metrics["faults"] == ["plant trip: over_current"]
