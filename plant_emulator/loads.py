@@ -28,7 +28,7 @@ class ConstantLoad:
 
 @dataclass(frozen=True)
 class StepLoad:
-    """τ_load = tau_before for t < t_step, tau_after from t_step on."""
+    """τ_load = tau_before for t < t_step, tau_after from t_step on (a step of zero size is no load event)."""
 
     t_step: float
     tau_after: float
@@ -38,7 +38,7 @@ class StepLoad:
         return self.tau_after if t >= self.t_step else self.tau_before
 
     def event_times(self) -> tuple[float, ...]:
-        return (self.t_step,)
+        return (self.t_step,) if self.tau_after != self.tau_before else ()
 
 
 @dataclass(frozen=True)
