@@ -20,7 +20,7 @@ class SignalSpec:
 #: the FOC signal contract, shared by both controllers (NaN where a signal does not apply)
 CONTRACT = (
     SignalSpec("omega_m_ref", "rad/s", "speed reference ω_ref (prefilter output), mechanical"),
-    SignalSpec("omega_m", "rad/s", "measured mechanical speed ω_m"),
+    SignalSpec("omega_m", "rad/s", "mechanical speed ω_m the law uses: measured, or estimated (speed_estimator)"),
     SignalSpec("eta_1", "rad/s", "speed tracking error η_1 = ω_m − ω_ref"),
     SignalSpec("eta_2", "A", "q-current tracking error η_2 = i_q − αhat_1"),
     SignalSpec("i_d", "A", "measured d-axis current"),

@@ -68,9 +68,10 @@ def test_the_scenario_remembers_its_overrides():
 
 
 def _report(tmp_path: Path, capsys, name: str, scenario: Path, *options: str) -> dict:
+    """simulate's report without what names the input (scenario path, its --set overrides) or times the run."""
     assert main(["simulate", str(scenario), "--json", "--rerun", "off", "--out", str(tmp_path / name), *options]) in (0, 1)
     report = json.loads(capsys.readouterr().out)
-    for key in ("scenario", "sim_s_per_cpu_s"):
+    for key in ("scenario", "overrides", "sim_s_per_cpu_s"):
         report.pop(key)
     return report
 
@@ -87,6 +88,9 @@ def test_simulate_set_equals_editing_the_file(tmp_path, capsys):
                      "--set", "run.controller=cascade-pi")
     assert by_set == by_file
     assert by_set["controller"] == "cascade-pi" and by_set["u_q_chatter_rms"] > 0.1
+    reports = [json.loads((tmp_path / name / "report.json").read_text())["overrides"] for name in ("file", "set")]
+    assert reports == [{}, {"run.duration": 0.5, "machine.deviation.J": 1.3, "plant.sensors.encoder_counts": 2048,
+                            "plant.sensors.speed_source": "encoder", "run.controller": "cascade-pi"}]
 
 
 def test_simulate_with_a_bad_set_key_exits_2_naming_it(tmp_path, capsys):

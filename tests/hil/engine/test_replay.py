@@ -71,7 +71,7 @@ def test_the_command_agrees_with_exit_0_and_draws_both(lockstep_run, capsys):
 
 def test_one_gain_changed_diverges_at_the_first_tick_it_matters(lockstep_run, tmp_path, capsys):
     out, _ = lockstep_run
-    changed = _with(tmp_path, "k1.toml", "[controller.backstepping]\nk1 = 12.0")
+    changed = _with(tmp_path, "k1.toml", "[controller.backstepping]\nk1 = 20.0")
     code = main(["replay", str(out / "bus.blf"), "--scenario", str(changed), "--json", "--figure", str(tmp_path / "k1.png")])
     summary = json.loads(capsys.readouterr().out)
     assert code == status.FAILED and not summary["agree"]
@@ -86,23 +86,23 @@ def test_one_gain_changed_diverges_at_the_first_tick_it_matters(lockstep_run, tm
 
 
 def test_set_changes_one_key_on_top_of_the_runs_scenario(lockstep_run, tmp_path, capsys):
-    """--set controller.backstepping.k1=12 diverges where the edited file does; settings_from says so."""
+    """--set controller.backstepping.k1=20 diverges where the edited file does; settings_from says so."""
     out, _ = lockstep_run
-    changed = _with(tmp_path, "k1.toml", "[controller.backstepping]\nk1 = 12.0")
+    changed = _with(tmp_path, "k1.toml", "[controller.backstepping]\nk1 = 20.0")
     main(["replay", str(out / "bus.blf"), "--scenario", str(changed), "--json", "--no-figure"])
     by_file = json.loads(capsys.readouterr().out)
-    code = main(["replay", str(out / "bus.blf"), "--set", "controller.backstepping.k1=12.0", "--json", "--no-figure"])
+    code = main(["replay", str(out / "bus.blf"), "--set", "controller.backstepping.k1=20.0", "--json", "--no-figure"])
     by_set = json.loads(capsys.readouterr().out)
     assert code == status.FAILED and by_set["first_divergent"] == by_file["first_divergent"]
-    assert by_set["settings_from"].endswith("report.json with --set controller.backstepping.k1=12.0")
+    assert by_set["settings_from"].endswith("report.json with --set controller.backstepping.k1=20.0")
 
 
 def test_a_run_made_with_set_replays_with_its_overrides(tmp_path, capsys):
     """The report keeps the run's --set overrides, so its own log agrees bit for bit without repeating them."""
     out = tmp_path / "run"
-    report = _up(out, "scenarios/speed-step.toml", "--duration", "1.0", "--set", "controller.backstepping.k1=12.0")
+    report = _up(out, "scenarios/speed-step.toml", "--duration", "1.0", "--set", "controller.backstepping.k1=20.0")
     capsys.readouterr()
-    assert report["overrides"] == {"controller.backstepping.k1": 12.0}
+    assert report["overrides"] == {"controller.backstepping.k1": 20.0}
     assert main(["replay", str(out / "bus.blf"), "--json", "--no-figure"]) == status.PASSED
     assert json.loads(capsys.readouterr().out)["bit_exact"]
 
