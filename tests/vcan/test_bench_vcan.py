@@ -270,8 +270,9 @@ def test_host_commands_steer_a_running_bench(tmp_path):
 def test_recordings_of_both_processes_join_into_one(tmp_path):
     from hil.telemetry.recording import read_rrd
 
+    # the estimator off: the controller's omega_m is then the measurement, comparable with the plant's truth
     up = _cli("up", "scenarios/speed-step.toml", "--bus", BUS, "--no-progress", "--json", "--duration", "0.5",
-              "--out", str(tmp_path / "up"))
+              "--set", "controller.backstepping.speed_estimator=false", "--out", str(tmp_path / "up"))
     report = json.loads(up.stdout)
     assert report["telemetry"]["run"]["rows_dropped"] == 0
     controller = read_rrd(report["recording"]).run("")
