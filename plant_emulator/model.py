@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import math
 
+from plant_emulator.dq_coefficients import dq_coefficients
 from plant_emulator.off_state import DiodeBridge, SafeState
 from plant_emulator.params import PmsmPars
 
@@ -56,18 +57,8 @@ class PmsmModel:
     def set_pars(self, pars: PmsmPars) -> None:
         """Switch to other machine data (parameter drift) keeping the state."""
         self.pars = pars
-        n_p = float(pars.n_p)
-        self._n_p = n_p
-        self._inv_L_d = 1.0 / pars.L_d
-        self._inv_L_q = 1.0 / pars.L_q
-        self._R_L_d = pars.R_s / pars.L_d
-        self._R_L_q = pars.R_s / pars.L_q
-        self._pLq_Ld = n_p * pars.L_q / pars.L_d
-        self._pLd_Lq = n_p * pars.L_d / pars.L_q
-        self._ppsi_Lq = n_p * pars.psi_f / pars.L_q
-        self._inv_J = 1.0 / pars.J
-        self._kt_J = 1.5 * n_p * pars.psi_f / pars.J
-        self._kr_J = 1.5 * n_p * (pars.L_d - pars.L_q) / pars.J
+        for name, value in dq_coefficients(pars).items():
+            setattr(self, name, value)
         self._B_J = pars.B / pars.J
         self.diodes.set_pars(pars)
         self._tau_scale = 1.5 * pars.n_p

@@ -37,6 +37,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from plant_emulator.dq_coefficients import dq_coefficients
 from plant_emulator.params import PmsmPars
 
 SAFE_STATES = ("pulse-inhibit", "asc", "asc-above-speed")
@@ -116,19 +117,9 @@ class DiodeBridge:
 
     def set_pars(self, pars: PmsmPars) -> None:
         """Switch to other machine data keeping the diode states."""
-        n_p = float(pars.n_p)
-        self._n_p = n_p
-        self._inv_L_d = 1.0 / pars.L_d
-        self._inv_L_q = 1.0 / pars.L_q
-        self._R_L_d = pars.R_s / pars.L_d
-        self._R_L_q = pars.R_s / pars.L_q
-        self._pLq_Ld = n_p * pars.L_q / pars.L_d
-        self._pLd_Lq = n_p * pars.L_d / pars.L_q
-        self._ppsi_Lq = n_p * pars.psi_f / pars.L_q
-        self._ppsi = n_p * pars.psi_f
-        self._inv_J = 1.0 / pars.J
-        self._kt_J = 1.5 * n_p * pars.psi_f / pars.J
-        self._kr_J = 1.5 * n_p * (pars.L_d - pars.L_q) / pars.J
+        for name, value in dq_coefficients(pars).items():
+            setattr(self, name, value)
+        self._ppsi = float(pars.n_p) * pars.psi_f
         self._B_J = pars.B / pars.J
         self._u_dc = pars.u_dc
         self._u_half = 0.5 * pars.u_dc
