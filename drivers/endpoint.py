@@ -2,6 +2,7 @@
 
     Endpoint(bus, codec, consumes, on_bus_failure, send_timeout_s=None)
         .send(msg, data) -> bool        one frame; a send the bus refuses counts in `tx_errors`
+                                        (and is a bus failure when the interface is down or gone)
         .recv(timeout_s) -> Message | None
         .drain(handle, timeout_s=0.0) -> bool
                                         frames arriving within timeout_s, then those queued, to handle(frame);
@@ -15,11 +16,17 @@
 A read the bus refuses (python-can raises on a downed SocketCAN interface or a bus-off) counts in
 `rx_errors` and calls `on_bus_failure(exc)` (each node latches its BUS fault there); the read then
 waits out its timeout, so a caller's pace survives an interface that fails at once, and returns nothing.
+A refused send counts in `tx_errors`; when its errno says the interface is down or gone
+(`INTERFACE_DOWN_ERRNOS`) it calls `on_bus_failure(exc)` as well. That is not a nicety: Linux reports an
+interface going down once per socket (ENETDOWN), to whichever call comes first, so a node whose send
+meets it first would otherwise never see a failed read. A full transmit queue (python-can's "Transmit
+buffer full", ENOBUFS) is only counted: it is congestion, and the frame is lost, not the bus.
 Every frame sent counts its worst-case bits in `meter`; a node adds the frames it receives itself.
 """
 
 from __future__ import annotations
 
+import errno
 import time
 from collections.abc import Callable, Iterable, Mapping
 
@@ -28,6 +35,10 @@ import can
 from drivers.busload import FRAME_BITS, BusLoadMeter
 from drivers.frames import FrameError
 from drivers.protocol import Codec, Msg, Receiver
+
+
+#: errnos of a send that mean the interface itself is unusable (down, unregistered, no such device).
+INTERFACE_DOWN_ERRNOS = frozenset({errno.ENETDOWN, errno.ENODEV, errno.ENXIO})
 
 
 def page_count(codec: Codec, msg: Msg) -> int:
@@ -53,12 +64,15 @@ class Endpoint:
         self._ids = codec.ids
 
     def send(self, msg: Msg, data: bytes) -> bool:
-        """Send `data` as `msg` of this node; False (and one tx error) when the bus refuses it."""
+        """Send `data` as `msg` of this node; False (and one tx error) when the bus refuses it, and a bus
+        failure too when the interface is down or gone (module docstring)."""
         try:
             self.bus.send(can.Message(arbitration_id=self._ids[msg], data=data, is_extended_id=False),
                           timeout=self._send_timeout_s)
-        except can.CanError:
+        except can.CanError as exc:
             self.tx_errors += 1
+            if exc.error_code in INTERFACE_DOWN_ERRNOS:
+                self._on_bus_failure(exc)
             return False
         self.frames_tx += 1
         self.meter.bits += FRAME_BITS[len(data)]

@@ -267,7 +267,8 @@ class PlantNode:
     # ---- frames in ------------------------------------------------------------------------------
 
     def _bus_failed(self, exc: Exception) -> None:
-        """The bus refused a read (interface down, bus-off): latch BUS (zero voltage) and keep going."""
+        """The bus refused a read (interface down, bus-off) or a send (interface down or gone): latch BUS
+        (zero voltage) and keep going."""
         if self.state is not NodeState.STOPPED:
             self.trip(Fault.BUS)
 

@@ -169,8 +169,9 @@ class ControllerNode:
             self.trip(Fault.PEER, f"plant reports faults {Fault(faults & 0xFFF)!r} (state {NodeState(state).name})")
 
     def _bus_failed(self, exc: can.CanError) -> None:
-        """The bus refused a read (interface down, bus-off): latch BUS and keep going, answering zero
-        voltage once frames flow again; in lockstep a plant that stays silent still ends the run."""
+        """The bus refused a read (interface down, bus-off) or a send (interface down or gone): latch BUS
+        and keep going, answering zero voltage once frames flow again; in lockstep a plant that stays
+        silent still ends the run."""
         self.trip(Fault.BUS, FAULT_TEXT[Fault.BUS].format(error=exc))
 
     # -- host commands and the state machine -----------------------------------------------------------

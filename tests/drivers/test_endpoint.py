@@ -1,6 +1,7 @@
 """One bus face for both nodes: counted sends and reads, the bus-failure callback, slow frames with DBC
 page counts and cycle times, and the bus-load meter."""
 
+import errno
 import itertools
 
 import can
@@ -23,13 +24,27 @@ def buses():
 
 
 class Refusing:
-    """A bus whose every send and read fails the way python-can's do on a downed interface."""
+    """A bus whose every send and read fails the way python-can's socketcan bus does on a downed interface."""
 
     def send(self, msg, timeout=None):
-        raise can.CanOperationError("Failed to transmit: Network is down [Error Code 100]")
+        raise can.CanOperationError("Failed to transmit: Network is down", errno.ENETDOWN)
 
     def recv(self, timeout=None):
-        raise can.CanOperationError("Error receiving: Network is down [Error Code 100]")
+        raise can.CanOperationError("Failed to receive: Network is down", errno.ENETDOWN)
+
+
+class Congested:
+    """A bus whose transmit queue stays full: python-can's socketcan send after its timeout (no errno),
+    or a kernel queue that refuses the frame (ENOBUFS)."""
+
+    def __init__(self, code):
+        self.code = code
+
+    def send(self, msg, timeout=None):
+        raise can.CanOperationError("Transmit buffer full", self.code)
+
+    def recv(self, timeout=None):
+        return None
 
 
 def status_values(state=2, faults=0):
@@ -60,14 +75,33 @@ def test_sends_count_frames_and_bits_and_reads_hand_frames_over(buses):
     assert endpoint.recv(0.0) is None
 
 
-def test_a_refusing_bus_counts_errors_and_calls_back_once_per_read():
+def test_a_downed_interface_is_a_bus_failure_on_every_refused_read_and_send():
     failures = []
     endpoint = Endpoint(Refusing(), Codec(1), [Msg.VOLTAGE], on_bus_failure=failures.append)
     assert endpoint.send(Msg.VOLTAGE, bytes(6)) is False
-    assert endpoint.tx_errors == 1 and endpoint.frames_tx == 0
+    assert endpoint.tx_errors == 1 and endpoint.frames_tx == 0 and len(failures) == 1
     assert endpoint.recv(0.0) is None and endpoint.drain(pytest.fail, 0.001) is False
-    assert endpoint.rx_errors == 2 and len(failures) == 2
-    assert "Network is down" in str(failures[0])
+    assert endpoint.rx_errors == 2 and len(failures) == 3
+    assert all(f.error_code == errno.ENETDOWN and "Network is down" in str(f) for f in failures)
+
+
+@pytest.mark.parametrize("code", [errno.ENODEV, errno.ENXIO])
+def test_a_send_to_a_vanished_interface_is_a_bus_failure(code):
+    class Gone(Refusing):
+        def send(self, msg, timeout=None):
+            raise can.CanOperationError("Failed to transmit: No such device", code)
+
+    failures = []
+    endpoint = Endpoint(Gone(), Codec(1), [], on_bus_failure=failures.append)
+    assert endpoint.send(Msg.VOLTAGE, bytes(6)) is False
+    assert [f.error_code for f in failures] == [code]
+
+
+@pytest.mark.parametrize("code", [None, errno.ENOBUFS])
+def test_a_full_transmit_queue_is_counted_not_a_bus_failure(code):
+    endpoint = Endpoint(Congested(code), Codec(1), [], on_bus_failure=pytest.fail)
+    assert endpoint.send(Msg.VOLTAGE, bytes(6)) is False and endpoint.send(Msg.VOLTAGE, bytes(6)) is False
+    assert endpoint.tx_errors == 2 and endpoint.frames_tx == 0
 
 
 def test_slow_frames_on_a_tick_clock_keep_the_dbc_rates_and_round_robin(buses):

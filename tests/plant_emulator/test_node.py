@@ -1,5 +1,6 @@
 """The plant node on python-can's virtual bus: lockstep timing and determinism, watchdog, bad frames, status."""
 
+import errno
 import threading
 import uuid
 
@@ -383,3 +384,16 @@ def test_realtime_run_on_the_scheduler(buses):
     assert len(ctrl.sensors) + node.overruns == 100  # one SENSORS per executed tick, none for a skipped one
     assert len(ctrl.sensors) >= 10
     assert ctrl.page0()[-1]["state"] == NodeState.STOPPED
+
+
+def test_a_send_that_meets_a_downed_interface_latches_bus_and_zero_voltage(node, monkeypatch):
+    """Linux reports an interface going down once per socket, to whichever call comes first; when the
+    SENSORS send takes it, the reads only fall silent, so the refused send must latch BUS itself."""
+    def down(msg, timeout=None):
+        raise can.CanOperationError("Failed to transmit: Network is down", errno.ENETDOWN)
+
+    monkeypatch.setattr(node.endpoint.bus, "send", down)
+    node.sample_and_send()
+    assert node.endpoint.tx_errors >= 1 and node.endpoint.rx_errors == 0
+    assert node.state is NodeState.FAULT and node.faults == Fault.BUS
+    assert (node.u_alpha, node.u_beta) == (0.0, 0.0)

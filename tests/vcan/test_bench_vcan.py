@@ -191,8 +191,9 @@ def test_sigterm_puts_a_zero_voltage_frame_on_the_bus_before_exit(tmp_path):
 
 
 def test_vcan0_going_down_mid_run_latches_bus_on_both_nodes_and_neither_dies(tmp_path):
-    """`ip link set vcan0 down` for 2 s: python-can's reads fail with ENETDOWN on both sides. Both nodes
-    latch BUS (zero voltage), keep running, and the run is still reported when it ends."""
+    """`ip link set vcan0 down` for 2 s: python-can's reads or sends fail with ENETDOWN on both sides
+    (Linux tells each socket once, to its first call after the link went down; every later send fails
+    too). Both nodes latch BUS (zero voltage), keep running, and the run is still reported when it ends."""
     proc = _start_up(tmp_path, "--duration", "600")
     try:
         _wait_running(Codec(1), proc)
@@ -211,8 +212,8 @@ def test_vcan0_going_down_mid_run_latches_bus_on_both_nodes_and_neither_dies(tmp
             proc.kill()
     assert status == 128 + signal.SIGTERM, err
     assert report["state"] == "FAULT" and "Traceback" not in err
-    # whichever read or write met the downed interface first: the controller's own BUS fault, or the
-    # plant's BUS fault reported over the bus once it was back (a failed send is only counted)
+    # the controller's own BUS fault (a read or a send met the downed interface), or the plant's BUS
+    # fault reported over the bus once it was back, whichever came first
     own = any("the CAN bus failed: " in f and "Network is down" in f for f in report["faults"])
     plants = any("plant reports faults" in f and "BUS" in f for f in report["faults"])
     assert own or plants, report["faults"]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import errno
 import itertools
 import math
 import threading
@@ -107,26 +108,35 @@ def test_stale_sensors_trip_within_three_ticks_and_zero_voltage(scenario, buses)
     assert voltages[-1][2:] == (0.0, 0.0)
 
 
-class FailingReads:
-    """Wraps a bus: while `down`, every recv raises as python-can does on a downed SocketCAN interface."""
+class DownedInterface:
+    """Wraps a bus: while `reads_down` / `sends_down`, every recv / send raises ENETDOWN as python-can's
+    socketcan bus does on a downed interface. Linux reports the interface going down once per socket, to
+    whichever call comes first; when a send takes it, every later send fails and the reads only fall silent."""
 
     def __init__(self, bus):
         self.bus = bus
-        self.down = False
+        self.reads_down = self.sends_down = False
 
     def recv(self, timeout=None):
-        if self.down:
-            raise can.CanOperationError("Error receiving: Network is down [Error Code 100]")
+        if self.reads_down:
+            raise can.CanOperationError("Failed to receive: Network is down", errno.ENETDOWN)
         return self.bus.recv(timeout)
+
+    def send(self, msg, timeout=None):
+        if self.sends_down:
+            raise can.CanOperationError("Failed to transmit: Network is down", errno.ENETDOWN)
+        return self.bus.send(msg, timeout)
 
     def __getattr__(self, name):
         return getattr(self.bus, name)
 
 
-def test_a_bus_that_fails_mid_run_latches_bus_and_zero_voltage_follows(scenario, buses):
+def _running_over_downable(scenario, buses):
+    """A controller node on a DownedInterface over the first of `buses`, enabled and answering its first
+    three SENSORS frames from the second: (node, tick, the wrapped bus, the peer bus, the codec)."""
     ctrl_bus, peer = buses
     codec = Codec(1)
-    bus = FailingReads(ctrl_bus)
+    bus = DownedInterface(ctrl_bus)
     node = ControllerNode(bus, codec, scenario)
     tick = FixedPeriodTick(node)
     node.enable()
@@ -134,14 +144,19 @@ def test_a_bus_that_fails_mid_run_latches_bus_and_zero_voltage_follows(scenario,
         _feed_sensors(peer, codec, seq, omega_m=0.0)
         tick(seq, 0.0)
     assert node.state is NodeState.RUNNING
-    bus.down = True
+    return node, tick, bus, peer, codec
+
+
+def test_a_bus_that_fails_mid_run_latches_bus_and_zero_voltage_follows(scenario, buses):
+    node, tick, bus, peer, codec = _running_over_downable(scenario, buses)
+    bus.reads_down = True
     for k in range(3, 8):
         assert tick(k, 0.0)  # the node keeps running
     assert node.state is NodeState.FAULT and node.faults == Fault.BUS  # the first fault latched
     report = node.report()
     assert report["frames"]["receive_errors"] == 5
-    assert report["faults"][0].endswith("the CAN bus failed: Error receiving: Network is down [Error Code 100]")
-    bus.down = False  # the interface is back: every answer is zero voltage until a CLEAR_FAULT
+    assert report["faults"][0].endswith("the CAN bus failed: Failed to receive: Network is down [Error Code 100]")
+    bus.reads_down = False  # the interface is back: every answer is zero voltage until a CLEAR_FAULT
     _sent_voltages(peer, codec)
     for seq in range(3, 6):
         _feed_sensors(peer, codec, seq)
@@ -149,10 +164,21 @@ def test_a_bus_that_fails_mid_run_latches_bus_and_zero_voltage_follows(scenario,
     assert [v[2:] for v in _sent_voltages(peer, codec)] == [(0.0, 0.0)] * 3
 
 
+def test_a_send_that_meets_a_downed_interface_latches_bus(scenario, buses):
+    node, tick, bus, peer, codec = _running_over_downable(scenario, buses)
+    bus.sends_down = True
+    _feed_sensors(peer, codec, 3, omega_m=0.0)
+    assert tick(3, 0.0)  # the node keeps running
+    assert node.state is NodeState.FAULT and node.faults == Fault.BUS
+    report = node.report()
+    assert report["frames"]["send_errors"] >= 1 and report["frames"]["receive_errors"] == 0
+    assert report["faults"][0].endswith("the CAN bus failed: Failed to transmit: Network is down [Error Code 100]")
+
+
 def test_a_bus_that_fails_in_lockstep_is_reported_not_raised(scenario, buses):
     ctrl_bus, _ = buses
-    bus = FailingReads(ctrl_bus)
-    bus.down = True
+    bus = DownedInterface(ctrl_bus)
+    bus.reads_down = True
     node = ControllerNode(bus, Codec(1), scenario)
     node.enable()
     assert await_first_sensors(node, 0.2) is False
