@@ -1,4 +1,7 @@
-"""User-facing errors: each names the thing that was wrong and what to do about it."""
+"""User-facing errors: each names the thing that was wrong and what to do about it; `exit_text` says how
+a child process ended, for the messages that report one."""
+
+import signal
 
 
 class BenchError(Exception):
@@ -17,3 +20,11 @@ class ConfigError(BenchError):
         if hint:
             message += f" ({hint})"
         super().__init__(message)
+
+
+def exit_text(status: int) -> str:
+    """How a finished child process ended, from its exit status as subprocess (`returncode`) and
+    multiprocessing (`exitcode`) give it: −N is "killed by signal N (NAME)", else "exited with status N"."""
+    if status < 0:
+        return f"killed by signal {-status} ({signal.Signals(-status).name})"
+    return f"exited with status {status}"

@@ -26,7 +26,7 @@ from collections import deque
 from collections.abc import Iterable, Iterator
 
 from hil.campaign.cell import CellTask, lost_cell, run_cell
-from hil.errors import ConfigError
+from hil.errors import ConfigError, exit_text
 
 MAX_ATTEMPTS = 2
 IN_FLIGHT_PER_WORKER = 2
@@ -46,13 +46,6 @@ def _worker_main(conn) -> None:
         if task is None:
             return
         conn.send(run_cell(task))
-
-
-def _death(process) -> str:
-    code = process.exitcode
-    if code is not None and code < 0:
-        return f"killed by signal {-code} ({signal.Signals(-code).name})"
-    return f"exited with status {code}"
 
 
 class _Worker:
@@ -87,7 +80,7 @@ class ProcessPool:
                             worker.conn.send(pending[0])
                         except OSError:  # it died idle, between two cells: replace it, the cell waits
                             worker.process.join()
-                            print(f"campaign: worker PID {worker.process.pid} {_death(worker.process)} while idle; "
+                            print(f"campaign: worker PID {worker.process.pid} {exit_text(worker.process.exitcode)} while idle; "
                                   "replaced", file=sys.stderr)
                             self._pool[i] = _Worker(self._ctx)
                             continue
@@ -110,7 +103,7 @@ class ProcessPool:
                             continue
                     if worker.process.sentinel in ready or not worker.process.is_alive():
                         worker.process.join()
-                        task, why = worker.task, _death(worker.process)
+                        task, why = worker.task, exit_text(worker.process.exitcode)
                         attempts[task.index] = attempts.get(task.index, 0) + 1
                         self._pool[i] = _Worker(self._ctx)
                         if attempts[task.index] < MAX_ATTEMPTS:

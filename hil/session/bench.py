@@ -26,6 +26,7 @@ from pathlib import Path
 from hil.config.overrides import format_value
 from hil.config.plant import node_cfg_from_scenario
 from hil.config.scenario import Scenario
+from hil.errors import exit_text
 from hil.session.progress import Progress
 
 #: how long the controller waits for the plant's first SENSORS frame [s] (the micro-VM on a loaded host takes 20–30 s
@@ -165,11 +166,7 @@ class PlantHandle:
     def why(self) -> str:
         if self.proc is not None:
             rc = self.proc.poll()
-            if rc is None:
-                return "running"
-            if rc < 0:
-                return f"killed by signal {-rc} ({signal.Signals(-rc).name})"
-            return f"exited with status {rc}"
+            return "running" if rc is None else exit_text(rc)
         return f"stopped: {self.error!r}" if self.error else "stopped"
 
     def stop(self, timeout_s: float = PLANT_STOP_TIMEOUT_S) -> int | None:

@@ -27,7 +27,6 @@ import json
 import os
 import pickle
 import select
-import signal
 import subprocess
 import sys
 import threading
@@ -38,7 +37,7 @@ from pathlib import Path
 
 import can
 
-from hil.errors import BenchError
+from hil.errors import BenchError, exit_text
 from hil.telemetry import signals as sig
 from hil.telemetry.shm_ring import CAN_FRAME, CONTROLLER_ROW, CONTROLLER_VALUES, HAS_BUS, HAS_LOOP, HEADER_BYTES, MESSAGE_BYTES, \
     MESSAGE_HEAD, PLANT_ROW, SEQUENCE, Ring
@@ -389,11 +388,7 @@ class RecorderProcess:
 
     def _why(self) -> str:
         rc = self.proc.poll()
-        if rc is None:
-            return "no answer"
-        if rc < 0:
-            return f"killed by signal {-rc} ({signal.Signals(-rc).name})"
-        return f"exited with status {rc}"
+        return "no answer" if rc is None else exit_text(rc)
 
     def _abandon(self) -> None:
         if self.proc.poll() is None:
