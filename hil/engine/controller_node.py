@@ -112,8 +112,10 @@ class ControllerNode:
         self._last_u_alpha = self._last_u_beta = 0.0
         self._fresh = False
         self._stale = 0
-        self._k = -1
-        self._k0: int | None = None
+        #: the SENSORS counter unwrapped (−1 before the first answer), and its value at the first answer
+        #: while RUNNING: the clock's origin, t = (k − k0)·Ts
+        self.k = -1
+        self.k0: int | None = None
         self._row_t: float | None = None
         self._row_values: tuple = ()
         # the clock's settings (begin_lockstep / begin_fixed_period) and per-period timing
@@ -221,7 +223,7 @@ class ControllerNode:
             self.slow.send_heartbeat()
 
     def _bench_time(self) -> float:
-        return (self._k - self._k0) * self.ts_s if self._k0 is not None else 0.0
+        return (self.k - self.k0) * self.ts_s if self.k0 is not None else 0.0
 
     def _event(self, text: str, level: str = "INFO") -> None:
         """A state change as a telemetry text event (rare: never per tick)."""
@@ -250,21 +252,29 @@ class ControllerNode:
 
     # -- the control step ----------------------------------------------------------------------------
 
-    def control_step(self) -> None:
-        """Answer the newest SENSORS frame: compute (when RUNNING) and send VOLTAGE."""
+    def answer(self, sensors: tuple) -> int | None:
+        """Answer `sensors` = (seq, i_a, i_b, θ_e, ω_m) now, as a period answers its SENSORS frame
+        (hil.engine.replay feeds a log's frames to the node this way); the trace row, as control_step."""
+        self._sensors = sensors
+        return self.control_step()
+
+    def control_step(self) -> int | None:
+        """Answer the newest SENSORS frame: compute (when RUNNING) and send VOLTAGE; the trace row of
+        this answer, k − k0 (None when not RUNNING)."""
         seq, i_a, i_b, theta_e, omega_m = self._sensors
         self._row_t = None
         self._fresh = False
         self._stale = 0
-        if self._k < 0:
-            self._k = seq
+        if self.k < 0:
+            self.k = seq
         else:
-            self._k += (seq - self._k) % COUNTER_MODULO or COUNTER_MODULO
+            self.k += (seq - self.k) % COUNTER_MODULO or COUNTER_MODULO
         u_alpha = u_beta = 0.0
+        row = None
         if self.state is NodeState.RUNNING:
-            if self._k0 is None:
-                self._k0 = self._k
-            row = self._k - self._k0
+            if self.k0 is None:
+                self.k0 = self.k
+            row = self.k - self.k0
             t = row * self.ts_s
             try:
                 u_alpha, u_beta = self.task.step(t, i_a, i_b, theta_e, omega_m)
@@ -276,6 +286,7 @@ class ControllerNode:
                 self.trace.record(row, t, self._row_values)
                 self._row_t = t
         self.send_voltage(seq, u_alpha, u_beta)
+        return row
 
     def send_voltage(self, seq: int, u_alpha: float, u_beta: float) -> None:
         """Encode and send; a value the wire cannot carry trips RANGE and sends zero instead."""

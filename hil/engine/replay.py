@@ -1,16 +1,18 @@
-"""Open-loop replay of a CAN log: the recorded inputs of one node fed to a fresh copy, its answers compared.
+"""Open-loop replay of a CAN log: the recorded inputs of one node fed to a fresh node of the same class
+(ControllerNode, PlantNode) on a stand-in bus, its answers compared.
 
 - Controller (`replay_controller`): each logged VOLTAGE answers one SENSORS frame (its ``seq_echo``);
-  that SENSORS frame goes through the controller node's own steps — the Receiver's checks, k
-  unwrapped from the 4-bit seq, the clock started at the first SENSORS answered while RUNNING
-  (t = (k − k0)·Ts), ``ControlTask.step(t, i_a, i_b, θ_e, ω_m)``, ``Codec.encode_voltage`` — and
-  the VOLTAGE it would send is compared with the logged one.  HOST_COMMAND frames (enable,
-  disable, clear, set speed, select controller) and the plant's state frames (a plant fault trips
-  PEER) act on the copy as on the node, in log order.  Whether the node started RUNNING (`up`,
-  `controller --enable`) or DISABLED is read from its first state report (CTRL_STATUS page 0 or
-  HEARTBEAT_CTRL).  A fault the node latched for a reason a log cannot show (watchdog, bus,
-  plant gone) is taken from its state reports: from that report on the copy is in FAULT too, and
-  the zero answers just before it are left out of the comparison (they follow the trip).
+  that SENSORS frame, once the Receiver's checks passed it, is answered by a ControllerNode built from
+  the scenario on a stand-in bus (`ControllerNode.answer`: k unwrapped from the 4-bit seq, the clock
+  started at the first SENSORS answered while RUNNING, t = (k − k0)·Ts, ``ControlTask.step``, the
+  RANGE check of ``send_voltage``), and the VOLTAGE frame it sends is compared with the logged one.
+  HOST_COMMAND frames (enable, disable, clear, set speed, select controller) and the plant's state
+  frames (a plant fault trips PEER) go to the node's own `handle`, in log order.  Whether the node
+  started RUNNING (`up`, `controller --enable`) or DISABLED is read from its first state report
+  (CTRL_STATUS page 0 or HEARTBEAT_CTRL).  A fault the node latched for a reason a log cannot show
+  (watchdog, bus, plant gone) is taken from its state reports: from that report on the node is in
+  FAULT too, and the zero answers just before it are left out of the comparison (they follow the trip);
+  a report of NONFINITE or RANGE only is not taken over (the replayed node must trip there itself).
   Repeated answers (a lockstep resend, the zero frame at shutdown) are not ticks.
 - Plant (`replay_plant`): the logged frames the plant consumes (VOLTAGE, HOST_COMMAND,
   HEARTBEAT_CTRL) go to a plant emulator node built from the scenario, period by period, and the
@@ -33,19 +35,16 @@ from pathlib import Path
 import can
 import numpy as np
 
-from controllers import ControllerFault
 from drivers.e2e import COUNTER_MODULO
-from drivers.protocol import Codec, Command, ControllerKind, Fault, Msg, NodeState, Receiver
+from drivers.protocol import Codec, Fault, Msg, NodeState, Receiver
 from hil.config.plant import node_cfg_from_scenario
 from hil.config.scenario import Scenario
-from hil.engine.control_task import ControlTask
+from hil.engine.controller_node import CONSUMES as CONTROLLER_CONSUMES
+from hil.engine.controller_node import ControllerNode
 from hil.errors import BenchError
+from plant_emulator.node import CONSUMES as PLANT_CONSUMES
+from plant_emulator.node import PlantNode
 
-#: the frames a controller node consumes (hil.engine.controller_node.CONSUMES)
-CONTROLLER_CONSUMES = (Msg.SENSORS, Msg.HOST_COMMAND, Msg.PLANT_STATUS, Msg.HEARTBEAT_PLANT)
-#: the frames a plant node consumes (plant_emulator.node.CONSUMES)
-PLANT_CONSUMES = (Msg.VOLTAGE, Msg.HOST_COMMAND, Msg.HEARTBEAT_CTRL)
-CONTROLLER_OF_KIND = {ControllerKind.BACKSTEPPING: "backstepping", ControllerKind.CASCADE_PI: "cascade-pi"}
 VOLTAGE_SIGNALS = ("u_alpha", "u_beta")
 SENSOR_SIGNALS = ("i_a", "i_b", "theta_e", "omega_m")
 #: signals that are angles: a difference wraps at the signal's span
@@ -164,86 +163,51 @@ def _lsb_and_units(codec: Codec, msg: Msg, names: Sequence[str]) -> tuple[tuple[
     return tuple(abs(s.scale) for s in signals), tuple(s.unit or "" for s in signals)
 
 
+class _LogBus:
+    """A stand-in bus for a replayed node: `recv` hands out the frames released so far (those of
+    `consumes`), `send` keeps the last frame of `kept`, which `take` hands over."""
+
+    def __init__(self, codec: Codec, consumes: Iterable[Msg], kept: Msg) -> None:
+        self._ids = {msg: codec.ids[msg] for msg in consumes}
+        self._kept_id = codec.ids[kept]
+        self._pending: list[can.Message] = []
+        self._next = 0
+        self._sent: bytes | None = None
+
+    def release(self, frames: Iterable[LoggedFrame]) -> None:
+        for f in frames:
+            if f.msg in self._ids:
+                self._pending.append(can.Message(arbitration_id=self._ids[f.msg], data=f.data, is_extended_id=False,
+                                                 timestamp=f.timestamp_s))
+
+    def recv(self, timeout: float | None = None) -> can.Message | None:
+        if self._next < len(self._pending):
+            self._next += 1
+            return self._pending[self._next - 1]
+        return None
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        if msg.arbitration_id == self._kept_id:
+            self._sent = bytes(msg.data)
+
+    def take(self) -> bytes | None:
+        """The `kept` frame the node sent since the last call (None: it sent none)."""
+        sent, self._sent = self._sent, None
+        return sent
+
+    @property
+    def state(self) -> can.BusState:
+        return can.BusState.ACTIVE
+
+    def shutdown(self) -> None:
+        """Nothing to release."""
+
+
 # ---- controller ------------------------------------------------------------------------------
 
-
-class _ControllerCopy:
-    """The controller node's reaction to frames, mirrored from hil.engine.controller_node.ControllerNode
-    (handle → command/_plant_state, control_step, send_voltage, trip): no bus, no timing."""
-
-    def __init__(self, scenario: Scenario, controller: str | None, codec: Codec, running: bool) -> None:
-        self.scenario = scenario
-        self.codec = codec
-        self.ts_s = scenario.run.ts_s
-        self.task = ControlTask(scenario, controller)
-        self.state = NodeState.DISABLED
-        self.faults = Fault(0)
-        self.fault_log: list[str] = []
-        self.k = -1
-        self.k0: int | None = None
-        if running:
-            self.enable()
-
-    def enable(self) -> None:
-        if self.state is NodeState.DISABLED:
-            self.task.reset()
-            self.state = NodeState.RUNNING
-
-    def trip(self, fault: Fault, reason: str) -> None:
-        if fault & ~self.faults:
-            self.fault_log.append(f"tick {self.k - (self.k0 or 0)}: {reason}")
-        self.faults |= fault
-        self.state = NodeState.FAULT
-
-    def command(self, values: dict) -> None:
-        cmd = int(values["command"])
-        if cmd == Command.ENABLE:
-            self.enable()
-        elif cmd == Command.DISABLE:
-            if self.state is NodeState.RUNNING:
-                self.state = NodeState.DISABLED
-        elif cmd == Command.CLEAR_FAULT:
-            if self.state is NodeState.FAULT:
-                self.faults = Fault(0)
-                self.state = NodeState.DISABLED
-        elif cmd == Command.SET_SPEED:
-            self.task.override_setpoint = float(values["omega_m_ref"])
-        elif cmd == Command.SELECT_CONTROLLER and self.state is not NodeState.RUNNING:
-            name = CONTROLLER_OF_KIND[ControllerKind(int(values["controller"]))]
-            if name != self.task.controller_name:
-                override = self.task.override_setpoint
-                self.task = ControlTask(self.scenario, name)
-                self.task.override_setpoint = override
-
-    def plant_state(self, state: int, faults: int) -> None:
-        if faults and self.state is NodeState.RUNNING:
-            self.trip(Fault.PEER, f"plant reports faults {faults:#x} (state {NodeState(state).name})")
-
-    def answer(self, sensors: tuple) -> tuple[int | None, float, float]:
-        """(trace row or None when not RUNNING, u_α, u_β as decoded from the VOLTAGE frame it sends)."""
-        seq, i_a, i_b, theta_e, omega_m = sensors
-        if self.k < 0:
-            self.k = seq
-        else:
-            self.k += (seq - self.k) % COUNTER_MODULO or COUNTER_MODULO
-        u_alpha = u_beta = 0.0
-        row = None
-        if self.state is NodeState.RUNNING:
-            if self.k0 is None:
-                self.k0 = self.k
-            row = self.k - self.k0
-            try:
-                u_alpha, u_beta = self.task.step(row * self.ts_s, i_a, i_b, theta_e, omega_m)
-            except (ControllerFault, ArithmeticError, ValueError) as exc:
-                self.trip(Fault.NONFINITE, str(exc))
-                u_alpha = u_beta = 0.0
-        try:
-            data = self.codec.encode_voltage(seq, u_alpha, u_beta)
-        except Exception as exc:  # as the node: a value the wire cannot carry is never sent
-            self.trip(Fault.RANGE, f"VOLTAGE not encodable ({exc}); sent zero instead")
-            data = self.codec.encode_voltage(seq, 0.0, 0.0)
-        _, _, u_alpha, u_beta = self.codec.decode_voltage(data)
-        return row, u_alpha, u_beta
+#: faults the replayed node reaches from the logged inputs alone (its control step): a state report
+#: latching only these is not taken over — the node must trip there itself, or the answers diverge
+_FAULTS_FROM_THE_LOG = Fault.NONFINITE | Fault.RANGE
 
 
 def _first_state_report(frames: Iterable[LoggedFrame], codec: Codec) -> NodeState | None:
@@ -251,14 +215,14 @@ def _first_state_report(frames: Iterable[LoggedFrame], codec: Codec) -> NodeStat
     for frame in frames:
         if frame.msg is Msg.HOST_COMMAND:
             return None
-        state = _reported_state(frame, codec)
-        if state is not None:
-            return state
+        report = _reported_state(frame, codec)
+        if report is not None:
+            return report[0]
     return None
 
 
-def _reported_state(frame: LoggedFrame, codec: Codec) -> NodeState | None:
-    """The state a CTRL_STATUS page 0 or HEARTBEAT_CTRL frame reports (None for other frames, bad ones)."""
+def _reported_state(frame: LoggedFrame, codec: Codec) -> tuple[NodeState, Fault] | None:
+    """(state, fault bits) a CTRL_STATUS page 0 or HEARTBEAT_CTRL frame reports (None for other frames, bad ones)."""
     if frame.msg not in (Msg.CTRL_STATUS, Msg.HEARTBEAT_CTRL):
         return None
     try:
@@ -267,7 +231,7 @@ def _reported_state(frame: LoggedFrame, codec: Codec) -> NodeState | None:
         return None
     if frame.msg is Msg.CTRL_STATUS and int(values["page"]) != 0:
         return None
-    return NodeState(int(values["state"]))
+    return NodeState(int(values["state"])), Fault(int(values["faults"]))
 
 
 def replay_controller(frames: Sequence[LoggedFrame], scenario: Scenario, *, controller: str | None = None,
@@ -275,9 +239,13 @@ def replay_controller(frames: Sequence[LoggedFrame], scenario: Scenario, *, cont
     """Feed the logged SENSORS frames to the scenario's controller (or `controller`) and compare its VOLTAGE answers."""
     codec = Codec(node_id)
     first_state = _first_state_report(frames, codec)
-    copy = _ControllerCopy(scenario, controller, Codec(node_id), running=first_state is NodeState.RUNNING)
-    receiver = Receiver(codec, CONTROLLER_CONSUMES)
-    notes = [f"controller {copy.task.controller_name}, started "
+    bus = _LogBus(codec, (), kept=Msg.VOLTAGE)
+    node = ControllerNode(bus, Codec(node_id), scenario, controller=controller)
+    if first_state is NodeState.RUNNING:
+        node.enable()
+    sensors_receiver = Receiver(codec, (Msg.SENSORS,))
+    ids = {msg: codec.ids[msg] for msg in CONTROLLER_CONSUMES}
+    notes = [f"controller {node.task.controller_name}, started "
              f"{'RUNNING' if first_state is NodeState.RUNNING else 'DISABLED'} (the node's first state report)"]
     accepted: dict[int, tuple[int, tuple]] = {}  # seq → (index of the accepted SENSORS frame, values)
     n_accepted = 0
@@ -290,18 +258,13 @@ def replay_controller(frames: Sequence[LoggedFrame], scenario: Scenario, *, cont
     since_report = 0  # rows since the node's last state report
     for frame in frames:
         kind = frame.msg
-        if kind in CONTROLLER_CONSUMES:
-            got = receiver.receive(codec.ids[kind], frame.data)
-            if got is None:
-                continue
-            values = got[1]
-            if kind is Msg.SENSORS:
-                accepted[values[0]] = (n_accepted, values)
+        if kind is Msg.SENSORS:
+            got = sensors_receiver.receive(ids[kind], frame.data)
+            if got is not None:
+                accepted[got[1][0]] = (n_accepted, got[1])
                 n_accepted += 1
-            elif kind is Msg.HOST_COMMAND:
-                copy.command(values)
-            elif kind is Msg.HEARTBEAT_PLANT or int(values["page"]) == 0:
-                copy.plant_state(int(values["state"]), int(values["faults"]))
+        elif kind in ids:
+            node.handle(can.Message(arbitration_id=ids[kind], data=frame.data, is_extended_id=False))
         elif kind is Msg.VOLTAGE:
             try:
                 seq_echo, _, u_alpha, u_beta = codec.decode_voltage(frame.data)
@@ -311,29 +274,32 @@ def replay_controller(frames: Sequence[LoggedFrame], scenario: Scenario, *, cont
             if sensors is None or index <= answered:
                 continue  # a repeated answer (lockstep resend, zero at shutdown, watchdog zero)
             answered = index
-            row, u_alpha_r, u_beta_r = copy.answer(sensors)
-            ks.append(copy.k)
+            row = node.answer(sensors)
+            _, _, u_alpha_r, u_beta_r = codec.decode_voltage(bus.take())
+            ks.append(node.k)
             rows.append(row)
             logged.append((u_alpha, u_beta))
             replayed.append((u_alpha_r, u_beta_r))
             compared.append(True)
             since_report += 1
         else:
-            state = _reported_state(frame, codec)
-            if state is None:
+            report = _reported_state(frame, codec)
+            if report is None:
                 continue
-            if state is NodeState.FAULT and copy.state is not NodeState.FAULT:
+            state, faults = report
+            if (state is NodeState.FAULT and node.state is not NodeState.FAULT
+                    and (not faults or faults & ~_FAULTS_FROM_THE_LOG)):
                 _leave_out_zero_answers(logged, compared, since_report)
-                copy.state = NodeState.FAULT
+                node.state = NodeState.FAULT  # latched for a reason the log cannot show: no fault bit to add
                 notes.append(f"the recorded node reports FAULT after tick {_last_tick(rows)}; "
                              "its zero answers since its previous state report are not compared")
             since_report = 0
     if not ks:
         raise BenchError("the log has no VOLTAGE frame answering a SENSORS frame: nothing to compare "
                          "(a log of this controller node, or of the whole bus, has both)")
-    notes.extend(copy.fault_log)
+    notes.extend(node.fault_log)
     lsb, units = _lsb_and_units(codec, Msg.VOLTAGE, VOLTAGE_SIGNALS)
-    k0 = copy.k0 if copy.k0 is not None else ks[0]
+    k0 = node.k0 if node.k0 is not None else ks[0]
     tick = np.array([k - k0 for k in ks], dtype=np.int64)
     return Comparison("controller", VOLTAGE_SIGNALS, units, lsb, tick, tick * scenario.run.ts_s,
                       np.array(logged, dtype=float), np.array(replayed, dtype=float), np.array(compared, dtype=bool),
@@ -354,45 +320,6 @@ def _last_tick(rows: list) -> str:
 
 
 # ---- plant -------------------------------------------------------------------------------------
-
-
-class _LogBus:
-    """A stand-in bus for the plant node: `recv` hands out the frames released so far, `send` keeps SENSORS."""
-
-    def __init__(self, codec: Codec) -> None:
-        self._codec = codec
-        self._ids = {msg: codec.ids[msg] for msg in PLANT_CONSUMES}
-        self._pending: list[can.Message] = []
-        self._next = 0
-        self._sent: bytes | None = None
-
-    def release(self, frames: Iterable[LoggedFrame]) -> None:
-        for f in frames:
-            if f.msg in self._ids:
-                self._pending.append(can.Message(arbitration_id=self._ids[f.msg], data=f.data, is_extended_id=False,
-                                                 timestamp=f.timestamp_s))
-
-    def recv(self, timeout: float | None = None) -> can.Message | None:
-        if self._next < len(self._pending):
-            self._next += 1
-            return self._pending[self._next - 1]
-        return None
-
-    def send(self, msg: can.Message, timeout: float | None = None) -> None:
-        if msg.arbitration_id == self._codec.ids[Msg.SENSORS]:
-            self._sent = bytes(msg.data)
-
-    def take_sensors(self) -> bytes | None:
-        """The SENSORS frame the plant sent since the last call (None: it sent none)."""
-        sent, self._sent = self._sent, None
-        return sent
-
-    @property
-    def state(self) -> can.BusState:
-        return can.BusState.ACTIVE
-
-    def shutdown(self) -> None:
-        """Nothing to release."""
 
 
 def _periods(frames: Sequence[LoggedFrame], codec: Codec) -> tuple[list[int], list[LoggedFrame], list[list[LoggedFrame]]]:
@@ -419,13 +346,11 @@ def _periods(frames: Sequence[LoggedFrame], codec: Codec) -> tuple[list[int], li
 def replay_plant(frames: Sequence[LoggedFrame], scenario: Scenario, *, node_id: int = 1, mode: str | None = None,
                  tolerance_lsb: float = 1.0) -> Comparison:
     """Feed the logged VOLTAGE (and command) frames to the scenario's plant emulator and compare its SENSORS."""
-    from plant_emulator.node import PlantNode
-
     codec = Codec(node_id)
     mode = mode or scenario.run.mode
     ks, logged_frames, groups = _periods(frames, codec)
     cfg = node_cfg_from_scenario(scenario, node_id=node_id)
-    bus = _LogBus(codec)
+    bus = _LogBus(codec, PLANT_CONSUMES, kept=Msg.SENSORS)
     node = PlantNode(bus, scenario.plant, cfg)
     notes = [f"plant of {scenario.path}, {mode}"]
     if ks[0] != 0:
@@ -453,7 +378,7 @@ def _plant_lockstep(node, bus: _LogBus, groups: list[list[LoggedFrame]], n_perio
     sent = []
     for k in range(n_periods):
         node.start(k * ts)
-        sent.append(bus.take_sensors())
+        sent.append(bus.take())
         bus.release(groups[k + 1])
         if not node.read(0.0) and node.state is NodeState.RUNNING:
             node.watchdog_expired()  # the recorded plant waited for VOLTAGE k in vain
@@ -477,6 +402,6 @@ def _plant_realtime(node, bus: _LogBus, groups: list[list[LoggedFrame]], n_perio
             node.read(0.0)
             node.start((k * divider + i) * dt)
             if i == 0:
-                sent.append(bus.take_sensors())
+                sent.append(bus.take())
             node.update()
     return sent

@@ -156,10 +156,10 @@ def test_host_commands_in_the_log_act_on_the_replayed_controller(tmp_path):
                               is_extended_id=False))
 
     def steer() -> None:
-        for when, cmd, values in ((lambda: node._k >= 40, Command.ENABLE, {}),
+        for when, cmd, values in ((lambda: node.k >= 40, Command.ENABLE, {}),
                                   (lambda: node.rows >= 150, Command.SET_SPEED, {"omega_m_ref": 50.0}),
                                   (lambda: node.rows >= 300, Command.DISABLE, {}),
-                                  (lambda: node._k >= node._k0 + 340, Command.ENABLE, {})):
+                                  (lambda: node.k >= node.k0 + 340, Command.ENABLE, {})):
             while not when() and not node.done():
                 time.sleep(0.001)
             command(cmd, **values)
@@ -183,6 +183,22 @@ def test_host_commands_in_the_log_act_on_the_replayed_controller(tmp_path):
     assert np.count_nonzero(result.logged.any(axis=1)) > 300  # it did run
     assert (result.tick < 0).sum() >= 40  # the zero answers while DISABLED, before its clock started
 
+
+def test_a_controller_fault_in_the_log_is_the_replayed_nodes_own(tmp_path, capsys):
+    """k1 = 1e12 trips NONFINITE mid-run; the node's immediate FAULT heartbeat is logged ahead of that
+    tick's zero answer, yet the replayed node trips there by itself (its own reason in the notes), and
+    the same log against the shipped gains diverges before it."""
+    out = tmp_path / "run"
+    report = _up(out, "scenarios/speed-step.toml", "--duration", "0.5", "--set", "controller.backstepping.k1=1e12")
+    capsys.readouterr()
+    assert report["state"] == "FAULT" and "is not finite" in report["faults"][0]
+    assert main(["replay", str(out / "bus.blf"), "--json", "--no-figure"]) == status.PASSED
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["bit_exact"] and summary["rows_compared"] == summary["rows"]
+    assert report["faults"][0] in summary["notes"]  # "t=… s: controller fault: … is not finite …", the node's words
+    assert not any("reports FAULT" in note for note in summary["notes"])
+    assert main(["replay", str(out / "bus.blf"), "--scenario", str(SPEED_STEP), "--json", "--no-figure"]) == status.FAILED
+    assert json.loads(capsys.readouterr().out)["first_divergent"]["tick"] < report["ticks"]  # the trip's row
 
 def _zeroed_after(frames: list[LoggedFrame], tick: int, report_after: int | None) -> list[LoggedFrame]:
     """The log as if the node had latched a fault the log cannot show at VOLTAGE number `tick`: zero voltage
