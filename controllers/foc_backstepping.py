@@ -185,6 +185,7 @@ class BacksteppingFoc:
         machine = self.machine
         i_d, i_q = park(*clarke(i_a, i_b), theta_e)
         g_1 = self._kt_J + self._kr_J * i_d
+        omega_m_meas = omega_m
         estimator = self.estimator
         if estimator is not None:
             if not self._started:
@@ -266,7 +267,7 @@ class BacksteppingFoc:
                           "d_hat_1": d_hat_1, "d_hat_2": d_hat_2})
 
         s = self.signals
-        s.write_loop(omega_m_ref, omega_m, eta_1, eta_2, i_d, i_q, i_q_ref, u_d_lim, u_q_lim,
+        s.write_loop(omega_m_ref, omega_m, omega_m_meas, eta_1, eta_2, i_d, i_q, i_q_ref, u_d_lim, u_q_lim,
                      sat_voltage, sat_current)
         s.alpha_hat_1 = alpha_hat_1
         s.e_1 = self.filter.e

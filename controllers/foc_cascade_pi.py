@@ -107,6 +107,7 @@ class CascadePiFoc:
              omega_m_ref: float, omega_m_ref_dot: float, dt: float) -> tuple[float, float]:
         machine = self.machine
         i_d, i_q = park(*clarke(i_a, i_b), theta_e)
+        omega_m_meas = omega_m
         estimator = self.estimator
         if estimator is not None:
             if not self._started:
@@ -140,6 +141,6 @@ class CascadePiFoc:
             check_finite({"u_alpha": u_alpha, "u_beta": u_beta, "pi_speed.integral": self.pi_speed.integral,
                           "pi_d.integral": self.pi_d.integral, "pi_q.integral": self.pi_q.integral})
 
-        self.signals.write_loop(omega_m_ref, omega_m, -error_speed, -error_q, i_d, i_q, i_q_ref,
+        self.signals.write_loop(omega_m_ref, omega_m, omega_m_meas, -error_speed, -error_q, i_d, i_q, i_q_ref,
                                 u_d_lim, u_q_lim, sat_voltage, sat_current)
         return u_alpha, u_beta

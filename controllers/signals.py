@@ -20,7 +20,8 @@ class SignalSpec:
 #: the FOC signal contract, shared by both controllers (NaN where a signal does not apply)
 CONTRACT = (
     SignalSpec("omega_m_ref", "rad/s", "speed reference ω_ref (prefilter output), mechanical"),
-    SignalSpec("omega_m", "rad/s", "mechanical speed ω_m the law uses: measured, or estimated (speed_estimator)"),
+    SignalSpec("omega_m", "rad/s", "mechanical speed ω_m the law uses: the measurement, or its estimate (speed_estimator)"),
+    SignalSpec("omega_m_meas", "rad/s", "measured mechanical speed (the SENSORS frame's ω_m, as the sensor quantised it)"),
     SignalSpec("eta_1", "rad/s", "speed tracking error η_1 = ω_m − ω_ref"),
     SignalSpec("eta_2", "A", "q-current tracking error η_2 = i_q − αhat_1"),
     SignalSpec("i_d", "A", "measured d-axis current"),
@@ -85,12 +86,14 @@ class FocSignals:
         for name in self.__slots__:
             setattr(self, name, math.nan)
 
-    def write_loop(self, omega_m_ref: float, omega_m: float, eta_1: float, eta_2: float, i_d: float,
-                   i_q: float, i_q_ref: float, u_d: float, u_q: float, sat_voltage: bool,
+    def write_loop(self, omega_m_ref: float, omega_m: float, omega_m_meas: float, eta_1: float, eta_2: float,
+                   i_d: float, i_q: float, i_q_ref: float, u_d: float, u_q: float, sat_voltage: bool,
                    sat_current: bool) -> None:
-        """The signals both controllers have: references, errors, currents, limited voltage, flags."""
+        """The signals both controllers have: references, speeds (used and measured), errors, currents,
+        limited voltage, flags."""
         self.omega_m_ref = omega_m_ref
         self.omega_m = omega_m
+        self.omega_m_meas = omega_m_meas
         self.eta_1 = eta_1
         self.eta_2 = eta_2
         self.i_d = i_d

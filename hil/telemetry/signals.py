@@ -39,6 +39,7 @@ def _group(*rows: tuple[str, str, str, str]) -> tuple[Signal, ...]:
 CONTROLLER_PATHS = {
     "omega_m_ref": "speed/omega_m_ref",
     "omega_m": "speed/omega_m",
+    "omega_m_meas": "speed/omega_m_meas",
     "eta_1": "speed/eta_1",
     "eta_2": "current/eta_2",
     "i_d": "current/i_d",
@@ -130,7 +131,7 @@ class Panel:
 
 #: the dashboard's and the figure set's panels, in display order
 PANELS = (
-    Panel("speed", "Speed tracking", "ω [rad/s]", ("omega_m_ref", "omega_m", "omega_m_true")),
+    Panel("speed", "Speed tracking", "ω [rad/s]", ("omega_m_ref", "omega_m", "omega_m_meas", "omega_m_true")),
     Panel("speed_error", "Speed error η_1", "η_1 [rad/s]", ("eta_1",)),
     Panel("currents", "Currents and reference", "i [A]", ("i_d", "i_q", "i_d_ref", "i_q_ref", "alpha_hat_1")),
     Panel("filter", "Filter error e_1 and bound ±w_1", "e_1 [A]", ("e_1", "w_1", "-w_1")),

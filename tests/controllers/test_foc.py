@@ -179,6 +179,17 @@ def test_signals_follow_the_contract(cls):
         assert math.isnan(values[name]) == (cls is CascadePiFoc)
 
 
+@pytest.mark.parametrize("controller", ["backstepping", "cascade-pi"])
+def test_the_speed_the_law_uses_and_the_measured_speed_are_both_published(controller):
+    """omega_m is the estimate the law runs on, omega_m_meas the SENSORS speed beside it; off, they are one."""
+    estimated = speed_step(controller).traces
+    apart = np.abs(estimated["omega_m"] - estimated["omega_m_meas"])
+    assert apart.max() > 0.05 and np.all(np.isfinite(apart))
+    truth = estimated["omega_m_true"]
+    assert np.abs(estimated["omega_m_meas"] - truth)[100:].max() < 5.0  # the measurement follows the machine
+    measured = speed_step(controller, speed_estimator=False).traces
+    assert np.array_equal(measured["omega_m"], measured["omega_m_meas"])
+
 @pytest.mark.parametrize("cls", [BacksteppingFoc, CascadePiFoc])
 @pytest.mark.parametrize("bad", [0, 3, 4])
 def test_non_finite_input_raises_controller_fault(cls, bad):

@@ -25,6 +25,7 @@ class FakeSignals:
         t = k * TS
         self.omega_m_ref = 100.0 * (1.0 - math.exp(-t / 0.05))
         self.omega_m = self.omega_m_ref + 2.0 * math.exp(-t / 0.1) * math.sin(40.0 * t)
+        self.omega_m_meas = self.omega_m + 0.1 * math.sin(900.0 * t)
         self.eta_1 = self.omega_m - self.omega_m_ref
         self.eta_2 = 0.01 * math.cos(30.0 * t)
         self.i_d = 0.001 * k % 0.5

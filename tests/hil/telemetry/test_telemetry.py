@@ -169,7 +169,7 @@ def test_a_controller_row_of_the_wrong_length_is_refused_naming_the_signals(tmp_
     sink = open_sink(SinkSpec("save", path=tmp_path / "o.rrd"))
     fake = FakeSignals()
     with TelemetryRecorder(sink.stream) as rec:
-        with pytest.raises(ValueError, match=r"has 22 values \(omega_m_ref, .*d_hat_2\), got 20.*snapshot"):
+        with pytest.raises(ValueError, match=r"has 23 values \(omega_m_ref, .*d_hat_2\), got 20.*snapshot"):
             rec.record_controller(0.0, fake.snapshot()[:20])
         for k in range(5):
             fake.update(k)
