@@ -24,7 +24,6 @@ from __future__ import annotations
 import atexit
 import importlib.util
 import re
-import threading
 import time
 from collections import deque
 from pathlib import Path
@@ -33,6 +32,7 @@ from typing import Any
 import can
 
 from drivers.errors import CanLogError
+from drivers.periodic import PeriodicThread
 
 #: file suffix → what it is (the formats can.Logger writes and can.LogReader reads back)
 LOG_FORMATS = {
@@ -110,20 +110,18 @@ class FrameLog:
         self.frames_dropped = 0
         self.write_cpu_s = 0.0
         self.write_error = ""
-        self._stop = threading.Event()
         self._closed = False
-        self._thread = threading.Thread(target=self._write_loop, name=f"canlog-{self.path.name}", daemon=True)
-        self._thread.start()
+        self._writer_thread = PeriodicThread(f"canlog-{self.path.name}", WRITE_PERIOD_S, self._write_period)
         atexit.register(self.close)
 
     # ---- writer side -----------------------------------------------------------------------
-    def _write_loop(self) -> None:
-        while not self._stop.wait(WRITE_PERIOD_S):
-            if len(self._queue) >= MAX_BACKLOG_FRAMES:
-                self.add = self._count_dropped
-            self.write_pending(WRITE_SLICE_S)
-            if len(self._queue) < MAX_BACKLOG_FRAMES:
-                self.add = self._queue.append
+    def _write_period(self) -> None:
+        """One wake of the writer thread: refuse frames while the backlog is full, write in slices."""
+        if len(self._queue) >= MAX_BACKLOG_FRAMES:
+            self.add = self._count_dropped
+        self.write_pending(WRITE_SLICE_S)
+        if len(self._queue) < MAX_BACKLOG_FRAMES:
+            self.add = self._queue.append
 
     def _count_dropped(self, _msg: can.Message) -> None:
         self.frames_dropped += 1
@@ -172,9 +170,7 @@ class FrameLog:
         if self._closed:
             return
         self._closed = True
-        self._stop.set()
-        if self._thread.is_alive() and threading.current_thread() is not self._thread:
-            self._thread.join()
+        self._writer_thread.stop()
         self.write_pending()
         try:
             self._writer.stop()

@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import atexit
 import dataclasses
-import threading
 import time
 from collections import deque
 
@@ -31,6 +30,7 @@ import pyarrow as pa
 import rerun as rr
 from rerun_bindings import send_arrow_chunk
 
+from drivers.periodic import PeriodicThread
 from hil.telemetry import signals as sig
 
 _NS_PER_S = 1e9
@@ -67,10 +67,8 @@ class TelemetryRecorder:
         self._w_1_column = [s.name for s in self._ctrl_group].index("w_1")
         self._paths = {s.name: sig.entity_path(self.prefix, s.path) for s in sig.TIME_SERIES}
         self._styled: set[str] = set()
-        self._stop = threading.Event()
         self._closed = False
-        self._thread = threading.Thread(target=self._ship_loop, name=f"telemetry-{self.prefix or 'root'}", daemon=True)
-        self._thread.start()
+        self._shipper = PeriodicThread(f"telemetry-{self.prefix or 'root'}", batch_period_s, self.ship_pending)
         atexit.register(self.close)
 
     # ---- tick side -------------------------------------------------------------------------
@@ -203,16 +201,6 @@ class TelemetryRecorder:
         self.ship_cpu_s += time.thread_time() - cpu0
         return taken
 
-    def _ship_loop(self) -> None:
-        """Ship every batch_period_s on a fixed grid (a slow batch shortens the next wait)."""
-        next_s = time.monotonic()
-        while True:
-            next_s += self.batch_period_s
-            if self._stop.wait(max(0.0, next_s - time.monotonic())):
-                break
-            self.ship_pending()
-        self.ship_pending()
-
     # ---- end -------------------------------------------------------------------------------
     @property
     def backlog_rows(self) -> int:
@@ -233,9 +221,7 @@ class TelemetryRecorder:
         if self._closed:
             return
         self._closed = True
-        self._stop.set()
-        if self._thread.is_alive() and threading.current_thread() is not self._thread:
-            self._thread.join()
+        self._shipper.stop()
         self.ship_pending()
         self.stream.flush(timeout_sec=10.0)
         atexit.unregister(self.close)

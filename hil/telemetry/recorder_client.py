@@ -37,6 +37,7 @@ from pathlib import Path
 
 import can
 
+from drivers.periodic import PeriodicThread
 from hil.errors import BenchError, exit_text
 from hil.telemetry import signals as sig
 from hil.telemetry.shm_ring import CAN_FRAME, CONTROLLER_ROW, CONTROLLER_VALUES, HAS_BUS, HAS_LOOP, HEADER_BYTES, MESSAGE_BYTES, \
@@ -345,14 +346,11 @@ class RecorderProcess:
             self._sources.append((log._queue, log._pack_frame, lambda _msg: log._producer.drop(0.0)))  # noqa: SLF001
         self.pack_errors = 0
         self.last_pack_error = ""
-        self._stop_packing = threading.Event()
-        self._packer = threading.Thread(target=self._pack_loop, name="telemetry-packer", daemon=True)
-        self._packer.start()
+        self._packer = PeriodicThread("telemetry-packer", PACK_PERIOD_S, self._pack_period)
 
     # ---- the packer thread -------------------------------------------------------------------
-    def _pack_loop(self) -> None:
-        while not self._stop_packing.wait(PACK_PERIOD_S):
-            self.pack_pending(PACK_SLICE_S)
+    def _pack_period(self) -> None:
+        self.pack_pending(PACK_SLICE_S)
 
     def pack_pending(self, slice_s: float | None = None) -> None:
         """Move every queued row and frame into its ring; with `slice_s`, sleep PACK_PAUSE_S after each
@@ -410,8 +408,7 @@ class RecorderProcess:
         FINISH_TIMEOUT_S). Idempotent. Afterwards every stats() is final."""
         if self.outcome is not None:
             return
-        self._stop_packing.set()
-        self._packer.join()
+        self._packer.stop()
         self.pack_pending()
         for recorder in self.recorders.values():
             recorder._finish()  # noqa: SLF001 - the process's own recorders
