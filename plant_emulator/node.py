@@ -13,7 +13,10 @@ voltage, send SENSORS k on control-period boundaries and the slow frames due), `
 
 - lockstep: start → read (wait for VOLTAGE k) → update, one control period each. Only the bus traffic
   paces the run, so two runs fed the same voltages give bit-identical trajectories. Before a controller
-  answered (INIT, DISABLED) SENSORS k is repeated every HANDSHAKE_RESEND_S; RUNNING and no VOLTAGE k
+  answered (INIT, DISABLED) SENSORS k is repeated every HANDSHAKE_RESEND_S. Afterwards, no VOLTAGE k
+  within LOST_FRAME_RESEND_S means SENSORS k or its answer was lost on the bus: SENSORS k is sent again
+  (counted in `sensors_resent`; the controller answers a repeat with the same VOLTAGE, and an answer that
+  comes twice is rejected as `seq`), so a lost frame costs that wait and nothing else. No VOLTAGE k
   within `lockstep_timeout_s` (wall clock) trips the watchdog and the period runs at 0 V.
 - fixed period (real time): read (drain, the newest valid VOLTAGE) → start → update, one plant period
   (T / plant_period_divider) per scheduler tick; deadlines the scheduler skipped are integrated first
@@ -60,6 +63,9 @@ SEQ_MODULO = 16
 POLL_S = 0.01
 #: lockstep, before any controller answered: repeat SENSORS k this often
 HANDSHAKE_RESEND_S = 0.05
+#: lockstep, a controller that has answered before: wall time without VOLTAGE k before SENSORS k is sent
+#: again [s]; well above any answer time of a live controller (a slow one only costs a `seq` rejection)
+LOST_FRAME_RESEND_S = 0.2
 #: the fault bit of each trip reason of plant_emulator.plant.Plant
 TRIP_FAULT = {"over_current": Fault.OVERCURRENT, "over_speed": Fault.OVERSPEED, "non_finite": Fault.NONFINITE}
 
@@ -158,6 +164,8 @@ class PlantNode:
         self._idle_ticks = 0
         self._accepted_before = 0
         self._resend_at = self._deadline = 0.0
+        #: lockstep resends of SENSORS k after LOST_FRAME_RESEND_S without its answer (frames lost on the bus)
+        self.sensors_resent = 0
 
     # ---- what hooks and the report read ------------------------------------------------------
 
@@ -215,7 +223,7 @@ class PlantNode:
         if self._j % self._divider == 0:
             self.sample_and_send()
         self.slow.service(t_s)
-        self._resend_at = t_s + HANDSHAKE_RESEND_S
+        self._resend_at = t_s + (HANDSHAKE_RESEND_S if self.state in _WAITING_STATES else LOST_FRAME_RESEND_S)
         self._deadline = t_s + self.cfg.lockstep_timeout_s
 
     def read(self, timeout_s: float) -> bool:
@@ -247,12 +255,12 @@ class PlantNode:
     def poll_s(self, now_s: float) -> float:
         """Lockstep: send the slow frames due; how long the next read may block (until a resend or the deadline)."""
         self.slow.service(now_s)
-        wake = min(self._deadline, self._resend_at) if self.state in _WAITING_STATES else self._deadline
-        return max(0.0, min(POLL_S, wake - now_s))
+        return max(0.0, min(POLL_S, min(self._deadline, self._resend_at) - now_s))
 
     def silence(self, now_s: float) -> bool:
         """Lockstep, no VOLTAGE yet: while no controller answers (INIT, DISABLED) repeat SENSORS k every
-        HANDSHAKE_RESEND_S and wait; past the deadline trip the watchdog: True, the period runs at 0 V."""
+        HANDSHAKE_RESEND_S and wait; once one has, repeat it every LOST_FRAME_RESEND_S (a frame lost on
+        the bus) until the deadline, then trip the watchdog: True, the period runs at 0 V."""
         if self.state in _WAITING_STATES:
             if now_s >= self._resend_at:
                 self.resend_sensors()
@@ -262,6 +270,10 @@ class PlantNode:
         if now_s >= self._deadline:
             self.watchdog_expired()
             return True
+        if now_s >= self._resend_at:
+            self.resend_sensors()
+            self.sensors_resent += 1
+            self._resend_at = now_s + LOST_FRAME_RESEND_S
         return False
 
     # ---- frames in ------------------------------------------------------------------------------

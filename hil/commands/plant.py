@@ -108,6 +108,7 @@ def summary(node: PlantNode, mode: str) -> dict:
         "faults": [f.name for f in Fault if f & node.faults],
         "rx": node.counters.as_dict(),
         "frames_lost_injected": node.frames_lost_injected,
+        "sensors_resent": node.sensors_resent,
         "tx_errors": node.endpoint.tx_errors,
         "rx_errors": node.endpoint.rx_errors,
         "bus_errors": node.bus_errors,

@@ -10,6 +10,7 @@ import threading
 import time
 
 import can
+import numpy as np
 import pytest
 
 from controllers import ControllerFault
@@ -239,6 +240,50 @@ def test_lockstep_trips_when_the_plant_is_gone(scenario, buses):
     assert node.state is NodeState.FAULT and node.faults & Fault.PEER
     assert "plant" in node.report()["faults"][0]
 
+
+
+class LosesOneFrame:
+    """Wraps a bus: the `nth` frame sent with ID `frame_id` is accepted and never delivered (lost on the wire)."""
+
+    def __init__(self, bus, frame_id, nth):
+        self.bus, self.frame_id, self.nth, self.seen = bus, frame_id, nth, 0
+
+    def send(self, msg, timeout=None):
+        if msg.arbitration_id == self.frame_id:
+            self.seen += 1
+            if self.seen == self.nth:
+                return None
+        return self.bus.send(msg, timeout)
+
+    def __getattr__(self, name):
+        return getattr(self.bus, name)
+
+
+@pytest.mark.parametrize("lost", [Msg.SENSORS, Msg.VOLTAGE])
+def test_a_frame_lost_in_lockstep_is_sent_again_and_the_run_is_the_lossless_one(scenario, lost):
+    """Without the resend the plant waited out the lockstep timeout and tripped WATCHDOG (and the
+    controller PEER); now it re-sends SENSORS k once and the trace is bit for bit the lossless run's."""
+    scenario = _short(scenario, 0.3)
+    codec = Codec(1)
+    runs = []
+    for nth in (None, 100):
+        name = f"ctrl-node-test-{next(_channels)}"
+        ctrl_bus, plant_bus = (can.Bus(interface="virtual", channel=name) for _ in range(2))
+        if nth is not None and lost is Msg.SENSORS:
+            plant_bus = LosesOneFrame(plant_bus, codec.ids[Msg.SENSORS], nth)
+        elif nth is not None:
+            ctrl_bus = LosesOneFrame(ctrl_bus, codec.ids[Msg.VOLTAGE], nth)
+        try:
+            runs.append(_lockstep(scenario, (ctrl_bus, plant_bus)))
+        finally:
+            ctrl_bus.shutdown()
+            plant_bus.shutdown()
+    (clean, clean_plant), (node, plant) = runs
+    assert node.report()["faults"] == [] and plant.faults == Fault(0)
+    assert clean_plant.sensors_resent == 0 and plant.sensors_resent == 1
+    assert node.rows == clean.rows == scenario.run.n_ticks
+    for name in ("u_q", "u_d", "omega_m", "i_q"):
+        assert np.array_equal(node.trace.view()[name], clean.trace.view()[name]), name
 
 def test_lockstep_keeps_answering_while_disabled_by_a_host(scenario):
     """DISABLE reaches both nodes; the lockstep plant then re-sends SENSORS until answered, and the
