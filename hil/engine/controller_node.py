@@ -16,7 +16,8 @@ State machine (NodeState of the DBC): DISABLED ──ENABLE──▶ RUNNING ─
 any fault ──▶ FAULT (latched, zero voltage on every answer) ──CLEAR_FAULT──▶ DISABLED.
 Faults: no fresh SENSORS for `stale_ticks` ticks (WATCHDOG), a non-finite or out-of-range value in
 the controller or on its way to the bus (NONFINITE / RANGE: the same CONTROL_FAULTS rule as offline,
-hil.engine.sil), plant fault bits or a dead plant (PEER), a bus that refuses reads (BUS).
+hil.engine.sil), plant fault bits or a dead plant (PEER), a bus that refuses reads, or sends because
+the interface is down or gone (BUS; drivers.endpoint).
 Stale ticks are counted from the first SENSORS frame on. Injected frame loss ([faults] frame_loss)
 is the plant node's job, for both directions, as in hil/engine/sil.py.
 """
