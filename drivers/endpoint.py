@@ -16,8 +16,9 @@
 A read the bus refuses (python-can raises on a downed SocketCAN interface or a bus-off) counts in
 `rx_errors` and calls `on_bus_failure(exc)` (each node latches its BUS fault there); the read then
 waits out its timeout, so a caller's pace survives an interface that fails at once, and returns nothing.
-A refused send counts in `tx_errors`; when its errno says the interface is down or gone
-(`INTERFACE_DOWN_ERRNOS`) it calls `on_bus_failure(exc)` as well. That is not a nicety: Linux reports an
+A refused send counts in `tx_errors`; when the operating system said the interface is down or gone
+(`interface_gone`: an OSError with an errno of INTERFACE_DOWN_ERRNOS behind python-can's error) it
+calls `on_bus_failure(exc)` as well. That is not a nicety: Linux reports an
 interface going down once per socket (ENETDOWN), to whichever call comes first, so a node whose send
 meets it first would otherwise never see a failed read. A full transmit queue (python-can's "Transmit
 buffer full", ENOBUFS) is only counted: it is congestion, and the frame is lost, not the bus.
@@ -39,6 +40,14 @@ from drivers.protocol import Codec, Msg, Receiver
 
 #: errnos of a send that mean the interface itself is unusable (down, unregistered, no such device).
 INTERFACE_DOWN_ERRNOS = frozenset({errno.ENETDOWN, errno.ENODEV, errno.ENXIO})
+
+
+def interface_gone(exc: can.CanError) -> bool:
+    """Whether `exc` is the operating system saying the interface is down or gone: python-can raises its
+    error from the OSError (SocketCAN; a serial adapter unplugged), whose errno is in INTERFACE_DOWN_ERRNOS.
+    Other interfaces' `error_code`s are vendor codes, not errnos, and are not read."""
+    cause = exc.__cause__
+    return isinstance(cause, OSError) and cause.errno in INTERFACE_DOWN_ERRNOS
 
 
 def page_count(codec: Codec, msg: Msg) -> int:
@@ -71,7 +80,7 @@ class Endpoint:
                           timeout=self._send_timeout_s)
         except can.CanError as exc:
             self.tx_errors += 1
-            if exc.error_code in INTERFACE_DOWN_ERRNOS:
+            if interface_gone(exc):
                 self._on_bus_failure(exc)
             return False
         self.frames_tx += 1

@@ -3,6 +3,7 @@ page counts and cycle times, and the bus-load meter."""
 
 import errno
 import itertools
+import os
 
 import can
 import pytest
@@ -23,14 +24,19 @@ def buses():
         bus.shutdown()
 
 
+def os_error(code: int) -> OSError:
+    """The OSError python-can's socketcan bus raises its CanOperationError from."""
+    return OSError(code, os.strerror(code))
+
+
 class Refusing:
     """A bus whose every send and read fails the way python-can's socketcan bus does on a downed interface."""
 
     def send(self, msg, timeout=None):
-        raise can.CanOperationError("Failed to transmit: Network is down", errno.ENETDOWN)
+        raise can.CanOperationError("Failed to transmit: Network is down", errno.ENETDOWN) from os_error(errno.ENETDOWN)
 
     def recv(self, timeout=None):
-        raise can.CanOperationError("Failed to receive: Network is down", errno.ENETDOWN)
+        raise can.CanOperationError("Failed to receive: Network is down", errno.ENETDOWN) from os_error(errno.ENETDOWN)
 
 
 class Congested:
@@ -41,7 +47,8 @@ class Congested:
         self.code = code
 
     def send(self, msg, timeout=None):
-        raise can.CanOperationError("Transmit buffer full", self.code)
+        cause = os_error(self.code) if self.code is not None else None
+        raise can.CanOperationError("Transmit buffer full", self.code) from cause
 
     def recv(self, timeout=None):
         return None
@@ -89,12 +96,22 @@ def test_a_downed_interface_is_a_bus_failure_on_every_refused_read_and_send():
 def test_a_send_to_a_vanished_interface_is_a_bus_failure(code):
     class Gone(Refusing):
         def send(self, msg, timeout=None):
-            raise can.CanOperationError("Failed to transmit: No such device", code)
+            raise can.CanOperationError("Failed to transmit: No such device", code) from os_error(code)
 
     failures = []
     endpoint = Endpoint(Gone(), Codec(1), [], on_bus_failure=failures.append)
     assert endpoint.send(Msg.VOLTAGE, bytes(6)) is False
     assert [f.error_code for f in failures] == [code]
+
+
+def test_a_vendor_error_code_that_looks_like_an_errno_is_no_bus_failure():
+    """An interface's own error codes (PCAN, Kvaser …) are not errnos: 100 from them is not ENETDOWN."""
+    class Vendor(Congested):
+        def send(self, msg, timeout=None):
+            raise can.CanOperationError("the driver refused the frame", errno.ENETDOWN)
+
+    endpoint = Endpoint(Vendor(None), Codec(1), [], on_bus_failure=pytest.fail)
+    assert endpoint.send(Msg.VOLTAGE, bytes(6)) is False and endpoint.tx_errors == 1
 
 
 @pytest.mark.parametrize("code", [None, errno.ENOBUFS])

@@ -390,7 +390,8 @@ def test_a_send_that_meets_a_downed_interface_latches_bus_and_zero_voltage(node,
     """Linux reports an interface going down once per socket, to whichever call comes first; when the
     SENSORS send takes it, the reads only fall silent, so the refused send must latch BUS itself."""
     def down(msg, timeout=None):
-        raise can.CanOperationError("Failed to transmit: Network is down", errno.ENETDOWN)
+        raise can.CanOperationError("Failed to transmit: Network is down", errno.ENETDOWN) from OSError(
+            errno.ENETDOWN, "Network is down")
 
     monkeypatch.setattr(node.endpoint.bus, "send", down)
     node.sample_and_send()

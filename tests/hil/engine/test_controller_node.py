@@ -125,7 +125,8 @@ class DownedInterface:
 
     def send(self, msg, timeout=None):
         if self.sends_down:
-            raise can.CanOperationError("Failed to transmit: Network is down", errno.ENETDOWN)
+            raise can.CanOperationError("Failed to transmit: Network is down", errno.ENETDOWN) from OSError(
+                errno.ENETDOWN, "Network is down")
         return self.bus.send(msg, timeout)
 
     def __getattr__(self, name):
