@@ -66,7 +66,7 @@ from controllers.gains import (GainError, require_below_sample_rate, require_fra
 from controllers.observer import DisturbanceObserver
 from controllers.pi import PiController, PiPars
 from controllers.signals import FocSignals
-from controllers.speed_estimator import SpeedEstimator, SpeedEstimatorPars
+from controllers.speed_estimator import speed_estimator_for
 from controllers.smoothing import adaptation_rate, filter_compensation, robust_term, smoothing_epsilon
 from controllers.transforms import clarke, park
 
@@ -140,10 +140,7 @@ class BacksteppingFoc:
         self.pi_d = PiController(PiPars(kp=gains.current_bandwidth * machine.L_d,
                                         ki=gains.current_bandwidth * machine.R_s))
         self._B_J = machine.B / machine.J
-        self.estimator = (SpeedEstimator(SpeedEstimatorPars(gains.estimator_bandwidth,
-                                                            gains.estimator_disturbance_ratio),
-                                         machine.n_p, self._B_J)
-                          if gains.speed_estimator else None)
+        self.estimator = speed_estimator_for(gains, machine.n_p, self._B_J)
         self.observer = (DisturbanceObserver(gains.observer_bandwidth)
                          if gains.observer and not gains.speed_estimator else None)
         self.current_observer = (DisturbanceObserver(gains.current_observer_bandwidth)
@@ -167,9 +164,9 @@ class BacksteppingFoc:
         self.theta_hat_1 = 0.0
         self.theta_hat_2 = 0.0
         self.pi_d.reset()
-        for observer in (self.observer, self.current_observer):
-            if observer is not None:
-                observer.reset()
+        for part in (self.estimator, self.observer, self.current_observer):
+            if part is not None:
+                part.reset()
         #: limited u_q of the last delay_samples + 1 ticks, newest first
         self._u_q_history = deque([0.0] * (self.gains.delay_samples + 1), maxlen=self.gains.delay_samples + 1)
         self._started = False
@@ -188,9 +185,7 @@ class BacksteppingFoc:
         omega_m_meas = omega_m
         estimator = self.estimator
         if estimator is not None:
-            if not self._started:
-                estimator.reset(omega_m)
-            omega_m = estimator.update(theta_e, i_q, g_1, dt)[1]
+            omega_m = estimator.update(theta_e, omega_m, i_q, g_1, dt)[1]
             d_hat_1 = estimator.d_hat
         omega_e = machine.n_p * omega_m
         t = self.t

@@ -33,7 +33,7 @@ from controllers.gains import (GainError, require_below_sample_rate, require_fra
                                require_positive)
 from controllers.pi import PiController, PiPars
 from controllers.signals import FocSignals
-from controllers.speed_estimator import SpeedEstimator, SpeedEstimatorPars
+from controllers.speed_estimator import speed_estimator_for
 from controllers.transforms import clarke, park
 
 
@@ -78,10 +78,7 @@ class CascadePiFoc:
         self._inv_g_1 = 1.0 / g_1
         self._B_J = machine.B / machine.J
         self._g_1 = g_1
-        self.estimator = (SpeedEstimator(SpeedEstimatorPars(gains.estimator_bandwidth,
-                                                            gains.estimator_disturbance_ratio),
-                                         machine.n_p, self._B_J)
-                          if gains.speed_estimator else None)
+        self.estimator = speed_estimator_for(gains, machine.n_p, self._B_J)
         a_s = gains.speed_bandwidth
         a_c = gains.current_bandwidth
         self.pi_speed = PiController(PiPars(kp=2.0 * a_s / g_1, ki=a_s * a_s / g_1))
@@ -96,9 +93,9 @@ class CascadePiFoc:
         self.reset()
 
     def reset(self) -> None:
-        for pi in (self.pi_speed, self.pi_d, self.pi_q):
-            pi.reset()
-        self._started = False
+        for part in (self.pi_speed, self.pi_d, self.pi_q, self.estimator):
+            if part is not None:
+                part.reset()
         self.signals.clear()
         self.signals.u_max = self.machine.u_max
         self.signals.i_d_ref = 0.0
@@ -110,10 +107,7 @@ class CascadePiFoc:
         omega_m_meas = omega_m
         estimator = self.estimator
         if estimator is not None:
-            if not self._started:
-                estimator.reset(omega_m)
-                self._started = True
-            omega_m = estimator.update(theta_e, i_q, self._g_1, dt)[1]
+            omega_m = estimator.update(theta_e, omega_m, i_q, self._g_1, dt)[1]
         omega_e = machine.n_p * omega_m
 
         error_speed = omega_m_ref - omega_m

@@ -77,10 +77,19 @@ def estimator_gains(bandwidths: tuple[float, float, float], n_p: float, dt: floa
     return l_1, l_2 / (n_p * dt), l_3 / (n_p * dt * dt)
 
 
-class SpeedEstimator:
-    """`update(θ_e,meas, i_q, g_1, dt)` → (θhat_e, ωhat_m) for this tick; `d_hat` [rad/s²] after it.
+def speed_estimator_for(gains, n_p: float, B_J: float) -> SpeedEstimator | None:
+    """The estimator a controller's gains ask for (`speed_estimator`, `estimator_bandwidth`,
+    `estimator_disturbance_ratio`), None when `speed_estimator` is off."""
+    if not gains.speed_estimator:
+        return None
+    return SpeedEstimator(SpeedEstimatorPars(gains.estimator_bandwidth, gains.estimator_disturbance_ratio), n_p, B_J)
 
-    The first update after `reset(ω_m)` starts at the measured angle and the given speed.
+
+class SpeedEstimator:
+    """`update(θ_e,meas, ω_m,meas, i_q, g_1, dt)` → (θhat_e, ωhat_m) for this tick; `d_hat` [rad/s²] after it.
+
+    The first update (after construction or `reset()`) starts at the measured angle and speed; later
+    updates read only the angle.
     """
 
     __slots__ = ("pars", "n_p", "B_J", "theta_e", "omega_m", "d_hat", "speed_resolution", "_theta_pred",
@@ -97,13 +106,13 @@ class SpeedEstimator:
         self._l_theta = self._l_omega = self._l_d = 0.0
         self.reset()
 
-    def reset(self, omega_m: float = 0.0) -> None:
+    def reset(self) -> None:
         self.theta_e = 0.0
-        self.omega_m = omega_m
+        self.omega_m = 0.0
         self.d_hat = 0.0
         self.speed_resolution = 0.0
         self._theta_pred = 0.0
-        self._omega_pred = omega_m
+        self._omega_pred = 0.0
         self._started = False
         self._nu_1 = self._nu_2 = 0.0
         self._second_difference_power = 0.0
@@ -115,12 +124,14 @@ class SpeedEstimator:
             (p, p, p * self.pars.disturbance_ratio), self.n_p, dt)
         self._resolution_weight = 1.0 - math.exp(-dt / RESOLUTION_TIME_S)
 
-    def update(self, theta_e_meas: float, i_q: float, g_1: float, dt: float) -> tuple[float, float]:
+    def update(self, theta_e_meas: float, omega_m_meas: float, i_q: float, g_1: float,
+               dt: float) -> tuple[float, float]:
         """Correct with the angle of this tick, predict the next; returns (θhat_e, ωhat_m) of this tick."""
         if dt != self._dt:
             self._gains(dt)
         if not self._started:
             self._theta_pred = theta_e_meas
+            self._omega_pred = omega_m_meas
             self._started = True
         innovation = math.remainder(theta_e_meas - self._theta_pred, _TAU)
         second_difference = innovation - 2.0 * self._nu_1 + self._nu_2

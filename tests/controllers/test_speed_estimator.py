@@ -37,7 +37,7 @@ def run(estimator, theta0, omega0, accel_known, accel_unknown, ticks, counts=0):
     err_w, err_d = [], []
     for _ in range(ticks):
         measured = q * math.floor(theta / q) if q else theta
-        estimator.update(math.remainder(measured, 2.0 * math.pi), i_q, G_1, TS)
+        estimator.update(math.remainder(measured, 2.0 * math.pi), omega, i_q, G_1, TS)
         err_w.append(estimator.omega_m - omega)
         err_d.append(estimator.d_hat - accel_unknown)
         accel = accel_known + accel_unknown
@@ -48,7 +48,6 @@ def run(estimator, theta0, omega0, accel_known, accel_unknown, ticks, counts=0):
 
 def test_constant_unknown_acceleration_is_estimated_without_error():
     est = SpeedEstimator(SpeedEstimatorPars(bandwidth=150.0), N_P, 0.0)
-    est.reset(100.0)
     err_w, err_d = run(est, 0.3, 100.0, accel_known=500.0, accel_unknown=-933.0, ticks=600)
     assert abs(err_w[-1]) < 1e-6 and abs(err_d[-1]) < 1e-4
     assert np.max(np.abs(err_w)) < 8.0
@@ -56,14 +55,12 @@ def test_constant_unknown_acceleration_is_estimated_without_error():
 
 def test_the_known_torque_is_fed_forward_not_estimated():
     est = SpeedEstimator(SpeedEstimatorPars(bandwidth=100.0), N_P, 0.0)
-    est.reset(20.0)
     err_w, err_d = run(est, 0.0, 20.0, accel_known=800.0, accel_unknown=0.0, ticks=300)
     assert np.max(np.abs(err_w)) < 1e-9 and np.max(np.abs(err_d)) < 1e-6
 
 
 def test_the_angle_wraps_without_a_jump():
     est = SpeedEstimator(SpeedEstimatorPars(), N_P, 0.0)
-    est.reset(150.0)
     err_w, _ = run(est, math.pi - 0.01, 150.0, accel_known=0.0, accel_unknown=0.0, ticks=2000)
     assert np.max(np.abs(err_w)) < 1e-9
 
@@ -71,7 +68,6 @@ def test_the_angle_wraps_without_a_jump():
 @pytest.mark.parametrize("counts, low, high", [(0, 0.0, 0.1), (8192, 0.6, 1.6), (2048, 3.0, 6.0)])
 def test_resolution_estimate_scales_with_the_encoder(counts, low, high):
     est = SpeedEstimator(SpeedEstimatorPars(bandwidth=150.0), N_P, 0.0)
-    est.reset(100.0)
     run(est, 0.1, 100.0, accel_known=0.0, accel_unknown=0.0, ticks=1500, counts=counts)
     assert low <= est.speed_resolution <= high
 
@@ -79,16 +75,15 @@ def test_resolution_estimate_scales_with_the_encoder(counts, low, high):
 def test_quantisation_noise_on_the_speed_estimate_is_small():
     """2048 counts: the raw backward difference moves in 3.07 rad/s steps, the estimate by hundredths."""
     est = SpeedEstimator(SpeedEstimatorPars(bandwidth=150.0), N_P, 0.0)
-    est.reset(100.0)
     err_w, _ = run(est, 0.1, 100.0, accel_known=0.0, accel_unknown=0.0, ticks=1500, counts=2048)
     assert np.sqrt(np.mean(np.diff(err_w[500:]) ** 2)) < 0.07
 
 
-def test_reset_restarts_from_the_measured_angle_and_the_given_speed():
+def test_reset_restarts_from_the_measured_angle_and_speed():
     est = SpeedEstimator(SpeedEstimatorPars(), N_P, 0.0)
-    est.update(1.0, 2.0, G_1, TS)
-    est.reset(42.0)
-    theta, omega = est.update(-2.5, 0.0, G_1, TS)
+    est.update(1.0, 7.0, 2.0, G_1, TS)
+    est.reset()
+    theta, omega = est.update(-2.5, 42.0, 0.0, G_1, TS)
     assert (theta, omega, est.d_hat) == (-2.5, 42.0, 0.0)
 
 
