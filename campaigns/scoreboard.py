@@ -35,8 +35,6 @@ from pathlib import Path
 from typing import Iterable, Mapping, Sequence
 
 CONTROLLER_AXIS = "run.controller"
-#: columns of a results table that are not axes (hil/campaign/store.py: status, metrics, timing)
-NON_AXIS = {"cell", "cell_id", "status", "error", "passed", "wall_s", "cpu_s"}
 CHATTER_FLOOR_V = 2.0
 CHATTER_FACTOR = 2.0
 RIPPLE_FACTOR = 2.0
@@ -105,12 +103,14 @@ def check_pair(candidate: Mapping, baseline: Mapping, ties: bool = False) -> dic
 
 
 def axis_columns(rows: Sequence[Mapping]) -> list[str]:
-    """The axis columns of result rows: everything that is neither a metric nor bookkeeping."""
-    from hil.campaign.cell import METRICS
+    """The axis columns of result rows: everything that is neither a metric, timing nor bookkeeping
+    (hil/campaign/store.py), `group` counted as an axis (a cell pairs with one of its own group)."""
+    from hil.campaign.cell import METRICS, TIMING_COLUMNS
+    from hil.campaign.store import BOOKKEEPING_COLUMNS
 
-    metrics = set(METRICS)
+    not_axes = {*BOOKKEEPING_COLUMNS, *METRICS, *TIMING_COLUMNS} - {"group"}
     names = dict.fromkeys(k for row in rows for k in row)
-    return [k for k in names if k not in NON_AXIS and k not in metrics]
+    return [k for k in names if k not in not_axes]
 
 
 def _key(row: Mapping, axes: Iterable[str]) -> tuple:

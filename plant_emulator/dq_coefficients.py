@@ -24,4 +24,5 @@ def dq_coefficients(pars: PmsmPars) -> dict[str, float]:
         "_inv_J": 1.0 / pars.J,
         "_kt_J": 1.5 * n_p * pars.psi_f / pars.J,
         "_kr_J": 1.5 * n_p * (pars.L_d - pars.L_q) / pars.J,
+        "_B_J": pars.B / pars.J,
     }

@@ -59,7 +59,6 @@ class PmsmModel:
         self.pars = pars
         for name, value in dq_coefficients(pars).items():
             setattr(self, name, value)
-        self._B_J = pars.B / pars.J
         self.diodes.set_pars(pars)
         self._tau_scale = 1.5 * pars.n_p
         self._psi_f = pars.psi_f

@@ -120,7 +120,6 @@ class DiodeBridge:
         for name, value in dq_coefficients(pars).items():
             setattr(self, name, value)
         self._ppsi = float(pars.n_p) * pars.psi_f
-        self._B_J = pars.B / pars.J
         self._u_dc = pars.u_dc
         self._u_half = 0.5 * pars.u_dc
         self._omega_onset = rectifier_onset_speed(pars)

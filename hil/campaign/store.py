@@ -32,6 +32,8 @@ from hil.errors import ConfigError
 ROWS_FILE = "rows.jsonl"
 PARQUET_FILE = "results.parquet"
 CSV_FILE = "results.csv"
+#: the columns that describe a row rather than its cell's settings or results (besides TIMING_COLUMNS)
+BOOKKEEPING_COLUMNS = ("cell", "cell_id", "group", "status", "error")
 #: between the names of the groups of a cell that several groups share, in the `group` column
 GROUP_SEPARATOR = "+"
 _ARROW_TYPES = {"float": pa.float64(), "int": pa.int64(), "bool": pa.bool_()}

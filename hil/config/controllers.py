@@ -73,10 +73,7 @@ REGISTRY: dict[str, ControllerEntry] = {
 #: the controller names, in registry order (argparse choices, `simulate --compare`)
 CONTROLLERS: tuple[str, ...] = tuple(REGISTRY)
 #: wire code (CTRL_STATUS.controller, HOST_COMMAND SELECT_CONTROLLER) → the first name of that kind, and back
-CONTROLLER_OF_KIND: dict[ControllerKind, str] = {}
-for _e in REGISTRY.values():
-    CONTROLLER_OF_KIND.setdefault(_e.kind, _e.name)
-del _e
+CONTROLLER_OF_KIND: dict[ControllerKind, str] = {e.kind: e.name for e in reversed(REGISTRY.values())}
 KIND_OF_CONTROLLER: dict[str, ControllerKind] = {e.name: e.kind for e in REGISTRY.values()}
 #: [controller.<section>] → name
 CONTROLLER_OF_SECTION: dict[str, str] = {e.section: e.name for e in REGISTRY.values()}
