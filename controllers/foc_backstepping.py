@@ -67,7 +67,7 @@ from controllers.observer import DisturbanceObserver
 from controllers.pi import PiController, PiPars
 from controllers.signals import FocSignals
 from controllers.speed_estimator import speed_estimator_for
-from controllers.smoothing import adaptation_rate, filter_compensation, robust_term, smoothing_epsilon
+from controllers.smoothing import adaptation_rate, filter_compensation, paper_epsilon, robust_term
 from controllers.transforms import clarke, park
 
 
@@ -189,8 +189,9 @@ class BacksteppingFoc:
             d_hat_1 = estimator.d_hat
         omega_e = machine.n_p * omega_m
         t = self.t
-        eps_1 = smoothing_epsilon(t, gains.o, gains.lam, gains.eps_floor_1)
-        eps_2 = smoothing_epsilon(t, gains.o, gains.lam, gains.eps_floor)
+        eps_t = paper_epsilon(t, gains.o, gains.lam)  # once, under each layer's floor
+        eps_1 = max(eps_t, gains.eps_floor_1)
+        eps_2 = max(eps_t, gains.eps_floor)
         theta_1 = self.theta_hat_1
         theta_2 = self.theta_hat_2
         observer = self.observer

@@ -5,9 +5,14 @@ from __future__ import annotations
 import math
 
 
+def paper_epsilon(t: float, o: float, lam: float) -> float:
+    """ε(t) = o / (t² + λ): the paper's integrable smoothing function, before any floor."""
+    return o / (t * t + lam)
+
+
 def smoothing_epsilon(t: float, o: float, lam: float, floor: float) -> float:
     """ε(t) = max(o / (t² + λ), floor): the paper's integrable ε with a floor for sampled use."""
-    return max(o / (t * t + lam), floor)
+    return max(paper_epsilon(t, o, lam), floor)
 
 
 def robust_term(theta_hat: float, eta: float, eps: float) -> float:
