@@ -7,15 +7,22 @@
   host suite) never touches SocketCAN and ``pytest -m vcan`` (natively or inside
   ``tests/vm/run-in-vcan-vm``) runs them all.
 - ``--require-vcan`` (used by ``tests/run-all``) turns every skip of a vcan test into a failure.
+- Hypothesis runs under the ``bench`` profile: no deadline (speed targets live in ``bench/``).
 """
 
 from __future__ import annotations
 
 import pytest
+from hypothesis import HealthCheck, settings
 
 from drivers.vcan import VcanUnavailable, ensure_vcan, explain, probe
 
 VCAN_FIXTURES = {"vcan_channel": "vcan0", "vcan_channel_2": "vcan1"}
+
+#: CI runs at load 5–10 on 2 cores (and the vcan tests inside a TCG guest, 7–36× slower): hypothesis judges
+#: properties, not speed — no per-example deadline, no health check on slow data generation
+settings.register_profile("bench", deadline=None, suppress_health_check=[HealthCheck.too_slow])
+settings.load_profile("bench")
 
 
 def pytest_addoption(parser: pytest.Parser) -> None:

@@ -12,6 +12,7 @@ import importlib
 import os
 import signal
 import sys
+import threading
 
 from drivers.errors import DriverError
 from hil.commands import status
@@ -77,9 +78,42 @@ def _is_can_error(exc: BaseException) -> bool:
     return can is not None and isinstance(exc, can.CanError)
 
 
+class EarlyStop(KeyboardInterrupt):
+    """SIGTERM (or SIGHUP) before the command installed its own handler: end as an interruption, not a traceback."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signum)
+        self.signum = signum
+
+
+def _stop_early(signum: int, _frame) -> None:
+    raise EarlyStop(signum)
+
+
+def install_early_handlers() -> None:
+    """SIGTERM and SIGHUP raise EarlyStop from here on (SIGINT already raises KeyboardInterrupt).
+
+    Installed first thing in `main`, before any heavy import, so a signal at any moment gives a clean exit
+    (128 + n, no traceback); a run's session replaces these with its own handlers (which write the report)
+    and puts them back when it ends.
+    """
+    if threading.current_thread() is threading.main_thread():
+        for signum in (signal.SIGTERM, signal.SIGHUP):
+            signal.signal(signum, _stop_early)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run one subcommand; every way out is a status of hil.commands.status, never a traceback for a user mistake."""
-    argv = list(sys.argv[1:] if argv is None else argv)
+    install_early_handlers()
+    try:
+        return _main(list(sys.argv[1:] if argv is None else argv))
+    except EarlyStop as exc:
+        return status.interrupted(exc.signum)
+    except KeyboardInterrupt:
+        return status.interrupted(signal.SIGINT)
+
+
+def _main(argv: list[str]) -> int:
     parser = build_parser(argv)
     try:
         args = parser.parse_args(argv)
@@ -99,8 +133,6 @@ def main(argv: list[str] | None = None) -> int:
     except (BenchError, DriverError) as exc:
         print(f"pmsm-bench {args.command}: error: {exc}", file=sys.stderr)
         return status.BAD_INPUT
-    except KeyboardInterrupt:
-        return status.interrupted(signal.SIGINT)
     except BrokenPipeError:  # `pmsm-bench … | head`: the reader left; say nothing more
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return status.PIPE

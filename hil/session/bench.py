@@ -29,9 +29,10 @@ from hil.config.scenario import Scenario
 from hil.errors import exit_text
 from hil.session.progress import Progress
 
-#: how long the controller waits for the plant's first SENSORS frame [s] (the micro-VM on a loaded host takes 20–30 s
-#: just to import the plant command)
-STARTUP_TIMEOUT_S = 60.0
+#: how long the controller waits for the first SENSORS frame of the plant it started [s]: while that process lives it
+#: is still starting (a cold start imports numpy, python-can, cantools: 1 s on a quiet host, 20–60 s in the micro-VM
+#: on a loaded one); a plant that dies is reported at once
+STARTUP_TIMEOUT_S = 300.0
 #: after the run, frames are still read this long so the plant's last status pages arrive [s]
 LINGER_S = 0.15
 #: how long a plant process gets after SIGTERM to send its last frames and flush its recording and trace

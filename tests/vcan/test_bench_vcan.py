@@ -1,5 +1,9 @@
 """The whole bench over a real SocketCAN vcan0: `pmsm-bench up` with the plant emulator as a separate
-process (natively where the kernel has vcan, else inside the micro-VM: tests/run-all does that)."""
+process (natively where the kernel has vcan, else inside the micro-VM: tests/run-all does that).
+
+Where the test does not signal or kill the `up` process itself, `up` and `simulate` run in the test's own
+process (`hil.commands.main.main`, as the host tests do): the plant emulator is still a separate process on
+vcan0, and the micro-VM, where every Python start costs 10–60 s, starts one Python less per run."""
 
 from __future__ import annotations
 
@@ -18,6 +22,7 @@ import pytest
 
 from tests.support.can_tools import Candump
 from drivers.protocol import Codec, Fault, Msg, NodeState
+from hil.commands.main import main
 from hil.commands.status import FAULT
 from hil.results.truth import TRUTH_KEYS
 
@@ -34,6 +39,24 @@ pytestmark = pytest.mark.usefixtures("vcan_channel")
 
 def _cli(*args: str, timeout: float = 300.0) -> subprocess.CompletedProcess:
     return subprocess.run([*CLI, *args], cwd=ROOT, capture_output=True, text=True, timeout=timeout)
+
+
+def _run(capsys, *args: str) -> tuple[int, dict, str]:
+    """`pmsm-bench ARGS --json` in this process: (exit status, the report, what it wrote to stderr)."""
+    capsys.readouterr()
+    code = main([*args, "--json"])
+    captured = capsys.readouterr()
+    return code, json.loads(captured.out.strip().splitlines()[-1]), captured.err
+
+
+def _up(capsys, tmp_path: Path, *extra: str, out: str = "up") -> tuple[int, dict, str]:
+    return _run(capsys, "up", "scenarios/speed-step.toml", "--bus", BUS, *QUIET, "--out", str(tmp_path / out), *extra)
+
+
+def _simulate(capsys, tmp_path: Path, scenario: str, *extra: str) -> dict:
+    code, report, err = _run(capsys, "simulate", scenario, "--rerun", "off", "--out", str(tmp_path / "sim"), *extra)
+    assert code in (0, 1), err
+    return report
 
 
 def _start_up(tmp_path: Path, *extra: str) -> subprocess.Popen:
@@ -79,12 +102,11 @@ def _finish(proc: subprocess.Popen, timeout_s: float = 120.0) -> tuple[int, dict
     return proc.returncode, report, err
 
 
-def test_lockstep_over_vcan_matches_offline_simulation(tmp_path):
-    up = _cli("up", "scenarios/speed-step.toml", "--bus", BUS, *QUIET, "--json", "--out", str(tmp_path / "up"))
-    assert up.returncode == 0, up.stderr
-    bus_run = json.loads(up.stdout)
-    sim = json.loads(_cli("simulate", "scenarios/speed-step.toml", "--json", "--rerun", "off",
-                          "--out", str(tmp_path / "sim")).stdout)
+def test_lockstep_over_vcan_matches_offline_simulation(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(ROOT)
+    code, bus_run, err = _up(capsys, tmp_path)
+    assert code == 0, err
+    sim = _simulate(capsys, tmp_path, "scenarios/speed-step.toml")
     assert bus_run["bus"] == BUS and bus_run["embedded"] is False
     assert isinstance(bus_run["plant_exit_status"], int)
     assert bus_run["ticks"] == 2000 and bus_run["faults"] == [] and bus_run["passed"]
@@ -97,13 +119,12 @@ def test_lockstep_over_vcan_matches_offline_simulation(tmp_path):
     assert bus_run["frames_lost"] == 0
 
 
-def test_the_plant_process_gets_the_overrides_and_reports_its_truth(tmp_path):
+def test_the_plant_process_gets_the_overrides_and_reports_its_truth(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(ROOT)
     sets = ("--set", "run.duration=0.8", "--set", "machine.deviation.J=1.3", "--set", "load.t_step=0.5")
-    up = _cli("up", "scenarios/speed-step.toml", "--bus", BUS, *QUIET, "--json", "--out", str(tmp_path / "up"), *sets)
-    assert up.returncode in (0, 1), up.stderr
-    bus_run = json.loads(up.stdout)
-    sim = json.loads(_cli("simulate", "scenarios/speed-step.toml", "--json", "--rerun", "off",
-                          "--out", str(tmp_path / "sim"), *sets).stdout)
+    code, bus_run, err = _up(capsys, tmp_path, *sets)
+    assert code in (0, 1), err
+    sim = _simulate(capsys, tmp_path, "scenarios/speed-step.toml", *sets)
     assert (tmp_path / "up" / "plant-trace.npz").is_file() and bus_run["ticks"] == 800
     assert set(TRUTH_KEYS) <= set(bus_run) and bus_run["tripped"] is False
     # the plant ran the overridden machine (J × 1.3): the true trajectories agree to a few LSB
@@ -111,15 +132,15 @@ def test_the_plant_process_gets_the_overrides_and_reports_its_truth(tmp_path):
         assert bus_run[key] == pytest.approx(sim[key], abs=0.1), key
 
 
-def test_frame_loss_scenario_runs_and_reports_the_losses(tmp_path):
-    up = _cli("up", "scenarios/frame-loss.toml", "--bus", BUS, *QUIET, "--json", "--out", str(tmp_path / "up"))
-    bus_run = json.loads(up.stdout)
-    sim = json.loads(_cli("simulate", "scenarios/frame-loss.toml", "--json", "--rerun", "off",
-                          "--out", str(tmp_path / "sim")).stdout)
-    assert bus_run["ticks"] == 2000 and bus_run["faults"] == [], up.stderr
+def test_frame_loss_scenario_runs_and_reports_the_losses(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(ROOT)
+    code, bus_run, err = _run(capsys, "up", "scenarios/frame-loss.toml", "--bus", BUS, *QUIET,
+                              "--out", str(tmp_path / "up"))
+    sim = _simulate(capsys, tmp_path, "scenarios/frame-loss.toml")
+    assert bus_run["ticks"] == 2000 and bus_run["faults"] == [], err
     assert sim["frames_lost"] > 50
     assert bus_run["frames_lost"] == sim["frames_lost"]
-    assert up.returncode == (0 if bus_run["passed"] else 1)
+    assert code == (0 if bus_run["passed"] else 1)
 
 
 def test_kill_9_of_the_plant_trips_the_controller_and_up_names_the_plant(tmp_path):
@@ -168,28 +189,6 @@ def test_kill_9_of_up_stops_its_plant_process_with_a_final_stopped_status(tmp_pa
     assert beats and beats[-1]["state"] == NodeState.STOPPED, beats[-3:]
 
 
-def test_sigterm_puts_a_zero_voltage_frame_on_the_bus_before_exit(tmp_path):
-    codec = Codec(1)
-    with can.Bus(interface="socketcan", channel="vcan0") as probe:
-        dump = Candump("vcan0", probe)
-    proc = _start_up(tmp_path, "--duration", "600")
-    try:
-        _wait_running(codec, proc)
-        proc.send_signal(signal.SIGTERM)
-        status, report, _ = _finish(proc)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-        lines = dump.stop()
-    assert status == 128 + signal.SIGTERM
-    assert report["ticks"] > 0 and report["passed"] is False
-    voltage_id = f" {codec.ids[Msg.VOLTAGE]:03X}#"
-    voltages = [codec.decode_voltage(bytes.fromhex(line.split("#")[1])) for line in lines if voltage_id in line]
-    assert any(math.hypot(u_a, u_b) > 1.0 for _, _, u_a, u_b in voltages), (
-        f"no applied voltage in {len(voltages)} VOLTAGE of {len(lines)} logged frames: {lines[:3]} … {lines[-3:]}")
-    assert voltages[-1][2:] == (0.0, 0.0)
-
-
 def test_vcan0_going_down_mid_run_latches_bus_on_both_nodes_and_neither_dies(tmp_path):
     """`ip link set vcan0 down` for 2 s: python-can's reads or sends fail with ENETDOWN on both sides
     (Linux tells each socket once, to its first call after the link went down; every later send fails
@@ -235,11 +234,13 @@ def _inject_plant_fault(codec: Codec) -> None:
             time.sleep(0.01)
 
 
-def test_host_commands_steer_a_running_bench(tmp_path):
+def test_host_commands_steer_a_running_bench_and_sigterm_ends_it_with_zero_voltage(tmp_path):
     """Without load torque, so a DISABLE coasts for as long as the host takes (speed-step's 14 N·m is an
     active load: disabled, the machine is driven backwards into the over-speed trip within 0.34 s,
-    tests/plant_emulator/test_plant.py)."""
+    tests/plant_emulator/test_plant.py).  At the end SIGTERM: the last VOLTAGE frame on the bus is zero."""
     codec = Codec(1)
+    with can.Bus(interface="socketcan", channel="vcan0") as probe:
+        dump = Candump("vcan0", probe)
     proc = _start_up(tmp_path, "--duration", "600", "--set", "load.torque_after=0")
     try:
         _wait_running(codec, proc)
@@ -264,17 +265,24 @@ def test_host_commands_steer_a_running_bench(tmp_path):
     finally:
         if proc.poll() is None:
             proc.kill()
+        lines = dump.stop()
     assert status_code == 128 + signal.SIGTERM
+    assert report["ticks"] > 0 and report["passed"] is False
     assert any("plant reports faults" in f for f in report["faults"])
+    voltage_id = f" {codec.ids[Msg.VOLTAGE]:03X}#"
+    voltages = [codec.decode_voltage(bytes.fromhex(line.split("#")[1])) for line in lines if voltage_id in line]
+    assert any(math.hypot(u_a, u_b) > 1.0 for _, _, u_a, u_b in voltages), (
+        f"no applied voltage in {len(voltages)} VOLTAGE of {len(lines)} logged frames: {lines[:3]} … {lines[-3:]}")
+    assert voltages[-1][2:] == (0.0, 0.0)
 
 
-def test_recordings_of_both_processes_join_into_one(tmp_path):
+def test_recordings_of_both_processes_join_into_one(tmp_path, capsys, monkeypatch):
     from hil.telemetry.recording import read_rrd
 
+    monkeypatch.chdir(ROOT)
     # the estimator off: the controller's omega_m is then the measurement, comparable with the plant's truth
-    up = _cli("up", "scenarios/speed-step.toml", "--bus", BUS, "--no-progress", "--json", "--duration", "0.5",
-              "--set", "controller.backstepping.speed_estimator=false", "--out", str(tmp_path / "up"))
-    report = json.loads(up.stdout)
+    _, report, _ = _run(capsys, "up", "scenarios/speed-step.toml", "--bus", BUS, "--no-progress", "--duration", "0.5",
+                        "--set", "controller.backstepping.speed_estimator=false", "--out", str(tmp_path / "up"))
     assert report["telemetry"]["run"]["rows_dropped"] == 0
     controller = read_rrd(report["recording"]).run("")
     plant = read_rrd(report["recording_plant"]).run("")

@@ -1,70 +1,89 @@
-"""`up --bus socketcan:vcan0 --can-log …` with the plant emulator as a separate process: the controller
-process's log in every format read back and decoded, counts equal to the report's; the log replayed
-bit for bit against the controller and the plant; the run exported with the plant's own recording."""
+"""CAN logs over a real SocketCAN vcan0: the bench's log writer in every format fed by a socketcan bus (kernel
+timestamps, the interface's own channel name) read back and decoded; and `up --bus socketcan:vcan0 --can-log`
+with the plant emulator as a separate process, its log replayed bit for bit against the controller and the plant,
+the run exported with the plant's own recording.
+
+The formats are written in this process (what vcan adds is the socketcan frames, not a second bench run per
+format; `up` writing every format is tested on the host, tests/hil/commands/test_can_log.py, .mf4 included);
+`up`, `replay` and `export` run in this process too (`hil.commands.main.main`), so the micro-VM, where every
+Python start costs 10–60 s, starts only the plant emulator."""
 
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
+import can
+import cantools
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from tests.hil.commands.test_can_log import assert_counts_match_the_report
-from tests.support.can_tools import CAN_LOG_FORMATS
+from drivers.bus import open_bus
+from drivers.canlog import FrameLog, LoggedBus, log_channel
+from drivers.protocol import DBC_PATH, Codec, Msg, NodeState
+from hil.commands.main import main
 
 ROOT = Path(__file__).resolve().parents[2]
-CLI = [sys.executable, "-m", "hil.commands.main"]
-FORMATS = CAN_LOG_FORMATS
+#: the text and binary formats of python-can the bench writes without an extra package
+FORMATS = [".blf", ".asc", ".log", ".csv", ".trc"]
+FRAMES_EACH_WAY = 50
 
 #: vcan tests are marked one way: through the vcan_channel fixture (tests/conftest.py)
 pytestmark = pytest.mark.usefixtures("vcan_channel")
 
 
-@pytest.fixture(scope="module", autouse=True)
-def warm_imports():
-    """Import what the plant process needs once, before the first run: in a fresh micro-VM the first
-    reads of the checkout and of rerun's library over 9p take longer than `up`'s 30-s start-up wait."""
-    subprocess.run([sys.executable, "-c", "import hil.commands.plant, hil.commands.up, hil.telemetry.recorder"],
-                   cwd=ROOT, check=True, timeout=600)
-
-
-def _cli(*args: str, timeout: float = 300.0) -> subprocess.CompletedProcess:
-    return subprocess.run([*CLI, *args], cwd=ROOT, capture_output=True, text=True, timeout=timeout)
-
-
-def _up(out: Path, *extra: str) -> dict:
-    proc = _cli("up", "scenarios/speed-step.toml", "--bus", "socketcan:vcan0", "--no-progress", "--json",
-                "--out", str(out), *extra)
-    assert proc.returncode in (0, 1), proc.stderr
-    report = json.loads(proc.stdout)
-    assert report["embedded"] is False and report["faults"] == []
-    return report
+def _run(capsys, *args: str) -> tuple[int, dict, str]:
+    """`pmsm-bench ARGS --json` in this process: (exit status, the JSON it printed, its stderr)."""
+    capsys.readouterr()
+    code = main([*args, "--json"])
+    captured = capsys.readouterr()
+    return code, json.loads(captured.out.strip().splitlines()[-1]), captured.err
 
 
 @pytest.mark.parametrize("suffix", FORMATS)
-def test_every_format_holds_every_frame_the_controller_sent_and_received(tmp_path, suffix):
+def test_every_format_holds_every_socketcan_frame_both_ways(tmp_path, suffix):
+    """A peer on vcan0 sends HEARTBEAT_PLANT k, the logged bus answers VOLTAGE k: the log holds all of them,
+    in order, each decoding with the DBC, received ones as rx (CSV has no direction column), under vcan0."""
+    codec, db = Codec(1), cantools.database.load_file(str(DBC_PATH))
     path = tmp_path / f"bus{suffix}"
-    report = _up(tmp_path / "run", "--rerun", "off", "--duration", "0.3", "--can-log", str(path))
-    kinds = assert_counts_match_the_report(path, report, directions=suffix != ".csv")
-    assert kinds["SENSORS"] >= report["ticks"] == 300 and kinds["VOLTAGE"] >= report["ticks"] + 1
-    assert report["can_log"]["channel"] == "vcan0"
+    heartbeat_id, voltage_id = codec.ids[Msg.HEARTBEAT_PLANT], codec.ids[Msg.VOLTAGE]
+    sent: list[tuple[int, bytes]] = []
+    with can.Bus(interface="socketcan", channel="vcan0") as peer:
+        raw = open_bus("socketcan:vcan0", receive_ids=[heartbeat_id])
+        with LoggedBus(raw, FrameLog(path, log_channel("socketcan", "vcan0"))) as logged:
+            for k in range(FRAMES_EACH_WAY):
+                beat = codec.encode(Msg.HEARTBEAT_PLANT, {"state": int(NodeState.RUNNING), "faults": 0})
+                peer.send(can.Message(arbitration_id=heartbeat_id, data=beat, is_extended_id=False))
+                got = logged.recv(10.0)
+                assert got is not None and got.arbitration_id == heartbeat_id and bytes(got.data) == beat
+                answer = codec.encode_voltage(k, 0.5 * k, -0.25 * k)
+                logged.send(can.Message(arbitration_id=voltage_id, data=answer, is_extended_id=False))
+                sent += [(heartbeat_id, beat), (voltage_id, answer)]
+            stats = logged.log.stats()
+    frames = list(can.LogReader(path))
+    assert [(m.arbitration_id, bytes(m.data)) for m in frames] == sent
+    for msg in frames:
+        db.decode_message(msg.arbitration_id, msg.data)
+    if suffix != ".csv":
+        assert [m.is_rx for m in frames] == [m.arbitration_id == heartbeat_id for m in frames]
+    assert stats["frames_dropped"] == 0 and stats["write_error"] == "" and stats["channel"] == "vcan0"
 
 
-def test_the_vcan_log_replays_bit_for_bit_and_the_run_exports_with_the_plants_truth(tmp_path):
+def test_the_vcan_log_replays_bit_for_bit_and_the_run_exports_with_the_plants_truth(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(ROOT)
     out = tmp_path / "run"
-    report = _up(out, "--rerun", "save", "--duration", "1.0", "--can-log")
+    code, report, err = _run(capsys, "up", "scenarios/speed-step.toml", "--bus", "socketcan:vcan0", "--no-progress",
+                             "--out", str(out), "--rerun", "save", "--duration", "1.0", "--can-log")
+    assert code in (0, 1), err
+    assert report["embedded"] is False and report["faults"] == []
     for plant in ((), ("--plant",)):
-        proc = _cli("replay", str(out / "bus.blf"), "--json", *plant)
-        assert proc.returncode == 0, proc.stdout + proc.stderr
-        summary = json.loads(proc.stdout)
+        code, summary, err = _run(capsys, "replay", str(out / "bus.blf"), *plant)
+        assert code == 0, err
         assert summary["agree"] and summary["bit_exact"] and summary["rows"] == report["ticks"]
-    proc = _cli("export", str(out), "--json")
-    assert proc.returncode == 0, proc.stderr
-    assert json.loads(proc.stdout)["sources"] == [str(out / "recording.rrd"), str(out / "plant.rrd")]
+    code, exported, err = _run(capsys, "export", str(out))
+    assert code == 0, err
+    assert exported["sources"] == [str(out / "recording.rrd"), str(out / "plant.rrd")]
     table = pq.read_table(out / "recording.parquet")
     error = table["omega_m_ref"].to_numpy() - table["omega_m"].to_numpy()
     assert np.sqrt(np.nanmean(error ** 2)) == pytest.approx(report["rmse_speed"], rel=1e-9)

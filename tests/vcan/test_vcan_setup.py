@@ -163,8 +163,8 @@ def test_doctor_finds_the_harness_of_this_checkout(capsys):
 
 
 def test_harness_job_stops_itself_before_the_host_timeout(tmp_path):
-    """The guest's own deadline ends a command that runs too long with timeout's status 124, so the
-    guest still syncs its 9p share and powers off before the host would kill QEMU."""
+    """The guest's own deadline ends a command that runs too long (SIGINT, so pytest still writes its report)
+    with timeout's status 124, so the guest still syncs its 9p share and powers off before the host kills QEMU."""
     harness = load_harness()
     script = harness.job_script(["sh", "-c", f"echo written > {tmp_path}/out; sleep 30"], str(tmp_path),
                                 {"PATH": os.environ["PATH"]}, timeout_s=1.0)

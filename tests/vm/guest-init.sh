@@ -4,7 +4,8 @@
 # over virtio-9p on /mnt (cache=loose: Python imports are round-trip bound) and
 # the harness's run directory on /job (cache=none, so output streams back),
 # brings up lo, vcan0 and vcan1 (MTU 72, CAN FD), runs /job/job.sh chrooted
-# into /mnt and writes its stdout, stderr and exit status to /job.
+# into /mnt and writes its stdout, stderr and exit status to /job.  A file /job/stop (the host's
+# request to stop) sends SIGINT to the job's whole session.
 /bin/busybox mkdir -p /proc /sys /dev /mnt /sbin /usr/bin /usr/sbin
 /bin/busybox --install -s
 export PATH=/bin:/sbin:/usr/bin:/usr/sbin
@@ -50,7 +51,17 @@ done
 
 cp /job/job.sh /mnt/run/run-in-vcan-vm-job.sh || halt_with "cannot copy the job script"
 echo "run-in-vcan-vm guest: ready"
-chroot /mnt /bin/sh /run/run-in-vcan-vm-job.sh > /job/stdout 2> /job/stderr < /dev/null
+# the job runs in a session of its own (job.sh writes its PID, = its session and group ID, to
+# /run/run-in-vcan-vm-job.pid) so that a stop request reaches all of it (pytest and the bench's
+# processes) as SIGINT: pytest then writes its JUnit report of what ran before it exits
+(
+    while [ ! -e /job/stop ]; do sleep 1; done
+    echo "run-in-vcan-vm guest: stop requested: SIGINT to the job's session"
+    kill -INT -- "-$(cat /mnt/run/run-in-vcan-vm-job.pid)"
+) &
+watcher=$!
+setsid chroot /mnt /bin/sh /run/run-in-vcan-vm-job.sh > /job/stdout 2> /job/stderr < /dev/null
 echo $? > /job/status
+kill "$watcher" 2>/dev/null
 sync
 poweroff -f

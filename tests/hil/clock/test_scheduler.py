@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import gc
 import os
-import statistics
 import threading
 import time
 
@@ -198,9 +197,8 @@ def test_real_clock_ticks_on_the_grid() -> None:
     for k, t_due_s, start_s in starts:
         assert t_due_s == pytest.approx(t0_s + k * period_s, abs=1e-9)
         assert start_s >= t_due_s  # never early
-    # on the grid in the typical tick; the T/2 rule itself is tested on the simulated clock above,
-    # here a host stall between the scheduler's check and the tick's first line may exceed it
-    assert statistics.median(start_s - t_due_s for _, t_due_s, start_s in starts) <= 100e-6
+    # how late a tick starts is a property of the host's load, measured by bench/loop_timing.py (JSON),
+    # not asserted here; the T/2 rule itself is tested on the simulated clock above
     assert summary.ticks_run + summary.deadline_misses == 50
     assert summary.ticks_run == len(starts)
 
@@ -229,7 +227,9 @@ def test_stop_from_another_thread(use_event: bool) -> None:
     thread.join()
 
     assert summary.ticks_run + summary.deadline_misses > 20
-    assert 0.0 < returned_at - stop_sent_at[0] < 0.1
+    # within a few periods on a quiet host; 1 s leaves room for a CI host at load 10 (a stop that is
+    # ignored never returns at all)
+    assert 0.0 < returned_at - stop_sent_at[0] < 1.0
 
 
 def test_stop_requested_before_run_returns_at_once() -> None:
@@ -247,7 +247,10 @@ def test_timerfd_strategy_ticks_on_the_grid() -> None:
     assert summary.ticks_run + summary.deadline_misses == 20
     assert len(starts) == summary.ticks_run >= 1
     assert all(start >= due for due, start in starts)  # never early
-    assert statistics.median(start - due for due, start in starts) <= 100e-6  # on the grid (stalls aside)
+    # due times on the fixed grid t0 + k·T (misses skip grid points, never shift the grid); the lateness of
+    # each start is the host's, measured by bench/loop_timing.py
+    t0_s = starts[0][0]
+    assert all(abs((due - t0_s) / 2e-3 - round((due - t0_s) / 2e-3)) < 1e-6 for due, _ in starts)
 
 
 def test_realtime_run_restores_the_thread_state() -> None:

@@ -11,6 +11,7 @@ from __future__ import annotations
 import itertools
 import math
 import threading
+import time
 import tomllib
 from pathlib import Path
 
@@ -43,11 +44,18 @@ def scenario_at(speed: float):
     return parse_scenario(data, f"<speed-step at {speed} rad/s, no load>")
 
 
+#: plant periods with exactly zero current after which the off-state has settled (the diodes conduct no more)
+SETTLED_PERIODS = 3
+
+
 class Watch:
-    """Plant hook: the largest |i_dq| and the speed from T_OFF on, and the currents at the end."""
+    """Plant hook: the largest |i_dq| and the speed from T_OFF on, and the currents at the end; `settled` is set
+    once the current has been exactly zero for SETTLED_PERIODS plant periods after T_OFF."""
 
     def __init__(self, at_off=None) -> None:
         self.at_off = at_off
+        self.settled = threading.Event()
+        self._zero_periods = 0
         self.fired = False
         self.i_at_off = self.omega_at_off = None
         self.i_peak_after = 0.0
@@ -64,6 +72,9 @@ class Watch:
         if self.fired:
             self.i_peak_after = max(self.i_peak_after, i)
         self.last = (m.i_d, m.i_q, m.omega_m)
+        self._zero_periods = self._zero_periods + 1 if self.fired and m.i_d == 0.0 == m.i_q else 0
+        if self._zero_periods >= SETTLED_PERIODS:
+            self.settled.set()
 
 
 def lockstep(scenario, watch: Watch, *, lockstep_timeout_s: float = 10.0, box: dict | None = None):
@@ -82,7 +93,11 @@ def lockstep(scenario, watch: Watch, *, lockstep_timeout_s: float = 10.0, box: d
     node.enable()
     try:
         run_lockstep(node, node.stop_event.is_set)
-        thread.join(60.0)
+        # the plant goes on after the controller's run: a tripped one waits lockstep_timeout_s for each period's
+        # answer, then runs it at 0 V, so it coasts a period per timeout; until the off-state has settled
+        deadline = time.monotonic() + 120.0
+        while thread.is_alive() and not watch.settled.wait(0.05) and time.monotonic() < deadline:
+            pass
     finally:
         node.shutdown()
         stop.set()
