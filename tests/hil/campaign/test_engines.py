@@ -132,15 +132,22 @@ def test_dask_local_gives_the_same_rows_and_listens_on_loopback_only(pool_run, t
     assert a.num_rows == b.num_rows and a.equals(b)
 
 
+def _wait_for_rows(proc: subprocess.Popen, rows: Path, n: int, timeout_s: float = 600.0) -> None:
+    """Until the running campaign `proc` has written `n` rows (fails if it ends first or never does)."""
+    deadline = time.monotonic() + timeout_s
+    while not (rows.exists() and rows.read_text().count("\n") >= n):
+        assert proc.poll() is None, f"the campaign ended before writing {n} rows: {proc.communicate()}"
+        assert time.monotonic() < deadline, f"fewer than {n} rows after {timeout_s:.0f} s"
+        time.sleep(0.05)
+
+
 def test_a_killed_worker_costs_a_retry_not_the_campaign(tmp_path):
     campaign = _slow_campaign(tmp_path, cells=6, duration_s=6.0)
     out = tmp_path / "out"
     proc = subprocess.Popen(_campaign_cmd(str(campaign), "--out", str(out), "--workers", "2"), cwd=ROOT,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     rows = out / "rows.jsonl"
-    deadline = time.monotonic() + 120
-    while not (rows.exists() and rows.read_text().count("\n") >= 1) and time.monotonic() < deadline:
-        time.sleep(0.05)
+    _wait_for_rows(proc, rows, 1)
     workers = _descendants(proc.pid)
     assert workers, "no worker process found"
     os.kill(min(workers), signal.SIGKILL)
@@ -158,9 +165,7 @@ def test_an_interrupted_campaign_keeps_its_rows_and_resumes_without_rerunning_th
     proc = subprocess.Popen(_campaign_cmd(str(campaign), "--out", str(out), "--workers", "1"), cwd=ROOT,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     rows = out / "rows.jsonl"
-    deadline = time.monotonic() + 120
-    while not (rows.exists() and rows.read_text().count("\n") >= 2) and time.monotonic() < deadline:
-        time.sleep(0.05)
+    _wait_for_rows(proc, rows, 2)
     proc.send_signal(signal.SIGINT)
     _, stderr = proc.communicate(timeout=120)
     assert proc.returncode == 130, stderr

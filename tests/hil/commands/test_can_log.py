@@ -46,6 +46,13 @@ def frames_by_kind(path: Path) -> tuple[list[can.Message], dict[str, int]]:
     return frames, kinds
 
 
+def sensors_repeats(path: Path) -> int:
+    """SENSORS frames in the log that repeat the SENSORS frame before them byte for byte (lockstep resends)."""
+    sensors_id = cantools.database.load_file(str(DBC_PATH)).get_message_by_name("SENSORS").frame_id
+    payloads = [bytes(m.data) for m in can.LogReader(path) if m.arbitration_id == sensors_id]
+    return sum(a == b for a, b in zip(payloads, payloads[1:]))
+
+
 def assert_counts_match_the_report(path: Path, report: dict, *, directions: bool = True) -> dict[str, int]:
     frames, kinds = frames_by_kind(path)
     received = sum(v for k, v in report["frames"]["controller_rx"].items() if k != "lost")
@@ -66,8 +73,11 @@ def test_every_format_holds_every_frame_of_the_embedded_run(tmp_path, capsys, su
     code, report = up(tmp_path, capsys, "--can-log", str(path), "--duration", "0.5")
     assert code == status.PASSED or code == status.FAILED
     kinds = assert_counts_match_the_report(path, report, directions=suffix != ".csv")  # CSV has no direction column
-    assert kinds["SENSORS"] == report["ticks"] == 500
-    assert kinds["VOLTAGE"] == report["ticks"] + 1  # and the zero voltage at shutdown
+    # a plant that waited LOST_FRAME_RESEND_S for an answer (a loaded host) sends SENSORS k again, an exact copy,
+    # and the controller answers the copy with the same VOLTAGE: every period once, plus those repeats
+    repeats = sensors_repeats(path)
+    assert kinds["SENSORS"] - repeats == report["ticks"] == 500
+    assert kinds["VOLTAGE"] == report["ticks"] + 1 + repeats  # and the zero voltage at shutdown
     assert report["can_log"]["path"] == str(path) and report["can_log"]["channel"] == "virtual0"
 
 
