@@ -4,7 +4,8 @@ The logged SENSORS frames go to the scenario's controller, exactly as the contro
 take them, and its VOLTAGE answers are compared with the logged ones (hil.engine.replay); with
 `--plant` the logged VOLTAGE frames go to the scenario's plant emulator and its SENSORS are
 compared.  The scenario (with the run's --set overrides), controller and mode default to the run's own
-(report.json beside the log, as `up`/`controller --can-log` leave it); `--scenario`, `--controller` and
+(report.json beside the log, as `up`/`controller --can-log` leave it, and the scenario text kept beside it in
+scenario.toml, so a run folder replays from anywhere); `--scenario`, `--controller` and
 `--mode` replace them and `--set KEY=VALUE` changes one key on top, e.g. to check a gain change against
 a recorded run: `pmsm-bench replay runs/…/bus.blf --set controller.backstepping.k1=900`.
 
@@ -55,8 +56,11 @@ def _settings(args: argparse.Namespace, log: Path):
     from hil.config.scenario import load_scenario
     from hil.errors import ConfigError
 
+    from hil.session.outputs import RUN_SCENARIO
+
     report = _run_report(log)
-    scenario_path = args.scenario or report.get("scenario")
+    kept = log.parent / RUN_SCENARIO
+    scenario_path = args.scenario or (str(kept) if report and kept.is_file() else report.get("scenario"))
     if not scenario_path:
         raise ConfigError("--scenario", f"{log}: no report.json beside the log to take the run's scenario from",
                           "pass --scenario FILE")

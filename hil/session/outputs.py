@@ -4,7 +4,10 @@
 ``runs/<scenario>-<label>-<YYYYmmdd-HHMMSS>`` with ``-2``, ``-3``, … appended when that name is
 taken — `mkdir` is the atomic claim, so two runs started in the same second never share a folder)
 and removes it again if the run fails before writing anything into it (a bus that cannot be
-opened, bad input found late), so failed starts leave no empty folders behind.
+opened, bad input found late), so failed starts leave no empty folders behind (nor an empty `runs/`
+that the claim created).  A run that wrote its report also gets RUN_SCENARIO, the text of the scenario file
+as it was read when the run started, so `replay` works on the folder from anywhere, after the file changed
+or on another machine.
 """
 
 from __future__ import annotations
@@ -18,6 +21,8 @@ from hil.errors import ConfigError
 from hil.results.report import to_json
 
 RUNS = Path("runs")
+#: the scenario file's text as the run read it, kept beside report.json
+RUN_SCENARIO = "scenario.toml"
 
 
 def claim_run_dir(out: str | Path | None, scenario, label: str) -> Path:
@@ -49,16 +54,31 @@ def _mkdir(path: Path, *, exist_ok: bool, key: str) -> bool:
 
 @contextmanager
 def run_dir(out: str | Path | None, scenario, label: str) -> Iterator[Path]:
-    """The claimed run folder; removed again (when still empty) if the body raises."""
+    """The claimed run folder; removed again (when still empty) if the body raises.  Once the body has
+    written report.json, RUN_SCENARIO holds the scenario's text as read at the claim."""
+    runs_existed = RUNS.is_dir()
+    text = _scenario_text(scenario)
     path = claim_run_dir(out, scenario, label)
     try:
         yield path
     except BaseException:
-        try:
-            path.rmdir()
-        except OSError:
-            pass  # not empty: what the run wrote stays
+        for folder in (path, RUNS) if out is None and not runs_existed else (path,):
+            try:
+                folder.rmdir()
+            except OSError:
+                pass  # not empty: what the run wrote stays
         raise
+    finally:
+        if text is not None and (path / "report.json").is_file():
+            (path / RUN_SCENARIO).write_text(text)
+
+
+def _scenario_text(scenario) -> str | None:
+    """The text of the file the scenario was read from (None for one built in memory)."""
+    try:
+        return Path(scenario.path).read_text(encoding="utf-8-sig")
+    except (OSError, UnicodeDecodeError):
+        return None
 
 
 def write_report(out_dir: Path, report: dict) -> Path:
