@@ -2,8 +2,14 @@
 
 `LoggedBus(bus, FrameLog(path, channel))` stands in for the opened bus (``drivers.bus.open_bus(...,
 log_path=PATH)`` builds it): its `send` and `recv` are the bus's, and each frame that was sent
-(``is_rx=False``, stamped with the wall-clock time it left) or received (``is_rx=True``, the
-driver's timestamp) is handed to the log, with the log's channel name set.  Frames a send refused
+(``is_rx=False``, once it left) or received (``is_rx=True``, once the node took it) is handed to the
+log, with the log's channel name set, stamped with the wall-clock time it was handed over — never
+earlier than the frame before it.  So every format holds the frames in the order the node
+saw them with time running forwards; a received frame's driver timestamp (the kernel's arrival time
+on SocketCAN, the sender's time on python-can's virtual bus) is not kept, since a frame received
+after one was sent but stamped before it would run the log's time backwards (before: 23–152 such
+steps in a 2-s run, up to 13 ms, and an .asc writer that printed such frames with absolute epoch
+times).  Frames a send refused
 are not on the bus and are not logged.  Anything else (``state``, ``channel_info``, filters) is the
 wrapped bus's.
 
@@ -189,19 +195,29 @@ class LoggedBus:
         self._bus_send = bus.send
         self._bus_recv = bus.recv
         self._clock = time.time
+        #: the last stamp given: t_k = max(time.time(), t_(k-1)) — time.time() may step back when the system
+        #: clock is adjusted (the node's loop is the one thread that sends and receives on its bus)
+        self._last_s = 0.0
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
-        """Send `msg` on the bus; once sent, stamp it (time, is_rx=False, channel) and log it."""
+        """Send `msg` on the bus; once sent, log it (is_rx=False, the log's channel, stamped now)."""
         self._bus_send(msg, timeout)
-        msg.timestamp = self._clock()
+        now_s = self._clock()
+        if now_s < self._last_s:
+            now_s = self._last_s
+        msg.timestamp = self._last_s = now_s
         msg.is_rx = False
         msg.channel = self._channel
         self.log.add(msg)
 
     def recv(self, timeout: float | None = None) -> can.Message | None:
-        """The bus's next frame (None after `timeout`), logged with is_rx=True and the log's channel."""
+        """The bus's next frame (None after `timeout`), logged with is_rx=True, the log's channel, stamped now."""
         msg = self._bus_recv(timeout)
         if msg is not None:
+            now_s = self._clock()
+            if now_s < self._last_s:
+                now_s = self._last_s
+            msg.timestamp = self._last_s = now_s
             msg.is_rx = True
             msg.channel = self._channel
             self.log.add(msg)

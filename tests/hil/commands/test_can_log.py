@@ -78,6 +78,11 @@ def test_every_format_holds_every_frame_of_the_embedded_run(tmp_path, capsys, su
     repeats = sensors_repeats(path)
     assert kinds["SENSORS"] - repeats == report["ticks"] == 500
     assert kinds["VOLTAGE"] == report["ticks"] + 1 + repeats  # and the zero voltage at shutdown
+    # time runs forwards through the whole log, in every format, and spans the run (no epoch stamps among
+    # relative ones: a .asc once held a 1.8e9-s trace)
+    stamps = [msg.timestamp for msg in can.LogReader(path)]
+    assert all(b >= a for a, b in zip(stamps, stamps[1:]))
+    assert 0.0 < stamps[-1] - stamps[0] < 600.0
     assert report["can_log"]["path"] == str(path) and report["can_log"]["channel"] == "virtual0"
 
 
