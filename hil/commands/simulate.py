@@ -1,9 +1,13 @@
-"""`pmsm-bench simulate SCENARIO`: offline SIL run of one scenario (or both controllers with --compare).
+"""`pmsm-bench simulate SCENARIO`: offline SIL run of one scenario, or a comparison with --compare.
 
-Writes `<out>/report.json` and, unless `--rerun off`, the recording `<out>/recording.rrd` (default
-out: runs/<scenario>-<controller>-<time>); `--figures` adds the static PNG panel set under
-`<out>/figures/`.  Exit status as for `up`: 0 passed the [criteria], 1 failed them, 2 bad input,
-3 the plant tripped (over-current, over-speed, non-finite state: listed in `faults`).
+`--compare` runs the two shipped controllers (COMPARED: backstepping and cascade-pi) on the same scenario;
+`--compare a,b,c` any list of registered controllers (presets included).  Writes `<out>/report.json` and,
+unless `--rerun off`, the recording `<out>/recording.rrd` (default out: runs/<scenario>-<controller>-<time>);
+`--figures` adds the static PNG panel set under `<out>/figures/`.  Exit status of one run as for `up`: 0
+passed the [criteria], 1 failed them, 2 bad input, 3 the plant tripped (over-current, over-speed, non-finite
+state: listed in `faults`).  A comparison's exit says whether its runs ran — 0 when every run ran to its end
+or to its trip, the verdicts being the comparison's result (in the table and the report) — and 2 for bad
+input; a preset that fails or trips by design does not fail the comparison.
 """
 
 from __future__ import annotations
@@ -17,6 +21,9 @@ from hil.results.report import table, to_json
 from hil.results.truth import scenario_truth_metrics
 from hil.config.controllers import controller_notes
 from hil.config.scenario import CONTROLLERS, load_scenario
+
+#: what a bare --compare compares: the two shipped controllers
+COMPARED = ("backstepping", "cascade-pi")
 from hil.engine.sil import run_sil
 from hil.session.outputs import run_dir, write_report
 from hil.session.progress import Progress
@@ -27,7 +34,9 @@ def add_simulate_arguments(p: argparse.ArgumentParser) -> None:
     options.add_scenario(p)
     options.add_controller(p)
     options.add_set(p)
-    p.add_argument("--compare", action="store_true", help="run both controllers on the same scenario, side by side")
+    p.add_argument("--compare", nargs="?", const=",".join(COMPARED), metavar="A,B,…",
+                   help=f"run controllers side by side on the same scenario (bare: {' and '.join(COMPARED)}; "
+                        f"or a list of: {', '.join(CONTROLLERS)})")
     options.add_json(p)
     options.add_out(p, "report.json, recording.rrd, figures/")
     p.add_argument("--figures", action="store_true", help="also write the static PNG figure set")
@@ -35,15 +44,28 @@ def add_simulate_arguments(p: argparse.ArgumentParser) -> None:
     options.add_no_progress(p)
 
 
+def compared_controllers(text: str) -> tuple[str, ...]:
+    """The controllers of `--compare A,B,…`: registered names, each once, at least two; ConfigError otherwise."""
+    names = tuple(dict.fromkeys(name.strip() for name in text.split(",") if name.strip()))
+    unknown = [name for name in names if name not in CONTROLLERS]
+    if unknown:
+        raise ConfigError("--compare", f"unknown controller {unknown[0]!r}", f"known: {', '.join(CONTROLLERS)}")
+    if len(names) < 2:
+        raise ConfigError("--compare", f"needs two controllers or more, got {text!r}",
+                          f"e.g. --compare {','.join(COMPARED)}")
+    return names
+
+
 def run_simulate(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario, options.overrides(args))
-    compare = args.compare or scenario.compare
+    compare = args.compare is not None or scenario.compare
     if args.controller and compare:
-        where = "--compare" if args.compare else f"{scenario.path}: run.compare = true"
-        raise ConfigError("--controller", f"{where} runs every controller", "drop --controller, or run without --compare")
+        where = "--compare" if args.compare is not None else f"{scenario.path}: run.compare = true"
+        raise ConfigError("--controller", f"{where} runs the compared controllers",
+                          "drop --controller, or run without --compare")
     if args.controller:
         scenario = scenario.with_controller(args.controller)
-    names = CONTROLLERS if compare else (scenario.run.controller,)
+    names = compared_controllers(args.compare or ",".join(COMPARED)) if compare else (scenario.run.controller,)
     with run_dir(args.out, scenario, "compare" if compare else names[0]) as out_dir:
         return _simulate(args, scenario, names, compare, out_dir)
 
@@ -100,6 +122,8 @@ def _simulate(args: argparse.Namespace, scenario, names: tuple[str, ...], compar
             print(comparison_table({r["controller"]: r for r in reports}, title=scenario.path))
         print(f"report: {out_dir / 'report.json'}" + (f"   recording: {recording}" if recording else ""))
     sys.stdout.flush()
+    if compare:
+        return status.PASSED
     if any(r["faults"] for r in reports):
         return status.FAULT
     return status.PASSED if all(r["passed"] for r in reports) else status.FAILED

@@ -41,6 +41,8 @@ ln -sf /proc/self/fd/2 /mnt/dev/stderr
 mount -t devpts devpts /mnt/dev/pts
 mount -t tmpfs tmpfs /mnt/dev/shm
 mount -t tmpfs tmpfs /mnt/run
+# the job's TMPDIR: the host's /tmp over 9p cannot serve open-but-unlinked files (pytest's output capture)
+mkdir -p /mnt/run/tmp && chmod 1777 /mnt/run/tmp
 
 ip link set lo up || halt_with "cannot bring up lo"
 for ifname in vcan0 vcan1; do
