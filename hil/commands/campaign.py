@@ -69,6 +69,9 @@ def run_campaign(args: argparse.Namespace) -> int:
 
     if args.record_worst < 0:
         raise ConfigError("--record-worst", f"must be ≥ 0, got {args.record_worst}")
+    if args.resume and not args.out:
+        raise ConfigError("--resume", "continues the campaign in a folder, and none was given",
+                          "add --out DIR, the folder of the interrupted campaign (its last lines name it)")
     campaign = load_campaign(args.campaign, METRICS)
     plan = plan_campaign(campaign, lockstep=args.lockstep)
     if args.dry_run:

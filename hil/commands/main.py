@@ -37,6 +37,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
+#: python-can's own command-line flags (can.logger, can.player): a user's habit, answered with a hint to --bus
+PYTHON_CAN_FLAGS = {"-i", "-c", "--interface", "--channel"}
+
+
 def _command_module(name: str):
     module_name = COMMANDS[name][0]
     try:
@@ -98,14 +102,14 @@ def install_early_handlers() -> None:
     and puts them back when it ends.
     """
     if threading.current_thread() is threading.main_thread():
-        for signum in (signal.SIGTERM, signal.SIGHUP):
+        for signum in (signal.SIGHUP, signal.SIGTERM):  # SIGTERM's last: once it is caught, both are
             signal.signal(signum, _stop_early)
 
 
 def main(argv: list[str] | None = None) -> int:
     """Run one subcommand; every way out is a status of hil.commands.status, never a traceback for a user mistake."""
-    install_early_handlers()
     try:
+        install_early_handlers()
         return _main(list(sys.argv[1:] if argv is None else argv))
     except EarlyStop as exc:
         return status.interrupted(exc.signum)
@@ -118,6 +122,9 @@ def _main(argv: list[str]) -> int:
     try:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # --help (0) or an argument argparse refused (2, message already printed)
+        if exc.code and PYTHON_CAN_FLAGS & set(argv):
+            print("pmsm-bench: python-can's -i/-c (--interface/--channel) are one option here: "
+                  "--bus INTERFACE:CHANNEL[@BITRATE], e.g. --bus socketcan:vcan0", file=sys.stderr)
         return int(exc.code or 0)
     if args.command is None:
         parser.print_help()

@@ -42,7 +42,7 @@ def read_toml(path: Path) -> dict[str, Any]:
     except OSError as exc:
         raise ConfigError(str(path), f"cannot be read: {exc.strerror or exc}") from None
     try:
-        text = raw.decode("utf-8")
+        text = raw.decode("utf-8-sig")  # a byte-order mark (as some Windows editors write one) is no statement
     except UnicodeDecodeError as exc:
         raise ConfigError(str(path), f"is not UTF-8 text (byte {exc.start}: {raw[exc.start:exc.start + 1]!r})",
                           "TOML files are UTF-8; save it as UTF-8") from None

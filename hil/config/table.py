@@ -41,8 +41,15 @@ class Table:
         return name in self._data
 
     def sub(self, name: str) -> Table:
-        """The sub-table `name` (an empty one when absent)."""
+        """The sub-table `name` (an empty one when absent).  Absent while the document has an unread table of a
+        nearly equal name (``[refrence]``): a ConfigError naming that section, before any key of `name` is
+        reported missing."""
         self._read.add(name)
+        if name not in self._data:
+            tables = [k for k, v in self._data.items() if isinstance(v, dict) and k not in self._read]
+            spelt = nearest(name, tables)
+            if spelt is not None:
+                raise ConfigError(self.key(spelt), "unknown section", f"did you mean [{self.key(name)}]?")
         return Table(self._data.get(name, {}), self.key(name))
 
     def raw(self, name: str, default: Any = REQUIRED) -> Any:

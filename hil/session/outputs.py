@@ -26,9 +26,13 @@ RUN_SCENARIO = "scenario.toml"
 
 
 def claim_run_dir(out: str | Path | None, scenario, label: str) -> Path:
-    """Create the run's folder and return it; an explicit `out` may already exist (the user chose it)."""
+    """Create the run's folder and return it; an explicit `out` may already exist (the user chose it), but not
+    hold a run: a second run into it would overwrite the first one's report.json."""
     if out is not None:
         path = Path(out)
+        if (path / "report.json").exists():
+            raise ConfigError("--out", f"{path} holds a run already (report.json)",
+                              "choose another folder, or remove that one first")
         _mkdir(path, exist_ok=True, key="--out")
         return path
     base = RUNS / f"{Path(scenario.path).stem}-{label}-{time.strftime('%Y%m%d-%H%M%S')}"

@@ -72,6 +72,9 @@ def parse_sink_spec(text: str) -> SinkSpec:
             return SinkSpec("save")
         if not value.endswith(".rrd"):
             raise ConfigError("--rerun", f"recording file {value!r} does not end in .rrd", "e.g. save=run.rrd")
+        if not Path(value).parent.is_dir():
+            raise ConfigError("--rerun", f"{value}: directory {Path(value).parent} does not exist",
+                              "create it first, or save into an existing directory (bare `save`: the run's folder)")
         return SinkSpec("save", path=Path(value))
     if sep:
         raise ConfigError("--rerun", f"{kind!r} takes no value (got {text!r})", _HINT)

@@ -19,6 +19,7 @@ from drivers.protocol import DBC_PATH
 from hil.commands import status
 from hil.commands.main import main
 from tests.support.can_tools import CAN_LOG_FORMATS
+from tests.support.running import StderrLines, wait_for_line, wait_for_progress
 
 ROOT = Path(__file__).resolve().parents[3]
 FORMATS = CAN_LOG_FORMATS
@@ -116,12 +117,15 @@ def test_mf4_without_asammdf_is_refused_naming_the_package(tmp_path, capsys, mon
 def test_sigterm_mid_run_leaves_a_complete_log(tmp_path):
     path = tmp_path / "bus.blf"
     proc = subprocess.Popen([sys.executable, "-m", "hil.commands.main", "up", "scenarios/realtime-10s.toml", "--bus",
-                             f"virtual:can-log-term-{tmp_path.name}", *QUIET, "--out", str(tmp_path / "run"),
-                             "--can-log", str(path)], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True)
-    time.sleep(4.0)
+                             f"virtual:can-log-term-{tmp_path.name}", "--rerun", "off", "--json",
+                             "--out", str(tmp_path / "run"), "--can-log", str(path)],
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    lines = StderrLines(proc)
+    wait_for_progress(proc, lines)  # the run's first progress line: it is on
     proc.send_signal(signal.SIGTERM)
-    out, err = proc.communicate(timeout=60)
+    out = proc.stdout.read()
+    proc.wait(60)
+    err = lines.text()
     assert proc.returncode == status.interrupted(signal.SIGTERM), err
     report = json.loads(out)
     assert report["interrupted"] and 0 < report["ticks"] < 10_000
@@ -181,14 +185,26 @@ def test_an_exception_after_the_run_still_closes_the_log(tmp_path, capsys, monke
     assert kinds["SENSORS"] == 300 and kinds["VOLTAGE"] == 301
 
 
+def wait_for_frames(path: Path, n: int, timeout_s: float = 300.0) -> None:
+    """Until the text log `path` holds `n` frame lines (the writer writes every 50 ms)."""
+    deadline = time.monotonic() + timeout_s
+    while not (path.exists() and path.read_text().count("\n") >= n):
+        assert time.monotonic() < deadline, f"{path}: fewer than {n} frames after {timeout_s} s"
+        time.sleep(0.05)
+
+
 def test_the_plant_logs_what_it_sends_and_receives(tmp_path):
     path = tmp_path / "plant.log"
     proc = subprocess.Popen([sys.executable, "-m", "hil.commands.main", "plant", "--bus", "virtual:plant-alone",
                              "--json", "--can-log", str(path)], cwd=ROOT, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
-    time.sleep(3.0)
+    lines = StderrLines(proc)
+    wait_for_line(proc, lines, "plant: lockstep on virtual:plant-alone")  # printed once its handlers are in place
+    wait_for_frames(path, 2)
     proc.send_signal(signal.SIGTERM)
-    out, err = proc.communicate(timeout=60)
+    out = proc.stdout.read()
+    proc.wait(60)
+    err = lines.text()
     assert proc.returncode == 0, err
     summary = json.loads(out)
     frames, kinds = frames_by_kind(path)
@@ -202,9 +218,12 @@ def test_the_controller_daemon_logs_its_last_frames_on_sigterm(tmp_path):
     proc = subprocess.Popen([sys.executable, "-m", "hil.commands.main", "controller", "scenarios/speed-step.toml",
                              "--bus", "virtual:daemon-alone", "--forever", "--json", "--out", str(tmp_path / "run"),
                              "--can-log", str(path)], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    time.sleep(3.0)
+    lines = StderrLines(proc)
+    wait_for_line(proc, lines, "pmsm-bench controller: backstepping on virtual:daemon-alone")
     proc.send_signal(signal.SIGTERM)
-    out, err = proc.communicate(timeout=60)
+    out = proc.stdout.read()
+    proc.wait(60)
+    err = lines.text()
     assert proc.returncode == status.PASSED, err
     report = json.loads(out)
     kinds = assert_counts_match_the_report(path, report)

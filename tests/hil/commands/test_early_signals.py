@@ -7,11 +7,12 @@ import json
 import signal
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 
 import pytest
+
+from tests.support.running import StderrLines, wait_for_progress
 
 ROOT = Path(__file__).resolve().parents[3]
 
@@ -59,24 +60,17 @@ def test_sigterm_once_the_run_has_begun_leaves_a_report(tmp_path):
                              "--bus", f"virtual:begun-{tmp_path.name}", "--rerun", "off", "--json",
                              "--duration", "600", "--out", str(tmp_path / "run")],
                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    lines: list[str] = []
-    reader = threading.Thread(target=lambda: lines.extend(proc.stderr), daemon=True)
-    reader.start()
+    lines = StderrLines(proc)
     try:
-        deadline = time.monotonic() + 120.0
-        while not any("t = " in line for line in list(lines)):
-            assert proc.poll() is None, lines
-            assert time.monotonic() < deadline, f"no progress line: {lines}"
-            time.sleep(0.01)
+        wait_for_progress(proc, lines)
         proc.send_signal(signal.SIGTERM)
         out = proc.stdout.read()
         proc.wait(120)
-        reader.join(10)
     finally:
         if proc.poll() is None:
             proc.kill()
             proc.wait()
-    err = "".join(lines)
+    err = lines.text()
     assert proc.returncode == 128 + signal.SIGTERM, err
     assert "Traceback" not in err
     report = json.loads((tmp_path / "run" / "report.json").read_text())

@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from tests.support.running import StderrLines, wait_for_progress
 from hil.telemetry import signals as sig
 from hil.telemetry.recording import read_rrd
 
@@ -79,15 +80,15 @@ def test_state_changes_are_text_events(run):
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
 def test_an_interrupted_run_still_leaves_every_tick_in_its_recording(tmp_path, signum):
     proc = subprocess.Popen([sys.executable, "-m", "hil.commands.main", "up", "scenarios/realtime-10s.toml", "--duration", "600",
-                             "--bus", f"virtual:up-interrupted-{signum}", "--json", "--no-progress", "--out",
+                             "--bus", f"virtual:up-interrupted-{signum}", "--json", "--out",
                              str(tmp_path)], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    lines = StderrLines(proc)
     try:
-        deadline = time.monotonic() + 60.0
-        while not (tmp_path / "recording.rrd").exists() and time.monotonic() < deadline:
-            time.sleep(0.1)
-        time.sleep(2.0)  # a couple of thousand ticks
+        wait_for_progress(proc, lines, min_t_s=0.6)  # well over 500 ticks
         proc.send_signal(signum)
-        out, err = proc.communicate(timeout=60)
+        out = proc.stdout.read()
+        proc.wait(60)
+        err = lines.text()
     finally:
         if proc.poll() is None:
             proc.kill()
