@@ -1,27 +1,26 @@
-"""Scoreboard of issue #12: each candidate cell against the baseline cell of the same other axes.
+"""Scoreboard of a campaign: each candidate cell against the baseline cell of the same other axes.
 
-    python campaigns/scoreboard.py RESULTS.parquet [--candidate backstepping] [--baseline cascade-pi] [--ties]
-                                   [--baseline-results OTHER.parquet] [--split AXIS]
+    python campaigns/scoreboard.py RESULTS.parquet [--goals campaigns/goals.toml] [--candidate backstepping]
+                                   [--baseline cascade-pi] [--baseline-results OTHER.parquet] [--split AXIS]
 
-Pairs every cell of the candidate controller (`run.controller`) with the baseline's cell that has
-the same group and the same value on every other axis, and checks, on the truth metrics:
+Pairs every cell of the candidate controller (`run.controller`) with the baseline's cell that has the
+same group and the same value on every other axis, and scores the pairs against the goals of a TOML
+file (default campaigns/goals.toml; its header documents the kinds).  Each goal names its metric and
+that metric's direction ("lower" or "higher" is better).  The outcome of one goal in one pair is
 
-- no_new_trip   the candidate does not trip where the baseline does not             (every cell)
-- chatter       u_q_chatter_rms ≤ max(2 × baseline's, 2 V)                          (every cell)
-- ripple        torque_ripple_std ≤ 2 × baseline's + 0.05 N·m                       (every cell)
-- load_dip      load_dip_true ≤ baseline's                                          (≥ 80 % of cells)
-- rmse          rmse_speed_true ≤ baseline's                                        (≥ 80 % of cells)
-- dip_and_rmse  both of the last two in the same cell                               (≥ 80 % of cells)
+    win / tie / loss   (kind "win": a difference within relative·|baseline| + absolute is a tie)
+    held / failed      (kinds "bound", "no_new_trip", "all")
+    undefined          the metric is null on either side (no load, no steady window, a cell that errored)
 
-and prints the pass rate of each, the verdict, and for every failing check the axis levels that
-hold its failures.  `--baseline-results` takes the baseline's cells from another campaign of the same
-matrix (campaigns/ablation.toml against campaigns/robustness.toml); `--split AXIS` scores every level
-of AXIS (e.g. ablation.toml's `variant`) on its own, that axis left out of the pairing, and
-`--candidate '*'` takes every controller but the baseline as the candidate.  `--ties` adds the rates of load_dip, rmse and dip_and_rmse with differences
-within TIE_RELATIVE of the baseline's value plus TIE_ABSOLUTE_RAD_S counted as ties (held): without a
-load the "dip" is the residual of an already settled run, a few 10⁻⁴ rad/s that both controllers
-share to five digits.  The verdict is always the strict one.  Exit status 0 when every goal holds,
-1 otherwise, 2 on bad input.
+A goal's rate is the share of its *defined* pairs where it held (win, tie or held), printed with a
+bootstrap 95 % interval (the defined pairs resampled with replacement); undefined pairs are counted
+and printed, never as ties and never as passes.  A goal holds when its rate reaches `required`; a
+goal with no defined pair is reported undefined and does not decide.  `--baseline-results` takes
+the baseline's cells from another campaign of the same matrix (campaigns/ablation.toml against
+campaigns/robustness.toml); `--split AXIS` scores every level of AXIS on its own, that axis left out
+of the pairing, and `--candidate '*'` takes every controller but the baseline as the candidate.
+Exit status 0 when every defined goal holds, 1 otherwise, 2 on bad input (a missing file, a goals
+file with an unknown key or metric).
 """
 
 from __future__ import annotations
@@ -29,43 +28,112 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+import tomllib
 from collections import Counter
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterable, Mapping, Sequence
 
+import numpy as np
+
 CONTROLLER_AXIS = "run.controller"
-CHATTER_FLOOR_V = 2.0
-CHATTER_FACTOR = 2.0
-RIPPLE_FACTOR = 2.0
-RIPPLE_ALLOWANCE_NM = 0.05
-MAJORITY = 0.8
 #: --candidate '*': every controller but the baseline (with --split: each level's controller)
 ANY_CANDIDATE = "*"
-#: --ties: a difference below TIE_RELATIVE · |baseline| + TIE_ABSOLUTE_RAD_S is a tie [1, rad/s]
-TIE_RELATIVE = 0.01
-TIE_ABSOLUTE_RAD_S = 1e-3
-#: the goals whose tie-aware rates --ties reports
-TIE_GOALS = ("load_dip", "rmse", "dip_and_rmse")
+DEFAULT_GOALS = Path(__file__).resolve().parent / "goals.toml"
+KINDS = ("no_new_trip", "bound", "win", "all")
+DIRECTIONS = ("lower", "higher")
+HELD = ("win", "tie", "held")
+OUTCOMES = ("win", "tie", "loss", "held", "failed", "undefined")
+
+
+class GoalsError(ValueError):
+    """A goals file that cannot be used; the message names the file and the key."""
 
 
 @dataclass(frozen=True)
 class Goal:
-    """One check: its name, the share of cells it must hold in, and the test of one pair."""
+    """One goal of a goals file (its header documents the keys)."""
 
     name: str
+    kind: str
     required: float
-    meaning: str
+    metric: str = ""
+    direction: str = "lower"
+    factor: float = 1.0
+    allowance: float = 0.0
+    absolute: float = 0.0
+    of: tuple[str, ...] = ()
+
+    @property
+    def meaning(self) -> str:
+        better = "<=" if self.direction == "lower" else ">="
+        if self.kind == "no_new_trip":
+            return "no trip where the baseline does not trip"
+        if self.kind == "bound":
+            return f"{self.metric} {better} {self.factor:g} x baseline + {self.allowance:g}"
+        if self.kind == "win":
+            return f"{self.metric} {better} baseline ({self.direction} is better; tie within the tolerance + {self.absolute:g})"
+        return "all of " + ", ".join(self.of) + " in the same cell"
 
 
-GOALS = (
-    Goal("no_new_trip", 1.0, "no trip where the baseline does not trip"),
-    Goal("chatter", 1.0, f"u_q_chatter_rms <= max({CHATTER_FACTOR:g} x baseline, {CHATTER_FLOOR_V:g} V)"),
-    Goal("ripple", 1.0, f"torque_ripple_std <= {RIPPLE_FACTOR:g} x baseline + {RIPPLE_ALLOWANCE_NM:g} N·m"),
-    Goal("load_dip", MAJORITY, "load_dip_true <= baseline"),
-    Goal("rmse", MAJORITY, "rmse_speed_true <= baseline"),
-    Goal("dip_and_rmse", MAJORITY, "load_dip_true and rmse_speed_true <= baseline in the same cell"),
-)
+@dataclass(frozen=True)
+class Goals:
+    """The goals, the tie tolerance (relative part) and the bootstrap's resamples and seed."""
+
+    goals: tuple[Goal, ...]
+    relative: float = 0.01
+    resamples: int = 2000
+    seed: int = 17
+    path: str = ""
+
+
+_GOAL_KEYS = {"name", "kind", "required", "metric", "direction", "factor", "allowance", "absolute", "of"}
+
+
+def load_goals(path: Path, metrics: Iterable[str] | None = None) -> Goals:
+    """Read and check a goals file; `metrics`: the metric names a goal may use (default hil.campaign.cell.METRICS)."""
+    if metrics is None:
+        from hil.campaign.cell import METRICS as metrics
+    known = set(metrics)
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except (OSError, tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise GoalsError(f"{path}: cannot read goals: {exc}") from exc
+    unknown_top = set(data) - {"tolerance", "goal"}
+    if unknown_top:
+        raise GoalsError(f"{path}: unknown section {sorted(unknown_top)[0]!r} (use [tolerance] and [[goal]])")
+    tol = data.get("tolerance", {})
+    bad_tol = set(tol) - {"relative", "bootstrap_resamples", "bootstrap_seed"}
+    if bad_tol:
+        raise GoalsError(f"{path}: tolerance.{sorted(bad_tol)[0]}: unknown key")
+    goals: list[Goal] = []
+    for i, g in enumerate(data.get("goal", [])):
+        where = f"{path}: goal[{i}]" + (f" ({g['name']})" if "name" in g else "")
+        extra = set(g) - _GOAL_KEYS
+        if extra:
+            raise GoalsError(f"{where}.{sorted(extra)[0]}: unknown key (known: {', '.join(sorted(_GOAL_KEYS))})")
+        if "name" not in g or "kind" not in g or "required" not in g:
+            raise GoalsError(f"{where}: needs name, kind and required")
+        if g["kind"] not in KINDS:
+            raise GoalsError(f"{where}.kind: {g['kind']!r} is not one of {', '.join(KINDS)}")
+        if g["kind"] != "all":
+            if g.get("metric") not in known:
+                raise GoalsError(f"{where}.metric: {g.get('metric')!r} is not a campaign metric")
+            if g.get("direction") not in DIRECTIONS:
+                raise GoalsError(f"{where}.direction: must be declared, one of {', '.join(DIRECTIONS)}")
+        of = tuple(g.get("of", ()))
+        names = {goal.name for goal in goals}
+        if g["kind"] == "all" and (not of or not set(of) <= names):
+            raise GoalsError(f"{where}.of: must name goals defined above it, got {list(of)}")
+        if not 0.0 <= float(g["required"]) <= 1.0:
+            raise GoalsError(f"{where}.required: a share in 0 … 1, got {g['required']!r}")
+        goals.append(Goal(name=g["name"], kind=g["kind"], required=float(g["required"]), metric=g.get("metric", ""),
+                          direction=g.get("direction", "lower"), factor=float(g.get("factor", 1.0)),
+                          allowance=float(g.get("allowance", 0.0)), absolute=float(g.get("absolute", 0.0)), of=of))
+    if not goals:
+        raise GoalsError(f"{path}: no [[goal]]")
+    return Goals(tuple(goals), float(tol.get("relative", 0.01)), int(tol.get("bootstrap_resamples", 2000)),
+                 int(tol.get("bootstrap_seed", 17)), str(path))
 
 
 def _value(row: Mapping, key: str) -> float:
@@ -73,33 +141,36 @@ def _value(row: Mapping, key: str) -> float:
     return math.nan if value is None else float(value)
 
 
-def _le(a: float, b: float, tie: float = 0.0) -> bool:
-    """a <= b + tie with a missing value (null: no load event, no window) on both sides counting as a tie."""
-    if math.isnan(a) and math.isnan(b):
-        return True
-    return a <= b + tie
+def _outcome(goal: Goal, candidate: Mapping, baseline: Mapping, relative: float, done: Mapping[str, str]) -> str:
+    if goal.kind == "all":
+        parts = [done[name] for name in goal.of]
+        if "undefined" in parts:
+            return "undefined"
+        return "held" if all(p in HELD for p in parts) else "failed"
+    if goal.kind == "no_new_trip":
+        if candidate.get("tripped") is None or baseline.get("tripped") is None:
+            return "undefined"
+        return "held" if bool(baseline["tripped"]) or not bool(candidate["tripped"]) else "failed"
+    c, b = _value(candidate, goal.metric), _value(baseline, goal.metric)
+    if math.isnan(c) or math.isnan(b):
+        return "undefined"
+    sign = 1.0 if goal.direction == "lower" else -1.0
+    if goal.kind == "bound":
+        bound = goal.factor * b + sign * goal.allowance
+        return "held" if sign * (c - bound) <= 0.0 else "failed"
+    tie = relative * abs(b) + goal.absolute
+    difference = sign * (c - b)   # > 0: the candidate is worse
+    if abs(c - b) <= tie:
+        return "tie"
+    return "win" if difference < 0.0 else "loss"
 
 
-def _tie(b: float, ties: bool) -> float:
-    return TIE_RELATIVE * abs(b) + TIE_ABSOLUTE_RAD_S if ties and math.isfinite(b) else 0.0
-
-
-def check_pair(candidate: Mapping, baseline: Mapping, ties: bool = False) -> dict[str, bool]:
-    """The checks of one candidate cell against its baseline cell (`ties`: see --ties)."""
-    c_trip, b_trip = bool(candidate.get("tripped")), bool(baseline.get("tripped"))
-    chatter_bound = max(CHATTER_FACTOR * _value(baseline, "u_q_chatter_rms"), CHATTER_FLOOR_V)
-    ripple_bound = RIPPLE_FACTOR * _value(baseline, "torque_ripple_std") + RIPPLE_ALLOWANCE_NM
-    base_dip, base_rmse = _value(baseline, "load_dip_true"), _value(baseline, "rmse_speed_true")
-    dip = _le(_value(candidate, "load_dip_true"), base_dip, _tie(base_dip, ties))
-    rmse = _le(_value(candidate, "rmse_speed_true"), base_rmse, _tie(base_rmse, ties))
-    return {
-        "no_new_trip": b_trip or not c_trip,
-        "chatter": _le(_value(candidate, "u_q_chatter_rms"), chatter_bound),
-        "ripple": _le(_value(candidate, "torque_ripple_std"), ripple_bound),
-        "load_dip": dip,
-        "rmse": rmse,
-        "dip_and_rmse": dip and rmse,
-    }
+def check_pair(candidate: Mapping, baseline: Mapping, goals: Goals) -> dict[str, str]:
+    """The outcome (OUTCOMES) of every goal for one candidate cell against its baseline cell."""
+    done: dict[str, str] = {}
+    for goal in goals.goals:
+        done[goal.name] = _outcome(goal, candidate, baseline, goals.relative, done)
+    return done
 
 
 def axis_columns(rows: Sequence[Mapping]) -> list[str]:
@@ -168,6 +239,65 @@ def score(pairs: Sequence[tuple[Mapping, Mapping]], ties: bool = False) -> Score
     return Score(len(pairs), dict(passed), failures)
 
 
+@dataclass(frozen=True)
+class GoalScore:
+    """One goal over the pairs: the count of each outcome, the held rate of the defined pairs and its 95 % interval."""
+
+    goal: Goal
+    counts: Mapping[str, int]
+    rate: float
+    low: float
+    high: float
+    failing: list = field(default_factory=list)
+
+    @property
+    def defined(self) -> int:
+        return sum(n for outcome, n in self.counts.items() if outcome != "undefined")
+
+    @property
+    def holds(self) -> bool | None:
+        """True / False, or None: no defined pair (the goal does not decide)."""
+        return None if self.defined == 0 else self.rate >= self.goal.required
+
+
+def bootstrap_interval(held: np.ndarray, resamples: int, seed: int) -> tuple[float, float]:
+    """The 2.5 and 97.5 percentiles of the held share over `resamples` resamples (with replacement) of `held`."""
+    rng = np.random.default_rng(seed)
+    shares = rng.choice(held, size=(resamples, held.size), replace=True).mean(axis=1)
+    return float(np.percentile(shares, 2.5)), float(np.percentile(shares, 97.5))
+
+
+@dataclass(frozen=True)
+class Score:
+    pairs: int
+    goals: tuple[GoalScore, ...]
+
+    def of(self, name: str) -> GoalScore:
+        return next(g for g in self.goals if g.goal.name == name)
+
+    @property
+    def all_hold(self) -> bool:
+        return all(g.holds is not False for g in self.goals) and any(g.holds for g in self.goals)
+
+
+def score(pairs: Sequence[tuple[Mapping, Mapping]], goals: Goals) -> Score:
+    outcomes = [check_pair(c, b, goals) for c, b in pairs]
+    scored = []
+    for goal in goals.goals:
+        column = [o[goal.name] for o in outcomes]
+        counts = Counter({name: 0 for name in OUTCOMES})
+        counts.update(column)
+        held = np.array([o in HELD for o in column if o != "undefined"], dtype=float)
+        if held.size:
+            rate = float(held.mean())
+            low, high = bootstrap_interval(held, goals.resamples, goals.seed)
+        else:
+            rate = low = high = math.nan
+        failing = [pair for pair, o in zip(pairs, column) if o in ("loss", "failed")]
+        scored.append(GoalScore(goal, dict(counts), rate, low, high, failing))
+    return Score(len(pairs), tuple(scored))
+
+
 def where(failures: Sequence[tuple[Mapping, Mapping]], everything: Sequence[tuple[Mapping, Mapping]],
           axes: Sequence[str], top: int = 3) -> str:
     """The axis levels over-represented among failing cells, e.g. 'encoder=2048 (41/60 failing, 33 % of all)'.
@@ -187,22 +317,25 @@ def where(failures: Sequence[tuple[Mapping, Mapping]], everything: Sequence[tupl
     return "; ".join(p for _, p in parts[:top])
 
 
+def _counts(g: GoalScore) -> str:
+    kinds = ("win", "tie", "loss") if g.goal.kind == "win" else ("held", "failed")
+    return ", ".join(f"{k} {g.counts[k]}" for k in kinds) + f", undefined {g.counts['undefined']}"
+
+
 def report(result: Score, pairs: Sequence[tuple[Mapping, Mapping]], rows: Sequence[Mapping],
-           candidate: str, baseline: str, with_ties: Score | None = None) -> str:
+           candidate: str, baseline: str, goals: Goals) -> str:
     axes = [a for a in axis_columns(rows) if a not in (CONTROLLER_AXIS, "group")]
-    lines = [f"{candidate} vs {baseline}: {result.pairs} paired cells"]
-    for goal in GOALS:
-        rate = result.rate(goal.name)
-        verdict = "PASS" if result.holds(goal) else "FAIL"
-        lines.append(f"  {goal.name:<13} {100 * rate:6.1f} %  (need {100 * goal.required:.0f} %)  {verdict}  "
-                     f"{goal.meaning}")
-        if verdict == "FAIL":
-            lines.append(f"  {'':<13} {len(result.failures[goal.name])} failing: "
-                         f"{where(result.failures[goal.name], pairs, axes)}")
-    if with_ties is not None:
-        lines.append(f"  with ties (|difference| <= {100 * TIE_RELATIVE:g} % of the baseline + "
-                     f"{TIE_ABSOLUTE_RAD_S:g} rad/s): " + ", ".join(
-                         f"{name} {100 * with_ties.rate(name):.1f} %" for name in TIE_GOALS))
+    lines = [f"{candidate} vs {baseline}: {result.pairs} paired cells (goals {goals.path}; ties within "
+             f"{100 * goals.relative:g} % of the baseline + each goal's absolute tolerance; 95 % bootstrap intervals)"]
+    for g in result.goals:
+        if g.holds is None:
+            lines.append(f"  {g.goal.name:<15} undefined in every cell ({g.counts['undefined']})  {g.goal.meaning}")
+            continue
+        verdict = "PASS" if g.holds else "FAIL"
+        lines.append(f"  {g.goal.name:<15} {100 * g.rate:5.1f} % [{100 * g.low:5.1f}, {100 * g.high:5.1f}] "
+                     f"(need {100 * g.goal.required:.0f} %)  {verdict}  {_counts(g)}  {g.goal.meaning}")
+        if not g.holds and g.failing:
+            lines.append(f"  {'':<15} {len(g.failing)} failing: {where(g.failing, pairs, axes)}")
     lines.append("all goals hold" if result.all_hold else "some goals do not hold")
     return "\n".join(lines)
 
@@ -216,19 +349,21 @@ def read_rows(path: Path) -> list[dict]:
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("results", type=Path, help="results.parquet of a campaign with both controllers")
+    parser.add_argument("--goals", type=Path, default=DEFAULT_GOALS, help="the goals file (default campaigns/goals.toml)")
     parser.add_argument("--candidate", default="backstepping")
     parser.add_argument("--baseline", default="cascade-pi")
-    parser.add_argument("--ties", action="store_true", help="also report the tie-aware rates (module docstring)")
     parser.add_argument("--baseline-results", type=Path, help="the baseline's cells from this results.parquet")
     parser.add_argument("--split", metavar="AXIS", help="score every level of AXIS on its own")
     args = parser.parse_args(argv)
-    if not args.results.is_file():
-        print(f"scoreboard: no such file: {args.results}", file=sys.stderr)
-        return 2
-    for path in (args.results, args.baseline_results):
+    for path in (args.results, args.baseline_results, args.goals):
         if path is not None and not path.is_file():
             print(f"scoreboard: no such file: {path}", file=sys.stderr)
             return 2
+    try:
+        goals = load_goals(args.goals)
+    except GoalsError as exc:
+        print(f"scoreboard: {exc}", file=sys.stderr)
+        return 2
     rows = read_rows(args.results)
     baseline_rows = read_rows(args.baseline_results) if args.baseline_results else None
     levels = list(dict.fromkeys(r.get(args.split) for r in rows)) if args.split else [None]
@@ -241,9 +376,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         if not pairs:
             continue
         scored += 1
-        result = score(pairs)
+        result = score(pairs, goals)
         name = f"{args.candidate} [{args.split} = {level}]" if args.split else args.candidate
-        print(report(result, pairs, subset, name, args.baseline, score(pairs, ties=True) if args.ties else None))
+        print(report(result, pairs, subset, name, args.baseline, goals))
         all_hold = all_hold and result.all_hold
     if not scored:
         print(f"scoreboard: no {args.candidate} cell has a {args.baseline} cell of the same axes", file=sys.stderr)

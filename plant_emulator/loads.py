@@ -10,6 +10,7 @@ abruptly (metrics window their settling-time measurements on them).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 
@@ -72,4 +73,23 @@ class SpeedProportionalLoad:
         return ()
 
 
-LoadProfile = ConstantLoad | StepLoad | RampLoad | SpeedProportionalLoad
+@dataclass(frozen=True)
+class PeriodicLoad:
+    """τ_load = tau_offset + amplitude · sin(2π frequency_hz (t − t_start)) from t_start on, tau_offset before
+    (a reciprocating compressor, a cam, an unbalanced crank)."""
+
+    amplitude: float
+    frequency_hz: float
+    tau_offset: float = 0.0
+    t_start: float = 0.0
+
+    def torque(self, t: float, omega_m: float) -> float:
+        if t < self.t_start:
+            return self.tau_offset
+        return self.tau_offset + self.amplitude * math.sin(2.0 * math.pi * self.frequency_hz * (t - self.t_start))
+
+    def event_times(self) -> tuple[float, ...]:
+        return ()
+
+
+LoadProfile = ConstantLoad | StepLoad | RampLoad | SpeedProportionalLoad | PeriodicLoad

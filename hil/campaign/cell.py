@@ -25,7 +25,8 @@ STATUSES = ("ok", "failed", "tripped", "error")
 #: metric columns of a row and their Parquet type ("float" | "int" | "bool"), in column order
 METRIC_TYPES: dict[str, str] = {
     "rmse_speed": "float", "mean_abs_speed_error": "float", "final_abs_speed_error": "float",
-    "settling_time": "float", "overshoot": "float", "max_e1_over_w1": "float", "peak_abs_u": "float",
+    "settling_time": "float", "overshoot": "float", "rmse_speed_est": "float", "max_e1_over_w1": "float",
+    "peak_abs_u": "float",
     "saturated_fraction": "float", "frames_lost": "int",
     **{key: ("bool" if key == "tripped" else "float") for key in TRUTH_KEYS},
     "passed": "bool",
@@ -69,12 +70,12 @@ def _outcome(report: Mapping[str, Any]) -> dict[str, Any]:
 def _run_offline(scenario) -> dict[str, Any]:
     from hil.engine.sil import run_sil
     from hil.results.truth import scenario_truth_metrics
-    from hil.results.verdict import evaluate
+    from hil.results.verdict import judge
 
     result = run_sil(scenario)
     metrics = result.metrics
     metrics.update(scenario_truth_metrics(scenario, result.traces, bool(metrics["faults"])))
-    metrics["failures"] = evaluate(scenario.criteria, {"controller": result.controller, **metrics})
+    metrics["failures"] = judge(scenario, {"controller": result.controller, **metrics})[1]
     return metrics
 
 

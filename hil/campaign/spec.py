@@ -250,9 +250,9 @@ def _report(t: Table, groups: tuple[Group, ...], metric_names: tuple[str, ...]) 
     def grid_axis(value: Any, key: str) -> str:
         return axis(value, key, grid_names, "a grid axis")
 
-    rank_by = metric(t.raw("rank_by", "rmse_speed_true"), t.key("rank_by"))
+    rank_by = metric(t.raw("rank_by", "rmse_speed_vs_ref_true"), t.key("rank_by"))
     worst = t.integer("worst", 10, min_value=0)
-    metrics = t.raw("metrics", ["rmse_speed_true", "load_dip_true", "u_q_chatter_rms", "torque_ripple_std",
+    metrics = t.raw("metrics", ["rmse_speed_vs_ref_true", "load_peak_dev_true", "u_q_ac_rms", "torque_ripple_std",
                                 "peak_abs_i_true"])
     if not isinstance(metrics, list) or not metrics:
         raise ConfigError(t.key("metrics"), "must be a non-empty list of metric names")

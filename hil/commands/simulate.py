@@ -20,7 +20,7 @@ from hil.config.scenario import CONTROLLERS, load_scenario
 from hil.engine.sil import run_sil
 from hil.session.outputs import run_dir, write_report
 from hil.session.progress import Progress
-from hil.results.verdict import evaluate, verdict
+from hil.results.verdict import judge, verdict
 
 
 def add_simulate_arguments(p: argparse.ArgumentParser) -> None:
@@ -75,11 +75,11 @@ def _simulate(args: argparse.Namespace, scenario, names: tuple[str, ...], compar
             result = _run_sil_with_progress(scenario, name, telemetry.recorder(prefix), not args.no_progress)
             result.metrics.update(scenario_truth_metrics(scenario, result.traces, bool(result.metrics["faults"])))
             traces[name] = result.traces
-            failures = evaluate(scenario.criteria, {"controller": name, **result.metrics})
+            criteria, failures = judge(scenario, {"controller": name, **result.metrics})
             reports.append({"controller": name, "scenario": scenario.path, "overrides": dict(scenario.overrides),
                             "notes": list(controller_notes(name, scenario.gains[name])), **result.metrics,
                             "sim_s_per_cpu_s": scenario.run.duration_s / max(result.cpu_s, 1e-9),
-                            "failures": failures, "verdict": verdict(failures, result.metrics["faults"], False),
+                            "criteria": criteria, "failures": failures, "verdict": verdict(failures, result.metrics["faults"], False),
                             "passed": not failures and not result.metrics["faults"]})
     recording = telemetry.path
     summary = reports[0] if len(reports) == 1 else {"runs": reports, "passed": all(r["passed"] for r in reports)}

@@ -16,13 +16,13 @@ from hil.config.table import REQUIRED, Table
 from hil.errors import ConfigError
 from plant_emulator.config import ParameterDrift, PlantConfig
 from plant_emulator.inverter import LIMITS
-from plant_emulator.loads import ConstantLoad, LoadProfile, RampLoad, SpeedProportionalLoad, StepLoad
+from plant_emulator.loads import ConstantLoad, LoadProfile, PeriodicLoad, RampLoad, SpeedProportionalLoad, StepLoad
 from plant_emulator.node import NodeCfg
 from plant_emulator.off_state import SAFE_STATES, SafeState, rectifier_onset_speed
 from plant_emulator.params import I_TRIP_RATIO, OMEGA_TRIP_RATIO, ParameterError, PmsmPars, default_pmsm
 from plant_emulator.sensors import SPEED_SOURCES, SensorCfg
 
-LOAD_PROFILES = ("constant", "step", "ramp", "speed-proportional")
+LOAD_PROFILES = ("constant", "step", "ramp", "speed-proportional", "periodic")
 _FLOAT_FIELDS = tuple(f.name for f in dataclasses.fields(PmsmPars) if f.name != "n_p")
 
 
@@ -191,6 +191,10 @@ def _load(t: Table, pars: PmsmPars) -> LoadProfile:
                         tau_start=_torque(t, "torque_start", 0.0, limit),
                         tau_limit=_torque(t, "torque_limit", REQUIRED, limit, positive=True) if t.has("torque_limit")
                         else float("inf"))
+    if profile == "periodic":
+        return PeriodicLoad(amplitude=_torque(t, "amplitude", REQUIRED, limit),
+                            frequency_hz=t.number("frequency_hz", positive=True),
+                            tau_offset=_torque(t, "torque", 0.0, limit), t_start=t.number("t_start", 0.0, min_value=0.0))
     coefficient = t.number("coefficient", min_value=0.0, max_value=limit / pars.omega_m_trip)
     return SpeedProportionalLoad(coefficient=coefficient, tau_offset=_torque(t, "torque", 0.0, limit))
 

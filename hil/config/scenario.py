@@ -20,8 +20,9 @@ from hil.config.files import read_toml, scenario_path
 from hil.config.controllers import CONTROLLER_OF_SECTION, CONTROLLERS, parse_gains, parse_prefilter
 from hil.config.overrides import OverrideError, apply_overrides, owning_override
 from hil.config.plant import plant_config_from_dict
-from hil.config.table import REQUIRED, Table
+from hil.config.table import REQUIRED, Table, nearest
 from hil.errors import ConfigError
+from hil.results.truth import RENAMED
 from hil.results.verdict import CRITERIA
 from plant_emulator.config import PlantConfig
 
@@ -61,6 +62,8 @@ class Scenario:
     faults: FaultsCfg
     criteria: Mapping[str, float] = field(default_factory=dict)
     compare: bool = False
+    #: judge the run by the drive-health defaults too (hil.results.verdict.DRIVE_HEALTH; [criteria] drive_health)
+    drive_health: bool = True
     #: the dotted-key overrides (hil.config.overrides) applied to the file at `path`, in order
     overrides: Mapping[str, Any] = field(default_factory=lambda: MappingProxyType({}))
 
@@ -147,13 +150,31 @@ def _faults(t: Table) -> FaultsCfg:
     )
 
 
-def _criteria(t: Table) -> dict[str, float]:
+def _criteria(t: Table) -> tuple[dict[str, float], bool]:
+    """The bounds of [criteria] and its `drive_health` switch (default true)."""
+    drive_health = t.boolean("drive_health", True)
     out = {}
     for key in list(t.remaining()):
         if key not in CRITERIA:
-            raise ConfigError(t.key(key), "unknown criterion", f"known: {', '.join(CRITERIA)}")
+            raise ConfigError(t.key(key), "unknown criterion", _criterion_hint(key))
         out[key] = t.number(key, min_value=0.0)
-    return out
+    return out, drive_health
+
+
+def _criterion_hint(key: str) -> str:
+    """Did-you-mean for a misspelt criterion, a renamed metric's new name, or where the keys are listed."""
+    for prefix in ("max_", "min_"):
+        old = key.removeprefix(prefix)
+        if old != key and old in RENAMED and prefix + RENAMED[old] in CRITERIA:
+            return f"{old} was renamed: write {_criteria_key(prefix + RENAMED[old])}"
+    spelt = nearest(key, sorted(CRITERIA))
+    if spelt:
+        return f"did you mean {_criteria_key(spelt)}?"
+    return "a criterion is max_<metric> or min_<metric> of a metric in docs/scenarios.md (## Criteria)"
+
+
+def _criteria_key(key: str) -> str:
+    return repr(f"criteria.{key}")
 
 
 def parse_scenario(data: dict[str, Any], path: str = "<scenario>") -> Scenario:
@@ -184,10 +205,10 @@ def parse_scenario(data: dict[str, Any], path: str = "<scenario>") -> Scenario:
     faults_t = top.sub("faults")
     faults = _faults(faults_t)
     faults_t.finish()
-    criteria = _criteria(top.sub("criteria"))
+    criteria, drive_health = _criteria(top.sub("criteria"))
     top.finish()
     return Scenario(path, run, plant, setpoint, prefilter, MappingProxyType(gains), faults,
-                    MappingProxyType(criteria), compare)
+                    MappingProxyType(criteria), compare, drive_health=drive_health)
 
 
 def read_scenario_data(path: str | Path) -> dict[str, Any]:

@@ -1,6 +1,7 @@
 """Control-quality metrics of a run, from its sampled traces (numpy, offline side).
 
-With η_1 = ω_m − ω_ref (the speed tracking error of the law, ω_ref the prefiltered reference):
+The controller's view: with η_1 = ω_m,meas − ω_ref (the measured speed, as the sensor reported it,
+against ω_ref, the prefiltered reference the law tracks):
 
 - rmse_speed            = sqrt(mean(η_1²))                       [rad/s]
 - mean_abs_speed_error  = mean(|η_1|)                            [rad/s]
@@ -9,6 +10,8 @@ With η_1 = ω_m − ω_ref (the speed tracking error of the law, ω_ref the pre
                         ±band·|step| (band 2 %, at least 0.5 rad/s) of the new set-point,
                         evaluated up to the next load change                       [s]
 - overshoot             100 · max(0, peak excursion past the new set-point)/|step| [%]
+- rmse_speed_est        sqrt(mean((ω̂_m − ω_ref)²)) with ω̂_m the speed the law used (its estimate
+                        when it runs a speed estimator, else the measurement)   [rad/s]
 - max_e1_over_w1        max |e_1|/w_1 (command-filter error against its barrier; null without a filter)
 - peak_abs_u            max |u_dq| applied                       [V]
 - saturated_fraction    fraction of ticks with the voltage or current limit active
@@ -32,10 +35,13 @@ class Traces:
 
     t_s: np.ndarray
     omega_m_ref: np.ndarray
+    #: the measured speed
     omega_m: np.ndarray
     e1_over_w1: np.ndarray
     u_abs: np.ndarray
     saturated: np.ndarray
+    #: the speed the law used (its estimate, or the measurement)
+    omega_m_est: np.ndarray | None = None
 
 
 def _step_window(t_s, setpoint_events, load_event_times):
@@ -78,12 +84,14 @@ def compute_metrics(traces: Traces, setpoint_events=(), load_event_times=()) -> 
     final = traces.t_s >= traces.t_s[-1] - FINAL_WINDOW_S + 1e-12
     e1 = traces.e1_over_w1[np.isfinite(traces.e1_over_w1)]
     settling, overshoot = settling_and_overshoot(traces, setpoint_events, load_event_times)
+    est = traces.omega_m if traces.omega_m_est is None else traces.omega_m_est
     return {
         "rmse_speed": float(np.sqrt(np.mean(err**2))),
         "mean_abs_speed_error": float(np.mean(np.abs(err))),
         "final_abs_speed_error": float(np.max(np.abs(err[final]))),
         "settling_time": settling,
         "overshoot": overshoot,
+        "rmse_speed_est": float(np.sqrt(np.mean((est - traces.omega_m_ref) ** 2))),
         "max_e1_over_w1": float(np.max(e1)) if e1.size else None,
         "peak_abs_u": float(np.max(traces.u_abs)),
         "saturated_fraction": float(np.mean(traces.saturated > 0.5)),

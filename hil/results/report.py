@@ -6,28 +6,10 @@ import json
 import math
 from typing import Mapping
 
-UNITS = {
-    "rmse_speed": "rad/s",
-    "mean_abs_speed_error": "rad/s",
-    "final_abs_speed_error": "rad/s",
-    "settling_time": "s",
-    "overshoot": "%",
-    "max_e1_over_w1": "",
-    "peak_abs_u": "V",
-    "saturated_fraction": "",
-    "rmse_speed_true": "rad/s",
-    "final_abs_speed_error_true": "rad/s",
-    "load_dip_true": "rad/s",
-    "speed_ripple_pp_true": "rad/s",
-    "torque_ripple_std": "N·m",
-    "u_q_chatter_rms": "V",
-    "u_q_limit_cycle_hz": "Hz",
-    "u_q_limit_cycle_amplitude": "V",
-    "peak_abs_i_true": "A",
-    "lateness_p50_us": "µs",
-    "lateness_p99_us": "µs",
-    "lateness_max_us": "µs",
-}
+from hil.results.catalog import METRICS
+
+#: metric -> unit for the text table (hil.results.catalog)
+UNITS = {name: spec.unit for name, spec in METRICS.items()}
 
 
 def _fmt(value) -> str:

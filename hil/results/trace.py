@@ -59,12 +59,13 @@ class TraceBuffer:
 
 def traces_of(columns: dict[str, np.ndarray]) -> Traces:
     """The metric inputs over the recorded rows (ticks skipped in real time hold NaN and are left out)."""
-    rows = np.isfinite(columns["t"]) & np.isfinite(columns["omega_m"])
+    rows = np.isfinite(columns["t"]) & np.isfinite(columns["omega_m_meas"]) & np.isfinite(columns["omega_m"])
     e1 = np.abs(columns["e_1"][rows]) / columns["w_1"][rows]
     return Traces(
         t_s=columns["t"][rows],
         omega_m_ref=columns["omega_m_ref"][rows],
-        omega_m=columns["omega_m"][rows],
+        omega_m=columns["omega_m_meas"][rows],
+        omega_m_est=columns["omega_m"][rows],
         e1_over_w1=e1,
         u_abs=columns["u_abs"][rows],
         saturated=np.maximum(columns["sat_voltage"][rows], columns["sat_current"][rows]),

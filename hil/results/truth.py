@@ -1,25 +1,41 @@
 """Truth-based metrics of a run: the plant's true state judged, not the controller's (quantised) view of it.
 
-Per-tick columns (tick k at t_k = k·Ts): the controller's ω_ref (`omega_m_ref`) and u_q (`u_q`),
-the plant's true ω_m (`omega_m_true`), i_d, i_q (`i_d_true`, `i_q_true`) and electromagnetic
-torque τ_e (`tau_e`).  With e = ω_true − ω_ref and the final window F = the last FINAL_WINDOW_S
-of the run:
+Per-tick columns (tick k at t_k = k·Ts): the controller's ω_ref (`omega_m_ref`, the prefiltered
+reference the law tracks) and u_q (`u_q`), the commanded set-point ω_sp (`omega_m_sp`, the raw
+[reference] profile; ω_ref when absent), the plant's true ω_m (`omega_m_true`), i_d, i_q (`i_d_true`,
+`i_q_true`), load torque τ_load (`tau_load`) and electromagnetic torque τ_e (`tau_e`).  Errors:
 
-- rmse_speed_true              sqrt(mean(e²)) over the whole run                      [rad/s]
-- final_abs_speed_error_true   max |e| over the last hil.results.metrics.FINAL_WINDOW_S (0.2 s) [rad/s]
-- load_dip_true                max over the load events t_j of max |e| on [t_j, t_j + LOAD_WINDOW_S)
-                               (null without load events)                             [rad/s]
-- speed_ripple_pp_true         max(e) − min(e) over F                                 [rad/s]
-- torque_ripple_std            std(τ_e) over F                                        [N·m]
-- u_q_chatter_rms              sqrt(mean((u_q,k − u_q,k−1)²)) over F                  [V]
-- u_q_limit_cycle_hz           frequency of the largest peak of the Hann-windowed amplitude
-                               spectrum of u_q minus its least-squares line over F (DC
-                               excluded, parabolic interpolation between bins)        [Hz]
-- u_q_limit_cycle_amplitude    that peak as the amplitude of a sine: 2·|U(f)| / Σw     [V]
-- peak_abs_i_true              max sqrt(i_d² + i_q²) over the whole run               [A]
-- tripped                      the plant tripped or a safety fault latched (`faults` not empty)
+    e_sp  = ω_true − ω_sp    against what was commanded
+    e_ref = ω_true − ω_ref   against the shaped reference the law was given
+    lag   = ω_ref − ω_sp     how far the shaping is from the command (e_sp = e_ref + lag)
 
-Ticks whose truth is missing (NaN: not recorded) are left out of every window.
+Windows (hil.results.windows): the whole run; the final F = the last
+hil.results.metrics.FINAL_WINDOW_S (0.2 s); the steady window S; the load windows W_j from each
+load event t_j.
+
+- rmse_speed_vs_sp_true, rmse_speed_vs_ref_true        sqrt(mean(e²)), whole run           [rad/s]
+- final_abs_speed_error_vs_sp_true, …_vs_ref_true      max |e| over F                      [rad/s]
+- ref_lag_rms, ref_lag_max                             sqrt(mean(lag²)), max |lag|          [rad/s]
+- load_peak_dev_true       max_j max |e_ref| over W_j                                       [rad/s]
+- load_iae_true            max_j Σ |e_ref|·Ts over W_j ∩ [t_j, t_j + LOAD_IAE_WINDOW_S)       [rad]
+- load_recovery_time_true  max_j of the time from t_j until |e_ref| stays within
+                           b_j = max(LOAD_BAND_FLOOR_RAD_S, LOAD_BAND·|ω_sp(end of W_j)|) to the
+                           end of W_j; null when it is outside the band at that end (never recovered) [s]
+- load_residual_true       max_j max |e_ref| over the last LOAD_RESIDUAL_WINDOW_S of W_j     [rad/s]
+- load_ripple_at_f_true    periodic load at f: the amplitude 2·|Σ e_ref,k·exp(−j2πf t_k)|/N of
+                           e_ref at f over the whole load periods in the last LOAD_RIPPLE_MAX_S of W  [rad/s]
+- steady_window_s          length of S (0 without one)                                      [s]
+- speed_ripple_pp_true     max(e_ref) − min(e_ref) over S                                   [rad/s]
+- torque_ripple_std        std(τ_e) over S                                                  [N·m]
+- u_q_ac_rms               rms of u_q minus its least-squares line over S                   [V]
+- u_q_limit_cycle_hz, u_q_limit_cycle_amplitude    dominant_frequency(u_q over S)           [Hz, V]
+- torque_limit_cycle_hz, torque_limit_cycle_amplitude  dominant_frequency(τ_e over S)       [Hz, N·m]
+- peak_abs_i_true          max sqrt(i_d² + i_q²), whole run                                 [A]
+- peak_i_over_trip_true    peak_abs_i_true / i_trip of the true machine                     [1]
+- tripped                  the plant tripped or a safety fault latched (`faults` not empty)
+
+Every S metric is null without a steady window, every load metric without a load.  Ticks whose
+truth is missing (NaN: not recorded) are left out of every window.
 """
 
 from __future__ import annotations
@@ -30,21 +46,38 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 
 from drivers.protocol import NodeState
-from hil.results.metrics import FINAL_WINDOW_S as SPEED_FINAL_WINDOW_S
+from hil.results.metrics import FINAL_WINDOW_S
+from hil.results.windows import load_events, load_windows, steady_window
 
-#: the final window of the ripple, chatter and limit-cycle metrics [s]
-FINAL_WINDOW_S = 0.5
-#: how long after a load event its speed dip is looked for [s]
-LOAD_WINDOW_S = 0.5
+#: IAE of a load response over at most this long after its event [s]
+LOAD_IAE_WINDOW_S = 0.5
+#: recovery band of a load response: this fraction of the set-point, at least the floor [1, rad/s]
+LOAD_BAND = 0.02
+LOAD_BAND_FLOOR_RAD_S = 0.5
+#: the residual of a load response: the last part of its window [s]
+LOAD_RESIDUAL_WINDOW_S = 0.2
+#: the ripple of a periodic load is measured after this settling time, over at most the last LOAD_RIPPLE_MAX_S [s]
+LOAD_RIPPLE_SETTLE_S = 0.2
+LOAD_RIPPLE_MAX_S = 1.0
 #: the plant truth columns the metrics read (hil.engine.sil.PLANT_SIGNALS order)
 TRUTH_COLUMNS = ("omega_m_true", "i_d_true", "i_q_true", "tau_load", "tau_e")
 #: the keys truth_metrics returns, in report order
 TRUTH_KEYS = (
-    "rmse_speed_true", "final_abs_speed_error_true", "load_dip_true", "speed_ripple_pp_true",
-    "torque_ripple_std", "u_q_chatter_rms", "u_q_limit_cycle_hz", "u_q_limit_cycle_amplitude",
-    "peak_abs_i_true", "tripped",
+    "rmse_speed_vs_sp_true", "rmse_speed_vs_ref_true", "final_abs_speed_error_vs_sp_true",
+    "final_abs_speed_error_vs_ref_true", "ref_lag_rms", "ref_lag_max",
+    "load_peak_dev_true", "load_iae_true", "load_recovery_time_true", "load_residual_true", "load_ripple_at_f_true",
+    "steady_window_s", "speed_ripple_pp_true", "torque_ripple_std", "u_q_ac_rms", "u_q_limit_cycle_hz",
+    "u_q_limit_cycle_amplitude", "torque_limit_cycle_hz", "torque_limit_cycle_amplitude",
+    "peak_abs_i_true", "peak_i_over_trip_true", "tripped",
 )
-#: a final window shorter than this many ticks gives no ripple/chatter/spectrum (null)
+#: metrics of earlier versions and what replaced them (docs/scenarios.md lists them)
+RENAMED = {
+    "rmse_speed_true": "rmse_speed_vs_ref_true",
+    "final_abs_speed_error_true": "final_abs_speed_error_vs_ref_true",
+    "load_dip_true": "load_peak_dev_true",
+    "u_q_chatter_rms": "u_q_ac_rms",
+}
+#: a window shorter than this many ticks gives no ripple/chatter/spectrum (null)
 _MIN_WINDOW_TICKS = 8
 
 
@@ -60,16 +93,15 @@ def dominant_frequency(x: np.ndarray, ts_s: float) -> tuple[float | None, float 
     """(frequency [Hz], sine amplitude) of the largest non-DC peak of x's Hann-windowed spectrum.
 
     x is detrended first (its least-squares line removed), so a slow drift or the tail of a
-    transient does not pose as a low-frequency oscillation.  The peak bin's neighbours refine the frequency by a parabola through the three magnitudes;
-    the amplitude is that of a sine at the bin: 2·|X_k| / Σ w.
+    transient does not pose as a low-frequency oscillation.  The peak bin's neighbours refine the
+    frequency by a parabola through the three magnitudes; the amplitude is that of a sine at the
+    bin: 2·|X_k| / Σ w.
     """
     n = x.size
     if n < _MIN_WINDOW_TICKS or not np.all(np.isfinite(x)):
         return None, None
     window = np.hanning(n)
-    k_axis = np.arange(n, dtype=float)
-    slope, offset = np.polyfit(k_axis, x, 1)
-    spectrum = np.abs(np.fft.rfft((x - (slope * k_axis + offset)) * window))
+    spectrum = np.abs(np.fft.rfft(_detrended(x) * window))
     spectrum[0] = 0.0
     k = int(np.argmax(spectrum))
     if spectrum[k] == 0.0:
@@ -83,6 +115,18 @@ def dominant_frequency(x: np.ndarray, ts_s: float) -> tuple[float | None, float 
     return (k + shift) / (n * ts_s), 2.0 * float(spectrum[k]) / float(window.sum())
 
 
+def _detrended(x: np.ndarray) -> np.ndarray:
+    """x minus its least-squares line."""
+    k_axis = np.arange(x.size, dtype=float)
+    slope, offset = np.polyfit(k_axis, x, 1)
+    return x - (slope * k_axis + offset)
+
+
+def amplitude_at(x: np.ndarray, t: np.ndarray, frequency_hz: float) -> float:
+    """The amplitude of x's component at `frequency_hz`: 2·|Σ x_k exp(−j2πf t_k)| / N (x over whole periods)."""
+    return 2.0 * float(np.abs(np.sum(x * np.exp(-2j * np.pi * frequency_hz * t)))) / x.size
+
+
 def no_truth_metrics(tripped: bool) -> dict:
     """Every TRUTH_KEYS key, null but `tripped`: a run whose plant truth is missing."""
     out: dict = dict.fromkeys(TRUTH_KEYS)
@@ -90,34 +134,83 @@ def no_truth_metrics(tripped: bool) -> dict:
     return out
 
 
+def _load_response(out: dict, t: np.ndarray, e_ref: np.ndarray, omega_sp: np.ndarray, events: Sequence[float],
+                   ts_s: float, load_frequency_hz: float | None) -> None:
+    peak, iae, recovery, residual = [], [], [], []
+    never = False
+    for t_j, mask in load_windows(t, events):
+        if np.count_nonzero(mask) < 2:
+            continue
+        t_w, err = t[mask], np.abs(e_ref[mask])
+        peak.append(np.max(err))
+        iae.append(np.sum(err[t_w < t_j + LOAD_IAE_WINDOW_S]) * ts_s)
+        residual.append(np.max(err[_final(t_w, LOAD_RESIDUAL_WINDOW_S)]))
+        band = max(LOAD_BAND_FLOOR_RAD_S, LOAD_BAND * abs(float(omega_sp[mask][-1])))
+        outside = np.nonzero(err > band)[0]
+        if outside.size and outside[-1] == err.size - 1:
+            never = True
+        else:
+            recovery.append(float(t_w[outside[-1] + 1] - t_j) if outside.size else 0.0)
+        if load_frequency_hz:
+            n_period = round(1.0 / (load_frequency_hz * ts_s))
+            usable = np.count_nonzero(t_w >= max(t_j + LOAD_RIPPLE_SETTLE_S, t_w[-1] - LOAD_RIPPLE_MAX_S))
+            n = (usable // n_period) * n_period if n_period >= 2 else 0
+            if n:
+                out["load_ripple_at_f_true"] = amplitude_at(e_ref[mask][-n:], t_w[-n:], load_frequency_hz)
+    if peak:
+        out["load_peak_dev_true"] = _or_none(max(peak))
+        out["load_iae_true"] = _or_none(max(iae))
+        out["load_residual_true"] = _or_none(max(residual))
+        out["load_recovery_time_true"] = None if never or not recovery else max(recovery)
+
+
+def _steady(out: dict, t: np.ndarray, e_ref: np.ndarray, columns: Mapping[str, np.ndarray], ok: np.ndarray,
+            omega_sp: np.ndarray, omega_ref: np.ndarray, tau_load: np.ndarray, ts_s: float) -> None:
+    steady = steady_window(t, omega_sp, omega_ref, tau_load)
+    out["steady_window_s"] = 0.0
+    if steady is None or np.count_nonzero(steady) < _MIN_WINDOW_TICKS:
+        return
+    t_s = t[steady]
+    out["steady_window_s"] = float(t_s[-1] - t_s[0] + ts_s)
+    err_s, u_q_s, tau_s = e_ref[steady], columns["u_q"][ok][steady], columns["tau_e"][ok][steady]
+    out["speed_ripple_pp_true"] = _or_none(np.max(err_s) - np.min(err_s))
+    out["torque_ripple_std"] = _or_none(np.std(tau_s))
+    out["u_q_ac_rms"] = _or_none(np.sqrt(np.mean(_detrended(u_q_s) ** 2))) if np.all(np.isfinite(u_q_s)) else None
+    out["u_q_limit_cycle_hz"], out["u_q_limit_cycle_amplitude"] = dominant_frequency(u_q_s, ts_s)
+    out["torque_limit_cycle_hz"], out["torque_limit_cycle_amplitude"] = dominant_frequency(tau_s, ts_s)
+
+
 def truth_metrics(columns: Mapping[str, np.ndarray], ts_s: float, load_event_times: Sequence[float] = (),
-                  tripped: bool = False) -> dict:
-    """The truth metrics (module docstring) of per-tick `columns`; every key of TRUTH_KEYS is present."""
+                  tripped: bool = False, *, i_trip: float | None = None, load_frequency_hz: float | None = None) -> dict:
+    """The truth metrics (module docstring) of per-tick `columns`; every key of TRUTH_KEYS is present.
+
+    `load_event_times`: the [load] profile's abrupt changes (a step); `i_trip`: the true machine's
+    over-current trip [A]; `load_frequency_hz`: the frequency of a periodic load.
+    """
     t = np.asarray(columns["t"], dtype=float)
     ok = np.isfinite(t) & np.isfinite(columns["omega_m_true"]) & np.isfinite(columns["omega_m_ref"])
     out = no_truth_metrics(tripped)
     if np.count_nonzero(ok) < 2:
         return out
     t = t[ok]
-    err = columns["omega_m_true"][ok] - columns["omega_m_ref"][ok]
-    i_abs = np.hypot(columns["i_d_true"][ok], columns["i_q_true"][ok])
-    tau_e = columns["tau_e"][ok]
-    u_q = columns["u_q"][ok]
+    omega_true, omega_ref = columns["omega_m_true"][ok], columns["omega_m_ref"][ok]
+    omega_sp = np.asarray(columns.get("omega_m_sp", columns["omega_m_ref"]), dtype=float)[ok]
+    tau_load = np.nan_to_num(np.asarray(columns.get("tau_load", np.zeros(ok.size)), dtype=float)[ok])
+    e_ref, e_sp, lag = omega_true - omega_ref, omega_true - omega_sp, omega_ref - omega_sp
     final = _final(t, FINAL_WINDOW_S)
-    out["rmse_speed_true"] = _or_none(np.sqrt(np.mean(err**2)))
-    out["final_abs_speed_error_true"] = _or_none(np.max(np.abs(err[_final(t, SPEED_FINAL_WINDOW_S)])))
-    dips = [np.max(np.abs(err[(t >= t_j) & (t < t_j + LOAD_WINDOW_S)]))
-            for t_j in load_event_times if np.any((t >= t_j) & (t < t_j + LOAD_WINDOW_S))]
-    out["load_dip_true"] = _or_none(max(dips)) if dips else None
+    out["rmse_speed_vs_sp_true"] = _or_none(np.sqrt(np.mean(e_sp**2)))
+    out["rmse_speed_vs_ref_true"] = _or_none(np.sqrt(np.mean(e_ref**2)))
+    out["final_abs_speed_error_vs_sp_true"] = _or_none(np.max(np.abs(e_sp[final])))
+    out["final_abs_speed_error_vs_ref_true"] = _or_none(np.max(np.abs(e_ref[final])))
+    out["ref_lag_rms"] = _or_none(np.sqrt(np.mean(lag**2)))
+    out["ref_lag_max"] = _or_none(np.max(np.abs(lag)))
+    events = load_events(t, tau_load, load_event_times)
+    _load_response(out, t, e_ref, omega_sp, events, ts_s, load_frequency_hz)
+    _steady(out, t, e_ref, columns, ok, omega_sp, omega_ref, tau_load, ts_s)
+    i_abs = np.hypot(columns["i_d_true"][ok], columns["i_q_true"][ok])
     out["peak_abs_i_true"] = _or_none(np.max(i_abs))
-    if np.count_nonzero(final) >= _MIN_WINDOW_TICKS:
-        err_f, u_q_f = err[final], u_q[final]
-        out["speed_ripple_pp_true"] = _or_none(np.max(err_f) - np.min(err_f))
-        out["torque_ripple_std"] = _or_none(np.std(tau_e[final]))
-        out["u_q_chatter_rms"] = _or_none(np.sqrt(np.mean(np.diff(u_q_f) ** 2)))
-        hz, amplitude = dominant_frequency(u_q_f, ts_s)
-        out["u_q_limit_cycle_hz"] = hz
-        out["u_q_limit_cycle_amplitude"] = amplitude
+    if i_trip and out["peak_abs_i_true"] is not None:
+        out["peak_i_over_trip_true"] = out["peak_abs_i_true"] / i_trip
     return out
 
 
@@ -155,8 +248,17 @@ def plant_truth_at_ticks(plant_trace: Mapping[str, np.ndarray], ts_s: float, n_t
     return out
 
 
+def setpoint_column(scenario, t: np.ndarray) -> np.ndarray:
+    """The commanded set-point ω_sp(t_k) of the scenario's [reference] profile at the ticks t [rad/s]."""
+    value = scenario.setpoint.value
+    return np.array([value(float(t_k)) if math.isfinite(t_k) else math.nan for t_k in t])
+
+
 def scenario_truth_metrics(scenario, columns: Mapping[str, np.ndarray], tripped: bool) -> dict:
-    """truth_metrics with the scenario's control period and its [load] profile's events."""
+    """truth_metrics with the scenario's control period, set-point, load events and frequency and trip level."""
     load = scenario.plant.load
     load_times = tuple(load.event_times()) if hasattr(load, "event_times") else ()
-    return truth_metrics(columns, scenario.run.ts_s, load_times, tripped)
+    with_sp = dict(columns)
+    with_sp["omega_m_sp"] = setpoint_column(scenario, np.asarray(columns["t"], dtype=float))
+    return truth_metrics(with_sp, scenario.run.ts_s, load_times, tripped, i_trip=scenario.plant.true_pars.i_trip,
+                         load_frequency_hz=getattr(load, "frequency_hz", None))

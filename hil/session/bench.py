@@ -233,7 +233,7 @@ def run_bench(scenario: Scenario, spec: str, embedded: bool, out_dir: Path, *, n
     from hil.clock.scheduler import FixedPeriodScheduler
     from hil.engine.controller_node import CONSUMES, ControllerNode
     from hil.engine.loops import await_first_sensors, collect_status, run_fixed_period, run_lockstep
-    from hil.results.verdict import effective_criteria, evaluate, verdict
+    from hil.results.verdict import judge, verdict
     from hil.session.outputs import write_report
     from hil.telemetry.run import RunTelemetry
     from hil.telemetry.sink import SinkSpec
@@ -302,11 +302,11 @@ def run_bench(scenario: Scenario, spec: str, embedded: bool, out_dir: Path, *, n
     report["ticks_planned"] = scenario.run.n_ticks
     report["deadline_miss_fraction"] = report["deadline_misses"] / max(report["ticks"], 1)
     report["interrupted"] = bool(interrupted)
-    report["criteria"] = criteria = effective_criteria(scenario.criteria, scenario.run.mode)
+    report["criteria"], judged = judge(scenario, report, scenario.run.mode)
     if interrupted:
         failures = []
     elif report["ticks"] >= 2:
-        failures = evaluate(criteria, report)
+        failures = judged
     else:
         failures = ["no control ticks recorded"]
     report["failures"] = failures

@@ -22,7 +22,7 @@ def test_step_switches_at_t_step():
 
 def test_a_step_of_zero_size_is_no_load_event():
     """A campaign axis torque_after = 0 with torque_before = 0: nothing changes, so no load-dip window (null
-    load_dip_true) and no end to the set-point's settling window at t_step."""
+    load_peak_dev_true) and no end to the set-point's settling window at t_step."""
     assert StepLoad(t_step=1.0, tau_after=0.0).event_times() == ()
     assert StepLoad(t_step=1.0, tau_after=5.0, tau_before=5.0).event_times() == ()
 

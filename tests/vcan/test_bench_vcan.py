@@ -107,7 +107,7 @@ def test_the_plant_process_gets_the_overrides_and_reports_its_truth(tmp_path):
     assert (tmp_path / "up" / "plant-trace.npz").is_file() and bus_run["ticks"] == 800
     assert set(TRUTH_KEYS) <= set(bus_run) and bus_run["tripped"] is False
     # the plant ran the overridden machine (J × 1.3): the true trajectories agree to a few LSB
-    for key in ("rmse_speed_true", "load_dip_true", "peak_abs_i_true"):
+    for key in ("rmse_speed_vs_ref_true", "load_peak_dev_true", "peak_abs_i_true"):
         assert bus_run[key] == pytest.approx(sim[key], abs=0.1), key
 
 

@@ -190,14 +190,14 @@ def test_lockstep_cells_run_over_the_embedded_bus(tmp_path):
     assert proc.returncode == 0, proc.stderr
     table = _rows(out).to_pylist()
     assert [r["run.controller"] for r in table] == ["backstepping", "cascade-pi"]
-    assert all(r["rmse_speed_true"] is not None and r["frames_lost"] == 0 for r in table)
+    assert all(r["rmse_speed_vs_ref_true"] is not None and r["frames_lost"] == 0 for r in table)
     assert "pmsm-bench up" in proc.stdout and list((out / "worst").rglob("*.rrd"))
 
 
 def test_a_cell_that_raises_or_trips_is_a_row():
     data = read_scenario_data(BASE)
     bad = run_cell(CellTask(0, "x", str(BASE), data, (("machine.deviation.J", -1.0),), False))
-    assert bad["status"] == "error" and "must be > 0" in bad["error"] and bad["rmse_speed_true"] is None
+    assert bad["status"] == "error" and "must be > 0" in bad["error"] and bad["rmse_speed_vs_ref_true"] is None
     tripped = run_cell(CellTask(1, "y", str(BASE), data, (("run.duration", 0.3), ("machine.deviation.J", 0.05)), False))
     assert tripped["status"] == "tripped" and tripped["tripped"] is True and "over_current" in tripped["error"]
 

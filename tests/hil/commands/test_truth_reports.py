@@ -16,8 +16,11 @@ ROOT = Path(__file__).resolve().parents[3]
 SETS = ("--set", "run.duration=1.5", "--set", "load.t_step=0.8")
 #: |offline − lockstep| allowed per key: a few quantisation steps of what the wire carries
 TOLERANCE = {
-    "rmse_speed_true": 0.02, "final_abs_speed_error_true": 0.05, "load_dip_true": 0.1, "speed_ripple_pp_true": 0.1,
-    "torque_ripple_std": 0.1, "u_q_chatter_rms": 1.0, "u_q_limit_cycle_amplitude": 1.0, "peak_abs_i_true": 0.05,
+    "rmse_speed_vs_ref_true": 0.02, "final_abs_speed_error_vs_ref_true": 0.05, "load_peak_dev_true": 0.1, "speed_ripple_pp_true": 0.1,
+    "torque_ripple_std": 0.1, "u_q_ac_rms": 1.0, "u_q_limit_cycle_amplitude": 1.0, "peak_abs_i_true": 0.05,
+    "rmse_speed_vs_sp_true": 0.02, "final_abs_speed_error_vs_sp_true": 0.05, "ref_lag_rms": 0.02,
+    "load_iae_true": 0.01, "load_residual_true": 0.05, "torque_limit_cycle_amplitude": 0.1,
+    "peak_i_over_trip_true": 0.005, "steady_window_s": 0.002,
 }
 
 
@@ -48,4 +51,4 @@ def test_offline_and_lockstep_agree_within_the_wire_quantisation(reports):
     assert bus["embedded"] is True and bus["mode"] == "lockstep"
     for key, tolerance in TOLERANCE.items():
         assert abs(offline[key] - bus[key]) <= tolerance, (key, offline[key], bus[key])
-    assert offline["load_dip_true"] > 1.0  # the load step is seen in both
+    assert offline["load_peak_dev_true"] > 1.0  # the load step is seen in both

@@ -87,7 +87,8 @@ def test_simulate_set_equals_editing_the_file(tmp_path, capsys):
                      "--set", "plant.sensors.encoder_counts=2048", "--set", "plant.sensors.speed_source=encoder",
                      "--set", "run.controller=cascade-pi")
     assert by_set == by_file
-    assert by_set["controller"] == "cascade-pi" and by_set["u_q_chatter_rms"] > 0.1
+    # 0.5 s leaves no steady window (the steady-window metrics are null): the encoder shows in the measured speed
+    assert by_set["controller"] == "cascade-pi" and by_set["rmse_speed"] > 0.1 and by_set["u_q_ac_rms"] is None
     reports = [json.loads((tmp_path / name / "report.json").read_text())["overrides"] for name in ("file", "set")]
     assert reports == [{}, {"run.duration": 0.5, "machine.deviation.J": 1.3, "plant.sensors.encoder_counts": 2048,
                             "plant.sensors.speed_source": "encoder", "run.controller": "cascade-pi"}]

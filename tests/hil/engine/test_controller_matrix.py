@@ -1,10 +1,10 @@
 """Issue #12 on the scenarios that exposed each problem: the law against the tuned PI, from the plant's truth.
 
 Each scenario runs the default law ("backstepping"), the tuned cascaded PI ("cascade-pi") and the law
-shipped before the issue ("backstepping-v1"), offline.  The goals of campaigns/scoreboard.py hold
-cell by cell: no trip where the PI does not trip, u_q chatter ≤ max(2 × the PI's, 2 V), torque ripple
-≤ 2 × the PI's + 0.05 N·m, and (these cells all carry rated load) a load dip and a speed RMSE no
-larger than the PI's.  The v1 assertions pin the problem each scenario was written for.
+shipped before the issue ("backstepping-v1"), offline.  The goals of campaigns/goals.toml hold
+cell by cell (campaigns/scoreboard.py): no trip where the PI does not trip, u_q AC RMS ≤ 2 × the PI's
++ 0.1 V, torque ripple ≤ 2 × the PI's + 0.05 N·m, and (these cells all carry rated load) a load peak
+deviation, a load residual and a speed RMSE no worse than the PI's (ties within the goals' tolerance).  The v1 assertions pin the problem each scenario was written for.
 """
 
 from __future__ import annotations
@@ -45,8 +45,8 @@ REGRESSION_SCENARIOS = ("rated-150", "params-minus-20", "encoder-2048", "extra-d
 @pytest.mark.parametrize("scenario", REGRESSION_SCENARIOS)
 def test_the_law_meets_every_goal_against_the_tuned_pi(scenario):
     law, pi = truth(scenario, "backstepping"), truth(scenario, "cascade-pi")
-    checks = scoreboard.check_pair(law, pi)
-    assert checks == dict.fromkeys(checks, True), (checks, law, pi)
+    checks = scoreboard.check_pair(law, pi, scoreboard.load_goals(scoreboard.DEFAULT_GOALS))
+    assert all(outcome in scoreboard.HELD for outcome in checks.values()), (checks, law, pi)
     assert not law["tripped"]
 
 
@@ -54,24 +54,25 @@ def test_rated_150_the_limit_cycle_is_gone():
     """v1: 47 Hz, 16.6 V in u_q, 1.06 N·m of torque ripple on the exact nominal machine."""
     v1, law = truth("rated-150", "backstepping-v1"), truth("rated-150", "backstepping")
     assert v1["u_q_limit_cycle_amplitude"] > 10.0 and v1["torque_ripple_std"] > 0.8
-    assert law["u_q_limit_cycle_amplitude"] < 0.01 and law["u_q_chatter_rms"] < 0.01
+    assert law["u_q_limit_cycle_amplitude"] < 0.01 and law["u_q_ac_rms"] < 0.01
     assert law["torque_ripple_std"] < 0.01
 
 
 def test_params_minus_20_no_chatter_and_theta_hat_stays_small():
     """v1: 14 V of u_q chatter, 4 N·m of torque ripple with R_s, L_q, J at 0.8 and friction × 2."""
     v1, law = truth("params-minus-20", "backstepping-v1"), truth("params-minus-20", "backstepping")
-    assert v1["u_q_chatter_rms"] > 10.0 and v1["torque_ripple_std"] > 2.0
-    assert law["u_q_chatter_rms"] < 0.01 and law["torque_ripple_std"] < 0.01
-    assert law["final_abs_speed_error_true"] < 0.01
+    assert v1["u_q_ac_rms"] > 10.0 and v1["torque_ripple_std"] > 2.0
+    assert law["u_q_ac_rms"] < 0.01 and law["torque_ripple_std"] < 0.01
+    assert law["final_abs_speed_error_vs_ref_true"] < 0.01
     assert law["theta_hat_max"] < 5.0
 
 
 def test_encoder_2048_chatter_falls_below_2_volts():
-    """v1 on the raw count difference: 58.6 V RMS change of u_q and 0.75 N·m of ripple."""
+    """v1 on the raw count difference: 31.9 V AC RMS of u_q on the steady window (58.6 V sample-to-sample change,
+    the per-sample measure before #17) and 0.75 N·m of ripple; the law 0.20 V."""
     v1, law = truth("encoder-2048", "backstepping-v1"), truth("encoder-2048", "backstepping")
-    assert v1["u_q_chatter_rms"] > 50.0 and v1["torque_ripple_std"] > 0.6
-    assert law["u_q_chatter_rms"] < 2.0 and law["torque_ripple_std"] < 0.1
+    assert v1["u_q_ac_rms"] > 25.0 and v1["torque_ripple_std"] > 0.6
+    assert law["u_q_ac_rms"] < 2.0 and law["torque_ripple_std"] < 0.1
 
 
 def test_extra_delay_no_trip():
@@ -80,7 +81,7 @@ def test_extra_delay_no_trip():
     assert truth("extra-delay", "cascade-pi-slow")["tripped"]
     law = truth("extra-delay", "backstepping")
     assert not law["tripped"] and law["peak_abs_i_true"] < 9.5
-    assert law["final_abs_speed_error_true"] < 0.5
+    assert law["final_abs_speed_error_vs_ref_true"] < 0.5
 
 
 def chatter_between(u_q: np.ndarray, t0_s: float, t1_s: float, ts_s: float) -> float:
@@ -111,44 +112,3 @@ def test_a_minute_on_the_encoder_v1_ratchets():
     early, late, theta_max = encoder_minute("backstepping-v1")
     assert late > 1.2 * early and late > 60.0
     assert theta_max == pytest.approx(50.0)
-
-
-def row(controller: str, tripped=False, chatter=0.0, ripple=0.0, dip=1.0, rmse=1.0, **axes) -> dict:
-    return {"cell": 0, "cell_id": "x", "group": "grid", "run.controller": controller, "status": "ok", **axes,
-            "tripped": tripped, "u_q_chatter_rms": chatter, "torque_ripple_std": ripple, "load_dip_true": dip,
-            "rmse_speed_true": rmse}
-
-
-def test_scoreboard_pairs_cells_by_every_other_axis():
-    rows = [row("backstepping", dip=0.5, encoder="ideal", J=0.8), row("backstepping", dip=2.0, encoder="2048", J=0.8),
-            row("cascade-pi", encoder="2048", J=0.8), row("cascade-pi", encoder="ideal", J=0.8),
-            row("cascade-pi", encoder="ideal", J=1.2)]
-    pairs = scoreboard.pair_cells(rows, "backstepping", "cascade-pi")
-    assert [(c["encoder"], b["encoder"]) for c, b in pairs] == [("ideal", "ideal"), ("2048", "2048")]
-    result = scoreboard.score(pairs)
-    assert result.rate("load_dip") == 0.5 and result.rate("no_new_trip") == 1.0
-
-
-@pytest.mark.parametrize("candidate, baseline, failing", [
-    ({"tripped": True}, {}, {"no_new_trip"}),
-    ({"tripped": True}, {"tripped": True}, set()),
-    ({"chatter": 2.0}, {"chatter": 0.1}, set()),
-    ({"chatter": 2.1}, {"chatter": 0.1}, {"chatter"}),
-    ({"chatter": 6.0}, {"chatter": 3.0}, set()),
-    ({"ripple": 0.25}, {"ripple": 0.1}, set()),
-    ({"ripple": 0.26}, {"ripple": 0.1}, {"ripple"}),
-    ({"dip": 1.01}, {}, {"load_dip", "dip_and_rmse"}),
-    ({"rmse": 1.01}, {}, {"rmse", "dip_and_rmse"}),
-    ({"dip": None}, {"dip": None}, set()),
-])
-def test_scoreboard_checks_each_goal(candidate, baseline, failing):
-    checks = scoreboard.check_pair(row("backstepping", **candidate), row("cascade-pi", **baseline))
-    assert {name for name, ok in checks.items() if not ok} == failing
-
-
-def test_scoreboard_ties_are_reported_not_counted():
-    cand, base = row("backstepping", dip=1.0 + 5e-4), row("cascade-pi", dip=1.0)
-    assert not scoreboard.check_pair(cand, base)["load_dip"]
-    assert scoreboard.check_pair(cand, base, ties=True)["load_dip"]
-    assert not scoreboard.check_pair(row("backstepping", dip=1.2), base, ties=True)["load_dip"]
-    assert math.isclose(scoreboard.TIE_RELATIVE, 0.01)

@@ -1,0 +1,76 @@
+"""The reference runs of docs/scenarios.md: the verdict a motor engineer gives each, and the metric that decides it.
+
+Each row is `simulate speed-step --set …` offline, judged as `simulate` judges it (its [criteria],
+the drive-health defaults); `criteria={}` leaves the drive-health set alone.  ≈ 0.1 s CPU per run.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from hil.config.scenario import load_scenario
+from hil.engine.sil import run_sil
+from hil.results.truth import scenario_truth_metrics
+from hil.results.verdict import judge, verdict
+
+NO_CRITERIA = {"criteria": {}}
+NO_LOAD = {"load": {"profile": "constant", "torque": 0.0}}
+
+#: (name, controller, overrides, verdict, deciding metric, (low, high) of its value, the failure names it)
+REFERENCE_RUNS = [
+    ("nominal speed step", "backstepping", {}, "PASS", "final_abs_speed_error_vs_sp_true", (0.0, 0.01)),
+    ("nominal speed step", "cascade-pi", {}, "PASS", "final_abs_speed_error_vs_sp_true", (0.0, 0.01)),
+    ("500-Hz limit cycle", "backstepping",
+     {"run.ts": 0.002, "reference.final": 135.0, "machine.deviation": {}, **NO_CRITERIA},
+     "FAIL", "u_q_limit_cycle_amplitude", (30.0, 50.0)),
+    ("paper's law under the nominal load step", "backstepping-paper", NO_CRITERIA,
+     "FAIL", "final_abs_speed_error_vs_sp_true", (4.0, 7.0)),
+    ("2-Hz sine behind the default prefilter", "backstepping",
+     {"reference": {"profile": "sine", "offset": 100.0, "amplitude": 30.0, "frequency_hz": 2.0}, **NO_LOAD, **NO_CRITERIA},
+     "FAIL", "final_abs_speed_error_vs_sp_true", (20.0, 35.0)),
+    ("ramp load to rated", "backstepping",
+     {"run.duration": 3.0, "load": {"profile": "ramp", "slope": 14.0, "t_start": 1.0, "torque_limit": 14.0}, **NO_CRITERIA},
+     "PASS", "load_peak_dev_true", (0.2, 0.8)),
+    ("periodic load 7 ± 2 N·m at 25 Hz", "backstepping",
+     {"load": {"profile": "periodic", "amplitude": 2.0, "frequency_hz": 25.0, "torque": 7.0, "t_start": 1.0}, **NO_CRITERIA},
+     "PASS", "load_ripple_at_f_true", (0.8, 1.6)),
+    ("loaded reversal ±100 rad/s under 7 N·m", "backstepping",
+     {"reference": {"profile": "table", "times": [0.1, 1.0], "speeds": [100.0, -100.0]},
+      "load": {"profile": "constant", "torque": 7.0}, **NO_CRITERIA},
+     "PASS", "peak_i_over_trip_true", (0.6, 0.8)),
+]
+
+
+def run(controller: str, overrides: dict) -> dict:
+    scenario = load_scenario("speed-step", overrides).with_controller(controller)
+    result = run_sil(scenario)
+    metrics = {"controller": controller, **result.metrics}
+    metrics.update(scenario_truth_metrics(scenario, result.traces, bool(metrics["faults"])))
+    metrics["criteria"], metrics["failures"] = judge(scenario, metrics)
+    metrics["verdict"] = verdict(metrics["failures"], metrics["faults"], False)
+    return metrics
+
+
+@pytest.mark.parametrize("name, controller, overrides, expected, metric, value_range", REFERENCE_RUNS,
+                         ids=[f"{r[0]} ({r[1]})" for r in REFERENCE_RUNS])
+def test_reference_run(name, controller, overrides, expected, metric, value_range):
+    m = run(controller, overrides)
+    assert m["verdict"] == expected, (name, m["failures"])
+    low, high = value_range
+    assert low <= m[metric] <= high, (name, metric, m[metric])
+    if expected == "FAIL":
+        assert any(line.startswith(f"{metric} = ") for line in m["failures"]), m["failures"]
+
+
+def test_the_never_recovering_law_has_no_recovery_time_and_its_offset_as_residual():
+    paper, law = run("backstepping-paper", NO_CRITERIA), run("backstepping", NO_CRITERIA)
+    assert paper["load_recovery_time_true"] is None and paper["load_residual_true"] > 4.0
+    assert law["load_recovery_time_true"] < 0.1 and law["load_residual_true"] < 0.01
+    # the old load_dip_true (peak deviation) rewarded the law that gives up: it is smaller
+    assert paper["load_peak_dev_true"] < law["load_peak_dev_true"]
+
+
+def test_the_sine_tracks_its_shaped_reference_but_not_the_command():
+    m = run("backstepping", REFERENCE_RUNS[4][2])
+    assert m["rmse_speed_vs_ref_true"] < 1.0 < 10.0 < m["rmse_speed_vs_sp_true"]
+    assert m["steady_window_s"] == 0.0 and m["torque_ripple_std"] is None
