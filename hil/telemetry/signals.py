@@ -136,7 +136,7 @@ PANELS = (
     Panel("currents", "Currents and reference", "i [A]", ("i_d", "i_q", "i_d_ref", "i_q_ref", "alpha_hat_1")),
     Panel("filter", "Filter error e_1 and bound ±w_1", "e_1 [A]", ("e_1", "w_1", "-w_1")),
     Panel("voltages", "Voltages and limit", "u [V]", ("u_d", "u_q", "u_abs", "u_max")),
-    Panel("adaptive", "Adaptive parameters and ε", "θhat, ε [1]", ("theta_hat_1", "theta_hat_2", "epsilon")),
+    Panel("adaptive", "Adaptive parameters and ε", "θhat_1 [rad/s²], θhat_2 [A/s], ε", ("theta_hat_1", "theta_hat_2", "epsilon")),
     Panel("observer", "Disturbance estimates", "d_hat", ("d_hat_1", "d_hat_2")),
     Panel("saturation", "Saturation flags", "active [0/1]", ("sat_voltage", "sat_current")),
     Panel("torque", "Load and motor torque (plant truth)", "τ [N·m]", ("tau_load", "tau_e")),

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from plant_emulator.loads import ConstantLoad, RampLoad, SpeedProportionalLoad, StepLoad
+from plant_emulator.loads import ConstantLoad, PeriodicLoad, RampLoad, SpeedProportionalLoad, StepLoad
 
 
 def test_constant():
@@ -39,3 +39,21 @@ def test_speed_proportional():
     load = SpeedProportionalLoad(coefficient=0.05, tau_offset=1.0)
     assert load.torque(0.0, 100.0) == pytest.approx(6.0)
     assert load.torque(0.0, -100.0) == pytest.approx(-4.0)
+
+
+def test_periodic_is_its_offset_before_t_start_then_a_sine_about_it():
+    load = PeriodicLoad(amplitude=2.0, frequency_hz=25.0, tau_offset=7.0, t_start=1.0)
+    assert load.torque(0.999, 50.0) == 7.0 and load.torque(1.0, 50.0) == 7.0
+    assert load.torque(1.01, 50.0) == pytest.approx(9.0)     # a quarter period: the crest
+    assert load.torque(1.03, -50.0) == pytest.approx(5.0)    # three quarters: the trough, whatever the speed
+    assert load.event_times() == ()
+
+
+def test_a_periodic_load_needs_a_positive_frequency():
+    from hil.config.scenario import load_scenario
+    from hil.errors import ConfigError
+
+    s = load_scenario("speed-step", {"load": {"profile": "periodic", "amplitude": 2.0, "frequency_hz": 25.0}})
+    assert s.plant.load == PeriodicLoad(amplitude=2.0, frequency_hz=25.0)
+    with pytest.raises(ConfigError, match=r"load.frequency_hz\): must be > 0"):
+        load_scenario("speed-step", {"load": {"profile": "periodic", "amplitude": 2.0, "frequency_hz": 0.0}})
