@@ -61,8 +61,10 @@ def test_recording_holds_every_tick_of_every_signal(run):
 def test_recorded_values_reproduce_the_reported_metrics(run):
     _, report, rec = run
     series = rec.run("")
-    err = series["omega_m"][1] - series["omega_m_ref"][1]
+    err = series["omega_m_meas"][1] - series["omega_m_ref"][1]   # the controller view reads the measurement
     assert np.sqrt(np.mean(err**2)) == pytest.approx(report["rmse_speed"], rel=1e-9)
+    est = series["omega_m"][1] - series["omega_m_ref"][1]        # the speed the law used, its estimate
+    assert np.sqrt(np.mean(est**2)) == pytest.approx(report["rmse_speed_est"], rel=1e-9)
     assert np.mean(np.abs(err)) == pytest.approx(report["mean_abs_speed_error"], rel=1e-9)
     e1 = np.abs(series["e_1"][1]) / series["w_1"][1]
     assert e1.max() == pytest.approx(report["max_e1_over_w1"], rel=1e-9)

@@ -26,7 +26,7 @@ def run_dir(tmp_path_factory) -> Path:
     return out
 
 
-def _rmse(table, ref: str = "omega_m_ref", measured: str = "omega_m") -> float:
+def _rmse(table, ref: str = "omega_m_ref", measured: str = "omega_m_meas") -> float:
     error = np.asarray(table[ref]) - np.asarray(table[measured])
     return float(np.sqrt(np.mean(error ** 2)))
 
