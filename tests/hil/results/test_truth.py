@@ -6,6 +6,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
 
 from hil.results.windows import STEADY_MAX_S
 
@@ -131,3 +133,24 @@ def test_plant_rows_are_aligned_to_controller_ticks():
     cols = plant_truth_at_ticks(trace, TS, n_ticks=8, first_period=3)
     np.testing.assert_array_equal(cols["omega_m_true"][:7], 10.0 * np.arange(3, 10))
     assert math.isnan(cols["omega_m_true"][7])
+
+
+@settings(deadline=None, max_examples=60)
+@given(offset=st.floats(-10.0, 10.0), t_step=st.floats(0.3, 1.5), dip=st.floats(0.0, 20.0))
+def test_a_load_step_with_a_dip_then_an_offset_has_that_residual_and_recovers_iff_within_the_band(offset, t_step, dip):
+    """ω_true = 100 − dip for 0.1 s after the step, then 100 + offset: residual |offset|, peak max(dip, |offset|),
+    recovery time 0.1 s (or 0 without a dip) when |offset| is inside the 2-rad/s band (2 % of 100), else null."""
+    assume(abs(abs(offset) - 2.0) > 1e-6 and abs(dip - 2.0) > 1e-6)
+    n = 2000
+    t = np.arange(n) * TS
+    omega = np.where(t >= t_step, 100.0 + offset, 100.0)
+    omega[(t >= t_step) & (t < t_step + 0.1)] = 100.0 - dip
+    m = truth_metrics(_columns(omega_m_true=omega, tau_load=_load_step(t_step=t_step)), TS, load_event_times=(t_step,))
+    assert m["load_residual_true"] == pytest.approx(abs(offset))
+    assert m["load_peak_dev_true"] == pytest.approx(max(dip, abs(offset)))
+    if abs(offset) > 2.0:
+        assert m["load_recovery_time_true"] is None
+    elif dip > 2.0:
+        assert m["load_recovery_time_true"] == pytest.approx(0.1, abs=1.5 * TS)
+    else:
+        assert m["load_recovery_time_true"] == 0.0
