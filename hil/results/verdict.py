@@ -95,12 +95,13 @@ def scenario_defaults(scenario) -> dict[str, float]:
 
 
 def judge(scenario, metrics: Mapping, mode: str = "offline") -> tuple[dict[str, float], list[str]]:
-    """(every bound the run is judged by, the failed ones): the scenario's criteria, its drive-health
-    defaults and, for a bus run in `mode` "realtime", REALTIME_DEFAULTS.  A run with `faults` (a trip) is
+    """(every bound the run was judged by, the failed ones): the scenario's criteria, its drive-health
+    defaults (those on a metric the run defines) and, for a bus run in `mode` "realtime", REALTIME_DEFAULTS.  A run with `faults` (a trip) is
     the FAULT verdict: the defaults are not listed on top of it."""
     criteria = effective_criteria(scenario.criteria, mode)
     defaults = {} if metrics.get("faults") else scenario_defaults(scenario)
-    return {**defaults, **criteria}, evaluate(criteria, metrics, defaults)
+    applied = {k: v for k, v in defaults.items() if k in criteria or metrics.get(CRITERIA[k]) is not None}
+    return {**applied, **criteria}, evaluate(criteria, metrics, defaults)
 
 
 def verdict(failures: list[str], faults: list[str], interrupted: bool) -> str:

@@ -74,3 +74,20 @@ def test_the_sine_tracks_its_shaped_reference_but_not_the_command():
     m = run("backstepping", REFERENCE_RUNS[4][2])
     assert m["rmse_speed_vs_ref_true"] < 1.0 < 10.0 < m["rmse_speed_vs_sp_true"]
     assert m["steady_window_s"] == 0.0 and m["torque_ripple_std"] is None
+
+
+def test_simulate_exits_1_on_the_limit_cycle_and_names_the_oscillation(tmp_path, capsys):
+    import json
+
+    from hil.commands import status
+    from hil.commands.main import main
+
+    argv = ["simulate", "speed-step", "--set", "run.ts=0.002", "--set", "reference.final=135.0",
+            "--set", "machine.deviation={}", "--set", "criteria={}", "--json", "--rerun", "off", "--no-progress",
+            "--out", str(tmp_path / "run")]
+    assert main(argv) == status.FAILED
+    report = json.loads(capsys.readouterr().out)
+    assert report["verdict"] == "FAIL" and report["passed"] is False
+    assert report["failures"][0].startswith("u_q_limit_cycle_amplitude = ")
+    assert "max_u_q_limit_cycle_amplitude, drive-health default: 2 % of u_dc/√3" in report["failures"][0]
+    assert report["criteria"]["max_u_q_limit_cycle_amplitude"] < 6.3

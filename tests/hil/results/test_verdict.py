@@ -61,3 +61,21 @@ def test_verdict_order():
     assert verdict(["x"], [], False) == "FAIL"
     assert verdict(["x"], ["plant trip"], False) == "FAULT"
     assert verdict(["x"], ["plant trip"], True) == "INTERRUPTED"
+
+
+def test_judge_lists_the_bounds_it_applied_and_leaves_out_defaults_on_undefined_metrics():
+    from hil.config.scenario import load_scenario
+    from hil.results.verdict import judge
+
+    scenario = load_scenario("speed-step", {"criteria": {"max_rmse_speed": 2.0}})
+    metrics = {"controller": "backstepping", "rmse_speed": 1.0, "u_q_limit_cycle_amplitude": None,
+               "torque_limit_cycle_amplitude": None, "peak_i_over_trip_true": 0.9,
+               "final_abs_speed_error_vs_sp_true": 0.1, "faults": []}
+    criteria, failures = judge(scenario, metrics)
+    assert set(criteria) == {"max_rmse_speed", "max_peak_i_over_trip_true", "max_final_abs_speed_error_vs_sp_true"}
+    assert failures == ["peak_i_over_trip_true = 0.9 > 0.8 (max_peak_i_over_trip_true, drive-health default: "
+                        "80 % of the trip level)"]
+    off = load_scenario("speed-step", {"criteria": {"drive_health": False}})
+    assert judge(off, metrics) == ({}, [])
+    tripped = judge(scenario, {**metrics, "faults": ["over-current trip"]})
+    assert tripped == ({"max_rmse_speed": 2.0}, [])   # a trip is the FAULT verdict, not a list of default failures
