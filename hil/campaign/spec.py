@@ -25,6 +25,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from hil.config.files import campaign_path
 from hil.config.overrides import split_key
 from hil.config.table import Table
 from hil.errors import ConfigError
@@ -317,9 +318,7 @@ def parse_campaign(data: dict[str, Any], path: str, metric_names: tuple[str, ...
 
 def load_campaign(path: str | Path, metric_names: tuple[str, ...]) -> Campaign:
     """Read and validate a campaign file; errors name the file and the key."""
-    p = Path(path)
-    if not p.is_file():
-        raise ConfigError("CAMPAIGN", f"no such file: {p}", "pass a campaign file, e.g. campaigns/quick.toml")
+    p = campaign_path(path)
     try:
         data = tomllib.loads(p.read_text())
     except tomllib.TOMLDecodeError as exc:

@@ -3,8 +3,11 @@
 Checks: SocketCAN (AF_CAN sockets), vcan0 (present and up), whether vcan interfaces can be
 created here, whether the micro-VM harness (tests/vm/run-in-vcan-vm) can run, and whether
 SCHED_FIFO is permitted.  ``--json`` prints ``{"socketcan": bool, "vcan0": bool,
-"vcan_creatable": bool, "vm_harness": bool, "sched_fifo": bool, "advice": {name: str}}``.
-Exit status 0 when the CAN tests can run here (natively or in the micro-VM), 1 otherwise.
+"vcan_creatable": bool, "vm_harness": bool, "sched_fifo": bool, "installed_copy": bool,
+"advice": {name: str}}``.
+Exit status, in a source checkout: 0 when the CAN tests can run here (natively or in the micro-VM),
+1 otherwise.  An installed copy (pip) has no test suite and no micro-VM harness: doctor says what it
+lacks and exits 0 — every command runs, on the embedded virtual bus when there is no CAN.
 """
 
 from __future__ import annotations
@@ -56,10 +59,17 @@ def check_vcan_creatable(status: VcanStatus) -> Check:
     return Check("vcan_creatable", False, f"needs root or CAP_NET_ADMIN; run once: `{' && '.join(setup_commands('vcan0'))}`")
 
 
+def installed_copy() -> bool:
+    """Whether this is an installed copy (no source checkout around the package: no tests, no harness)."""
+    return not (CHECKOUT / HARNESS).exists()
+
+
 def check_vm_harness() -> Check:
+    if installed_copy():
+        return Check("vm_harness", False, f"not in an installed copy: {HARNESS}, the test suite (tests/) and the "
+                                          "benchmarks (bench/) ship with the source checkout; clone the repository "
+                                          "for them (every pmsm-bench command works without)")
     harness = CHECKOUT / HARNESS
-    if not harness.exists():
-        return Check("vm_harness", False, f"{HARNESS} ships with the source checkout only; clone the repository")
     try:
         result = subprocess.run([sys.executable, str(harness), "--check", "--json"], capture_output=True,
                                 text=True, timeout=HARNESS_CHECK_TIMEOUT_S)
@@ -111,6 +121,7 @@ def run_doctor(args: argparse.Namespace) -> int:
     checks = run_checks()
     if args.json:
         answer: dict[str, object] = {c.name: c.ok for c in checks}
+        answer["installed_copy"] = installed_copy()
         answer["advice"] = {c.name: c.advice for c in checks}
         print(json.dumps(answer, indent=2))
     else:
@@ -118,4 +129,6 @@ def run_doctor(args: argparse.Namespace) -> int:
         for c in checks:
             print(f"{c.name:<{width}}  {'yes' if c.ok else 'no ':<3}  {c.advice}")
     by_name = {c.name: c.ok for c in checks}
+    if installed_copy():
+        return 0
     return 0 if by_name["vcan0"] or by_name["vcan_creatable"] or by_name["vm_harness"] else 1

@@ -33,6 +33,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "replay": ("hil.commands.replay", "replay a CAN log open loop against a controller (or --plant) and compare the answers"),
     "export": ("hil.commands.export", "export a run's recording as a table (Parquet or CSV), one column per signal"),
     "paper": ("hil.commands.paper", "reproduce the paper's examples (e.g. `paper manipulator --json`)"),
+    "scenarios": ("hil.commands.scenarios", "list, show or copy the built-in scenarios and campaigns"),
     "doctor": ("hil.commands.doctor", "check SocketCAN, vcan, the micro-VM harness and real-time permissions"),
 }
 

@@ -18,8 +18,30 @@ SCENARIO_SUFFIX = ".toml"
 
 def builtin_scenarios() -> dict[str, Path]:
     """name → file of every scenario shipped with the package (e.g. ``speed-step``)."""
-    folder = Path(str(resources.files("hil") / "scenarios"))
+    return _builtin("scenarios")
+
+
+def builtin_campaigns() -> dict[str, Path]:
+    """name → file of every campaign shipped with the package (e.g. ``quick``; goals.toml is the scoreboard's)."""
+    return {name: path for name, path in _builtin("campaigns").items() if name != "goals"}
+
+
+def _builtin(kind: str) -> dict[str, Path]:
+    folder = Path(str(resources.files("hil") / kind))
     return {p.stem: p for p in sorted(folder.glob(f"*{SCENARIO_SUFFIX}"))} if folder.is_dir() else {}
+
+
+def campaign_path(text: str | Path) -> Path:
+    """The campaign file `text` names: an existing file, else a built-in campaign's name; ConfigError otherwise."""
+    path = Path(text)
+    if path.is_file():
+        return path
+    builtin = builtin_campaigns()
+    if path.suffix == "" and len(path.parts) == 1 and str(text) in builtin:
+        return builtin[str(text)]
+    known = ", ".join(builtin) or "none in this installation"
+    raise ConfigError("CAMPAIGN", f"no such file: {path}",
+                      f"pass a campaign file (e.g. campaigns/quick.toml) or a built-in name: {known}")
 
 
 def scenario_path(text: str | Path) -> Path:

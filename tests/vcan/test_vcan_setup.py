@@ -91,6 +91,7 @@ def test_doctor_json_has_the_five_booleans_with_advice(capsys):
     assert all(isinstance(answer[name], bool) for name in names)
     assert set(answer["advice"]) == set(names) and all(answer["advice"].values())
     assert answer["socketcan"] == vcan.socketcan_supported()
+    assert answer["installed_copy"] is False  # this checkout
     assert status == (0 if answer["vcan0"] or answer["vcan_creatable"] or answer["vm_harness"] else 1)
 
 
@@ -159,7 +160,7 @@ def test_fixture_users_are_vcan_tests_and_require_vcan_fails_their_skips(tmp_pat
 def test_doctor_finds_the_harness_of_this_checkout(capsys):
     cli_main(["doctor", "--json"])
     advice = json.loads(capsys.readouterr().out)["advice"]["vm_harness"]
-    assert "ships with the source checkout only" not in advice
+    assert "not in an installed copy" not in advice
 
 
 def test_harness_job_stops_itself_before_the_host_timeout(tmp_path):

@@ -31,6 +31,7 @@ def installed(tmp_path_factory) -> Path:
     wheel = next(work.glob("pmsm_bench-*.whl"))
     names = zipfile.ZipFile(wheel).namelist()
     assert "drivers/pmsm_bench.dbc" in names and "hil/scenarios/speed-step.toml" in names
+    assert "hil/campaigns/quick.toml" in names
     venv = work / "venv"
     subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True, timeout=300, env=CLEAN_ENV)
     python = venv / "bin" / "python"
@@ -60,3 +61,27 @@ def test_version_and_a_builtin_scenario_run_from_outside_the_checkout(installed,
     report = json.loads(up.stdout)
     assert report["ticks"] == 300 and report["faults"] == []
     assert (tmp_path / "run" / "report.json").is_file()
+
+
+def test_an_installed_copy_lists_copies_and_runs_its_builtin_campaigns(installed, tmp_path):
+    listed = run(installed, tmp_path, "scenarios", "list")
+    assert listed.returncode == 0
+    kinds = dict(line.split()[:2] for line in listed.stdout.splitlines())
+    assert kinds["speed-step"] == "scenario" and kinds["quick"] == "campaign" and "goals" not in kinds
+    shown = run(installed, tmp_path, "scenarios", "show", "quick")
+    assert shown.returncode == 0 and "[campaign]" in shown.stdout
+    copied = run(installed, tmp_path, "scenarios", "copy", "--to", "kit")
+    assert copied.returncode == 0 and (tmp_path / "kit" / "campaigns" / "quick.toml").is_file()
+    again = run(installed, tmp_path, "scenarios", "copy", "--to", "kit")
+    assert again.returncode == 2 and "exists" in again.stderr
+    for campaign in ("quick", "kit/campaigns/quick.toml"):  # by name, and the copy with its relative scenario
+        dry = run(installed, tmp_path, "campaign", campaign, "--dry-run")
+        assert dry.returncode == 0 and "24 cells" in dry.stderr, dry.stderr
+
+
+def test_doctor_of_an_installed_copy_says_what_it_lacks_and_does_not_fail(installed, tmp_path):
+    doctor = run(installed, tmp_path, "doctor", "--json")
+    assert doctor.returncode == 0, doctor.stdout + doctor.stderr
+    answer = json.loads(doctor.stdout)
+    assert answer["installed_copy"] is True and answer["vm_harness"] is False
+    assert "not in an installed copy" in answer["advice"]["vm_harness"] and "source checkout" in answer["advice"]["vm_harness"]
