@@ -131,6 +131,10 @@ class BacksteppingFocGains:
 class BacksteppingFoc:
     """step(i_a, i_b, θ_e, ω_m, ω_ref, ω_ref', T) → (u_α, u_β); `signals` holds the internals."""
 
+    #: the controller API this class implements (controllers/api.py, docs/plugins.md)
+    API_VERSION = 1
+    gains_cls = BacksteppingFocGains
+
     def __init__(self, nominal, gains: BacksteppingFocGains = BacksteppingFocGains()) -> None:
         machine = FocMachine.from_pmsm(nominal)
         self.machine = machine

@@ -69,6 +69,10 @@ class CascadePiGains:
 class CascadePiFoc:
     """step(i_a, i_b, θ_e, ω_m, ω_ref, ω_ref', T) → (u_α, u_β); `signals` as for BacksteppingFoc."""
 
+    #: the controller API this class implements (controllers/api.py, docs/plugins.md)
+    API_VERSION = 1
+    gains_cls = CascadePiGains
+
     def __init__(self, nominal, gains: CascadePiGains = CascadePiGains()) -> None:
         machine = FocMachine.from_pmsm(nominal)
         self.machine = machine

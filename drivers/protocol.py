@@ -104,6 +104,7 @@ class ControllerKind(enum.IntEnum):
 
     BACKSTEPPING = 0
     CASCADE_PI = 1
+    PLUGIN = 2  # a controller from a plug-in package (controllers/api.py); the report names which
 
 
 class Fault(enum.IntFlag):

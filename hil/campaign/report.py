@@ -246,6 +246,20 @@ def _cell_list(plan: CampaignPlan, rows: list[dict], rank_by: str, recordings: d
     return lines + [""]
 
 
+def campaign_controllers(plan: CampaignPlan) -> list[str]:
+    """Every controller name the campaign's cells run: the base scenario's and each run.controller override."""
+    base = plan.base_data.get("run", {}).get("controller", "backstepping")
+    names = dict.fromkeys([base] + [c.overrides["run.controller"] for c in plan.cells if "run.controller" in c.overrides])
+    return list(names)
+
+
+def _controller_line(name: str) -> str:
+    from hil.config.controllers import controller_identity
+
+    info = controller_identity(name)
+    return f"{name} {info['version']} ({info['origin']} {info['source']}, wire {info['wire_kind']})"
+
+
 def campaign_report(plan: CampaignPlan, rows: list[dict], *, wall_s: float, engine: str, interrupted: bool,
                     heatmaps: Sequence[Path] = (), recordings: dict[str, Path] | None = None) -> str:
     """The report as markdown (also readable as plain text)."""
@@ -261,7 +275,8 @@ def campaign_report(plan: CampaignPlan, rows: list[dict], *, wall_s: float, engi
               + (f", {plan.duplicates} duplicate cells merged" if plan.duplicates else "") + "), "
               f"{'lockstep over the embedded virtual bus' if plan.lockstep else 'offline SIL'}, {engine}; "
               f"wall time {wall_s:.1f} s" + ("; INTERRUPTED" if interrupted else ""), "",
-              f"rows: {len(rows)} — " + ", ".join(f"{s} {n}" for s, n in counts.items()), ""]
+              f"rows: {len(rows)} — " + ", ".join(f"{s} {n}" for s, n in counts.items()), "",
+              "controllers: " + "; ".join(_controller_line(name) for name in campaign_controllers(plan)), ""]
     split = spec.split_by
     split_values = axis_values(plan, rows, split) if split else [None]
     for axis in campaign.axis_names:

@@ -95,9 +95,13 @@ def add_out(p: argparse.ArgumentParser, contents: str = "report.json and recordi
 
 
 def add_controller(p: argparse.ArgumentParser) -> None:
-    from hil.config.controllers import CONTROLLERS
+    """--controller NAME: a built-in, an installed plug-in's name or package.module:Class (checked with the
+    scenario: a ConfigError naming --controller, exit 2)."""
+    from hil.config.controllers import known_controllers
 
-    p.add_argument("--controller", choices=CONTROLLERS, help="override [run] controller")
+    p.add_argument("--controller", metavar="NAME",
+                   help=f"override [run] controller: {', '.join(known_controllers())}, "
+                        "or a plug-in class as package.module:Class (docs/plugins.md)")
 
 
 def add_mode(p: argparse.ArgumentParser) -> None:

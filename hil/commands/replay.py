@@ -90,6 +90,10 @@ def run_replay(args: argparse.Namespace) -> int:
         what = f"controller {scenario.run.controller} of {scenario.path}"
     summary = result.summary()
     summary.update(log=str(log), scenario=scenario.path, settings_from=source, figure=None)
+    if not args.plant:
+        from hil.config.controllers import controller_identity
+
+        summary["controller_info"] = controller_identity(scenario.run.controller)
     if not args.no_figure:
         summary["figure"] = str(_figure(args, log, result, what))
     if args.json:

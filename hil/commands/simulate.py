@@ -15,7 +15,7 @@ from hil.commands import options, status
 from hil.errors import ConfigError
 from hil.results.report import table, to_json
 from hil.results.truth import scenario_truth_metrics
-from hil.config.controllers import controller_notes
+from hil.config.controllers import controller_identity, controller_notes
 from hil.config.scenario import CONTROLLERS, load_scenario
 from hil.engine.sil import run_sil
 from hil.session.outputs import run_dir, write_report
@@ -76,7 +76,7 @@ def _simulate(args: argparse.Namespace, scenario, names: tuple[str, ...], compar
             result.metrics.update(scenario_truth_metrics(scenario, result.traces, bool(result.metrics["faults"])))
             traces[name] = result.traces
             failures = evaluate(scenario.criteria, {"controller": name, **result.metrics})
-            reports.append({"controller": name, "scenario": scenario.path, "overrides": dict(scenario.overrides),
+            reports.append({"controller": name, "controller_info": controller_identity(name), "scenario": scenario.path, "overrides": dict(scenario.overrides),
                             "notes": list(controller_notes(name, scenario.gains[name])), **result.metrics,
                             "sim_s_per_cpu_s": scenario.run.duration_s / max(result.cpu_s, 1e-9),
                             "failures": failures, "verdict": verdict(failures, result.metrics["faults"], False),

@@ -1,12 +1,24 @@
-"""THE controller registry and the builders that turn scenario mappings into typed gains and controllers.
+"""THE controller registry: the built-ins, the plug-ins of installed packages, and the builders that turn
+scenario mappings into typed gains and controllers.
 
 One entry per controller: its name (``run.controller``, ``--controller``), its scenario section under
-[controller], its gains dataclass, its class, the ControllerKind it has on the wire, and its preset:
-the gains it changes from the dataclass defaults (a section's gains override the preset).  Every
-other list of controllers (argparse choices, the CTRL_STATUS code, SELECT_CONTROLLER) is derived
-from it.  Several entries share a kind (a preset of the same law): on the wire a kind selects the
-first entry of that kind.  Errors name the scenario key (``controller.<section>.<gain>``,
-``reference.prefilter.<key>``).
+[controller], its gains dataclass, its class, the ControllerKind it has on the wire, its preset (the
+gains it changes from the dataclass defaults; a section's gains override the preset), its version and
+where it came from.  A name is, in this order:
+
+- a built-in below (REGISTRY);
+- a Python entry point of group ``pmsm_bench.controllers`` (ENTRY_POINT_GROUP) in an installed
+  distribution: name = the entry point's name, section = the name with ``-`` as ``_``, version = the
+  distribution's (or the class's VERSION), wire kind PLUGIN;
+- ``package.module:Class``: any importable class, section = its NAME attribute (default: the class
+  name in snake_case), version = its VERSION or its distribution's, wire kind PLUGIN.
+
+Every class, built-in or not, passes the same check (controllers.api.check_controller_class) and is
+built and driven the same way (docs/plugins.md).  Every other list of controllers (the CTRL_STATUS code,
+SELECT_CONTROLLER) is derived from the registry.  Several built-in entries share a kind (a preset of the
+same law): on the wire a kind selects the first entry of that kind; PLUGIN selects the scenario's own
+plug-in.  Errors name the scenario key (``controller.<section>.<gain>``, ``reference.prefilter.<key>``,
+``run.controller``).
 
 Presets (docs/controller.md §6, §7):
 
@@ -20,17 +32,26 @@ Presets (docs/controller.md §6, §7):
 
 from __future__ import annotations
 
+import functools
+import importlib
+import re
 from dataclasses import dataclass, field
 from types import MappingProxyType
 from typing import Any, Mapping
 
+from controllers.api import FocController, FocSignals, check_controller_class, check_gains_class
 from controllers.foc_backstepping import BacksteppingFoc, BacksteppingFocGains
 from controllers.foc_cascade_pi import CascadePiFoc, CascadePiGains
 from controllers.gains import GainError
 from controllers.prefilter import PrefilterPars, SpeedPrefilter
 from drivers.protocol import ControllerKind
-from hil.config.table import dataclass_from_mapping
+from hil.config.table import dataclass_from_mapping, nearest
 from hil.errors import ConfigError
+
+#: the entry-point group a plug-in package declares its controllers in (docs/plugins.md)
+ENTRY_POINT_GROUP = "pmsm_bench.controllers"
+#: where an entry came from (ControllerEntry.origin)
+BUILT_IN, ENTRY_POINT, MODULE_PATH = "built-in", "entry point", "module path"
 
 
 @dataclass(frozen=True)
@@ -43,6 +64,24 @@ class ControllerEntry:
     controller_cls: type
     kind: ControllerKind
     preset: Mapping[str, Any] = field(default_factory=lambda: MappingProxyType({}))
+    version: str = ""
+    origin: str = BUILT_IN
+    #: the distribution (entry point) or module (module path) it came from; "pmsm-bench" for the built-ins
+    source: str = "pmsm-bench"
+
+    def identity(self) -> dict[str, Any]:
+        """What every report says about the controller: name, version, origin, source, API version, wire kind."""
+        return {"name": self.name, "version": self.version, "origin": self.origin, "source": self.source,
+                "api_version": self.controller_cls.API_VERSION, "wire_kind": self.kind.name}
+
+
+def _distribution_version(distribution: str) -> str:
+    from importlib import metadata
+
+    try:
+        return metadata.version(distribution)
+    except metadata.PackageNotFoundError:
+        return "unknown"
 
 
 #: the gains of the law shipped before issue #12: the paper's law plus both disturbance observers, on the
@@ -58,33 +97,145 @@ CASCADE_PI_SLOW = MappingProxyType({
     "speed_bandwidth": 20.0, "decoupling_feedback": 1.0, "advance_margin": 0.0, "speed_estimator": False,
 })
 
+
+def _built_in(name: str, cls: type, kind: ControllerKind, preset: Mapping[str, Any] = MappingProxyType({})):
+    problem = check_controller_class(cls) or check_gains_class(cls.gains_cls)
+    if problem:
+        raise RuntimeError(f"built-in controller {name}: {problem}")
+    return ControllerEntry(name, name.replace("-", "_"), cls.gains_cls, cls, kind, preset,
+                           _distribution_version("pmsm-bench"))
+
+
 REGISTRY: dict[str, ControllerEntry] = {
     e.name: e for e in (
-        ControllerEntry("backstepping", "backstepping", BacksteppingFocGains, BacksteppingFoc, ControllerKind.BACKSTEPPING),
-        ControllerEntry("cascade-pi", "cascade_pi", CascadePiGains, CascadePiFoc, ControllerKind.CASCADE_PI),
-        ControllerEntry("backstepping-paper", "backstepping_paper", BacksteppingFocGains, BacksteppingFoc,
-                        ControllerKind.BACKSTEPPING, BACKSTEPPING_PAPER),
-        ControllerEntry("backstepping-v1", "backstepping_v1", BacksteppingFocGains, BacksteppingFoc,
-                        ControllerKind.BACKSTEPPING, BACKSTEPPING_V1),
-        ControllerEntry("cascade-pi-slow", "cascade_pi_slow", CascadePiGains, CascadePiFoc,
-                        ControllerKind.CASCADE_PI, CASCADE_PI_SLOW),
+        _built_in("backstepping", BacksteppingFoc, ControllerKind.BACKSTEPPING),
+        _built_in("cascade-pi", CascadePiFoc, ControllerKind.CASCADE_PI),
+        _built_in("backstepping-paper", BacksteppingFoc, ControllerKind.BACKSTEPPING, BACKSTEPPING_PAPER),
+        _built_in("backstepping-v1", BacksteppingFoc, ControllerKind.BACKSTEPPING, BACKSTEPPING_V1),
+        _built_in("cascade-pi-slow", CascadePiFoc, ControllerKind.CASCADE_PI, CASCADE_PI_SLOW),
     )
 }
-#: the controller names, in registry order (argparse choices, `simulate --compare`)
+#: the built-in controller names, in registry order (`simulate --compare`)
 CONTROLLERS: tuple[str, ...] = tuple(REGISTRY)
-#: wire code (CTRL_STATUS.controller, HOST_COMMAND SELECT_CONTROLLER) → the first name of that kind, and back
+#: wire code (CTRL_STATUS.controller, HOST_COMMAND SELECT_CONTROLLER) → the first built-in of that kind, and back
 CONTROLLER_OF_KIND: dict[ControllerKind, str] = {e.kind: e.name for e in reversed(REGISTRY.values())}
 KIND_OF_CONTROLLER: dict[str, ControllerKind] = {e.name: e.kind for e in REGISTRY.values()}
-#: [controller.<section>] → name
+#: [controller.<section>] → name, of the built-ins
 CONTROLLER_OF_SECTION: dict[str, str] = {e.section: e.name for e in REGISTRY.values()}
 
 
-def entry(name: str) -> ControllerEntry:
-    """The registry entry of `name`; ConfigError naming run.controller when there is none."""
+def section_of(name: str) -> str:
+    """The [controller.<section>] of an entry-point name: the name with '-' as '_'."""
+    return name.replace("-", "_")
+
+
+@functools.cache
+def entry_points() -> Mapping[str, Any]:
+    """The installed plug-ins: entry-point name → importlib.metadata.EntryPoint (group ENTRY_POINT_GROUP),
+    not loaded.  A name a built-in has stays the built-in's.  Cached: `entry_points.cache_clear()` after
+    installing a package in the same process."""
+    from importlib import metadata
+
+    found = {}
+    for ep in metadata.entry_points(group=ENTRY_POINT_GROUP):
+        if ep.name not in REGISTRY:
+            found.setdefault(ep.name, ep)
+    return MappingProxyType(found)
+
+
+def known_controllers() -> tuple[str, ...]:
+    """Every name `run.controller` accepts without a module path: the built-ins, then the installed plug-ins."""
+    return CONTROLLERS + tuple(sorted(entry_points()))
+
+
+def controller_of_section(section: str) -> str | None:
+    """The controller name whose [controller.<section>] this is (built-in or installed plug-in), else None."""
+    section = section_of(section)
+    name = CONTROLLER_OF_SECTION.get(section)
+    if name is None:
+        name = next((n for n in entry_points() if section_of(n) == section), None)
+    return name
+
+
+def known_sections() -> tuple[str, ...]:
+    return tuple(CONTROLLER_OF_SECTION) + tuple(section_of(n) for n in sorted(entry_points()))
+
+
+def _snake(text: str) -> str:
+    return re.sub(r"(?<=[a-z0-9])(?=[A-Z])", "_", text).lower()
+
+
+def _plugin_entry(name: str, cls: Any, section: str, origin: str, source: str, key: str) -> ControllerEntry:
+    problem = check_controller_class(cls) or check_gains_class(getattr(cls, "gains_cls", None))
+    if problem:
+        raise ConfigError(key, f"controller {name!r} ({origin} {source}) does not implement the controller API: "
+                               f"{problem}", "" if "docs/plugins.md" in problem else "docs/plugins.md")
+    version = getattr(cls, "VERSION", None)
+    if not isinstance(version, str) or not version:
+        version = _distribution_version(source.split(" ", 1)[0]) if origin == ENTRY_POINT else _module_version(cls)
+    return ControllerEntry(name, section, cls.gains_cls, cls, ControllerKind.PLUGIN, version=version, origin=origin,
+                           source=source)
+
+
+def _module_version(cls: type) -> str:
+    """The version of the distribution whose top-level package holds `cls`'s module, else "unknown"."""
+    from importlib import metadata
+
+    top = cls.__module__.split(".", 1)[0]
+    for distribution in metadata.packages_distributions().get(top, ()):
+        return _distribution_version(distribution)
+    return "unknown"
+
+
+@functools.cache
+def _resolve(name: str, key: str) -> ControllerEntry:
+    eps = entry_points()
+    if name in eps:
+        ep = eps[name]
+        source = ep.dist.name if ep.dist is not None else ep.value
+        try:
+            cls = ep.load()
+        except Exception as exc:  # a broken plug-in is the user's error, named
+            raise ConfigError(key, f"plug-in {name!r} (entry point {ep.value} of {source}) failed to load: "
+                                   f"{type(exc).__name__}: {exc}", "fix or reinstall that package") from None
+        return _plugin_entry(name, cls, section_of(name), ENTRY_POINT, source, key)
+    module_name, _, attr = name.partition(":")
+    if not attr or not module_name:
+        spelt = nearest(name, list(known_controllers()))
+        hint = f"did you mean {spelt!r}? " if spelt else ""
+        raise ConfigError(key, f"unknown controller {name!r}",
+                          f"{hint}known: {', '.join(known_controllers())}; or a plug-in class as package.module:Class "
+                          "(docs/plugins.md)")
     try:
-        return REGISTRY[name]
-    except KeyError:
-        raise ConfigError("run.controller", f"unknown controller {name!r}", f"known: {', '.join(CONTROLLERS)}") from None
+        module = importlib.import_module(module_name)
+    except ImportError as exc:
+        raise ConfigError(key, f"cannot import {module_name!r} for controller {name!r}: {exc}",
+                          "install the package, or put it on PYTHONPATH") from None
+    try:
+        cls = getattr(module, attr)
+    except AttributeError:
+        spelt = nearest(attr, [a for a in dir(module) if not a.startswith("_")])
+        raise ConfigError(key, f"module {module_name} has no {attr!r}",
+                          f"did you mean {module_name}:{spelt}?" if spelt else "name a class of that module") from None
+    section = getattr(cls, "NAME", None) or _snake(getattr(cls, "__name__", attr))
+    return _plugin_entry(name, cls, section_of(section), MODULE_PATH, module_name, key)
+
+
+def entry(name: str, key: str = "run.controller") -> ControllerEntry:
+    """The registry entry of `name` (built-in, entry point or package.module:Class); ConfigError naming `key`
+    when there is none or it does not implement the controller API."""
+    found = REGISTRY.get(name)
+    return found if found is not None else _resolve(name, key)
+
+
+def kind_of(name: str) -> ControllerKind:
+    """The wire code of controller `name` (PLUGIN for every plug-in)."""
+    return entry(name).kind
+
+
+def controller_identity(name: str) -> dict[str, Any]:
+    """The "controller_info" of a report: name, version, origin, source, API version, wire kind."""
+    return entry(name).identity()
 
 
 def parse_gains(name: str, gains: Mapping[str, Any], ts: float):
@@ -95,10 +246,12 @@ def parse_gains(name: str, gains: Mapping[str, Any], ts: float):
     e = entry(name)
     prefix = f"controller.{e.section}"
     parsed = dataclass_from_mapping(e.gains_cls, {**e.preset, **gains}, prefix)
-    try:
-        parsed.check_sample_period(ts)
-    except GainError as exc:
-        raise ConfigError(f"{prefix}.{exc.field}", exc.problem) from None
+    check = getattr(parsed, "check_sample_period", None)
+    if check is not None:
+        try:
+            check(ts)
+        except GainError as exc:
+            raise ConfigError(f"{prefix}.{exc.field}", exc.problem) from None
     return parsed
 
 
@@ -124,8 +277,13 @@ def controller_notes(name: str, gains) -> tuple[str, ...]:
 
 
 def controller_from_gains(name: str, nominal, gains):
-    """A fresh FOC controller `name` on the nominal machine with already parsed `gains`."""
-    return entry(name).controller_cls(nominal, gains)
+    """A fresh FOC controller `name` on the nominal machine with already parsed `gains`; ConfigError naming
+    run.controller when the instance lacks the API's face (reset, step, a FocSignals `signals`)."""
+    controller = entry(name).controller_cls(nominal, gains)
+    if not isinstance(controller, FocController) or not isinstance(controller.signals, FocSignals):
+        raise ConfigError("run.controller", f"controller {name!r} built an object without the controller API's face",
+                          "it needs reset(), step(...) and a controllers.api.FocSignals in .signals (docs/plugins.md)")
+    return controller
 
 
 def build_controller(name: str, nominal, gains: Mapping[str, Any], ts: float):

@@ -17,10 +17,10 @@ from typing import Any, Mapping
 from controllers.prefilter import PrefilterPars
 from controllers.reference import RampSetpoint, Setpoint, SineSetpoint, StepSetpoint, TableSetpoint
 from hil.config.files import read_toml, scenario_path
-from hil.config.controllers import CONTROLLER_OF_SECTION, CONTROLLERS, parse_gains, parse_prefilter
+from hil.config.controllers import CONTROLLERS, controller_of_section, entry, known_sections, parse_gains, parse_prefilter
 from hil.config.overrides import OverrideError, apply_overrides, owning_override
 from hil.config.plant import plant_config_from_dict
-from hil.config.table import REQUIRED, Table
+from hil.config.table import REQUIRED, Table, nearest
 from hil.errors import ConfigError
 from hil.results.verdict import CRITERIA
 from plant_emulator.config import PlantConfig
@@ -64,10 +64,23 @@ class Scenario:
     #: the dotted-key overrides (hil.config.overrides) applied to the file at `path`, in order
     overrides: Mapping[str, Any] = field(default_factory=lambda: MappingProxyType({}))
 
+    #: the [controller.<section>] tables as the file gave them, by controller name (plug-ins' gains are
+    #: parsed from them when `with_controller` selects one)
+    controller_tables: Mapping[str, Mapping[str, Any]] = field(default_factory=lambda: MappingProxyType({}),
+                                                               repr=False, compare=False)
+
     def with_controller(self, name: str) -> Scenario:
-        if name not in CONTROLLERS:
-            raise ConfigError("--controller", f"must be one of {', '.join(CONTROLLERS)}; got {name!r}")
-        return dataclasses.replace(self, run=dataclasses.replace(self.run, controller=name))
+        """This scenario with controller `name` (built-in, installed plug-in or package.module:Class);
+        ConfigError naming --controller for an unknown one or a bad gain of its section."""
+        gains = self.gains
+        if name not in gains:
+            try:
+                parsed = parse_gains(name, self.controller_tables.get(name, {}), self.run.ts_s)
+            except ConfigError as exc:
+                where = "--controller" if exc.key == "run.controller" else f"--controller ({exc.key})"
+                raise ConfigError(where, exc.problem, exc.hint) from None
+            gains = MappingProxyType({**gains, name: parsed})
+        return dataclasses.replace(self, run=dataclasses.replace(self.run, controller=name), gains=gains)
 
 
 #: a run keeps every tick in memory: at most 3.6 M ticks (1 h at 1 kHz, ≈ 0.9 GB of trace)
@@ -94,9 +107,18 @@ def _run(t: Table) -> RunCfg:
         duration_s=duration,
         ts_s=ts,
         mode=t.choice("mode", MODES, "lockstep"),
-        controller=t.choice("controller", CONTROLLERS, "backstepping"),
+        controller=_controller(t),
         seed=t.integer("seed", 1, min_value=0),
     )
+
+
+def _controller(t: Table) -> str:
+    """run.controller: a built-in, an installed plug-in or package.module:Class (hil.config.controllers.entry)."""
+    name = t.raw("controller", "backstepping")
+    if not isinstance(name, str):
+        raise ConfigError(t.key("controller"), f"must be a controller name, got {name!r}")
+    entry(name, t.key("controller"))
+    return name
 
 
 def _speed(t: Table, name: str, default, limit: float) -> float:
@@ -173,21 +195,29 @@ def parse_scenario(data: dict[str, Any], path: str = "<scenario>") -> Scenario:
     ref.finish()
     ctrl = top.sub("controller")
     given = {}
+    run_section = entry(run.controller).section
     for section, table in ctrl.remaining().items():
-        name = CONTROLLER_OF_SECTION.get(section.replace("-", "_"))
+        name = run.controller if section.replace("-", "_") == run_section else controller_of_section(section)
         if name is None:
-            raise ConfigError(f"controller.{section}", "unknown controller", f"known: {', '.join(CONTROLLER_OF_SECTION)}")
+            sections = list(known_sections())
+            spelt = nearest(section, sections)
+            hint = f"did you mean 'controller.{spelt}'? " if spelt else ""
+            raise ConfigError(f"controller.{section}", "unknown controller",
+                              f"{hint}known: {', '.join(sections)} (a plug-in's section: docs/plugins.md)")
         if not isinstance(table, dict):
             raise ConfigError(f"controller.{section}", "must be a table of gains")
         given[name] = table
-    gains = {name: parse_gains(name, given.get(name, {}), run.ts_s) for name in CONTROLLERS}
+    # every built-in's gains (--compare, SELECT_CONTROLLER), the run's controller's and every given section's
+    names = dict.fromkeys((*CONTROLLERS, run.controller, *given))
+    gains = {name: parse_gains(name, given.get(name, {}), run.ts_s) for name in names}
     faults_t = top.sub("faults")
     faults = _faults(faults_t)
     faults_t.finish()
     criteria = _criteria(top.sub("criteria"))
     top.finish()
     return Scenario(path, run, plant, setpoint, prefilter, MappingProxyType(gains), faults,
-                    MappingProxyType(criteria), compare)
+                    MappingProxyType(criteria), compare,
+                    controller_tables=MappingProxyType({name: MappingProxyType(dict(t)) for name, t in given.items()}))
 
 
 def read_scenario_data(path: str | Path) -> dict[str, Any]:

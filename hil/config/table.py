@@ -154,7 +154,9 @@ def dataclass_from_mapping(cls: type[G], mapping: Mapping[str, Any], prefix: str
     values = {}
     for key, value in mapping.items():
         if key not in fields:
-            raise ConfigError(f"{prefix}.{key}", "unknown gain", f"known: {', '.join(fields)}")
+            spelt = nearest(key, list(fields))
+            hint = f"did you mean '{prefix}.{spelt}'? " if spelt else ""
+            raise ConfigError(f"{prefix}.{key}", "unknown gain", f"{hint}known: {', '.join(fields)}")
         values[key] = _typed(fields[key], value, f"{prefix}.{key}")
     try:
         return cls(**values)

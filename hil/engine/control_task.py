@@ -1,5 +1,9 @@
 """One control tick, the same in every mode: set-point → prefilter → FOC controller → αβ voltage.
 
+The controller is any class of the controller API (controllers/api.py), built-in or plug-in, built from
+the registry (hil.config.controllers); its answer is checked here: a non-finite voltage is a
+ControllerFault, so nothing non-finite reaches the inverter or the bus.
+
 The offline engine (`hil.engine.sil`) and the controller node on the bus (`hil.engine.controller_node`) both
 drive a ControlTask, so a scenario means the same thing offline, in lockstep and in real time.
 """
@@ -7,6 +11,7 @@ drive a ControlTask, so a scenario means the same thing offline, in lockstep and
 from __future__ import annotations
 
 from collections import deque
+from math import isfinite
 
 from controllers.faults import ControllerFault
 from controllers.prefilter import SpeedPrefilter
@@ -29,8 +34,10 @@ class ControlTask:
     """
 
     def __init__(self, scenario: Scenario, controller_name: str | None = None) -> None:
-        self.scenario = scenario
         self.controller_name = controller_name or scenario.run.controller
+        if self.controller_name not in scenario.gains:
+            scenario = scenario.with_controller(self.controller_name)
+        self.scenario = scenario
         self.ts_s = scenario.run.ts_s
         nominal = scenario.plant.nominal
         self.controller = controller_from_gains(self.controller_name, nominal, scenario.gains[self.controller_name])
@@ -64,6 +71,9 @@ class ControlTask:
         self.omega_sp = self.setpoint.value(t_s) if sp is None else sp
         omega_ref, omega_ref_dot = self.prefilter.step(self.omega_sp, self.ts_s)
         u_ab = self.controller.step(i_a, i_b, theta_e, omega_m, omega_ref, omega_ref_dot, self.ts_s)
+        if not isfinite(u_ab[0] + u_ab[1]):
+            raise ControllerFault("u_alpha" if not isfinite(u_ab[0]) else "u_beta",
+                                  u_ab[0] if not isfinite(u_ab[0]) else u_ab[1])
         line = self._delay_line
         if line is None:
             return u_ab

@@ -35,7 +35,7 @@ from drivers.busload import FRAME_BITS
 from drivers.e2e import COUNTER_MODULO
 from drivers.endpoint import Endpoint, SlowFrames
 from drivers.protocol import Codec, Command, ControllerKind, Fault, Msg, NodeState
-from hil.config.controllers import CONTROLLER_OF_KIND, KIND_OF_CONTROLLER
+from hil.config.controllers import CONTROLLER_OF_KIND, controller_identity, kind_of
 from hil.config.scenario import Scenario
 from hil.engine.control_task import CONTROL_FAULTS, ControlTask
 from hil.results.report import bus_run_report
@@ -194,8 +194,15 @@ class ControllerNode:
             self.task.override_setpoint = float(values["omega_m_ref"])
             self._event(f"speed set-point {self.task.override_setpoint:g} rad/s by host command")
         elif cmd == Command.SELECT_CONTROLLER and self.state is not NodeState.RUNNING:
-            name = CONTROLLER_OF_KIND[ControllerKind(int(values["controller"]))]
-            if name != self.task.controller_name:
+            kind = ControllerKind(int(values["controller"]))
+            name = CONTROLLER_OF_KIND.get(kind)
+            if kind is ControllerKind.PLUGIN:
+                # the plug-in is the scenario's own: the wire has one code for every plug-in
+                name = self.scenario.run.controller if kind_of(self.scenario.run.controller) is kind else None
+                if name is None:
+                    self._event(f"SELECT_CONTROLLER PLUGIN ignored: the scenario's controller "
+                                f"{self.scenario.run.controller} is not a plug-in")
+            if name is not None and name != self.task.controller_name:
                 override = self.task.override_setpoint
                 self.task = ControlTask(self.scenario, name)
                 self.task.override_setpoint = override
@@ -322,7 +329,7 @@ class ControllerNode:
             "deadline_misses": min(self.deadline_misses, 0xFFFF),
             "worst_lateness": min(self.worst_lateness_s, self._lateness_max_s),
             **self._rx.status_signals(),
-            "controller": int(KIND_OF_CONTROLLER[self.task.controller_name]),
+            "controller": int(kind_of(self.task.controller_name)),
             "omega_m_ref": min(max(setpoint, self._setpoint_range[0]), self._setpoint_range[1]),
         }
 
@@ -442,9 +449,9 @@ class ControllerNode:
         """Control metrics over the recorded ticks plus bus counters, faults and (real time) loop timing."""
         columns = self.trace.view()
         ep = self.endpoint
-        return bus_run_report(
+        return {"controller_info": controller_identity(self.task.controller_name), **bus_run_report(
             controller=self.task.controller_name,
             metrics=scenario_metrics(self.scenario, columns) if self.trace.rows >= 2 else {},
             ticks=self.trace.rows, controller_rx=ep.counters.as_dict(), plant_rx=self.plant_rx,
             tx_errors=ep.tx_errors, rx_errors=ep.rx_errors, bus=self.monitor.snapshot(), state=self.state.name,
-            faults=self.fault_log, timing=None if self._loop_stats is None else self._loop_stats.summary())
+            faults=self.fault_log, timing=None if self._loop_stats is None else self._loop_stats.summary())}

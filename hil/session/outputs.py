@@ -9,6 +9,7 @@ opened, bad input found late), so failed starts leave no empty folders behind.
 
 from __future__ import annotations
 
+import re
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -26,6 +27,7 @@ def claim_run_dir(out: str | Path | None, scenario, label: str) -> Path:
         path = Path(out)
         _mkdir(path, exist_ok=True, key="--out")
         return path
+    label = re.sub(r"[^A-Za-z0-9._-]+", "-", label)  # a plug-in named package.module:Class
     base = RUNS / f"{Path(scenario.path).stem}-{label}-{time.strftime('%Y%m%d-%H%M%S')}"
     for n in range(1, 10_000):
         path = base if n == 1 else base.with_name(f"{base.name}-{n}")
