@@ -41,7 +41,7 @@ from typing import Any, Mapping
 
 from controllers.api import FocController, FocSignals, check_controller_class, check_gains_class
 from controllers.foc_backstepping import BacksteppingFoc, BacksteppingFocGains
-from controllers.foc_cascade_pi import CascadePiFoc, CascadePiGains
+from controllers.foc_cascade_pi import CascadePiFoc
 from controllers.gains import GainError
 from controllers.prefilter import PrefilterPars, SpeedPrefilter
 from drivers.protocol import ControllerKind

@@ -88,10 +88,11 @@ class PlantHandle:
 
     def __init__(self, scenario: Scenario, spec: str, embedded: bool, node_id: int, recorder=None,
                  plant_rerun: tuple[str, ...] = (), bus_options: tuple[str, ...] = (),
-                 trace_path: Path | None = None) -> None:
+                 trace_path: Path | None = None, lockstep_timeout_s: float = LOCKSTEP_TIMEOUT_S) -> None:
         """`recorder`: the embedded plant's truth goes there; `plant_rerun`: --rerun arguments for a plant process;
         `bus_options`: KEY=VALUE python-can bus arguments, the same as the controller's; `trace_path`: where a
-        plant process writes its per-period true state (an embedded plant keeps it in memory)."""
+        plant process writes its per-period true state (an embedded plant keeps it in memory);
+        `lockstep_timeout_s`: the plant's lockstep watchdog (`judge` shortens it to its answer timeout)."""
         from plant_emulator.trace import PlantTrace
 
         self.embedded = embedded
@@ -103,12 +104,13 @@ class PlantHandle:
         self.error: BaseException | None = None
         self.before_tick = None
         self._stop = threading.Event()
+        self.lockstep_timeout_s = lockstep_timeout_s
         if embedded:
             self._start_thread(scenario, spec, node_id, recorder, bus_options)
         else:
             cmd = [sys.executable, "-m", "hil", "plant", "--scenario", scenario.path, "--bus", spec,
                    "--mode", scenario.run.mode, "--node-id", str(node_id),
-                   "--duration", repr(scenario.run.duration_s), "--lockstep-timeout", str(LOCKSTEP_TIMEOUT_S),
+                   "--duration", repr(scenario.run.duration_s), "--lockstep-timeout", str(lockstep_timeout_s),
                    "--parent-pid", str(os.getpid()), *plant_rerun,
                    *(arg for option in bus_options for arg in ("--bus-opt", option)),
                    *(("--trace", str(trace_path)) if trace_path is not None else ()),
@@ -125,7 +127,7 @@ class PlantHandle:
 
         codec = Codec(node_id)
         bus = open_bus(spec, receive_ids=[codec.ids[m] for m in CONSUMES], options=parse_bus_options(bus_options))
-        cfg = node_cfg_from_scenario(scenario, node_id=node_id, lockstep_timeout_s=LOCKSTEP_TIMEOUT_S)
+        cfg = node_cfg_from_scenario(scenario, node_id=node_id, lockstep_timeout_s=self.lockstep_timeout_s)
         hooks = (self.trace, truth_hook(recorder)) if recorder is not None else (self.trace,)
         node = PlantNode(bus, scenario.plant, cfg, hooks=hooks)
         self._plant_node = node

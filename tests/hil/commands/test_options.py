@@ -17,7 +17,8 @@ from hil.telemetry.sink import SinkSpec
 ROOT = Path(__file__).resolve().parents[3]
 #: a positional each command needs before its options parse
 POSITIONAL = {"up": ["x.toml"], "simulate": ["x.toml"], "controller": ["x.toml"], "set": ["speed", "1"],
-              "paper": ["manipulator"], "campaign": ["x.toml"], "replay": ["bus.blf"], "export": ["run"]}
+              "paper": ["manipulator"], "campaign": ["x.toml"], "replay": ["bus.blf"], "export": ["run"],
+              "judge": ["x.toml"]}
 SHARED = ("bus", "node_id", "json", "out", "rerun", "controller", "duration", "mode")
 
 

@@ -1,0 +1,344 @@
+"""One judged run: the plant emulator against whatever controller answers on the bus (`pmsm-bench judge`).
+
+The bench plays the plant and the host; the device under test is the controller node on the bus — an
+ECU, a controller in another process or language, `pmsm-bench controller` on another PC — speaking
+the DBC's frames (drivers/pmsm_bench.dbc, docs/protocol.md). Sequence:
+
+1. the plant emulator starts (hil.session.bench.PlantHandle: a process on a real bus, a thread on an
+   embedded virtual bus) and offers SENSORS; the judge listens for the controller (any VOLTAGE,
+   CTRL_STATUS or HEARTBEAT_CTRL frame) for `startup_timeout_s`;
+2. HOST_COMMAND SET_SPEED ω_sp(0), then ENABLE (repeated every ENABLE_RETRY_S until the controller
+   answers VOLTAGE or says RUNNING);
+3. the scenario's set-point profile in simulated time t = (k − k₀)·Ts (k the plant's SENSORS period,
+   k₀ the period of the first VOLTAGE heard): SET_SPEED whenever ω_sp(t) moved by more than one
+   wire LSB, at most once per SETPOINT_PERIOD_S of simulated time (the DBC's 10-Hz budget of
+   HOST_COMMAND); the load profile is the plant's own ([load]);
+4. the run ends when the plant has run the scenario's duration, or on a fault: the controller silent
+   for `answer_timeout_s` of wall time after it answered once (WATCHDOG, named in `faults`; the
+   plant's own watchdog trips with the same timeout and applies 0 V — the motor coasts), the plant in
+   FAULT (its fault bits named), the controller reporting FAULT, or SIGINT/SIGTERM; then DISABLE.
+
+The report is `up`'s, judged by the same rules (hil.results.verdict): control metrics and truth
+metrics from the plant's per-period true state, the reference being ω_sp as sent through the
+scenario's [reference.prefilter] (the judge cannot see inside the controller: its own signals, e_1,
+w_1 and the saturation flags, are null), frame counters of what the controller sent, faults, verdict.
+"""
+
+from __future__ import annotations
+
+import math
+import signal
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from hil.config.scenario import Scenario
+
+#: simulated time between two SET_SPEED frames at most (HOST_COMMAND is budgeted at 10 Hz, docs/protocol.md)
+SETPOINT_PERIOD_S = 0.1
+#: wall time between ENABLE frames until the controller answers [s]
+ENABLE_RETRY_S = 0.5
+#: a set-point change smaller than this is not sent (the wire's omega_m_ref LSB) [rad/s]
+SETPOINT_LSB = 0.01
+#: after the run, frames are still read this long so the last status pages arrive [s]
+LINGER_S = 0.15
+#: default: wall time without VOLTAGE, once the controller answered, before the judge trips WATCHDOG [s]
+ANSWER_TIMEOUT_S = 2.0
+#: how long the judge listens for a controller's heartbeat before it sends ENABLE anyway, and for RUNNING after [s]
+HEAR_FIRST_S = 1.0
+#: default: wall time the judge waits for a controller's first VOLTAGE once the plant runs [s]
+STARTUP_TIMEOUT_S = 30.0
+
+
+@dataclass
+class JudgeRun:
+    report: dict
+    interrupted: list[int] = field(default_factory=list)
+
+
+class Judge:
+    """The host side of a judged run: follows the bus, sends the set-points and ENABLE, detects faults."""
+
+    def __init__(self, bus, codec, scenario: Scenario, answer_timeout_s: float) -> None:
+        from drivers.protocol import Msg, Receiver
+
+        self.bus, self.codec, self.scenario = bus, codec, scenario
+        self.msg = Msg
+        self.receiver = Receiver(codec, (Msg.SENSORS, Msg.VOLTAGE, Msg.CTRL_STATUS, Msg.HEARTBEAT_CTRL,
+                                         Msg.PLANT_STATUS, Msg.HEARTBEAT_PLANT))
+        self.answer_timeout_s = answer_timeout_s
+        self.ts_s = scenario.run.ts_s
+        self.k = -1                      # the plant's SENSORS period, unwrapped from the 4-bit seq
+        self._seq: int | None = None
+        self.k0: int | None = None       # the period of the first VOLTAGE heard: t = 0
+        self.voltages = 0
+        self.last_voltage_s: float | None = None
+        self.heard_controller = False
+        self.controller_state: int | None = None
+        self.controller_faults = 0
+        self.controller_kind: int | None = None
+        self.plant_state: int | None = None
+        self.plant_faults = 0
+        #: (plant period k, ω_sp) of every SET_SPEED sent
+        self.setpoints: list[tuple[int, float]] = []
+        self._last_sp_t: float | None = None
+        #: ENABLE frames sent again because the controller still said DISABLED
+        self.late_enables = 0
+
+    # -- frames ------------------------------------------------------------------------------------
+
+    def read(self, timeout_s: float) -> None:
+        """Handle the frames arriving within `timeout_s`, then those queued."""
+        frame = self.bus.recv(timeout_s)
+        while frame is not None:
+            self.handle(frame)
+            frame = self.bus.recv(0.0)
+
+    def handle(self, frame) -> None:
+        Msg = self.msg
+        got = self.receiver.receive(frame.arbitration_id, frame.data)
+        if got is None:
+            return
+        msg, values = got
+        if msg is Msg.SENSORS:
+            seq = values[0]
+            if self._seq is None:
+                self.k = 0
+            elif seq != self._seq:
+                self.k += (seq - self._seq) % 16
+            self._seq = seq
+        elif msg is Msg.VOLTAGE:
+            self.heard_controller = True
+            self.voltages += 1
+            self.last_voltage_s = time.monotonic()
+            if self.k0 is None:
+                self.k0 = max(self.k, 0)
+        elif msg in (Msg.CTRL_STATUS, Msg.HEARTBEAT_CTRL):
+            self.heard_controller = True
+            if "state" in values:
+                self.controller_state = int(values["state"])
+            if "faults" in values:
+                self.controller_faults = int(values["faults"])
+            if "controller" in values:
+                self.controller_kind = int(values["controller"])
+        elif msg in (Msg.PLANT_STATUS, Msg.HEARTBEAT_PLANT):
+            if "state" in values:
+                self.plant_state = int(values["state"])
+            if "faults" in values:
+                self.plant_faults = int(values["faults"])
+
+    def send(self, command, omega_m_ref: float = 0.0) -> None:
+        import can
+
+        data = self.codec.encode(self.msg.HOST_COMMAND, {"command": int(command), "controller": 0,
+                                                         "omega_m_ref": omega_m_ref})
+        self.bus.send(can.Message(arbitration_id=self.codec.ids[self.msg.HOST_COMMAND], data=data, is_extended_id=False))
+
+    # -- the set-point -----------------------------------------------------------------------------
+
+    @property
+    def t_s(self) -> float:
+        """Simulated time since the controller's first answer (0 before it)."""
+        return 0.0 if self.k0 is None else (self.k - self.k0) * self.ts_s
+
+    def send_setpoint_if_due(self, force: bool = False) -> None:
+        """SET_SPEED ω_sp(t) when it moved by more than SETPOINT_LSB and SETPOINT_PERIOD_S has passed."""
+        from drivers.protocol import Command
+
+        t = self.t_s
+        value = self.scenario.setpoint.value(t)
+        if not force:
+            if self.setpoints and abs(value - self.setpoints[-1][1]) < SETPOINT_LSB:
+                return
+            if self._last_sp_t is not None and t - self._last_sp_t < SETPOINT_PERIOD_S - 0.5 * self.ts_s:
+                return
+        self.send(Command.SET_SPEED, value)
+        self.setpoints.append((max(self.k, 0) if self.k0 is not None else 0, value))
+        self._last_sp_t = t
+
+
+def _at_ticks(plant_trace: dict, ts_s: float, n: int, first: int, names: tuple[str, ...]) -> dict[str, np.ndarray]:
+    """Plant trace columns `names` at control periods first … first + n − 1 (NaN where missing)."""
+    t = np.asarray(plant_trace["t"], dtype=float)
+    k = np.rint(t / ts_s)
+    row = (k - first).astype(np.int64)
+    on_grid = (np.abs(t - k * ts_s) <= 1e-6 * ts_s) & (row >= 0) & (row < n)
+    out = {}
+    for name in names:
+        column = np.full(n, np.nan)
+        column[row[on_grid]] = np.asarray(plant_trace[name], dtype=float)[on_grid]
+        out[name] = column
+    return out
+
+
+def judged_columns(scenario: Scenario, plant_trace: dict, first: int, n: int,
+                   setpoints: list[tuple[int, float]]) -> dict[str, np.ndarray]:
+    """The per-tick columns metrics read, seen from the plant: t = r·Ts, ω_ref = prefilter(ω_sp as sent),
+    ω_m and i_dq the true ones, u_dq = Park(u_αβ applied, θ_e); the controller's internals NaN."""
+    from controllers.prefilter import SpeedPrefilter
+    from controllers.signals import ALL_SIGNAL_NAMES
+    from hil.results.truth import plant_truth_at_ticks
+
+    truth = plant_truth_at_ticks(plant_trace, scenario.run.ts_s, n, first)
+    raw = _at_ticks(plant_trace, scenario.run.ts_s, n, first, ("u_alpha", "u_beta", "theta_e"))
+    columns = {name: np.full(n, np.nan) for name in ALL_SIGNAL_NAMES}
+    columns["t"] = np.arange(n) * scenario.run.ts_s
+    sp = np.full(n, setpoints[0][1] if setpoints else scenario.setpoint.value(0.0))
+    for k_sent, value in setpoints:
+        sp[max(0, k_sent - first):] = value
+    prefilter = SpeedPrefilter(scenario.prefilter)
+    omega0 = truth["omega_m_true"][0]
+    prefilter.reset(0.0 if not math.isfinite(omega0) else float(omega0))
+    ref = columns["omega_m_ref"]
+    for r in range(n):
+        ref[r] = prefilter.step(float(sp[r]), scenario.run.ts_s)[0]
+    theta = raw["theta_e"]
+    cos, sin = np.cos(theta), np.sin(theta)
+    u_d = cos * raw["u_alpha"] + sin * raw["u_beta"]
+    u_q = -sin * raw["u_alpha"] + cos * raw["u_beta"]
+    columns.update(omega_m=truth["omega_m_true"], eta_1=truth["omega_m_true"] - ref, i_d=truth["i_d_true"],
+                   i_q=truth["i_q_true"], u_d=u_d, u_q=u_q, u_abs=np.hypot(u_d, u_q))
+    columns.update(truth)
+    return columns
+
+
+def run_judge(scenario: Scenario, spec: str, embedded: bool, out_dir: Path, *, node_id: int = 1,
+              bus_options: tuple[str, ...] = (), can_log: Path | None = None,
+              answer_timeout_s: float = ANSWER_TIMEOUT_S, startup_timeout_s: float = STARTUP_TIMEOUT_S,
+              stop: threading.Event | None = None) -> JudgeRun:
+    """Judge the controller answering on `spec` with `scenario`; writes out_dir/report.json (and the CAN log)."""
+    from drivers.bus import open_bus, parse_bus_options
+    from drivers.canlog import log_stats
+    from drivers.protocol import Codec, Command, ControllerKind, Fault, Msg, NodeState
+    from hil.results.trace import scenario_metrics
+    from hil.results.truth import first_controlled_period, no_truth_metrics, scenario_truth_metrics
+    from hil.results.verdict import effective_criteria, evaluate, verdict
+    from hil.session.bench import PLANT_TRACE, PlantHandle, nominal_bus_load
+    from hil.session.outputs import write_report
+
+    codec = Codec(node_id)
+    listen = (Msg.SENSORS, Msg.VOLTAGE, Msg.CTRL_STATUS, Msg.HEARTBEAT_CTRL, Msg.PLANT_STATUS, Msg.HEARTBEAT_PLANT)
+    bus = open_bus(spec, receive_ids=[codec.ids[m] for m in listen], options=parse_bus_options(bus_options),
+                   log_path=can_log)
+    nominal_load = nominal_bus_load(spec, scenario.run.ts_s, parse_bus_options(bus_options).get("bitrate"))
+    judge = Judge(bus, codec, scenario, answer_timeout_s)
+    stop = stop or threading.Event()
+    interrupted: list[int] = []
+
+    def on_signal(signum, _frame) -> None:
+        interrupted.append(signum)
+        stop.set()
+
+    in_main = threading.current_thread() is threading.main_thread()
+    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)} if in_main else {}
+    plant = None
+    faults: list[str] = []
+    try:
+        # a controller that talks before it gets SENSORS (heartbeats) is heard first; one that does not
+        # gets its set-point and ENABLE blind, before the plant's first SENSORS, so its first answer is RUNNING's
+        deadline = time.monotonic() + min(HEAR_FIRST_S, startup_timeout_s)
+        while not judge.heard_controller and not stop.is_set() and time.monotonic() < deadline:
+            judge.read(0.02)
+        judge.send_setpoint_if_due(force=True)
+        judge.send(Command.ENABLE)
+        deadline = time.monotonic() + min(HEAR_FIRST_S, startup_timeout_s)
+        while judge.heard_controller and judge.controller_state != NodeState.RUNNING and time.monotonic() < deadline:
+            judge.read(0.02)
+        if not faults and not stop.is_set():
+            plant = PlantHandle(scenario, spec, embedded, node_id, bus_options=bus_options,
+                                trace_path=out_dir / PLANT_TRACE, lockstep_timeout_s=answer_timeout_s)
+            started = time.monotonic()
+        next_enable = time.monotonic() + ENABLE_RETRY_S
+        while plant is not None and not faults and not stop.is_set():
+            judge.read(0.005)
+            judge.send_setpoint_if_due()
+            now = time.monotonic()
+            if judge.controller_state == NodeState.DISABLED and now >= next_enable:
+                judge.send(Command.ENABLE)  # it missed the first one (still booting): the run starts late
+                judge.late_enables += 1
+                next_enable = now + ENABLE_RETRY_S
+            last = judge.last_voltage_s
+            if (now - (started if last is None else last) > (startup_timeout_s if last is None else answer_timeout_s)
+                    and plant.alive() and judge.plant_state != NodeState.STOPPED):
+                faults.append(f"watchdog: the controller under test sent no VOLTAGE for {answer_timeout_s:g} s "
+                              f"(it stopped answering at plant period {judge.k}); the plant applies 0 V, the motor coasts"
+                              if last is not None else
+                              f"no controller answered on {spec}: no VOLTAGE within {startup_timeout_s:g} s of the "
+                              f"plant's first SENSORS (is it running, on this bus, with node id {node_id}?)")
+                break
+            if judge.plant_state == NodeState.FAULT:
+                names = "|".join(f.name for f in Fault if f & judge.plant_faults) or "none"
+                faults.append(f"plant FAULT ({names})" + (": no VOLTAGE within the plant's watchdog "
+                                                          f"({answer_timeout_s:g} s): the plant applies 0 V, the motor coasts"
+                                                          if judge.plant_faults & Fault.WATCHDOG else ""))
+                break
+            if judge.controller_state == NodeState.FAULT:
+                names = "|".join(f.name for f in Fault if f & judge.controller_faults) or "none"
+                faults.append(f"the controller under test reports FAULT ({names})")
+                break
+            if not plant.alive() or judge.plant_state == NodeState.STOPPED:
+                if judge.plant_state != NodeState.STOPPED and not plant.alive() and plant.proc is not None \
+                        and plant.proc.returncode not in (0, None):
+                    faults.append(f"{plant.name} died: {plant.why()}")
+                break
+        if judge.heard_controller:
+            judge.send(Command.DISABLE)
+        end = time.monotonic() + LINGER_S
+        while time.monotonic() < end:
+            judge.read(0.01)
+    finally:
+        plant_status = plant.stop() if plant is not None else None
+        bus.shutdown()
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+
+    truth = plant.truth() if plant is not None else None
+    if plant is not None and plant.trace is not None and len(plant.trace):
+        plant.trace.save(str(out_dir / PLANT_TRACE))  # an embedded plant's trace, as a plant process writes it
+    first = first_controlled_period(truth, scenario.run.ts_s, scenario.run.mode) if truth else None
+    n = 0
+    metrics: dict = {}
+    truth_metrics = no_truth_metrics(bool(faults))
+    if first is not None:
+        n = min(scenario.run.n_ticks, int(np.max(np.rint(np.asarray(truth["t"]) / scenario.run.ts_s))) - first + 1)
+    if n >= 2:
+        columns = judged_columns(scenario, truth, first, n, judge.setpoints)
+        metrics = scenario_metrics(scenario, columns)
+        truth_metrics = scenario_truth_metrics(scenario, columns, bool(faults))
+    kind = judge.controller_kind
+    report = {
+        "controller": "external",
+        "controller_info": {"name": "external", "version": None, "origin": "bus", "source": spec, "api_version": None,
+                            "wire_kind": ControllerKind(kind).name if kind in set(ControllerKind) else kind},
+        **metrics,
+        "ticks": n,
+        "frames_lost": judge.receiver.counters.lost,
+        "frames": {"judge_rx": judge.receiver.counters.as_dict(), "voltage_frames": judge.voltages},
+        "state": NodeState(judge.controller_state).name if judge.controller_state is not None else None,
+        "plant_state": NodeState(judge.plant_state).name if judge.plant_state is not None else None,
+        "faults": faults,
+        "setpoints_sent": [{"t_s": (k - (judge.k0 or 0)) * scenario.run.ts_s, "omega_m_ref": v} for k, v in judge.setpoints],
+        "can_log": log_stats(bus),
+        "scenario": scenario.path,
+        "overrides": dict(scenario.overrides),
+        "mode": scenario.run.mode,
+        "bus": spec,
+        "bus_load_nominal": nominal_load,
+        "embedded": embedded,
+        "plant_exit_status": plant_status,
+        "answer_timeout_s": answer_timeout_s,
+        "late_enables": judge.late_enables,
+        **truth_metrics,
+        "ticks_planned": scenario.run.n_ticks,
+        "interrupted": bool(interrupted),
+    }
+    report["criteria"] = criteria = effective_criteria(scenario.criteria, scenario.run.mode)
+    failures = [] if interrupted else evaluate(criteria, report) if n >= 2 else ["no control ticks recorded"]
+    report["failures"] = failures
+    report["verdict"] = verdict(failures, faults, bool(interrupted))
+    report["passed"] = report["verdict"] == "PASS"
+    write_report(out_dir, report)
+    return JudgeRun(report, interrupted)

@@ -1,0 +1,105 @@
+"""`pmsm-bench judge`: the plant emulator and the scenario's set-points against a controller the bench does not
+run — here the bench's own controller node (and the example plug-in) in another thread on the embedded
+virtual bus, steered only through the DBC's host frames. A controller that passes `up` passes `judge`; one
+that stops answering gets FAULT naming the watchdog, and the plant applies 0 V."""
+
+from __future__ import annotations
+
+import itertools
+import json
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from drivers.bus import open_bus
+from drivers.protocol import Codec, NodeState
+from hil.commands import status
+from hil.commands.main import main
+from hil.config.scenario import load_scenario
+from hil.engine.controller_node import CONSUMES, ControllerNode
+from hil.engine.loops import run_lockstep
+
+SPEED_STEP = "scenarios/speed-step.toml"
+_channels = itertools.count()
+
+
+class ExternalController:
+    """A controller node in its own thread on `spec`, DISABLED until a host enables it, answering until stopped
+    (or, with `silent_after`, until it has recorded that many ticks: then it stops answering)."""
+
+    def __init__(self, spec: str, controller: str = "backstepping", silent_after: int | None = None) -> None:
+        scenario = load_scenario(SPEED_STEP, {"run.controller": controller, "run.duration": 60.0})
+        codec = Codec(1)
+        self.bus = open_bus(spec, receive_ids=[codec.ids[m] for m in CONSUMES])
+        self.node = ControllerNode(self.bus, codec, scenario, peer_timeout_s=float("inf"), forever=True)
+        stop = self.node.stop_event.is_set
+        until = stop if silent_after is None else (lambda: stop() or self.node.rows >= silent_after)
+        self.thread = threading.Thread(target=run_lockstep, args=(self.node, until), daemon=True)
+
+    def __enter__(self):
+        self.thread.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.node.stop_event.set()
+        self.thread.join(10.0)
+        self.bus.shutdown()
+
+
+def _judge(tmp_path: Path, spec: str, *extra: str) -> tuple[int, dict]:
+    out = tmp_path / "judge"
+    code = main(["judge", SPEED_STEP, "--bus", spec, "--json", "--out", str(out), "--can-log", *extra])
+    return code, json.loads((out / "report.json").read_text())
+
+
+def test_an_external_controller_that_passes_up_passes_judge(tmp_path):
+    spec = f"virtual:judge-{next(_channels)}"
+    with ExternalController(spec) as dut:
+        code, report = _judge(tmp_path, spec, "--duration", "1.5")
+    assert code == status.PASSED and report["verdict"] == "PASS", (report["faults"], report["failures"])
+    assert report["controller_info"]["origin"] == "bus" and report["controller_info"]["wire_kind"] == "BACKSTEPPING"
+    assert report["ticks"] == 1500 and report["faults"] == [] and report["frames"]["judge_rx"]["crc"] == 0
+    # the set-point profile reached it over HOST_COMMAND: 0 at t = 0, the step to 100 rad/s at t = 0.1 s
+    assert [s["omega_m_ref"] for s in report["setpoints_sent"]] == [0.0, 100.0]
+    assert 0.1 <= report["setpoints_sent"][1]["t_s"] < 0.12
+    assert dut.node.task.override_setpoint == pytest.approx(100.0)
+    # judged on the plant's truth, like `up`: the rated load step at 1 s is rejected
+    assert report["final_abs_speed_error_true"] < 0.5 and 2.0 < report["load_dip_true"] < 20.0
+    assert (tmp_path / "judge" / "bus.blf").is_file() and report["can_log"]["frames_dropped"] == 0
+
+
+def test_a_plug_in_behind_the_bus_is_judged_as_any_controller(tmp_path):
+    spec = f"virtual:judge-{next(_channels)}"
+    with ExternalController(spec, controller="active-damping-pi"):
+        code, report = _judge(tmp_path, spec, "--duration", "1.5")
+    assert code == status.PASSED and report["controller_info"]["wire_kind"] == "PLUGIN"
+    assert report["overshoot"] < 1.0
+
+
+def test_a_controller_that_stops_answering_is_a_watchdog_fault_and_the_plant_applies_zero(tmp_path):
+    spec = f"virtual:judge-{next(_channels)}"
+    with ExternalController(spec, silent_after=500):
+        t0 = time.monotonic()
+        code, report = _judge(tmp_path, spec, "--duration", "1.5", "--answer-timeout", "0.5")
+        took = time.monotonic() - t0
+    assert code == status.FAULT and report["verdict"] == "FAULT"
+    assert "watchdog" in report["faults"][0].lower(), report["faults"]
+    assert 450 <= report["ticks"] <= 520 and took < 30.0
+    with np.load(tmp_path / "judge" / "plant-trace.npz") as trace:
+        state, u_alpha, u_beta = trace["state"], trace["u_alpha"], trace["u_beta"]
+    assert state[-1] in (float(NodeState.FAULT), float(NodeState.STOPPED))
+    assert u_alpha[-1] == 0.0 and u_beta[-1] == 0.0
+
+
+def test_no_controller_on_the_bus_is_a_fault_saying_so(tmp_path):
+    code, report = _judge(tmp_path, f"virtual:judge-{next(_channels)}", "--duration", "0.5", "--startup-timeout", "0.5")
+    assert code == status.FAULT and "no controller answered" in report["faults"][0]
+    assert report["ticks"] == 0 and report["verdict"] == "FAULT"
+
+
+def test_real_time_on_a_virtual_bus_is_refused_before_anything_starts(tmp_path, capsys):
+    code = main(["judge", SPEED_STEP, "--bus", "virtual:judge-rt", "--mode", "realtime", "--out", str(tmp_path / "x")])
+    assert code == status.BAD_INPUT and "--mode" in capsys.readouterr().err and not (tmp_path / "x").exists()

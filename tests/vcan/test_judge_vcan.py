@@ -1,0 +1,77 @@
+"""`pmsm-bench judge` over a real SocketCAN vcan0: the controller under test is another process (`pmsm-bench
+controller`, DISABLED until the judge enables it), the plant emulator a third; the judge's verdict matches
+`up`'s, and a controller killed mid-run is a FAULT naming the watchdog."""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+BUS = "socketcan:vcan0"
+CLI = [sys.executable, "-m", "hil.commands.main"]
+
+#: vcan tests are marked one way: through the vcan_channel fixture (tests/conftest.py)
+pytestmark = pytest.mark.usefixtures("vcan_channel")
+
+
+def _controller(tmp_path: Path, *extra: str) -> subprocess.Popen:
+    return subprocess.Popen([*CLI, "controller", "scenarios/speed-step.toml", "--bus", BUS, "--forever", "--rerun", "off",
+                             "--out", str(tmp_path / "dut"), *extra], cwd=ROOT, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, text=True)
+
+
+def _judge(tmp_path: Path, *extra: str) -> tuple[subprocess.CompletedProcess, dict]:
+    proc = subprocess.run([*CLI, "judge", "scenarios/speed-step.toml", "--bus", BUS, "--json", "--startup-timeout", "120",
+                           "--out", str(tmp_path / "judge"), "--can-log", *extra], cwd=ROOT, capture_output=True,
+                          text=True, timeout=600)
+    return proc, json.loads(proc.stdout)
+
+
+def _stop(proc: subprocess.Popen) -> None:
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGTERM)
+        proc.wait(60)
+
+
+def test_a_controller_in_another_process_passes_speed_step_judged_from_the_plant_side(tmp_path):
+    dut = _controller(tmp_path, "--controller", "active-damping-pi")
+    try:
+        proc, report = _judge(tmp_path)
+    finally:
+        _stop(dut)
+    assert proc.returncode == 0 and report["verdict"] == "PASS", (report["faults"], report["failures"], proc.stderr)
+    assert report["embedded"] is False and report["ticks"] == 2000
+    assert report["controller_info"]["wire_kind"] == "PLUGIN" and report["final_abs_speed_error_true"] < 0.5
+    assert (tmp_path / "judge" / "plant-trace.npz").is_file() and (tmp_path / "judge" / "bus.blf").is_file()
+
+
+def test_a_controller_killed_mid_run_is_a_watchdog_fault(tmp_path):
+    import can
+
+    from drivers.protocol import Codec, Msg
+
+    voltage_id = Codec(1).ids[Msg.VOLTAGE]
+    dut = _controller(tmp_path)
+    judge = subprocess.Popen([*CLI, "judge", "scenarios/speed-step.toml", "--bus", BUS, "--json", "--startup-timeout",
+                              "120", "--answer-timeout", "1", "--duration", "60", "--out", str(tmp_path / "judge")],
+                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        with can.Bus(interface="socketcan", channel="vcan0",
+                     can_filters=[{"can_id": voltage_id, "can_mask": 0x7FF}]) as bus:
+            answers = 0
+            while answers < 500 and judge.poll() is None:  # it controls the motor: then it dies
+                answers += bus.recv(1.0) is not None
+        dut.send_signal(signal.SIGKILL)
+        out, err = judge.communicate(timeout=600)
+    finally:
+        _stop(dut)
+    report = json.loads(out)
+    assert judge.returncode == 3 and report["verdict"] == "FAULT", err
+    assert "watchdog" in report["faults"][0].lower() and report["ticks"] >= 500
+    assert (tmp_path / "judge" / "plant-trace.npz").is_file()
