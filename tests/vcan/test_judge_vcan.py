@@ -1,6 +1,7 @@
 """`pmsm-bench judge` over a real SocketCAN vcan0: the controller under test is another process (`pmsm-bench
 controller`, DISABLED until the judge enables it), the plant emulator a third; the judge's verdict matches
-`up`'s, and a controller killed mid-run is a FAULT naming the watchdog."""
+`up`'s, the C example controller (examples/c-controller, built with the system compiler) passes speed-step,
+and a controller killed mid-run is a FAULT naming the watchdog."""
 
 from __future__ import annotations
 
@@ -49,6 +50,22 @@ def test_a_controller_in_another_process_passes_speed_step_judged_from_the_plant
     assert report["embedded"] is False and report["ticks"] == 2000
     assert report["controller_info"]["wire_kind"] == "PLUGIN" and report["final_abs_speed_error_true"] < 0.5
     assert (tmp_path / "judge" / "plant-trace.npz").is_file() and (tmp_path / "judge" / "bus.blf").is_file()
+
+
+def test_the_c_example_controller_passes_speed_step_over_vcan(tmp_path):
+    build = subprocess.run(["make", "-s", "-C", str(ROOT / "examples" / "c-controller"), f"OUT={tmp_path}"],
+                           capture_output=True, text=True)
+    assert build.returncode == 0, build.stderr
+    dut = subprocess.Popen([str(tmp_path / "pmsm-c-controller"), "-i", "vcan0", "-n", "1"], stderr=subprocess.PIPE,
+                           text=True)
+    try:
+        proc, report = _judge(tmp_path)
+    finally:
+        _stop(dut)
+    assert dut.returncode == 0, dut.stderr.read()
+    assert proc.returncode == 0 and report["verdict"] == "PASS", (report["faults"], report["failures"], proc.stderr)
+    assert report["ticks"] == 2000 and report["controller_info"]["wire_kind"] == "PLUGIN"
+    assert report["frames"]["judge_rx"]["crc"] == 0 and report["final_abs_speed_error_true"] < 0.5
 
 
 def test_a_controller_killed_mid_run_is_a_watchdog_fault(tmp_path):
