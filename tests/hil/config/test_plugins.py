@@ -115,3 +115,20 @@ def test_with_controller_selects_a_plug_in_and_names_the_option_on_error():
     with pytest.raises(ConfigError) as info:
         load_scenario(SPEED_STEP).with_controller("cascade-py")
     assert info.value.key == "--controller" and "did you mean 'cascade-pi'" in str(info.value)
+
+
+def test_a_plug_in_that_fails_to_import_is_named_with_its_package(monkeypatch):
+    import hil.config.controllers as registry
+
+    broken = metadata.EntryPoint("broken-law", "no_such_package.law:Law", ENTRY_POINT_GROUP)
+    monkeypatch.setattr(registry, "entry_points", lambda: {"broken-law": broken})
+    registry._resolve.cache_clear()
+    try:
+        with pytest.raises(ConfigError) as info:
+            entry("broken-law")
+        assert info.value.key == "run.controller"
+        assert "plug-in 'broken-law' (entry point no_such_package.law:Law" in str(info.value)
+        assert "ModuleNotFoundError" in str(info.value) and "reinstall" in str(info.value)
+        assert entry("cascade-pi").origin == "built-in"  # the built-ins do not depend on it
+    finally:
+        registry._resolve.cache_clear()

@@ -115,3 +115,25 @@ def test_a_plug_in_answering_nan_is_latched_in_fault_with_zero_volts():
     result = run_sil(scenario)
     assert len(result.metrics["faults"]) == 1 and "u_alpha = nan" in result.metrics["faults"][0]
     assert len(result.traces["t"]) == 99  # rows recorded before the 100th step's NaN
+
+
+def test_select_controller_plugin_selects_the_scenarios_plug_in_and_status_reports_it():
+    import can
+
+    from drivers.protocol import Command
+    from hil.engine.controller_node import ControllerNode
+
+    bus = can.Bus(interface="virtual", channel="plugin-select")
+    try:
+        scenario = load_scenario(SPEED_STEP, {"run.controller": EXAMPLE})
+        node = ControllerNode(bus, Codec(1), scenario, controller="cascade-pi")
+        assert node.status_values()["controller"] == int(ControllerKind.CASCADE_PI)
+        node.command({"command": int(Command.SELECT_CONTROLLER), "controller": int(ControllerKind.PLUGIN)})
+        assert node.task.controller_name == EXAMPLE and node.status_values()["controller"] == int(ControllerKind.PLUGIN)
+        node.command({"command": int(Command.SELECT_CONTROLLER), "controller": int(ControllerKind.BACKSTEPPING)})
+        assert node.task.controller_name == "backstepping"
+        built_in = ControllerNode(bus, Codec(1), load_scenario(SPEED_STEP))
+        built_in.command({"command": int(Command.SELECT_CONTROLLER), "controller": int(ControllerKind.PLUGIN)})
+        assert built_in.task.controller_name == "backstepping"  # no plug-in in that scenario: ignored
+    finally:
+        bus.shutdown()
