@@ -1,7 +1,7 @@
 """`pmsm-bench judge SCENARIO --bus SPEC`: the scenario's set-point and load profile against whatever controller
 answers on the bus — an ECU, a controller in another process or language — judged from the plant side
 (hil.session.judge): the same run folder as `up` (report.json with truth metrics and verdict, the plant's
-per-period trace, the CAN log with --can-log).
+per-period trace, the recording of the plant's truth, the CAN log with --can-log).
 
 Exit status as `up`: 0 passed its [criteria]; 1 ran but failed them; 2 bad input; 3 a fault (the controller
 stopped answering — WATCHDOG —, reported FAULT, never answered, or the plant tripped); 128 + N on signal N.
@@ -22,10 +22,11 @@ def add_judge_arguments(p: argparse.ArgumentParser) -> None:
     options.add_mode(p)
     options.add_duration(p)
     options.add_node_id(p)
-    options.add_out(p, "report.json and plant-trace.npz")
+    options.add_out(p, "report.json, plant-trace.npz and the plant's recording")
     options.add_json(p)
     options.add_set(p)
     options.add_can_log(p)
+    options.add_rerun(p, default="save")
     p.add_argument("--answer-timeout", type=options.duration_s, default=None, metavar="S",
                    help="wall time without VOLTAGE, once the controller answered, before the run trips WATCHDOG "
                         "(default 2 s; the plant's own watchdog uses the same)")
@@ -58,7 +59,8 @@ def run_judge(args: argparse.Namespace) -> int:
         result = judge.run_judge(scenario, spec, embedded, out_dir, node_id=args.node_id, bus_options=tuple(args.bus_opt),
                                  can_log=options.can_log_in(args, out_dir),
                                  answer_timeout_s=args.answer_timeout or judge.ANSWER_TIMEOUT_S,
-                                 startup_timeout_s=args.startup_timeout or judge.STARTUP_TIMEOUT_S)
+                                 startup_timeout_s=args.startup_timeout or judge.STARTUP_TIMEOUT_S,
+                                 rerun=args.rerun)
     report = result.report
     if args.json:
         print(to_json(report))

@@ -13,10 +13,11 @@ the DBC's frames (drivers/pmsm_bench.dbc, docs/protocol.md). Sequence:
    k₀ the period of the first VOLTAGE heard): SET_SPEED whenever ω_sp(t) moved by more than one
    wire LSB, at most once per SETPOINT_PERIOD_S of simulated time (the DBC's 10-Hz budget of
    HOST_COMMAND); the load profile is the plant's own ([load]);
-4. the run ends when the plant has run the scenario's duration, or on a fault: the controller silent
-   for `answer_timeout_s` of wall time after it answered once (WATCHDOG, named in `faults`; the
-   plant's own watchdog trips with the same timeout and applies 0 V — the motor coasts), the plant in
-   FAULT (its fault bits named), the controller reporting FAULT, or SIGINT/SIGTERM; then DISABLE.
+4. the run ends when the plant has run the scenario's duration, or on a fault: the plant in FAULT
+   (its fault bits named; WATCHDOG when the controller was silent for `answer_timeout_s` of wall time
+   after it answered once: the plant applies 0 V, the motor coasts), the controller silent
+   WATCHDOG_GRACE_S longer still (the judge's own watchdog, should the plant's status be lost), the
+   controller reporting FAULT, or SIGINT/SIGTERM; then DISABLE.
 
 The report is `up`'s, judged by the same rules (hil.results.verdict): control metrics and truth
 metrics from the plant's per-period true state, the reference being ω_sp as sent through the
@@ -45,7 +46,10 @@ ENABLE_RETRY_S = 0.5
 SETPOINT_LSB = 0.01
 #: after the run, frames are still read this long so the last status pages arrive [s]
 LINGER_S = 0.15
-#: default: wall time without VOLTAGE, once the controller answered, before the judge trips WATCHDOG [s]
+#: the judge's own watchdog waits this much longer than the plant's, so the plant trips first (FAULT, 0 V from
+#: the period it tripped, WATCHDOG in its PLANT_STATUS) and the judge's is the backstop for a lost status [s]
+WATCHDOG_GRACE_S = 1.0
+#: default: wall time without VOLTAGE, once the controller answered, before the plant trips WATCHDOG [s]
 ANSWER_TIMEOUT_S = 2.0
 #: how long the judge listens for a controller's heartbeat before it sends ENABLE anyway, and for RUNNING after [s]
 HEAR_FIRST_S = 1.0
@@ -208,16 +212,20 @@ def judged_columns(scenario: Scenario, plant_trace: dict, first: int, n: int,
 def run_judge(scenario: Scenario, spec: str, embedded: bool, out_dir: Path, *, node_id: int = 1,
               bus_options: tuple[str, ...] = (), can_log: Path | None = None,
               answer_timeout_s: float = ANSWER_TIMEOUT_S, startup_timeout_s: float = STARTUP_TIMEOUT_S,
-              stop: threading.Event | None = None) -> JudgeRun:
-    """Judge the controller answering on `spec` with `scenario`; writes out_dir/report.json (and the CAN log)."""
+              rerun=None, stop: threading.Event | None = None) -> JudgeRun:
+    """Judge the controller answering on `spec` with `scenario`; writes out_dir/report.json, plant-trace.npz, the
+    CAN log (`can_log`) and the recording of the plant's truth (`rerun`, a hil.telemetry.sink.SinkSpec: an
+    embedded plant records into recording.rrd, a plant process into plant.rrd, as with `up`)."""
     from drivers.bus import open_bus, parse_bus_options
     from drivers.canlog import log_stats
     from drivers.protocol import Codec, Command, ControllerKind, Fault, Msg, NodeState
     from hil.results.trace import scenario_metrics
     from hil.results.truth import first_controlled_period, no_truth_metrics, scenario_truth_metrics
     from hil.results.verdict import effective_criteria, evaluate, verdict
-    from hil.session.bench import PLANT_TRACE, PlantHandle, nominal_bus_load
+    from hil.session.bench import PLANT_RECORDING, PLANT_TRACE, PlantHandle, nominal_bus_load
     from hil.session.outputs import write_report
+    from hil.telemetry.run import RunTelemetry
+    from hil.telemetry.sink import SinkSpec
 
     codec = Codec(node_id)
     listen = (Msg.SENSORS, Msg.VOLTAGE, Msg.CTRL_STATUS, Msg.HEARTBEAT_CTRL, Msg.PLANT_STATUS, Msg.HEARTBEAT_PLANT)
@@ -234,6 +242,12 @@ def run_judge(scenario: Scenario, spec: str, embedded: bool, out_dir: Path, *, n
 
     in_main = threading.current_thread() is threading.main_thread()
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)} if in_main else {}
+    telemetry = RunTelemetry(rerun or SinkSpec("off"), out_dir)
+    telemetry.log_machine(scenario.plant.nominal, scenario.plant.true_pars)
+    recorder = telemetry.recorder()
+    plant_rrd = out_dir / PLANT_RECORDING
+    plant_rerun = () if recorder is None or embedded else ("--rerun", f"save={plant_rrd}", "--recording-id",
+                                                           telemetry.recording_id)
     plant = None
     faults: list[str] = []
     try:
@@ -248,7 +262,7 @@ def run_judge(scenario: Scenario, spec: str, embedded: bool, out_dir: Path, *, n
         while judge.heard_controller and judge.controller_state != NodeState.RUNNING and time.monotonic() < deadline:
             judge.read(0.02)
         if not faults and not stop.is_set():
-            plant = PlantHandle(scenario, spec, embedded, node_id, bus_options=bus_options,
+            plant = PlantHandle(scenario, spec, embedded, node_id, recorder, plant_rerun, bus_options=bus_options,
                                 trace_path=out_dir / PLANT_TRACE, lockstep_timeout_s=answer_timeout_s)
             started = time.monotonic()
         next_enable = time.monotonic() + ENABLE_RETRY_S
@@ -261,9 +275,11 @@ def run_judge(scenario: Scenario, spec: str, embedded: bool, out_dir: Path, *, n
                 judge.late_enables += 1
                 next_enable = now + ENABLE_RETRY_S
             last = judge.last_voltage_s
-            if (now - (started if last is None else last) > (startup_timeout_s if last is None else answer_timeout_s)
+            if (now - (started if last is None else last) > (startup_timeout_s if last is None
+                                                              else answer_timeout_s + WATCHDOG_GRACE_S)
                     and plant.alive() and judge.plant_state != NodeState.STOPPED):
-                faults.append(f"watchdog: the controller under test sent no VOLTAGE for {answer_timeout_s:g} s "
+                faults.append(f"watchdog: the controller under test sent no VOLTAGE for "
+                              f"{answer_timeout_s + WATCHDOG_GRACE_S:g} s "
                               f"(it stopped answering at plant period {judge.k}); the plant applies 0 V, the motor coasts"
                               if last is not None else
                               f"no controller answered on {spec}: no VOLTAGE within {startup_timeout_s:g} s of the "
@@ -292,6 +308,7 @@ def run_judge(scenario: Scenario, spec: str, embedded: bool, out_dir: Path, *, n
     finally:
         plant_status = plant.stop() if plant is not None else None
         bus.shutdown()
+        telemetry.close()
         for s, handler in previous.items():
             signal.signal(s, handler)
 
@@ -329,6 +346,8 @@ def run_judge(scenario: Scenario, spec: str, embedded: bool, out_dir: Path, *, n
         "bus_load_nominal": nominal_load,
         "embedded": embedded,
         "plant_exit_status": plant_status,
+        "recording": str(telemetry.path) if telemetry.path else None,
+        "recording_plant": str(plant_rrd) if plant_rerun else None,
         "answer_timeout_s": answer_timeout_s,
         "late_enables": judge.late_enables,
         **truth_metrics,

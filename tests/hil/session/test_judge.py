@@ -21,6 +21,8 @@ from hil.commands.main import main
 from hil.config.scenario import load_scenario
 from hil.engine.controller_node import CONSUMES, ControllerNode
 from hil.engine.loops import run_lockstep
+from hil.telemetry.recording import read_rrd
+from hil.telemetry.signals import PLANT
 
 SPEED_STEP = "scenarios/speed-step.toml"
 _channels = itertools.count()
@@ -69,6 +71,10 @@ def test_an_external_controller_that_passes_up_passes_judge(tmp_path):
     # judged on the plant's truth, like `up`: the rated load step at 1 s is rejected
     assert report["final_abs_speed_error_true"] < 0.5 and 2.0 < report["load_dip_true"] < 20.0
     assert (tmp_path / "judge" / "bus.blf").is_file() and report["can_log"]["frames_dropped"] == 0
+    # the recording holds the plant's truth, every plant period of the run
+    series = read_rrd(report["recording"]).run("")
+    t, omega_true = series[PLANT[0].name]
+    assert t.size >= report["ticks"] and np.isfinite(omega_true).all()
 
 
 def test_a_plug_in_behind_the_bus_is_judged_as_any_controller(tmp_path):
@@ -86,11 +92,11 @@ def test_a_controller_that_stops_answering_is_a_watchdog_fault_and_the_plant_app
         code, report = _judge(tmp_path, spec, "--duration", "1.5", "--answer-timeout", "0.5")
         took = time.monotonic() - t0
     assert code == status.FAULT and report["verdict"] == "FAULT"
-    assert "watchdog" in report["faults"][0].lower(), report["faults"]
+    assert report["faults"][0].startswith("plant FAULT (WATCHDOG)") and "0.5 s" in report["faults"][0], report["faults"]
     assert 450 <= report["ticks"] <= 520 and took < 30.0
     with np.load(tmp_path / "judge" / "plant-trace.npz") as trace:
         state, u_alpha, u_beta = trace["state"], trace["u_alpha"], trace["u_beta"]
-    assert state[-1] in (float(NodeState.FAULT), float(NodeState.STOPPED))
+    assert state[-1] == float(NodeState.FAULT) and state[-2] == float(NodeState.RUNNING)
     assert u_alpha[-1] == 0.0 and u_beta[-1] == 0.0
 
 
