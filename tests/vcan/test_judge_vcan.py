@@ -27,6 +27,14 @@ def _controller(tmp_path: Path, *extra: str) -> subprocess.Popen:
                             stderr=subprocess.PIPE, text=True)
 
 
+def _started(proc: subprocess.Popen, marker: str) -> subprocess.Popen:
+    """Once `proc` printed its start line (`marker`): its socket is open, so the judge's ENABLE reaches it."""
+    for line in iter(proc.stderr.readline, ""):
+        if marker in line:
+            return proc
+    raise AssertionError(f"the controller under test ended before it started: {proc.wait(60)}")
+
+
 def _judge(tmp_path: Path, *extra: str) -> tuple[subprocess.CompletedProcess, dict]:
     proc = subprocess.run([*CLI, "judge", "scenarios/speed-step.toml", "--bus", BUS, "--json", "--startup-timeout", "120",
                            "--out", str(tmp_path / "judge"), "--can-log", *extra], cwd=ROOT, capture_output=True,
@@ -41,13 +49,13 @@ def _stop(proc: subprocess.Popen) -> None:
 
 
 def test_a_controller_in_another_process_passes_speed_step_judged_from_the_plant_side(tmp_path):
-    dut = _controller(tmp_path, "--controller", "active-damping-pi")
+    dut = _started(_controller(tmp_path, "--controller", "active-damping-pi"), "pmsm-bench controller:")
     try:
         proc, report = _judge(tmp_path)
     finally:
         _stop(dut)
     assert proc.returncode == 0 and report["verdict"] == "PASS", (report["faults"], report["failures"], proc.stderr)
-    assert report["embedded"] is False and report["ticks"] == 2000
+    assert report["embedded"] is False and report["ticks"] == 2000 and report["late_enables"] == 0
     assert report["controller_info"]["wire_kind"] == "PLUGIN" and report["final_abs_speed_error_true"] < 0.5
     assert (tmp_path / "judge" / "plant-trace.npz").is_file() and (tmp_path / "judge" / "bus.blf").is_file()
 
@@ -56,15 +64,15 @@ def test_the_c_example_controller_passes_speed_step_over_vcan(tmp_path):
     build = subprocess.run(["make", "-s", "-C", str(ROOT / "examples" / "c-controller"), f"OUT={tmp_path}"],
                            capture_output=True, text=True)
     assert build.returncode == 0, build.stderr
-    dut = subprocess.Popen([str(tmp_path / "pmsm-c-controller"), "-i", "vcan0", "-n", "1"], stderr=subprocess.PIPE,
-                           text=True)
+    dut = _started(subprocess.Popen([str(tmp_path / "pmsm-c-controller"), "-i", "vcan0", "-n", "1"],
+                                    stderr=subprocess.PIPE, text=True), "pmsm-c-controller: on vcan0")
     try:
         proc, report = _judge(tmp_path)
     finally:
         _stop(dut)
-    assert dut.returncode == 0, dut.stderr.read()
+    assert dut.returncode == 0
     assert proc.returncode == 0 and report["verdict"] == "PASS", (report["faults"], report["failures"], proc.stderr)
-    assert report["ticks"] == 2000 and report["controller_info"]["wire_kind"] == "PLUGIN"
+    assert report["ticks"] == 2000 and report["controller_info"]["wire_kind"] == "PLUGIN" and report["late_enables"] == 0
     assert report["frames"]["judge_rx"]["crc"] == 0 and report["final_abs_speed_error_true"] < 0.5
 
 
@@ -74,7 +82,7 @@ def test_a_controller_killed_mid_run_is_a_watchdog_fault(tmp_path):
     from drivers.protocol import Codec, Msg
 
     voltage_id = Codec(1).ids[Msg.VOLTAGE]
-    dut = _controller(tmp_path)
+    dut = _started(_controller(tmp_path), "pmsm-bench controller:")
     judge = subprocess.Popen([*CLI, "judge", "scenarios/speed-step.toml", "--bus", BUS, "--json", "--startup-timeout",
                               "120", "--answer-timeout", "1", "--duration", "60", "--out", str(tmp_path / "judge")],
                              cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
