@@ -96,11 +96,12 @@ def add_out(p: argparse.ArgumentParser, contents: str = "report.json and recordi
 
 def add_controller(p: argparse.ArgumentParser) -> None:
     """--controller NAME: a built-in, an installed plug-in's name or package.module:Class (checked with the
-    scenario: a ConfigError naming --controller, exit 2)."""
-    from hil.config.controllers import known_controllers
+    scenario: a ConfigError naming --controller, exit 2). The help names the built-ins only: listing the
+    plug-ins would scan the installed distributions on every start of the command."""
+    from hil.config.controllers import CONTROLLERS
 
     p.add_argument("--controller", metavar="NAME",
-                   help=f"override [run] controller: {', '.join(known_controllers())}, "
+                   help=f"override [run] controller: {', '.join(CONTROLLERS)}, an installed plug-in's name, "
                         "or a plug-in class as package.module:Class (docs/plugins.md)")
 
 

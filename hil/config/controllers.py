@@ -64,17 +64,20 @@ class ControllerEntry:
     controller_cls: type
     kind: ControllerKind
     preset: Mapping[str, Any] = field(default_factory=lambda: MappingProxyType({}))
-    version: str = ""
+    #: None for the built-ins: the bench's own version, looked up when a report asks (not at import)
+    version: str | None = None
     origin: str = BUILT_IN
     #: the distribution (entry point) or module (module path) it came from; "pmsm-bench" for the built-ins
     source: str = "pmsm-bench"
 
     def identity(self) -> dict[str, Any]:
         """What every report says about the controller: name, version, origin, source, API version, wire kind."""
-        return {"name": self.name, "version": self.version, "origin": self.origin, "source": self.source,
+        version = self.version if self.version is not None else _distribution_version("pmsm-bench")
+        return {"name": self.name, "version": version, "origin": self.origin, "source": self.source,
                 "api_version": self.controller_cls.API_VERSION, "wire_kind": self.kind.name}
 
 
+@functools.cache
 def _distribution_version(distribution: str) -> str:
     from importlib import metadata
 
@@ -102,8 +105,7 @@ def _built_in(name: str, cls: type, kind: ControllerKind, preset: Mapping[str, A
     problem = check_controller_class(cls) or check_gains_class(cls.gains_cls)
     if problem:
         raise RuntimeError(f"built-in controller {name}: {problem}")
-    return ControllerEntry(name, name.replace("-", "_"), cls.gains_cls, cls, kind, preset,
-                           _distribution_version("pmsm-bench"))
+    return ControllerEntry(name, name.replace("-", "_"), cls.gains_cls, cls, kind, preset)
 
 
 REGISTRY: dict[str, ControllerEntry] = {

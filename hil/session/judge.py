@@ -350,6 +350,8 @@ def run_judge(scenario: Scenario, spec: str, embedded: bool, out_dir: Path, *, n
         "recording_plant": str(plant_rrd) if plant_rerun else None,
         "answer_timeout_s": answer_timeout_s,
         "late_enables": judge.late_enables,
+        "notes": [f"the controller answered while DISABLED at first (ENABLE sent {judge.late_enables} more times): "
+                  "its first periods ran at 0 V on the plant's clock"] if judge.late_enables else [],
         **truth_metrics,
         "ticks_planned": scenario.run.n_ticks,
         "interrupted": bool(interrupted),

@@ -109,3 +109,31 @@ def test_no_controller_on_the_bus_is_a_fault_saying_so(tmp_path):
 def test_real_time_on_a_virtual_bus_is_refused_before_anything_starts(tmp_path, capsys):
     code = main(["judge", SPEED_STEP, "--bus", "virtual:judge-rt", "--mode", "realtime", "--out", str(tmp_path / "x")])
     assert code == status.BAD_INPUT and "--mode" in capsys.readouterr().err and not (tmp_path / "x").exists()
+
+
+def test_a_controller_that_missed_the_first_enable_is_enabled_again_and_the_report_says_so(tmp_path):
+    import can
+
+    from drivers.protocol import Command, Msg
+
+    spec = f"virtual:judge-{next(_channels)}"
+    codec = Codec(1)
+    listener = can.Bus(interface="virtual", channel=spec.split(":", 1)[1])
+    result: dict = {}
+    judge = threading.Thread(target=lambda: result.update(zip(("code", "report"), _judge(tmp_path, spec, "--duration", "1.5"))),
+                             daemon=True)
+    judge.start()
+    try:
+        while True:  # the judge's first ENABLE goes out to nobody
+            msg = listener.recv(30.0)
+            assert msg is not None, "the judge sent no ENABLE"
+            if msg.arbitration_id == codec.ids[Msg.HOST_COMMAND] and \
+                    codec.decode(Msg.HOST_COMMAND, msg.data)["command"] == Command.ENABLE:
+                break
+        with ExternalController(spec):
+            judge.join(120.0)
+    finally:
+        listener.shutdown()
+    report = result["report"]
+    assert report["late_enables"] >= 1 and "ENABLE sent" in report["notes"][0]
+    assert report["faults"] == [] and report["ticks"] == 1500
