@@ -265,7 +265,7 @@ def run_judge(scenario: Scenario, spec: str, embedded: bool, out_dir: Path, *, n
             plant = PlantHandle(scenario, spec, embedded, node_id, recorder, plant_rerun, bus_options=bus_options,
                                 trace_path=out_dir / PLANT_TRACE, lockstep_timeout_s=answer_timeout_s)
             started = time.monotonic()
-        next_enable = time.monotonic() + ENABLE_RETRY_S
+        next_enable = 0.0  # a DISABLED status once the plant runs: ENABLE again at once, then every ENABLE_RETRY_S
         while plant is not None and not faults and not stop.is_set():
             judge.read(0.005)
             judge.send_setpoint_if_due()
