@@ -19,15 +19,16 @@ from hil.commands import options, status
 from hil.errors import ConfigError
 from hil.results.report import table, to_json
 from hil.results.truth import scenario_truth_metrics
-from hil.config.controllers import controller_notes
+from hil.config.controllers import controller_identity, controller_notes, entry
 from hil.config.scenario import CONTROLLERS, load_scenario
-
-#: what a bare --compare compares: the two shipped controllers
-COMPARED = ("backstepping", "cascade-pi")
 from hil.engine.sil import run_sil
 from hil.session.outputs import run_dir, write_report
 from hil.session.progress import Progress
 from hil.results.verdict import judge, verdict
+
+
+#: what a bare --compare compares: the two shipped controllers
+COMPARED = ("backstepping", "cascade-pi")
 
 
 def add_simulate_arguments(p: argparse.ArgumentParser) -> None:
@@ -36,7 +37,7 @@ def add_simulate_arguments(p: argparse.ArgumentParser) -> None:
     options.add_set(p)
     p.add_argument("--compare", nargs="?", const=",".join(COMPARED), metavar="A,B,…",
                    help=f"run controllers side by side on the same scenario (bare: {' and '.join(COMPARED)}; "
-                        f"or a list of: {', '.join(CONTROLLERS)})")
+                        f"or a list: built-ins {', '.join(CONTROLLERS)}, installed plug-ins, package.module:Class)")
     options.add_json(p)
     options.add_out(p, "report.json, recording.rrd, figures/")
     p.add_argument("--figures", action="store_true", help="also write the static PNG figure set")
@@ -45,11 +46,11 @@ def add_simulate_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def compared_controllers(text: str) -> tuple[str, ...]:
-    """The controllers of `--compare A,B,…`: registered names, each once, at least two; ConfigError otherwise."""
+    """The controllers of `--compare A,B,…` (built-ins, installed plug-ins, package.module:Class), each once, at least
+    two; ConfigError naming --compare otherwise."""
     names = tuple(dict.fromkeys(name.strip() for name in text.split(",") if name.strip()))
-    unknown = [name for name in names if name not in CONTROLLERS]
-    if unknown:
-        raise ConfigError("--compare", f"unknown controller {unknown[0]!r}", f"known: {', '.join(CONTROLLERS)}")
+    for name in names:
+        entry(name, "--compare")  # a built-in, an installed plug-in or package.module:Class, else ConfigError
     if len(names) < 2:
         raise ConfigError("--compare", f"needs two controllers or more, got {text!r}",
                           f"e.g. --compare {','.join(COMPARED)}")
@@ -66,6 +67,9 @@ def run_simulate(args: argparse.Namespace) -> int:
     if args.controller:
         scenario = scenario.with_controller(args.controller)
     names = compared_controllers(args.compare or ",".join(COMPARED)) if compare else (scenario.run.controller,)
+    if compare:
+        for name in names:  # a plug-in's gains come from its [controller.<name>] table
+            scenario = scenario.with_controller(name)
     with run_dir(args.out, scenario, "compare" if compare else names[0]) as out_dir:
         return _simulate(args, scenario, names, compare, out_dir)
 
@@ -98,7 +102,8 @@ def _simulate(args: argparse.Namespace, scenario, names: tuple[str, ...], compar
             result.metrics.update(scenario_truth_metrics(scenario, result.traces, bool(result.metrics["faults"])))
             traces[name] = result.traces
             criteria, failures = judge(scenario, {"controller": name, **result.metrics})
-            reports.append({"controller": name, "scenario": scenario.path, "overrides": dict(scenario.overrides),
+            reports.append({"controller": name, "controller_info": controller_identity(name), "scenario": scenario.path,
+                            "overrides": dict(scenario.overrides),
                             "notes": list(controller_notes(name, scenario.gains[name])), **result.metrics,
                             "sim_s_per_cpu_s": scenario.run.duration_s / max(result.cpu_s, 1e-9),
                             "criteria": criteria, "failures": failures, "verdict": verdict(failures, result.metrics["faults"], False),
