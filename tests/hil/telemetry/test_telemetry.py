@@ -35,7 +35,9 @@ DOCS = Path(__file__).resolve().parents[3] / "docs" / "telemetry.md"
         ("connect=rerun+http://10.0.0.2:9877/proxy", SinkSpec("connect", url="rerun+http://10.0.0.2:9877/proxy")),
     ],
 )
-def test_parse_sink_spec(text, spec):
+def test_parse_sink_spec(text, spec, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "out").mkdir()  # a recording's directory must exist (tests/hil/commands/test_accepted_though_wrong.py)
     assert parse_sink_spec(text) == spec
 
 
