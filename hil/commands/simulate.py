@@ -64,7 +64,7 @@ def _run_sil_with_progress(scenario, name: str, recorder, progress: bool):
 
 
 def _simulate(args: argparse.Namespace, scenario, names: tuple[str, ...], compare: bool, out_dir) -> int:
-    from hil.results.comparison import comparison_table
+    from hil.results.comparison import TRUTH_COLUMNS, comparison_table
     from hil.telemetry.run import RunTelemetry
 
     prefixes = names if compare else ("",)
@@ -98,6 +98,7 @@ def _simulate(args: argparse.Namespace, scenario, names: tuple[str, ...], compar
             print(table(report))
         if compare:
             print(comparison_table({r["controller"]: r for r in reports}, title=scenario.path))
+            print(comparison_table({r["controller"]: r for r in reports}, title="plant truth", columns=TRUTH_COLUMNS))
         print(f"report: {out_dir / 'report.json'}" + (f"   recording: {recording}" if recording else ""))
     sys.stdout.flush()
     if any(r["faults"] for r in reports):
