@@ -12,6 +12,7 @@ import importlib
 import os
 import signal
 import sys
+import threading
 
 from drivers.errors import DriverError
 from hil.commands import status
@@ -34,6 +35,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "paper": ("hil.commands.paper", "reproduce the paper's examples (e.g. `paper manipulator --json`)"),
     "doctor": ("hil.commands.doctor", "check SocketCAN, vcan, the micro-VM harness and real-time permissions"),
 }
+
+
+#: python-can's own command-line flags (can.logger, can.player): a user's habit, answered with a hint to --bus
+PYTHON_CAN_FLAGS = {"-i", "-c", "--interface", "--channel"}
 
 
 def _command_module(name: str):
@@ -77,13 +82,49 @@ def _is_can_error(exc: BaseException) -> bool:
     return can is not None and isinstance(exc, can.CanError)
 
 
+class EarlyStop(KeyboardInterrupt):
+    """SIGTERM (or SIGHUP) before the command installed its own handler: end as an interruption, not a traceback."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signum)
+        self.signum = signum
+
+
+def _stop_early(signum: int, _frame) -> None:
+    raise EarlyStop(signum)
+
+
+def install_early_handlers() -> None:
+    """SIGTERM and SIGHUP raise EarlyStop from here on (SIGINT already raises KeyboardInterrupt).
+
+    Installed first thing in `main`, before any heavy import, so a signal at any moment gives a clean exit
+    (128 + n, no traceback); a run's session replaces these with its own handlers (which write the report)
+    and puts them back when it ends.
+    """
+    if threading.current_thread() is threading.main_thread():
+        for signum in (signal.SIGHUP, signal.SIGTERM):  # SIGTERM's last: once it is caught, both are
+            signal.signal(signum, _stop_early)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run one subcommand; every way out is a status of hil.commands.status, never a traceback for a user mistake."""
-    argv = list(sys.argv[1:] if argv is None else argv)
+    try:
+        install_early_handlers()
+        return _main(list(sys.argv[1:] if argv is None else argv))
+    except EarlyStop as exc:
+        return status.interrupted(exc.signum)
+    except KeyboardInterrupt:
+        return status.interrupted(signal.SIGINT)
+
+
+def _main(argv: list[str]) -> int:
     parser = build_parser(argv)
     try:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # --help (0) or an argument argparse refused (2, message already printed)
+        if exc.code and PYTHON_CAN_FLAGS & set(argv):
+            print("pmsm-bench: python-can's -i/-c (--interface/--channel) are one option here: "
+                  "--bus INTERFACE:CHANNEL[@BITRATE], e.g. --bus socketcan:vcan0", file=sys.stderr)
         return int(exc.code or 0)
     if args.command is None:
         parser.print_help()
@@ -99,8 +140,6 @@ def main(argv: list[str] | None = None) -> int:
     except (BenchError, DriverError) as exc:
         print(f"pmsm-bench {args.command}: error: {exc}", file=sys.stderr)
         return status.BAD_INPUT
-    except KeyboardInterrupt:
-        return status.interrupted(signal.SIGINT)
     except BrokenPipeError:  # `pmsm-bench … | head`: the reader left; say nothing more
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return status.PIPE
