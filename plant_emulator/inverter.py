@@ -15,6 +15,8 @@ from __future__ import annotations
 
 import math
 
+from controllers.compiled import fmod, kernel
+
 _SQRT3 = math.sqrt(3.0)
 _SECTOR = math.pi / 3.0
 LIMITS = ("circle", "hexagon")
@@ -31,32 +33,54 @@ class Inverter:
         self.u_dc = u_dc
         self.limit = limit
         self.u_max = u_dc / _SQRT3
+        self._hexagon = limit == "hexagon"
         self.saturated = False
         self.saturated_count = 0
         self.nonfinite_count = 0
 
     def max_amplitude(self, angle: float) -> float:
-        """Largest |u| the inverter can apply at αβ angle ``angle`` [rad]."""
-        if self.limit == "circle":
-            return self.u_max
-        phi = math.fmod(angle, _SECTOR)
-        if phi < 0.0:
-            phi += _SECTOR
-        # hexagon edge at distance u_dc/√3 from the centre, vertices at 2 u_dc/3 every 60°
-        return self.u_max / math.cos(phi - 0.5 * _SECTOR)
+        """Largest |u| the inverter can apply at αβ angle ``angle`` [rad] (`max_amplitude`)."""
+        return max_amplitude(self.u_max, self._hexagon, angle)
 
     def apply(self, u_alpha: float, u_beta: float) -> tuple[float, float]:
-        """The applied αβ voltage [V]; sets ``saturated`` when the command was scaled down."""
-        magnitude = math.hypot(u_alpha, u_beta)
-        if not math.isfinite(magnitude):
+        """The applied αβ voltage [V] (`limit_voltage`); sets ``saturated`` when the command was scaled down."""
+        u_alpha, u_beta, status = limit_voltage(u_alpha, u_beta, self.u_max, self._hexagon)
+        if status == NON_FINITE:
             self.nonfinite_count += 1
             self.saturated = False
-            return 0.0, 0.0
-        limit = self.u_max if self.limit == "circle" else self.max_amplitude(math.atan2(u_beta, u_alpha))
-        if magnitude <= limit:
+        elif status == SATURATED:
+            self.saturated = True
+            self.saturated_count += 1
+        else:
             self.saturated = False
-            return u_alpha, u_beta
-        self.saturated = True
-        self.saturated_count += 1
-        scale = limit / magnitude
-        return u_alpha * scale, u_beta * scale
+        return u_alpha, u_beta
+
+
+#: `limit_voltage` status codes
+IN_RANGE, SATURATED, NON_FINITE = 0, 1, 2
+
+
+@kernel
+def max_amplitude(u_max: float, hexagon: bool, angle: float) -> float:
+    """Largest |u| at αβ angle ``angle`` [rad]: u_max = u_dc/√3 on the circle; on the hexagon
+    u_max / cos(φ − π/6), φ = angle mod π/3 (edges at u_dc/√3, vertices at 2 u_dc/3 every 60°)."""
+    if not hexagon:
+        return u_max
+    phi = fmod(angle, _SECTOR)
+    if phi < 0.0:
+        phi += _SECTOR
+    return u_max / math.cos(phi - 0.5 * _SECTOR)
+
+
+@kernel
+def limit_voltage(u_alpha: float, u_beta: float, u_max: float, hexagon: bool) -> tuple[float, float, int]:
+    """(u_α, u_β, status) applied for the command: 0 V for a non-finite one (NON_FINITE), the command inside
+    the limit (IN_RANGE), else scaled radially onto it (SATURATED)."""
+    magnitude = math.hypot(u_alpha, u_beta)
+    if not math.isfinite(magnitude):
+        return 0.0, 0.0, NON_FINITE
+    limit = max_amplitude(u_max, hexagon, math.atan2(u_beta, u_alpha)) if hexagon else u_max
+    if magnitude <= limit:
+        return u_alpha, u_beta, IN_RANGE
+    scale = limit / magnitude
+    return u_alpha * scale, u_beta * scale, SATURATED

@@ -22,7 +22,9 @@ state — the active short circuit (u_αβ = 0) or pulse inhibit, where the diod
 from __future__ import annotations
 
 import math
+from math import cos, sin
 
+from controllers.compiled import kernel, remainder
 from plant_emulator.dq_coefficients import dq_coefficients
 from plant_emulator.off_state import DiodeBridge, SafeState
 from plant_emulator.params import PmsmPars
@@ -31,6 +33,8 @@ from plant_emulator.params import PmsmPars
 H_MAX_DEFAULT = 125e-6
 
 _TAU = 2.0 * math.pi
+#: the reasons of `trip_code`, by code
+TRIP_REASONS = ("", "non_finite", "over_current", "over_speed")
 _SQRT3_2 = math.sqrt(3.0) / 2.0
 
 
@@ -82,20 +86,14 @@ class PmsmModel:
 
     def trip(self) -> str:
         """The protection that fires on the present state: "over_current" (|i_dq| > i_trip),
-        "over_speed" (|ω_m| > omega_m_trip), "non_finite" (a NaN/inf state), or "" when none."""
-        i_abs = math.hypot(self.i_d, self.i_q)
-        if not (math.isfinite(i_abs) and math.isfinite(self.omega_m) and math.isfinite(self.theta_e)):
-            return "non_finite"
-        if i_abs > self.pars.i_trip:
-            return "over_current"
-        if abs(self.omega_m) > self.pars.omega_m_trip:
-            return "over_speed"
-        return ""
+        "over_speed" (|ω_m| > omega_m_trip), "non_finite" (a NaN/inf state), or "" when none (`trip_code`)."""
+        return TRIP_REASONS[trip_code(self.i_d, self.i_q, self.omega_m, self.theta_e, self.pars.i_trip,
+                                      self.pars.omega_m_trip)]
 
     def phase_currents(self) -> tuple[float, float, float]:
         """(i_a, i_b, i_c) [A]: inverse Park at theta_e, then amplitude-invariant inverse Clarke."""
-        c = math.cos(self.theta_e)
-        s = math.sin(self.theta_e)
+        c = cos(self.theta_e)
+        s = sin(self.theta_e)
         i_alpha = self.i_d * c - self.i_q * s
         i_beta = self.i_d * s + self.i_q * c
         i_b = -0.5 * i_alpha + _SQRT3_2 * i_beta
@@ -130,78 +128,87 @@ class PmsmModel:
             self.diodes.advance(self, tau_load, dt, self._substeps_for(dt))
 
     def step(self, u_alpha: float, u_beta: float, tau_load: float, dt: float) -> None:
-        """Integrate the state over dt [s] with u_αβ [V] and τ_load [N·m] held (classic RK4)."""
-        n = self._substeps_for(dt)
-        h = dt / n
-        h2 = 0.5 * h
-        h6 = h / 6.0
-        p = self._n_p
-        # θ_e' = n_p ω_m: the step sizes times n_p, formed once (h2 * p * w is (h2 * p) * w: the same floats)
-        h2p = h2 * p
-        hp = h * p
-        h6p = h6 * p
-        cos = math.cos
-        sin = math.sin
-        ua_Ld = u_alpha * self._inv_L_d
-        ub_Ld = u_beta * self._inv_L_d
-        ua_Lq = u_alpha * self._inv_L_q
-        ub_Lq = u_beta * self._inv_L_q
-        R_L_d = self._R_L_d
-        R_L_q = self._R_L_q
-        pLq_Ld = self._pLq_Ld
-        pLd_Lq = self._pLd_Lq
-        ppsi_Lq = self._ppsi_Lq
-        kt = self._kt_J
-        kr = self._kr_J
-        B_J = self._B_J
-        tl = tau_load * self._inv_J
-        i_d = self.i_d
-        i_q = self.i_q
-        w = self.omega_m
-        th = self.theta_e
-        for _ in range(n):
-            c = cos(th)
-            s = sin(th)
-            d1 = ua_Ld * c + ub_Ld * s - R_L_d * i_d + pLq_Ld * w * i_q
-            q1 = ub_Lq * c - ua_Lq * s - R_L_q * i_q - pLd_Lq * w * i_d - ppsi_Lq * w
-            w1 = (kt + kr * i_d) * i_q - B_J * w - tl
-
-            x_d = i_d + h2 * d1
-            x_q = i_q + h2 * q1
-            x_w = w + h2 * w1
-            x_th = th + h2p * w
-            c = cos(x_th)
-            s = sin(x_th)
-            d2 = ua_Ld * c + ub_Ld * s - R_L_d * x_d + pLq_Ld * x_w * x_q
-            q2 = ub_Lq * c - ua_Lq * s - R_L_q * x_q - pLd_Lq * x_w * x_d - ppsi_Lq * x_w
-            w2 = (kt + kr * x_d) * x_q - B_J * x_w - tl
-
-            y_d = i_d + h2 * d2
-            y_q = i_q + h2 * q2
-            y_w = w + h2 * w2
-            y_th = th + h2p * x_w
-            c = cos(y_th)
-            s = sin(y_th)
-            d3 = ua_Ld * c + ub_Ld * s - R_L_d * y_d + pLq_Ld * y_w * y_q
-            q3 = ub_Lq * c - ua_Lq * s - R_L_q * y_q - pLd_Lq * y_w * y_d - ppsi_Lq * y_w
-            w3 = (kt + kr * y_d) * y_q - B_J * y_w - tl
-
-            z_d = i_d + h * d3
-            z_q = i_q + h * q3
-            z_w = w + h * w3
-            z_th = th + hp * y_w
-            c = cos(z_th)
-            s = sin(z_th)
-            d4 = ua_Ld * c + ub_Ld * s - R_L_d * z_d + pLq_Ld * z_w * z_q
-            q4 = ub_Lq * c - ua_Lq * s - R_L_q * z_q - pLd_Lq * z_w * z_d - ppsi_Lq * z_w
-            w4 = (kt + kr * z_d) * z_q - B_J * z_w - tl
-
-            i_d += h6 * (d1 + 2.0 * (d2 + d3) + d4)
-            i_q += h6 * (q1 + 2.0 * (q2 + q3) + q4)
-            th += h6p * (w + 2.0 * (x_w + y_w) + z_w)
-            w += h6 * (w1 + 2.0 * (w2 + w3) + w4)
-        self.i_d = i_d
-        self.i_q = i_q
-        self.omega_m = w
-        self.theta_e = math.remainder(th, _TAU)
+        """Integrate the state over dt [s] with u_αβ [V] and τ_load [N·m] held (classic RK4, `rk4_sample`)."""
+        self.i_d, self.i_q, self.omega_m, self.theta_e = rk4_sample(
+            self.i_d, self.i_q, self.omega_m, self.theta_e, u_alpha, u_beta, tau_load, dt, self._substeps_for(dt),
+            self._n_p, self._inv_L_d, self._inv_L_q, self._R_L_d, self._R_L_q, self._pLq_Ld, self._pLd_Lq,
+            self._ppsi_Lq, self._kt_J, self._kr_J, self._B_J, self._inv_J)
         self._advance_clock(dt)
+
+
+@kernel
+def rk4_sample(i_d: float, i_q: float, w: float, th: float, u_alpha: float, u_beta: float, tau_load: float,
+               dt: float, n: int, p: float, inv_L_d: float, inv_L_q: float, R_L_d: float, R_L_q: float,
+               pLq_Ld: float, pLd_Lq: float, ppsi_Lq: float, kt: float, kr: float, B_J: float,
+               inv_J: float) -> tuple[float, float, float, float]:
+    """One sample of dt [s]: n classic RK4 sub-steps of the dq equations (module docstring) with u_αβ and
+    τ_load held, the αβ voltage rotated into dq at each stage's angle; returns (i_d, i_q, ω_m, θ_e) with
+    θ_e wrapped to [−π, π]. The coefficients are those of `dq_coefficients` (p = n_p, kt = kt_J, …)."""
+    h = dt / n
+    h2 = 0.5 * h
+    h6 = h / 6.0
+    # θ_e' = n_p ω_m: the step sizes times n_p, formed once (h2 * p * w is (h2 * p) * w: the same floats)
+    h2p = h2 * p
+    hp = h * p
+    h6p = h6 * p
+    ua_Ld = u_alpha * inv_L_d
+    ub_Ld = u_beta * inv_L_d
+    ua_Lq = u_alpha * inv_L_q
+    ub_Lq = u_beta * inv_L_q
+    tl = tau_load * inv_J
+    for _ in range(n):
+        c = cos(th)
+        s = sin(th)
+        d1 = ua_Ld * c + ub_Ld * s - R_L_d * i_d + pLq_Ld * w * i_q
+        q1 = ub_Lq * c - ua_Lq * s - R_L_q * i_q - pLd_Lq * w * i_d - ppsi_Lq * w
+        w1 = (kt + kr * i_d) * i_q - B_J * w - tl
+
+        x_d = i_d + h2 * d1
+        x_q = i_q + h2 * q1
+        x_w = w + h2 * w1
+        x_th = th + h2p * w
+        c = cos(x_th)
+        s = sin(x_th)
+        d2 = ua_Ld * c + ub_Ld * s - R_L_d * x_d + pLq_Ld * x_w * x_q
+        q2 = ub_Lq * c - ua_Lq * s - R_L_q * x_q - pLd_Lq * x_w * x_d - ppsi_Lq * x_w
+        w2 = (kt + kr * x_d) * x_q - B_J * x_w - tl
+
+        y_d = i_d + h2 * d2
+        y_q = i_q + h2 * q2
+        y_w = w + h2 * w2
+        y_th = th + h2p * x_w
+        c = cos(y_th)
+        s = sin(y_th)
+        d3 = ua_Ld * c + ub_Ld * s - R_L_d * y_d + pLq_Ld * y_w * y_q
+        q3 = ub_Lq * c - ua_Lq * s - R_L_q * y_q - pLd_Lq * y_w * y_d - ppsi_Lq * y_w
+        w3 = (kt + kr * y_d) * y_q - B_J * y_w - tl
+
+        z_d = i_d + h * d3
+        z_q = i_q + h * q3
+        z_w = w + h * w3
+        z_th = th + hp * y_w
+        c = cos(z_th)
+        s = sin(z_th)
+        d4 = ua_Ld * c + ub_Ld * s - R_L_d * z_d + pLq_Ld * z_w * z_q
+        q4 = ub_Lq * c - ua_Lq * s - R_L_q * z_q - pLd_Lq * z_w * z_d - ppsi_Lq * z_w
+        w4 = (kt + kr * z_d) * z_q - B_J * z_w - tl
+
+        i_d += h6 * (d1 + 2.0 * (d2 + d3) + d4)
+        i_q += h6 * (q1 + 2.0 * (q2 + q3) + q4)
+        th += h6p * (w + 2.0 * (x_w + y_w) + z_w)
+        w += h6 * (w1 + 2.0 * (w2 + w3) + w4)
+    return i_d, i_q, w, remainder(th, _TAU)
+
+
+@kernel
+def trip_code(i_d: float, i_q: float, omega_m: float, theta_e: float, i_trip: float, omega_m_trip: float) -> int:
+    """The protection that fires on a state, as an index of TRIP_REASONS: 1 non-finite state, 2 |i_dq| > i_trip,
+    3 |ω_m| > omega_m_trip, 0 none (checked in that order)."""
+    i_abs = math.hypot(i_d, i_q)
+    if not (math.isfinite(i_abs) and math.isfinite(omega_m) and math.isfinite(theta_e)):
+        return 1
+    if i_abs > i_trip:
+        return 2
+    if abs(omega_m) > omega_m_trip:
+        return 3
+    return 0
