@@ -23,6 +23,8 @@ G(e) − c.
 from __future__ import annotations
 
 import math
+
+from controllers.compiled import kernel, nextafter
 from dataclasses import dataclass
 
 _MAX_ITERATIONS = 100
@@ -44,11 +46,13 @@ class CommandFilterPars:
             raise ValueError(f"command filter gain xi must be non-negative and finite, got {self.xi!r}")
 
 
+@kernel
 def filter_rate(e: float, w: float, xi: float) -> float:
     """F(e) = −ξ e − e / (2 (w − e)(w + e)): the filter's right-hand side αhat' for |e| < w."""
     return -xi * e - e / (2.0 * (w - e) * (w + e))
 
 
+@kernel
 def backward_euler_error(c: float, w: float, xi: float, dt: float) -> float:
     """The unique e in (−w, w) solving e − dt·F(e) = c (c = αhat_{k−1} − α_k).
 
@@ -62,7 +66,7 @@ def backward_euler_error(c: float, w: float, xi: float, dt: float) -> float:
     target = abs(c)
     a = 1.0 + xi * dt
     b = 0.5 * dt
-    below_w = math.nextafter(w, 0.0)
+    below_w = nextafter(w, 0.0)
     lo = 0.0
     hi = min(target / (a + b / (w * w)), below_w)
     e = hi
@@ -110,8 +114,14 @@ class CommandFilter:
         self.e = 0.0
 
     def step(self, alpha: float, dt: float) -> tuple[float, float]:
-        """Advance one sample with new input α_k; return (αhat_k, αhat'_k)."""
-        e = backward_euler_error(self.alpha_hat - alpha, self.w, self.xi, dt)
-        self.e = e
-        self.alpha_hat = alpha + e
-        return self.alpha_hat, filter_rate(e, self.w, self.xi)
+        """Advance one sample with new input α_k; return (αhat_k, αhat'_k) (`command_filter_step`)."""
+        self.alpha_hat, alpha_hat_dot, self.e = command_filter_step(self.alpha_hat, alpha, self.w, self.xi, dt)
+        return self.alpha_hat, alpha_hat_dot
+
+
+@kernel
+def command_filter_step(alpha_hat: float, alpha: float, w: float, xi: float, dt: float) -> tuple[float, float, float]:
+    """One backward-Euler sample: e_k from `backward_euler_error`, αhat_k = α_k + e_k, αhat'_k = F(e_k);
+    returns (αhat_k, αhat'_k, e_k)."""
+    e = backward_euler_error(alpha_hat - alpha, w, xi, dt)
+    return alpha + e, filter_rate(e, w, xi), e

@@ -26,6 +26,7 @@ if JIT_DISABLED:
         """Interpreted: the function itself."""
         return function
 else:
+    import numpy as np
     from numba import njit
 
     kernel = njit(cache=True, nogil=True)
@@ -56,6 +57,13 @@ def _fmod(x: float, y: float) -> float:
     return math.copysign(abs(x) % abs(y), x)
 
 
+def _nextafter(x: float, y: float) -> float:
+    """The float next to x towards y (C nextafter)."""
+    return np.nextafter(x, y)
+
+
+#: nextafter(x, y): math.nextafter itself when interpreted, compiled otherwise
+nextafter = math.nextafter if JIT_DISABLED else kernel(_nextafter)
 #: fmod(x, y): math.fmod itself when interpreted, compiled otherwise
 fmod = math.fmod if JIT_DISABLED else kernel(_fmod)
 #: remainder(x, y): math.remainder itself when interpreted (the same floats, one C call), compiled otherwise

@@ -28,12 +28,13 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from controllers.compiled import kernel
 from controllers.foc_common import FocMachine, advance_samples, check_finite, output_stage
 from controllers.gains import (GainError, require_below_sample_rate, require_fraction, require_non_negative,
                                require_positive)
-from controllers.pi import PiController, PiPars
+from controllers.pi import PiController, PiPars, pi_integral, pi_output
 from controllers.signals import FocSignals
-from controllers.speed_estimator import speed_estimator_for
+from controllers.speed_estimator import estimator_update, speed_estimator_for
 from controllers.transforms import clarke, park
 
 
@@ -66,6 +67,10 @@ class CascadePiGains:
         require_below_sample_rate(self, ts, "current_bandwidth", "estimator_bandwidth")
 
 
+def _pi_constants(pi: PiController) -> tuple[float, float, float]:
+    return pi.kp, pi.ki, pi.k_track
+
+
 class CascadePiFoc:
     """step(i_a, i_b, θ_e, ω_m, ω_ref, ω_ref', T) → (u_α, u_β); `signals` as for BacksteppingFoc."""
 
@@ -90,6 +95,12 @@ class CascadePiFoc:
         self._advance = gains.delay_samples + 0.5 if gains.delay_compensation else 0.0
         self._advance_margin = gains.advance_margin if gains.delay_compensation else 0.0
         self._omega_m_voltage_limit = machine.omega_m_voltage_limit
+        #: cascade_pi_law's constants, in its argument order
+        self._constants = (
+            machine.n_p, machine.L_d, machine.L_q, machine.psi_f, machine.u_max, machine.i_max, g_1, self._inv_g_1,
+            self._B_J, self._feedforward, self._decoupling, self._kappa, self._advance, self._advance_margin,
+            self._omega_m_voltage_limit, *_pi_constants(self.pi_speed), *_pi_constants(self.pi_d),
+            *_pi_constants(self.pi_q), self.estimator is not None)
         self.reset()
 
     def reset(self) -> None:
@@ -102,39 +113,76 @@ class CascadePiFoc:
 
     def step(self, i_a: float, i_b: float, theta_e: float, omega_m: float,
              omega_m_ref: float, omega_m_ref_dot: float, dt: float) -> tuple[float, float]:
-        machine = self.machine
-        i_d, i_q = park(*clarke(i_a, i_b), theta_e)
-        omega_m_meas = omega_m
         estimator = self.estimator
+        if estimator is None:
+            estimator_gains, estimator_state = _NO_ESTIMATOR_GAINS, _NO_ESTIMATOR_STATE
+        else:
+            estimator_gains, estimator_state = estimator.gains_for(dt), estimator.state
+        pi_speed, pi_d, pi_q = self.pi_speed, self.pi_d, self.pi_q
+        out = cascade_pi_law(i_a, i_b, theta_e, omega_m, omega_m_ref, omega_m_ref_dot, dt, *self._constants,
+                             pi_speed.integral, pi_d.integral, pi_q.integral, *estimator_gains, *estimator_state)
+        u_alpha, u_beta, pi_speed.integral, pi_d.integral, pi_q.integral = out[:5]
         if estimator is not None:
-            omega_m = estimator.update(theta_e, omega_m, i_q, self._g_1, dt)[1]
-        omega_e = machine.n_p * omega_m
-
-        error_speed = omega_m_ref - omega_m
-        i_q_unlimited = (self.pi_speed.output(error_speed)
-                         + self._feedforward * (omega_m_ref_dot + self._B_J * omega_m) * self._inv_g_1)
-        i_q_limit = machine.i_max
-        sat_current = abs(i_q_unlimited) > i_q_limit
-        i_q_ref = math.copysign(i_q_limit, i_q_unlimited) if sat_current else i_q_unlimited
-        self.pi_speed.update(error_speed, i_q_unlimited, i_q_ref, dt)
-
-        error_d = -i_d
-        error_q = i_q_ref - i_q
-        decoupling = self._decoupling * omega_e
-        kappa = self._kappa
-        i_q_coupling = i_q_ref + kappa * (i_q - i_q_ref) if kappa != 1.0 else i_q
-        u_d = self.pi_d.output(error_d) - decoupling * machine.L_q * i_q_coupling
-        u_q = self.pi_q.output(error_q) + decoupling * (machine.L_d * kappa * i_d + machine.psi_f)
-        u_alpha, u_beta, u_d_lim, u_q_lim, sat_voltage = output_stage(
-            u_d, u_q, theta_e, omega_e, dt, machine.u_max,
-            advance_samples(self._advance, self._advance_margin, omega_m, self._omega_m_voltage_limit))
-        self.pi_d.update(error_d, u_d, u_d_lim, dt)
-        self.pi_q.update(error_q, u_q, u_q_lim, dt)
-
-        if not math.isfinite(u_alpha + u_beta + self.pi_speed.integral + self.pi_d.integral + self.pi_q.integral):
-            check_finite({"u_alpha": u_alpha, "u_beta": u_beta, "pi_speed.integral": self.pi_speed.integral,
-                          "pi_d.integral": self.pi_d.integral, "pi_q.integral": self.pi_q.integral})
-
-        self.signals.write_loop(omega_m_ref, omega_m, omega_m_meas, -error_speed, -error_q, i_d, i_q, i_q_ref,
-                                u_d_lim, u_q_lim, sat_voltage, sat_current)
+            estimator.state = out[17:24]
+            estimator.theta_e, estimator.omega_m, estimator.speed_resolution = out[24:]
+        if not out[5]:
+            check_finite({"u_alpha": u_alpha, "u_beta": u_beta, "pi_speed.integral": pi_speed.integral,
+                          "pi_d.integral": pi_d.integral, "pi_q.integral": pi_q.integral})
+        self.signals.write_loop(omega_m_ref, *out[6:17])
         return u_alpha, u_beta
+
+
+#: what cascade_pi_law gets for the estimator when it is off (unused there)
+_NO_ESTIMATOR_GAINS = (0.0, 0.0, 0.0, 0.0)
+_NO_ESTIMATOR_STATE = (0.0,) * 7
+
+
+@kernel
+def cascade_pi_law(i_a: float, i_b: float, theta_e: float, omega_m: float, omega_m_ref: float,
+                   omega_m_ref_dot: float, dt: float,
+                   n_p: float, L_d: float, L_q: float, psi_f: float, u_max: float, i_max: float, g_1: float,
+                   inv_g_1: float, B_J: float, feedforward: float, decoupling: float, kappa: float,
+                   advance: float, advance_margin: float, omega_m_voltage_limit: float,
+                   speed_kp: float, speed_ki: float, speed_k_track: float, d_kp: float, d_ki: float,
+                   d_k_track: float, q_kp: float, q_ki: float, q_k_track: float, use_estimator: bool,
+                   integral_speed: float, integral_d: float, integral_q: float,
+                   l_theta: float, l_omega: float, l_d: float, resolution_weight: float,
+                   e_started: float, e_theta_pred: float, e_omega_pred: float, e_d_hat: float, e_nu_1: float,
+                   e_nu_2: float, e_power: float):
+    """One tick of the law of the module docstring. Returns (u_α, u_β, I_ω, I_d, I_q, finite, ω, ω_meas,
+    −(ω_ref − ω), −(i_q* − i_q), i_d, i_q, i_q*, u_d, u_q, sat_voltage, sat_current, then the
+    estimator's 10 values of `estimator_update` (its input state back when `use_estimator` is off)):
+    the three PI integrals after the tick, `finite` False when a voltage or integral is not finite."""
+    i_alpha, i_beta = clarke(i_a, i_b)
+    i_d, i_q = park(i_alpha, i_beta, theta_e)
+    omega_m_meas = omega_m
+    if use_estimator:
+        est = estimator_update(theta_e, omega_m, i_q, g_1, dt, n_p, B_J, l_theta, l_omega, l_d, resolution_weight,
+                               e_started, e_theta_pred, e_omega_pred, e_d_hat, e_nu_1, e_nu_2, e_power)
+        omega_m = est[8]
+    else:
+        est = (e_started, e_theta_pred, e_omega_pred, e_d_hat, e_nu_1, e_nu_2, e_power, 0.0, 0.0, 0.0)
+    omega_e = n_p * omega_m
+
+    error_speed = omega_m_ref - omega_m
+    i_q_unlimited = (pi_output(speed_kp, integral_speed, error_speed)
+                     + feedforward * (omega_m_ref_dot + B_J * omega_m) * inv_g_1)
+    sat_current = abs(i_q_unlimited) > i_max
+    i_q_ref = math.copysign(i_max, i_q_unlimited) if sat_current else i_q_unlimited
+    integral_speed = pi_integral(integral_speed, speed_ki, speed_k_track, error_speed, i_q_unlimited, i_q_ref, dt)
+
+    error_d = -i_d
+    error_q = i_q_ref - i_q
+    coupling = decoupling * omega_e
+    i_q_coupling = i_q_ref + kappa * (i_q - i_q_ref) if kappa != 1.0 else i_q
+    u_d = pi_output(d_kp, integral_d, error_d) - coupling * L_q * i_q_coupling
+    u_q = pi_output(q_kp, integral_q, error_q) + coupling * (L_d * kappa * i_d + psi_f)
+    u_alpha, u_beta, u_d_lim, u_q_lim, sat_voltage = output_stage(
+        u_d, u_q, theta_e, omega_e, dt, u_max,
+        advance_samples(advance, advance_margin, omega_m, omega_m_voltage_limit))
+    integral_d = pi_integral(integral_d, d_ki, d_k_track, error_d, u_d, u_d_lim, dt)
+    integral_q = pi_integral(integral_q, q_ki, q_k_track, error_q, u_q, u_q_lim, dt)
+    finite = math.isfinite(u_alpha + u_beta + integral_speed + integral_d + integral_q)
+    return (u_alpha, u_beta, integral_speed, integral_d, integral_q, finite, omega_m, omega_m_meas, -error_speed,
+            -error_q, i_d, i_q, i_q_ref, u_d_lim, u_q_lim, sat_voltage, sat_current,
+            est[0], est[1], est[2], est[3], est[4], est[5], est[6], est[7], est[8], est[9])

@@ -11,6 +11,8 @@ at θ_e(t_k).
 from __future__ import annotations
 
 import math
+
+from controllers.compiled import kernel
 from dataclasses import dataclass
 
 from controllers.faults import ControllerFault
@@ -52,6 +54,7 @@ class FocMachine:
         return 1.5 * self.n_p * (self.L_d - self.L_q) / self.J
 
 
+@kernel
 def output_stage(u_d: float, u_q: float, theta_e: float, omega_e: float, dt: float,
                  u_max: float, advance: float) -> tuple[float, float, float, float, bool]:
     """Limit u_dq to u_max (d axis first) and rotate to αβ at θ_e + advance·ω_e·dt.
@@ -68,6 +71,7 @@ MARGIN_FADE_START = 0.8
 MARGIN_FADE_END = 1.0
 
 
+@kernel
 def advance_samples(nominal: float, margin: float, omega_m: float, omega_m_voltage_limit: float) -> float:
     """The angle advance a [samples] of `output_stage`: nominal + margin · fade(|ω_m|).
 

@@ -22,6 +22,8 @@ from __future__ import annotations
 
 import math
 
+from controllers.compiled import kernel
+
 
 class DisturbanceObserver:
     """`update(x, drive, dt)` with drive = g_i v + f_i; `d_hat` estimates Δf_i (units of x per s)."""
@@ -51,9 +53,16 @@ class DisturbanceObserver:
     def update(self, x: float, drive: float, dt: float) -> None:
         if dt != self._dt:
             self._gains(dt)
-        if not self._started:
-            self.x_hat = x
-            self._started = True
-        innovation = x - self.x_hat
-        self.x_hat += dt * (drive + self.d_hat + self._l1 * innovation)
-        self.d_hat += dt * self._l2 * innovation
+        self.x_hat, self.d_hat = observer_update(x, drive, dt, self._l1, self._l2, self._started, self.x_hat,
+                                                 self.d_hat)
+        self._started = True
+
+
+@kernel
+def observer_update(x: float, drive: float, dt: float, l1: float, l2: float, started: bool, x_hat: float,
+                    d_hat: float) -> tuple[float, float]:
+    """(xhat_{k+1}, dhat_{k+1}) of the module docstring; not `started`: xhat starts at the measured x."""
+    if not started:
+        x_hat = x
+    innovation = x - x_hat
+    return x_hat + dt * (drive + d_hat + l1 * innovation), d_hat + dt * l2 * innovation

@@ -12,6 +12,8 @@ winding up.
 from __future__ import annotations
 
 import math
+
+from controllers.compiled import kernel
 from dataclasses import dataclass
 
 
@@ -44,9 +46,22 @@ class PiController:
         self.integral = integral
 
     def output(self, error: float) -> float:
-        """u = k_p e + I."""
-        return self.kp * error + self.integral
+        """u = k_p e + I (`pi_output`)."""
+        return pi_output(self.kp, self.integral, error)
 
     def update(self, error: float, u: float, u_applied: float, dt: float) -> None:
-        """I += T (k_i e + (k_i/k_p)(u_applied − u))."""
-        self.integral += dt * (self.ki * error + self.k_track * (u_applied - u))
+        """I += T (k_i e + (k_i/k_p)(u_applied − u)) (`pi_integral`)."""
+        self.integral = pi_integral(self.integral, self.ki, self.k_track, error, u, u_applied, dt)
+
+
+@kernel
+def pi_output(kp: float, integral: float, error: float) -> float:
+    """u = k_p e + I."""
+    return kp * error + integral
+
+
+@kernel
+def pi_integral(integral: float, ki: float, k_track: float, error: float, u: float, u_applied: float,
+                dt: float) -> float:
+    """I_{k+1} = I_k + T (k_i e_k + k_track (u_applied − u)), k_track = k_i / k_p."""
+    return integral + dt * (ki * error + k_track * (u_applied - u))

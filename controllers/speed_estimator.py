@@ -50,6 +50,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from controllers.compiled import kernel, remainder
 from controllers.gains import require_positive
 
 _TAU = 2.0 * math.pi
@@ -92,9 +93,7 @@ class SpeedEstimator:
     updates read only the angle.
     """
 
-    __slots__ = ("pars", "n_p", "B_J", "theta_e", "omega_m", "d_hat", "speed_resolution", "_theta_pred",
-                 "_omega_pred", "_dt", "_l_theta", "_l_omega", "_l_d", "_started", "_nu_1", "_nu_2",
-                 "_second_difference_power", "_resolution_weight")
+    __slots__ = ("pars", "n_p", "B_J", "theta_e", "omega_m", "speed_resolution", "state", "gains", "_dt")
 
     def __init__(self, pars: SpeedEstimatorPars, n_p: float, B_J: float) -> None:
         if not n_p > 0.0:
@@ -103,51 +102,61 @@ class SpeedEstimator:
         self.n_p = n_p
         self.B_J = B_J
         self._dt = -1.0
-        self._l_theta = self._l_omega = self._l_d = 0.0
+        #: (l_θ, l_ω, l_d, resolution weight 1 − e^{−T/τ_q}) for the last dt
+        self.gains = (0.0, 0.0, 0.0, 0.0)
         self.reset()
 
     def reset(self) -> None:
         self.theta_e = 0.0
         self.omega_m = 0.0
-        self.d_hat = 0.0
         self.speed_resolution = 0.0
-        self._theta_pred = 0.0
-        self._omega_pred = 0.0
-        self._started = False
-        self._nu_1 = self._nu_2 = 0.0
-        self._second_difference_power = 0.0
+        #: `estimator_update`'s state: (started 0/1, θhat⁻_e, ωhat⁻_m, dhat, ν_k−1, ν_k−2, s_k−1)
+        self.state = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 
-    def _gains(self, dt: float) -> None:
-        p = self.pars.bandwidth
-        self._dt = dt
-        self._l_theta, self._l_omega, self._l_d = estimator_gains(
-            (p, p, p * self.pars.disturbance_ratio), self.n_p, dt)
-        self._resolution_weight = 1.0 - math.exp(-dt / RESOLUTION_TIME_S)
+    @property
+    def d_hat(self) -> float:
+        """The disturbance estimate dhat [rad/s²] after the last update."""
+        return self.state[3]
+
+    def gains_for(self, dt: float) -> tuple[float, float, float, float]:
+        """`gains` for the sample period dt [s] (computed when dt changes)."""
+        if dt != self._dt:
+            p = self.pars.bandwidth
+            self._dt = dt
+            self.gains = (*estimator_gains((p, p, p * self.pars.disturbance_ratio), self.n_p, dt),
+                          1.0 - math.exp(-dt / RESOLUTION_TIME_S))
+        return self.gains
 
     def update(self, theta_e_meas: float, omega_m_meas: float, i_q: float, g_1: float,
                dt: float) -> tuple[float, float]:
         """Correct with the angle of this tick, predict the next; returns (θhat_e, ωhat_m) of this tick."""
-        if dt != self._dt:
-            self._gains(dt)
-        if not self._started:
-            self._theta_pred = theta_e_meas
-            self._omega_pred = omega_m_meas
-            self._started = True
-        innovation = math.remainder(theta_e_meas - self._theta_pred, _TAU)
-        second_difference = innovation - 2.0 * self._nu_1 + self._nu_2
-        self._nu_2 = self._nu_1
-        self._nu_1 = innovation
-        power = self._second_difference_power
-        power += self._resolution_weight * (second_difference * second_difference - power)
-        self._second_difference_power = power
-        self.speed_resolution = math.sqrt(2.0 * power) / (self.n_p * dt)
-        theta_e = self._theta_pred + self._l_theta * innovation
-        omega_m = self._omega_pred + self._l_omega * innovation
-        d_hat = self.d_hat + self._l_d * innovation
-        accel = g_1 * i_q - self.B_J * omega_m + d_hat
-        self._theta_pred = math.remainder(theta_e + self.n_p * dt * (omega_m + 0.5 * dt * accel), _TAU)
-        self._omega_pred = omega_m + dt * accel
-        self.theta_e = theta_e
-        self.omega_m = omega_m
-        self.d_hat = d_hat
-        return theta_e, omega_m
+        out = estimator_update(theta_e_meas, omega_m_meas, i_q, g_1, dt, self.n_p, self.B_J, *self.gains_for(dt),
+                               *self.state)
+        self.state = out[:7]
+        self.theta_e, self.omega_m, self.speed_resolution = out[7:]
+        return self.theta_e, self.omega_m
+
+
+@kernel
+def estimator_update(theta_e_meas: float, omega_m_meas: float, i_q: float, g_1: float, dt: float, n_p: float,
+                     B_J: float, l_theta: float, l_omega: float, l_d: float, resolution_weight: float,
+                     started: float, theta_pred: float, omega_pred: float, d_hat: float, nu_1: float, nu_2: float,
+                     power: float) -> tuple[float, float, float, float, float, float, float, float, float, float]:
+    """One tick of the estimator (module docstring): correct the prediction (θhat⁻_e, ωhat⁻_m, dhat⁻) with
+    the measured angle, predict the next tick, update the running resolution estimate. Not `started`: the
+    prediction starts at the measured angle and speed. Returns the next state (1.0, θhat⁻_e, ωhat⁻_m, dhat,
+    ν_k, ν_k−1, s_k) and this tick's (θhat_e, ωhat_m, speed_resolution)."""
+    if not started:
+        theta_pred = theta_e_meas
+        omega_pred = omega_m_meas
+    innovation = remainder(theta_e_meas - theta_pred, _TAU)
+    second_difference = innovation - 2.0 * nu_1 + nu_2
+    power += resolution_weight * (second_difference * second_difference - power)
+    speed_resolution = math.sqrt(2.0 * power) / (n_p * dt)
+    theta_e = theta_pred + l_theta * innovation
+    omega_m = omega_pred + l_omega * innovation
+    d_hat = d_hat + l_d * innovation
+    accel = g_1 * i_q - B_J * omega_m + d_hat
+    theta_pred = remainder(theta_e + n_p * dt * (omega_m + 0.5 * dt * accel), _TAU)
+    omega_pred = omega_m + dt * accel
+    return 1.0, theta_pred, omega_pred, d_hat, innovation, nu_1, power, theta_e, omega_m, speed_resolution

@@ -8,10 +8,13 @@ from __future__ import annotations
 
 import math
 
+from controllers.compiled import kernel
+
 _SQRT3 = math.sqrt(3.0)
 _INV_SQRT3 = 1.0 / _SQRT3
 
 
+@kernel
 def clarke(i_a: float, i_b: float) -> tuple[float, float]:
     """Phase currents → αβ, with i_c = −i_a − i_b.
 
@@ -20,6 +23,7 @@ def clarke(i_a: float, i_b: float) -> tuple[float, float]:
     return i_a, (i_a + 2.0 * i_b) * _INV_SQRT3
 
 
+@kernel
 def inverse_clarke(x_alpha: float, x_beta: float) -> tuple[float, float, float]:
     """αβ → phase quantities (a, b, c), zero-sequence free.
 
@@ -30,6 +34,7 @@ def inverse_clarke(x_alpha: float, x_beta: float) -> tuple[float, float, float]:
     return x_alpha, half_alpha + beta_part, half_alpha - beta_part
 
 
+@kernel
 def park(x_alpha: float, x_beta: float, theta_e: float) -> tuple[float, float]:
     """αβ → dq at electrical angle θ_e.
 
@@ -40,6 +45,7 @@ def park(x_alpha: float, x_beta: float, theta_e: float) -> tuple[float, float]:
     return c * x_alpha + s * x_beta, c * x_beta - s * x_alpha
 
 
+@kernel
 def inverse_park(x_d: float, x_q: float, theta_e: float) -> tuple[float, float]:
     """dq → αβ at electrical angle θ_e.
 
@@ -50,6 +56,7 @@ def inverse_park(x_d: float, x_q: float, theta_e: float) -> tuple[float, float]:
     return c * x_d - s * x_q, s * x_d + c * x_q
 
 
+@kernel
 def limit_voltage_d_first(u_d: float, u_q: float, u_max: float) -> tuple[float, float, bool]:
     """Limit (u_d, u_q) to the disc |u| ≤ u_max with the d axis first.
 
