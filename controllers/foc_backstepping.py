@@ -59,14 +59,15 @@ import math
 from collections import deque
 from dataclasses import dataclass
 
-from controllers.command_filter import CommandFilter, CommandFilterPars
+from controllers.command_filter import CommandFilter, CommandFilterPars, command_filter_step
+from controllers.compiled import kernel
 from controllers.foc_common import FocMachine, advance_samples, check_finite, output_stage
 from controllers.gains import (GainError, require_below_sample_rate, require_fraction, require_non_negative,
                                require_positive)
-from controllers.observer import DisturbanceObserver
-from controllers.pi import PiController, PiPars
+from controllers.observer import DisturbanceObserver, observer_update
+from controllers.pi import PiController, PiPars, pi_integral, pi_output
 from controllers.signals import FocSignals
-from controllers.speed_estimator import speed_estimator_for
+from controllers.speed_estimator import estimator_update, speed_estimator_for
 from controllers.smoothing import adaptation_rate, filter_compensation, paper_epsilon, robust_term
 from controllers.transforms import clarke, park
 
@@ -156,6 +157,18 @@ class BacksteppingFoc:
         self._decoupling = 1.0 if gains.decoupling else 0.0
         self._kappa = gains.decoupling_feedback
         self._d_hat_1_gain = 1.0 if gains.observer else 0.0
+        g = gains
+        #: backstepping_law's constants, in its argument order
+        self._constants = (
+            machine.n_p, machine.L_q, machine.u_max, machine.i_max, self._kt_J, self._kr_J, self._B_J, self._R_Lq,
+            self._pLd_Lq, self._ppsi_Lq, self._advance, self._advance_margin, self._omega_m_voltage_limit,
+            self._decoupling, self._kappa, self._d_hat_1_gain,
+            g.k1, g.nonlinear_damping, g.quiet_band, g.quiet_band_per_resolution, g.exact_resolution, g.k2, g.w1,
+            g.xi1, g.d1, g.r1, g.r2, g.o, g.lam, g.eps_floor, g.eps_floor_1, g.cross_term_weight, g.dead_zone,
+            g.theta_max_1, g.theta_max_2, g.sigma, g.saturation_compensation,
+            self.pi_d.kp, self.pi_d.ki, self.pi_d.k_track,
+            self.estimator is not None, self.observer is not None, self.current_observer is not None,
+            g.delay_samples == 0)
         self.reset()
 
     def reset(self) -> None:
@@ -178,98 +191,161 @@ class BacksteppingFoc:
 
     def step(self, i_a: float, i_b: float, theta_e: float, omega_m: float,
              omega_m_ref: float, omega_m_ref_dot: float, dt: float) -> tuple[float, float]:
-        gains = self.gains
-        machine = self.machine
-        i_d, i_q = park(*clarke(i_a, i_b), theta_e)
-        g_1 = self._kt_J + self._kr_J * i_d
-        omega_m_meas = omega_m
-        estimator = self.estimator
-        if estimator is not None:
-            omega_m = estimator.update(theta_e, omega_m, i_q, g_1, dt)[1]
-            d_hat_1 = estimator.d_hat
-        omega_e = machine.n_p * omega_m
-        t = self.t
-        eps_t = paper_epsilon(t, gains.o, gains.lam)  # once, under each layer's floor
-        eps_1 = max(eps_t, gains.eps_floor_1)
-        eps_2 = max(eps_t, gains.eps_floor)
-        theta_1 = self.theta_hat_1
-        theta_2 = self.theta_hat_2
-        observer = self.observer
-        if estimator is None:
-            d_hat_1 = observer.d_hat if observer is not None else 0.0
-        current_observer = self.current_observer
-        d_hat_2 = current_observer.d_hat if current_observer is not None else 0.0
-
-        f_1 = self._d_hat_1_gain * d_hat_1 - self._B_J * omega_m
-        eta_1 = omega_m - omega_m_ref
-        if estimator is None:
-            quiet_band = gains.quiet_band
-        else:
-            resolution = estimator.speed_resolution
-            quiet_band = gains.quiet_band_per_resolution * resolution if resolution >= gains.exact_resolution else 0.0
-        eta_1_sq = eta_1 * eta_1
-        outside = eta_1_sq / (eta_1_sq + quiet_band * quiet_band) if quiet_band > 0.0 else 1.0
-        damping = gains.k1 + gains.nonlinear_damping * outside
-        alpha_1 = ((-damping * eta_1 - f_1 + omega_m_ref_dot - robust_term(theta_1, eta_1, eps_1)) / g_1
-                   - filter_compensation(eta_1, gains.d1, eps_1))
-        i_q_limit = machine.i_max
-        sat_current = abs(alpha_1) > i_q_limit
-        i_q_ref = math.copysign(i_q_limit, alpha_1) if sat_current else alpha_1
-        if self._started:
-            alpha_hat_1, alpha_hat_1_dot = self.filter.step(i_q_ref, dt)
-        else:
-            self.filter.reset(i_q_ref)
-            alpha_hat_1, alpha_hat_1_dot = i_q_ref, 0.0
-            self._started = True
-
-        eta_2 = i_q - alpha_hat_1
-        kappa = self._kappa
-        f_2_model = -self._R_Lq * i_q - (self._pLd_Lq * kappa * i_d + self._ppsi_Lq) * omega_m
-        zeta_1 = self.zeta_1
-        u_q = machine.L_q * (-gains.k2 * eta_2 - f_2_model - d_hat_2 + alpha_hat_1_dot
-                             - gains.cross_term_weight * g_1 * (eta_1 - zeta_1)
-                             - robust_term(theta_2, eta_2, eps_2))
-        error_d = -i_d
-        u_d_pi = self.pi_d.output(error_d)
-        i_q_coupling = alpha_hat_1 + kappa * (i_q - alpha_hat_1) if kappa != 1.0 else i_q
-        u_d = u_d_pi - self._decoupling * omega_e * machine.L_q * i_q_coupling
-        u_alpha, u_beta, u_d_lim, u_q_lim, sat_voltage = output_stage(
-            u_d, u_q, theta_e, omega_e, dt, machine.u_max,
-            advance_samples(self._advance, self._advance_margin, omega_m, self._omega_m_voltage_limit))
-        self.pi_d.update(error_d, u_d, u_d_lim, dt)
-
-        adaptation_band = gains.dead_zone if estimator is None else max(gains.dead_zone, quiet_band)
-        frozen = sat_voltage or sat_current or abs(eta_1) < adaptation_band
-        sigma = gains.sigma
-        rate_1 = 0.0 if frozen else adaptation_rate(eta_1, gains.r1, eps_1)
-        rate_2 = 0.0 if frozen else adaptation_rate(eta_2, gains.r2, eps_2)
-        self.theta_hat_1 = min(theta_1 + dt * (rate_1 - sigma * theta_1), gains.theta_max_1)
-        self.theta_hat_2 = min(theta_2 + dt * (rate_2 - sigma * theta_2), gains.theta_max_2)
-        if observer is not None:
-            observer.update(omega_m, g_1 * i_q - self._B_J * omega_m, dt)
+        estimator, observer, current_observer = self.estimator, self.observer, self.current_observer
         history = self._u_q_history
-        history.appendleft(u_q_lim)
+        delay = self.gains.delay_samples
+        command_filter = self.filter
+        out = backstepping_law(
+            i_a, i_b, theta_e, omega_m, omega_m_ref, omega_m_ref_dot, dt, *self._constants,
+            *(_NO_ESTIMATOR_GAINS if estimator is None else estimator.gains_for(dt)),
+            *(_NO_OBSERVER_GAINS if observer is None else observer.gains_for(dt)),
+            *(_NO_OBSERVER_GAINS if current_observer is None else current_observer.gains_for(dt)),
+            self.t, self.theta_hat_1, self.theta_hat_2, self.pi_d.integral, self._started, self.zeta_1,
+            command_filter.alpha_hat, history[delay - 1] if delay else 0.0,
+            *(_NO_ESTIMATOR_STATE if estimator is None else estimator.state),
+            *(_NO_OBSERVER_STATE if observer is None else (observer._started, observer.x_hat, observer.d_hat)),
+            *(_NO_OBSERVER_STATE if current_observer is None
+              else (current_observer._started, current_observer.x_hat, current_observer.d_hat)))
+        (u_alpha, u_beta, finite, self.t, self.theta_hat_1, self.theta_hat_2, self.pi_d.integral, self.zeta_1,
+         command_filter.alpha_hat, command_filter.e) = out[:10]
+        self._started = True
+        history.appendleft(out[18])
+        if estimator is not None:
+            estimator.state = out[28:35]
+            estimator.theta_e, estimator.omega_m, estimator.speed_resolution = out[35:38]
+        if observer is not None:
+            observer._started = True
+            observer.x_hat, observer.d_hat = out[38:40]
         if current_observer is not None:
-            current_observer.update(i_q, history[-1] / machine.L_q + f_2_model, dt)
-        if gains.saturation_compensation:
-            self.zeta_1 = zeta_1 + dt * (-damping * zeta_1 + g_1 * (i_q_ref - alpha_1))
-        self.t = t + dt
-
-        if not math.isfinite(u_alpha + u_beta + self.theta_hat_1 + self.theta_hat_2
-                             + self.pi_d.integral + alpha_hat_1 + alpha_hat_1_dot + d_hat_1 + d_hat_2):
+            current_observer._started = True
+            current_observer.x_hat, current_observer.d_hat = out[40:42]
+        alpha_hat_1, alpha_hat_1_dot, theta_1, theta_2, eps_1, d_hat_1, d_hat_2 = out[21:28]
+        if not finite:
             check_finite({"u_alpha": u_alpha, "u_beta": u_beta, "theta_hat_1": self.theta_hat_1,
                           "theta_hat_2": self.theta_hat_2, "pi_d.integral": self.pi_d.integral,
                           "alpha_hat_1": alpha_hat_1, "alpha_hat_1_dot": alpha_hat_1_dot,
                           "d_hat_1": d_hat_1, "d_hat_2": d_hat_2})
-
         s = self.signals
-        s.write_loop(omega_m_ref, omega_m, omega_m_meas, eta_1, eta_2, i_d, i_q, i_q_ref, u_d_lim, u_q_lim,
-                     sat_voltage, sat_current)
+        s.write_loop(omega_m_ref, *out[10:21])
         s.alpha_hat_1 = alpha_hat_1
-        s.e_1 = self.filter.e
+        s.e_1 = command_filter.e
         s.theta_hat_1 = theta_1
         s.theta_hat_2 = theta_2
         s.epsilon = eps_1
         s.d_hat_1 = d_hat_1 if (observer is not None or estimator is not None) else math.nan
         s.d_hat_2 = d_hat_2 if current_observer is not None else math.nan
         return u_alpha, u_beta
+
+
+#: what backstepping_law gets for a part that is off (unused there)
+_NO_ESTIMATOR_GAINS = (0.0, 0.0, 0.0, 0.0)
+_NO_ESTIMATOR_STATE = (0.0,) * 7
+_NO_OBSERVER_GAINS = (0.0, 0.0)
+_NO_OBSERVER_STATE = (False, 0.0, 0.0)
+
+
+@kernel
+def backstepping_law(i_a: float, i_b: float, theta_e: float, omega_m: float, omega_m_ref: float,
+                     omega_m_ref_dot: float, dt: float,
+                     n_p: float, L_q: float, u_max: float, i_max: float, kt_J: float, kr_J: float, B_J: float,
+                     R_Lq: float, pLd_Lq: float, ppsi_Lq: float, advance: float, advance_margin: float,
+                     omega_m_voltage_limit: float, decoupling: float, kappa: float, d_hat_1_gain: float,
+                     k1: float, nonlinear_damping: float, quiet_band_fixed: float, quiet_band_per_resolution: float,
+                     exact_resolution: float, k2: float, w1: float, xi1: float, d1: float, r1: float, r2: float,
+                     o: float, lam: float, eps_floor: float, eps_floor_1: float, cross_term_weight: float,
+                     dead_zone: float, theta_max_1: float, theta_max_2: float, sigma: float,
+                     saturation_compensation: bool, d_kp: float, d_ki: float, d_k_track: float,
+                     use_estimator: bool, use_observer: bool, use_current_observer: bool, no_delay: bool,
+                     l_theta: float, l_omega: float, l_d: float, resolution_weight: float,
+                     obs_l1: float, obs_l2: float, cobs_l1: float, cobs_l2: float,
+                     t: float, theta_1: float, theta_2: float, integral_d: float, started: bool, zeta_1: float,
+                     filter_alpha_hat: float, u_q_delayed: float,
+                     e_started: float, e_theta_pred: float, e_omega_pred: float, e_d_hat: float, e_nu_1: float,
+                     e_nu_2: float, e_power: float,
+                     obs_started: bool, obs_x_hat: float, obs_d_hat: float,
+                     cobs_started: bool, cobs_x_hat: float, cobs_d_hat: float):
+    """One tick of the law of the module docstring, every part the gains switch on included.
+
+    `u_q_delayed`: the limited u_q of `delay_samples` ticks ago (the current observer's input; with
+    `no_delay` this tick's). Returns, by index: 0–9 (u_α, u_β, finite, t + T, θhat_1, θhat_2 next, I_d,
+    ζ_1, αhat_1 and e_1 of the filter), 10–20 the `write_loop` signals (ω, ω_meas, η_1, η_2, i_d, i_q, i_q*,
+    u_d, u_q, sat_voltage, sat_current), 21–27 (αhat_1, αhat_1', θhat_1, θhat_2 used this tick, ε_1,
+    dhat_1, dhat_2), 28–37 the estimator's `estimator_update` values, 38–39 and 40–41 the
+    observers' (xhat, dhat) next. `finite` is False when a voltage or a state is not finite.
+    """
+    i_alpha, i_beta = clarke(i_a, i_b)
+    i_d, i_q = park(i_alpha, i_beta, theta_e)
+    g_1 = kt_J + kr_J * i_d
+    omega_m_meas = omega_m
+    d_hat_1 = 0.0
+    if use_estimator:
+        est = estimator_update(theta_e, omega_m, i_q, g_1, dt, n_p, B_J, l_theta, l_omega, l_d, resolution_weight,
+                               e_started, e_theta_pred, e_omega_pred, e_d_hat, e_nu_1, e_nu_2, e_power)
+        omega_m = est[8]
+        d_hat_1 = est[3]
+    else:
+        est = (e_started, e_theta_pred, e_omega_pred, e_d_hat, e_nu_1, e_nu_2, e_power, 0.0, 0.0, 0.0)
+        if use_observer:
+            d_hat_1 = obs_d_hat
+    omega_e = n_p * omega_m
+    eps_t = paper_epsilon(t, o, lam)  # once, under each layer's floor
+    eps_1 = max(eps_t, eps_floor_1)
+    eps_2 = max(eps_t, eps_floor)
+    d_hat_2 = cobs_d_hat if use_current_observer else 0.0
+
+    f_1 = d_hat_1_gain * d_hat_1 - B_J * omega_m
+    eta_1 = omega_m - omega_m_ref
+    if use_estimator:
+        resolution = est[9]
+        quiet_band = quiet_band_per_resolution * resolution if resolution >= exact_resolution else 0.0
+    else:
+        quiet_band = quiet_band_fixed
+    eta_1_sq = eta_1 * eta_1
+    outside = eta_1_sq / (eta_1_sq + quiet_band * quiet_band) if quiet_band > 0.0 else 1.0
+    damping = k1 + nonlinear_damping * outside
+    alpha_1 = ((-damping * eta_1 - f_1 + omega_m_ref_dot - robust_term(theta_1, eta_1, eps_1)) / g_1
+               - filter_compensation(eta_1, d1, eps_1))
+    sat_current = abs(alpha_1) > i_max
+    i_q_ref = math.copysign(i_max, alpha_1) if sat_current else alpha_1
+    if started:
+        alpha_hat_1, alpha_hat_1_dot, e_1 = command_filter_step(filter_alpha_hat, i_q_ref, w1, xi1, dt)
+    else:
+        alpha_hat_1, alpha_hat_1_dot, e_1 = i_q_ref, 0.0, 0.0
+
+    eta_2 = i_q - alpha_hat_1
+    f_2_model = -R_Lq * i_q - (pLd_Lq * kappa * i_d + ppsi_Lq) * omega_m
+    u_q = L_q * (-k2 * eta_2 - f_2_model - d_hat_2 + alpha_hat_1_dot
+                 - cross_term_weight * g_1 * (eta_1 - zeta_1)
+                 - robust_term(theta_2, eta_2, eps_2))
+    error_d = -i_d
+    u_d_pi = pi_output(d_kp, integral_d, error_d)
+    i_q_coupling = alpha_hat_1 + kappa * (i_q - alpha_hat_1) if kappa != 1.0 else i_q
+    u_d = u_d_pi - decoupling * omega_e * L_q * i_q_coupling
+    u_alpha, u_beta, u_d_lim, u_q_lim, sat_voltage = output_stage(
+        u_d, u_q, theta_e, omega_e, dt, u_max,
+        advance_samples(advance, advance_margin, omega_m, omega_m_voltage_limit))
+    integral_d = pi_integral(integral_d, d_ki, d_k_track, error_d, u_d, u_d_lim, dt)
+
+    adaptation_band = max(dead_zone, quiet_band) if use_estimator else dead_zone
+    frozen = sat_voltage or sat_current or abs(eta_1) < adaptation_band
+    rate_1 = 0.0 if frozen else adaptation_rate(eta_1, r1, eps_1)
+    rate_2 = 0.0 if frozen else adaptation_rate(eta_2, r2, eps_2)
+    theta_hat_1 = min(theta_1 + dt * (rate_1 - sigma * theta_1), theta_max_1)
+    theta_hat_2 = min(theta_2 + dt * (rate_2 - sigma * theta_2), theta_max_2)
+    if use_observer:
+        obs_x_hat, obs_d_hat = observer_update(omega_m, g_1 * i_q - B_J * omega_m, dt, obs_l1, obs_l2, obs_started,
+                                               obs_x_hat, obs_d_hat)
+    if use_current_observer:
+        u_q_applied = u_q_lim if no_delay else u_q_delayed
+        cobs_x_hat, cobs_d_hat = observer_update(i_q, u_q_applied / L_q + f_2_model, dt, cobs_l1, cobs_l2,
+                                                 cobs_started, cobs_x_hat, cobs_d_hat)
+    if saturation_compensation:
+        zeta_1 = zeta_1 + dt * (-damping * zeta_1 + g_1 * (i_q_ref - alpha_1))
+
+    finite = math.isfinite(u_alpha + u_beta + theta_hat_1 + theta_hat_2 + integral_d + alpha_hat_1
+                           + alpha_hat_1_dot + d_hat_1 + d_hat_2)
+    return (u_alpha, u_beta, finite, t + dt, theta_hat_1, theta_hat_2, integral_d, zeta_1, alpha_hat_1, e_1,
+            omega_m, omega_m_meas, eta_1, eta_2, i_d, i_q, i_q_ref, u_d_lim, u_q_lim, sat_voltage, sat_current,
+            alpha_hat_1, alpha_hat_1_dot, theta_1, theta_2, eps_1, d_hat_1, d_hat_2,
+            est[0], est[1], est[2], est[3], est[4], est[5], est[6], est[7], est[8], est[9],
+            obs_x_hat, obs_d_hat, cobs_x_hat, cobs_d_hat)

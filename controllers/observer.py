@@ -50,6 +50,12 @@ class DisturbanceObserver:
         self._l1 = 2.0 * (1.0 - z) / dt
         self._l2 = (z * z - 1.0 + dt * self._l1) / (dt * dt)
 
+    def gains_for(self, dt: float) -> tuple[float, float]:
+        """(l_1, l_2) for the sample period dt [s] (computed when dt changes)."""
+        if dt != self._dt:
+            self._gains(dt)
+        return self._l1, self._l2
+
     def update(self, x: float, drive: float, dt: float) -> None:
         if dt != self._dt:
             self._gains(dt)

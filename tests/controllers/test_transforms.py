@@ -2,7 +2,7 @@
 
 import math
 
-from hypothesis import given, strategies as st
+from hypothesis import given, settings, strategies as st
 
 from controllers.transforms import clarke, inverse_clarke, inverse_park, limit_voltage_d_first, park
 
@@ -32,6 +32,7 @@ def test_park_of_aligned_vector_is_pure_d():
     assert abs(x_d) < 1e-12 and math.isclose(x_q, 1.0, rel_tol=1e-12)
 
 
+@settings(deadline=None)  # the first example may load compiled kernels from the cache
 @given(finite, finite)
 def test_clarke_round_trip(i_a, i_b):
     a, b, c = inverse_clarke(*clarke(i_a, i_b))
@@ -39,6 +40,7 @@ def test_clarke_round_trip(i_a, i_b):
     assert close(a, i_a, scale) and close(b, i_b, scale) and close(c, -i_a - i_b, scale)
 
 
+@settings(deadline=None)  # the first example may load compiled kernels from the cache
 @given(finite, finite, angle)
 def test_park_round_trip_and_norm(x_alpha, x_beta, theta):
     x_d, x_q = park(x_alpha, x_beta, theta)
@@ -48,6 +50,7 @@ def test_park_round_trip_and_norm(x_alpha, x_beta, theta):
     assert close(back[0], x_alpha, scale) and close(back[1], x_beta, scale)
 
 
+@settings(deadline=None)  # the first example may load compiled kernels from the cache
 @given(finite, finite, st.floats(min_value=1e-3, max_value=1e3))
 def test_voltage_limit_keeps_the_d_axis_first_and_the_bound(u_d, u_q, u_max):
     d, q, saturated = limit_voltage_d_first(u_d, u_q, u_max)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 
 import pytest
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from plant_emulator.inverter import Inverter
@@ -29,12 +29,14 @@ def test_outside_is_scaled_onto_circle_keeping_angle():
     assert inv.saturated and inv.saturated_count == 1
 
 
+@settings(deadline=None)  # the first example may load compiled kernels from the cache
 @given(volts, volts)
 def test_circle_never_exceeds_u_dc_over_sqrt3(u_alpha, u_beta):
     out = Inverter(U_DC).apply(u_alpha, u_beta)
     assert math.hypot(*out) <= U_MAX * (1.0 + 1e-12)
 
 
+@settings(deadline=None)  # the first example may load compiled kernels from the cache
 @given(volts, volts)
 def test_hexagon_phase_voltages_fit_the_dc_link(u_alpha, u_beta):
     """Inside the hexagon every line-to-line voltage (amplitude-invariant) stays within ±u_dc."""

@@ -6,7 +6,7 @@ import math
 import statistics
 
 import pytest
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from plant_emulator.model import PmsmModel
@@ -35,6 +35,7 @@ def test_offsets_add():
     assert m_a == pytest.approx(i_a + 0.1) and m_b == pytest.approx(i_b - 0.2)
 
 
+@settings(deadline=None)  # the first example may load compiled kernels from the cache
 @given(st.floats(-10.0, 10.0), st.floats(-10.0, 10.0), st.floats(-math.pi, math.pi))
 def test_adc_quantisation_rounds_to_the_lsb(i_d, i_q, theta_e):
     lsb = 0.01
@@ -65,6 +66,7 @@ def test_noise_has_the_configured_std_and_is_seeded():
     assert sensor.measure(model) == samples[0]
 
 
+@settings(deadline=None)  # the first example may load compiled kernels from the cache
 @given(st.floats(-math.pi, math.pi))
 def test_encoder_floors_the_angle_to_its_count(theta_e):
     counts = 4096
