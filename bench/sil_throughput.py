@@ -1,8 +1,12 @@
-"""Offline SIL throughput: simulated seconds per CPU second on the speed-step scenario.
+"""Offline SIL throughput: simulated seconds per CPU second on the speed-step scenario, compiled and interpreted.
 
-Prints a JSON list, one object per control period: {"ts", "controller", "sim_s_per_cpu_s", "cpu_s", "sim_s"}.
-Target (issue 2): ≥ 3 at Ts = 125 µs for the backstepping controller; motulator 0.18 reaches ≈ 0.30 on the
-same machine class (platform-notes.md).
+Prints one JSON object: {"rows": [{"ts", "controller", "mode", "sim_s", "cpu_s", "sim_s_per_cpu_s"}, ...],
+"speedup": {"<controller>@<ts>": compiled / interpreted}}. The compiled rows run in this process (kernels
+warmed up before the timed loop, docs/timing.md); the interpreted rows in a child process with
+NUMBA_DISABLE_JIT=1, the same source run by the interpreter, in the same round. Targets (issue 18):
+≥ 100 simulated s per CPU s at Ts = 125 µs for both built-in controllers and ≥ 20× the interpreted path.
+
+    python bench/sil_throughput.py [--duration S] [--controller NAME ...]
 """
 
 from __future__ import annotations
@@ -10,35 +14,58 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import os
+import subprocess
 import sys
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
 
 from hil.config.scenario import load_scenario  # noqa: E402
 from hil.engine.sil import run_sil  # noqa: E402
 
-SCENARIO = Path(__file__).resolve().parents[1] / "scenarios" / "speed-step.toml"
+SCENARIO = ROOT / "scenarios" / "speed-step.toml"
+CONTROLLERS = ("backstepping", "cascade-pi")
+PERIODS_S = (125e-6, 1e-3)
+
+
+def measure(controllers: list[str], duration_s: float, mode: str) -> list[dict]:
+    """One run per controller and period in this process; `mode` labels the rows."""
+    rows = []
+    for controller in controllers:
+        base = load_scenario(SCENARIO).with_controller(controller)
+        for ts in PERIODS_S:
+            run = dataclasses.replace(base.run, ts_s=ts, duration_s=duration_s)
+            result = run_sil(dataclasses.replace(base, run=run))
+            rows.append({"ts": ts, "controller": controller, "mode": mode, "sim_s": duration_s,
+                         "cpu_s": result.cpu_s, "sim_s_per_cpu_s": duration_s / result.cpu_s})
+    return rows
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--duration", type=float, default=2.0, help="simulated seconds per run")
-    parser.add_argument("--controller", default="backstepping", choices=("backstepping", "cascade-pi"))
+    parser.add_argument("--duration", type=float, default=2.0, help="simulated seconds per compiled run (default 2)")
+    parser.add_argument("--interpreted-duration", type=float, default=0.5,
+                        help="simulated seconds per interpreted run (default 0.5)")
+    parser.add_argument("--controller", nargs="+", default=list(CONTROLLERS), choices=CONTROLLERS)
+    parser.add_argument("--mode", choices=("both", "compiled", "interpreted"), default="both",
+                        help=argparse.SUPPRESS)
     args = parser.parse_args()
-    base = load_scenario(SCENARIO).with_controller(args.controller)
-    rows = []
-    for ts in (125e-6, 1e-3):
-        run = dataclasses.replace(base.run, ts_s=ts, duration_s=args.duration)
-        result = run_sil(dataclasses.replace(base, run=run))
-        rows.append({
-            "ts": ts,
-            "controller": args.controller,
-            "sim_s": args.duration,
-            "cpu_s": result.cpu_s,
-            "sim_s_per_cpu_s": args.duration / result.cpu_s,
-        })
-    print(json.dumps(rows))
+    if args.mode == "interpreted" or os.environ.get("NUMBA_DISABLE_JIT", "0") not in ("", "0"):
+        print(json.dumps(measure(args.controller, args.interpreted_duration, "interpreted")))
+        return
+    rows = measure(args.controller, args.duration, "compiled")
+    if args.mode == "both":
+        child = subprocess.run(
+            [sys.executable, __file__, "--mode", "interpreted", "--interpreted-duration",
+             str(args.interpreted_duration), "--controller", *args.controller],
+            env={**os.environ, "NUMBA_DISABLE_JIT": "1"}, capture_output=True, text=True, check=True)
+        rows += json.loads(child.stdout)
+    rate = {(r["controller"], r["ts"], r["mode"]): r["sim_s_per_cpu_s"] for r in rows}
+    speedup = {f"{c}@{ts:g}": rate[c, ts, "compiled"] / rate[c, ts, "interpreted"]
+               for c in args.controller for ts in PERIODS_S if (c, ts, "interpreted") in rate}
+    print(json.dumps({"rows": rows, "speedup": speedup}))
 
 
 if __name__ == "__main__":

@@ -2,8 +2,9 @@
 
 Every equation of the plant and of the built-in laws is written once, as a function over plain
 floats (and tuples of them) decorated with `kernel`: numba's ``njit(cache=True)`` — machine code,
-cached on disk beside the source (``__pycache__``), compiled on the first call or loaded from the
-cache. With ``NUMBA_DISABLE_JIT=1`` in the environment `kernel` is the identity and numba is not
+cached on disk (`CACHE_DIR`: one directory per digest of the kernel sources, under
+``~/.cache/pmsm-bench/numba`` unless NUMBA_CACHE_DIR is set), compiled on the first call or loaded
+from the cache. With ``NUMBA_DISABLE_JIT=1`` in the environment `kernel` is the identity and numba is not
 even imported: the same source runs interpreted (the micro-VM, which runs under TCG, does this; so
 can a debugger). Nothing compiles inside a run: `hil.engine.warmup` calls every kernel once before
 the first tick.
@@ -26,10 +27,102 @@ if JIT_DISABLED:
         """Interpreted: the function itself."""
         return function
 else:
+    import hashlib
+    from pathlib import Path
+
+    def _cache_dir() -> str:
+        """numba's cache for this exact source: a directory named by a digest of every module of controllers/
+        and plant_emulator/ (numba checks only the timestamp of a kernel's own file, so a kernel compiled
+        with an older version of a kernel it calls from another module would otherwise load stale)."""
+        digest = hashlib.sha256()
+        here = Path(__file__).resolve().parent
+        for package in (here, here.parent / "plant_emulator"):
+            for path in sorted(package.glob("*.py")):
+                digest.update(path.name.encode())
+                digest.update(path.read_bytes())
+        base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+        return str(base / "pmsm-bench" / "numba" / digest.hexdigest()[:16])
+
+    #: where the compiled kernels are cached: NUMBA_CACHE_DIR if set, else one directory per source digest
+    CACHE_DIR = os.environ.get("NUMBA_CACHE_DIR") or _cache_dir()
+    os.environ["NUMBA_CACHE_DIR"] = CACHE_DIR
+    import numba
     import numpy as np
     from numba import njit
 
-    kernel = njit(cache=True, nogil=True)
+    numba.config.CACHE_DIR = CACHE_DIR
+
+    kernel = njit(cache=True)  # holding the GIL: a release per sub-µs call would hand it to other threads
+
+
+def seal(*kernels) -> None:
+    """After their warm-up: `kernels` (the ones Python faces call) never compile again; a call with other
+    argument types (an int where a float was compiled) converts to the compiled signature instead of
+    stalling the loop for a compile, or raises TypeError when it cannot. A no-op when interpreted."""
+    if not JIT_DISABLED:
+        for compiled in kernels:
+            compiled.disable_compile()
+
+
+def kernel_constants(*values: float | bool) -> tuple[float | bool, ...]:
+    """The values as a kernel's constant arguments: bools kept, every other number as a float, so a gain
+    written as an integer (``k1 = 10`` in TOML) does not make numba compile a second, integer version."""
+    return tuple(value if isinstance(value, bool) else float(value) for value in values)
+
+
+_VELTKAMP = 134217729.0  # 2**27 + 1: splits a float into two 26-bit halves
+_DBL_MIN = 2.2250738585072014e-308  # the smallest normal float
+
+
+def _hypot(x: float, y: float) -> float:
+    """√(x² + y²) correctly rounded in nearly every case: CPython's ``math.hypot`` algorithm (vector_norm,
+    3.10–3.11: scaling by a power of two, exact squares by Veltkamp splitting, compensated sums, one
+    Newton correction) step by step, so compiled and interpreted results are the same floats."""
+    x = abs(x)
+    y = abs(y)
+    largest = 0.0  # the largest magnitude that is not NaN (an infinity wins over a NaN)
+    if x > largest:
+        largest = x
+    if y > largest:
+        largest = y
+    if math.isinf(largest):
+        return largest
+    if math.isnan(x) or math.isnan(y):
+        return math.nan
+    if largest == 0.0:
+        return largest
+    factor = 1.0
+    exponent = math.frexp(largest)[1]
+    if exponent < -1023:  # subnormal: 2**-exponent would overflow; scale up by 1/DBL_MIN first, as CPython does
+        x /= _DBL_MIN
+        y /= _DBL_MIN
+        factor = _DBL_MIN
+        exponent = math.frexp(largest / _DBL_MIN)[1]
+    scale = math.ldexp(1.0, -exponent)
+    total = 1.0
+    frac = 0.0
+    for v in (x, y):
+        v *= scale
+        t = v * _VELTKAMP
+        hi = t - (t - v)
+        lo = v - hi
+        for a in (hi * hi, 2.0 * hi * lo, lo * lo):
+            old = total
+            total += a
+            frac += (old - total) + a
+    h = math.sqrt(total - 1.0 + frac)
+    t = h * _VELTKAMP
+    hi = t - (t - h)
+    lo = h - hi
+    for a in (-hi * hi, -2.0 * hi * lo, -lo * lo):
+        old = total
+        total += a
+        frac += (old - total) + a
+    return factor * ((h + (total - 1.0 + frac) / (2.0 * h)) / scale)
+
+
+#: hypot(x, y): math.hypot itself when interpreted, its algorithm compiled otherwise (libm's hypot differs)
+hypot = math.hypot if JIT_DISABLED else kernel(_hypot)
 
 
 def _remainder(x: float, y: float) -> float:

@@ -60,7 +60,7 @@ from collections import deque
 from dataclasses import dataclass
 
 from controllers.command_filter import CommandFilter, CommandFilterPars, command_filter_step
-from controllers.compiled import kernel
+from controllers.compiled import kernel, kernel_constants
 from controllers.foc_common import FocMachine, advance_samples, check_finite, output_stage
 from controllers.gains import (GainError, require_below_sample_rate, require_fraction, require_non_negative,
                                require_positive)
@@ -159,7 +159,7 @@ class BacksteppingFoc:
         self._d_hat_1_gain = 1.0 if gains.observer else 0.0
         g = gains
         #: backstepping_law's constants, in its argument order
-        self._constants = (
+        self._constants = kernel_constants(
             machine.n_p, machine.L_q, machine.u_max, machine.i_max, self._kt_J, self._kr_J, self._B_J, self._R_Lq,
             self._pLd_Lq, self._ppsi_Lq, self._advance, self._advance_margin, self._omega_m_voltage_limit,
             self._decoupling, self._kappa, self._d_hat_1_gain,

@@ -28,7 +28,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from controllers.compiled import kernel
+from controllers.compiled import kernel, kernel_constants
 from controllers.foc_common import FocMachine, advance_samples, check_finite, output_stage
 from controllers.gains import (GainError, require_below_sample_rate, require_fraction, require_non_negative,
                                require_positive)
@@ -96,7 +96,7 @@ class CascadePiFoc:
         self._advance_margin = gains.advance_margin if gains.delay_compensation else 0.0
         self._omega_m_voltage_limit = machine.omega_m_voltage_limit
         #: cascade_pi_law's constants, in its argument order
-        self._constants = (
+        self._constants = kernel_constants(
             machine.n_p, machine.L_d, machine.L_q, machine.psi_f, machine.u_max, machine.i_max, g_1, self._inv_g_1,
             self._B_J, self._feedforward, self._decoupling, self._kappa, self._advance, self._advance_margin,
             self._omega_m_voltage_limit, *_pi_constants(self.pi_speed), *_pi_constants(self.pi_d),

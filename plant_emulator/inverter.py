@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 
-from controllers.compiled import fmod, kernel
+from controllers.compiled import fmod, hypot, kernel
 
 _SQRT3 = math.sqrt(3.0)
 _SECTOR = math.pi / 3.0
@@ -76,7 +76,7 @@ def max_amplitude(u_max: float, hexagon: bool, angle: float) -> float:
 def limit_voltage(u_alpha: float, u_beta: float, u_max: float, hexagon: bool) -> tuple[float, float, int]:
     """(u_α, u_β, status) applied for the command: 0 V for a non-finite one (NON_FINITE), the command inside
     the limit (IN_RANGE), else scaled radially onto it (SATURATED)."""
-    magnitude = math.hypot(u_alpha, u_beta)
+    magnitude = hypot(u_alpha, u_beta)
     if not math.isfinite(magnitude):
         return 0.0, 0.0, NON_FINITE
     limit = max_amplitude(u_max, hexagon, math.atan2(u_beta, u_alpha)) if hexagon else u_max

@@ -33,10 +33,11 @@ import functools
 from collections.abc import Callable, Sequence
 from typing import Any
 
+from controllers.compiled import JIT_DISABLED, seal
 from plant_emulator.config import PlantConfig
 from plant_emulator.faults import FrameLoss
-from plant_emulator.inverter import Inverter
-from plant_emulator.model import PmsmModel
+from plant_emulator.inverter import Inverter, limit_voltage
+from plant_emulator.model import PmsmModel, rk4_sample, trip_code
 from plant_emulator.sensors import SensorModel
 
 #: the plant-truth row of `truth()`, by name: the one definition of its order (hil.engine.sil's trace
@@ -46,6 +47,27 @@ TRUTH_SIGNALS = ("omega_m_true", "i_d_true", "i_q_true", "tau_load", "tau_e")
 #: an observer of each advance: hook(subject, t_s, tau_load), called before the step over [t_s, t_s + dt];
 #: `subject` is the object the hooks were given to (the Plant, or the PlantNode that drives it)
 PlantHook = Callable[[Any, float, float], None]
+
+
+_warm = False
+
+
+def warm_up_kernels() -> None:
+    """Compile (or load from numba's cache) the kernels a Plant steps, once per process, then seal them
+    (controllers.compiled.seal): run before the first tick, so no run meets a compile. Interpreted: nothing."""
+    global _warm
+    if _warm or JIT_DISABLED:
+        return
+    from plant_emulator.params import default_pmsm
+
+    pars = default_pmsm()
+    model = PmsmModel(pars)
+    model.step(10.0, -5.0, 0.5, 1e-3)
+    model.trip()
+    for limit in ("circle", "hexagon"):
+        Inverter(pars.u_dc, limit).apply(1.0e4, 2.0e4)
+    seal(rk4_sample, trip_code, limit_voltage)
+    _warm = True
 
 
 class Plant:
@@ -59,6 +81,7 @@ class Plant:
 
     def __init__(self, config: PlantConfig, seed: int, frame_loss: float = 0.0, hooks: Sequence[PlantHook] = (),
                  subject: Any = None) -> None:
+        warm_up_kernels()
         self.config = config
         self.pars = config.true_pars
         self.model = PmsmModel(self.pars, substeps=config.substeps)
@@ -75,7 +98,7 @@ class Plant:
         #: True while the inverter modulates the held voltage; False: gates in the safe state (no voltage command)
         self.modulating = False
         self.safe_state = config.safe_state
-        self.tau_load = self.load.torque(self.model.t, self.model.omega_m)
+        self.tau_load = float(self.load.torque(self.model.t, self.model.omega_m))
         self.tripped = ""
         # bound once: each is called every step
         self._limit = self.inverter.apply
@@ -122,7 +145,7 @@ class Plant:
             self.release()
             if reason == "non_finite":
                 model.reset(theta_e=0.0, t=model.t)
-        self.tau_load = self._torque(model.t, model.omega_m)
+        self.tau_load = float(self._torque(model.t, model.omega_m))  # a float always: the kernels' one signature
         return reason
 
     def clear_trip(self) -> None:

@@ -12,6 +12,7 @@ from controllers.faults import ControllerFault
 from controllers.prefilter import SpeedPrefilter
 from hil.config.controllers import controller_from_gains
 from hil.config.scenario import Scenario
+from hil.engine.warmup import warm_up_controllers
 
 #: what `ControlTask.step` raises when the controller cannot go on (a non-finite value inside the law,
 #: a math domain error, an impossible argument); every mode latches FAULT and answers 0 V from then on
@@ -29,6 +30,7 @@ class ControlTask:
     """
 
     def __init__(self, scenario: Scenario, controller_name: str | None = None) -> None:
+        warm_up_controllers(scenario.run.ts_s)
         self.scenario = scenario
         self.controller_name = controller_name or scenario.run.controller
         self.ts_s = scenario.run.ts_s

@@ -20,10 +20,15 @@ def _bench(script: str, *args: str):
     return json.loads(proc.stdout)
 
 
-def test_sil_throughput_reports_both_periods():
-    rows = _bench("sil_throughput.py", "--duration", "0.2")
-    assert [row["ts"] for row in rows] == [125e-6, 1e-3]
-    assert all(row["sim_s_per_cpu_s"] > 0 and row["sim_s"] == 0.2 for row in rows)
+def test_sil_throughput_reports_both_periods_compiled_and_interpreted():
+    out = _bench("sil_throughput.py", "--duration", "0.2", "--interpreted-duration", "0.05", "--controller",
+                 "cascade-pi")
+    rows = out["rows"]
+    assert [(row["ts"], row["mode"]) for row in rows] == [(125e-6, "compiled"), (1e-3, "compiled"),
+                                                         (125e-6, "interpreted"), (1e-3, "interpreted")]
+    assert all(row["sim_s_per_cpu_s"] > 0 and row["sim_s"] == (0.2 if row["mode"] == "compiled" else 0.05)
+               for row in rows)
+    assert set(out["speedup"]) == {"cascade-pi@0.000125", "cascade-pi@0.001"}
 
 
 def test_controller_tick_reports_median():
