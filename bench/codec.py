@@ -33,8 +33,8 @@ def _slow_signals() -> dict[Msg, dict]:
         Msg.PLANT_STATUS: {"page": 0, "state": NodeState.RUNNING, "faults": 0, "u_dc": 540.0, "tau_load": 7.0},
         Msg.CTRL_STATUS: {"page": 1, **{k: rx[k] for k in ("rx_dlc", "rx_crc", "rx_counter")}},
         Msg.HOST_COMMAND: {"command": Command.SET_SPEED, "controller": ControllerKind.BACKSTEPPING, "omega_m_ref": 100.0},
-        Msg.HEARTBEAT_PLANT: {"state": NodeState.RUNNING, "faults": 0},
-        Msg.HEARTBEAT_CTRL: {"state": NodeState.RUNNING, "faults": 0},
+        Msg.HEARTBEAT_PLANT: {"state": NodeState.RUNNING, "faults": 0, "command_counter": 0},
+        Msg.HEARTBEAT_CTRL: {"state": NodeState.RUNNING, "faults": 0, "command_counter": 0},
     }
 
 

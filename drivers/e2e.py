@@ -3,7 +3,9 @@
 CRC: polynomial x^8 + x^4 + x^3 + x^2 + 1 (0x1D), MSB first, not reflected, start value 0x00 and
 final XOR 0x00 as profile 1 specifies (plain SAE J1850 uses 0xFF/0xFF; profile 1 cancels both), computed
 over the 16-bit data ID (low byte, then high byte: profile 1's DATAID_BOTH) followed by the frame bytes
-1..DLC-1. The CRC itself sits in byte 0, the 4-bit counter in the low nibble of byte 1.
+1..DLC-1. The CRC itself sits in byte 0, the 4-bit counter in the low nibble of byte 1. VOLTAGE adds a
+challenge between the two: the CRC byte of the SENSORS frame it answers, which binds each answer to
+that very frame (a copy of an answer to another period, or from another run, fails its CRC).
 
 Counter: each sender increments its own counter modulo 16 per frame of a message (profile 1 stops at
 14; the full nibble is used here). The receiver classifies the difference to the last counter it saw.
@@ -44,59 +46,91 @@ def data_id_crc(data_id: int) -> int:
     return crc8_j1850(bytes((data_id & 0xFF, data_id >> 8)))
 
 
-def e2e_crc(data_id: int, frame: bytes | bytearray) -> int:
-    """Profile-1 CRC of a frame: over the data ID and frame[1:] (frame[0] is where the CRC goes)."""
-    return crc8_j1850(memoryview(frame)[1:], data_id_crc(data_id))
+def e2e_crc(data_id: int, frame: bytes | bytearray, challenge: int | None = None) -> int:
+    """Profile-1 CRC of a frame: over the data ID, the `challenge` byte if given (it is not sent: the
+    receiver knows it), and frame[1:] (frame[0] is where the CRC goes)."""
+    start = data_id_crc(data_id)
+    if challenge is not None:
+        start = CRC8_TABLE[start ^ challenge]
+    return crc8_j1850(memoryview(frame)[1:], start)
 
 
-def protect(data_id: int, frame: bytes | bytearray) -> bytes:
+def protect(data_id: int, frame: bytes | bytearray, challenge: int | None = None) -> bytes:
     """The frame with its CRC written into byte 0."""
-    return bytes((e2e_crc(data_id, frame),)) + bytes(frame[1:])
+    return bytes((e2e_crc(data_id, frame, challenge),)) + bytes(frame[1:])
 
 
 class CounterTracker:
-    """Receive-side check of one stream's rolling counter.
+    """Receive-side check of one stream's rolling counter, a window that never re-synchronises onto a copy.
 
-    With delta = (counter - last) mod 16: delta 1 is "ok"; delta 0 is "repeated" (the same frame again);
+    With delta = (counter - last) mod 16, `last` the counter of the last frame *accepted*: delta 1 is "ok";
     2 <= delta <= max_delta is "lost:N" with N = delta - 1 frames missed (the frame itself is fresh);
-    delta > max_delta is "stale" (an old or reordered frame, or a gap too long to tell apart from one).
-    Every check re-synchronises on the received counter, so one bad frame costs one rejection.
-    The first frame of a stream is "ok".
+    delta 0 is "repeated" (a copy of the frame accepted last); delta > max_delta is "stale" (an old or
+    reordered frame, or a gap too long to tell apart from one). A rejected frame never moves `last`, so a
+    copy of a frame already accepted stays a repeat however many stale frames came before it.
+
+    A sender that restarted (or a gap beyond max_delta) is taken back only after `resync_frames`
+    rejected frames in a row whose counters run on by exactly 1 each: the last of them re-synchronises
+    the window, is itself still rejected ("resync", counted in `resyncs`), and the next in-sequence frame
+    is "ok". Copies of one frame never form such a run (their counters repeat). The first frame of a
+    stream, or after reset(), is "ok" (or, with `expect` set, must be exactly `expect`).
     """
 
-    __slots__ = ("max_delta", "last", "ok", "repeated", "stale", "lost")
+    __slots__ = ("max_delta", "resync_frames", "last", "ok", "repeated", "stale", "lost", "resyncs",
+                 "_candidate", "_run")
 
-    def __init__(self, max_delta: int = 8) -> None:
+    def __init__(self, max_delta: int = 8, resync_frames: int = 3, expect: int | None = None) -> None:
         if not 1 <= max_delta < COUNTER_MODULO:
             raise ValueError(f"max_delta must be in 1..{COUNTER_MODULO - 1}, got {max_delta}")
+        if not 2 <= resync_frames <= COUNTER_MODULO:
+            raise ValueError(f"resync_frames must be in 2..{COUNTER_MODULO}, got {resync_frames}")
         self.max_delta = max_delta
-        self.last: int | None = None
+        self.resync_frames = resync_frames
+        self.last: int | None = None if expect is None else (expect - 1) % COUNTER_MODULO
         self.ok = 0
         self.repeated = 0
         self.stale = 0
         self.lost = 0
+        self.resyncs = 0
+        self._candidate = -1
+        self._run = 0
 
     def check(self, counter: int) -> str:
-        """Classify `counter` (0..15) against the previous one: "ok", "repeated", "lost:N" or "stale"."""
+        """Classify `counter` (0..15): "ok", "lost:N" (accepted), "repeated", "stale" or "resync" (rejected)."""
         last = self.last
-        self.last = counter
         if last is None:
+            self.last = counter
             self.ok += 1
             return "ok"
         delta = (counter - last) % COUNTER_MODULO
-        if delta == 1:
+        if 1 <= delta <= self.max_delta:
+            self.last = counter
+            self._run = 0
             self.ok += 1
-            return "ok"
-        if delta == 0:
-            self.repeated += 1
-            return "repeated"
-        if delta <= self.max_delta:
-            self.ok += 1
+            if delta == 1:
+                return "ok"
             self.lost += delta - 1
             return f"lost:{delta - 1}"
+        run = self._run + 1 if self._run and counter == (self._candidate + 1) % COUNTER_MODULO else 1
+        self._candidate = counter
+        if delta == 0:
+            self.repeated += 1
+            self._run = 0
+            return "repeated"
         self.stale += 1
+        if run >= self.resync_frames:
+            self.last = counter
+            self._run = 0
+            self.resyncs += 1
+            return "resync"
+        self._run = run
         return "stale"
+
+    def expected(self) -> int:
+        """The counter of the next in-sequence frame (0 before the first)."""
+        return 0 if self.last is None else (self.last + 1) % COUNTER_MODULO
 
     def reset(self) -> None:
         """Forget the last counter (e.g. after the sender restarted); the counts are kept."""
         self.last = None
+        self._run = 0

@@ -161,7 +161,8 @@ class SlowFrames:
 
     def send_heartbeat(self) -> None:
         values = self.values()
-        data = self.endpoint.codec.encode(self.heartbeat, {"state": values["state"], "faults": values["faults"]})
+        data = self.endpoint.codec.encode(self.heartbeat, {"state": values["state"], "faults": values["faults"],
+                                                           "command_counter": self.endpoint.receiver.command_counter()})
         self.endpoint.send(self.heartbeat, data)
 
     def flush(self) -> None:

@@ -137,14 +137,26 @@ def _compile(source: str, name: str, namespace: dict) -> Callable:
     return namespace[name]
 
 
-def build_encoder(message: cdb.Message, names: Sequence[str], frame_id: int) -> Callable[..., bytes]:
-    """encode(*values in `names` order) -> frame bytes with CRC; every non-CRC signal must be named once."""
+def challenge_starts(frame_id: int) -> bytes:
+    """starts[c] = CRC register after the data ID of `frame_id` and then the challenge byte c."""
+    start = data_id_crc(frame_id)
+    return bytes(CRC8_TABLE[start ^ c] for c in range(256))
+
+
+def build_encoder(message: cdb.Message, names: Sequence[str], frame_id: int,
+                  challenged: bool = False) -> Callable[..., bytes]:
+    """encode(*values in `names` order) -> frame bytes with CRC; every non-CRC signal must be named once.
+
+    With `challenged`, encode takes one more argument, the challenge byte c, and the CRC runs over the
+    data ID, then c, then bytes 1..DLC-1 (c itself is not sent: the receiver knows it)."""
     fields = [field_of(message, name) for name in names]
     _require_all_but_crc(message, names)
     checks = " and ".join(
         f"{f.raw_min} <= r_{f.name} <= {f.raw_max}" for f in fields if not (f.integer or f.wrap)
     ) or "True"
-    lines = [f"def encode({', '.join(names)}):", "    try:"]
+    arguments = [*names, "challenge"] if challenged else list(names)
+    start = "S[challenge]" if challenged else data_id_crc(frame_id)
+    lines = [f"def encode({', '.join(arguments)}):", "    try:"]
     lines += [f"        r_{f.name} = {_raw_expression(f)}" for f in fields]
     lines += [
         "    except (ValueError, OverflowError):",
@@ -153,25 +165,34 @@ def build_encoder(message: cdb.Message, names: Sequence[str], frame_id: int) -> 
         f"        raise diagnose({', '.join(names)})",
         "    w = " + " | ".join(f"(r_{f.name} & {f.mask}) << {f.shift}" for f in fields),
         f"    _, {', '.join(f'b{i}' for i in range(1, message.length))} = w.to_bytes({message.length}, 'little')",
-        f"    return (w | {_crc_expression(message.length, data_id_crc(frame_id))}).to_bytes({message.length}, 'little')",
+        f"    return (w | {_crc_expression(message.length, start)}).to_bytes({message.length}, 'little')",
     ]
-    namespace = {"T": CRC8_TABLE, "index": operator.index, "diagnose": _diagnoser(message, frame_id, fields)}
+    namespace = {"T": CRC8_TABLE, "S": challenge_starts(frame_id), "index": operator.index,
+                 "diagnose": _diagnoser(message, frame_id, fields)}
     return _compile("\n".join(lines), "encode", namespace)
 
 
-def build_decoder(message: cdb.Message, names: Sequence[str], frame_id: int) -> Callable[[bytes], tuple]:
-    """decode(data) -> tuple of values in `names` order; raises FrameError("dlc"/"crc")."""
+def build_decoder(message: cdb.Message, names: Sequence[str], frame_id: int,
+                  challenges: tuple[bytearray, str] | None = None) -> Callable[[bytes], tuple]:
+    """decode(data) -> tuple of values in `names` order; raises FrameError("dlc"/"crc").
+
+    With `challenges` = (table, field), the CRC is checked with challenge byte table[value of `field`]
+    (build_encoder's `challenged`); the table is read at each call, so its owner updates it in place."""
     fields = [field_of(message, name) for name in names]
     _require_all_but_crc(message, names)
     length = message.length
+    start: int | str = data_id_crc(frame_id)
+    if challenges is not None:
+        index = field_of(message, challenges[1])
+        start = f"S[C[(w >> {index.shift}) & {index.mask}]]"
     lines = [
         "def decode(data):",
         f"    if len(data) != {length}:",
         f"        raise FrameError('dlc', f'{message.name} (ID {frame_id:#05x}): DLC {{len(data)}}, expected {length}', {frame_id})",
         f"    crc, {', '.join(f'b{i}' for i in range(1, length))} = data",
-        f"    if crc != {_crc_expression(length, data_id_crc(frame_id))}:",
-        f"        raise FrameError('crc', f'{message.name} (ID {frame_id:#05x}): CRC mismatch', {frame_id})",
         f"    w = int.from_bytes(data, 'little')",
+        f"    if crc != {_crc_expression(length, start)}:",
+        f"        raise FrameError('crc', f'{message.name} (ID {frame_id:#05x}): CRC mismatch', {frame_id})",
     ]
     for f in fields:
         raw = f"((w >> {f.shift}) & {f.mask})"
@@ -184,7 +205,9 @@ def build_decoder(message: cdb.Message, names: Sequence[str], frame_id: int) -> 
             offset = "" if f.offset == 0 else f" + {f.offset!r}"
             lines.append(f"    {f.name} = {raw} * {f.scale!r}{offset}")
     lines.append(f"    return ({', '.join(names)},)")
-    return _compile("\n".join(lines), "decode", {"T": CRC8_TABLE, "FrameError": FrameError})
+    namespace = {"T": CRC8_TABLE, "S": challenge_starts(frame_id), "FrameError": FrameError,
+                 "C": challenges[0] if challenges is not None else None}
+    return _compile("\n".join(lines), "decode", namespace)
 
 
 def _require_all_but_crc(message: cdb.Message, names: Sequence[str]) -> None:

@@ -14,18 +14,22 @@ Final API (what nodes code against)::
         .node_id, .ids: dict[Msg, int], .msg_of_id(frame_id) -> Msg | None
         .encode_sensors(seq, i_a, i_b, theta_e, omega_m) -> bytes          8 bytes; seq is sent modulo 16
         .decode_sensors(data) -> (seq, i_a, i_b, theta_e, omega_m)          seq 0..15 is also the E2E counter
-        .encode_voltage(seq_echo, u_alpha, u_beta) -> bytes                6 bytes; adds this codec's counter
-        .decode_voltage(data) -> (seq_echo, counter, u_alpha, u_beta)
+        .encode_voltage(seq_echo, u_alpha, u_beta, challenge=0) -> bytes    6 bytes; adds this codec's counter;
+                                                   the CRC covers `challenge`, the answered SENSORS frame's CRC byte
+        .decode_voltage(data) -> (seq_echo, counter, u_alpha, u_beta)   checks the CRC with
+                                                   .voltage_challenges[seq_echo] (the receiving plant fills it)
         .encode(msg, signals: dict) -> bytes        any message; the codec adds crc and counter
         .encode_page(msg, page, values: dict) -> bytes   status pages: picks that page's signals from values
+        .tx_counter(msg), .set_tx_counter(msg, counter)   the counter of the next `msg` frame (host commands)
         .decode(msg, data) -> dict                  all signals but crc (counter included), ints for enums
         .is_cyclic(msg), .cycle_time_s(msg), .page_signals(msg, page), .message(msg) (cantools Message)
     FrameError(kind, message, frame_id, signal)    kind in ERROR_KINDS; decoders raise only this
-    CounterTracker(max_delta=8).check(counter) -> "ok" | "repeated" | "lost:N" | "stale"
+    CounterTracker(max_delta=8).check(counter) -> "ok" | "lost:N" | "repeated" | "stale" | "resync"
     FrameCounters                                   ok, lost and one count per ERROR_KINDS entry
     Receiver(codec, consumes).receive(frame_id, data) -> (Msg, values) | None
         classifies every frame into .counters (never raises): unknown/unconsumed ID, DLC, CRC, decode,
-        range, then the rolling counter of cyclic streams ("repeated"/"stale" rejected as "counter");
+        range, then the rolling counter of every stream ("repeated"/"stale"/"resync" rejected as "counter");
+        .alarm (E2E error window exceeded or a counter re-synchronised), .reject(kind), .command_counter()
         values is the decode_sensors/decode_voltage tuple for the hot frames, the decode() dict otherwise.
 
 Encoding raises FrameError("nan") for a non-finite value and FrameError("range") for one outside the
@@ -56,7 +60,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     "CMD_ID_BITS", "Codec", "Command", "ControllerKind", "CounterTracker", "DBC_NODE_ID", "DBC_PATH",
-    "ERROR_KINDS", "Fault", "FrameCounters", "FrameError", "Msg", "NODE_ID_MAX", "NodeState", "Receiver",
+    "ERROR_KINDS", "ERROR_LIMIT", "ERROR_WINDOW", "Fault", "FrameCounters", "FrameError", "Msg", "NODE_ID_MAX", "NodeState", "Receiver",
     "frame_id", "load_database",
 ]
 
@@ -117,6 +121,7 @@ class Fault(enum.IntFlag):
     DEADLINE = 1 << 5  # too many missed control deadlines
     PEER = 1 << 6  # the other node reports a fault or its heartbeat stopped
     BUS = 1 << 7  # bus-off / error-passive
+    E2E = 1 << 8  # too many rejected frames in the error window, or a counter re-synchronised while running
 
 
 def frame_id(node_id: int, msg: Msg) -> int:
@@ -175,16 +180,23 @@ class Codec:
         sensors, voltage = self._messages[Msg.SENSORS], self._messages[Msg.VOLTAGE]
         self.encode_sensors = fastcodec.build_encoder(sensors, _SENSORS_FIELDS, self.ids[Msg.SENSORS])
         self.decode_sensors = fastcodec.build_decoder(sensors, _SENSORS_FIELDS, self.ids[Msg.SENSORS])
-        self._encode_voltage = fastcodec.build_encoder(voltage, _VOLTAGE_FIELDS, self.ids[Msg.VOLTAGE])
-        self.decode_voltage = fastcodec.build_decoder(voltage, _VOLTAGE_FIELDS, self.ids[Msg.VOLTAGE])
+        #: VOLTAGE challenges, indexed by seq_echo: the CRC byte of the SENSORS frame of that seq this node sent
+        #: (the plant fills it in place; drivers.fastcodec reads it at each decode_voltage)
+        self.voltage_challenges = bytearray(COUNTER_MODULO)
+        self._encode_voltage = fastcodec.build_encoder(voltage, _VOLTAGE_FIELDS, self.ids[Msg.VOLTAGE], challenged=True)
+        self.decode_voltage = fastcodec.build_decoder(voltage, _VOLTAGE_FIELDS, self.ids[Msg.VOLTAGE],
+                                                      challenges=(self.voltage_challenges, "seq_echo"))
 
     # -- hot frames ---------------------------------------------------------------------------------
 
-    def encode_voltage(self, seq_echo: int, u_alpha: float, u_beta: float) -> bytes:
-        """VOLTAGE answering SENSORS `seq_echo`, with this codec's next VOLTAGE counter; raises FrameError."""
+    def encode_voltage(self, seq_echo: int, u_alpha: float, u_beta: float, challenge: int = 0) -> bytes:
+        """VOLTAGE answering SENSORS `seq_echo`, with this codec's next VOLTAGE counter; raises FrameError.
+
+        `challenge` is the CRC byte (data[0]) of the SENSORS frame answered: the CRC covers it, so the
+        answer is bound to that very frame, not only to its seq modulo 16 (docs/protocol.md)."""
         counters = self._tx_counters
         counter = counters[Msg.VOLTAGE]
-        data = self._encode_voltage(seq_echo, counter, u_alpha, u_beta)
+        data = self._encode_voltage(seq_echo, counter, u_alpha, u_beta, challenge)
         counters[Msg.VOLTAGE] = (counter + 1) % COUNTER_MODULO
         return data
 
@@ -262,6 +274,16 @@ class Codec:
         raw = self._messages[msg].encode(data, strict=False)
         self._tx_counters[msg] = (self._tx_counters[msg] + 1) % COUNTER_MODULO
         return protect(self.ids[msg], raw)
+
+    def tx_counter(self, msg: Msg) -> int:
+        """The counter the next `msg` frame of this codec carries."""
+        return self._tx_counters[msg]
+
+    def set_tx_counter(self, msg: Msg, counter: int) -> None:
+        """The counter the next `msg` frame of this codec carries (a host continuing a node's HOST_COMMAND count)."""
+        if not 0 <= counter < COUNTER_MODULO:
+            raise ValueError(f"{msg.name} counter must be in 0..{COUNTER_MODULO - 1}, got {counter!r}")
+        self._tx_counters[msg] = counter
 
     def encode_page(self, msg: Msg, page: int, values: Mapping[str, float]) -> bytes:
         """encode() of page `page` of a status message, taking that page's signals from `values`."""
@@ -342,18 +364,39 @@ def _required_signals(message: cdb.Message) -> dict[int | None, frozenset[str]]:
     }
 
 
+#: counter window per message: largest accepted delta (delta - 1 frames lost). Hot frames may lose a few
+#: frames (the real-time watchdogs trip at 3 periods anyway); the 10-Hz heartbeats and 50-Hz status
+#: pages one or two; HOST_COMMAND must continue the receiving node's own count (the host reads it from
+#: the node's heartbeat, `command_counter`), with two commands of slack for a node that missed one.
+MAX_DELTA = {Msg.SENSORS: 4, Msg.VOLTAGE: 4, Msg.PLANT_STATUS: 2, Msg.CTRL_STATUS: 2,
+             Msg.HEARTBEAT_PLANT: 2, Msg.HEARTBEAT_CTRL: 2, Msg.HOST_COMMAND: 3}
+#: E2E error window: a node whose last ERROR_WINDOW consumed frames hold ERROR_LIMIT rejections raises
+#: `Receiver.alarm` (each node latches Fault.E2E on it while RUNNING): an intruder gets that many tries
+ERROR_WINDOW = 64
+ERROR_LIMIT = 8
+
+
 class Receiver:
     """Classifies every data frame a node receives into `counters`; `receive` never raises.
 
     Only the messages in `consumes` are decoded; any other ID (another bench's, our own, garbage)
-    counts as "unknown_id". Cyclic streams get a CounterTracker each (`trackers`).
+    counts as "unknown_id". Every consumed stream gets a CounterTracker (`trackers`) with its MAX_DELTA
+    window; HOST_COMMAND's starts expecting counter 0. The last ERROR_WINDOW frames of consumed IDs are
+    kept as ok/rejected (a repeated counter, a copy of the frame taken last, is counted but left out of
+    the window: it can never be applied, and a lockstep hand-shake resends frames on purpose); `alarm` (a reason, or None) is set when ERROR_LIMIT of them were rejected or a
+    stream's counter re-synchronised; the node reads and clears it once per period.
     """
 
-    def __init__(self, codec: Codec, consumes: Iterable[Msg], max_delta: int = 8) -> None:
+    def __init__(self, codec: Codec, consumes: Iterable[Msg]) -> None:
         self.codec = codec
         self.counters = FrameCounters()
         consumes = tuple(consumes)
-        self.trackers = {msg: CounterTracker(max_delta) for msg in consumes if codec.is_cyclic(msg)}
+        self.trackers = {msg: CounterTracker(MAX_DELTA[msg], expect=0 if msg is Msg.HOST_COMMAND else None)
+                         for msg in consumes}
+        self.alarm: str | None = None
+        self.window_errors = 0
+        self._ring = bytearray(ERROR_WINDOW)
+        self._slot = 0
         self._routes = {}
         for msg in consumes:
             if msg is Msg.SENSORS:
@@ -362,7 +405,7 @@ class Receiver:
                 decode, counter_of = codec.decode_voltage, _second
             else:
                 decode, counter_of = functools.partial(codec.decode, msg), _counter_item
-            self._routes[codec.ids[msg]] = (msg, decode, counter_of, self.trackers.get(msg))
+            self._routes[codec.ids[msg]] = (msg, decode, counter_of, self.trackers[msg])
 
     def receive(self, frame_id: int, data: bytes | bytearray) -> tuple[Msg, tuple | dict] | None:
         """(msg, values) for a valid, fresh frame; None (and one count in `counters`) otherwise."""
@@ -376,16 +419,49 @@ class Receiver:
             values = decode(data)
         except FrameError as exc:
             counters.count(exc.kind)
+            self._window(1)
             return None
-        if tracker is not None:
-            lost_before = tracker.lost
-            verdict = tracker.check(counter_of(values))
-            if verdict == "repeated" or verdict == "stale":
-                counters.count("counter")
+        lost_before = tracker.lost
+        verdict = tracker.check(counter_of(values))
+        if verdict == "repeated" or verdict == "stale" or verdict == "resync":
+            counters.count("counter")
+            if verdict == "repeated":  # a copy of the frame taken last: harmless (a lockstep hand-shake resend)
                 return None
-            counters.lost += tracker.lost - lost_before
+            self._window(1)
+            if verdict == "resync":
+                self.alarm = f"{msg.name} counter re-synchronised (sender restarted, or frames replayed)"
+            return None
+        counters.lost += tracker.lost - lost_before
         counters.ok += 1
+        self._window(0)
         return msg, values
+
+    def reject(self, kind: str) -> None:
+        """A frame receive() passed is rejected by the node (seq, range, plausibility): recount it as `kind`."""
+        self.counters.ok -= 1
+        self.counters.count(kind)
+        self._ring[(self._slot - 1) % ERROR_WINDOW] = 1
+        self._count_window()
+
+    def _window(self, bad: int) -> None:
+        slot = self._slot
+        ring = self._ring
+        if ring[slot] != bad:
+            ring[slot] = bad
+            self.window_errors += 1 if bad else -1
+            if bad and self.window_errors >= ERROR_LIMIT:
+                self.alarm = f"{self.window_errors} of the last {ERROR_WINDOW} frames received were rejected"
+        self._slot = (slot + 1) % ERROR_WINDOW
+
+    def _count_window(self) -> None:
+        self.window_errors = sum(self._ring)
+        if self.window_errors >= ERROR_LIMIT:
+            self.alarm = f"{self.window_errors} of the last {ERROR_WINDOW} frames received were rejected"
+
+    def command_counter(self) -> int:
+        """The HOST_COMMAND counter this node accepts next (sent in its heartbeat for the host to use)."""
+        tracker = self.trackers.get(Msg.HOST_COMMAND)
+        return 0 if tracker is None else tracker.expected()
 
 
 def _first(values: tuple) -> int:

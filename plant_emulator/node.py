@@ -21,7 +21,8 @@ voltage, send SENSORS k on control-period boundaries and the slow frames due), `
 - fixed period (real time): read (drain, the newest valid VOLTAGE) → start → update, one plant period
   (T / plant_period_divider) per scheduler tick; deadlines the scheduler skipped are integrated first
   with the voltage held (`skip`, counted in `overruns`), so simulated time stays wall time. The watchdog
-  counts executed plant ticks without a valid VOLTAGE, so a stall of this process alone is no trip.
+  counts executed plant ticks without a valid VOLTAGE; more than its length skipped in a row (a stall
+  of this process) trips it before the held voltage is integrated any further.
 
 State machine (NodeState of the DBC; every state but RUNNING applies 0 V):
 
@@ -36,9 +37,13 @@ rules, the same offline; here they also latch FAULT with the matching fault bit.
 Received frames go through the endpoint's `drivers.protocol.Receiver` (unknown ID, DLC, CRC, decode,
 range, rolling counter); a decoded VOLTAGE is then checked here: its seq_echo must answer the SENSORS
 frame of this plant period or one of the `answer_window` frames before it (lockstep: none before),
-newer than the last accepted one ("seq"), and |u_αβ| must not exceed u_dc ("range": no inverter command
-is that large; commands between u_dc/√3 and u_dc are limited by the inverter, as physics would). Every
-rejected frame counts once, per kind, in `counters` and in PLANT_STATUS; none is ever applied.
+newer than the last accepted one ("seq"), and |u_αβ| must be within the inverter's reach u_dc/√3
+("range": the plausibility gate, `implausible`). Its CRC covers the CRC byte of the SENSORS frame it
+answers (`Codec.voltage_challenges`, filled here as each SENSORS goes out). Every rejected frame counts
+once, per kind, in `counters` and in PLANT_STATUS; none is ever applied. When the Receiver's error window
+fills (8 of the last 64 frames rejected) or a counter re-synchronises, a RUNNING node latches E2E.
+A HEARTBEAT_CTRL(RUNNING) after one reporting FAULT lets the inverter modulate again only once this node
+accepted a fresh, counted ENABLE or CLEAR_FAULT (HOST_COMMAND counters: docs/protocol.md).
 """
 
 from __future__ import annotations
@@ -48,7 +53,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
-from drivers.protocol import Codec, Command, Fault, FrameError, Msg, NodeState
+from drivers.protocol import ERROR_LIMIT, Codec, Command, Fault, FrameError, Msg, NodeState
 from plant_emulator.config import PlantConfig
 from plant_emulator.plant import Plant, PlantHook
 
@@ -66,6 +71,9 @@ HANDSHAKE_RESEND_S = 0.05
 #: lockstep, a controller that has answered before: wall time without VOLTAGE k before SENSORS k is sent
 #: again [s]; well above any answer time of a live controller (a slow one only costs a `seq` rejection)
 LOST_FRAME_RESEND_S = 0.2
+#: VOLTAGE plausibility: |u_αβ| beyond the inverter's reach u_dc/√3 by more than this (the wire's
+#: rounding, half an LSB of 0.02 V per axis, and the controllers' float arithmetic) is rejected as "range"
+U_REACH_MARGIN_V = 0.05
 #: the fault bit of each trip reason of plant_emulator.plant.Plant
 TRIP_FAULT = {"over_current": Fault.OVERCURRENT, "over_speed": Fault.OVERSPEED, "non_finite": Fault.NONFINITE}
 
@@ -82,7 +90,10 @@ class NodeCfg:
     lockstep_timeout_s: wall-clock wait for VOLTAGE k in lockstep before the same trip;
     duration_s: simulated time to run (None: until stopped); frame_loss: probability that a frame is
     lost per direction (plant_emulator.faults, drawn once per valid VOLTAGE);
-    seed: the scenario seed (sensor noise, frame loss).
+    seed: the scenario seed (sensor noise, frame loss); stall_limit_s: real time, the longest stall of this
+    process (deadlines the scheduler skipped in a row) integrated with the held voltage before the watchdog
+    trips — longer than a loaded machine's scheduling hiccups (21 ms seen on the shared 2-core machine at
+    load 5+), a tenth of the 0.5-s SIGSTOP of issue #20.
     """
 
     ts_s: float = 1e-3
@@ -93,6 +104,7 @@ class NodeCfg:
     duration_s: float | None = None
     frame_loss: float = 0.0
     seed: int = 1
+    stall_limit_s: float = 0.05
 
     def __post_init__(self) -> None:
         checks = {
@@ -102,6 +114,7 @@ class NodeCfg:
             "lockstep_timeout_s": math.isfinite(self.lockstep_timeout_s) and self.lockstep_timeout_s > 0.0,
             "duration_s": self.duration_s is None or (math.isfinite(self.duration_s) and self.duration_s > 0.0),
             "frame_loss": 0.0 <= self.frame_loss < 1.0,
+            "stall_limit_s": math.isfinite(self.stall_limit_s) and self.stall_limit_s > 0.0,
         }
         for name, ok in checks.items():
             if not ok:
@@ -153,6 +166,15 @@ class PlantNode:
         #: what the controller's last HEARTBEAT_CTRL said (True until one says otherwise: a controller that
         #: sends no heartbeat, e.g. a scripted test peer, is taken at its VOLTAGE frames)
         self.controller_running = True
+        #: the controller was heard in FAULT: its RUNNING heartbeats re-enable the inverter only after this
+        #: node accepted a fresh, counted ENABLE or CLEAR_FAULT (a replayed RUNNING heartbeat must not)
+        self._controller_faulted = False
+        #: plant periods the scheduler skipped in a row (fixed period): the node's own stall
+        self._skipped = 0
+        self._receiver = self.endpoint.receiver
+        self._challenges = self.codec.voltage_challenges
+        #: largest |u_αβ| the inverter can apply (linear range u_dc/√3), plus the wire's rounding
+        self._u_reach = self.pars.u_dc / math.sqrt(3.0) + U_REACH_MARGIN_V
         self.transitions: list[tuple[float, NodeState, Fault]] = []
         # the clock's settings (begin_lockstep / begin_fixed_period) and its per-period bookkeeping
         self._window = 0
@@ -161,6 +183,7 @@ class PlantNode:
         self._dt = cfg.ts_s
         self._j = 0
         self._watchdog_ticks = 0
+        self._stall_ticks = 0
         self._idle_ticks = 0
         self._accepted_before = 0
         self._resend_at = self._deadline = 0.0
@@ -211,6 +234,7 @@ class PlantNode:
         self._divider = divider
         self._dt = self.cfg.ts_s / divider
         self._watchdog_ticks = watchdog_ticks
+        self._stall_ticks = max(watchdog_ticks, math.ceil(self.cfg.stall_limit_s / self._dt - 1e-9))
 
     def done(self) -> bool:
         return self.finished
@@ -218,6 +242,7 @@ class PlantNode:
     def start(self, t_s: float) -> None:
         """Open a plant period at `t_s`: hold the newest valid voltage, send SENSORS k on a control-period
         boundary and the slow frames due; a lockstep wait for the answer is timed from here."""
+        self._skipped = 0
         self.latch_voltage()
         self._sent_this_period = False
         if self._j % self._divider == 0:
@@ -248,7 +273,12 @@ class PlantNode:
         self._advance()
 
     def skip(self) -> None:
-        """A deadline the scheduler skipped: the machine advances one plant period with the voltage held."""
+        """A deadline the scheduler skipped: the machine advances one plant period with the voltage held.
+        More than `stall_limit_s` skipped in a row is this process's own stall (SIGSTOP, a swapped-out
+        page): the held voltage is stale, so the watchdog trips before integrating any further (0 V)."""
+        self._skipped += 1
+        if self._watchdog_ticks and self._skipped > self._stall_ticks and self.state is NodeState.RUNNING:
+            self.trip(Fault.WATCHDOG)
         self._advance()
         self.overruns += 1
 
@@ -292,14 +322,16 @@ class PlantNode:
         if frame.is_remote_frame or frame.is_extended_id:
             self.counters.count("unknown_id")
             return False
-        result = self.endpoint.receiver.receive(frame.arbitration_id, frame.data)
+        result = self._receiver.receive(frame.arbitration_id, frame.data)
         if result is None:
+            if self._receiver.alarm is not None:
+                self._e2e_alarm()
             return False
         msg, values = result
         if msg is Msg.VOLTAGE:
             return self._take_voltage(values)
         if msg is Msg.HOST_COMMAND:
-            self._command(values["command"])
+            self._command(int(values["command"]))
         elif msg is Msg.HEARTBEAT_CTRL:
             self._controller_state(int(values["state"]))
         return False
@@ -308,22 +340,41 @@ class PlantNode:
         """The controller announces its state (cyclically, and at once on a change): outside RUNNING it only
         answers zero voltage, which an active inverter would apply as a short circuit — so from the next
         period on (as a VOLTAGE frame would) the inverter goes to its safe state, until it is RUNNING again."""
-        self.controller_running = state == NodeState.RUNNING
+        if state == NodeState.FAULT:
+            self._controller_faulted = True
+        self.controller_running = state == NodeState.RUNNING and not self._controller_faulted
         if not self.controller_running:
             self._u_new = (0.0, 0.0)
 
-    def _take_voltage(self, values: tuple) -> bool:
+    def implausible(self, values: tuple) -> str | None:
+        """Why a decoded VOLTAGE (seq_echo, counter, u_α, u_β) must not be applied ("seq", "range"), or None.
+
+        seq: it answers neither the SENSORS frame of this period nor one of the answer window's before it,
+        or a period already answered. range: |u_αβ| beyond the inverter's reach u_dc/√3 (+ rounding): no
+        controller of this bench commands that (they limit to u_dc/√3), so it is no command at all."""
         seq_echo, _, u_alpha, u_beta = values
         age = (self._k_sent - seq_echo) % SEQ_MODULO
-        k_echo = self._k_sent - age
         limit = self._window if self._sent_this_period else self._window - 1
-        if age > limit or k_echo <= self._k_accepted:
-            self._reclassify("seq")
+        if age > limit or self._k_sent - age <= self._k_accepted:
+            return "seq"
+        if math.hypot(u_alpha, u_beta) > self._u_reach:
+            return "range"
+        return None
+
+    def _take_voltage(self, values: tuple) -> bool:
+        why = self.implausible(values)
+        if why is not None:
+            self._receiver.reject(why)
+            if self._receiver.alarm is not None:
+                self._e2e_alarm()
             return False
-        if math.hypot(u_alpha, u_beta) > self.pars.u_dc:
-            self._reclassify("range")
-            return False
-        self._k_accepted = k_echo
+        seq_echo, _, u_alpha, u_beta = values
+        self._k_accepted = self._k_sent - (self._k_sent - seq_echo) % SEQ_MODULO
+        if self._receiver.window_errors >= ERROR_LIMIT:
+            # valid, but amid rejected frames: the period goes on (lockstep) and nothing is applied; a RUNNING
+            # node latches E2E, one in INIT stays there
+            self._e2e_alarm()
+            return True
         if self.plant.frame_loss.lost():
             self.counters.lost += 1
             return True
@@ -334,13 +385,16 @@ class PlantNode:
             self._u_new = (u_alpha, u_beta)
         return True
 
-    def _reclassify(self, kind: str) -> None:
-        """A frame the Receiver passed as ok is rejected by the node: move its count to `kind`."""
-        self.counters.ok -= 1
-        self.counters.count(kind)
+    def _e2e_alarm(self) -> None:
+        """The Receiver's error window filled, or a counter re-synchronised: latch E2E when RUNNING (a node
+        waiting in INIT stays there: it is not started by a frame that arrives amid rejected ones)."""
+        self._receiver.alarm = None
+        if self.state is NodeState.RUNNING:
+            self.trip(Fault.E2E)
 
     def _command(self, command: int) -> None:
         if command in (Command.ENABLE, Command.CLEAR_FAULT):
+            self._controller_faulted = False
             if self.state in (NodeState.FAULT, NodeState.DISABLED):
                 self.faults = Fault(0)
                 self.plant.clear_trip()
@@ -402,6 +456,7 @@ class PlantNode:
         except FrameError:
             self.trip(Fault.NONFINITE)
             return
+        self._challenges[self.k % SEQ_MODULO] = data[0]
         self.endpoint.send(Msg.SENSORS, data)
 
     def integrate(self, dt: float) -> None:

@@ -9,8 +9,9 @@ the cell it was running is retried on a fresh worker and recorded as an "error" 
 worker dies MAX_ATTEMPTS times.  Workers ignore SIGINT: Ctrl-C reaches the parent, which stops them.
 
 DaskEngine: `scheduler` joins a running cluster (tcp://HOST:PORT; its workers must be able to
-import this package), `local_workers` starts a LocalCluster on 127.0.0.1 only, one thread per
-worker process, no dashboard.  At most IN_FLIGHT_PER_WORKER cells per worker are submitted at
+import this package), `local_workers` starts a LocalCluster on 127.0.0.1 only, over TLS with
+temporary credentials (`local_security`), one thread per worker process, no dashboard unless
+`dashboard_address` asks for one.  At most IN_FLIGHT_PER_WORKER cells per worker are submitted at
 a time, so a large campaign never sits in the scheduler's memory.  Dask reschedules the cells of a
 dead worker itself; a cell that kills its workers repeatedly ends as KilledWorker, an "error" row.
 """
@@ -139,10 +140,24 @@ class ProcessPool:
             worker.conn.close()
 
 
+def local_security():
+    """TLS with a temporary self-signed key and certificate, held in memory only (Dask's
+    Security.temporary(), which needs `cryptography`): the scheduler and the workers of --dask-local
+    accept only peers with that certificate, so another local user cannot submit code to them."""
+    from distributed.security import Security
+
+    try:
+        return Security.temporary()
+    except ImportError:
+        raise ConfigError("--dask-local", "TLS for the local cluster needs the `cryptography` package",
+                          "pip install 'pmsm-bench[dask]'") from None
+
+
 class DaskEngine:
     """Cells as Dask tasks on a cluster joined (`scheduler`) or started on 127.0.0.1 (`local_workers`)."""
 
-    def __init__(self, scheduler: str | None = None, local_workers: int | None = None) -> None:
+    def __init__(self, scheduler: str | None = None, local_workers: int | None = None,
+                 dashboard_address: str | None = None, security=None) -> None:
         import logging
 
         option = "--scheduler" if scheduler is not None else "--dask-local"
@@ -154,16 +169,27 @@ class DaskEngine:
         self.cluster = None
         if scheduler is not None:
             try:
-                self.client = Client(scheduler, timeout="10s")
+                self.client = Client(scheduler, timeout="10s", security=security)
             except (OSError, TimeoutError) as exc:
                 raise ConfigError(option, f"no Dask scheduler reachable at {scheduler} ({exc})",
                                   "start one (dask scheduler --host 127.0.0.1) or use --dask-local N") from None
             self.label = f"Dask cluster {scheduler}"
         else:
-            self.cluster = LocalCluster(host="127.0.0.1", n_workers=local_workers, threads_per_worker=1,
-                                        processes=True, dashboard_address=None, silence_logs=logging.ERROR)
+            import dask
+
+            # Dask's HTTP server listens even without a dashboard (health, metrics, info routes on :8787):
+            # without routes it serves nothing; a dashboard only when `dashboard_address` asks for one
+            routes = {} if dashboard_address else {"distributed.scheduler.http.routes": [],
+                                                   "distributed.worker.http.routes": []}
+            with dask.config.set(routes):
+                self.cluster = LocalCluster(host="127.0.0.1", n_workers=local_workers, threads_per_worker=1,
+                                            processes=True, dashboard_address=dashboard_address,
+                                            security=local_security(), protocol="tls://",
+                                            silence_logs=logging.ERROR)
             self.client = Client(self.cluster)
-            self.label = f"Dask LocalCluster on 127.0.0.1, {local_workers} workers"
+            self.label = f"Dask LocalCluster at {self.cluster.scheduler_address} (TLS), {local_workers} workers"
+        #: the scheduler's address (tls://… for --dask-local), for the campaign's log and summary
+        self.address = self.client.scheduler.address
         self.workers = max(1, sum(self.client.nthreads().values()))
 
     def run(self, tasks: Iterable[CellTask]) -> Iterator[tuple[CellTask, dict]]:

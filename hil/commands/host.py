@@ -1,7 +1,8 @@
 """Host commands for a running bench: `set speed`, `enable`, `disable`, `clear`, `status`.
 
 Each opens the bus (--bus, else python-can's configuration, else vcan0; the embedded fallback's virtual bus lives inside the
-`up` process and cannot be reached from another one), sends one HOST_COMMAND and then reads the
+`up` process and cannot be reached from another one), reads the controller's heartbeat for the HOST_COMMAND
+counter it accepts next, sends one HOST_COMMAND with it and then reads the
 controller's CTRL_STATUS until the command shows, then the plant's state for PLANT_SETTLE_S: a plant that
 reports a fault then (a trip the command caused) exits 3, FAULT. A command that does not show within
 `--timeout` exits 3 (FAULT) when the controller was heard in FAULT (it refuses ENABLE until CLEAR_FAULT),
@@ -74,9 +75,18 @@ class Host:
         import can
 
         values = {"command": int(command), "controller": 0, "omega_m_ref": 0.0, **signals}
+        self.codec.set_tx_counter(self.msg.HOST_COMMAND, self.command_counter())
         data = self.codec.encode(self.msg.HOST_COMMAND, values)
         self.bus.send(can.Message(arbitration_id=self.codec.ids[self.msg.HOST_COMMAND], data=data,
                                   is_extended_id=False))
+
+    def command_counter(self) -> int:
+        """The HOST_COMMAND counter the controller accepts next, from its heartbeat (10 Hz; 0 when none is
+        heard within --timeout: a fresh controller expects 0). Replaying a command already carried out
+        therefore fails its counter check (docs/protocol.md)."""
+        heard = self.collect(lambda status: "heartbeat_ctrl" in status)
+        heartbeat = heard.get("heartbeat_ctrl")
+        return 0 if heartbeat is None else int(heartbeat["command_counter"])
 
     def collect(self, until=lambda status: False) -> dict:
         """Decoded status frames by kind/page until `until(status)` holds or the timeout passes."""

@@ -8,8 +8,11 @@ compared.  The scenario (with the run's --set overrides), controller and mode de
 `--mode` replace them and `--set KEY=VALUE` changes one key on top, e.g. to check a gain change against
 a recorded run: `pmsm-bench replay runs/…/bus.blf --set controller.backstepping.k1=900`.
 
-Exit status: 0 every tick agrees within --tolerance-lsb of the wire's resolution; 1 they diverge
-(the first divergent tick is printed); 2 bad input (no such log, no scenario, no frames).
+Exit status: 0 every tick agrees within --tolerance-lsb of the wire's resolution and the log holds the
+whole run; 1 they diverge (the first divergent tick is printed), or INCOMPLETE: the run's report.json
+says it lost log frames or ticks, or the log holds fewer ticks than the report (a cut file)
+(hil.results.completeness.replay_incomplete_reasons; without a report.json a note says that this cannot
+be told); 2 bad input (no such log, no scenario, no frames).
 """
 
 from __future__ import annotations
@@ -88,15 +91,22 @@ def run_replay(args: argparse.Namespace) -> int:
     else:
         result = replay_controller(frames, scenario, node_id=args.node_id, tolerance_lsb=args.tolerance_lsb)
         what = f"controller {scenario.run.controller} of {scenario.path}"
+    from hil.results.completeness import replay_incomplete_reasons
+
     summary = result.summary()
     summary.update(log=str(log), scenario=scenario.path, settings_from=source, figure=None)
+    report = _run_report(log)
+    summary["incomplete"] = replay_incomplete_reasons(report, summary["rows"]) if report else []
+    if not report:
+        summary["notes"] = [*summary["notes"], "no report.json beside the log: whether it holds the whole run "
+                                               "cannot be told"]
     if not args.no_figure:
         summary["figure"] = str(_figure(args, log, result, what))
     if args.json:
         print(json.dumps(summary))
     else:
         print(describe(summary, what))
-    return status.PASSED if result.agree else status.FAILED
+    return status.PASSED if result.agree and not summary["incomplete"] else status.FAILED
 
 
 def _figure(args: argparse.Namespace, log: Path, result, what: str) -> Path:
@@ -119,7 +129,10 @@ def describe(summary: dict, what: str) -> str:
         unit, lsb = summary["units"][name], summary["lsb"][name]
         lines.append(f"  {name:8s} max |Δ| {delta:.6g} {unit} ({delta / lsb:.3g} LSB of {lsb:.6g} {unit})")
     first = summary["first_divergent"]
-    if first is None:
+    if first is None and summary.get("incomplete"):
+        lines.append("  INCOMPLETE: the ticks compared agree, but the log does not vouch for the run:")
+        lines.extend(f"    {reason}" for reason in summary["incomplete"])
+    elif first is None:
         exact = "bit for bit" if summary["bit_exact"] else f"within {summary['tolerance_lsb']:g} LSB"
         lines.append(f"  AGREE: every tick {exact}")
     else:

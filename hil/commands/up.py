@@ -73,6 +73,8 @@ def run_up(args: argparse.Namespace) -> int:
             what = (f"telemetry ({name}) lost from bench time {lost:.3f} s on; what it shipped before is in the recording"
                     if lost is not None else "after it had shipped everything")
             print(f"pmsm-bench up: warning: the telemetry recorder process {stats['recorder_exit']}: {what}", file=sys.stderr)
+    for reason in report.get("incomplete", ()):
+        print(f"pmsm-bench up: INCOMPLETE: {reason}", file=sys.stderr)
     if not args.json:
         print(next_steps(report, out_dir))
     if run.interrupted:
@@ -95,6 +97,8 @@ def next_steps(report: dict, out_dir) -> str:
         lines.append(f"  the CAN log:          {log['path']} (`pmsm-bench replay` it){lost}")
     if report["verdict"] == "FAULT":
         lines.append("  next: the faults above say what tripped; `pmsm-bench simulate` of the same scenario runs it offline")
+    elif report["verdict"] == "INCOMPLETE":
+        lines.append("  next: the INCOMPLETE lines above say what the run did not run or record; run it again")
     elif report["verdict"] == "FAIL":
         lines.append("  next: the failures above name each criterion; compare the controllers with "
                      f"`pmsm-bench simulate {report['scenario']} --compare`")

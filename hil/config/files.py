@@ -50,3 +50,6 @@ def read_toml(path: Path) -> dict[str, Any]:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(str(path), f"not valid TOML: {exc}") from None
+    except RecursionError:  # e.g. 100 000 nested arrays: tomllib recurses once per level
+        raise ConfigError(str(path), "not a scenario: arrays or tables nested too deeply to read",
+                          "a scenario nests tables a few levels deep") from None

@@ -53,7 +53,11 @@ FAULT_TEXT = {
     Fault.RANGE: "voltage outside the wire range",
     Fault.PEER: "plant fault or plant gone",
     Fault.BUS: "the CAN bus failed: {error}",
+    Fault.E2E: "E2E: {alarm}",
 }
+#: lockstep: a RUNNING controller whose plant has sent nothing for this long latches WATCHDOG (the
+#: plant's own lockstep watchdog, plant_emulator.node.NodeCfg.lockstep_timeout_s, is as long)
+PLANT_SILENT_S = 0.5
 
 
 class ControllerNode:
@@ -104,12 +108,16 @@ class ControllerNode:
         self.plant_rx: dict[str, int] = {}
         #: periods served (lockstep: SENSORS answered; real time: ticks run)
         self.periods = 0
+        #: SENSORS frames answered while RUNNING (trace rows actually computed; `rows` is the clock's count)
+        self.answers = 0
         self.deadline_misses = 0
         self.worst_lateness_s = 0.0
         self.stop_event = threading.Event()
         # newest SENSORS: (seq, i_a, i_b, theta_e, omega_m)
         self._sensors: tuple | None = None
         self._sensors_raw = bytearray()
+        #: the CRC byte of the SENSORS frame answered: every VOLTAGE's CRC covers it (drivers.protocol)
+        self.challenge = 0
         self._last_u_alpha = self._last_u_beta = 0.0
         self._fresh = False
         self._stale = 0
@@ -126,6 +134,7 @@ class ControllerNode:
         self._t_wake = 0.0
         self._heard = False
         self._heard_at = 0.0
+        self._receiver = self.endpoint.receiver
 
     @property
     def rows(self) -> int:
@@ -145,11 +154,14 @@ class ControllerNode:
         self._meter.bits += FRAME_BITS[len(msg.data)]
         got = self._receive(msg.arbitration_id, msg.data)
         if got is None:
+            if self._receiver.alarm is not None:
+                self._e2e_alarm()
             return
         kind, values = got
         if kind is Msg.SENSORS:
             self._sensors = values
             self._sensors_raw = msg.data
+            self.challenge = msg.data[0]
             self._fresh = True
         elif kind is Msg.HOST_COMMAND:
             self.command(values)
@@ -253,10 +265,12 @@ class ControllerNode:
 
     # -- the control step ----------------------------------------------------------------------------
 
-    def answer(self, sensors: tuple) -> int | None:
+    def answer(self, sensors: tuple, challenge: int = 0) -> int | None:
         """Answer `sensors` = (seq, i_a, i_b, θ_e, ω_m) now, as a period answers its SENSORS frame
-        (hil.engine.replay feeds a log's frames to the node this way); the trace row, as control_step."""
+        (hil.engine.replay feeds a log's frames to the node this way; `challenge` is that frame's CRC
+        byte); the trace row, as control_step."""
         self._sensors = sensors
+        self.challenge = challenge
         return self.control_step()
 
     def control_step(self) -> int | None:
@@ -285,6 +299,7 @@ class ControllerNode:
             else:
                 self._row_values = self.task.signals.snapshot()
                 self.trace.record(row, t, self._row_values)
+                self.answers += 1
                 self._row_t = t
         self.send_voltage(seq, u_alpha, u_beta)
         return row
@@ -292,10 +307,10 @@ class ControllerNode:
     def send_voltage(self, seq: int, u_alpha: float, u_beta: float) -> None:
         """Encode and send; a value the wire cannot carry trips RANGE and sends zero instead."""
         try:
-            data = self.codec.encode_voltage(seq, u_alpha, u_beta)
+            data = self.codec.encode_voltage(seq, u_alpha, u_beta, self.challenge)
         except Exception as exc:  # FrameError (nan/range) or anything else: never put it on the bus
             self.trip(Fault.RANGE, f"VOLTAGE not encodable ({exc}); sent zero instead")
-            data = self.codec.encode_voltage(seq, 0.0, 0.0)
+            data = self.codec.encode_voltage(seq, 0.0, 0.0, self.challenge)
             u_alpha = u_beta = 0.0
         self._last_u_alpha = u_alpha
         self._last_u_beta = u_beta
@@ -381,7 +396,15 @@ class ControllerNode:
             self._sample_load()
 
     def skip(self) -> None:
-        """A deadline the scheduler skipped: nothing to catch up (the scheduler counts the miss)."""
+        """A deadline the scheduler skipped: nothing to catch up (the scheduler counts the miss). A stall of
+        this process is not tripped here: embedded, it pauses the plant's time too; with the plant in its own
+        process, the plant's watchdog zeroes the voltage and reports it (PEER here)."""
+
+    def _e2e_alarm(self) -> None:
+        """The Receiver's error window filled, or a counter re-synchronised: latch E2E when RUNNING."""
+        alarm, self._receiver.alarm = self._receiver.alarm, None
+        if self.state is NodeState.RUNNING:
+            self.trip(Fault.E2E, FAULT_TEXT[Fault.E2E].format(alarm=alarm))
 
     def poll_s(self, now_s: float) -> float:
         """Lockstep: block at most three periods per read, so silence and a gone plant are seen promptly."""
@@ -390,9 +413,13 @@ class ControllerNode:
     def silence(self, now_s: float) -> bool:
         """Lockstep, no SENSORS yet: after a read that brought no frame at all, the plant is gone when
         `plant_alive()` is False or it has been silent for `peer_timeout_s`; the run then ends (`done`).
+        A RUNNING controller latches WATCHDOG after PLANT_SILENT_S of silence already.
         Never advances without an input (False)."""
         if self._heard:
             return False
+        silent_s = now_s - self._heard_at
+        if silent_s > PLANT_SILENT_S and self.state is NodeState.RUNNING:
+            self.trip(Fault.WATCHDOG, f"plant silent for {silent_s:.2f} s while RUNNING")
         if not self.plant_alive():
             self._plant_gone("plant process gone")
         elif now_s - self._heard_at > self.peer_timeout_s:
@@ -442,9 +469,11 @@ class ControllerNode:
         """Control metrics over the recorded ticks plus bus counters, faults and (real time) loop timing."""
         columns = self.trace.view()
         ep = self.endpoint
-        return bus_run_report(
+        report = bus_run_report(
             controller=self.task.controller_name,
             metrics=scenario_metrics(self.scenario, columns) if self.trace.rows >= 2 else {},
             ticks=self.trace.rows, controller_rx=ep.counters.as_dict(), plant_rx=self.plant_rx,
             tx_errors=ep.tx_errors, rx_errors=ep.rx_errors, bus=self.monitor.snapshot(), state=self.state.name,
             faults=self.fault_log, timing=None if self._loop_stats is None else self._loop_stats.summary())
+        report["ticks_answered"] = self.answers  # hil.results.completeness: rows the clock counted but never computed
+        return report

@@ -247,7 +247,7 @@ def replay_controller(frames: Sequence[LoggedFrame], scenario: Scenario, *, cont
     ids = {msg: codec.ids[msg] for msg in CONTROLLER_CONSUMES}
     notes = [f"controller {node.task.controller_name}, started "
              f"{'RUNNING' if first_state is NodeState.RUNNING else 'DISABLED'} (the node's first state report)"]
-    accepted: dict[int, tuple[int, tuple]] = {}  # seq → (index of the accepted SENSORS frame, values)
+    accepted: dict[int, tuple[int, tuple, int]] = {}  # seq → (index of the accepted SENSORS frame, values, CRC byte)
     n_accepted = 0
     answered = -1
     ks: list[int] = []
@@ -261,7 +261,8 @@ def replay_controller(frames: Sequence[LoggedFrame], scenario: Scenario, *, cont
         if kind is Msg.SENSORS:
             got = sensors_receiver.receive(ids[kind], frame.data)
             if got is not None:
-                accepted[got[1][0]] = (n_accepted, got[1])
+                accepted[got[1][0]] = (n_accepted, got[1], frame.data[0])
+                codec.voltage_challenges[got[1][0]] = frame.data[0]  # the logged answers' CRC covers it
                 n_accepted += 1
         elif kind in ids:
             node.handle(can.Message(arbitration_id=ids[kind], data=frame.data, is_extended_id=False))
@@ -270,11 +271,11 @@ def replay_controller(frames: Sequence[LoggedFrame], scenario: Scenario, *, cont
                 seq_echo, _, u_alpha, u_beta = codec.decode_voltage(frame.data)
             except Exception:  # noqa: BLE001 - not a frame the node sent
                 continue
-            index, sensors = accepted.get(seq_echo, (-1, None))
+            index, sensors, challenge = accepted.get(seq_echo, (-1, None, 0))
             if sensors is None or index <= answered:
                 continue  # a repeated answer (lockstep resend, zero at shutdown, watchdog zero)
             answered = index
-            row = node.answer(sensors)
+            row = node.answer(sensors, challenge)
             _, _, u_alpha_r, u_beta_r = codec.decode_voltage(bus.take())
             ks.append(node.k)
             rows.append(row)
@@ -357,7 +358,7 @@ def replay_plant(frames: Sequence[LoggedFrame], scenario: Scenario, *, node_id: 
         notes.append(f"the log starts at period {ks[0]}: the plant emulator starts at period 0, "
                      "so its SENSORS are compared from there on as if the log had started the run")
     run = _plant_lockstep if mode == "lockstep" else _plant_realtime
-    sent = run(node, bus, groups, len(ks))
+    sent = run(node, bus, groups, logged_frames)
     decode = codec.decode_sensors
     missing = (math.nan,) * len(SENSOR_SIGNALS)
     logged = np.array([decode(f.data)[1:] for f in logged_frames], dtype=float)
@@ -368,7 +369,14 @@ def replay_plant(frames: Sequence[LoggedFrame], scenario: Scenario, *, node_id: 
                       np.ones(len(ks), dtype=bool), tolerance_lsb, tuple(notes))
 
 
-def _plant_lockstep(node, bus: _LogBus, groups: list[list[LoggedFrame]], n_periods: int) -> list[bytes | None]:
+def _logged_challenge(node, sensors: LoggedFrame) -> None:
+    """The logged VOLTAGE answered the logged SENSORS frame: its CRC byte is the challenge of that seq
+    (not the replayed plant's own frame, which may differ by an LSB)."""
+    node.codec.voltage_challenges[sensors.data[1] & 0x0F] = sensors.data[0]
+
+
+def _plant_lockstep(node, bus: _LogBus, groups: list[list[LoggedFrame]],
+                    logged: list[LoggedFrame]) -> list[bytes | None]:
     """hil.engine.loops.run_lockstep without the waiting: start (hold, SENSORS k), the frames logged up to
     SENSORS k+1 (the first valid VOLTAGE k ends the wait), one period with the voltage held.
     Returns the SENSORS frame of each period (None where the plant sent none)."""
@@ -376,8 +384,9 @@ def _plant_lockstep(node, bus: _LogBus, groups: list[list[LoggedFrame]], n_perio
     bus.release(groups[0])
     ts = node.cfg.ts_s
     sent = []
-    for k in range(n_periods):
+    for k in range(len(logged)):
         node.start(k * ts)
+        _logged_challenge(node, logged[k])
         sent.append(bus.take())
         bus.release(groups[k + 1])
         if not node.read(0.0) and node.state is NodeState.RUNNING:
@@ -386,7 +395,8 @@ def _plant_lockstep(node, bus: _LogBus, groups: list[list[LoggedFrame]], n_perio
     return sent
 
 
-def _plant_realtime(node, bus: _LogBus, groups: list[list[LoggedFrame]], n_periods: int) -> list[bytes | None]:
+def _plant_realtime(node, bus: _LogBus, groups: list[list[LoggedFrame]],
+                    logged: list[LoggedFrame]) -> list[bytes | None]:
     """hil.engine.loops.FixedPeriodTick without the clock: the frames logged before SENSORS k are in at
     plant tick k·divider; every tick reads the newest valid VOLTAGE, then start (hold, SENSORS on a
     control-period boundary) and update (tick-count watchdog, one plant period).
@@ -396,12 +406,13 @@ def _plant_realtime(node, bus: _LogBus, groups: list[list[LoggedFrame]], n_perio
     dt = cfg.plant_period_s
     node.begin_fixed_period()
     sent = []
-    for k in range(n_periods):
+    for k in range(len(logged)):
         bus.release(groups[k])
         for i in range(divider):
             node.read(0.0)
             node.start((k * divider + i) * dt)
             if i == 0:
+                _logged_challenge(node, logged[k])
                 sent.append(bus.take())
             node.update()
     return sent

@@ -26,9 +26,10 @@ CRITERIA = {
 #: misses more than 1 % of its deadlines does not hold its period (max_lateness_p99_us is there to tighten it)
 REALTIME_DEFAULTS = {"max_deadline_miss_fraction": 0.01}
 
-#: the verdict of a run: passed its criteria / ran but failed one / a fault latched or a process died /
-#: ended early by a signal (not judged: the ticks it ran are reported, not a pass or a fail)
-VERDICTS = ("PASS", "FAIL", "FAULT", "INTERRUPTED")
+#: the verdict of a run: passed its criteria / ran but failed one / did not run or see all it planned
+#: (hil.results.completeness) / ended early by a signal (not judged: the ticks it ran are reported) /
+#: a fault latched or a process died. Ranked in reverse: FAULT is never hidden by another verdict.
+VERDICTS = ("PASS", "FAIL", "INCOMPLETE", "INTERRUPTED", "FAULT")
 
 #: criteria that only mean something for one controller (the command filter is the backstepping law's)
 ONLY_FOR = {"max_e1_over_w1": "backstepping"}
@@ -60,10 +61,12 @@ def effective_criteria(criteria: Mapping[str, float], mode: str) -> dict[str, fl
     return out
 
 
-def verdict(failures: list[str], faults: list[str], interrupted: bool) -> str:
-    """One of VERDICTS: INTERRUPTED before FAULT before FAIL before PASS."""
-    if interrupted:
-        return "INTERRUPTED"
+def verdict(failures: list[str], faults: list[str], interrupted: bool, incomplete: list[str] = ()) -> str:
+    """One of VERDICTS: FAULT before INTERRUPTED before INCOMPLETE before FAIL before PASS."""
     if faults:
         return "FAULT"
+    if interrupted:
+        return "INTERRUPTED"
+    if incomplete:
+        return "INCOMPLETE"
     return "FAIL" if failures else "PASS"

@@ -233,6 +233,7 @@ def run_bench(scenario: Scenario, spec: str, embedded: bool, out_dir: Path, *, n
     from hil.clock.scheduler import FixedPeriodScheduler
     from hil.engine.controller_node import CONSUMES, ControllerNode
     from hil.engine.loops import await_first_sensors, collect_status, run_fixed_period, run_lockstep
+    from hil.results.completeness import incomplete_reasons
     from hil.results.verdict import effective_criteria, evaluate, verdict
     from hil.session.outputs import write_report
     from hil.telemetry.run import RunTelemetry
@@ -300,6 +301,7 @@ def run_bench(scenario: Scenario, spec: str, embedded: bool, out_dir: Path, *, n
         report["faults"].append(died)
     report.update(_truth_metrics(scenario, node, plant.truth(), bool(report["faults"])))
     report["ticks_planned"] = scenario.run.n_ticks
+    report["incomplete"] = [] if interrupted else incomplete_reasons(report)
     report["deadline_miss_fraction"] = report["deadline_misses"] / max(report["ticks"], 1)
     report["interrupted"] = bool(interrupted)
     report["criteria"] = criteria = effective_criteria(scenario.criteria, scenario.run.mode)
@@ -310,7 +312,7 @@ def run_bench(scenario: Scenario, spec: str, embedded: bool, out_dir: Path, *, n
     else:
         failures = ["no control ticks recorded"]
     report["failures"] = failures
-    report["verdict"] = verdict(failures, report["faults"], bool(interrupted))
+    report["verdict"] = verdict(failures, report["faults"], bool(interrupted), report["incomplete"])
     report["passed"] = report["verdict"] == "PASS"
     if figures and report["ticks"] >= 2:
         from hil.telemetry.figures import run_from_columns, write_figures

@@ -4,11 +4,20 @@
 ``runs/<scenario>-<label>-<YYYYmmdd-HHMMSS>`` with ``-2``, ``-3``, … appended when that name is
 taken — `mkdir` is the atomic claim, so two runs started in the same second never share a folder)
 and removes it again if the run fails before writing anything into it (a bus that cannot be
-opened, bad input found late), so failed starts leave no empty folders behind.
+opened, bad input found late), so failed starts leave no empty folders behind. `--out` never
+follows a symbolic link: a link as the folder, or as report.json inside it, is refused (exit 2).
+
+`write_report` survives a full disk or an unwritable folder: the report then goes to
+FALLBACK_DIR (the system's temporary folder unless PMSM_BENCH_FALLBACK_DIR names another), the
+storage error is printed on stderr with both paths and kept in `STORAGE_ERRORS`, and the command
+still exits with the run's verdict.
 """
 
 from __future__ import annotations
 
+import os
+import sys
+import tempfile
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -18,13 +27,27 @@ from hil.errors import ConfigError
 from hil.results.report import to_json
 
 RUNS = Path("runs")
+#: storage errors met by write_report in this process (the command's last lines name them)
+STORAGE_ERRORS: list[str] = []
+
+
+def fallback_dir() -> Path:
+    """Where a report goes when its run folder cannot take it."""
+    return Path(os.environ.get("PMSM_BENCH_FALLBACK_DIR") or tempfile.gettempdir()) / "pmsm-bench-reports"
 
 
 def claim_run_dir(out: str | Path | None, scenario, label: str) -> Path:
     """Create the run's folder and return it; an explicit `out` may already exist (the user chose it)."""
     if out is not None:
         path = Path(out)
+        if path.is_symlink():
+            raise ConfigError("--out", f"{path} is a symbolic link (to {os.readlink(path)}); a run never writes "
+                                       "through one", "give the real folder")
         _mkdir(path, exist_ok=True, key="--out")
+        for name in ("report.json",):
+            if (path / name).is_symlink():
+                raise ConfigError("--out", f"{path / name} is a symbolic link; a run never writes through one",
+                                  "remove it or choose another --out")
         return path
     base = RUNS / f"{Path(scenario.path).stem}-{label}-{time.strftime('%Y%m%d-%H%M%S')}"
     for n in range(1, 10_000):
@@ -62,7 +85,43 @@ def run_dir(out: str | Path | None, scenario, label: str) -> Iterator[Path]:
 
 
 def write_report(out_dir: Path, report: dict) -> Path:
-    """Write `report` as out_dir/report.json (one JSON object and a newline); returns the path."""
+    """Write `report` as out_dir/report.json (one JSON object and a newline, never through a symbolic
+    link); returns the path. When the folder cannot take it (full disk, read-only, permissions) the
+    report goes to fallback_dir() instead and the storage error is printed and kept (module docstring)."""
+    text = (to_json(report) + "\n").encode()
     path = out_dir / "report.json"
-    path.write_text(to_json(report) + "\n")
-    return path
+    try:
+        _write_new(path, text)
+        return path
+    except OSError as exc:
+        error = f"cannot write {path}: {exc.strerror or exc}"
+    fallback = fallback_dir() / f"{out_dir.name or 'run'}-{time.strftime('%Y%m%d-%H%M%S')}-{os.getpid()}-report.json"
+    try:
+        fallback.parent.mkdir(parents=True, exist_ok=True)
+        _write_new(fallback, text)
+    except OSError as exc:
+        error += f"; the fallback {fallback} failed too: {exc.strerror or exc}"
+        fallback = None
+    message = f"storage error: {error}" + (f"; the report is in {fallback}" if fallback else "; no report was kept")
+    STORAGE_ERRORS.append(message)
+    print(f"pmsm-bench: {message}", file=sys.stderr)
+    return fallback or path
+
+
+def _write_new(path: Path, data: bytes) -> None:
+    """Write `data` to `path` (replacing a regular file, refusing a symbolic link) and fsync it, so a
+    full disk shows here and not later; a partial file is removed."""
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | os.O_NOFOLLOW | getattr(os, "O_CLOEXEC", 0), 0o644)
+    try:
+        view = memoryview(data)
+        while view:
+            view = view[os.write(fd, view):]
+        os.fsync(fd)
+    except OSError:
+        os.close(fd)
+        try:
+            os.unlink(path)
+        except OSError:
+            pass
+        raise
+    os.close(fd)

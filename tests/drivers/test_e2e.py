@@ -1,7 +1,7 @@
 """E2E protection: CRC-8 SAE J1850 and the rolling-counter tracker."""
 
 import pytest
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from drivers.e2e import CounterTracker, crc8_j1850, data_id_crc, e2e_crc, protect
@@ -49,19 +49,45 @@ def test_data_id_out_of_range_rejected():
 
 def test_counter_tracker_verdicts():
     tracker = CounterTracker(max_delta=4)
-    verdicts = [tracker.check(c) for c in (5, 6, 6, 9, 10, 2, 3, 3, 15, 0)]
-    # 10 -> 2 is delta 8 > 4: stale, and 2 -> 3 is ok again (resynchronised); 3 -> 15 is delta 12: stale.
-    assert verdicts == ["ok", "ok", "repeated", "lost:2", "ok", "stale", "ok", "repeated", "stale", "ok"]
-    assert (tracker.ok, tracker.repeated, tracker.stale, tracker.lost) == (6, 2, 2, 2)
+    verdicts = [tracker.check(c) for c in (5, 6, 6, 9, 10, 2, 11, 15, 0)]
+    # 10 -> 2 is delta 8 > 4: stale, and 11 still counts from 10 (a rejected frame never moves the window);
+    # 11 -> 15 is delta 4: 3 lost; 15 -> 0 ok.
+    assert verdicts == ["ok", "ok", "repeated", "lost:2", "ok", "stale", "ok", "lost:3", "ok"]
+    assert (tracker.ok, tracker.repeated, tracker.stale, tracker.lost, tracker.resyncs) == (7, 1, 1, 5, 0)
 
 
-def test_counter_tracker_wraps_and_resets():
-    tracker = CounterTracker()
-    assert [tracker.check(c % 16) for c in range(40)] == ["ok"] * 40
-    tracker.reset()
-    assert tracker.check(7) == "ok"
-    assert tracker.check(7 + 8) == "lost:7"
-    assert tracker.check((15 + 9) % 16) == "stale"
+def test_a_copy_after_a_stale_frame_is_still_a_repeat():
+    # Issue #20: the window used to take every counter as its new reference, so after one rejected stale
+    # frame an exact copy of the frame accepted last came out "ok" (and moved the controller's clock).
+    tracker = CounterTracker(max_delta=4)
+    assert [tracker.check(c) for c in (5, 6, 1, 6, 6, 14, 6)] == ["ok", "ok", "stale", "repeated", "repeated",
+                                                                  "stale", "repeated"]
+    assert tracker.ok == 2 and tracker.last == 6
+
+
+def test_a_restarted_sender_is_taken_back_after_a_run_of_in_sequence_frames():
+    tracker = CounterTracker(max_delta=4, resync_frames=3)
+    assert [tracker.check(c) for c in (5, 6, 12, 13, 14, 15)] == ["ok", "ok", "stale", "stale", "resync", "ok"]
+    assert tracker.resyncs == 1
+
+
+@given(st.lists(st.integers(0, 15), min_size=1, max_size=40), st.integers(1, 15))
+@settings(deadline=None)
+def test_copies_of_frames_never_resynchronise_the_window(history, copies):
+    # Whatever frames came before, replaying copies of one frame is accepted at most once.
+    tracker = CounterTracker(max_delta=4)
+    for c in history:
+        tracker.check(c)
+    copy = history[len(history) // 2]
+    accepted = [tracker.check(copy) for _ in range(copies)]
+    assert sum(v == "ok" or v.startswith("lost") for v in accepted) <= 1
+    assert "resync" not in accepted
+
+
+def test_a_tracker_that_expects_a_counter_accepts_only_that_one_first():
+    tracker = CounterTracker(max_delta=3, expect=0)
+    assert [tracker.check(c) for c in (15, 0, 0, 1)] == ["repeated", "ok", "repeated", "ok"]
+    assert tracker.expected() == 2
 
 
 @pytest.mark.parametrize("bad", [0, 16])

@@ -97,11 +97,17 @@ def test_voltage_fast_path_byte_identical_to_cantools(data):
     for _ in range(sent_before):
         codec.encode_voltage(0, 0.0, 0.0)
     values["counter"] = sent_before % 16
-    fast = codec.encode_voltage(values["seq_echo"], values["u_alpha"], values["u_beta"])
-    reference = protect(codec.ids[Msg.VOLTAGE], message.encode({"crc": 0, **values}, strict=True))
+    challenge = data.draw(st.integers(0, 255), label="challenge")
+    fast = codec.encode_voltage(values["seq_echo"], values["u_alpha"], values["u_beta"], challenge)
+    reference = protect(codec.ids[Msg.VOLTAGE], message.encode({"crc": 0, **values}, strict=True), challenge)
     assert fast == reference
     expected = message.decode(reference, decode_choices=False)
+    codec.voltage_challenges[values["seq_echo"]] = challenge
     assert codec.decode_voltage(fast) == tuple(expected[name] for name in VOLTAGE_FIELDS)
+    codec.voltage_challenges[values["seq_echo"]] = challenge ^ 1  # an answer to another SENSORS frame
+    with pytest.raises(FrameError) as info:
+        codec.decode_voltage(fast)
+    assert info.value.kind == "crc"
 
 
 @given(st.data())
@@ -181,15 +187,15 @@ def test_bad_voltage_raises_and_does_not_consume_a_counter(u_alpha, u_beta, kind
 def test_generic_encode_errors():
     codec = Codec()
     with pytest.raises(FrameError) as info:
-        codec.encode(Msg.HEARTBEAT_PLANT, {"state": 9, "faults": 0})
+        codec.encode(Msg.HEARTBEAT_PLANT, {"state": 9, "faults": 0, "command_counter": 0})
     assert (info.value.kind, info.value.signal) == ("range", "state")
     with pytest.raises(FrameError, match="non-finite") as info:
         codec.encode(Msg.HOST_COMMAND, {"command": Command.SET_SPEED, "controller": 0, "omega_m_ref": math.nan})
     assert info.value.kind == "nan"
     with pytest.raises(ValueError, match="set by the codec"):
-        codec.encode(Msg.HEARTBEAT_PLANT, {"state": 1, "faults": 0, "counter": 3})
+        codec.encode(Msg.HEARTBEAT_PLANT, {"state": 1, "faults": 0, "command_counter": 0, "counter": 3})
     with pytest.raises(ValueError, match="no signal 'speed'"):
-        codec.encode(Msg.HEARTBEAT_PLANT, {"state": 1, "faults": 0, "speed": 3})
+        codec.encode(Msg.HEARTBEAT_PLANT, {"state": 1, "faults": 0, "command_counter": 0, "speed": 3})
     with pytest.raises(ValueError, match="HEARTBEAT_PLANT"):
         codec.encode(Msg.HEARTBEAT_PLANT, {"state": 1})
     with pytest.raises(ValueError, match="missing signals"):
@@ -204,7 +210,7 @@ def test_generic_encode_errors():
     with pytest.raises(FrameError, match="not one of") as info:
         codec.encode(Msg.HOST_COMMAND, {"command": 2.5, "controller": 0, "omega_m_ref": 0.0})
     with pytest.raises(TypeError, match="expected a number"):
-        codec.encode(Msg.HEARTBEAT_PLANT, {"state": "RUNNING", "faults": 0})
+        codec.encode(Msg.HEARTBEAT_PLANT, {"state": "RUNNING", "faults": 0, "command_counter": 0})
 
 
 def test_encode_page_takes_a_pages_signals_from_a_superset():
@@ -264,13 +270,23 @@ def test_receiver_classifies_a_stream():
     assert plant_rx.counters.received == len(sequence)
 
 
-def test_host_commands_are_not_sequence_checked():
+def test_host_commands_continue_the_nodes_count_and_a_captured_one_replayed_is_rejected():
+    # Each `pmsm-bench enable` is a new process: it takes the counter the node announces in its heartbeat.
     controller_rx = Receiver(CODEC, consumes=(Msg.HOST_COMMAND,))
-    for _ in range(3):  # each `pmsm-bench enable` is a new process with a fresh counter
-        frame = Codec().encode(Msg.HOST_COMMAND, {"command": Command.ENABLE, "controller": 0, "omega_m_ref": 0.0})
+    sent = []
+    for command in (Command.ENABLE, Command.CLEAR_FAULT, Command.DISABLE):
+        host = Codec()
+        host.set_tx_counter(Msg.HOST_COMMAND, controller_rx.command_counter())
+        frame = host.encode(Msg.HOST_COMMAND, {"command": command, "controller": 0, "omega_m_ref": 0.0})
         msg, values = controller_rx.receive(CODEC.ids[Msg.HOST_COMMAND], frame)
-        assert values["command"] == Command.ENABLE
-    assert Msg.HOST_COMMAND not in controller_rx.trackers
+        assert values["command"] == command
+        sent.append(frame)
+    assert controller_rx.command_counter() == 3
+    for frame in sent:  # issue #20: a captured CLEAR (or any command) replayed is not carried out again
+        assert controller_rx.receive(CODEC.ids[Msg.HOST_COMMAND], frame) is None
+    assert controller_rx.counters.counter == 3
+    fresh_process = Codec().encode(Msg.HOST_COMMAND, {"command": Command.ENABLE, "controller": 0, "omega_m_ref": 0.0})
+    assert controller_rx.receive(CODEC.ids[Msg.HOST_COMMAND], fresh_process) is None  # counter 0 again
 
 
 @pytest.mark.parametrize("node", range(64))
@@ -288,7 +304,7 @@ def test_stuck_frame_is_never_accepted_twice(node, fill):
 
 
 def test_decoded_enums_are_plain_ints():
-    frame = CODEC.encode(Msg.HEARTBEAT_PLANT, {"state": NodeState.RUNNING, "faults": 0})
+    frame = CODEC.encode(Msg.HEARTBEAT_PLANT, {"state": NodeState.RUNNING, "faults": 0, "command_counter": 0})
     state = CODEC.decode(Msg.HEARTBEAT_PLANT, frame)["state"]
     assert type(state) is int and NodeState(state) is NodeState.RUNNING
 

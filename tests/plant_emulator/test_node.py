@@ -174,15 +174,15 @@ def node(buses):
 def test_bad_frames_are_counted_per_kind_and_never_applied(node):
     ctrl = Codec(1)
     vid = ctrl.ids[Msg.VOLTAGE]
-    good = ctrl.encode_voltage(0, 100.0, -50.0)  # counter 0
+    good = ctrl.encode_voltage(0, 100.0, -50.0, node.codec.voltage_challenges[0])  # counter 0
     bad_crc = bytes([good[0] ^ 0x5A]) + good[1:]
     cases = [
         (frame(vid, good[:5]), "dlc"),
         (frame(vid, bad_crc), "crc"),
         (frame(0x7FF, good), "unknown_id"),
         (frame(vid, good, is_extended_id=True), "unknown_id"),
-        (frame(vid, ctrl.encode_voltage(5, 100.0, -50.0)), "seq"),  # answers a period never sent
-        (frame(vid, ctrl.encode_voltage(0, 600.0, 0.0)), "range"),  # |u| > u_dc
+        (frame(vid, ctrl.encode_voltage(5, 100.0, -50.0, node.codec.voltage_challenges[5])), "seq"),  # answers a period never sent
+        (frame(vid, ctrl.encode_voltage(0, 320.0, 0.0, node.codec.voltage_challenges[0])), "range"),  # |u| > u_dc/√3
     ]
     for msg, kind in cases:
         before = node.counters.as_dict()
@@ -192,13 +192,13 @@ def test_bad_frames_are_counted_per_kind_and_never_applied(node):
         assert sum(after.values()) - after["lost"] == sum(before.values()) - before["lost"] + 1
         node.latch_voltage()
         assert (node.u_alpha, node.u_beta) == (0.0, 0.0) and node.state is NodeState.INIT
-    fresh = ctrl.encode_voltage(0, 100.0, -50.0)
+    fresh = ctrl.encode_voltage(0, 100.0, -50.0, node.codec.voltage_challenges[0])
     assert node.handle(frame(vid, fresh)) is True
     node.latch_voltage()
     assert (node.u_alpha, node.u_beta) == (100.0, -50.0) and node.state is NodeState.RUNNING
     assert node.handle(frame(vid, fresh)) is False  # the same frame again: repeated counter
     assert node.counters.counter == 1
-    assert node.handle(frame(vid, ctrl.encode_voltage(0, 1.0, 1.0))) is False  # a second answer to seq 0
+    assert node.handle(frame(vid, ctrl.encode_voltage(0, 1.0, 1.0, node.codec.voltage_challenges[0]))) is False  # a second answer to seq 0
     assert node.counters.seq == 2
     assert node.counters.ok == 1
     node.latch_voltage()
@@ -309,8 +309,10 @@ def realtime_node(plant_bus, divider=1, watchdog_periods=3):
     return n, FixedPeriodTick(n)
 
 
-def answer(ctrl_bus, codec, seq, u=(50.0, 0.0)):
-    ctrl_bus.send(frame(codec.ids[Msg.VOLTAGE], codec.encode_voltage(seq, *u)))
+def answer(ctrl_bus, codec, node, seq, u=(50.0, 0.0)):
+    """A VOLTAGE answering SENSORS `seq`, its CRC over that frame's CRC byte (the plant's challenge)."""
+    challenge = node.codec.voltage_challenges[seq % 16]
+    ctrl_bus.send(frame(codec.ids[Msg.VOLTAGE], codec.encode_voltage(seq, *u, challenge)))
 
 
 def sensors_seqs(ctrl_bus, codec):
@@ -329,14 +331,14 @@ def test_realtime_newest_voltage_from_the_next_plant_period_and_watchdog(buses):
     node, tick = realtime_node(plant_bus, watchdog_periods=3)
     tick(0, 0.0)
     assert sensors_seqs(ctrl_bus, codec) == [0]
-    answer(ctrl_bus, codec, 0, (10.0, 0.0))
+    answer(ctrl_bus, codec, node, 0, (10.0, 0.0))
     tick(1, 1e-3)
     assert node.state is NodeState.RUNNING and node.u_alpha == 10.0
-    answer(ctrl_bus, codec, 0, (99.0, 0.0))  # a second answer to SENSORS 0: rejected
-    answer(ctrl_bus, codec, 1, (20.0, 0.0))
+    answer(ctrl_bus, codec, node, 0, (99.0, 0.0))  # a second answer to SENSORS 0: rejected
+    answer(ctrl_bus, codec, node, 1, (20.0, 0.0))
     tick(2, 2e-3)
     assert node.u_alpha == 20.0 and node.counters.seq == 1
-    answer(ctrl_bus, codec, 1 - 3 % 16, (5.0, 0.0))  # too old for the window
+    answer(ctrl_bus, codec, node, 1 - 3 % 16, (5.0, 0.0))  # too old for the window
     for j in (3, 4):
         tick(j, j * 1e-3)
         assert node.state is NodeState.RUNNING
@@ -351,7 +353,7 @@ def test_realtime_late_answer_within_the_window_is_applied(buses):
     node, tick = realtime_node(plant_bus)
     for j in range(3):
         tick(j, j * 1e-3)
-    answer(ctrl_bus, codec, 1, (30.0, 0.0))  # answers SENSORS 1 while SENSORS 2 is out: age 1
+    answer(ctrl_bus, codec, node, 1, (30.0, 0.0))  # answers SENSORS 1 while SENSORS 2 is out: age 1
     tick(3, 3e-3)
     assert node.state is NodeState.RUNNING and node.u_alpha == 30.0
 

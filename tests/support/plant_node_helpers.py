@@ -80,13 +80,13 @@ class ScriptedController:
         ids = self.codec.ids
         fid = frame.arbitration_id
         if fid == ids[Msg.SENSORS]:
-            self._answer(self.codec.decode_sensors(frame.data))
+            self._answer(self.codec.decode_sensors(frame.data), frame.data[0])
         elif fid == ids[Msg.PLANT_STATUS]:
             self.status.append(self.codec.decode(Msg.PLANT_STATUS, frame.data))
         elif fid == ids[Msg.HEARTBEAT_PLANT]:
             self.heartbeats.append(self.codec.decode(Msg.HEARTBEAT_PLANT, frame.data))
 
-    def _answer(self, sensors: tuple) -> None:
+    def _answer(self, sensors: tuple, challenge: int) -> None:
         seq = sensors[0]
         if seq == self._last_seq:  # a repeated hand-shake frame: already answered
             return
@@ -95,7 +95,7 @@ class ScriptedController:
         if self.answer_periods is not None and self.answers >= self.answer_periods:
             return
         u_alpha, u_beta = self.script(len(self.sensors) - 1)
-        data = self.codec.encode_voltage(seq, u_alpha, u_beta)
+        data = self.codec.encode_voltage(seq, u_alpha, u_beta, challenge)
         self.bus.send(can.Message(arbitration_id=self.codec.ids[Msg.VOLTAGE], data=data, is_extended_id=False))
         self.answers += 1
 

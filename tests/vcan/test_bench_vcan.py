@@ -226,13 +226,23 @@ def _host(*args: str) -> subprocess.CompletedProcess:
 
 
 def _inject_plant_fault(codec: Codec) -> None:
-    """HEARTBEAT_PLANT frames reporting OVERCURRENT, one per counter value, so one passes the counter check."""
+    """A HEARTBEAT_PLANT frame reporting OVERCURRENT with the counter after the plant's last one (read off the
+    bus), so it passes the counter check; the plant's own next heartbeat is then a repeat, which is harmless."""
     sender = Codec(1)
-    with can.Bus(interface="socketcan", channel="vcan0") as bus:
-        for _ in range(16):
-            data = sender.encode(Msg.HEARTBEAT_PLANT, {"state": int(NodeState.FAULT), "faults": int(Fault.OVERCURRENT)})
-            bus.send(can.Message(arbitration_id=codec.ids[Msg.HEARTBEAT_PLANT], data=data, is_extended_id=False))
-            time.sleep(0.01)
+    hid = codec.ids[Msg.HEARTBEAT_PLANT]
+    with can.Bus(interface="socketcan", channel="vcan0",
+                 can_filters=[{"can_id": hid, "can_mask": 0x7FF}]) as bus:
+        deadline = time.monotonic() + 30.0
+        while time.monotonic() < deadline:
+            frame = bus.recv(1.0)
+            if frame is not None and frame.arbitration_id == hid:
+                break
+        else:
+            pytest.fail("no HEARTBEAT_PLANT heard within 30 s")
+        sender.set_tx_counter(Msg.HEARTBEAT_PLANT, (frame.data[1] + 1) % 16)
+        data = sender.encode(Msg.HEARTBEAT_PLANT, {"state": int(NodeState.FAULT), "faults": int(Fault.OVERCURRENT),
+                                                   "command_counter": 0})
+        bus.send(can.Message(arbitration_id=hid, data=data, is_extended_id=False))
 
 
 def test_host_commands_steer_a_running_bench(tmp_path):

@@ -55,11 +55,12 @@ def plant_cmd(channel: str, *args: str) -> list[str]:
     return [sys.executable, "-m", "plant_emulator", "--bus", f"socketcan:{channel}", "--json", *args]
 
 
-def voltage_bytes(codec: Codec, seq_echo: int, counter: int, u_alpha: float, u_beta: float) -> bytes:
-    """A VOLTAGE frame with an explicit rolling counter (cantools encode + E2E CRC)."""
+def voltage_bytes(codec: Codec, seq_echo: int, counter: int, u_alpha: float, u_beta: float, challenge: int) -> bytes:
+    """A VOLTAGE frame with an explicit rolling counter (cantools encode + E2E CRC over the challenge: the
+    CRC byte of the SENSORS frame it answers)."""
     raw = codec.message(Msg.VOLTAGE).encode({"crc": 0, "counter": counter, "seq_echo": seq_echo % 16,
                                               "u_alpha": u_alpha, "u_beta": u_beta})
-    return protect(codec.ids[Msg.VOLTAGE], raw)
+    return protect(codec.ids[Msg.VOLTAGE], raw, challenge)
 
 
 def check_running(proc: subprocess.Popen, deadline: float, what: str) -> None:
@@ -93,7 +94,7 @@ def lockstep(tmp_path_factory):
                                           "--duration", str(LOCKSTEP_PERIODS * 1e-3), "--lockstep-timeout", "30",
                                           "--trace", str(trace_path)),
                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
-        sensors, injected = [], 0
+        sensors, injected, crc_bytes = [], 0, []
         counter, last_seq = 0, None
         deadline = time.monotonic() + STARTUP_S
         while len(sensors) < LOCKSTEP_PERIODS:
@@ -107,23 +108,24 @@ def lockstep(tmp_path_factory):
             last_seq = values[0]
             k = len(sensors)
             sensors.append(values)
+            crc_bytes.append(frame.data[0])
             if k in INJECT_AT:
-                good_crc = voltage_bytes(codec, k, counter, BAD_U, 0.0)
+                good_crc = voltage_bytes(codec, k, counter, BAD_U, 0.0, frame.data[0])
                 bad = {
                     "crc": bytes([good_crc[0] ^ 0xA5]) + good_crc[1:],
                     "dlc": good_crc[:4],
-                    "counter": voltage_bytes(codec, k, (counter - 1) % 16, BAD_U, 0.0),  # repeats the last one
+                    "counter": voltage_bytes(codec, k, (counter - 1) % 16, BAD_U, 0.0, frame.data[0]),  # repeats the last one
                 }
                 for data in bad.values():
                     subprocess.run([cansend, channel, f"{vid:03X}#{data.hex().upper()}"], check=True)
                     injected += 1
                 # a fresh counter but the wrong period: consumes `counter`, the answer uses the next one
-                wrong_seq = voltage_bytes(codec, k + 5, counter, BAD_U, 0.0)
+                wrong_seq = voltage_bytes(codec, k + 5, counter, BAD_U, 0.0, crc_bytes[k + 5 - 16])
                 subprocess.run([cansend, channel, f"{vid:03X}#{wrong_seq.hex().upper()}"], check=True)
                 injected += 1
                 counter = (counter + 1) % 16
-            bus.send(can.Message(arbitration_id=vid, data=voltage_bytes(codec, k, counter, *rotating_voltage(k)),
-                                 is_extended_id=False))
+            bus.send(can.Message(arbitration_id=vid, data=voltage_bytes(codec, k, counter, *rotating_voltage(k),
+                                                                        frame.data[0]), is_extended_id=False))
             counter = (counter + 1) % 16
         summary = wait_exit(proc, 120)
         time.sleep(0.5)

@@ -11,6 +11,8 @@ import signal
 import subprocess
 import sys
 import time
+import urllib.error
+import urllib.request
 from pathlib import Path
 
 import pyarrow.parquet as pq
@@ -128,8 +130,33 @@ def test_dask_local_gives_the_same_rows_and_listens_on_loopback_only(pool_run, t
     assert proc.returncode == 0, stderr
     assert seen, "no listening socket of the Dask cluster was seen"
     assert all(addr.startswith("127.0.0.1:") for addr in seen), seen
+    assert "Dask LocalCluster at tls://127.0.0.1:" in stdout  # issue #20: the address names its TLS
     a, b = _rows(out_a).drop(list(TIMING_COLUMNS)), _rows(out_b).drop(list(TIMING_COLUMNS))
     assert a.num_rows == b.num_rows and a.equals(b)
+
+
+def test_the_local_cluster_refuses_a_client_without_its_credentials():
+    """Issue #20: --dask-local listened without TLS or authentication, so any local user could run code
+    as the campaign's user. Now its scheduler speaks TLS with a temporary certificate only."""
+    from distributed import Client
+
+    from hil.campaign.engines import DaskEngine
+
+    engine = DaskEngine(local_workers=1)
+    try:
+        address = engine.address
+        assert address.startswith("tls://127.0.0.1:")
+        assert engine.client.submit(sum, [1, 2]).result(timeout=30) == 3
+        for intruder in (address, address.replace("tls://", "tcp://")):
+            with pytest.raises((OSError, TimeoutError, TypeError)):  # TypeError: tls:// without a certificate
+                Client(intruder, timeout="3s")
+        http = engine.cluster.scheduler.http_server  # Dask always listens; off means it serves nothing
+        port = next(iter(http._sockets.values())).getsockname()[1]
+        for route in ("/status", "/info/main/workers.html", "/health", "/metrics"):
+            with pytest.raises(urllib.error.HTTPError, match="404"):
+                urllib.request.urlopen(f"http://127.0.0.1:{port}{route}", timeout=5)
+    finally:
+        engine.close()
 
 
 def test_a_killed_worker_costs_a_retry_not_the_campaign(tmp_path):

@@ -118,3 +118,11 @@ def test_a_plant_trip_fails_simulate_and_up_alike_with_exit_3(tmp_path):
         report = json.loads(proc.stdout)
         assert report["passed"] is False and report["failures"] == []
         assert any("over_current" in f or "OVERCURRENT" in f for f in report["faults"]), report["faults"]
+
+
+def test_a_toml_nested_100000_deep_is_bad_input_not_a_traceback(tmp_path):
+    # issue #20: 100 000-deep nesting crashed the loader with RecursionError
+    path = tmp_path / "deep.toml"
+    path.write_text("x = " + "[" * 100_000 + "]" * 100_000 + "\n")
+    with pytest.raises(ConfigError, match="nested too deeply"):
+        load_scenario(path)

@@ -71,8 +71,10 @@ def _sent_voltages(bus, codec):
 
 
 def _feed_sensors(bus, codec, seq, omega_m=0.0):
-    bus.send(can.Message(arbitration_id=codec.ids[Msg.SENSORS],
-                         data=codec.encode_sensors(seq, 0.0, 0.0, 0.0, omega_m), is_extended_id=False))
+    """SENSORS `seq` as the plant sends it; its CRC byte becomes the challenge `codec` decodes the answer with."""
+    data = codec.encode_sensors(seq, 0.0, 0.0, 0.0, omega_m)
+    codec.voltage_challenges[seq % 16] = data[0]
+    bus.send(can.Message(arbitration_id=codec.ids[Msg.SENSORS], data=data, is_extended_id=False))
 
 
 def test_lockstep_over_the_bus_matches_offline_within_quantisation(scenario, buses):
@@ -228,7 +230,8 @@ def test_disable_set_speed_and_plant_fault(scenario, buses):
     node.enable()
     peer.send(can.Message(arbitration_id=codec.ids[Msg.HEARTBEAT_PLANT], is_extended_id=False,
                           data=Codec(1).encode(Msg.HEARTBEAT_PLANT, {"state": int(NodeState.FAULT),
-                                                                     "faults": int(Fault.OVERCURRENT)})))
+                                                                     "faults": int(Fault.OVERCURRENT),
+                                                                     "command_counter": 0})))
     tick(2, 0.0)
     assert node.state is NodeState.FAULT and node.faults & Fault.PEER
 
@@ -364,8 +367,11 @@ def test_enable_after_a_cleared_fault_regates_the_plant_at_once_and_nothing_trip
         thread.start()
     try:
         assert wait(lambda: node.rows >= 350)  # at the 100-rad/s set-point
-        for _ in range(16):  # one per counter value: one passes the rolling-counter check
-            send(Msg.HEARTBEAT_PLANT, {"state": int(NodeState.FAULT), "faults": int(Fault.OVERCURRENT)})
+        # a plant heartbeat reporting a fault, with a counter the window takes whichever of it and the plant's
+        # own next heartbeat comes first (before issue #20 this test sent one per counter value, which now fills
+        # the E2E error window)
+        host.set_tx_counter(Msg.HEARTBEAT_PLANT, (plant.codec.tx_counter(Msg.HEARTBEAT_PLANT) + 1) % 16)
+        send(Msg.HEARTBEAT_PLANT, {"state": int(NodeState.FAULT), "faults": int(Fault.OVERCURRENT), "command_counter": 0})
         assert wait(lambda: node.state is NodeState.FAULT)
         assert wait(lambda: not plant.plant.modulating)  # gates off: the motor coasts
         command(Command.CLEAR_FAULT)

@@ -206,10 +206,13 @@ def _zeroed_after(frames: list[LoggedFrame], tick: int, report_after: int | None
     codec = Codec(1)
     out, answers = [], 0
     for f in frames:
+        if f.msg is Msg.SENSORS:
+            codec.voltage_challenges[f.data[1] & 0x0F] = f.data[0]  # what the logged answers' CRC covers
         if f.msg is Msg.VOLTAGE:
             seq_echo, _, _, _ = codec.decode_voltage(f.data)
             if answers >= tick:
-                f = dataclasses.replace(f, data=codec.encode_voltage(seq_echo, 0.0, 0.0))
+                f = dataclasses.replace(f, data=codec.encode_voltage(seq_echo, 0.0, 0.0,
+                                                                     codec.voltage_challenges[seq_echo]))
             answers += 1
             out.append(f)
             if report_after is not None and answers == tick + report_after:
@@ -255,3 +258,38 @@ def test_read_can_log_refuses_a_log_without_bench_frames(tmp_path):
         log(can.Message(arbitration_id=0x7FF, data=b"\x00", is_extended_id=False, timestamp=1.0))
     with pytest.raises(BenchError, match="no SENSORS frames"):
         read_can_log(path)
+
+
+def _cut_copy(out: Path, dest: Path, keep: float, report_changes: dict | None = None) -> Path:
+    """The run folder `out` copied to `dest` with its log cut to the first `keep` of its frames."""
+    dest.mkdir()
+    report = json.loads((out / "report.json").read_text())
+    report.update(report_changes or {})
+    (dest / "report.json").write_text(json.dumps(report))
+    messages = list(can.LogReader(str(out / "bus.blf")))
+    with can.Logger(str(dest / "bus.asc")) as writer:
+        for msg in messages[:int(len(messages) * keep)]:
+            writer.on_message_received(msg)
+    return dest / "bus.asc"
+
+
+def test_a_truncated_log_does_not_replay_as_agree(lockstep_run, tmp_path, capsys):
+    # issue #20: a truncated log replayed as AGREE with no warning
+    out, report = lockstep_run
+    log = _cut_copy(out, tmp_path / "cut", keep=0.5)
+    assert main(["replay", str(log), "--json", "--no-figure"]) == status.FAILED
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["agree"]  # what the log holds still agrees ...
+    assert any(f"the log ends early: it holds {summary['rows']} of the run's {report['ticks']} ticks" in reason
+               for reason in summary["incomplete"])  # ... but it is not the run
+
+
+def test_the_log_of_a_run_that_lost_log_frames_does_not_replay_as_agree(lockstep_run, tmp_path, capsys):
+    # issue #20: a recorder killed mid-run lost 36 128 log frames, and replaying that log said AGREE
+    out, report = lockstep_run
+    cut = dict(report["can_log"], frames_dropped=36128, write_error="the recorder process was killed by SIGKILL")
+    log = _cut_copy(out, tmp_path / "lost", keep=1.0, report_changes={"can_log": cut})
+    assert main(["replay", str(log), "--no-figure"]) == status.FAILED
+    text = capsys.readouterr().out
+    assert "INCOMPLETE" in text and "AGREE" not in text
+    assert "36128 frames not logged (the recorder process was killed by SIGKILL)" in text

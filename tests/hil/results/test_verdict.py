@@ -15,4 +15,9 @@ def test_verdict_order():
     assert verdict([], [], False) == "PASS"
     assert verdict(["x"], [], False) == "FAIL"
     assert verdict(["x"], ["plant trip"], False) == "FAULT"
-    assert verdict(["x"], ["plant trip"], True) == "INTERRUPTED"
+    # issue #20: a fault is never hidden, not even by a signal that ended the run afterwards
+    assert verdict(["x"], ["plant trip"], True) == "FAULT"
+    assert verdict(["x"], [], True) == "INTERRUPTED"
+    assert verdict(["x"], [], False, ["ran 2589 of 4000 planned ticks"]) == "INCOMPLETE"
+    assert verdict([], [], False, ["ran 2589 of 4000 planned ticks"]) == "INCOMPLETE"
+    assert verdict([], ["plant trip"], False, ["ran 2589 of 4000 planned ticks"]) == "FAULT"

@@ -55,3 +55,45 @@ def test_a_bus_that_does_not_open_leaves_no_run_folder(tmp_path):
                           text=True, timeout=120, env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin"})
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
     assert not (tmp_path / "runs").exists() or not any((tmp_path / "runs").iterdir())
+
+
+def test_out_that_is_a_symbolic_link_is_refused_and_its_target_untouched(tmp_path):
+    # issue #20: symlinks in --out were followed, overwriting their targets
+    target = tmp_path / "precious"
+    target.mkdir()
+    (tmp_path / "link").symlink_to(target)
+    with pytest.raises(ConfigError, match="symbolic link"):
+        outputs.claim_run_dir(tmp_path / "link", SCENARIO, "x")
+    out = tmp_path / "out"
+    out.mkdir()
+    victim = tmp_path / "victim.txt"
+    victim.write_text("keep me")
+    (out / "report.json").symlink_to(victim)
+    with pytest.raises(ConfigError, match="report.json is a symbolic link"):
+        outputs.claim_run_dir(out, SCENARIO, "x")
+    assert victim.read_text() == "keep me" and list(target.iterdir()) == []
+
+
+def test_a_full_disk_still_leaves_the_report_in_the_fallback_folder(tmp_path, monkeypatch, capsys):
+    import errno
+    import json
+    import os
+
+    out = tmp_path / "run"
+    out.mkdir()
+    real_open = os.open
+
+    def full_disk(path, *args, **kw):
+        if Path(path).parent == out:
+            raise OSError(errno.ENOSPC, "No space left on device", str(path))
+        return real_open(path, *args, **kw)
+
+    monkeypatch.setattr(outputs.os, "open", full_disk)
+    monkeypatch.setenv("PMSM_BENCH_FALLBACK_DIR", str(tmp_path / "fallback"))
+    monkeypatch.setattr(outputs, "STORAGE_ERRORS", [])
+    written = outputs.write_report(out, {"verdict": "PASS", "ticks": 4000})
+    assert written.parent == tmp_path / "fallback" / "pmsm-bench-reports"
+    assert json.loads(written.read_text()) == {"verdict": "PASS", "ticks": 4000}
+    err = capsys.readouterr().err
+    assert f"storage error: cannot write {out / 'report.json'}: No space left on device" in err
+    assert str(written) in err and outputs.STORAGE_ERRORS and not (out / "report.json").exists()

@@ -1,0 +1,244 @@
+"""Issue #20 on the plant node, frames injected by a third can.Bus on the same virtual channel or handed in:
+random and replayed VOLTAGE frames are never applied, copies never re-synchronise the counter window, a
+replayed HEARTBEAT_CTRL(RUNNING) or a captured CLEAR does not undo the safe state, a stall of the node's
+own process trips the watchdog instead of integrating the held voltage."""
+
+import math
+import uuid
+
+import can
+import numpy as np
+import pytest
+
+from drivers.bus import open_bus
+from drivers.protocol import ERROR_LIMIT, Codec, Command, Fault, Msg, NodeState
+from hil.config.plant import plant_config_from_dict
+from hil.engine.loops import FixedPeriodTick
+from plant_emulator.node import CONSUMES, NodeCfg, PlantNode
+
+#: random VOLTAGE frames per flood (a tight loop over node.handle; the acceptance-rate fuzz at 10^6 is
+#: tests/drivers/test_e2e_fuzz.py)
+N_FLOOD = 100_000
+
+
+@pytest.fixture
+def bus_pair():
+    channel = f"plant-e2e-{uuid.uuid4().hex}"
+    codec = Codec(1)
+    plant_bus = open_bus(f"virtual:{channel}", receive_ids=[codec.ids[m] for m in CONSUMES])
+    intruder = can.Bus(interface="virtual", channel=channel)
+    yield plant_bus, intruder
+    plant_bus.shutdown()
+    intruder.shutdown()
+
+
+def frame(fid: int, data: bytes) -> can.Message:
+    return can.Message(arbitration_id=fid, data=data, is_extended_id=False)
+
+
+class Controller:
+    """The genuine controller's side: answers the plant's SENSORS k with its challenge, sends heartbeats."""
+
+    def __init__(self, node: PlantNode) -> None:
+        self.node = node
+        self.codec = Codec(1)
+        self.sent: list[bytes] = []
+
+    def answer(self, u=(40.0, 0.0)) -> bytes:
+        seq = (self.node.k - 1) % 16  # the SENSORS frame of the last tick (divider 1)
+        data = self.codec.encode_voltage(seq, *u, self.node.codec.voltage_challenges[seq])
+        self.sent.append(data)
+        self.node.handle(frame(self.codec.ids[Msg.VOLTAGE], data))
+        return data
+
+    def heartbeat(self, state: NodeState, faults: Fault = Fault(0)) -> bytes:
+        data = self.codec.encode(Msg.HEARTBEAT_CTRL, {"state": int(state), "faults": int(faults), "command_counter": 0})
+        self.node.handle(frame(self.codec.ids[Msg.HEARTBEAT_CTRL], data))
+        return data
+
+
+def running_node(plant_bus, **cfg) -> tuple[PlantNode, Controller, FixedPeriodTick]:
+    node = PlantNode(plant_bus, plant_config_from_dict({}), NodeCfg(**cfg))
+    tick = FixedPeriodTick(node)
+    node.begin_fixed_period()
+    ctrl = Controller(node)
+    tick(0, 0.0)  # SENSORS 0
+    ctrl.answer()
+    tick(1, 1e-3)
+    assert node.state is NodeState.RUNNING and node.u_alpha == 40.0
+    return node, ctrl, tick
+
+
+def test_a_flood_of_random_voltage_frames_is_never_applied_and_trips_e2e(bus_pair):
+    plant_bus, _ = bus_pair
+    node, ctrl, tick = running_node(plant_bus)
+    rng = np.random.default_rng(20)
+    payloads = rng.integers(0, 256, (N_FLOOD, 6), dtype=np.uint8)
+    vid = node.codec.ids[Msg.VOLTAGE]
+    applied = set()
+    tripped_after = None
+    for i, row in enumerate(payloads):
+        node.handle(frame(vid, row.tobytes()))
+        if tripped_after is None and node.state is NodeState.FAULT:
+            tripped_after = i + 1
+        if i % 100 == 99:  # a period every 100 frames: hold the newest valid voltage, SENSORS k
+            tick(node.k + 1, 0.0)
+            applied.add((node.u_alpha, node.u_beta))
+    assert applied <= {(40.0, 0.0), (0.0, 0.0)}
+    assert node.state is NodeState.FAULT and node.faults & Fault.E2E
+    assert tripped_after is not None and tripped_after <= 2 * ERROR_LIMIT
+    assert node.counters.received == N_FLOOD + 1
+
+
+def test_replayed_voltage_frames_of_an_earlier_run_are_never_applied(bus_pair):
+    plant_bus, intruder = bus_pair
+    # the "old log": a run's genuine answers, 32 periods
+    old, old_ctrl, old_tick = running_node(plant_bus)
+    for k in range(2, 34):
+        old_ctrl.answer((float(k), 0.0))
+        old_tick(k, k * 1e-3)
+    log = list(old_ctrl.sent)
+    # a fresh run on the same bench, the log replayed between the genuine answers
+    node, ctrl, tick = running_node(plant_bus)
+    vid = node.codec.ids[Msg.VOLTAGE]
+    applied = []
+    for k in range(2, 34):
+        for data in log:
+            node.handle(frame(vid, data))
+        ctrl.answer((100.0, 0.0))
+        tick(k, k * 1e-3)
+        applied.append(node.u_alpha)
+        if node.state is NodeState.FAULT:
+            break
+    assert set(applied) <= {100.0, 0.0}
+    assert node.state is NodeState.FAULT and node.faults & Fault.E2E  # the window names the intrusion
+
+
+def test_voltage_beyond_the_inverters_reach_is_rejected(bus_pair):
+    plant_bus, _ = bus_pair
+    node, ctrl, tick = running_node(plant_bus)
+    reach = node.pars.u_dc / math.sqrt(3.0)
+    ctrl.answer((reach + 0.2, 0.0))  # issue #20: up to 534 V reached the motor (|u| <= u_dc passed)
+    assert node.counters.range == 1
+    tick(2, 2e-3)
+    assert node.u_alpha == 40.0  # held, not applied
+    ctrl.answer((reach * 0.7, reach * 0.7))
+    assert node.counters.range == 1 and node.state is NodeState.RUNNING
+
+
+def test_a_replayed_running_heartbeat_does_not_re_enable_modulation_in_fault(bus_pair):
+    plant_bus, _ = bus_pair
+    node, ctrl, tick = running_node(plant_bus)
+    running = ctrl.heartbeat(NodeState.RUNNING)
+    assert node.controller_running
+    ctrl.heartbeat(NodeState.FAULT, Fault.OVERCURRENT)
+    assert not node.controller_running
+    hid = node.codec.ids[Msg.HEARTBEAT_CTRL]
+    node.handle(frame(hid, running))  # the captured RUNNING heartbeat: its counter is stale
+    assert not node.controller_running and node.counters.counter == 1
+    ctrl.heartbeat(NodeState.RUNNING)  # even a fresh one: the controller left FAULT without a counted command
+    assert not node.controller_running
+    tick(2, 2e-3)
+    assert (node.u_alpha, node.u_beta) == (0.0, 0.0) and not node.plant.modulating
+    host = Codec(1)
+    node.handle(frame(host.ids[Msg.HOST_COMMAND],
+                      host.encode(Msg.HOST_COMMAND, {"command": Command.CLEAR_FAULT, "controller": 0, "omega_m_ref": 0.0})))
+    ctrl.heartbeat(NodeState.RUNNING)
+    assert node.controller_running
+
+
+def test_a_captured_clear_replayed_is_rejected(bus_pair):
+    plant_bus, intruder = bus_pair
+    node, ctrl, tick = running_node(plant_bus)
+    node.trip(Fault.OVERSPEED)
+    host = Codec(1)
+    clear = host.encode(Msg.HOST_COMMAND, {"command": Command.CLEAR_FAULT, "controller": 0, "omega_m_ref": 0.0})
+    node.handle(frame(host.ids[Msg.HOST_COMMAND], clear))
+    assert node.state is NodeState.INIT
+    node.trip(Fault.OVERSPEED)
+    intruder.send(frame(host.ids[Msg.HOST_COMMAND], clear))  # replayed on the bus
+    node.read(1.0)
+    assert node.state is NodeState.FAULT and node.faults & Fault.OVERSPEED
+    assert node.counters.counter == 1
+    assert node.endpoint.receiver.command_counter() == 1  # what the next genuine host must send
+
+
+def test_a_stall_of_the_plant_process_trips_the_watchdog_instead_of_integrating_the_held_voltage(bus_pair):
+    plant_bus, _ = bus_pair
+    node, ctrl, tick = running_node(plant_bus, watchdog_periods=3)
+    ctrl.answer((40.0, 0.0))
+    t_before = node.model.t
+    tick(502, 0.502)  # issue #20: SIGSTOP 0.5 s, then 169 periods integrated at the held 40 V
+    assert node.state is NodeState.FAULT and node.faults == Fault.WATCHDOG
+    assert node.overruns == 500
+    assert node.model.t == pytest.approx(t_before + 501e-3)  # simulated time still follows wall time
+    assert [state for (_, state, _) in node.transitions][-1] is NodeState.FAULT
+    assert (node.u_alpha, node.u_beta) == (0.0, 0.0)
+
+
+# ---- the acceptance rate itself, 10^6 frames per kind (docs/protocol.md states it) --------------------
+
+N_FUZZ = 1_000_000
+
+
+def accepted_count(node: PlantNode, frames) -> int:
+    """Frames the plant would take as VOLTAGE k of this period (Receiver: DLC, CRC with the challenge,
+    counter window; node: seq_echo, reach), each judged against the same state (the window put back)."""
+    receiver = node.endpoint.receiver
+    tracker = receiver.trackers[Msg.VOLTAGE]
+    last = tracker.last
+    vid = node.codec.ids[Msg.VOLTAGE]
+    receive, implausible = receiver.receive, node.implausible
+    accepted = 0
+    for data in frames:
+        got = receive(vid, data)
+        if got is not None and implausible(got[1]) is None:
+            accepted += 1
+        tracker.last = last
+        tracker._run = 0
+    return accepted
+
+
+def lockstep_node(plant_bus) -> PlantNode:
+    node = PlantNode(plant_bus, plant_config_from_dict({}), NodeCfg())
+    node.begin_lockstep()
+    ctrl = Controller(node)
+    node.start(0.0)  # SENSORS 0 (the challenge of seq 0 is its CRC byte)
+    ctrl.answer()
+    node.update()
+    node.start(1e-3)  # SENSORS 1: VOLTAGE 1 awaited, counter 1 next
+    return node
+
+
+def reach_fraction(node: PlantNode) -> float:
+    """Share of the wire's (u_α, u_β) square inside the inverter's reach circle."""
+    lo, hi = node.codec.signal_range(Msg.VOLTAGE, "u_alpha")
+    return math.pi * node._u_reach ** 2 / (hi - lo) ** 2
+
+
+def test_random_voltage_frames_pass_at_the_stated_rate(bus_pair):
+    plant_bus, _ = bus_pair
+    node = lockstep_node(plant_bus)
+    rng = np.random.default_rng(1)
+    payloads = rng.integers(0, 256, (N_FUZZ, 6), dtype=np.uint8)
+    accepted = accepted_count(node, (row.tobytes() for row in payloads))
+    # CRC 2^-8 × counter window 4/16 × seq_echo 1/16 × reach 0.178 = 1.08e-5 per frame (docs/protocol.md);
+    # the design before issue #20 (window 8/16, |u| <= u_dc: 0.53) let 6.5e-5 through
+    expected = N_FUZZ * 2.0 ** -14 * reach_fraction(node)
+    assert expected == pytest.approx(10.8, abs=0.1)
+    assert accepted <= 2.5 * expected
+
+
+def test_replayed_voltage_frames_pass_at_the_stated_rate(bus_pair):
+    plant_bus, _ = bus_pair
+    node = lockstep_node(plant_bus)
+    rng = np.random.default_rng(2)
+    old_run = Codec(1)  # a controller's genuine answers in another run: other SENSORS frames, other challenges
+    challenges = rng.integers(0, 256, N_FUZZ)
+    u = rng.uniform(-200.0, 200.0, (N_FUZZ, 2))
+    log = [old_run.encode_voltage(k % 16, u[k, 0], u[k, 1], int(challenges[k])) for k in range(N_FUZZ)]
+    accepted = accepted_count(node, log)
+    # a log's counter and seq_echo move together, so only the seq_echo (1/16) and the challenge (2^-8)
+    # stand in the way: 2.4e-4 per frame (without the challenge: 1/16, and 84 % before issue #20)
+    expected = N_FUZZ * 2.0 ** -12
+    assert 0.7 * expected <= accepted <= 1.3 * expected
