@@ -110,6 +110,7 @@ def test_voltage_fast_path_byte_identical_to_cantools(data):
     assert info.value.kind == "crc"
 
 
+@settings(deadline=None)  # 516 ms for one example at load 5+ on 2 cores (house rule: hypothesis without deadlines)
 @given(st.data())
 def test_fast_path_rejects_only_what_cantools_rejects(data):
     message = CODEC.message(Msg.SENSORS)
