@@ -44,18 +44,26 @@ def run_export(args: argparse.Namespace) -> int:
     out = Path(args.output) if args.output else default_output(source, args.format)
     if not out.parent.is_dir():
         raise ConfigError("--output", f"{out}: directory {out.parent} does not exist")
-    report = json.loads(report_path.read_text()) if report_path else None
+    try:
+        report = json.loads(report_path.read_text()) if report_path else None
+    except (OSError, ValueError) as exc:
+        raise ConfigError(str(report_path), f"is not a readable report ({exc})",
+                          "restore it from the run, or export the .rrd file alone") from None
     table = recording_table(paths)
     try:
         written = write_table(table, out, args.format, report)
     except OSError as exc:
         raise ConfigError("--output", f"cannot write {out}: {exc.strerror or exc}") from None
     summary = {"written": [str(p) for p in written], "rows": int(table.t_s.size), "columns": 1 + len(table.columns),
-               "sources": list(table.sources), "report": str(report_path) if report_path else None}
+               "sources": list(table.sources), "report": str(report_path) if report_path else None,
+               "cut": list(table.cuts)}
     if args.json:
         print(json.dumps(summary))
     else:
         print(f"pmsm-bench export: {summary['rows']} rows × {summary['columns']} columns from "
               f"{', '.join(summary['sources'])} → {', '.join(summary['written'])}"
               + ("" if report_path else " (no report.json found: no run metadata)"), file=sys.stderr)
-    return status.PASSED
+    for cut in table.cuts:
+        print(f"pmsm-bench export: damaged recording: {cut}; exported what came before "
+              f"(up to bench time {float(table.t_s[-1]) if table.t_s.size else 0.0:.3f} s)", file=sys.stderr)
+    return status.FAILED if table.cuts else status.PASSED

@@ -52,6 +52,8 @@ class RecordingTable:
     events: dict[str, list[tuple[float, str, str]]]
     static: dict[str, float]
     sources: tuple[str, ...]
+    #: where damaged recordings stopped being readable (hil.telemetry.recording.read_rrd); empty: read whole
+    cuts: tuple[str, ...] = ()
 
     def metadata(self, report: dict | None) -> dict:
         """What travels with the table: the run's report, each column's unit/meaning/entity, static data, events."""
@@ -93,15 +95,19 @@ def run_recordings(source: str | Path) -> tuple[list[Path], Path | None]:
 def recording_table(paths: Sequence[str | Path]) -> RecordingTable:
     """Every signal of the recordings `paths` (one run) as columns on the union of their bench_time stamps."""
     merged = Recording()
+    cuts = []
     for path in paths:
         rec = read_rrd(path)
+        if rec.cut:
+            cuts.append(rec.cut)
         merged.series.update(rec.series)
         merged.static.update(rec.static)
         for entity, events in rec.events.items():
             merged.events.setdefault(entity, []).extend(events)
     prefixes = merged.prefixes()
     if not prefixes:
-        raise BenchError(f"{', '.join(map(str, paths))}: no bench time series in the recording")
+        cut = f" ({'; '.join(cuts)})" if cuts else ""
+        raise BenchError(f"{', '.join(map(str, paths))}: no bench time series in the recording{cut}")
     found: list[tuple[Column, np.ndarray, np.ndarray]] = []
     for prefix in prefixes:
         for s in _EXPORTED:
@@ -119,7 +125,7 @@ def recording_table(paths: Sequence[str | Path]) -> RecordingTable:
     for events in merged.events.values():
         events.sort(key=lambda e: e[0])
     return RecordingTable(stamps_ns / 1e9, tuple(c for c, _, _ in found), values_of, merged.events,
-                          merged.static, tuple(str(p) for p in paths))
+                          merged.static, tuple(str(p) for p in paths), tuple(cuts))
 
 
 def write_table(table: RecordingTable, out: str | Path, fmt: str, report: dict | None = None) -> list[Path]:

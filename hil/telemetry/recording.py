@@ -28,6 +28,8 @@ class Recording:
     series: dict[str, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
     static: dict[str, float] = field(default_factory=dict)
     events: dict[str, list[tuple[float, str, str]]] = field(default_factory=dict)
+    #: where a damaged file stopped being readable (None: read to its end)
+    cut: str | None = None
 
     def prefixes(self) -> list[str]:
         """The recorder prefixes present ('' for the root), in path order."""
@@ -55,14 +57,61 @@ def _first_values(column) -> list:
     return [row[0] if row else None for row in column.to_pylist()]
 
 
+def _readable_chunks(path: Path, rec: Recording):
+    """The chunks of `path`; a file the reader refuses as a whole (it scans the file first) is read again
+    cut before the message its error names (`start N`), until a prefix reads: what the damage left. The
+    cut is noted in `rec.cut`."""
+    try:
+        chunks = list(RrdReader(path).stream())
+    except Exception as exc:  # noqa: BLE001 - rerun raises RuntimeError for truncated/corrupt files
+        rec.cut = f"{path}: damaged ({exc})"
+        chunks = _chunks_before_damage(path, str(exc))
+        rec.cut += f"; {len(chunks)} chunks before the damage recovered"
+    return chunks
+
+
+def _chunks_before_damage(path: Path, error: str) -> list:
+    """Chunks of the longest prefix of `path` that ends before each message the reader names as bad."""
+    import re
+    import tempfile
+    import warnings
+
+    data = path.read_bytes()
+    with tempfile.TemporaryDirectory() as folder:
+        prefix_path = Path(folder) / path.name
+        for _ in range(MAX_RECOVERY_TRIES):
+            match = re.search(r"start (\d+)", error)
+            end = int(match.group(1)) - MESSAGE_HEADER_BYTES if match else 0
+            if not 0 < end < len(data):
+                return []
+            data = data[:end]  # before the damaged message's header: a prefix that ends on a message boundary
+            prefix_path.write_bytes(data)
+            try:
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore")  # "no footer/manifest": expected of a cut file
+                    return list(RrdReader(prefix_path).stream())
+            except Exception as exc:  # noqa: BLE001
+                error = str(exc)
+    return []
+
+
+#: how many times a damaged recording is cut shorter before export gives up on it
+MAX_RECOVERY_TRIES = 8
+#: an RRD message's header ahead of the payload whose `start` the reader's error names (kind, length: u64 each)
+MESSAGE_HEADER_BYTES = 16
+
+
 def read_rrd(path: str | Path) -> Recording:
-    """Every scalar series, static scalar and text event of the first recording in `path`."""
+    """Every scalar series, static scalar and text event of the first recording in `path`.
+
+    A truncated or corrupt file gives what its chunks before the damage hold, and `cut` names the damage
+    (the reader's error) and how many chunks were recovered, instead of raising."""
     path = Path(path)
     if not path.is_file():
         raise BenchError(f"{path}: no such recording file")
     parts: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
     rec = Recording()
-    for chunk in RrdReader(path).stream():
+    for chunk in _readable_chunks(path, rec):
         batch = chunk.to_record_batch()
         names = batch.schema.names
         entity = chunk.entity_path

@@ -94,3 +94,41 @@ def test_bad_input_exits_2_naming_it(run_dir, tmp_path, capsys, argv, words):
     argv = [a.format(tmp=tmp_path, run=run_dir) for a in argv]
     assert main(["export", *argv]) == status.BAD_INPUT
     assert words in capsys.readouterr().err
+
+
+def test_a_truncated_recording_exports_what_it_holds_and_names_the_cut(run_dir, tmp_path, capsys):
+    # issue #20: a damaged recording.rrd made `export` crash (traceback, nothing recovered)
+    whole = (run_dir / "recording.rrd").read_bytes()
+    damaged = tmp_path / "recording.rrd"
+    damaged.write_bytes(whole[: len(whole) * 2 // 3])
+    full_rows = recording_table([run_dir / "recording.rrd"]).t_s.size
+    code = main(["export", str(damaged), "--json"])
+    out, err = capsys.readouterr()
+    assert code == status.FAILED, err
+    summary = json.loads(out)
+    assert full_rows // 3 < summary["rows"] < full_rows
+    assert summary["cut"] and str(damaged) in summary["cut"][0] and "chunks before the damage recovered" in summary["cut"][0]
+    assert "damaged recording" in err and "exported what came before" in err
+    assert pq.read_table(summary["written"][0]).num_rows == summary["rows"]
+
+
+def test_a_corrupt_recording_is_one_line_naming_the_damage(run_dir, tmp_path, capsys):
+    # bytes flipped mid-file: the reader names no position to cut at, so nothing is recovered (yet), but
+    # the command says so in one line instead of a traceback
+    whole = (run_dir / "recording.rrd").read_bytes()
+    middle = len(whole) * 2 // 3
+    damaged = tmp_path / "recording.rrd"
+    damaged.write_bytes(whole[:middle] + bytes(b ^ 0xA5 for b in whole[middle:middle + 4096]) + whole[middle + 4096:])
+    assert main(["export", str(damaged)]) == status.BAD_INPUT
+    err = [line for line in capsys.readouterr().err.splitlines() if "Warning" not in line and line.strip()]
+    assert len(err) == 1 and "damaged" in err[0] and str(damaged) in err[0]
+
+
+def test_a_hand_edited_report_is_bad_input_in_one_line(run_dir, tmp_path, capsys):
+    folder = tmp_path / "run"
+    folder.mkdir()
+    (folder / "recording.rrd").write_bytes((run_dir / "recording.rrd").read_bytes())
+    (folder / "report.json").write_text('{"verdict": "PASS",')  # cut by an editor
+    assert main(["export", str(folder)]) == status.BAD_INPUT
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "report.json" in err[0] and "is not a readable report" in err[0]
