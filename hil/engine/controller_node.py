@@ -17,7 +17,9 @@ any fault ──▶ FAULT (latched, zero voltage on every answer) ──CLEAR_FA
 Faults: no fresh SENSORS for `stale_ticks` ticks (WATCHDOG), a non-finite or out-of-range value in
 the controller or on its way to the bus (NONFINITE / RANGE: the same CONTROL_FAULTS rule as offline,
 hil.engine.sil), plant fault bits or a dead plant (PEER), a bus that refuses reads, or sends because
-the interface is down or gone (BUS; drivers.endpoint).
+the interface is down or gone (BUS; drivers.endpoint), the Receiver's E2E alarm (8 of the last 64 frames
+rejected, or a counter re-synchronised: E2E), and in lockstep PLANT_SILENT_S without any frame while
+RUNNING (WATCHDOG). Each VOLTAGE's CRC covers the CRC byte of the SENSORS frame it answers (`challenge`).
 Stale ticks are counted from the first SENSORS frame on. Injected frame loss ([faults] frame_loss)
 is the plant node's job, for both directions, as in hil/engine/sil.py.
 """
