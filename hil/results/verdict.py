@@ -35,9 +35,10 @@ DRIVE_HEALTH = {
     "max_final_abs_speed_error_vs_sp_true": (0.01, "ω_max"),
 }
 
-#: the verdict of a run: passed its criteria / ran but failed one / a fault latched or a process died /
-#: ended early by a signal (not judged: the ticks it ran are reported, not a pass or a fail)
-VERDICTS = ("PASS", "FAIL", "FAULT", "INTERRUPTED")
+#: the verdict of a run: passed its criteria / ran but failed one / did not run or see all it planned
+#: (hil.results.completeness) / ended early by a signal (not judged: the ticks it ran are reported) /
+#: a fault latched or a process died. Ranked in reverse: FAULT is never hidden by another verdict.
+VERDICTS = ("PASS", "FAIL", "INCOMPLETE", "INTERRUPTED", "FAULT")
 
 #: criteria that only mean something for one controller (the command filter is the backstepping law's)
 ONLY_FOR = {"max_e1_over_w1": "backstepping"}
@@ -104,10 +105,12 @@ def judge(scenario, metrics: Mapping, mode: str = "offline") -> tuple[dict[str, 
     return {**applied, **criteria}, evaluate(criteria, metrics, defaults)
 
 
-def verdict(failures: list[str], faults: list[str], interrupted: bool) -> str:
-    """One of VERDICTS: INTERRUPTED before FAULT before FAIL before PASS."""
-    if interrupted:
-        return "INTERRUPTED"
+def verdict(failures: list[str], faults: list[str], interrupted: bool, incomplete: list[str] = ()) -> str:
+    """One of VERDICTS: FAULT before INTERRUPTED before INCOMPLETE before FAIL before PASS."""
     if faults:
         return "FAULT"
+    if interrupted:
+        return "INTERRUPTED"
+    if incomplete:
+        return "INCOMPLETE"
     return "FAIL" if failures else "PASS"
