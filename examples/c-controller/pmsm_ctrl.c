@@ -22,13 +22,16 @@ static void crc_init(void) {
     crc_ready = 1;
 }
 
-uint8_t ctrl_crc(uint32_t frame_id, const uint8_t *data, int len) {
+uint8_t ctrl_crc_challenged(uint32_t frame_id, int challenge, const uint8_t *data, int len) {
     if (!crc_ready) crc_init();
     uint8_t crc = crc_table[0 ^ (frame_id & 0xFF)];
     crc = crc_table[crc ^ ((frame_id >> 8) & 0xFF)];
+    if (challenge >= 0) crc = crc_table[crc ^ (uint8_t)challenge];  /* not sent: the receiver knows it */
     for (int i = 1; i < len; i++) crc = crc_table[crc ^ data[i]];
     return crc;
 }
+
+uint8_t ctrl_crc(uint32_t frame_id, const uint8_t *data, int len) { return ctrl_crc_challenged(frame_id, -1, data, len); }
 
 static uint64_t load(const uint8_t *d, int len) {
     uint64_t w = 0;
@@ -43,12 +46,14 @@ static long bits_signed(uint64_t w, int shift, int length) {
 
 static unsigned long bits(uint64_t w, int shift, int length) { return (unsigned long)((w >> shift) & ((1ULL << length) - 1)); }
 
-static void finish(ctrl_frame *f, uint32_t id, int len, uint64_t w) {
+static void finish_challenged(ctrl_frame *f, uint32_t id, int len, uint64_t w, int challenge) {
     f->id = id;
     f->len = (uint8_t)len;
     for (int i = 0; i < len; i++) f->data[i] = (uint8_t)(w >> (8 * i));
-    f->data[0] = ctrl_crc(id, f->data, len);
+    f->data[0] = ctrl_crc_challenged(id, challenge, f->data, len);
 }
+
+static void finish(ctrl_frame *f, uint32_t id, int len, uint64_t w) { finish_challenged(f, id, len, w, -1); }
 
 static uint32_t frame_id(const ctrl_node *n, int cmd) { return ((uint32_t)n->node_id << 5) | (uint32_t)cmd; }
 
@@ -123,15 +128,24 @@ int ctrl_law_step(ctrl_node *n, double i_a, double i_b, double theta_e, double o
     return isfinite(*u_alpha) && isfinite(*u_beta) && isfinite(n->i_w + n->i_d_int + n->i_q_int) ? 0 : -1;
 }
 
+/* VOLTAGE answering the SENSORS frame in n->last_sensors: its CRC also covers that frame's CRC byte (the
+   challenge), which binds the answer to the period it answers (docs/protocol.md, E2E) */
 static int voltage_frame(ctrl_node *n, int seq, double u_alpha, double u_beta, ctrl_frame *out) {
     uint64_t w = ((uint64_t)(n->counter_voltage & 0xF) << 8) | ((uint64_t)(seq & 0xF) << 12);
     if (put_signed(&w, u_alpha, 0.02, 16, 16) || put_signed(&w, u_beta, 0.02, 32, 16)) return -1;
     n->counter_voltage = (n->counter_voltage + 1) & 0xF;
-    finish(out, frame_id(n, CMD_VOLTAGE), 6, w);
+    finish_challenged(out, frame_id(n, CMD_VOLTAGE), 6, w, n->last_sensors[0]);
     return 0;
 }
 
 static void host_command(ctrl_node *n, uint64_t w) {
+    int counter = (int)bits(w, 8, 4);
+    if (n->command_seen) {  /* the bench's counter window: 1..3 on from the last accepted, never a copy */
+        int delta = (counter - n->command_last) & 0xF;
+        if (delta < 1 || delta > 3) { n->rx_counter++; return; }
+    }
+    n->command_seen = 1;
+    n->command_last = counter;
     int command = (int)bits(w, 12, 4);
     if (command == HOST_ENABLE && n->state == STATE_DISABLED) {
         law_reset(n);
@@ -187,7 +201,7 @@ int ctrl_poll(ctrl_node *n, double now_s, ctrl_frame *out, int max_out) {
     int count = 0;
     if (count < max_out && now_s >= n->next_heartbeat_s) {
         uint64_t w = ((uint64_t)(n->counter_heartbeat & 0xF) << 8) | ((uint64_t)n->state << 12)
-                     | ((uint64_t)(n->faults & 0xFFF) << 16);
+                     | ((uint64_t)(n->faults & 0xFFF) << 16) | ((uint64_t)(n->command_seen ? (n->command_last + 1) & 0xF : 0) << 28);
         n->counter_heartbeat = (n->counter_heartbeat + 1) & 0xF;
         finish(&out[count++], frame_id(n, CMD_HEARTBEAT_CTRL), 4, w);
         n->next_heartbeat_s = now_s + 0.1;

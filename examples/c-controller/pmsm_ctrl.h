@@ -33,7 +33,9 @@ typedef struct {
     double setpoint, last_u_alpha, last_u_beta, next_heartbeat_s, next_status_s;
     int have_sensors;
     uint8_t last_sensors[8];
-    uint32_t rx_ok, rx_crc, rx_dlc;
+    uint32_t rx_ok, rx_crc, rx_dlc, rx_counter;
+    /* the last accepted HOST_COMMAND counter (once one was): the next is sent as command_counter in the heartbeat */
+    int command_seen, command_last;
 } ctrl_node;
 
 void ctrl_default_machine(ctrl_machine *m);
@@ -48,6 +50,8 @@ int ctrl_receive(ctrl_node *n, const ctrl_frame *in, ctrl_frame *out, int max_ou
 int ctrl_poll(ctrl_node *n, double now_s, ctrl_frame *out, int max_out);
 /* the E2E CRC of a frame (CRC-8 SAE J1850, poly 0x1D, start 0, over the data ID then bytes 1..len-1) */
 uint8_t ctrl_crc(uint32_t frame_id, const uint8_t *data, int len);
+/* the same over the data ID, a challenge byte (none when < 0) and data[1..len) */
+uint8_t ctrl_crc_challenged(uint32_t frame_id, int challenge, const uint8_t *data, int len);
 /* sizeof(ctrl_node), for bindings that allocate it (the bench's tests use ctypes) */
 size_t ctrl_node_size(void);
 

@@ -36,8 +36,10 @@ def _host(command: Command, omega: float = 0.0) -> can.Message:
 
 
 def _sensors(seq: int, i_a: float, i_b: float, theta_e: float, omega_m: float) -> can.Message:
-    return can.Message(arbitration_id=CODEC.ids[Msg.SENSORS], data=CODEC.encode_sensors(seq, i_a, i_b, theta_e, omega_m),
-                       is_extended_id=False)
+    """SENSORS `seq` as the plant sends it, its CRC byte kept as the challenge the answer's CRC must cover."""
+    data = CODEC.encode_sensors(seq, i_a, i_b, theta_e, omega_m)
+    CODEC.voltage_challenges[seq] = data[0]
+    return can.Message(arbitration_id=CODEC.ids[Msg.SENSORS], data=data, is_extended_id=False)
 
 
 @settings(deadline=None, max_examples=200)
