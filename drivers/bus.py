@@ -121,7 +121,8 @@ _RESERVED_OPTIONS = {"interface": "give it in --bus", "channel": "give it in --b
 
 
 def open_bus(spec: str | None, *, receive_ids: Iterable[int] = (), fd: bool = False,
-             options: dict[str, Any] | None = None, log_path: str | Path | None = None) -> can.BusABC:
+             options: dict[str, Any] | None = None, log_path: str | Path | None = None,
+             in_process: bool = False) -> can.BusABC:
     """Open the bus described by `spec` (None: python-can's configuration) accepting only `receive_ids`.
 
     `options` are further python-can bus arguments (parse_bus_options), e.g. ``fd=True`` for CAN FD
@@ -129,6 +130,8 @@ def open_bus(spec: str | None, *, receive_ids: Iterable[int] = (), fd: bool = Fa
     in the driver or in python-can). Raises BusOpenError naming the interface and what to do when it
     cannot be opened — for a missing driver package, which package and how to install it.
     With `log_path`, every frame sent and received is also logged there (drivers.canlog.LoggedBus).
+    `in_process`: a ``virtual`` spec opens a drivers.local_bus.LocalBus (the lean in-process bus: only other
+    LocalBus ends of this process see it) instead of python-can's virtual bus.
     """
     filters = receive_filters(receive_ids)
     if spec is None:
@@ -146,7 +149,12 @@ def open_bus(spec: str | None, *, receive_ids: Iterable[int] = (), fd: bool = Fa
     if fd:
         kwargs["fd"] = True
     try:
-        bus = can.Bus(**kwargs)
+        if in_process and kwargs["interface"] == "virtual":
+            from drivers.local_bus import LocalBus
+
+            bus = LocalBus(kwargs["channel"], can_filters=filters)
+        else:
+            bus = can.Bus(**kwargs)
     except Exception as exc:  # backends raise OSError, CanError, ImportError and even NameError
         raise BusOpenError(_open_failure_message(where, kwargs["interface"], kwargs.get("channel"), exc)) from exc
     return bus if log_path is None else _logged(bus, log_path, kwargs["interface"], kwargs.get("channel"))

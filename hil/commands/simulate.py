@@ -1,6 +1,7 @@
 """`pmsm-bench simulate SCENARIO`: offline SIL run of one scenario (or both controllers with --compare).
 
-Writes `<out>/report.json` and, unless `--rerun off`, the recording `<out>/recording.rrd` (default
+Writes `<out>/report.json`, the per-tick trace `<out>/trace.arrows` (`trace-<controller>.arrows` with
+--compare; hil.results.trace.read_trace reads it) and, unless `--rerun off`, the recording `<out>/recording.rrd` (default
 out: runs/<scenario>-<controller>-<time>); `--figures` adds the static PNG panel set under
 `<out>/figures/`.  Exit status as for `up`: 0 passed the [criteria], 1 failed them, 2 bad input,
 3 the plant tripped (over-current, over-speed, non-finite state: listed in `faults`).
@@ -14,6 +15,7 @@ import sys
 from hil.commands import options, status
 from hil.errors import ConfigError
 from hil.results.report import table, to_json
+from hil.results.trace import TRACE_NAME
 from hil.results.truth import scenario_truth_metrics
 from hil.config.controllers import controller_notes
 from hil.config.scenario import CONTROLLERS, load_scenario
@@ -48,8 +50,9 @@ def run_simulate(args: argparse.Namespace) -> int:
         return _simulate(args, scenario, names, compare, out_dir)
 
 
-def _run_sil_with_progress(scenario, name: str, recorder, progress: bool):
-    """run_sil, with a progress line (simulated time of the duration, the controller) once it has taken 2 s."""
+def _run_sil_with_progress(scenario, name: str, recorder, progress: bool, trace_path=None):
+    """run_sil, with a progress line (simulated time of the duration, the controller) once it has taken 2 s;
+    the per-tick trace streamed to `trace_path`."""
     ticks = [0]
     duration_s, ts_s = scenario.run.duration_s, scenario.run.ts_s
 
@@ -60,7 +63,7 @@ def _run_sil_with_progress(scenario, name: str, recorder, progress: bool):
         ticks[0] = done
 
     with Progress(line, progress):
-        return run_sil(scenario, name, recorder=recorder, on_chunk=at)
+        return run_sil(scenario, name, recorder=recorder, on_chunk=at, trace_path=trace_path)
 
 
 def _simulate(args: argparse.Namespace, scenario, names: tuple[str, ...], compare: bool, out_dir) -> int:
@@ -72,13 +75,14 @@ def _simulate(args: argparse.Namespace, scenario, names: tuple[str, ...], compar
     with RunTelemetry(args.rerun, out_dir, prefixes) as telemetry:
         telemetry.log_machine(scenario.plant.nominal, scenario.plant.true_pars)
         for name, prefix in zip(names, prefixes):
-            result = _run_sil_with_progress(scenario, name, telemetry.recorder(prefix), not args.no_progress)
+            trace_path = out_dir / (f"trace-{name}.arrows" if compare else TRACE_NAME)
+            result = _run_sil_with_progress(scenario, name, telemetry.recorder(prefix), not args.no_progress, trace_path)
             result.metrics.update(scenario_truth_metrics(scenario, result.traces, bool(result.metrics["faults"])))
             traces[name] = result.traces
             failures = evaluate(scenario.criteria, {"controller": name, **result.metrics})
             reports.append({"controller": name, "scenario": scenario.path, "overrides": dict(scenario.overrides),
                             "notes": list(controller_notes(name, scenario.gains[name])), **result.metrics,
-                            "sim_s_per_cpu_s": scenario.run.duration_s / max(result.cpu_s, 1e-9),
+                            "trace": trace_path.name, "sim_s_per_cpu_s": scenario.run.duration_s / max(result.cpu_s, 1e-9),
                             "failures": failures, "verdict": verdict(failures, result.metrics["faults"], False),
                             "passed": not failures and not result.metrics["faults"]})
     recording = telemetry.path

@@ -14,6 +14,7 @@ import sys
 
 from hil.config.scenario import Scenario, check_duration, load_scenario
 from hil.commands import options, status
+from hil.session.bench import RECORDERS, recorder_for
 
 
 def add_up_arguments(p: argparse.ArgumentParser) -> None:
@@ -30,9 +31,10 @@ def add_up_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--figures", action="store_true", help="also write the static PNG figure set under <out>/figures/")
     options.add_rerun(p, default="save")
     options.add_can_log(p)
-    p.add_argument("--recorder", choices=("thread", "process"), default="thread",
-                   help="ship telemetry and write the CAN log from threads of the bench process (default) or from a "
-                        "recorder process fed through shared memory, off the control loop's interpreter lock")
+    p.add_argument("--recorder", choices=RECORDERS, default="auto",
+                   help="ship telemetry and write the CAN log from a recorder process fed through shared memory, off "
+                        "the control loop's interpreter lock (process), or from threads of the bench process (thread); "
+                        "default auto: process in real time, thread in lockstep")
 
 
 def _override(scenario: Scenario, args: argparse.Namespace) -> Scenario:
@@ -57,7 +59,8 @@ def run_up(args: argparse.Namespace) -> int:
     with run_dir(args.out, scenario, scenario.run.controller) as out_dir:
         run = run_bench(scenario, spec, embedded, out_dir, node_id=args.node_id, rerun=args.rerun,
                         progress=not args.no_progress, figures=args.figures, bus_options=args.bus_opt,
-                        can_log=options.can_log_in(args, out_dir), recorder=args.recorder)
+                        can_log=options.can_log_in(args, out_dir),
+                        recorder=recorder_for(args.recorder, scenario.run.mode))
     report = run.report
     if args.json:
         print(to_json(report))

@@ -70,8 +70,9 @@ class Scenario:
         return dataclasses.replace(self, run=dataclasses.replace(self.run, controller=name))
 
 
-#: a run keeps every tick in memory: at most 3.6 M ticks (1 h at 1 kHz, ≈ 0.9 GB of trace)
-MAX_TICKS = 3_600_000
+#: at most 86.4 M ticks (24 h at 1 kHz): the trace is streamed to the run folder (hil.results.trace, ≈ 0.25 kB
+#: of disk per tick, memory flat), the count keeps a mistyped duration from filling the disk
+MAX_TICKS = 86_400_000
 #: set-points are refused beyond this multiple of the machine's over-speed trip: they can only end in a trip
 SETPOINT_TRIP_MULTIPLE = 2.0
 
@@ -81,7 +82,7 @@ def check_duration(duration_s: float, ts_s: float, key: str) -> float:
     if duration_s < 10 * ts_s:
         raise ConfigError(key, f"must cover at least 10 periods ({10 * ts_s:g} s), got {duration_s:g}")
     if duration_s > MAX_TICKS * ts_s:
-        raise ConfigError(key, f"{duration_s:g} s is {duration_s / ts_s:.3g} periods; a run keeps every tick in memory",
+        raise ConfigError(key, f"{duration_s:g} s is {duration_s / ts_s:.3g} periods; a run's trace keeps every tick",
                           f"at most {MAX_TICKS:,} periods ({MAX_TICKS * ts_s:g} s at ts = {ts_s:g} s); "
                           "split a longer test into runs or a campaign")
     return duration_s

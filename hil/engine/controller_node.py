@@ -27,6 +27,7 @@ from __future__ import annotations
 import threading
 import time
 from collections.abc import Callable
+from pathlib import Path
 
 import can
 
@@ -39,7 +40,7 @@ from hil.config.controllers import CONTROLLER_OF_KIND, KIND_OF_CONTROLLER
 from hil.config.scenario import Scenario
 from hil.engine.control_task import CONTROL_FAULTS, ControlTask
 from hil.results.report import bus_run_report
-from hil.results.trace import TraceBuffer, scenario_metrics
+from hil.results.trace import METRIC_COLUMNS, TraceBuffer, scenario_metrics
 
 CONSUMES = (Msg.SENSORS, Msg.HOST_COMMAND, Msg.PLANT_STATUS, Msg.HEARTBEAT_PLANT)
 #: periods between updates of the loop statistics and the bus-load estimate
@@ -72,7 +73,10 @@ class ControllerNode:
         forever: bool = False,
         plant_alive: Callable[[], bool] | None = None,
         recorder=None,
+        trace_path: str | Path | None = None,
     ) -> None:
+        """`trace_path`: stream the per-tick trace to this file in chunks (hil.results.trace; memory stays flat);
+        None keeps it in memory."""
         self.codec = codec
         self.endpoint = Endpoint(bus, codec, CONSUMES, self._bus_failed, send_timeout_s=SEND_TIMEOUT_S)
         self.slow = SlowFrames(self.endpoint, Msg.CTRL_STATUS, Msg.HEARTBEAT_CTRL, self.status_values,
@@ -95,7 +99,7 @@ class ControllerNode:
         #: where the plant is a process or thread this node can see, whether it still runs
         self.plant_alive = plant_alive or (lambda: True)
         self.plant_gone = False
-        self.trace = TraceBuffer(scenario.run.n_ticks)
+        self.trace = TraceBuffer(scenario.run.n_ticks, path=trace_path)
         self.recorder = recorder
         self.state = NodeState.DISABLED
         self.faults = Fault(0)
@@ -435,12 +439,13 @@ class ControllerNode:
         if self.state is not NodeState.FAULT:
             self.state = NodeState.STOPPED
         self.slow.flush()
+        self.trace.close()
 
     # -- report --------------------------------------------------------------------------------
 
     def report(self) -> dict:
         """Control metrics over the recorded ticks plus bus counters, faults and (real time) loop timing."""
-        columns = self.trace.view()
+        columns = self.trace.view(METRIC_COLUMNS)
         ep = self.endpoint
         return bus_run_report(
             controller=self.task.controller_name,

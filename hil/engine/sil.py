@@ -16,8 +16,9 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, MutableMapping
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -34,26 +35,27 @@ CHUNK_TICKS = 1000
 class SilResult:
     controller: str
     metrics: dict
-    traces: dict[str, np.ndarray]
+    #: per-tick columns (a streamed run's are read from its trace file when asked for: hil.results.trace.TraceColumns)
+    traces: MutableMapping[str, np.ndarray]
     cpu_s: float
 
 
 def run_sil(scenario: Scenario, controller_name: str | None = None, recorder=None,
-            on_chunk: Callable[[int], None] | None = None) -> SilResult:
+            on_chunk: Callable[[int], None] | None = None, trace_path: str | Path | None = None) -> SilResult:
     """Close the loop offline for the scenario's duration; returns metrics and per-tick traces.
 
     `recorder` (hil.telemetry.recorder.TelemetryRecorder) gets the controller's signals and the plant's truth each tick;
-    `on_chunk(ticks_done)` is called after every CHUNK_TICKS ticks and at the end (a progress line's position).
+    `on_chunk(ticks_done)` is called after every CHUNK_TICKS ticks and at the end (a progress line's position);
+    `trace_path`: the per-tick trace is streamed to this file in chunks (hil.results.trace) instead of kept in memory.
     """
     task = ControlTask(scenario, controller_name)
     ts = scenario.run.ts_s
     n = scenario.run.n_ticks
-    truth: list[tuple] = [()] * n
     plant = Plant(scenario.plant, scenario.run.seed, scenario.faults.frame_loss)
-    trace = TraceBuffer(n, TRUTH_SIGNALS)
+    trace = TraceBuffer(n, TRUTH_SIGNALS, path=trace_path)
     measure, advance, hold, release, lost, truth_now = (plant.measure, plant.advance, plant.hold, plant.release,
                                                         plant.frame_loss.lost, plant.truth)
-    control, snapshot, record = task.step, task.signals.snapshot, trace.record
+    control, snapshot, record, record_truth = task.step, task.signals.snapshot, trace.record, trace.record_extra
     lossy = plant.frame_loss.p > 0.0
     faults: list[str] = []
     running = True
@@ -76,7 +78,8 @@ def run_sil(scenario: Scenario, controller_name: str | None = None, recorder=Non
                     record(k, t, values)
                     if recorder is not None:
                         recorder.record_controller(t, values)
-            truth[k] = row = truth_now()
+            row = truth_now()
+            record_truth(k, row)
             if recorder is not None:
                 recorder.record_plant(t, row)
             if advance(ts) and not trip_reported:
@@ -90,9 +93,8 @@ def run_sil(scenario: Scenario, controller_name: str | None = None, recorder=Non
         if on_chunk is not None:
             on_chunk(min(n, k0 + CHUNK_TICKS))
     cpu_s = time.process_time() - cpu0
-    for name, column in zip(TRUTH_SIGNALS, np.array(truth, dtype=float).reshape(n, len(TRUTH_SIGNALS)).T):
-        trace.columns[name][:] = column
-    cols = trace.view()
+    trace.close()
+    cols = trace.lazy_view()
     metrics = scenario_metrics(scenario, cols) if trace.rows >= 2 else {}
     metrics["frames_lost"] = plant.frame_loss.count
     metrics["faults"] = faults

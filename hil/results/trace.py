@@ -1,13 +1,23 @@
-"""Per-tick traces of a run: one tuple of the controller's signals per tick, numpy columns on demand.
+"""Per-tick traces of a run: one row of the controller's signals per tick, in fixed-size chunks, optionally
+streamed to the run's folder; numpy columns on demand.
 
 Both the offline engine and the controller node record the controller's `signals.snapshot()`
 here (the same tuple goes to the telemetry recorder); the metrics of a run are computed from
 these columns, so offline and bus runs are judged alike.
+
+Memory: a row is packed into the current chunk (CHUNK_ROWS rows of float64, `struct.pack_into`, no
+object per row).  A full chunk is kept as a numpy block (in memory: 8 bytes per column and tick) or,
+with `path`, appended to an Arrow IPC stream file there (TRACE_NAME in the run folder) and
+forgotten, so a streamed trace holds one chunk whatever the run's length.  `view()` reads
+the columns back (from the blocks or the file) — the same arrays either way, so the metrics of a
+streamed run are those of the in-memory one.
 """
 
 from __future__ import annotations
 
-import math
+import struct
+from collections.abc import Iterator, MutableMapping
+from pathlib import Path
 
 import numpy as np
 
@@ -16,50 +26,264 @@ from hil.results.metrics import Traces, compute_metrics
 
 #: controller signals traced per tick: the order of `controller.signals.snapshot()`
 CONTROLLER_SIGNALS = ALL_SIGNAL_NAMES
+#: rows per chunk (one Arrow record batch when streamed): 4 096 rows ≈ 0.8 MB at 24 columns, 4 s at 1 kHz
+CHUNK_ROWS = 4096
+#: the streamed trace's file in a run folder (Arrow IPC stream format: readable up to the last whole chunk
+#: even when the process died; `read_trace` reads it)
+TRACE_NAME = "trace.arrows"
+#: the columns the metrics (traces_of) read
+METRIC_COLUMNS = ("t", "omega_m_ref", "omega_m", "e_1", "w_1", "u_abs", "sat_voltage", "sat_current")
 
 
-class TraceBuffer:
-    """Columns `t` plus CONTROLLER_SIGNALS plus `extra` names, `capacity` rows.
+class ChunkedTable:
+    """Float64 columns `names` in chunks of `chunk_rows` rows: kept as numpy blocks, or with `path` appended to
+    that Arrow IPC stream file and forgotten (one chunk in memory whatever the length).
 
-    Per tick `record` stores the tuple of the controller's signals (`signals.snapshot()`, in
-    CONTROLLER_SIGNALS order) in a preallocated list; `view` turns the rows into numpy columns.  The `extra`
-    columns are numpy arrays in `columns`, written by index by their owner.  A row never recorded
-    (a tick skipped in real time) reads as NaN.
+    `append(values)` packs the next row (all columns, `names` order); subclasses write rows by index into
+    `_chunk` (rows in increasing index; `_slot(k)` gives row k's index in the current chunk).  `rows` is the
+    table's length; `view()` its columns; `close()` writes the last chunk and ends the file.
     """
 
-    def __init__(self, capacity: int, extra: tuple[str, ...] = ()) -> None:
-        self.capacity = capacity
-        self.names = ("t",) + CONTROLLER_SIGNALS + extra
-        self.columns = {name: np.full(capacity, np.nan) for name in extra}
-        self._t = [math.nan] * capacity
-        self._rows: list[tuple | None] = [None] * capacity
+    def __init__(self, names: tuple[str, ...], *, path: str | Path | None = None, chunk_rows: int = CHUNK_ROWS) -> None:
+        self.names = names
+        self.path = Path(path) if path is not None else None
         self.rows = 0
+        self._width = len(names)
+        self._chunk_rows = chunk_rows
+        self._chunk = np.full((chunk_rows, self._width), np.nan)
+        self._base = 0
+        self._blocks: list[np.ndarray] = []
+        self._writer = None
+        self._schema = None
+        self._closed = False
+        self._row_bytes = 8 * self._width
+        self._pack_all = struct.Struct(f"<{self._width}d").pack_into
+
+    def __len__(self) -> int:
+        return self.rows
+
+    def append(self, values: tuple) -> bool:
+        """Row `rows`: every column, in `names` order; False (nothing stored) after close()."""
+        if self._closed:
+            return False
+        i = self.rows - self._base
+        if i >= self._chunk_rows:
+            i = self._advance(self.rows)
+        self._pack_all(self._chunk, i * self._row_bytes, *values)
+        self.rows += 1
+        return True
+
+    def _advance(self, k: int) -> int:
+        """Row k lies past the current chunk: keep or write it, start the chunk holding row k (chunks wholly
+        skipped are written as NaN rows); row k's index in it.  A row of a chunk already out is an error."""
+        if k < self._base:
+            raise ValueError(f"trace row {k} comes after row {self.rows - 1}'s chunk was written: rows come in increasing k")
+        while k - self._base >= self._chunk_rows:
+            self._flush(self._chunk_rows)
+            self._chunk.fill(np.nan)
+            self._base += self._chunk_rows
+        return k - self._base
+
+    def _flush(self, n: int) -> None:
+        """The current chunk's first n rows out: to the file, else kept as a block."""
+        if n <= 0:
+            return
+        if self.path is None:
+            self._blocks.append(self._chunk[:n].copy())
+            return
+        import pyarrow as pa
+
+        self._open()
+        block = np.ascontiguousarray(self._chunk[:n].T)
+        self._writer.write_batch(pa.RecordBatch.from_arrays([pa.array(col) for col in block], schema=self._schema))
+
+    def _open(self) -> None:
+        if self._writer is None:
+            import pyarrow as pa
+
+            self._schema = pa.schema([(name, pa.float64()) for name in self.names])
+            self._writer = pa.ipc.new_stream(str(self.path), self._schema)
+
+    def close(self) -> None:
+        """Write the last (partial) chunk and end the file; rows after this are refused (False).  Safe to call twice."""
+        if self._closed:
+            return
+        self._closed = True
+        self._flush(min(self._chunk_rows, max(self.rows - self._base, 0)))
+        if self.path is not None:
+            self._open()  # no row at all: still a readable, empty table
+            self._writer.close()
+        self._chunk = np.empty((0, self._width))
+
+    def view(self, names: tuple[str, ...] | None = None) -> dict[str, np.ndarray]:
+        """The `rows` rows of every column (or of `names`): what is kept or written, then the current chunk."""
+        names = self.names if names is None else names
+        index = {name: i for i, name in enumerate(self.names)}
+        current = self._chunk[:max(0, self.rows - self._base)]
+        n = self.rows
+        if self.path is not None:
+            stored = read_trace(self.path, names) if self._writer is not None else {name: np.empty(0) for name in names}
+            return {name: np.concatenate((stored[name][:n], current[:, index[name]])) for name in names}
+        blocks = self._blocks + [current]
+        return {name: np.concatenate([b[:, index[name]] for b in blocks])[:n] for name in names}
+
+    def lazy_view(self) -> MutableMapping[str, np.ndarray]:
+        """The columns as `view()` gives them, but a closed streamed table's are read from its file one column at
+        a time, when asked for (TraceColumns): the metrics of a long run hold the columns they use, not all."""
+        if self.path is not None and self._closed:
+            return TraceColumns(self.path, self.names, self.rows)
+        return self.view()
+
+
+class TraceColumns(MutableMapping):
+    """The columns `names` of the trace file `path` (first `rows` rows), each read from the file when asked for
+    and not kept; columns set on it (a join's) are kept and win."""
+
+    def __init__(self, path: Path, names: tuple[str, ...], rows: int) -> None:
+        self.path, self.names, self.rows = path, names, rows
+        self._set: dict[str, np.ndarray] = {}
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        if name in self._set:
+            return self._set[name]
+        if name not in self.names:
+            raise KeyError(name)
+        return read_trace(self.path, (name,))[name][:self.rows]
+
+    def __setitem__(self, name: str, column: np.ndarray) -> None:
+        self._set[name] = column
+
+    def __delitem__(self, name: str) -> None:
+        del self._set[name]
+
+    def __iter__(self) -> Iterator[str]:
+        yield from self.names
+        yield from (name for name in self._set if name not in self.names)
+
+    def __len__(self) -> int:
+        return len(self.names) + sum(1 for name in self._set if name not in self.names)
+
+
+class TraceBuffer(ChunkedTable):
+    """Columns `t` plus CONTROLLER_SIGNALS plus `extra` names, `capacity` rows.
+
+    Per tick `record(k, t, values)` packs the controller's signals (`signals.snapshot()`, in CONTROLLER_SIGNALS
+    order) into row k; `record_extra(k, values)` the `extra` columns of the same row (both before any row
+    > k of the next chunk: rows come in increasing k).  `record_block` takes many rows at once (numpy
+    arrays).  A row never recorded (a tick skipped in real time) reads as NaN.  `view()` gives every
+    column's filled rows.  With `path` the full chunks go to that Arrow IPC stream file; `close()` writes
+    the last one and ends the file.
+    """
+
+    def __init__(self, capacity: int, extra: tuple[str, ...] = (), *, path: str | Path | None = None,
+                 chunk_rows: int = CHUNK_ROWS) -> None:
+        super().__init__(("t",) + CONTROLLER_SIGNALS + extra, path=path, chunk_rows=chunk_rows)
+        self.capacity = capacity
+        self.extra = extra
+        self._pack_row = struct.Struct(f"<{1 + len(CONTROLLER_SIGNALS)}d").pack_into
+        self._pack_extra = struct.Struct(f"<{len(extra)}d").pack_into
+        self._extra_offset = 8 * (1 + len(CONTROLLER_SIGNALS))
+        self._columns: dict[str, np.ndarray] | None = None
+
+    @property
+    def columns(self) -> dict[str, np.ndarray]:
+        """The `extra` columns as whole numpy arrays of `capacity` rows, written by index by their owner (the
+        in-memory way, kept for callers that fill a column at the end; they win over `record_extra` in `view`).
+        A streamed trace has none: there `record_extra` (or `record_block`) takes them row by row."""
+        if self.path is not None:
+            raise AttributeError("a streamed TraceBuffer keeps no whole columns: record extra columns with record_extra")
+        if self._columns is None:
+            self._columns = {name: np.full(self.capacity, np.nan) for name in self.extra}
+        return self._columns
 
     def record(self, k: int, t_s: float, values: tuple) -> bool:
         """Store row k: `values` in CONTROLLER_SIGNALS order; False (and nothing stored) past capacity."""
         if k >= self.capacity:
             return False
-        self._t[k] = t_s
-        self._rows[k] = values
+        i = k - self._base
+        if not 0 <= i < self._chunk_rows:
+            i = self._advance(k)
+        self._pack_row(self._chunk, i * self._row_bytes, t_s, *values)
         if k >= self.rows:
             self.rows = k + 1
         return True
 
-    def view(self) -> dict[str, np.ndarray]:
-        """The filled rows of every column."""
-        n = self.rows
-        missing = (math.nan,) * len(CONTROLLER_SIGNALS)
-        table = np.array([row if row is not None else missing for row in self._rows[:n]], dtype=float)
-        table = table.reshape(n, len(CONTROLLER_SIGNALS))
-        out = {"t": np.array(self._t[:n], dtype=float)}
-        out.update({name: table[:, i] for i, name in enumerate(CONTROLLER_SIGNALS)})
-        out.update({name: col[:n] for name, col in self.columns.items()})
+    def record_extra(self, k: int, values: tuple) -> bool:
+        """Store the `extra` columns of row k (its other columns stay as recorded, NaN if never).  `rows` counts
+        the rows `record` stored: extra columns past the last of them are not part of the trace."""
+        if k >= self.capacity:
+            return False
+        i = k - self._base
+        if not 0 <= i < self._chunk_rows:
+            i = self._advance(k)
+        self._pack_extra(self._chunk, i * self._row_bytes + self._extra_offset, *values)
+        return True
+
+    def record_block(self, k0: int, t_s: np.ndarray, values: np.ndarray, extra: np.ndarray | None = None) -> int:
+        """Rows k0 … k0 + n − 1 at once: `t_s` (n,), `values` (n, len(CONTROLLER_SIGNALS)), `extra` (n, len(extra))
+        (a compiled loop's arrays); the number of rows stored (fewer past capacity)."""
+        n = 0 if self._closed else max(0, min(len(t_s), self.capacity - k0))
+        done = 0
+        while done < n:
+            k = k0 + done
+            i = k - self._base
+            if not 0 <= i < self._chunk_rows:
+                i = self._advance(k)
+            m = min(n - done, self._chunk_rows - i)
+            self._chunk[i:i + m, 0] = t_s[done:done + m]
+            self._chunk[i:i + m, 1:1 + len(CONTROLLER_SIGNALS)] = values[done:done + m]
+            if extra is not None:
+                self._chunk[i:i + m, 1 + len(CONTROLLER_SIGNALS):] = extra[done:done + m]
+            done += m
+        if n:
+            self.rows = max(self.rows, k0 + n)
+        return n
+
+    def close(self) -> None:
+        super().close()
+        self.record = self.record_extra = self._refuse
+
+    @staticmethod
+    def _refuse(*_args) -> bool:
+        """A row after close(): not stored, as a row past capacity."""
+        return False
+
+    def view(self, names: tuple[str, ...] | None = None) -> dict[str, np.ndarray]:
+        """The `rows` filled rows of every column (or of `names`); whole `columns` win over their rows."""
+        out = super().view(names)
+        for name, column in (self._columns or {}).items():
+            if name in out:
+                out[name] = column[:self.rows].copy()
         return out
+
+
+def read_trace(path: str | Path, names: tuple[str, ...] | None = None) -> dict[str, np.ndarray]:
+    """The columns (all, or `names`) of a streamed trace file (TRACE_NAME in a run folder) as numpy arrays;
+    a file cut short (the process died) reads up to its last whole chunk."""
+    import pyarrow as pa
+
+    with pa.memory_map(str(path)) as source:
+        reader = pa.ipc.open_stream(source)
+        schema = reader.schema
+        names = tuple(schema.names) if names is None else names
+        missing = [n for n in names if n not in schema.names]
+        if missing:
+            raise KeyError(f"{path}: no trace column {', '.join(missing)}")
+        parts: dict[str, list[np.ndarray]] = {name: [] for name in names}
+        try:
+            for batch in reader:
+                for name in names:
+                    parts[name].append(batch.column(name).to_numpy())
+        except (pa.ArrowInvalid, OSError):
+            pass  # a chunk cut short by a dead process: the whole ones before it stand
+    return {name: np.concatenate(cols) if cols else np.empty(0) for name, cols in parts.items()}
 
 
 def traces_of(columns: dict[str, np.ndarray]) -> Traces:
     """The metric inputs over the recorded rows (ticks skipped in real time hold NaN and are left out)."""
     rows = np.isfinite(columns["t"]) & np.isfinite(columns["omega_m"])
+    if rows.all():
+        rows = slice(None)  # every row recorded: the columns themselves, no copies
     e1 = np.abs(columns["e_1"][rows]) / columns["w_1"][rows]
     return Traces(
         t_s=columns["t"][rows],

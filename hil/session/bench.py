@@ -43,8 +43,21 @@ PLANT_STOP_TIMEOUT_S = 30.0
 LOCKSTEP_TIMEOUT_S = 10.0
 #: the plant process's own recording (same recording id: `rerun recording.rrd plant.rrd` shows both)
 PLANT_RECORDING = "plant.rrd"
+#: where `up` ships telemetry from: a recorder process, threads of the bench process, or auto (the mode decides)
+RECORDERS = ("auto", "thread", "process")
+#: auto's choice per mode: in real time the recorder process keeps shipping off the loop's interpreter lock
+#: (in-process shipping missed 5–12 % of the deadlines of scenarios/realtime-10s.toml on a loaded 2-core host,
+#: docs/timing.md); lockstep has no deadline, and threads start faster
+AUTO_RECORDER = {"realtime": "process", "lockstep": "thread"}
 #: the plant process's per-period true state (`plant --trace`), read back for the truth metrics
 PLANT_TRACE = "plant-trace.npz"
+
+
+def recorder_for(choice: str, mode: str) -> str:
+    """The recorder a run uses: `choice` from RECORDERS, "auto" resolved by the run's mode (AUTO_RECORDER)."""
+    if choice not in RECORDERS:
+        raise ValueError(f"recorder must be one of {', '.join(RECORDERS)}, got {choice!r}")
+    return AUTO_RECORDER[mode] if choice == "auto" else choice
 
 
 def choose_bus(spec: str | None, *, embedded_fallback: bool = True) -> tuple[str, bool, str]:
@@ -88,15 +101,17 @@ class PlantHandle:
 
     def __init__(self, scenario: Scenario, spec: str, embedded: bool, node_id: int, recorder=None,
                  plant_rerun: tuple[str, ...] = (), bus_options: tuple[str, ...] = (),
-                 trace_path: Path | None = None) -> None:
+                 trace_path: Path | None = None, in_process: bool = False) -> None:
         """`recorder`: the embedded plant's truth goes there; `plant_rerun`: --rerun arguments for a plant process;
         `bus_options`: KEY=VALUE python-can bus arguments, the same as the controller's; `trace_path`: where a
-        plant process writes its per-period true state (an embedded plant keeps it in memory)."""
-        from plant_emulator.trace import PlantTrace
+        plant process writes its per-period true state (an embedded plant streams it to the same name with suffix
+        .arrows: hil.session.plant_trace); `in_process`: an embedded plant's virtual bus is the lean in-process
+        bus (drivers.local_bus), as the controller's must then be."""
+        from hil.session.plant_trace import StreamedPlantTrace
 
         self.embedded = embedded
         self.trace_path = trace_path
-        self.trace = PlantTrace() if embedded else None
+        self.trace = StreamedPlantTrace(trace_path.with_suffix(".arrows") if trace_path else None) if embedded else None
         self.name = "plant emulator (in-process thread)" if embedded else "plant emulator process"
         self.proc: subprocess.Popen | None = None
         self.thread: threading.Thread | None = None
@@ -104,7 +119,7 @@ class PlantHandle:
         self.before_tick = None
         self._stop = threading.Event()
         if embedded:
-            self._start_thread(scenario, spec, node_id, recorder, bus_options)
+            self._start_thread(scenario, spec, node_id, recorder, bus_options, in_process)
         else:
             cmd = [sys.executable, "-m", "hil", "plant", "--scenario", scenario.path, "--bus", spec,
                    "--mode", scenario.run.mode, "--node-id", str(node_id),
@@ -116,7 +131,7 @@ class PlantHandle:
             self.proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL)
             self.name = f"plant emulator process (PID {self.proc.pid})"
 
-    def _start_thread(self, scenario: Scenario, spec: str, node_id: int, recorder, bus_options) -> None:
+    def _start_thread(self, scenario: Scenario, spec: str, node_id: int, recorder, bus_options, in_process: bool) -> None:
         from drivers.bus import open_bus, parse_bus_options
         from hil.engine.loops import embedded_plant_ticks, run_node
         from plant_emulator.node import CONSUMES, PlantNode
@@ -124,7 +139,8 @@ class PlantHandle:
         from drivers.protocol import Codec
 
         codec = Codec(node_id)
-        bus = open_bus(spec, receive_ids=[codec.ids[m] for m in CONSUMES], options=parse_bus_options(bus_options))
+        bus = open_bus(spec, receive_ids=[codec.ids[m] for m in CONSUMES], options=parse_bus_options(bus_options),
+                       in_process=in_process)
         cfg = node_cfg_from_scenario(scenario, node_id=node_id, lockstep_timeout_s=LOCKSTEP_TIMEOUT_S)
         hooks = (self.trace, truth_hook(recorder)) if recorder is not None else (self.trace,)
         node = PlantNode(bus, scenario.plant, cfg, hooks=hooks)
@@ -216,7 +232,7 @@ def node_report(node, bus, scenario: Scenario) -> dict:
 
 def run_bench(scenario: Scenario, spec: str, embedded: bool, out_dir: Path, *, node_id: int = 1,
               rerun=None, progress: bool = True, figures: bool = False, bus_options: tuple[str, ...] = (),
-              can_log: Path | None = None, recorder: str = "thread") -> BenchRun:
+              can_log: Path | None = None, recorder: str = "auto") -> BenchRun:
     """Run `scenario` over the bus `spec` (from choose_bus) and judge it; writes out_dir/report.json
     (out_dir exists: hil.session.outputs.run_dir claims it).
 
@@ -224,45 +240,48 @@ def run_bench(scenario: Scenario, spec: str, embedded: bool, out_dir: Path, *, n
     nodes. `rerun` is a hil.telemetry.sink.SinkSpec (None: no telemetry). `can_log`: the controller's
     frames go to this CAN log (drivers.canlog; embedded, that is every frame on the bus). `recorder`: "thread"
     ships telemetry and writes the log from threads of this process, "process" from a recorder process
-    fed through shared memory (hil.telemetry.recorder_client). SIGINT/SIGTERM end the run
+    fed through shared memory (hil.telemetry.recorder_client), "auto" (default) picks by the mode
+    (recorder_for). SIGINT/SIGTERM end the run
     early (zero voltage sent, report kept); the signals are listed in `BenchRun.interrupted`.
     """
-    from drivers.bus import BusSpec, open_bus, parse_bus_options
-    from drivers.canlog import LoggedBus, log_channel
+    from drivers.bus import parse_bus_options
     from drivers.protocol import Codec
     from hil.clock.scheduler import FixedPeriodScheduler
-    from hil.engine.controller_node import CONSUMES, ControllerNode
     from hil.engine.loops import await_first_sensors, collect_status, run_fixed_period, run_lockstep
+    from hil.results.trace import TRACE_NAME
     from hil.results.verdict import effective_criteria, evaluate, verdict
     from hil.session.outputs import write_report
-    from hil.telemetry.run import RunTelemetry
-    from hil.telemetry.sink import SinkSpec
 
     codec = Codec(node_id)
     options = parse_bus_options(bus_options)
     nominal_load = nominal_bus_load(spec, scenario.run.ts_s, options.get("bitrate"))
-    off_loop = recorder == "process"
-    bus = open_bus(spec, receive_ids=[codec.ids[m] for m in CONSUMES], options=options,
-                   log_path=None if off_loop else can_log)
+    off_loop = recorder_for(recorder, scenario.run.mode) == "process"
     interrupted: list[int] = []
-    parsed = BusSpec.parse(spec)
-    telemetry = RunTelemetry(rerun or SinkSpec("off"), out_dir, process=off_loop,
-                             can_log=(can_log, log_channel(parsed.interface, parsed.channel)) if off_loop and can_log else None)
-    if telemetry.frame_log is not None:
-        bus = LoggedBus(bus, telemetry.frame_log)
-    telemetry.log_machine(scenario.plant.nominal, scenario.plant.true_pars)
-    recorder = telemetry.recorder()
-    node = ControllerNode(bus, codec, scenario, peer_timeout_s=LOCKSTEP_TIMEOUT_S, recorder=recorder)
+    nodes: list = []  # the controller node, once made: a signal stops it
 
     def on_signal(signum, _frame) -> None:
         interrupted.append(signum)
-        node.stop_event.set()
+        for made in nodes:
+            made.stop_event.set()
 
+    # trapped before the set-up (the recorder process may take seconds to start): a signal meanwhile ends the run
+    # before its first tick, with its report, instead of killing the bench half set up
     in_main_thread = threading.current_thread() is threading.main_thread()  # a Dask worker thread cannot trap signals
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)} if in_main_thread else {}
+    try:
+        bus, telemetry, node = _set_up(scenario, spec, embedded, out_dir, codec, options, off_loop, rerun, can_log)
+    except BaseException:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+        raise
+    nodes.append(node)
+    if interrupted:
+        node.stop_event.set()
+    recorder = telemetry.recorder()
     plant_rrd = out_dir / PLANT_RECORDING
     plant_rerun = () if recorder is None else ("--rerun", f"save={plant_rrd}", "--recording-id", telemetry.recording_id)
-    plant = PlantHandle(scenario, spec, embedded, node_id, recorder, plant_rerun, bus_options, out_dir / PLANT_TRACE)
+    plant = PlantHandle(scenario, spec, embedded, node_id, recorder, plant_rerun, bus_options, out_dir / PLANT_TRACE,
+                        in_process=embedded)
     node.plant_alive = plant.alive
     duration_s = scenario.run.duration_s
     shown = Progress(lambda: f"  t = {node.rows * node.ts_s:6.2f} / {duration_s:.2f} s  state {node.state.name}  "
@@ -296,6 +315,7 @@ def run_bench(scenario: Scenario, spec: str, embedded: bool, out_dir: Path, *, n
     report["recording"] = str(telemetry.path) if telemetry.path else None
     report["recording_plant"] = str(plant_rrd) if plant_rerun and not embedded else None
     report["telemetry"] = telemetry.stats()
+    report["trace"] = TRACE_NAME  # in the run folder, beside report.json
     if died:
         report["faults"].append(died)
     report.update(_truth_metrics(scenario, node, plant.truth(), bool(report["faults"])))
@@ -321,6 +341,35 @@ def run_bench(scenario: Scenario, spec: str, embedded: bool, out_dir: Path, *, n
     return BenchRun(report, node, spec, interrupted, died)
 
 
+def _set_up(scenario: Scenario, spec: str, embedded: bool, out_dir: Path, codec, options: dict, off_loop: bool,
+            rerun, can_log: Path | None):
+    """The controller's bus (logged when asked), the run's telemetry and the controller node; what was opened is
+    closed again if a later step fails."""
+    from drivers.bus import BusSpec, open_bus
+    from drivers.canlog import LoggedBus, log_channel
+    from hil.engine.controller_node import CONSUMES, ControllerNode
+    from hil.results.trace import TRACE_NAME
+    from hil.telemetry.run import RunTelemetry
+    from hil.telemetry.sink import SinkSpec
+
+    bus = open_bus(spec, receive_ids=[codec.ids[m] for m in CONSUMES], options=options,
+                   log_path=None if off_loop else can_log, in_process=embedded)
+    try:
+        parsed = BusSpec.parse(spec)
+        telemetry = RunTelemetry(rerun or SinkSpec("off"), out_dir, process=off_loop,
+                                 can_log=(can_log, log_channel(parsed.interface, parsed.channel))
+                                 if off_loop and can_log else None)
+    except BaseException:
+        bus.shutdown()
+        raise
+    if telemetry.frame_log is not None:
+        bus = LoggedBus(bus, telemetry.frame_log)
+    telemetry.log_machine(scenario.plant.nominal, scenario.plant.true_pars)
+    node = ControllerNode(bus, codec, scenario, peer_timeout_s=LOCKSTEP_TIMEOUT_S, recorder=telemetry.recorder(),
+                          trace_path=out_dir / TRACE_NAME)
+    return bus, telemetry, node
+
+
 def _truth_metrics(scenario: Scenario, node, plant_trace: dict | None, tripped: bool) -> dict:
     """hil.results.truth metrics of the run: the controller's trace joined with the plant's true state."""
     from hil.results.truth import first_controlled_period, no_truth_metrics, plant_truth_at_ticks, scenario_truth_metrics
@@ -328,7 +377,7 @@ def _truth_metrics(scenario: Scenario, node, plant_trace: dict | None, tripped: 
     first = first_controlled_period(plant_trace, scenario.run.ts_s, scenario.run.mode) if plant_trace else None
     if first is None:
         return no_truth_metrics(tripped)
-    columns = node.trace.view()
+    columns = node.trace.lazy_view()
     columns.update(plant_truth_at_ticks(plant_trace, scenario.run.ts_s, node.trace.rows, first))
     return scenario_truth_metrics(scenario, columns, tripped)
 

@@ -207,11 +207,12 @@ class TelemetryRecorder:
         return len(self._ctrl_q) + len(self._plant_q)
 
     def stats(self) -> dict:
-        """Counters for reports (exact after close()): rows recorded/shipped/dropped, batches, shipper CPU s.
+        """Counters for reports (exact after close()): which recorder ("thread": shipped from this process),
+        rows recorded/shipped/dropped, batches, shipper CPU s.
 
         rows_dropped counts rows refused at a full backlog plus rows of batches that failed to send.
         """
-        return {"rows_recorded": self.rows_taken + self.backlog_rows, "rows_shipped": self.rows_shipped,
+        return {"recorder": "thread", "rows_recorded": self.rows_taken + self.backlog_rows, "rows_shipped": self.rows_shipped,
                 "rows_dropped": self.rows_dropped + self.rows_lost, "batches_sent": self.batches_sent,
                 "ship_cpu_s": self.ship_cpu_s, "ship_errors": self.ship_errors,
                 "last_ship_error": self.last_ship_error}

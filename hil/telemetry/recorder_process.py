@@ -36,6 +36,9 @@ from hil.telemetry.shm_ring import CAN_FRAME, CONTROLLER_ROW, CONTROLLER_VALUES,
 #: the recorder process drains and ships this often [s] (as the in-process recorder's batch period)
 BATCH_PERIOD_S = 0.05
 _FLUSH_TIMEOUT_S = 10.0
+#: the recorder process runs this much nicer than the bench: on a busy host the scheduler gives the control
+#: loop's core to the loop first (the rings hold 2 min of rows, so the recorder can wait)
+NICENESS = 10
 
 
 class _Drain:
@@ -158,6 +161,7 @@ def _messages(ring, recorders: dict) -> None:
 
 def run(config: dict, status_out) -> int:
     """Drain, ship and write until every ring is closed and empty, the parent is gone, or SIGTERM; 0 when all was shipped."""
+    os.nice(NICENESS)
     from hil.telemetry.recorder import TelemetryRecorder  # Rerun: only here, after the status pipe is set up
     from hil.telemetry.sink import SinkSpec, open_sink
 

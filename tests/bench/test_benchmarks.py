@@ -71,3 +71,10 @@ def test_telemetry_soak_reports_nothing_lost():
     out = _bench("telemetry_soak.py", "--seconds", "1")
     assert out["lost"] is False and out["rows_in_recording"] == out["ticks"] == 1000
     assert out["frames_in_log"] == out["frames_logged"] > 0
+
+
+def test_realtime_recording_reports_misses_per_arm_and_the_ratio_to_off():
+    out = _bench("realtime_recording.py", "--rounds", "1", "--duration", "0.5", "--arms", "off,default")
+    assert out["arms"] == ["off", "default"] and [r["recorder"] for r in out["runs"]["default"]] == ["process"]
+    assert all(r["ticks"] == 500 for arm in out["runs"].values() for r in arm)
+    assert set(out["ratio_to_off"]) == {"off", "default"} and isinstance(out["default_ok"], bool)

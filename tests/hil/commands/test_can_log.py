@@ -104,7 +104,9 @@ def test_sigterm_mid_run_leaves_a_complete_log(tmp_path):
                              f"virtual:can-log-term-{tmp_path.name}", *QUIET, "--out", str(tmp_path / "run"),
                              "--can-log", str(path)], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True)
-    time.sleep(4.0)
+    end = time.monotonic() + 120.0
+    while not (path.exists() and path.stat().st_size > 1000) and time.monotonic() < end:  # the run is on, logged
+        time.sleep(0.05)
     proc.send_signal(signal.SIGTERM)
     out, err = proc.communicate(timeout=60)
     assert proc.returncode == status.interrupted(signal.SIGTERM), err
@@ -145,8 +147,9 @@ def test_a_bus_that_fails_mid_run_keeps_what_went_through(tmp_path, capsys, monk
         return bus
 
     monkeypatch.setattr(drivers.bus, "open_bus", open_bus)
+    # the in-process log (--recorder thread, the default of real time before issue 19): open_bus wraps the bus
     code, report = up(tmp_path, capsys, "--can-log", str(tmp_path / "bus.asc"), "--mode", "realtime",
-                      "--duration", "0.6", scenario="scenarios/realtime-10s.toml")
+                      "--recorder", "thread", "--duration", "0.6", scenario="scenarios/realtime-10s.toml")
     assert code == status.FAULT
     assert report["frames"]["send_errors"] > 0 and report["frames"]["controller_tx"] == 300
     assert_counts_match_the_report(tmp_path / "bus.asc", report)

@@ -143,9 +143,32 @@ def _recorder_pid(parent: int, timeout_s: float = 60.0) -> int:
     raise AssertionError("no recorder process")
 
 
+def test_real_time_records_from_the_recorder_process_by_default_and_lockstep_from_threads(tmp_path, capsys):
+    from hil.commands.main import main
+
+    for mode, recorder in (("realtime", "process"), ("lockstep", "thread")):
+        code = main(["up", "scenarios/realtime-10s.toml", "--bus", f"virtual:rp-default-{mode}-{tmp_path.name}",
+                     "--mode", mode, "--no-progress", "--json", "--out", str(tmp_path / mode), "--duration", "1.0"])
+        report = json.loads(capsys.readouterr().out)
+        telemetry = report["telemetry"]["run"]
+        assert code in (0, 1) and report["mode"] == mode and telemetry["recorder"] == recorder
+        assert telemetry["rows_dropped"] == 0 and telemetry.get("recorder_exit") is None
+        assert read_rrd(report["recording"]).series["/speed/omega_m"][0].size == report["ticks"] == 1000
+
+
+def test_the_recorder_choice_resolves_auto_by_mode_and_refuses_an_unknown_one():
+    from hil.session.bench import recorder_for
+
+    assert [recorder_for("auto", m) for m in ("realtime", "lockstep")] == ["process", "thread"]
+    assert [recorder_for(c, "realtime") for c in ("thread", "process")] == ["thread", "process"]
+    with pytest.raises(ValueError, match="auto, thread, process"):
+        recorder_for("fork", "realtime")
+
+
 def test_up_goes_on_when_its_recorder_process_is_killed(tmp_path):
+    """The default recorder of a real-time `up` (no --recorder: the recorder process) SIGKILLed mid-run."""
     proc = subprocess.Popen([sys.executable, "-m", "hil.commands.main", "up", "scenarios/realtime-10s.toml", "--bus",
-                             f"virtual:rp-kill-{tmp_path.name}", "--recorder", "process", "--duration", "4",
+                             f"virtual:rp-kill-{tmp_path.name}", "--duration", "4",
                              "--no-progress", "--json", "--out", str(tmp_path / "run"), "--can-log"],
                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     recorder = _recorder_pid(proc.pid)
