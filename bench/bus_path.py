@@ -15,10 +15,12 @@ Prints one JSON object:
     python_can_tick_us    the same on python-can's virtual bus (what `up` used before)
     offline_tick_us       per round: µs per offline tick (run_sil's CPU time / ticks)
     ratio                 median over rounds of bus_tick_us / offline_tick_us (goal ≤ 3); ratio_python_can
-    paced_compute_p50_us, paced_compute_p50_us_python_can, ratio_paced, ratio_paced_python_can
-                          (--paced) the same configurations paced at 1 kHz (FixedPeriodScheduler): p50 of the
-                          compute `up` reports (hil.clock.loopstats), over the offline tick; a paced tick starts
-                          with cold caches after the wait, so it costs more than a back-to-back one
+    paced_compute_p50_us, paced_compute_p50_us_python_can, paced_offline_compute_p50_us, ratio_paced,
+    ratio_paced_python_can
+                          (--paced) the same three paced at 1 kHz (FixedPeriodScheduler): p50 of the compute
+                          `up` reports (hil.clock.loopstats); the ratios are bus over offline, both paced.  A
+                          paced tick starts with cold caches after the wait, so it costs more than a
+                          back-to-back one
     breakdown, breakdown_python_can   (--profile) share of the bus tick's own time per part: python-can, queue+locks,
                           codec+E2E (drivers), endpoint/node glue, controller law, plant model, other
 """
@@ -117,6 +119,31 @@ def paced_compute_us(ticks: int, tag: str, in_process: bool = True) -> float:
     return summary.compute_p50_s * 1e6
 
 
+def paced_offline_compute_us(ticks: int) -> float:
+    """p50 µs of compute per offline tick (run_sil's loop body: measure, control step, trace row, plant period)
+    paced at the period by the same scheduler: the paced bus tick's like-for-like reference."""
+    from hil.engine.control_task import ControlTask
+    from hil.results.trace import TraceBuffer
+    from plant_emulator.plant import Plant
+
+    scenario = _scenario(ticks)
+    task = ControlTask(scenario)
+    plant = Plant(scenario.plant, scenario.run.seed, scenario.faults.frame_loss)
+    trace = TraceBuffer(ticks)
+    ts = scenario.run.ts_s
+    measure, advance, hold, control, snapshot = plant.measure, plant.advance, plant.hold, task.step, task.signals.snapshot
+
+    def tick(k: int, _t_due_s: float) -> bool:
+        t = k * ts
+        u_alpha, u_beta = control(t, *measure())
+        trace.record(k, t, snapshot())
+        advance(ts)
+        hold(u_alpha, u_beta)
+        return True
+
+    return FixedPeriodScheduler(ts).run(tick, n_ticks=ticks).compute_p50_s * 1e6
+
+
 def offline_tick_us(ticks: int) -> float:
     result = run_sil(_scenario(ticks))
     return result.cpu_s / ticks * 1e6
@@ -145,7 +172,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--paced", action="store_true",
                         help="also the compute per tick of runs paced at the period (what `up` reports as compute)")
     args = parser.parse_args(argv)
-    bus_us, python_can_us, offline_us, paced_us, paced_pc_us = [], [], [], [], []
+    bus_us, python_can_us, offline_us, paced_us, paced_pc_us, paced_off_us = [], [], [], [], [], []
     for r in range(args.rounds):
         bus_us.append(statistics.median(bus_ticks(args.ticks, str(r))) / 1e3)
         python_can_us.append(statistics.median(bus_ticks(args.ticks, f"pc-{r}", in_process=False)) / 1e3)
@@ -153,6 +180,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.paced:
             paced_us.append(paced_compute_us(args.ticks, str(r)))
             paced_pc_us.append(paced_compute_us(args.ticks, f"pc-{r}", in_process=False))
+            paced_off_us.append(paced_offline_compute_us(args.ticks))
     result = {"scenario": str(SCENARIO.relative_to(ROOT)), "ticks": args.ticks, "rounds": args.rounds,
               "bus_tick_us": [round(x, 2) for x in bus_us],
               "python_can_tick_us": [round(x, 2) for x in python_can_us],
@@ -162,8 +190,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.paced:
         result["paced_compute_p50_us"] = [round(x, 2) for x in paced_us]
         result["paced_compute_p50_us_python_can"] = [round(x, 2) for x in paced_pc_us]
-        result["ratio_paced"] = round(statistics.median(b / o for b, o in zip(paced_us, offline_us)), 2)
-        result["ratio_paced_python_can"] = round(statistics.median(b / o for b, o in zip(paced_pc_us, offline_us)), 2)
+        result["paced_offline_compute_p50_us"] = [round(x, 2) for x in paced_off_us]
+        result["ratio_paced"] = round(statistics.median(b / o for b, o in zip(paced_us, paced_off_us)), 2)
+        result["ratio_paced_python_can"] = round(statistics.median(b / o for b, o in zip(paced_pc_us, paced_off_us)), 2)
     if args.profile:
         result["breakdown"] = breakdown(args.ticks, True)
         result["breakdown_python_can"] = breakdown(args.ticks, False)

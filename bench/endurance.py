@@ -85,10 +85,10 @@ def slope_kb_per_tick(samples: list[tuple[float, int]], warmup: float) -> float 
 
 
 def endurance(command: str, scenario: Path, minutes: float, out: Path, warmup: float, can_log: bool,
-              mode: str = "realtime", recorder: str = "auto") -> dict:
+              mode: str = "realtime", recorder: str = "auto", rerun: str | None = None) -> dict:
     seconds = minutes * 60.0
     cmd = [sys.executable, "-m", "hil.commands.main", command, str(scenario), "--json", "--out", str(out),
-           "--set", f"run.duration={seconds!r}"]
+           "--set", f"run.duration={seconds!r}", *(("--rerun", rerun) if rerun else ())]
     if command == "up":
         cmd += ["--mode", mode, "--recorder", recorder, "--bus", f"virtual:endurance-{out.name}",
                 *(("--can-log",) if can_log else ())]
@@ -184,15 +184,16 @@ def main(argv: list[str] | None = None) -> int:
                         help="up's clock (default realtime; lockstep runs as fast as the frames go: more ticks per "
                              "minute for a memory check)")
     parser.add_argument("--recorder", choices=("auto", "thread", "process"), default="auto", help="up's --recorder")
+    parser.add_argument("--rerun", metavar="SINK", help="the command's --rerun (default: its own, save)")
     parser.add_argument("--out", type=Path, help="keep the run folder here (default: a temporary folder)")
     args = parser.parse_args(argv)
     if args.out is not None:
         result = endurance(args.command, args.scenario.resolve(), args.minutes, args.out.resolve(), args.warmup,
-                           args.can_log, args.mode, args.recorder)
+                           args.can_log, args.mode, args.recorder, args.rerun)
     else:
         with tempfile.TemporaryDirectory(prefix="endurance-") as tmp:
             result = endurance(args.command, args.scenario.resolve(), args.minutes, Path(tmp) / "run", args.warmup,
-                               args.can_log, args.mode, args.recorder)
+                               args.can_log, args.mode, args.recorder, args.rerun)
     print(json.dumps(result))
     return 0
 

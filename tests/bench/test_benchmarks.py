@@ -78,3 +78,17 @@ def test_realtime_recording_reports_misses_per_arm_and_the_ratio_to_off():
     assert out["arms"] == ["off", "default"] and [r["recorder"] for r in out["runs"]["default"]] == ["process"]
     assert all(r["ticks"] == 500 for arm in out["runs"].values() for r in arm)
     assert set(out["ratio_to_off"]) == {"off", "default"} and isinstance(out["default_ok"], bool)
+
+
+def test_bus_path_reports_both_buses_against_the_offline_tick():
+    out = _bench("bus_path.py", "--ticks", "300", "--rounds", "1", "--paced", "--profile")
+    assert out["ticks"] == 300 and all(x > 0 for key in ("bus_tick_us", "python_can_tick_us", "offline_tick_us",
+                                                          "paced_compute_p50_us", "paced_offline_compute_p50_us")
+                                       for x in out[key])
+    assert out["ratio"] > 0 and out["ratio_paced"] > 0
+    assert abs(sum(out["breakdown"].values()) - 1.0) < 0.01 and set(out["breakdown"]) == set(out["breakdown_python_can"])
+
+
+def test_endurance_of_simulate_reports_its_rss_slope_and_disk():
+    out = _bench("endurance.py", "--command", "simulate", "--minutes", "0.2")
+    assert out["command"] == "simulate" and out["ticks"] == 12_000 and out["disk_mb"] > 0 and out["rss_peak_mb"] > 0
