@@ -7,15 +7,18 @@ these columns, so offline and bus runs are judged alike.
 
 Memory: a row is packed into the current chunk (CHUNK_ROWS rows of float64, `struct.pack_into`, no
 object per row).  A full chunk is kept as a numpy block (in memory: 8 bytes per column and tick) or,
-with `path`, appended to an Arrow IPC stream file there (TRACE_NAME in the run folder) and
-forgotten, so a streamed trace holds one chunk whatever the run's length.  `view()` reads
+with `path`, handed to a writer thread that appends it to an Arrow IPC stream file there (TRACE_NAME in
+the run folder) and recycles it, so a streamed trace holds 1 + SPARE_CHUNKS chunks whatever the run's
+length, and the loop never waits on the disk.  `view()` reads
 the columns back (from the blocks or the file) — the same arrays either way, so the metrics of a
 streamed run are those of the in-memory one.
 """
 
 from __future__ import annotations
 
+import queue
 import struct
+import threading
 from collections.abc import Iterator, MutableMapping
 from pathlib import Path
 
@@ -31,6 +34,9 @@ CHUNK_ROWS = 4096
 #: the streamed trace's file in a run folder (Arrow IPC stream format: readable up to the last whole chunk
 #: even when the process died; `read_trace` reads it)
 TRACE_NAME = "trace.arrows"
+#: chunks a streamed table has beyond the one being filled: the writer thread may be this many behind before the
+#: loop waits for it
+SPARE_CHUNKS = 3
 #: the columns the metrics (traces_of) read
 METRIC_COLUMNS = ("t", "omega_m_ref", "omega_m", "e_1", "w_1", "u_abs", "sat_voltage", "sat_current")
 
@@ -40,7 +46,7 @@ class ChunkedTable:
     that Arrow IPC stream file and forgotten (one chunk in memory whatever the length).
 
     `append(values)` packs the next row (all columns, `names` order); subclasses write rows by index into
-    `_chunk` (rows in increasing index; `_slot(k)` gives row k's index in the current chunk).  `rows` is the
+    `_chunk` (rows in increasing index; `_advance(k)` moves to the chunk of row k and gives its index there).  `rows` is the
     table's length; `view()` its columns; `close()` writes the last chunk and ends the file.
     """
 
@@ -53,11 +59,48 @@ class ChunkedTable:
         self._chunk = np.full((chunk_rows, self._width), np.nan)
         self._base = 0
         self._blocks: list[np.ndarray] = []
-        self._writer = None
-        self._schema = None
         self._closed = False
         self._row_bytes = 8 * self._width
         self._pack_all = struct.Struct(f"<{self._width}d").pack_into
+        self.write_error: BaseException | None = None
+        if self.path is not None:
+            self._start_writer()
+
+    def _start_writer(self) -> None:
+        """Open the file (pyarrow imported here, not in the loop) and the writer thread with its spare chunks."""
+        import pyarrow as pa
+
+        self._schema = pa.schema([(name, pa.float64()) for name in self.names])
+        self._writer = pa.ipc.new_stream(str(self.path), self._schema)
+        self._pending: queue.Queue = queue.Queue()
+        self._handed = 0
+        self._free: queue.Queue = queue.Queue()
+        for _ in range(SPARE_CHUNKS):
+            self._free.put(np.full((self._chunk_rows, self._width), np.nan))
+        self._thread = threading.Thread(target=self._write_chunks, name=f"trace-writer {self.path.name}", daemon=True)
+        self._thread.start()
+
+    def _write_chunks(self) -> None:
+        """Writer thread: each handed-over chunk to the file, then back to the spares NaN-filled."""
+        import pyarrow as pa
+
+        while True:
+            item = self._pending.get()
+            try:
+                if item is None:
+                    return
+                chunk, n = item
+                if self.write_error is None:
+                    try:
+                        block = np.ascontiguousarray(chunk[:n].T)
+                        self._writer.write_batch(pa.RecordBatch.from_arrays([pa.array(c) for c in block],
+                                                                            schema=self._schema))
+                    except Exception as exc:  # noqa: BLE001 - close() raises it: the run's end says the trace is cut
+                        self.write_error = exc
+                chunk.fill(np.nan)
+                self._free.put(chunk)
+            finally:
+                self._pending.task_done()
 
     def __len__(self) -> int:
         return self.rows
@@ -74,46 +117,43 @@ class ChunkedTable:
         return True
 
     def _advance(self, k: int) -> int:
-        """Row k lies past the current chunk: keep or write it, start the chunk holding row k (chunks wholly
+        """Row k lies past the current chunk: keep or hand it over, start the chunk holding row k (chunks wholly
         skipped are written as NaN rows); row k's index in it.  A row of a chunk already out is an error."""
         if k < self._base:
             raise ValueError(f"trace row {k} comes after row {self.rows - 1}'s chunk was written: rows come in increasing k")
         while k - self._base >= self._chunk_rows:
             self._flush(self._chunk_rows)
-            self._chunk.fill(np.nan)
             self._base += self._chunk_rows
         return k - self._base
 
     def _flush(self, n: int) -> None:
-        """The current chunk's first n rows out: to the file, else kept as a block."""
-        if n <= 0:
-            return
+        """The current chunk's first n rows out, and a NaN chunk in its place: kept as a block in memory; streamed,
+        handed to the writer thread (the loop pays a queue put and get, not the write) for a spare chunk (waiting
+        for one only if the writer is SPARE_CHUNKS chunks behind: rows are never dropped)."""
         if self.path is None:
-            self._blocks.append(self._chunk[:n].copy())
+            if n > 0:
+                self._blocks.append(self._chunk[:n].copy())
+            self._chunk.fill(np.nan)
             return
-        import pyarrow as pa
-
-        self._open()
-        block = np.ascontiguousarray(self._chunk[:n].T)
-        self._writer.write_batch(pa.RecordBatch.from_arrays([pa.array(col) for col in block], schema=self._schema))
-
-    def _open(self) -> None:
-        if self._writer is None:
-            import pyarrow as pa
-
-            self._schema = pa.schema([(name, pa.float64()) for name in self.names])
-            self._writer = pa.ipc.new_stream(str(self.path), self._schema)
+        if n > 0:
+            self._pending.put((self._chunk, n))
+            self._handed += 1
+            self._chunk = self._free.get()
 
     def close(self) -> None:
-        """Write the last (partial) chunk and end the file; rows after this are refused (False).  Safe to call twice."""
+        """Write the last (partial) chunk and end the file; rows after this are refused (False).  Safe to call twice.
+        A write that failed is raised here (OSError: the trace file is cut short at that chunk)."""
         if self._closed:
             return
         self._closed = True
         self._flush(min(self._chunk_rows, max(self.rows - self._base, 0)))
-        if self.path is not None:
-            self._open()  # no row at all: still a readable, empty table
-            self._writer.close()
         self._chunk = np.empty((0, self._width))
+        if self.path is not None:
+            self._pending.put(None)
+            self._thread.join()
+            self._writer.close()
+            if self.write_error is not None:
+                raise OSError(f"trace file {self.path}: {self.write_error}") from self.write_error
 
     def view(self, names: tuple[str, ...] | None = None) -> dict[str, np.ndarray]:
         """The `rows` rows of every column (or of `names`): what is kept or written, then the current chunk."""
@@ -122,7 +162,10 @@ class ChunkedTable:
         current = self._chunk[:max(0, self.rows - self._base)]
         n = self.rows
         if self.path is not None:
-            stored = read_trace(self.path, names) if self._writer is not None else {name: np.empty(0) for name in names}
+            if not self._closed:
+                self._pending.join()  # every chunk handed over is in the file
+            # the file starts with its schema only once a chunk (or the end) is written
+            stored = read_trace(self.path, names) if self._closed or self._handed else {name: np.empty(0) for name in names}
             return {name: np.concatenate((stored[name][:n], current[:, index[name]])) for name in names}
         blocks = self._blocks + [current]
         return {name: np.concatenate([b[:, index[name]] for b in blocks])[:n] for name in names}

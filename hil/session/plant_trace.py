@@ -7,6 +7,7 @@ columns (TRACE_COLUMNS) and `arrays()`, written as a hil.results.trace.ChunkedTa
 
 from __future__ import annotations
 
+from collections.abc import MutableMapping
 from pathlib import Path
 
 import numpy as np
@@ -24,7 +25,8 @@ class StreamedPlantTrace(ChunkedTable):
         self.append((t_s, node.u_alpha, node.u_beta, tau_load, m.i_d, m.i_q, m.omega_m, m.theta_e, m.tau_e,
                      node.state, node.faults))
 
-    def arrays(self) -> dict[str, np.ndarray]:
-        """The columns as numpy arrays (the run is over: the table is closed first)."""
+    def arrays(self) -> MutableMapping[str, np.ndarray]:
+        """The columns as numpy arrays, each read from the file when asked for (the run is over: the table is
+        closed first; hil.results.trace.ChunkedTable.lazy_view)."""
         self.close()
-        return self.view()
+        return self.lazy_view()

@@ -3,7 +3,7 @@
 `RecorderProcess(spec, …)` starts ``python -m hil.telemetry.recorder_process`` with its rings
 (hil.telemetry.shm_ring): per recorder prefix one ring of controller rows and one of plant truth,
 one of occasional messages, and with a CAN log one of frames.  That process opens the Rerun sink
-and the log file, and every 50 ms drains the rings, ships the rows (hil.telemetry.recorder, the
+and the log file, and every 0.5 s (recorder_process.BATCH_PERIOD_S) drains the rings, ships the rows (hil.telemetry.recorder, the
 same code as in-process), flushes the file, and only then counts them shipped — a shipped row is
 in the file.  The control loop's process shares no interpreter lock with it.
 

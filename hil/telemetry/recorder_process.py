@@ -33,8 +33,11 @@ from hil.telemetry import signals as sig
 from hil.telemetry.shm_ring import CAN_FRAME, CONTROLLER_ROW, CONTROLLER_VALUES, HAS_BUS, HAS_LOOP, MESSAGE_BYTES, \
     MESSAGE_HEAD, PLANT_ROW, Ring, frame_kwargs
 
-#: the recorder process drains and ships this often [s] (as the in-process recorder's batch period)
-BATCH_PERIOD_S = 0.05
+#: the recorder process drains and ships this often [s]: 500 rows a batch at 1 kHz.  Rerun (0.41, FileSink) keeps an
+#: index entry per chunk (one chunk per signal and batch) in memory until the file is closed, so the batch size sets
+#: the recorder's memory growth: 50-ms batches grew it 0.15 kB per row and wrote 1.1 kB per row, 0.5-s batches 0.025
+#: and 0.5 (docs/telemetry.md); the live viewer is that much behind
+BATCH_PERIOD_S = 0.5
 _FLUSH_TIMEOUT_S = 10.0
 #: the recorder process runs this much nicer than the bench: on a busy host the scheduler gives the control
 #: loop's core to the loop first (the rings hold 2 min of rows, so the recorder can wait)

@@ -90,7 +90,7 @@ def test_a_file_cut_short_reads_up_to_its_last_whole_chunk(tmp_path):
 
 
 def test_the_memory_of_a_streamed_trace_does_not_grow_with_its_rows(tmp_path):
-    """One chunk in memory whatever the length: the buffer's numpy arrays and kept blocks stay at one chunk."""
+    """The chunk being filled (and SPARE_CHUNKS spares) whatever the length: no block kept, the current chunk one chunk."""
     trace = TraceBuffer(200_000, path=tmp_path / TRACE_NAME, chunk_rows=512)
     for k in range(20_000):
         trace.record(k, k * 1e-3, _row(k))

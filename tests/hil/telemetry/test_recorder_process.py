@@ -49,14 +49,18 @@ def test_a_record_is_committed_by_its_sequence_number_and_the_ring_wraps():
 
 
 def _record(process: RecorderProcess, n: int, *, kill_at: int | None = None, period_s: float = 1e-3) -> list[float]:
-    """n paced ticks of controller rows, plant rows and frames; the recorder process SIGKILLed at tick `kill_at`.
+    """n paced ticks of controller rows, plant rows and frames; the recorder process SIGKILLed at the first tick
+    from `kill_at` on at which it has confirmed shipping rows (`process.killed_at`: that tick).
     Returns the µs each record_controller call took."""
     rec = process.recorders[""]
     took = []
+    process.killed_at = None
     t0 = time.perf_counter()
     for k in range(n):
-        if k == kill_at:
+        if (kill_at is not None and process.killed_at is None and k >= kill_at and rec.stats()["rows_shipped"] > 0
+                and (process.frame_log is None or process.frame_log.stats()["frames_written"] > 0)):
             os.kill(process.pid, signal.SIGKILL)
+            process.killed_at = k
         a = time.perf_counter()
         rec.record_controller(k * 1e-3, (float(k),) * WIDTH, (0.0, 1e-5, 0.0), (k, k, 0, 0, 0.1))
         took.append((time.perf_counter() - a) * 1e6)
@@ -91,19 +95,21 @@ def test_the_recorder_process_ships_every_row_event_and_frame(tmp_path):
 def test_a_recorder_killed_mid_run_never_stops_the_loop_and_says_from_when_it_lost(tmp_path):
     process = RecorderProcess(SinkSpec("save"), save_path=tmp_path / "recording.rrd",
                               can_log=(tmp_path / "bus.blf", "can0"))
-    took = _record(process, 1500, kill_at=700)
+    took = _record(process, 3000, kill_at=700)  # killed once it has shipped (its batches are 0.5 s apart)
     process.close()
+    killed = process.killed_at
+    assert killed is not None and killed < 2500, "the recorder process shipped nothing in 2.5 s"
     # never a wait on the dead process: as cheap after the kill as before (a loaded host's hiccup at most)
-    assert np.median(took[700:]) < 50.0 and max(took[700:]) < 100_000.0
+    assert np.median(took[killed:]) < 50.0 and max(took[killed:]) < 100_000.0
     stats = process.recorders[""].stats()
     assert stats["recorder_exit"] == "killed by signal 9 (SIGKILL)"
     lost = stats["lost_from_t_s"]
-    assert lost is not None and 0.0 < lost <= 0.7 + 1e-9  # the first row of the batch it never finished
-    assert stats["rows_recorded"] == 3000 and stats["rows_dropped"] == 3000 - stats["rows_shipped"] > 0
+    assert lost is not None and 0.0 < lost <= killed * 1e-3 + 1e-9  # the first row of the batch it never finished
+    assert stats["rows_recorded"] == 6000 and stats["rows_dropped"] == 6000 - stats["rows_shipped"] > 0
     t_s, _ = read_rrd(tmp_path / "recording.rrd").series["/speed/omega_m"]  # what was shipped before is readable:
     assert np.allclose(t_s, np.arange(t_s.size) * 1e-3) and t_s.size >= round(lost / 1e-3)  # every row before `lost`
     log = process.frame_log.stats()
-    assert "SIGKILL" in log["write_error"] and log["frames_dropped"] == 1500 - log["frames_written"]
+    assert "SIGKILL" in log["write_error"] and log["frames_dropped"] == 3000 - log["frames_written"]
     assert len(list(can.LogReader(tmp_path / "bus.blf"))) >= log["frames_written"] > 0  # (+ a batch not yet counted)
 
 
@@ -166,9 +172,10 @@ def test_the_recorder_choice_resolves_auto_by_mode_and_refuses_an_unknown_one():
 
 
 def test_up_goes_on_when_its_recorder_process_is_killed(tmp_path):
-    """The default recorder of a real-time `up` (no --recorder: the recorder process) SIGKILLed mid-run."""
+    """The default recorder of a real-time `up` (no --recorder: the recorder process) SIGKILLed mid-run, once its
+    CAN log shows it writing (it ships every 0.5 s)."""
     proc = subprocess.Popen([sys.executable, "-m", "hil.commands.main", "up", "scenarios/realtime-10s.toml", "--bus",
-                             f"virtual:rp-kill-{tmp_path.name}", "--duration", "4",
+                             f"virtual:rp-kill-{tmp_path.name}", "--duration", "8",
                              "--no-progress", "--json", "--out", str(tmp_path / "run"), "--can-log"],
                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     recorder = _recorder_pid(proc.pid)
@@ -176,17 +183,16 @@ def test_up_goes_on_when_its_recorder_process_is_killed(tmp_path):
     end = time.monotonic() + 60.0
     while not (log.exists() and log.stat().st_size > 1000) and time.monotonic() < end:  # the run is on, logged
         time.sleep(0.05)
-    time.sleep(1.0)
     os.kill(recorder, signal.SIGKILL)
     out, err = proc.communicate(timeout=120)
     assert proc.returncode in (0, 1), err
     report = json.loads(out)
-    assert report["ticks"] == 4000 and report["faults"] == []
+    assert report["ticks"] == 8000 and report["faults"] == []
     telemetry = report["telemetry"]["run"]
-    assert telemetry["recorder_exit"] == "killed by signal 9 (SIGKILL)" and 0 < telemetry["lost_from_t_s"] < 4
+    assert telemetry["recorder_exit"] == "killed by signal 9 (SIGKILL)" and 0 < telemetry["lost_from_t_s"] < 8
     assert "recorder process killed by signal 9" in err and "lost from bench time" in err
     t_s, _ = read_rrd(report["recording"]).series["/speed/omega_m"]
-    assert np.allclose(t_s, np.arange(t_s.size) * 1e-3) and round(telemetry["lost_from_t_s"] / 1e-3) <= t_s.size < 4000
+    assert np.allclose(t_s, np.arange(t_s.size) * 1e-3) and round(telemetry["lost_from_t_s"] / 1e-3) <= t_s.size < 8000
     assert "SIGKILL" in report["can_log"]["write_error"]
 
 
