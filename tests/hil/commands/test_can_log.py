@@ -164,8 +164,9 @@ def test_a_bus_that_fails_mid_run_keeps_what_went_through(tmp_path, capsys, monk
         return bus
 
     monkeypatch.setattr(drivers.bus, "open_bus", open_bus)
+    # the in-process log (--recorder thread, the default of real time before issue 19): open_bus wraps the bus
     code, report = up(tmp_path, capsys, "--can-log", str(tmp_path / "bus.asc"), "--mode", "realtime",
-                      "--duration", "0.6", scenario="scenarios/realtime-10s.toml")
+                      "--recorder", "thread", "--duration", "0.6", scenario="scenarios/realtime-10s.toml")
     assert code == status.FAULT
     assert report["frames"]["send_errors"] > 0 and report["frames"]["controller_tx"] == 300
     assert_counts_match_the_report(tmp_path / "bus.asc", report)
