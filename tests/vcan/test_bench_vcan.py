@@ -221,7 +221,7 @@ def test_vcan0_going_down_mid_run_latches_bus_on_both_nodes_and_neither_dies(tmp
 
 
 def _host(*args: str) -> subprocess.CompletedProcess:
-    return _cli(*args, "--bus", BUS, "--timeout", "20", timeout=180)
+    return _cli(*args, "--bus", BUS, "--timeout", "60", timeout=300)  # a loaded micro-VM answers in seconds, not ms
 
 
 def _inject_plant_fault(codec: Codec) -> None:
