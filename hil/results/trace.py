@@ -38,7 +38,7 @@ TRACE_NAME = "trace.arrows"
 #: loop waits for it
 SPARE_CHUNKS = 3
 #: the columns the metrics (traces_of) read
-METRIC_COLUMNS = ("t", "omega_m_ref", "omega_m", "e_1", "w_1", "u_abs", "sat_voltage", "sat_current")
+METRIC_COLUMNS = ("t", "omega_m_ref", "omega_m", "omega_m_meas", "e_1", "w_1", "u_abs", "sat_voltage", "sat_current")
 
 
 class ChunkedTable:
