@@ -74,14 +74,27 @@ def test_a_restarted_sender_is_taken_back_after_a_run_of_in_sequence_frames():
 @given(st.lists(st.integers(0, 15), min_size=1, max_size=40), st.integers(1, 15))
 @settings(deadline=None)
 def test_copies_of_frames_never_resynchronise_the_window(history, copies):
-    # Whatever frames came before, replaying copies of one frame is accepted at most once.
+    # Whatever frames came before, replaying copies of one frame is accepted at most once, and copies never
+    # form a resync run of their own: the first copy may complete a run of resync_frames - 1 in-sequence
+    # frames the history ended with (history [.., 9, 10], then a copy of an earlier 11: a restarted sender
+    # looks the same; docs/protocol.md states that residual), no later copy resyncs.
     tracker = CounterTracker(max_delta=4)
     for c in history:
         tracker.check(c)
     copy = history[len(history) // 2]
     accepted = [tracker.check(copy) for _ in range(copies)]
     assert sum(v == "ok" or v.startswith("lost") for v in accepted) <= 1
-    assert "resync" not in accepted
+    assert "resync" not in accepted[1:]
+    if accepted[0] == "resync":
+        tail = history[-(tracker.resync_frames - 1):]
+        assert [(c - copy) % 16 for c in tail] == list(range(16 - len(tail), 16))  # they ran on by 1 up to it
+
+
+def test_copies_alone_never_resynchronise_a_window():
+    tracker = CounterTracker(max_delta=4)
+    for c in (0, 1, 2):
+        tracker.check(c)
+    assert [tracker.check(11) for _ in range(20)] == ["stale"] * 20 and tracker.last == 2
 
 
 def test_a_tracker_that_expects_a_counter_accepts_only_that_one_first():
