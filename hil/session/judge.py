@@ -78,6 +78,8 @@ class Judge:
         self.k = -1                      # the plant's SENSORS period, unwrapped from the 4-bit seq
         self._seq: int | None = None
         self.k0: int | None = None       # the period of the first VOLTAGE heard: t = 0
+        #: plant period k -> ω_m of its SENSORS frame (the measured speed the controller got)
+        self.measured: dict[int, float] = {}
         self.voltages = 0
         self.last_voltage_s: float | None = None
         self.heard_controller = False
@@ -109,11 +111,14 @@ class Judge:
         msg, values = got
         if msg is Msg.SENSORS:
             seq = values[0]
+            # the VOLTAGE answering this frame carries a CRC over this frame's CRC byte (the challenge)
+            self.codec.voltage_challenges[seq] = frame.data[0]
             if self._seq is None:
                 self.k = 0
             elif seq != self._seq:
                 self.k += (seq - self._seq) % 16
             self._seq = seq
+            self.measured[self.k] = float(values[4])
         elif msg is Msg.VOLTAGE:
             self.heard_controller = True
             self.voltages += 1
@@ -179,9 +184,11 @@ def _at_ticks(plant_trace: dict, ts_s: float, n: int, first: int, names: tuple[s
 
 
 def judged_columns(scenario: Scenario, plant_trace: dict, first: int, n: int,
-                   setpoints: list[tuple[int, float]]) -> dict[str, np.ndarray]:
+                   setpoints: list[tuple[int, float]], measured: dict[int, float] | None = None) -> dict[str, np.ndarray]:
     """The per-tick columns metrics read, seen from the plant: t = r·Ts, ω_ref = prefilter(ω_sp as sent),
-    ω_m and i_dq the true ones, u_dq = Park(u_αβ applied, θ_e); the controller's internals NaN."""
+    ω_m and i_dq the true ones, u_dq = Park(u_αβ applied, θ_e); ω_m_meas the SENSORS frame's ω_m the judge
+    heard for that period (`measured`, plant period -> ω_m; the true ω_m where it heard none); the
+    controller's internals NaN."""
     from controllers.prefilter import SpeedPrefilter
     from controllers.signals import ALL_SIGNAL_NAMES
     from hil.results.truth import plant_truth_at_ticks
@@ -206,6 +213,11 @@ def judged_columns(scenario: Scenario, plant_trace: dict, first: int, n: int,
     columns.update(omega_m=truth["omega_m_true"], eta_1=truth["omega_m_true"] - ref, i_d=truth["i_d_true"],
                    i_q=truth["i_q_true"], u_d=u_d, u_q=u_q, u_abs=np.hypot(u_d, u_q))
     columns.update(truth)
+    meas = truth["omega_m_true"].copy()
+    for k, value in (measured or {}).items():
+        if 0 <= k - first < n:
+            meas[k - first] = value
+    columns["omega_m_meas"] = meas
     return columns
 
 
@@ -322,7 +334,7 @@ def run_judge(scenario: Scenario, spec: str, embedded: bool, out_dir: Path, *, n
     if first is not None:
         n = min(scenario.run.n_ticks, int(np.max(np.rint(np.asarray(truth["t"]) / scenario.run.ts_s))) - first + 1)
     if n >= 2:
-        columns = judged_columns(scenario, truth, first, n, judge.setpoints)
+        columns = judged_columns(scenario, truth, first, n, judge.setpoints, judge.measured)
         metrics = scenario_metrics(scenario, columns)
         truth_metrics = scenario_truth_metrics(scenario, columns, bool(faults))
     kind = judge.controller_kind
