@@ -124,4 +124,4 @@ def test_judged_on_speed_step_it_passes(library, tmp_path):
     report = json.loads((tmp_path / "j" / "report.json").read_text())
     assert code == status.PASSED and report["verdict"] == "PASS", (report["faults"], report["failures"])
     assert report["ticks"] == 2000 and report["controller_info"]["wire_kind"] == "PLUGIN"
-    assert report["frames"]["judge_rx"]["crc"] == 0 and report["final_abs_speed_error_true"] < 0.5
+    assert report["frames"]["judge_rx"]["crc"] == 0 and report["final_abs_speed_error_vs_ref_true"] < 0.5

@@ -56,7 +56,7 @@ def test_a_controller_in_another_process_passes_speed_step_judged_from_the_plant
         _stop(dut)
     assert proc.returncode == 0 and report["verdict"] == "PASS", (report["faults"], report["failures"], proc.stderr)
     assert report["embedded"] is False and report["ticks"] == 2000 and report["late_enables"] == 0
-    assert report["controller_info"]["wire_kind"] == "PLUGIN" and report["final_abs_speed_error_true"] < 0.5
+    assert report["controller_info"]["wire_kind"] == "PLUGIN" and report["final_abs_speed_error_vs_ref_true"] < 0.5
     assert (tmp_path / "judge" / "plant-trace.npz").is_file() and (tmp_path / "judge" / "bus.blf").is_file()
 
 
@@ -73,7 +73,7 @@ def test_the_c_example_controller_passes_speed_step_over_vcan(tmp_path):
     assert dut.returncode == 0
     assert proc.returncode == 0 and report["verdict"] == "PASS", (report["faults"], report["failures"], proc.stderr)
     assert report["ticks"] == 2000 and report["controller_info"]["wire_kind"] == "PLUGIN" and report["late_enables"] == 0
-    assert report["frames"]["judge_rx"]["crc"] == 0 and report["final_abs_speed_error_true"] < 0.5
+    assert report["frames"]["judge_rx"]["crc"] == 0 and report["final_abs_speed_error_vs_ref_true"] < 0.5
 
 
 def test_a_controller_killed_mid_run_is_a_watchdog_fault(tmp_path):

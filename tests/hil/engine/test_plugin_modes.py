@@ -43,7 +43,7 @@ def test_simulate_runs_the_plug_in_by_name_with_a_gain_from_set(tmp_path, capsys
                  "--rerun", "off", "--no-progress", "--json", "--out", str(out)])
     report = _report(out)
     assert code == status.PASSED and report["verdict"] == "PASS" and report["controller_info"] == INFO
-    assert report["final_abs_speed_error_true"] < 0.5 and report["overshoot"] < 1.0  # active damping: no overshoot
+    assert report["final_abs_speed_error_vs_ref_true"] < 0.5 and report["overshoot"] < 1.0  # active damping: no overshoot
     slower = run_sil(load_scenario(SPEED_STEP, {"controller.active_damping_pi.speed_bandwidth": 20}), EXAMPLE)
     assert slower.metrics["settling_time"] > report["settling_time"]  # the gain from --set took effect
 

@@ -69,7 +69,7 @@ def test_an_external_controller_that_passes_up_passes_judge(tmp_path):
     assert 0.1 <= report["setpoints_sent"][1]["t_s"] < 0.12
     assert dut.node.task.override_setpoint == pytest.approx(100.0)
     # judged on the plant's truth, like `up`: the rated load step at 1 s is rejected
-    assert report["final_abs_speed_error_true"] < 0.5 and 2.0 < report["load_dip_true"] < 20.0
+    assert report["final_abs_speed_error_vs_ref_true"] < 0.5 and 2.0 < report["load_peak_dev_true"] < 20.0
     assert (tmp_path / "judge" / "bus.blf").is_file() and report["can_log"]["frames_dropped"] == 0
     # the recording holds the plant's truth, every plant period of the run
     series = read_rrd(report["recording"]).run("")
