@@ -57,9 +57,14 @@ class TraceBuffer:
         return out
 
 
+def traces_row_mask(columns: dict[str, np.ndarray]) -> np.ndarray:
+    """The rows traces_of keeps: finite t, measured and estimated speed."""
+    return np.isfinite(columns["t"]) & np.isfinite(columns["omega_m_meas"]) & np.isfinite(columns["omega_m"])
+
+
 def traces_of(columns: dict[str, np.ndarray]) -> Traces:
     """The metric inputs over the recorded rows (ticks skipped in real time hold NaN and are left out)."""
-    rows = np.isfinite(columns["t"]) & np.isfinite(columns["omega_m_meas"]) & np.isfinite(columns["omega_m"])
+    rows = traces_row_mask(columns)
     e1 = np.abs(columns["e_1"][rows]) / columns["w_1"][rows]
     return Traces(
         t_s=columns["t"][rows],

@@ -55,6 +55,9 @@ ANSWER_TIMEOUT_S = 2.0
 HEAR_FIRST_S = 1.0
 #: default: wall time the judge waits for a controller's first VOLTAGE once the plant runs [s]
 STARTUP_TIMEOUT_S = 30.0
+#: a controller heartbeat's `command_counter` may predate the HOST_COMMAND frames sent this recently (the
+#: heartbeat is 10 Hz): a counter the judge used within this wall time is taken as such a late heartbeat [s]
+COUNTER_IN_FLIGHT_S = 0.35
 
 
 @dataclass
@@ -93,6 +96,12 @@ class Judge:
         self._last_sp_t: float | None = None
         #: ENABLE frames sent again because the controller still said DISABLED
         self.late_enables = 0
+        #: the HOST_COMMAND counter the controller's last heartbeat expects next (None before one)
+        self.controller_counter: int | None = None
+        #: (wall time, counter) of the HOST_COMMAND frames sent
+        self._sent: list[tuple[float, int]] = []
+        #: times the judge took the controller's `command_counter` over its own count
+        self.counter_adopted = 0
 
     # -- frames ------------------------------------------------------------------------------------
 
@@ -133,15 +142,37 @@ class Judge:
                 self.controller_faults = int(values["faults"])
             if "controller" in values:
                 self.controller_kind = int(values["controller"])
+            if "command_counter" in values:
+                self.controller_counter = int(values["command_counter"])
         elif msg in (Msg.PLANT_STATUS, Msg.HEARTBEAT_PLANT):
             if "state" in values:
                 self.plant_state = int(values["state"])
             if "faults" in values:
                 self.plant_faults = int(values["faults"])
 
+    def next_counter(self, now_s: float) -> int:
+        """The counter of the next HOST_COMMAND: the judge's own continuous count, unless the controller's
+        heartbeat says it expects another one that no command of the last COUNTER_IN_FLIGHT_S explains (it
+        missed the judge's commands, e.g. it booted late, or it restarted): then its `command_counter`, as
+        `pmsm-bench enable/set/...` do (docs/protocol.md). Never a counter the controller accepted already."""
+        own = self.codec.tx_counter(self.msg.HOST_COMMAND)
+        expected = self.controller_counter
+        if expected is None or expected == own:
+            return own
+        if any(now_s - t <= COUNTER_IN_FLIGHT_S and c == expected for t, c in self._sent):
+            return own  # a heartbeat sent before our latest commands arrived
+        self.counter_adopted += 1
+        return expected
+
     def send(self, command, omega_m_ref: float = 0.0) -> None:
         import can
 
+        from drivers.protocol import Msg
+
+        now = time.monotonic()
+        counter = self.next_counter(now)
+        self.codec.set_tx_counter(Msg.HOST_COMMAND, counter)
+        self._sent = [(t, c) for t, c in self._sent if now - t <= COUNTER_IN_FLIGHT_S] + [(now, counter)]
         data = self.codec.encode(self.msg.HOST_COMMAND, {"command": int(command), "controller": 0,
                                                          "omega_m_ref": omega_m_ref})
         self.bus.send(can.Message(arbitration_id=self.codec.ids[self.msg.HOST_COMMAND], data=data, is_extended_id=False))
@@ -231,7 +262,8 @@ def run_judge(scenario: Scenario, spec: str, embedded: bool, out_dir: Path, *, n
     from drivers.bus import open_bus, parse_bus_options
     from drivers.canlog import log_stats
     from drivers.protocol import Codec, Command, ControllerKind, Fault, Msg, NodeState
-    from hil.results.trace import scenario_metrics
+    from hil.results.completeness import incomplete_reasons
+    from hil.results.trace import scenario_metrics, traces_row_mask
     from hil.results.truth import first_controlled_period, no_truth_metrics, scenario_truth_metrics
     from hil.results.verdict import effective_criteria, evaluate, verdict
     from hil.session.bench import PLANT_RECORDING, PLANT_TRACE, PlantHandle, nominal_bus_load
@@ -333,10 +365,21 @@ def run_judge(scenario: Scenario, spec: str, embedded: bool, out_dir: Path, *, n
     truth_metrics = no_truth_metrics(bool(faults))
     if first is not None:
         n = min(scenario.run.n_ticks, int(np.max(np.rint(np.asarray(truth["t"]) / scenario.run.ts_s))) - first + 1)
-    if n >= 2:
+    no_ticks = None  # why no metrics could be computed, or None
+    if first is None:
+        no_ticks = ("no control ticks recorded: the plant never ran (no VOLTAGE of a RUNNING controller accepted)"
+                    if plant is not None else "no control ticks recorded: the plant was not started")
+    elif n >= 2:
         columns = judged_columns(scenario, truth, first, n, judge.setpoints, judge.measured)
-        metrics = scenario_metrics(scenario, columns)
-        truth_metrics = scenario_truth_metrics(scenario, columns, bool(faults))
+        if int(np.count_nonzero(traces_row_mask(columns))) >= 2:
+            metrics = scenario_metrics(scenario, columns)
+            truth_metrics = scenario_truth_metrics(scenario, columns, bool(faults))
+        else:
+            no_ticks = f"no control ticks recorded: none of the plant's {n} periods from k = {first} has a true state"
+            n = 0
+    else:
+        no_ticks = f"no control ticks recorded: the plant ran {max(n, 0)} period(s) under control"
+        n = max(n, 0)
     kind = judge.controller_kind
     report = {
         "controller": "external",
@@ -362,16 +405,18 @@ def run_judge(scenario: Scenario, spec: str, embedded: bool, out_dir: Path, *, n
         "recording_plant": str(plant_rrd) if plant_rerun else None,
         "answer_timeout_s": answer_timeout_s,
         "late_enables": judge.late_enables,
+        "command_counter_adopted": judge.counter_adopted,
         "notes": [f"the controller answered while DISABLED at first (ENABLE sent {judge.late_enables} more times): "
                   "its first periods ran at 0 V on the plant's clock"] if judge.late_enables else [],
         **truth_metrics,
         "ticks_planned": scenario.run.n_ticks,
         "interrupted": bool(interrupted),
     }
+    report["incomplete"] = [] if interrupted else incomplete_reasons(report)
     report["criteria"] = criteria = effective_criteria(scenario.criteria, scenario.run.mode)
-    failures = [] if interrupted else evaluate(criteria, report) if n >= 2 else ["no control ticks recorded"]
+    failures = [] if interrupted else evaluate(criteria, report) if no_ticks is None else [no_ticks]
     report["failures"] = failures
-    report["verdict"] = verdict(failures, faults, bool(interrupted))
+    report["verdict"] = verdict(failures, faults, bool(interrupted), report["incomplete"])
     report["passed"] = report["verdict"] == "PASS"
     write_report(out_dir, report)
     return JudgeRun(report, interrupted)

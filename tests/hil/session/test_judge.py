@@ -137,3 +137,48 @@ def test_a_controller_that_missed_the_first_enable_is_enabled_again_and_the_repo
     report = result["report"]
     assert report["late_enables"] >= 1 and "ENABLE sent" in report["notes"][0]
     assert report["faults"] == [] and report["ticks"] == 1500
+
+
+class _Sent:
+    """A bus stub that keeps what the judge sends."""
+
+    def __init__(self) -> None:
+        self.frames = []
+
+    def send(self, msg) -> None:
+        self.frames.append(msg)
+
+
+def _counters(codec, frames) -> list[int]:
+    from drivers.protocol import Msg
+
+    return [codec.decode(Msg.HOST_COMMAND, f.data)["counter"] for f in frames]
+
+
+def test_judge_continues_its_host_command_count_and_follows_a_controller_that_missed_commands(monkeypatch):
+    from drivers.protocol import Command
+    from hil.session import judge as judge_module
+
+    codec = Codec(1)
+    judge = judge_module.Judge(_Sent(), codec, load_scenario(SPEED_STEP), 2.0)
+    clock = [100.0]
+    monkeypatch.setattr(judge_module.time, "monotonic", lambda: clock[0])
+    # a continuous count; a heartbeat sent before the latest command arrived (it still expects 1) is not followed
+    judge.send(Command.SET_SPEED, 0.0)
+    judge.send(Command.ENABLE)
+    judge.controller_counter = 1
+    clock[0] += 0.05
+    judge.send(Command.SET_SPEED, 10.0)
+    assert _counters(codec, judge.bus.frames) == [0, 1, 2] and judge.counter_adopted == 0
+    # five commands later a controller (booted late, or restarted) expects 0: the judge takes its count
+    judge.controller_counter = None
+    for _ in range(5):
+        clock[0] += 1.0
+        judge.send(Command.SET_SPEED, 10.0)
+    clock[0] += 1.0
+    judge.controller_counter = 0
+    judge.send(Command.ENABLE)
+    judge.controller_counter = 0  # its next heartbeat was sent before the ENABLE arrived: not followed again
+    clock[0] += 0.1
+    judge.send(Command.SET_SPEED, 20.0)
+    assert _counters(codec, judge.bus.frames)[-2:] == [0, 1] and judge.counter_adopted == 1
