@@ -89,11 +89,15 @@ class PlantHandle:
 
     def __init__(self, scenario: Scenario, spec: str, embedded: bool, node_id: int, recorder=None,
                  plant_rerun: tuple[str, ...] = (), bus_options: tuple[str, ...] = (),
-                 trace_path: Path | None = None, lockstep_timeout_s: float = LOCKSTEP_TIMEOUT_S) -> None:
+                 trace_path: Path | None = None, lockstep_timeout_s: float = LOCKSTEP_TIMEOUT_S,
+                 start: bool = True) -> None:
         """`recorder`: the embedded plant's truth goes there; `plant_rerun`: --rerun arguments for a plant process;
         `bus_options`: KEY=VALUE python-can bus arguments, the same as the controller's; `trace_path`: where a
         plant process writes its per-period true state (an embedded plant keeps it in memory);
-        `lockstep_timeout_s`: the plant's lockstep watchdog (`judge` shortens it to its answer timeout)."""
+        `lockstep_timeout_s`: the plant's lockstep watchdog (`judge` shortens it to its answer timeout);
+        `start`: False builds an embedded lockstep plant (bus open, kernels warmed up) without starting its
+        thread, which start() does (`judge`: the plant is ready before it enables a controller; a plant
+        process always starts at once)."""
         from plant_emulator.trace import PlantTrace
 
         self.embedded = embedded
@@ -107,7 +111,7 @@ class PlantHandle:
         self._stop = threading.Event()
         self.lockstep_timeout_s = lockstep_timeout_s
         if embedded:
-            self._start_thread(scenario, spec, node_id, recorder, bus_options)
+            self._start_thread(scenario, spec, node_id, recorder, bus_options, start)
         else:
             cmd = [sys.executable, "-m", "hil", "plant", "--scenario", scenario.path, "--bus", spec,
                    "--mode", scenario.run.mode, "--node-id", str(node_id),
@@ -119,7 +123,7 @@ class PlantHandle:
             self.proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL)
             self.name = f"plant emulator process (PID {self.proc.pid})"
 
-    def _start_thread(self, scenario: Scenario, spec: str, node_id: int, recorder, bus_options) -> None:
+    def _start_thread(self, scenario: Scenario, spec: str, node_id: int, recorder, bus_options, start: bool) -> None:
         from drivers.bus import open_bus, parse_bus_options
         from hil.engine.loops import embedded_plant_ticks, run_node
         from plant_emulator.node import CONSUMES, PlantNode
@@ -145,8 +149,16 @@ class PlantHandle:
             finally:
                 bus.shutdown()
 
-        self.thread = threading.Thread(target=body, name="plant-emulator", daemon=True)
-        self.thread.start()
+        self._body = body
+        if start:
+            self.start()
+
+    def start(self) -> None:
+        """Start an embedded lockstep plant built with start=False (nothing to do otherwise)."""
+        body = getattr(self, "_body", None)
+        if body is not None and self.thread is None:
+            self.thread = threading.Thread(target=body, name="plant-emulator", daemon=True)
+            self.thread.start()
 
     def truth(self) -> dict | None:
         """The plant's per-period true state (plant_emulator.trace.TRACE_COLUMNS arrays); None when there is none."""
@@ -188,6 +200,8 @@ class PlantHandle:
             self.thread.join(timeout_s)
         elif self.before_tick is not None:
             self._plant_node.stop()
+            self._plant_bus.shutdown()
+        elif getattr(self, "_plant_bus", None) is not None:  # built, never started
             self._plant_bus.shutdown()
         return None
 

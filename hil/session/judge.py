@@ -86,6 +86,8 @@ class Judge:
         self.voltages = 0
         self.last_voltage_s: float | None = None
         self.heard_controller = False
+        #: any frame of the plant heard (a plant process is ready)
+        self.heard_plant = False
         self.controller_state: int | None = None
         self.controller_faults = 0
         self.controller_kind: int | None = None
@@ -118,6 +120,8 @@ class Judge:
         if got is None:
             return
         msg, values = got
+        if msg in (Msg.SENSORS, Msg.PLANT_STATUS, Msg.HEARTBEAT_PLANT):
+            self.heard_plant = True
         if msg is Msg.SENSORS:
             seq = values[0]
             # the VOLTAGE answering this frame carries a CRC over this frame's CRC byte (the challenge)
@@ -295,22 +299,37 @@ def run_judge(scenario: Scenario, spec: str, embedded: bool, out_dir: Path, *, n
     plant = None
     faults: list[str] = []
     try:
-        # a controller that talks before it gets SENSORS (heartbeats) is heard first; one that does not
-        # gets its set-point and ENABLE blind, before the plant's first SENSORS, so its first answer is RUNNING's
-        deadline = time.monotonic() + min(HEAR_FIRST_S, startup_timeout_s)
-        while not judge.heard_controller and not stop.is_set() and time.monotonic() < deadline:
+        # the plant is ready before a controller is enabled (a RUNNING controller latches WATCHDOG after
+        # PLANT_SILENT_S without SENSORS): an embedded plant is built, its kernels warmed up, and started once
+        # the controller runs; a plant process starts now and is waited for (its first frame)
+        plant = PlantHandle(scenario, spec, embedded, node_id, recorder, plant_rerun, bus_options=bus_options,
+                            trace_path=out_dir / PLANT_TRACE, lockstep_timeout_s=answer_timeout_s, start=False)
+        deadline = time.monotonic() + startup_timeout_s
+        while not embedded and not judge.heard_plant and not stop.is_set():
             judge.read(0.02)
-        judge.send_setpoint_if_due(force=True)
-        judge.send(Command.ENABLE)
-        deadline = time.monotonic() + min(HEAR_FIRST_S, startup_timeout_s)
-        while judge.heard_controller and judge.controller_state != NodeState.RUNNING and time.monotonic() < deadline:
-            judge.read(0.02)
+            if not plant.alive():
+                faults.append(f"{plant.name} died before it sent a frame: {plant.why()}")
+            elif time.monotonic() > deadline:
+                faults.append(f"{plant.name} sent no frame on {spec} within {startup_timeout_s:g} s")
+            else:
+                continue
+            break
         if not faults and not stop.is_set():
-            plant = PlantHandle(scenario, spec, embedded, node_id, recorder, plant_rerun, bus_options=bus_options,
-                                trace_path=out_dir / PLANT_TRACE, lockstep_timeout_s=answer_timeout_s)
-            started = time.monotonic()
+            # a controller that talks before it gets SENSORS (heartbeats) is heard first; one that does not
+            # gets its set-point and ENABLE blind, before the plant's first SENSORS (embedded), so its first answer
+            # is RUNNING's
+            deadline = time.monotonic() + min(HEAR_FIRST_S, startup_timeout_s)
+            while not judge.heard_controller and not stop.is_set() and time.monotonic() < deadline:
+                judge.read(0.02)
+            judge.send_setpoint_if_due(force=True)
+            judge.send(Command.ENABLE)
+            deadline = time.monotonic() + min(HEAR_FIRST_S, startup_timeout_s)
+            while judge.heard_controller and judge.controller_state != NodeState.RUNNING and time.monotonic() < deadline:
+                judge.read(0.02)
+            plant.start()
+        started = time.monotonic()
         next_enable = 0.0  # a DISABLED status once the plant runs: ENABLE again at once, then every ENABLE_RETRY_S
-        while plant is not None and not faults and not stop.is_set():
+        while not faults and not stop.is_set():
             judge.read(0.005)
             judge.send_setpoint_if_due()
             now = time.monotonic()
