@@ -4,11 +4,16 @@ The bench plays the plant and the host; the device under test is the controller 
 ECU, a controller in another process or language, `pmsm-bench controller` on another PC — speaking
 the DBC's frames (drivers/pmsm_bench.dbc, docs/protocol.md). Sequence:
 
-1. the plant emulator starts (hil.session.bench.PlantHandle: a process on a real bus, a thread on an
-   embedded virtual bus) and offers SENSORS; the judge listens for the controller (any VOLTAGE,
-   CTRL_STATUS or HEARTBEAT_CTRL frame) for `startup_timeout_s`;
-2. HOST_COMMAND SET_SPEED ω_sp(0), then ENABLE (repeated every ENABLE_RETRY_S until the controller
-   answers VOLTAGE or says RUNNING);
+1. the plant emulator is readied first (hil.session.bench.PlantHandle): a thread on an embedded virtual
+   bus is built (kernels warmed up) but started only once the controller runs; a process on a real bus
+   starts and is waited for (its first frame, within `startup_timeout_s`) — a RUNNING controller latches
+   WATCHDOG after PLANT_SILENT_S without SENSORS; the judge listens for the controller (any VOLTAGE,
+   CTRL_STATUS or HEARTBEAT_CTRL frame) for HEAR_FIRST_S;
+2. HOST_COMMAND SET_SPEED ω_sp(0), then ENABLE (repeated every ENABLE_RETRY_S while the controller
+   says DISABLED). HOST_COMMAND counters are E2E-checked by every node (docs/protocol.md): the judge
+   keeps one continuous count and takes the controller's heartbeat `command_counter` over when no
+   command of the last COUNTER_IN_FLIGHT_S explains it (Judge.next_counter). VOLTAGE CRCs are checked
+   against the CRC byte of the SENSORS frame answered (recorded in `codec.voltage_challenges`);
 3. the scenario's set-point profile in simulated time t = (k − k₀)·Ts (k the plant's SENSORS period,
    k₀ the period of the first VOLTAGE heard): SET_SPEED whenever ω_sp(t) moved by more than one
    wire LSB, at most once per SETPOINT_PERIOD_S of simulated time (the DBC's 10-Hz budget of
@@ -22,7 +27,9 @@ the DBC's frames (drivers/pmsm_bench.dbc, docs/protocol.md). Sequence:
 The report is `up`'s, judged by the same rules (hil.results.verdict): control metrics and truth
 metrics from the plant's per-period true state, the reference being ω_sp as sent through the
 scenario's [reference.prefilter] (the judge cannot see inside the controller: its own signals, e_1,
-w_1 and the saturation flags, are null), frame counters of what the controller sent, faults, verdict.
+w_1 and the saturation flags, are null; the measured speed is the SENSORS frames' ω_m), frame counters of
+what the controller sent, faults, verdict (INCOMPLETE for a run short of its planned ticks; a run without
+usable ticks says why in `failures`, never a traceback).
 """
 
 from __future__ import annotations
