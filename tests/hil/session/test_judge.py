@@ -182,3 +182,17 @@ def test_judge_continues_its_host_command_count_and_follows_a_controller_that_mi
     clock[0] += 0.1
     judge.send(Command.SET_SPEED, 20.0)
     assert _counters(codec, judge.bus.frames)[-2:] == [0, 1] and judge.counter_adopted == 1
+
+
+def test_a_run_without_usable_ticks_is_reported_with_its_reason_not_a_traceback(tmp_path, monkeypatch):
+    """The plant ran, but no period has what the metrics need (here: every row masked out): the report is
+    still written, INCOMPLETE with the reason in `failures` — formerly an IndexError in the metrics."""
+    import hil.results.trace as trace
+
+    monkeypatch.setattr(trace, "traces_row_mask", lambda columns: np.zeros(columns["t"].size, dtype=bool))
+    spec = f"virtual:judge-{next(_channels)}"
+    with ExternalController(spec):
+        code, report = _judge(tmp_path, spec, "--duration", "0.3")
+    assert report["faults"] == [] and report["verdict"] == "INCOMPLETE" and code != status.PASSED
+    assert report["ticks"] == 0 and report["failures"][0].startswith("no control ticks recorded: none of the plant's")
+    assert "ran 0 of 300 planned ticks" in report["incomplete"]
