@@ -104,7 +104,7 @@ def test_a_campaign_runs_the_plug_in_beside_a_built_in_and_names_both(tmp_path):
     rows = pq.read_table(out / "results.parquet").to_pylist()
     plug = [r for r in rows if r["run.controller"] == EXAMPLE]
     assert len(plug) == 2 and all(r["status"] == "ok" for r in rows)
-    assert plug[0]["rmse_speed_true"] != plug[1]["rmse_speed_true"]  # its gain is a grid axis like any other
+    assert plug[0]["rmse_speed_vs_ref_true"] != plug[1]["rmse_speed_vs_ref_true"]  # its gain is a grid axis like any other
     text = (out / "report.md").read_text()
     assert f"{EXAMPLE} 0.1.0 (entry point pmsm-bench-example-law, wire PLUGIN)" in text
     assert "cascade-pi" in text and "(built-in pmsm-bench, wire CASCADE_PI)" in text
