@@ -322,9 +322,14 @@ def read_trace(path: str | Path, names: tuple[str, ...] | None = None) -> dict[s
     return {name: np.concatenate(cols) if cols else np.empty(0) for name, cols in parts.items()}
 
 
+def traces_row_mask(columns: dict[str, np.ndarray]) -> np.ndarray:
+    """The rows traces_of keeps: finite t, measured and estimated speed."""
+    return np.isfinite(columns["t"]) & np.isfinite(columns["omega_m_meas"]) & np.isfinite(columns["omega_m"])
+
+
 def traces_of(columns: dict[str, np.ndarray]) -> Traces:
     """The metric inputs over the recorded rows (ticks skipped in real time hold NaN and are left out)."""
-    rows = np.isfinite(columns["t"]) & np.isfinite(columns["omega_m_meas"]) & np.isfinite(columns["omega_m"])
+    rows = traces_row_mask(columns)
     if rows.all():
         rows = slice(None)  # every row recorded: the columns themselves, no copies
     e1 = np.abs(columns["e_1"][rows]) / columns["w_1"][rows]

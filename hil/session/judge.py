@@ -4,11 +4,16 @@ The bench plays the plant and the host; the device under test is the controller 
 ECU, a controller in another process or language, `pmsm-bench controller` on another PC — speaking
 the DBC's frames (drivers/pmsm_bench.dbc, docs/protocol.md). Sequence:
 
-1. the plant emulator starts (hil.session.bench.PlantHandle: a process on a real bus, a thread on an
-   embedded virtual bus) and offers SENSORS; the judge listens for the controller (any VOLTAGE,
-   CTRL_STATUS or HEARTBEAT_CTRL frame) for `startup_timeout_s`;
-2. HOST_COMMAND SET_SPEED ω_sp(0), then ENABLE (repeated every ENABLE_RETRY_S until the controller
-   answers VOLTAGE or says RUNNING);
+1. the plant emulator is readied first (hil.session.bench.PlantHandle): a thread on an embedded virtual
+   bus is built (kernels warmed up) but started only once the controller runs; a process on a real bus
+   starts and is waited for (its first frame, within `startup_timeout_s`) — a RUNNING controller latches
+   WATCHDOG after PLANT_SILENT_S without SENSORS; the judge listens for the controller (any VOLTAGE,
+   CTRL_STATUS or HEARTBEAT_CTRL frame) for HEAR_FIRST_S;
+2. HOST_COMMAND SET_SPEED ω_sp(0), then ENABLE (repeated every ENABLE_RETRY_S while the controller
+   says DISABLED). HOST_COMMAND counters are E2E-checked by every node (docs/protocol.md): the judge
+   keeps one continuous count and takes the controller's heartbeat `command_counter` over when no
+   command of the last COUNTER_IN_FLIGHT_S explains it (Judge.next_counter). VOLTAGE CRCs are checked
+   against the CRC byte of the SENSORS frame answered (recorded in `codec.voltage_challenges`);
 3. the scenario's set-point profile in simulated time t = (k − k₀)·Ts (k the plant's SENSORS period,
    k₀ the period of the first VOLTAGE heard): SET_SPEED whenever ω_sp(t) moved by more than one
    wire LSB, at most once per SETPOINT_PERIOD_S of simulated time (the DBC's 10-Hz budget of
@@ -22,7 +27,9 @@ the DBC's frames (drivers/pmsm_bench.dbc, docs/protocol.md). Sequence:
 The report is `up`'s, judged by the same rules (hil.results.verdict): control metrics and truth
 metrics from the plant's per-period true state, the reference being ω_sp as sent through the
 scenario's [reference.prefilter] (the judge cannot see inside the controller: its own signals, e_1,
-w_1 and the saturation flags, are null), frame counters of what the controller sent, faults, verdict.
+w_1 and the saturation flags, are null; the measured speed is the SENSORS frames' ω_m), frame counters of
+what the controller sent, faults, verdict (INCOMPLETE for a run short of its planned ticks; a run without
+usable ticks says why in `failures`, never a traceback).
 """
 
 from __future__ import annotations
@@ -55,6 +62,9 @@ ANSWER_TIMEOUT_S = 2.0
 HEAR_FIRST_S = 1.0
 #: default: wall time the judge waits for a controller's first VOLTAGE once the plant runs [s]
 STARTUP_TIMEOUT_S = 30.0
+#: a controller heartbeat's `command_counter` may predate the HOST_COMMAND frames sent this recently (the
+#: heartbeat is 10 Hz): a counter the judge used within this wall time is taken as such a late heartbeat [s]
+COUNTER_IN_FLIGHT_S = 0.35
 
 
 @dataclass
@@ -78,9 +88,13 @@ class Judge:
         self.k = -1                      # the plant's SENSORS period, unwrapped from the 4-bit seq
         self._seq: int | None = None
         self.k0: int | None = None       # the period of the first VOLTAGE heard: t = 0
+        #: plant period k -> ω_m of its SENSORS frame (the measured speed the controller got)
+        self.measured: dict[int, float] = {}
         self.voltages = 0
         self.last_voltage_s: float | None = None
         self.heard_controller = False
+        #: any frame of the plant heard (a plant process is ready)
+        self.heard_plant = False
         self.controller_state: int | None = None
         self.controller_faults = 0
         self.controller_kind: int | None = None
@@ -91,6 +105,12 @@ class Judge:
         self._last_sp_t: float | None = None
         #: ENABLE frames sent again because the controller still said DISABLED
         self.late_enables = 0
+        #: the HOST_COMMAND counter the controller's last heartbeat expects next (None before one)
+        self.controller_counter: int | None = None
+        #: (wall time, counter) of the HOST_COMMAND frames sent
+        self._sent: list[tuple[float, int]] = []
+        #: times the judge took the controller's `command_counter` over its own count
+        self.counter_adopted = 0
 
     # -- frames ------------------------------------------------------------------------------------
 
@@ -107,13 +127,18 @@ class Judge:
         if got is None:
             return
         msg, values = got
+        if msg in (Msg.SENSORS, Msg.PLANT_STATUS, Msg.HEARTBEAT_PLANT):
+            self.heard_plant = True
         if msg is Msg.SENSORS:
             seq = values[0]
+            # the VOLTAGE answering this frame carries a CRC over this frame's CRC byte (the challenge)
+            self.codec.voltage_challenges[seq] = frame.data[0]
             if self._seq is None:
                 self.k = 0
             elif seq != self._seq:
                 self.k += (seq - self._seq) % 16
             self._seq = seq
+            self.measured[self.k] = float(values[4])
         elif msg is Msg.VOLTAGE:
             self.heard_controller = True
             self.voltages += 1
@@ -128,15 +153,37 @@ class Judge:
                 self.controller_faults = int(values["faults"])
             if "controller" in values:
                 self.controller_kind = int(values["controller"])
+            if "command_counter" in values:
+                self.controller_counter = int(values["command_counter"])
         elif msg in (Msg.PLANT_STATUS, Msg.HEARTBEAT_PLANT):
             if "state" in values:
                 self.plant_state = int(values["state"])
             if "faults" in values:
                 self.plant_faults = int(values["faults"])
 
+    def next_counter(self, now_s: float) -> int:
+        """The counter of the next HOST_COMMAND: the judge's own continuous count, unless the controller's
+        heartbeat says it expects another one that no command of the last COUNTER_IN_FLIGHT_S explains (it
+        missed the judge's commands, e.g. it booted late, or it restarted): then its `command_counter`, as
+        `pmsm-bench enable/set/...` do (docs/protocol.md). Never a counter the controller accepted already."""
+        own = self.codec.tx_counter(self.msg.HOST_COMMAND)
+        expected = self.controller_counter
+        if expected is None or expected == own:
+            return own
+        if any(now_s - t <= COUNTER_IN_FLIGHT_S and c == expected for t, c in self._sent):
+            return own  # a heartbeat sent before our latest commands arrived
+        self.counter_adopted += 1
+        return expected
+
     def send(self, command, omega_m_ref: float = 0.0) -> None:
         import can
 
+        from drivers.protocol import Msg
+
+        now = time.monotonic()
+        counter = self.next_counter(now)
+        self.codec.set_tx_counter(Msg.HOST_COMMAND, counter)
+        self._sent = [(t, c) for t, c in self._sent if now - t <= COUNTER_IN_FLIGHT_S] + [(now, counter)]
         data = self.codec.encode(self.msg.HOST_COMMAND, {"command": int(command), "controller": 0,
                                                          "omega_m_ref": omega_m_ref})
         self.bus.send(can.Message(arbitration_id=self.codec.ids[self.msg.HOST_COMMAND], data=data, is_extended_id=False))
@@ -179,9 +226,11 @@ def _at_ticks(plant_trace: dict, ts_s: float, n: int, first: int, names: tuple[s
 
 
 def judged_columns(scenario: Scenario, plant_trace: dict, first: int, n: int,
-                   setpoints: list[tuple[int, float]]) -> dict[str, np.ndarray]:
+                   setpoints: list[tuple[int, float]], measured: dict[int, float] | None = None) -> dict[str, np.ndarray]:
     """The per-tick columns metrics read, seen from the plant: t = r·Ts, ω_ref = prefilter(ω_sp as sent),
-    ω_m and i_dq the true ones, u_dq = Park(u_αβ applied, θ_e); the controller's internals NaN."""
+    ω_m and i_dq the true ones, u_dq = Park(u_αβ applied, θ_e); ω_m_meas the SENSORS frame's ω_m the judge
+    heard for that period (`measured`, plant period -> ω_m; the true ω_m where it heard none); the
+    controller's internals NaN."""
     from controllers.prefilter import SpeedPrefilter
     from controllers.signals import ALL_SIGNAL_NAMES
     from hil.results.truth import plant_truth_at_ticks
@@ -206,6 +255,11 @@ def judged_columns(scenario: Scenario, plant_trace: dict, first: int, n: int,
     columns.update(omega_m=truth["omega_m_true"], eta_1=truth["omega_m_true"] - ref, i_d=truth["i_d_true"],
                    i_q=truth["i_q_true"], u_d=u_d, u_q=u_q, u_abs=np.hypot(u_d, u_q))
     columns.update(truth)
+    meas = truth["omega_m_true"].copy()
+    for k, value in (measured or {}).items():
+        if 0 <= k - first < n:
+            meas[k - first] = value
+    columns["omega_m_meas"] = meas
     return columns
 
 
@@ -219,7 +273,8 @@ def run_judge(scenario: Scenario, spec: str, embedded: bool, out_dir: Path, *, n
     from drivers.bus import open_bus, parse_bus_options
     from drivers.canlog import log_stats
     from drivers.protocol import Codec, Command, ControllerKind, Fault, Msg, NodeState
-    from hil.results.trace import scenario_metrics
+    from hil.results.completeness import incomplete_reasons
+    from hil.results.trace import scenario_metrics, traces_row_mask
     from hil.results.truth import first_controlled_period, no_truth_metrics, scenario_truth_metrics
     from hil.results.verdict import effective_criteria, evaluate, verdict
     from hil.session.bench import PLANT_RECORDING, PLANT_TRACE, PlantHandle, nominal_bus_load
@@ -251,22 +306,37 @@ def run_judge(scenario: Scenario, spec: str, embedded: bool, out_dir: Path, *, n
     plant = None
     faults: list[str] = []
     try:
-        # a controller that talks before it gets SENSORS (heartbeats) is heard first; one that does not
-        # gets its set-point and ENABLE blind, before the plant's first SENSORS, so its first answer is RUNNING's
-        deadline = time.monotonic() + min(HEAR_FIRST_S, startup_timeout_s)
-        while not judge.heard_controller and not stop.is_set() and time.monotonic() < deadline:
+        # the plant is ready before a controller is enabled (a RUNNING controller latches WATCHDOG after
+        # PLANT_SILENT_S without SENSORS): an embedded plant is built, its kernels warmed up, and started once
+        # the controller runs; a plant process starts now and is waited for (its first frame)
+        plant = PlantHandle(scenario, spec, embedded, node_id, recorder, plant_rerun, bus_options=bus_options,
+                            trace_path=out_dir / PLANT_TRACE, lockstep_timeout_s=answer_timeout_s, start=False)
+        deadline = time.monotonic() + startup_timeout_s
+        while not embedded and not judge.heard_plant and not stop.is_set():
             judge.read(0.02)
-        judge.send_setpoint_if_due(force=True)
-        judge.send(Command.ENABLE)
-        deadline = time.monotonic() + min(HEAR_FIRST_S, startup_timeout_s)
-        while judge.heard_controller and judge.controller_state != NodeState.RUNNING and time.monotonic() < deadline:
-            judge.read(0.02)
+            if not plant.alive():
+                faults.append(f"{plant.name} died before it sent a frame: {plant.why()}")
+            elif time.monotonic() > deadline:
+                faults.append(f"{plant.name} sent no frame on {spec} within {startup_timeout_s:g} s")
+            else:
+                continue
+            break
         if not faults and not stop.is_set():
-            plant = PlantHandle(scenario, spec, embedded, node_id, recorder, plant_rerun, bus_options=bus_options,
-                                trace_path=out_dir / PLANT_TRACE, lockstep_timeout_s=answer_timeout_s)
-            started = time.monotonic()
+            # a controller that talks before it gets SENSORS (heartbeats) is heard first; one that does not
+            # gets its set-point and ENABLE blind, before the plant's first SENSORS (embedded), so its first answer
+            # is RUNNING's
+            deadline = time.monotonic() + min(HEAR_FIRST_S, startup_timeout_s)
+            while not judge.heard_controller and not stop.is_set() and time.monotonic() < deadline:
+                judge.read(0.02)
+            judge.send_setpoint_if_due(force=True)
+            judge.send(Command.ENABLE)
+            deadline = time.monotonic() + min(HEAR_FIRST_S, startup_timeout_s)
+            while judge.heard_controller and judge.controller_state != NodeState.RUNNING and time.monotonic() < deadline:
+                judge.read(0.02)
+            plant.start()
+        started = time.monotonic()
         next_enable = 0.0  # a DISABLED status once the plant runs: ENABLE again at once, then every ENABLE_RETRY_S
-        while plant is not None and not faults and not stop.is_set():
+        while not faults and not stop.is_set():
             judge.read(0.005)
             judge.send_setpoint_if_due()
             now = time.monotonic()
@@ -313,18 +383,27 @@ def run_judge(scenario: Scenario, spec: str, embedded: bool, out_dir: Path, *, n
             signal.signal(s, handler)
 
     truth = plant.truth() if plant is not None else None
-    if plant is not None and plant.trace is not None and len(plant.trace):
-        plant.trace.save(str(out_dir / PLANT_TRACE))  # an embedded plant's trace, as a plant process writes it
     first = first_controlled_period(truth, scenario.run.ts_s, scenario.run.mode) if truth else None
     n = 0
     metrics: dict = {}
     truth_metrics = no_truth_metrics(bool(faults))
     if first is not None:
         n = min(scenario.run.n_ticks, int(np.max(np.rint(np.asarray(truth["t"]) / scenario.run.ts_s))) - first + 1)
-    if n >= 2:
-        columns = judged_columns(scenario, truth, first, n, judge.setpoints)
-        metrics = scenario_metrics(scenario, columns)
-        truth_metrics = scenario_truth_metrics(scenario, columns, bool(faults))
+    no_ticks = None  # why no metrics could be computed, or None
+    if first is None:
+        no_ticks = ("no control ticks recorded: the plant never ran (no VOLTAGE of a RUNNING controller accepted)"
+                    if plant is not None else "no control ticks recorded: the plant was not started")
+    elif n >= 2:
+        columns = judged_columns(scenario, truth, first, n, judge.setpoints, judge.measured)
+        if int(np.count_nonzero(traces_row_mask(columns))) >= 2:
+            metrics = scenario_metrics(scenario, columns)
+            truth_metrics = scenario_truth_metrics(scenario, columns, bool(faults))
+        else:
+            no_ticks = f"no control ticks recorded: none of the plant's {n} periods from k = {first} has a true state"
+            n = 0
+    else:
+        no_ticks = f"no control ticks recorded: the plant ran {max(n, 0)} period(s) under control"
+        n = max(n, 0)
     kind = judge.controller_kind
     report = {
         "controller": "external",
@@ -350,16 +429,18 @@ def run_judge(scenario: Scenario, spec: str, embedded: bool, out_dir: Path, *, n
         "recording_plant": str(plant_rrd) if plant_rerun else None,
         "answer_timeout_s": answer_timeout_s,
         "late_enables": judge.late_enables,
+        "command_counter_adopted": judge.counter_adopted,
         "notes": [f"the controller answered while DISABLED at first (ENABLE sent {judge.late_enables} more times): "
                   "its first periods ran at 0 V on the plant's clock"] if judge.late_enables else [],
         **truth_metrics,
         "ticks_planned": scenario.run.n_ticks,
         "interrupted": bool(interrupted),
     }
+    report["incomplete"] = [] if interrupted else incomplete_reasons(report)
     report["criteria"] = criteria = effective_criteria(scenario.criteria, scenario.run.mode)
-    failures = [] if interrupted else evaluate(criteria, report) if n >= 2 else ["no control ticks recorded"]
+    failures = [] if interrupted else evaluate(criteria, report) if no_ticks is None else [no_ticks]
     report["failures"] = failures
-    report["verdict"] = verdict(failures, faults, bool(interrupted))
+    report["verdict"] = verdict(failures, faults, bool(interrupted), report["incomplete"])
     report["passed"] = report["verdict"] == "PASS"
     write_report(out_dir, report)
     return JudgeRun(report, interrupted)

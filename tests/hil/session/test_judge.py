@@ -69,7 +69,7 @@ def test_an_external_controller_that_passes_up_passes_judge(tmp_path):
     assert 0.1 <= report["setpoints_sent"][1]["t_s"] < 0.12
     assert dut.node.task.override_setpoint == pytest.approx(100.0)
     # judged on the plant's truth, like `up`: the rated load step at 1 s is rejected
-    assert report["final_abs_speed_error_true"] < 0.5 and 2.0 < report["load_dip_true"] < 20.0
+    assert report["final_abs_speed_error_vs_ref_true"] < 0.5 and 2.0 < report["load_peak_dev_true"] < 20.0
     assert (tmp_path / "judge" / "bus.blf").is_file() and report["can_log"]["frames_dropped"] == 0
     # the recording holds the plant's truth, every plant period of the run
     series = read_rrd(report["recording"]).run("")
@@ -137,3 +137,62 @@ def test_a_controller_that_missed_the_first_enable_is_enabled_again_and_the_repo
     report = result["report"]
     assert report["late_enables"] >= 1 and "ENABLE sent" in report["notes"][0]
     assert report["faults"] == [] and report["ticks"] == 1500
+
+
+class _Sent:
+    """A bus stub that keeps what the judge sends."""
+
+    def __init__(self) -> None:
+        self.frames = []
+
+    def send(self, msg) -> None:
+        self.frames.append(msg)
+
+
+def _counters(codec, frames) -> list[int]:
+    from drivers.protocol import Msg
+
+    return [codec.decode(Msg.HOST_COMMAND, f.data)["counter"] for f in frames]
+
+
+def test_judge_continues_its_host_command_count_and_follows_a_controller_that_missed_commands(monkeypatch):
+    from drivers.protocol import Command
+    from hil.session import judge as judge_module
+
+    codec = Codec(1)
+    judge = judge_module.Judge(_Sent(), codec, load_scenario(SPEED_STEP), 2.0)
+    clock = [100.0]
+    monkeypatch.setattr(judge_module.time, "monotonic", lambda: clock[0])
+    # a continuous count; a heartbeat sent before the latest command arrived (it still expects 1) is not followed
+    judge.send(Command.SET_SPEED, 0.0)
+    judge.send(Command.ENABLE)
+    judge.controller_counter = 1
+    clock[0] += 0.05
+    judge.send(Command.SET_SPEED, 10.0)
+    assert _counters(codec, judge.bus.frames) == [0, 1, 2] and judge.counter_adopted == 0
+    # five commands later a controller (booted late, or restarted) expects 0: the judge takes its count
+    judge.controller_counter = None
+    for _ in range(5):
+        clock[0] += 1.0
+        judge.send(Command.SET_SPEED, 10.0)
+    clock[0] += 1.0
+    judge.controller_counter = 0
+    judge.send(Command.ENABLE)
+    judge.controller_counter = 0  # its next heartbeat was sent before the ENABLE arrived: not followed again
+    clock[0] += 0.1
+    judge.send(Command.SET_SPEED, 20.0)
+    assert _counters(codec, judge.bus.frames)[-2:] == [0, 1] and judge.counter_adopted == 1
+
+
+def test_a_run_without_usable_ticks_is_reported_with_its_reason_not_a_traceback(tmp_path, monkeypatch):
+    """The plant ran, but no period has what the metrics need (here: every row masked out): the report is
+    still written, INCOMPLETE with the reason in `failures` — formerly an IndexError in the metrics."""
+    import hil.results.trace as trace
+
+    monkeypatch.setattr(trace, "traces_row_mask", lambda columns: np.zeros(columns["t"].size, dtype=bool))
+    spec = f"virtual:judge-{next(_channels)}"
+    with ExternalController(spec):
+        code, report = _judge(tmp_path, spec, "--duration", "0.3")
+    assert report["faults"] == [] and report["verdict"] == "INCOMPLETE" and code != status.PASSED
+    assert report["ticks"] == 0 and report["failures"][0].startswith("no control ticks recorded: none of the plant's")
+    assert "ran 0 of 300 planned ticks" in report["incomplete"]
