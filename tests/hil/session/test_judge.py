@@ -21,6 +21,7 @@ from hil.commands.main import main
 from hil.config.scenario import load_scenario
 from hil.engine.controller_node import CONSUMES, ControllerNode
 from hil.engine.loops import run_lockstep
+from hil.results.trace import read_trace
 from hil.telemetry.recording import read_rrd
 from hil.telemetry.signals import PLANT
 
@@ -94,8 +95,8 @@ def test_a_controller_that_stops_answering_is_a_watchdog_fault_and_the_plant_app
     assert code == status.FAULT and report["verdict"] == "FAULT"
     assert report["faults"][0].startswith("plant FAULT (WATCHDOG)") and "0.5 s" in report["faults"][0], report["faults"]
     assert 450 <= report["ticks"] <= 520 and took < 30.0
-    with np.load(tmp_path / "judge" / "plant-trace.npz") as trace:
-        state, u_alpha, u_beta = trace["state"], trace["u_alpha"], trace["u_beta"]
+    trace = read_trace(tmp_path / "judge" / "plant-trace.arrows")  # the embedded plant streams its truth there
+    state, u_alpha, u_beta = trace["state"], trace["u_alpha"], trace["u_beta"]
     assert state[-1] == float(NodeState.FAULT) and state[-2] == float(NodeState.RUNNING)
     assert u_alpha[-1] == 0.0 and u_beta[-1] == 0.0
 
