@@ -1,6 +1,6 @@
 """Issue #20: one forged frame claiming the plant STOPPED ended a run at 2 589 of 4 000 ticks as PASS, exit 0.
-Now the run is INCOMPLETE (exit 1) and says why; the frame is injected by a third can.Bus on the run's
-virtual channel, with the counter after the plant's own last heartbeat (so it passes every E2E check)."""
+Now the run is INCOMPLETE (exit 1) and says why; the frame is injected by a third bus on the run's
+in-process channel (drivers.local_bus, what `up --bus virtual:…` runs on), with the counter after the plant's own last heartbeat (so it passes every E2E check)."""
 
 from __future__ import annotations
 
@@ -11,13 +11,14 @@ import uuid
 import can
 
 from drivers.protocol import Codec, Msg, NodeState
+from drivers.local_bus import LocalBus
 from hil.commands import status
 from hil.commands.main import main
 
 
 def _forge_stopped_after(channel: str, sensors_frames: int, done: threading.Event) -> None:
     codec = Codec(1)
-    with can.Bus(interface="virtual", channel=channel) as bus:
+    with LocalBus(channel) as bus:  # the embedded bench's in-process bus (drivers.local_bus), a third node on it
         seen, last_heartbeat = 0, None
         while not done.is_set() and seen < sensors_frames:
             frame = bus.recv(0.5)

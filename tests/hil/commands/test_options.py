@@ -18,7 +18,7 @@ ROOT = Path(__file__).resolve().parents[3]
 #: a positional each command needs before its options parse
 POSITIONAL = {"up": ["x.toml"], "simulate": ["x.toml"], "controller": ["x.toml"], "set": ["speed", "1"],
               "paper": ["manipulator"], "campaign": ["x.toml"], "replay": ["bus.blf"], "export": ["run"],
-              "judge": ["x.toml"]}
+              "judge": ["x.toml"], "scenarios": ["list"]}
 SHARED = ("bus", "node_id", "json", "out", "rerun", "controller", "duration", "mode")
 
 
