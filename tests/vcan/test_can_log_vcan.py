@@ -53,7 +53,7 @@ def test_every_format_holds_every_socketcan_frame_both_ways(tmp_path, suffix):
         raw = open_bus("socketcan:vcan0", receive_ids=[heartbeat_id])
         with LoggedBus(raw, FrameLog(path, log_channel("socketcan", "vcan0"))) as logged:
             for k in range(FRAMES_EACH_WAY):
-                beat = codec.encode(Msg.HEARTBEAT_PLANT, {"state": int(NodeState.RUNNING), "faults": 0})
+                beat = codec.encode(Msg.HEARTBEAT_PLANT, {"state": int(NodeState.RUNNING), "faults": 0, "command_counter": 0})
                 peer.send(can.Message(arbitration_id=heartbeat_id, data=beat, is_extended_id=False))
                 got = logged.recv(10.0)
                 assert got is not None and got.arbitration_id == heartbeat_id and bytes(got.data) == beat
