@@ -70,10 +70,27 @@ def _children(pid: int) -> list[int]:
     return [int(x) for x in path.read_text().split()] if path.exists() else []
 
 
+def _take_challenge(codec: Codec, sensors: bytes) -> None:
+    """Keep a SENSORS frame's CRC byte as the plant does: the VOLTAGE answering it has a CRC over it (E2E)."""
+    codec.voltage_challenges[codec.decode_sensors(sensors)[0]] = sensors[0]
+
+
+def _voltages_on_the_bus(codec: Codec, lines: list[str]) -> list[tuple]:
+    """The VOLTAGE frames of a `candump -L` log, decoded (each checked against the SENSORS frame it answers)."""
+    sensors_id, voltage_id = f" {codec.ids[Msg.SENSORS]:03X}#", f" {codec.ids[Msg.VOLTAGE]:03X}#"
+    voltages = []
+    for line in lines:
+        if sensors_id in line:
+            _take_challenge(codec, bytes.fromhex(line.split("#")[1]))
+        elif voltage_id in line:
+            voltages.append(codec.decode_voltage(bytes.fromhex(line.split("#")[1])))
+    return voltages
+
+
 def _wait_running(codec: Codec, proc: subprocess.Popen, timeout_s: float = STARTUP_S) -> None:
     """Until CTRL_STATUS says RUNNING and VOLTAGE frames carry a real voltage (the set-point has stepped);
     else the test fails with what `proc` (the `up` process, stopped by SIGTERM) wrote to stderr."""
-    wanted = {codec.ids[Msg.CTRL_STATUS], codec.ids[Msg.VOLTAGE]}
+    wanted = {codec.ids[Msg.CTRL_STATUS], codec.ids[Msg.VOLTAGE], codec.ids[Msg.SENSORS]}
     with can.Bus(interface="socketcan", channel="vcan0",
                  can_filters=[{"can_id": i, "can_mask": 0x7FF} for i in wanted]) as bus:
         seen_voltage = running = False
@@ -82,7 +99,9 @@ def _wait_running(codec: Codec, proc: subprocess.Popen, timeout_s: float = START
             msg = bus.recv(0.5)
             if msg is None:
                 continue
-            if msg.arbitration_id == codec.ids[Msg.VOLTAGE]:
+            if msg.arbitration_id == codec.ids[Msg.SENSORS]:
+                _take_challenge(codec, msg.data)
+            elif msg.arbitration_id == codec.ids[Msg.VOLTAGE]:
                 _, _, u_alpha, u_beta = codec.decode_voltage(msg.data)
                 seen_voltage = seen_voltage or abs(u_alpha) + abs(u_beta) > 1.0
             else:
@@ -279,8 +298,7 @@ def test_host_commands_steer_a_running_bench_and_sigterm_ends_it_with_zero_volta
     assert status_code == 128 + signal.SIGTERM
     assert report["ticks"] > 0 and report["passed"] is False
     assert any("plant reports faults" in f for f in report["faults"])
-    voltage_id = f" {codec.ids[Msg.VOLTAGE]:03X}#"
-    voltages = [codec.decode_voltage(bytes.fromhex(line.split("#")[1])) for line in lines if voltage_id in line]
+    voltages = _voltages_on_the_bus(codec, lines)
     assert any(math.hypot(u_a, u_b) > 1.0 for _, _, u_a, u_b in voltages), (
         f"no applied voltage in {len(voltages)} VOLTAGE of {len(lines)} logged frames: {lines[:3]} … {lines[-3:]}")
     assert voltages[-1][2:] == (0.0, 0.0)
