@@ -160,7 +160,19 @@ static void host_command(ctrl_node *n, uint64_t w) {
     }
 }
 
+static int receive_frame(ctrl_node *n, const ctrl_frame *in, ctrl_frame *out, int max_out);
+
+/* one received frame; a state change it causes makes the next ctrl_poll send the heartbeat at once (as the
+   bench's own controller node does): the plant gates its inverter on the controller's heartbeat, so a RUNNING
+   heard 100 ms late would let the law wind up against a motor held at 0 V */
 int ctrl_receive(ctrl_node *n, const ctrl_frame *in, ctrl_frame *out, int max_out) {
+    int state = n->state;
+    int count = receive_frame(n, in, out, max_out);
+    if (n->state != state) n->next_heartbeat_s = 0.0;
+    return count;
+}
+
+static int receive_frame(ctrl_node *n, const ctrl_frame *in, ctrl_frame *out, int max_out) {
     static const int lengths[32] = {[CMD_HOST_COMMAND] = 5, [CMD_SENSORS] = 8};
     if ((in->id >> 5) != (uint32_t)n->node_id) return 0;
     int cmd = (int)(in->id & 0x1F);
