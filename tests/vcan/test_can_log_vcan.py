@@ -85,6 +85,6 @@ def test_the_vcan_log_replays_bit_for_bit_and_the_run_exports_with_the_plants_tr
     assert code == 0, err
     assert exported["sources"] == [str(out / "recording.rrd"), str(out / "plant.rrd")]
     table = pq.read_table(out / "recording.parquet")
-    error = table["omega_m_ref"].to_numpy() - table["omega_m"].to_numpy()
+    error = table["omega_m_ref"].to_numpy() - table["omega_m_meas"].to_numpy()  # the controller view reads the measurement (#17)
     assert np.sqrt(np.nanmean(error ** 2)) == pytest.approx(report["rmse_speed"], rel=1e-9)
     assert np.isfinite(table["omega_m_true"].to_numpy()).sum() >= report["ticks"]
