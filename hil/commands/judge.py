@@ -68,8 +68,4 @@ def run_judge(args: argparse.Namespace) -> int:
         print(f"external controller on {spec} judged with {scenario.path} ({scenario.run.mode}): {report['verdict']}  "
               f"(report: {out_dir / 'report.json'})")
         print(table(report))
-    if result.interrupted:
-        return status.interrupted(result.interrupted[0])
-    if report["faults"]:
-        return status.FAULT
-    return status.PASSED if report["passed"] else status.FAILED
+    return status.of_run(report, result.interrupted)

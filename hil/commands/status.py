@@ -23,3 +23,13 @@ PIPE = 141
 def interrupted(signum: int) -> int:
     """The exit status of a run ended by signal `signum`: 128 + signum, the shell's convention."""
     return INTERRUPTED_BASE + signum
+
+
+def of_run(report: dict, signals: list[int]) -> int:
+    """The exit status of a bench run (`up`, `judge`): 128 + the first signal that ended it, FAULT when a fault
+    latched (report["faults"]), else PASSED or FAILED as its verdict passed or not."""
+    if signals:
+        return interrupted(signals[0])
+    if report["faults"]:
+        return FAULT
+    return PASSED if report["passed"] else FAILED

@@ -80,11 +80,7 @@ def run_up(args: argparse.Namespace) -> int:
         print(f"pmsm-bench up: INCOMPLETE: {reason}", file=sys.stderr)
     if not args.json:
         print(next_steps(report, out_dir))
-    if run.interrupted:
-        return status.interrupted(run.interrupted[0])
-    if run.died or report["faults"]:
-        return status.FAULT
-    return status.PASSED if report["passed"] else status.FAILED
+    return status.of_run(report, run.interrupted)
 
 
 def next_steps(report: dict, out_dir) -> str:

@@ -31,30 +31,24 @@ def _builtin(kind: str) -> dict[str, Path]:
     return {p.stem: p for p in sorted(folder.glob(f"*{SCENARIO_SUFFIX}"))} if folder.is_dir() else {}
 
 
-def campaign_path(text: str | Path) -> Path:
-    """The campaign file `text` names: an existing file, else a built-in campaign's name; ConfigError otherwise."""
-    path = Path(text)
-    if path.is_file():
-        return path
-    builtin = builtin_campaigns()
-    if path.suffix == "" and len(path.parts) == 1 and str(text) in builtin:
-        return builtin[str(text)]
-    known = ", ".join(builtin) or "none in this installation"
-    raise ConfigError("CAMPAIGN", f"no such file: {path}",
-                      f"pass a campaign file (e.g. campaigns/quick.toml) or a built-in name: {known}")
-
-
 def scenario_path(text: str | Path) -> Path:
     """The scenario file `text` names: an existing file, else a built-in scenario's name; ConfigError otherwise."""
+    return _named_file(text, builtin_scenarios(), "SCENARIO", "a scenario file (e.g. scenarios/speed-step.toml)")
+
+
+def campaign_path(text: str | Path) -> Path:
+    """The campaign file `text` names: an existing file, else a built-in campaign's name; ConfigError otherwise."""
+    return _named_file(text, builtin_campaigns(), "CAMPAIGN", "a campaign file (e.g. campaigns/quick.toml)")
+
+
+def _named_file(text: str | Path, builtin: dict[str, Path], key: str, example: str) -> Path:
     path = Path(text)
     if path.is_file():
         return path
-    builtin = builtin_scenarios()
     if path.suffix == "" and len(path.parts) == 1 and str(text) in builtin:
         return builtin[str(text)]
     known = ", ".join(builtin) or "none in this installation"
-    raise ConfigError("SCENARIO", f"no such file: {path}",
-                      f"pass a scenario file (e.g. scenarios/speed-step.toml) or a built-in name: {known}")
+    raise ConfigError(key, f"no such file: {path}", f"pass {example} or a built-in name: {known}")
 
 
 def read_toml(path: Path) -> dict[str, Any]:
