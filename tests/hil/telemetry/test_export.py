@@ -101,12 +101,18 @@ def test_a_truncated_recording_exports_what_it_holds_and_names_the_cut(run_dir, 
     whole = (run_dir / "recording.rrd").read_bytes()
     damaged = tmp_path / "recording.rrd"
     damaged.write_bytes(whole[: len(whole) * 2 // 3])
-    full_rows = recording_table([run_dir / "recording.rrd"]).t_s.size
+    whole_table = recording_table([run_dir / "recording.rrd"])
+    full_rows = whole_table.t_s.size
     code = main(["export", str(damaged), "--json"])
     out, err = capsys.readouterr()
     assert code == status.FAILED, err
     summary = json.loads(out)
-    assert full_rows // 3 < summary["rows"] < full_rows
+    # some samples are gone, some kept: which rows survive depends on how the recorder batched its chunks (one
+    # signal's whole series may lie before the cut, so the row count alone can stay full)
+    kept = recording_table([damaged])
+    assert 0 < summary["rows"] <= full_rows and summary["rows"] == kept.t_s.size
+    count = lambda table: sum(int(np.isfinite(v).sum()) for v in table.values.values())  # noqa: E731
+    assert 0 < count(kept) < count(whole_table)
     assert summary["cut"] and str(damaged) in summary["cut"][0] and "chunks before the damage recovered" in summary["cut"][0]
     assert "damaged recording" in err and "exported what came before" in err
     assert pq.read_table(summary["written"][0]).num_rows == summary["rows"]
