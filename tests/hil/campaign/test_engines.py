@@ -135,6 +135,14 @@ def test_dask_local_gives_the_same_rows_and_listens_on_loopback_only(pool_run, t
     assert a.num_rows == b.num_rows and a.equals(b)
 
 
+def _dead(pid: int) -> bool:
+    """Whether process `pid` is gone or a zombie (killed, not yet reaped)."""
+    try:
+        return "State:\tZ" in Path(f"/proc/{pid}/status").read_text()
+    except FileNotFoundError:
+        return True
+
+
 def _wait_for_rows(proc: subprocess.Popen, rows: Path, n: int, timeout_s: float = 600.0) -> None:
     """Until the running campaign `proc` has written `n` rows (fails if it ends first or never does)."""
     deadline = time.monotonic() + timeout_s
@@ -242,7 +250,10 @@ def test_a_worker_that_dies_between_two_cells_is_replaced():
     first = next(results)          # the worker is idle until the next cell is asked for
     (pid,) = pool.worker_pids()
     os.kill(pid, signal.SIGKILL)
-    time.sleep(0.2)
+    deadline = time.monotonic() + 60.0  # until the kill has taken effect (gone, or a zombie for the pool to reap)
+    while not _dead(pid):
+        assert time.monotonic() < deadline, f"worker {pid} still alive 60 s after SIGKILL"
+        time.sleep(0.01)
     rest = list(results)
     assert [t.index for t, _ in [first, *rest]] == [0, 1, 2]
     assert all(row["status"] == "ok" for _, row in [first, *rest])
