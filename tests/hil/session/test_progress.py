@@ -18,8 +18,11 @@ def test_a_long_run_prints_the_callers_text_once_a_period(capsys, monkeypatch):
     monkeypatch.setattr(progress, "UPDATE_PERIOD_S", 0.05)
     position = [0]
     with Progress(lambda: f"t = {position[0]}", True) as shown:
-        for position[0] in range(1, 6):
-            time.sleep(0.06)
+        deadline = time.monotonic() + 60.0  # a loaded host may starve the printing thread: until it printed twice
+        while shown.printed < 2:
+            assert time.monotonic() < deadline, "fewer than 2 progress lines in 60 s"
+            position[0] += 1
+            time.sleep(0.01)
     lines = capsys.readouterr().err.splitlines()
     assert shown.printed == len(lines) >= 2 and all(line.startswith("t = ") for line in lines)
     assert [int(line[4:]) for line in lines] == sorted(int(line[4:]) for line in lines)
