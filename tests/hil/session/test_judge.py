@@ -21,6 +21,7 @@ from hil.commands.main import main
 from hil.config.scenario import load_scenario
 from hil.engine.controller_node import CONSUMES, ControllerNode
 from hil.engine.loops import run_lockstep
+from hil.session.judge import SETPOINT_PERIOD_S, judged_columns
 from hil.results.trace import read_trace
 from hil.telemetry.recording import read_rrd
 from hil.telemetry.signals import PLANT
@@ -67,7 +68,9 @@ def test_an_external_controller_that_passes_up_passes_judge(tmp_path):
     assert report["ticks"] == 1500 and report["faults"] == [] and report["frames"]["judge_rx"]["crc"] == 0
     # the set-point profile reached it over HOST_COMMAND: 0 at t = 0, the step to 100 rad/s at t = 0.1 s
     assert [s["omega_m_ref"] for s in report["setpoints_sent"]] == [0.0, 100.0]
-    assert 0.1 <= report["setpoints_sent"][1]["t_s"] < 0.12
+    # never early; on a loaded host the judge's wall-clock loop may send it some periods late (within one
+    # set-point period), and the judged reference steps where it was sent (test_the_judged_reference_...)
+    assert 0.1 <= report["setpoints_sent"][1]["t_s"] < 0.1 + SETPOINT_PERIOD_S
     assert dut.node.task.override_setpoint == pytest.approx(100.0)
     # judged on the plant's truth, like `up`: the rated load step at 1 s is rejected
     assert report["final_abs_speed_error_vs_ref_true"] < 0.5 and 2.0 < report["load_peak_dev_true"] < 20.0
@@ -76,6 +79,21 @@ def test_an_external_controller_that_passes_up_passes_judge(tmp_path):
     series = read_rrd(report["recording"]).run("")
     t, omega_true = series[PLANT[0].name]
     assert t.size >= report["ticks"] and np.isfinite(omega_true).all()
+
+
+def test_the_judged_reference_steps_at_the_period_the_set_point_was_sent_not_the_profiles():
+    scenario = load_scenario(SPEED_STEP)
+    ts, n, first = scenario.run.ts_s, 400, 3
+    k = np.arange(first, first + n)
+    trace = {"t": k * ts, "omega_m": np.zeros(n), "i_d": np.zeros(n), "i_q": np.ones(n), "tau_load": np.zeros(n),
+             "tau_e": np.zeros(n), "u_alpha": np.full(n, 2.0), "u_beta": np.zeros(n), "theta_e": np.zeros(n)}
+    late = first + 137  # the profile steps at 0.1 s (row 100); the judge sent it at row 137
+    columns = judged_columns(scenario, trace, first, n, [(first, 0.0), (late, 100.0)], {first + 1: 0.5})
+    ref = columns["omega_m_ref"]
+    assert np.all(ref[:137] == 0.0) and ref[137] > 0.0 and ref[-1] > ref[137]
+    assert np.array_equal(columns["omega_m"], trace["omega_m"]) and np.allclose(columns["eta_1"], -ref)
+    assert columns["u_d"][0] == pytest.approx(2.0) and columns["u_q"][0] == pytest.approx(0.0)
+    assert columns["omega_m_meas"][1] == 0.5 and columns["omega_m_meas"][2] == 0.0
 
 
 def test_a_plug_in_behind_the_bus_is_judged_as_any_controller(tmp_path):
