@@ -7,8 +7,8 @@ the 3-bit interframe space, for a frame with n data bytes and a g-bit stuffable 
     C(n) = 8 n + g + 13 + floor((g + 8 n - 1) / 4)            e.g. 135 bits for 8 bytes, 11-bit ID
 
 Load = sum over flows of rate * C(n) / bit rate. The traffic table comes from the DBC: messages with
-BenchSend = "period" once per control period, the others at 1 / GenMsgCycleTime (for the event-driven
-HOST_COMMAND, GenMsgCycleTime is the budgeted minimum spacing).
+BenchSend = "period" once per control period, the cyclic ones at 1 / GenMsgCycleTime, the event-driven
+HOST_COMMAND at most at 1 / GenMsgDelayTime (its minimum spacing: the worst case budgeted).
 
 BusLoadMeter measures instead of predicting: a node counts C(n) of every frame it sends or receives and
 reads load = bits / bit rate / window for the frames seen over the last window.
@@ -104,7 +104,9 @@ def bench_traffic(control_period_s: float = 1e-3, codec: Codec | None = None) ->
     codec = codec or Codec()
     flows = []
     for msg in Msg:
-        period_s = control_period_s if codec.send_kind(msg) == "period" else codec.cycle_time_s(msg)
+        kind = codec.send_kind(msg)
+        period_s = (control_period_s if kind == "period" else codec.min_spacing_s(msg) if kind == "event"
+                    else codec.cycle_time_s(msg))
         flows.append(Flow(msg.name, codec.message(msg).length, 1.0 / period_s))
     return tuple(flows)
 

@@ -22,7 +22,8 @@ Final API (what nodes code against)::
         .encode_page(msg, page, values: dict) -> bytes   status pages: picks that page's signals from values
         .tx_counter(msg), .set_tx_counter(msg, counter)   the counter of the next `msg` frame (host commands)
         .decode(msg, data) -> dict                  all signals but crc (counter included), ints for enums
-        .is_cyclic(msg), .cycle_time_s(msg), .page_signals(msg, page), .message(msg) (cantools Message)
+        .is_cyclic(msg), .cycle_time_s(msg), .min_spacing_s(msg), .page_signals(msg, page), .message(msg)
+        (cantools Message)
     FrameError(kind, message, frame_id, signal)    kind in ERROR_KINDS; decoders raise only this
     CounterTracker(max_delta=8).check(counter) -> "ok" | "lost:N" | "repeated" | "stale" | "resync"
     FrameCounters                                   ok, lost and one count per ERROR_KINDS entry
@@ -229,9 +230,21 @@ class Codec:
         return self.send_kind(msg) != "event"
 
     def cycle_time_s(self, msg: Msg) -> float:
-        """Nominal period [s] from the DBC (for "period" messages: at the default 1 ms control period;
-        for "event" messages: the minimum spacing budgeted for bus load)."""
-        return self._messages[msg].cycle_time / 1000.0
+        """Nominal period [s] from the DBC's GenMsgCycleTime (for "period" messages: at the default 1 ms control
+        period). An event-sent message has none (ValueError: use min_spacing_s)."""
+        cycle_ms = self._messages[msg].cycle_time
+        if not cycle_ms:
+            raise ValueError(f"{msg.name} is event-sent: it has no GenMsgCycleTime (its minimum spacing is "
+                             f"GenMsgDelayTime: min_spacing_s)")
+        return cycle_ms / 1000.0
+
+    def min_spacing_s(self, msg: Msg) -> float:
+        """The least time between two frames of an event-sent message [s]: the DBC's GenMsgDelayTime (Vector's
+        attribute for GenMsgSendType "SpontaneousWithDelay"), the spacing budgeted for bus load."""
+        attribute = self._messages[msg].dbc.attributes.get("GenMsgDelayTime")
+        if attribute is None or not attribute.value:
+            raise ValueError(f"{msg.name} has no GenMsgDelayTime in the DBC")
+        return attribute.value / 1000.0
 
     def signal_range(self, msg: Msg, name: str) -> tuple[float, float]:
         """(minimum, maximum) a signal of `msg` can carry, from the DBC."""

@@ -57,19 +57,22 @@ def run_controller(args: argparse.Namespace) -> int:
     print(f"pmsm-bench controller: {scenario.run.controller} on {args.bus}, node {args.node_id}, "
           f"{scenario.run.mode}, ts {scenario.run.ts_s * 1e3:g} ms{options.in_process_note(args.bus)}", file=sys.stderr)
     try:
-        if args.enable:
-            node.enable()
-        if scenario.run.mode == "lockstep":
-            run_lockstep(node, node.stop_event.is_set)
-        else:
-            run_fixed_period(node, FixedPeriodScheduler(scenario.run.ts_s), node.stop_event)
+        try:
+            if args.enable:
+                node.enable()
+            if scenario.run.mode == "lockstep":
+                run_lockstep(node, node.stop_event.is_set)
+            else:
+                run_fixed_period(node, FixedPeriodScheduler(scenario.run.ts_s), node.stop_event)
+        finally:
+            node.shutdown()
+            bus.shutdown()
+        report = node_report(node, bus, scenario)
+        telemetry.log_report(report)
     finally:
-        node.shutdown()
-        bus.shutdown()
-        telemetry.close()
+        telemetry.close()  # after the report is in the recording; on every way out
         for s, handler in previous.items():
             signal.signal(s, handler)
-    report = node_report(node, bus, scenario)
     write_report(out_dir, report)
     print(to_json(report) if args.json else table(report))
     return status.FAULT if args.stop_on_fault and node.state is NodeState.FAULT else status.PASSED

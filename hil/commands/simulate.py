@@ -112,6 +112,7 @@ def _simulate(args: argparse.Namespace, scenario, names: tuple[str, ...], compar
                             "trace": trace_path.name, "sim_s_per_cpu_s": scenario.run.duration_s / max(result.cpu_s, 1e-9),
                             "criteria": criteria, "failures": failures, "verdict": verdict(failures, result.metrics["faults"], False),
                             "passed": not failures and not result.metrics["faults"]})
+            telemetry.log_report(reports[-1], prefix)
     recording = telemetry.path
     summary = reports[0] if len(reports) == 1 else {"runs": reports, "passed": all(r["passed"] for r in reports)}
     summary["recording"] = str(recording) if recording else None

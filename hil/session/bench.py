@@ -264,10 +264,8 @@ def run_bench(scenario: Scenario, spec: str, embedded: bool, out_dir: Path, *, n
     from drivers.bus import parse_bus_options
     from drivers.protocol import Codec
     from hil.clock.scheduler import FixedPeriodScheduler
+    from drivers.canlog import log_stats
     from hil.engine.loops import await_first_sensors, collect_status, run_fixed_period, run_lockstep
-    from hil.results.completeness import incomplete_reasons
-    from hil.results.trace import TRACE_NAME
-    from hil.results.verdict import judge, verdict
     from hil.session.outputs import write_report
 
     codec = Codec(node_id)
@@ -306,33 +304,53 @@ def run_bench(scenario: Scenario, spec: str, embedded: bool, out_dir: Path, *, n
                             f"deadline misses {node.deadline_misses}", progress)
     died: str | None = None
     try:
-        node.enable()
-        if plant.before_tick is None and not await_first_sensors(node, STARTUP_TIMEOUT_S):
-            died = f"{plant.name} sent no SENSORS within {STARTUP_TIMEOUT_S:.0f} s ({plant.why()})"
-        elif scenario.run.mode == "lockstep":
-            run_lockstep(node, node.stop_event.is_set)
-        else:
-            run_fixed_period(node, FixedPeriodScheduler(scenario.run.ts_s), node.stop_event, plant.before_tick)
-        if died is None and not plant.alive() and not interrupted:
-            died = f"{plant.name} died: {plant.why()}"
-        collect_status(node, LINGER_S)
+        try:
+            node.enable()
+            if plant.before_tick is None and not await_first_sensors(node, STARTUP_TIMEOUT_S):
+                died = f"{plant.name} sent no SENSORS within {STARTUP_TIMEOUT_S:.0f} s ({plant.why()})"
+            elif scenario.run.mode == "lockstep":
+                run_lockstep(node, node.stop_event.is_set)
+            else:
+                run_fixed_period(node, FixedPeriodScheduler(scenario.run.ts_s), node.stop_event, plant.before_tick)
+            if died is None and not plant.alive() and not interrupted:
+                died = f"{plant.name} died: {plant.why()}"
+            collect_status(node, LINGER_S)
+        finally:
+            node.shutdown()
+            shown.close()
+            plant_status = plant.stop()
+            bus.shutdown()
+        report = _judged_report(scenario, node, bus, plant, plant_status, died, bool(interrupted))
+        report["bus"] = spec
+        report["bus_load_nominal"] = nominal_load
+        report["embedded"] = embedded
+        report["recording"] = str(telemetry.path) if telemetry.path else None
+        report["recording_plant"] = str(plant_rrd) if plant_rerun and not embedded else None
+        telemetry.log_report(report)
     finally:
-        node.shutdown()
-        shown.close()
-        plant_status = plant.stop()
-        bus.shutdown()
-        telemetry.close()
+        telemetry.close()  # after the report is in the recording; on every way out
         for s, handler in previous.items():
             signal.signal(s, handler)
+    report["telemetry"] = telemetry.stats()
+    report["can_log"] = log_stats(bus)  # a recorder process writes the log: whole only once it has closed
+    if figures and report["ticks"] >= 2:
+        from hil.telemetry.figures import run_from_columns, write_figures
+
+        run = {report["controller"]: run_from_columns(node.trace.view())}
+        report["figures"] = [str(p) for p in write_figures(run, out_dir / "figures")]
+    write_report(out_dir, report)
+    return BenchRun(report, node, spec, interrupted, died)
+
+
+def _judged_report(scenario: Scenario, node, bus, plant, plant_status, died: str | None, interrupted: bool) -> dict:
+    """The run's report once its bus is shut: the node's counters, the truth metrics against the plant's trace,
+    the criteria it was judged by and its verdict."""
+    from hil.results.completeness import incomplete_reasons
+    from hil.results.trace import TRACE_NAME
+    from hil.results.verdict import judge, verdict
 
     report = node_report(node, bus, scenario)
-    report["bus"] = spec
-    report["bus_load_nominal"] = nominal_load
-    report["embedded"] = embedded
     report["plant_exit_status"] = plant_status
-    report["recording"] = str(telemetry.path) if telemetry.path else None
-    report["recording_plant"] = str(plant_rrd) if plant_rerun and not embedded else None
-    report["telemetry"] = telemetry.stats()
     report["trace"] = TRACE_NAME  # in the run folder, beside report.json
     if died:
         report["faults"].append(died)
@@ -340,7 +358,7 @@ def run_bench(scenario: Scenario, spec: str, embedded: bool, out_dir: Path, *, n
     report["ticks_planned"] = scenario.run.n_ticks
     report["incomplete"] = [] if interrupted else incomplete_reasons(report)
     report["deadline_miss_fraction"] = report["deadline_misses"] / max(report["ticks"], 1)
-    report["interrupted"] = bool(interrupted)
+    report["interrupted"] = interrupted
     report["criteria"], judged = judge(scenario, report, scenario.run.mode)
     if interrupted:
         failures = []
@@ -349,15 +367,9 @@ def run_bench(scenario: Scenario, spec: str, embedded: bool, out_dir: Path, *, n
     else:
         failures = ["no control ticks recorded"]
     report["failures"] = failures
-    report["verdict"] = verdict(failures, report["faults"], bool(interrupted), report["incomplete"])
+    report["verdict"] = verdict(failures, report["faults"], interrupted, report["incomplete"])
     report["passed"] = report["verdict"] == "PASS"
-    if figures and report["ticks"] >= 2:
-        from hil.telemetry.figures import run_from_columns, write_figures
-
-        run = {report["controller"]: run_from_columns(node.trace.view())}
-        report["figures"] = [str(p) for p in write_figures(run, out_dir / "figures")]
-    write_report(out_dir, report)
-    return BenchRun(report, node, spec, interrupted, died)
+    return report
 
 
 def _set_up(scenario: Scenario, spec: str, embedded: bool, out_dir: Path, codec, options: dict, off_loop: bool,

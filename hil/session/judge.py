@@ -276,7 +276,8 @@ def run_judge(scenario: Scenario, spec: str, embedded: bool, out_dir: Path, *, n
     from hil.results.completeness import incomplete_reasons
     from hil.results.trace import scenario_metrics, traces_row_mask
     from hil.results.truth import first_controlled_period, no_truth_metrics, scenario_truth_metrics
-    from hil.results.verdict import effective_criteria, evaluate, verdict
+    from hil.results.verdict import judge as judged_by
+    from hil.results.verdict import verdict
     from hil.session.bench import PLANT_RECORDING, PLANT_TRACE, PlantHandle, nominal_bus_load
     from hil.session.outputs import write_report
     from hil.telemetry.run import RunTelemetry
@@ -306,141 +307,146 @@ def run_judge(scenario: Scenario, spec: str, embedded: bool, out_dir: Path, *, n
     plant = None
     faults: list[str] = []
     try:
-        # the plant is ready before a controller is enabled (a RUNNING controller latches WATCHDOG after
-        # PLANT_SILENT_S without SENSORS): an embedded plant is built, its kernels warmed up, and started once
-        # the controller runs; a plant process starts now and is waited for (its first frame)
-        plant = PlantHandle(scenario, spec, embedded, node_id, recorder, plant_rerun, bus_options=bus_options,
-                            trace_path=out_dir / PLANT_TRACE, lockstep_timeout_s=answer_timeout_s, start=False)
-        deadline = time.monotonic() + startup_timeout_s
-        while not embedded and not judge.heard_plant and not stop.is_set():
-            judge.read(0.02)
-            if not plant.alive():
-                faults.append(f"{plant.name} died before it sent a frame: {plant.why()}")
-            elif time.monotonic() > deadline:
-                faults.append(f"{plant.name} sent no frame on {spec} within {startup_timeout_s:g} s")
+        try:
+            # the plant is ready before a controller is enabled (a RUNNING controller latches WATCHDOG after
+            # PLANT_SILENT_S without SENSORS): an embedded plant is built, its kernels warmed up, and started once
+            # the controller runs; a plant process starts now and is waited for (its first frame)
+            plant = PlantHandle(scenario, spec, embedded, node_id, recorder, plant_rerun, bus_options=bus_options,
+                                trace_path=out_dir / PLANT_TRACE, lockstep_timeout_s=answer_timeout_s, start=False)
+            deadline = time.monotonic() + startup_timeout_s
+            while not embedded and not judge.heard_plant and not stop.is_set():
+                judge.read(0.02)
+                if not plant.alive():
+                    faults.append(f"{plant.name} died before it sent a frame: {plant.why()}")
+                elif time.monotonic() > deadline:
+                    faults.append(f"{plant.name} sent no frame on {spec} within {startup_timeout_s:g} s")
+                else:
+                    continue
+                break
+            if not faults and not stop.is_set():
+                # a controller that talks before it gets SENSORS (heartbeats) is heard first; one that does not
+                # gets its set-point and ENABLE blind, before the plant's first SENSORS (embedded), so its first answer
+                # is RUNNING's
+                deadline = time.monotonic() + min(HEAR_FIRST_S, startup_timeout_s)
+                while not judge.heard_controller and not stop.is_set() and time.monotonic() < deadline:
+                    judge.read(0.02)
+                judge.send_setpoint_if_due(force=True)
+                judge.send(Command.ENABLE)
+                deadline = time.monotonic() + min(HEAR_FIRST_S, startup_timeout_s)
+                while judge.heard_controller and judge.controller_state != NodeState.RUNNING and time.monotonic() < deadline:
+                    judge.read(0.02)
+                plant.start()
+            started = time.monotonic()
+            next_enable = 0.0  # a DISABLED status once the plant runs: ENABLE again at once, then every ENABLE_RETRY_S
+            while not faults and not stop.is_set():
+                judge.read(0.005)
+                judge.send_setpoint_if_due()
+                now = time.monotonic()
+                if judge.controller_state == NodeState.DISABLED and now >= next_enable:
+                    judge.send(Command.ENABLE)  # it missed the first one (still booting): the run starts late
+                    judge.late_enables += 1
+                    next_enable = now + ENABLE_RETRY_S
+                last = judge.last_voltage_s
+                if (now - (started if last is None else last) > (startup_timeout_s if last is None
+                                                                  else answer_timeout_s + WATCHDOG_GRACE_S)
+                        and plant.alive() and judge.plant_state != NodeState.STOPPED):
+                    faults.append(f"watchdog: the controller under test sent no VOLTAGE for "
+                                  f"{answer_timeout_s + WATCHDOG_GRACE_S:g} s "
+                                  f"(it stopped answering at plant period {judge.k}); the plant applies 0 V, the motor coasts"
+                                  if last is not None else
+                                  f"no controller answered on {spec}: no VOLTAGE within {startup_timeout_s:g} s of the "
+                                  f"plant's first SENSORS (is it running, on this bus, with node id {node_id}?)")
+                    break
+                if judge.plant_state == NodeState.FAULT:
+                    names = "|".join(f.name for f in Fault if f & judge.plant_faults) or "none"
+                    faults.append(f"plant FAULT ({names})" + (": no VOLTAGE within the plant's watchdog "
+                                                              f"({answer_timeout_s:g} s): the plant applies 0 V, the motor coasts"
+                                                              if judge.plant_faults & Fault.WATCHDOG else ""))
+                    break
+                if judge.controller_state == NodeState.FAULT:
+                    names = "|".join(f.name for f in Fault if f & judge.controller_faults) or "none"
+                    faults.append(f"the controller under test reports FAULT ({names})")
+                    break
+                if not plant.alive() or judge.plant_state == NodeState.STOPPED:
+                    if judge.plant_state != NodeState.STOPPED and not plant.alive() and plant.proc is not None \
+                            and plant.proc.returncode not in (0, None):
+                        faults.append(f"{plant.name} died: {plant.why()}")
+                    break
+            if judge.heard_controller:
+                judge.send(Command.DISABLE)
+            end = time.monotonic() + LINGER_S
+            while time.monotonic() < end:
+                judge.read(0.01)
+        finally:
+            plant_status = plant.stop() if plant is not None else None
+            bus.shutdown()
+
+        truth = plant.truth() if plant is not None else None
+        first = first_controlled_period(truth, scenario.run.ts_s, scenario.run.mode) if truth else None
+        n = 0
+        metrics: dict = {}
+        truth_metrics = no_truth_metrics(bool(faults))
+        if first is not None:
+            n = min(scenario.run.n_ticks, int(np.max(np.rint(np.asarray(truth["t"]) / scenario.run.ts_s))) - first + 1)
+        no_ticks = None  # why no metrics could be computed, or None
+        if first is None:
+            no_ticks = ("no control ticks recorded: the plant never ran (no VOLTAGE of a RUNNING controller accepted)"
+                        if plant is not None else "no control ticks recorded: the plant was not started")
+        elif n >= 2:
+            columns = judged_columns(scenario, truth, first, n, judge.setpoints, judge.measured)
+            if int(np.count_nonzero(traces_row_mask(columns))) >= 2:
+                metrics = scenario_metrics(scenario, columns)
+                truth_metrics = scenario_truth_metrics(scenario, columns, bool(faults))
             else:
-                continue
-            break
-        if not faults and not stop.is_set():
-            # a controller that talks before it gets SENSORS (heartbeats) is heard first; one that does not
-            # gets its set-point and ENABLE blind, before the plant's first SENSORS (embedded), so its first answer
-            # is RUNNING's
-            deadline = time.monotonic() + min(HEAR_FIRST_S, startup_timeout_s)
-            while not judge.heard_controller and not stop.is_set() and time.monotonic() < deadline:
-                judge.read(0.02)
-            judge.send_setpoint_if_due(force=True)
-            judge.send(Command.ENABLE)
-            deadline = time.monotonic() + min(HEAR_FIRST_S, startup_timeout_s)
-            while judge.heard_controller and judge.controller_state != NodeState.RUNNING and time.monotonic() < deadline:
-                judge.read(0.02)
-            plant.start()
-        started = time.monotonic()
-        next_enable = 0.0  # a DISABLED status once the plant runs: ENABLE again at once, then every ENABLE_RETRY_S
-        while not faults and not stop.is_set():
-            judge.read(0.005)
-            judge.send_setpoint_if_due()
-            now = time.monotonic()
-            if judge.controller_state == NodeState.DISABLED and now >= next_enable:
-                judge.send(Command.ENABLE)  # it missed the first one (still booting): the run starts late
-                judge.late_enables += 1
-                next_enable = now + ENABLE_RETRY_S
-            last = judge.last_voltage_s
-            if (now - (started if last is None else last) > (startup_timeout_s if last is None
-                                                              else answer_timeout_s + WATCHDOG_GRACE_S)
-                    and plant.alive() and judge.plant_state != NodeState.STOPPED):
-                faults.append(f"watchdog: the controller under test sent no VOLTAGE for "
-                              f"{answer_timeout_s + WATCHDOG_GRACE_S:g} s "
-                              f"(it stopped answering at plant period {judge.k}); the plant applies 0 V, the motor coasts"
-                              if last is not None else
-                              f"no controller answered on {spec}: no VOLTAGE within {startup_timeout_s:g} s of the "
-                              f"plant's first SENSORS (is it running, on this bus, with node id {node_id}?)")
-                break
-            if judge.plant_state == NodeState.FAULT:
-                names = "|".join(f.name for f in Fault if f & judge.plant_faults) or "none"
-                faults.append(f"plant FAULT ({names})" + (": no VOLTAGE within the plant's watchdog "
-                                                          f"({answer_timeout_s:g} s): the plant applies 0 V, the motor coasts"
-                                                          if judge.plant_faults & Fault.WATCHDOG else ""))
-                break
-            if judge.controller_state == NodeState.FAULT:
-                names = "|".join(f.name for f in Fault if f & judge.controller_faults) or "none"
-                faults.append(f"the controller under test reports FAULT ({names})")
-                break
-            if not plant.alive() or judge.plant_state == NodeState.STOPPED:
-                if judge.plant_state != NodeState.STOPPED and not plant.alive() and plant.proc is not None \
-                        and plant.proc.returncode not in (0, None):
-                    faults.append(f"{plant.name} died: {plant.why()}")
-                break
-        if judge.heard_controller:
-            judge.send(Command.DISABLE)
-        end = time.monotonic() + LINGER_S
-        while time.monotonic() < end:
-            judge.read(0.01)
+                no_ticks = f"no control ticks recorded: none of the plant's {n} periods from k = {first} has a true state"
+                n = 0
+        else:
+            no_ticks = f"no control ticks recorded: the plant ran {max(n, 0)} period(s) under control"
+            n = max(n, 0)
+        kind = judge.controller_kind
+        report = {
+            "controller": "external",
+            "controller_info": {"name": "external", "version": None, "origin": "bus", "source": spec, "api_version": None,
+                                "wire_kind": ControllerKind(kind).name if kind in set(ControllerKind) else kind},
+            **metrics,
+            "ticks": n,
+            "frames_lost": judge.receiver.counters.lost,
+            "frames": {"judge_rx": judge.receiver.counters.as_dict(), "voltage_frames": judge.voltages},
+            "state": NodeState(judge.controller_state).name if judge.controller_state is not None else None,
+            "plant_state": NodeState(judge.plant_state).name if judge.plant_state is not None else None,
+            "faults": faults,
+            "setpoints_sent": [{"t_s": (k - (judge.k0 or 0)) * scenario.run.ts_s, "omega_m_ref": v} for k, v in judge.setpoints],
+            "can_log": log_stats(bus),
+            "scenario": scenario.path,
+            "overrides": dict(scenario.overrides),
+            "mode": scenario.run.mode,
+            "bus": spec,
+            "bus_load_nominal": nominal_load,
+            "embedded": embedded,
+            "plant_exit_status": plant_status,
+            "recording": str(telemetry.path) if telemetry.path else None,
+            "recording_plant": str(plant_rrd) if plant_rerun else None,
+            "answer_timeout_s": answer_timeout_s,
+            "late_enables": judge.late_enables,
+            "command_counter_adopted": judge.counter_adopted,
+            "notes": [f"the controller answered while DISABLED at first (ENABLE sent {judge.late_enables} more times): "
+                      "its first periods ran at 0 V on the plant's clock"] if judge.late_enables else [],
+            **truth_metrics,
+            "ticks_planned": scenario.run.n_ticks,
+            "interrupted": bool(interrupted),
+        }
+        report["incomplete"] = [] if interrupted else incomplete_reasons(report)
+        # judged as `up` judges the bench's own controllers, drive-health defaults included; the real-time default
+        # on the loop's deadline misses is not applied (an external controller's are not seen on the bus)
+        report["criteria"], judged = judged_by(scenario, report, "offline")
+        failures = [] if interrupted else judged if no_ticks is None else [no_ticks]
+        report["failures"] = failures
+        report["verdict"] = verdict(failures, faults, bool(interrupted), report["incomplete"])
+        report["passed"] = report["verdict"] == "PASS"
+        telemetry.log_report(report)
     finally:
-        plant_status = plant.stop() if plant is not None else None
-        bus.shutdown()
-        telemetry.close()
+        telemetry.close()  # after the report is in the recording; on every way out
         for s, handler in previous.items():
             signal.signal(s, handler)
-
-    truth = plant.truth() if plant is not None else None
-    first = first_controlled_period(truth, scenario.run.ts_s, scenario.run.mode) if truth else None
-    n = 0
-    metrics: dict = {}
-    truth_metrics = no_truth_metrics(bool(faults))
-    if first is not None:
-        n = min(scenario.run.n_ticks, int(np.max(np.rint(np.asarray(truth["t"]) / scenario.run.ts_s))) - first + 1)
-    no_ticks = None  # why no metrics could be computed, or None
-    if first is None:
-        no_ticks = ("no control ticks recorded: the plant never ran (no VOLTAGE of a RUNNING controller accepted)"
-                    if plant is not None else "no control ticks recorded: the plant was not started")
-    elif n >= 2:
-        columns = judged_columns(scenario, truth, first, n, judge.setpoints, judge.measured)
-        if int(np.count_nonzero(traces_row_mask(columns))) >= 2:
-            metrics = scenario_metrics(scenario, columns)
-            truth_metrics = scenario_truth_metrics(scenario, columns, bool(faults))
-        else:
-            no_ticks = f"no control ticks recorded: none of the plant's {n} periods from k = {first} has a true state"
-            n = 0
-    else:
-        no_ticks = f"no control ticks recorded: the plant ran {max(n, 0)} period(s) under control"
-        n = max(n, 0)
-    kind = judge.controller_kind
-    report = {
-        "controller": "external",
-        "controller_info": {"name": "external", "version": None, "origin": "bus", "source": spec, "api_version": None,
-                            "wire_kind": ControllerKind(kind).name if kind in set(ControllerKind) else kind},
-        **metrics,
-        "ticks": n,
-        "frames_lost": judge.receiver.counters.lost,
-        "frames": {"judge_rx": judge.receiver.counters.as_dict(), "voltage_frames": judge.voltages},
-        "state": NodeState(judge.controller_state).name if judge.controller_state is not None else None,
-        "plant_state": NodeState(judge.plant_state).name if judge.plant_state is not None else None,
-        "faults": faults,
-        "setpoints_sent": [{"t_s": (k - (judge.k0 or 0)) * scenario.run.ts_s, "omega_m_ref": v} for k, v in judge.setpoints],
-        "can_log": log_stats(bus),
-        "scenario": scenario.path,
-        "overrides": dict(scenario.overrides),
-        "mode": scenario.run.mode,
-        "bus": spec,
-        "bus_load_nominal": nominal_load,
-        "embedded": embedded,
-        "plant_exit_status": plant_status,
-        "recording": str(telemetry.path) if telemetry.path else None,
-        "recording_plant": str(plant_rrd) if plant_rerun else None,
-        "answer_timeout_s": answer_timeout_s,
-        "late_enables": judge.late_enables,
-        "command_counter_adopted": judge.counter_adopted,
-        "notes": [f"the controller answered while DISABLED at first (ENABLE sent {judge.late_enables} more times): "
-                  "its first periods ran at 0 V on the plant's clock"] if judge.late_enables else [],
-        **truth_metrics,
-        "ticks_planned": scenario.run.n_ticks,
-        "interrupted": bool(interrupted),
-    }
-    report["incomplete"] = [] if interrupted else incomplete_reasons(report)
-    report["criteria"] = criteria = effective_criteria(scenario.criteria, scenario.run.mode)
-    failures = [] if interrupted else evaluate(criteria, report) if no_ticks is None else [no_ticks]
-    report["failures"] = failures
-    report["verdict"] = verdict(failures, faults, bool(interrupted), report["incomplete"])
-    report["passed"] = report["verdict"] == "PASS"
     write_report(out_dir, report)
     return JudgeRun(report, interrupted)

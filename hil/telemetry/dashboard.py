@@ -55,6 +55,7 @@ def build_blueprint(prefixes: Sequence[str] = ("",), *, live_window_s: float = 2
         text_views.append(rrb.TextLogView(name=f"Events{label}", origin=sig.entity_path(p, sig.EVENTS_PATH)))
         text_views.append(rrb.TextDocumentView(name=f"Machine data{label}",
                                                origin=sig.entity_path(p, sig.PARAMS_TABLE_PATH)))
+        text_views.append(rrb.TextDocumentView(name=f"Report{label}", origin=sig.entity_path(p, sig.REPORT_SUMMARY_PATH)))
     tabs = rrb.Tabs(
         rrb.Grid(*_panel_views(prefixes, [live_window(live_window_s)]), grid_columns=grid_columns, name=LIVE_TAB),
         rrb.Grid(*_panel_views(prefixes, None), grid_columns=grid_columns, name=FULL_TAB),

@@ -130,6 +130,15 @@ class TelemetryRecorder:
             self.stream.log(sig.entity_path(self.prefix, sig.PARAMS_TABLE_PATH),
                             rr.TextDocument("\n".join(rows), media_type=rr.MediaType.MARKDOWN), static=True)
 
+    def log_report(self, document: str, scalars: dict[str, float]) -> None:
+        """The run's report (hil.results.document): the markdown under report/summary, each number as a static
+        scalar under report/metrics/<name>."""
+        for name, value in scalars.items():
+            self.stream.log(sig.entity_path(self.prefix, f"{sig.REPORT_METRICS_PATH}/{name}"), rr.Scalars(value),
+                            static=True)
+        self.stream.log(sig.entity_path(self.prefix, sig.REPORT_SUMMARY_PATH),
+                        rr.TextDocument(document, media_type=rr.MediaType.MARKDOWN), static=True)
+
     # ---- shipping --------------------------------------------------------------------------
     def _send(self, name: str, timelines: dict, offsets: pa.Array, values: np.ndarray) -> None:
         """One entity's batch: what `rr.send_columns` sends (a duration index and a list<double>

@@ -48,6 +48,8 @@ CONTROLLER_CAPACITY = 1 << 17
 PLANT_CAPACITY = 1 << 17
 FRAME_CAPACITY = 1 << 19
 MESSAGE_CAPACITY = 256
+#: the records one message may take at most (a run's report document: ≈ 20 kB at most today)
+MESSAGE_PARTS_MAX = 64
 #: the packer thread moves queued rows into the rings this often [s], in slices of this much work with a pause between
 PACK_PERIOD_S = 0.005
 PACK_SLICE_S = 20e-6
@@ -76,12 +78,12 @@ class _Producer:
         self.dropped = 0
         self.first_dropped_t_s: float | None = None
 
-    def has_room(self) -> bool:
-        """True if one more record fits (re-reads the consumer's index only when the cached one says full)."""
-        if self.next - self.consumed < self.capacity:
+    def has_room(self, records: int = 1) -> bool:
+        """True if `records` more records fit (re-reads the consumer's index only when the cached one says full)."""
+        if self.next + records - self.consumed <= self.capacity:
             return True
         self.consumed = self.ring.consumed()
-        return self.next - self.consumed < self.capacity
+        return self.next + records - self.consumed <= self.capacity
 
     def drop(self, t_s: float) -> None:
         self.dropped += 1
@@ -178,6 +180,10 @@ class ShmRecorder:
         """Static machine data (a dataclass) under params/<kind>/…, as TelemetryRecorder.log_parameters."""
         self._messages.send(self.prefix, "log_parameters", (kind, pars, other))
 
+    def log_report(self, document: str, scalars: dict[str, float]) -> None:
+        """The run's report under report/…, as TelemetryRecorder.log_report."""
+        self._messages.send(self.prefix, "log_report", (document, scalars))
+
     # ---- end -------------------------------------------------------------------------------
     def stats(self) -> dict:
         """Rows recorded / shipped / dropped (final once the recorder process has ended), and if it died, how and
@@ -228,21 +234,26 @@ class _MessageChannel:
         return self._producer.dropped
 
     def send(self, prefix: str, method: str, args: tuple) -> None:
+        """One message; a payload longer than a record goes as consecutive parts, all or none (a full ring drops
+        the whole message and counts it once)."""
         payload = pickle.dumps((prefix, method, args))
         room = MESSAGE_BYTES - MESSAGE_HEAD.size - SEQUENCE.size
-        if len(payload) > room:
-            raise ValueError(f"telemetry message {method!r} is {len(payload)} bytes, more than {room}")
+        parts = [payload[i:i + room] for i in range(0, len(payload), room)]
+        if len(parts) > MESSAGE_PARTS_MAX:
+            raise ValueError(f"telemetry message {method!r} is {len(payload)} bytes, more than "
+                             f"{MESSAGE_PARTS_MAX} records of {room}")
         with self._lock:
             p = self._producer
-            if not p.has_room():
+            if not p.has_room(len(parts)):
                 p.drop(float("nan"))
                 return
-            offset = p.ring.offset(p.next)
-            MESSAGE_HEAD.pack_into(p.buf, offset, len(payload))
-            start = offset + MESSAGE_HEAD.size
-            p.buf[start:start + len(payload)] = payload
-            SEQUENCE.pack_into(p.buf, offset + p.size - SEQUENCE.size, p.next + 1)  # last: the record is whole
-            p.next += 1
+            for i, part in enumerate(parts):
+                offset = p.ring.offset(p.next)
+                MESSAGE_HEAD.pack_into(p.buf, offset, len(part), i + 1 < len(parts))
+                start = offset + MESSAGE_HEAD.size
+                p.buf[start:start + len(part)] = part
+                SEQUENCE.pack_into(p.buf, offset + p.size - SEQUENCE.size, p.next + 1)  # last: the record is whole
+                p.next += 1
 
     def finish(self) -> None:
         self._producer.ring.set_closing()

@@ -150,16 +150,24 @@ class _FrameDrain:
 
 
 def _messages(ring, recorders: dict) -> None:
-    """Apply every committed message (event, static parameters) to its prefix's recorder."""
+    """Apply every whole committed message (event, static data, report) to its prefix's recorder; a message
+    whose later parts are not committed yet stays in the ring for the next call."""
     start = ring.consumed()
     end = ring.written(start)
+    payload = bytearray()
+    consumed = start
     for i in range(start, end):
         offset = ring.offset(i)
-        (size,) = MESSAGE_HEAD.unpack_from(ring.buf, offset)
-        start = offset + MESSAGE_HEAD.size
-        prefix, method, args = pickle.loads(bytes(ring.buf[start:start + size]))
+        size, more = MESSAGE_HEAD.unpack_from(ring.buf, offset)
+        first = offset + MESSAGE_HEAD.size
+        payload += ring.buf[first:first + size]
+        if more:
+            continue
+        prefix, method, args = pickle.loads(bytes(payload))
         getattr(recorders[prefix], method)(*args)
-    ring.set_consumed(end)
+        payload.clear()
+        consumed = i + 1
+    ring.set_consumed(consumed)
 
 
 def run(config: dict, status_out) -> int:

@@ -18,16 +18,20 @@ from hil.errors import BenchError
 
 _SCALARS = "Scalars:scalars"
 _TEXT = "TextLog:text"
+_DOCUMENT = "TextDocument:text"
 _LEVEL = "TextLog:level"
 
 
 @dataclass
 class Recording:
-    """Time series `series[path] = (t_s, values)`, static scalars, text events, by absolute entity path."""
+    """Time series `series[path] = (t_s, values)`, static scalars, text events and documents, by absolute entity
+    path."""
 
     series: dict[str, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
     static: dict[str, float] = field(default_factory=dict)
     events: dict[str, list[tuple[float, str, str]]] = field(default_factory=dict)
+    #: static text documents (the machine-data table, the run's report) by entity path
+    documents: dict[str, str] = field(default_factory=dict)
     #: where a damaged file stopped being readable (None: read to its end)
     cut: str | None = None
 
@@ -102,7 +106,7 @@ MESSAGE_HEADER_BYTES = 16
 
 
 def read_rrd(path: str | Path) -> Recording:
-    """Every scalar series, static scalar and text event of the first recording in `path`.
+    """Every scalar series, static scalar, text event and static document of the first recording in `path`.
 
     A truncated or corrupt file gives what its chunks before the damage hold, and `cut` names the damage
     (the reader's error) and how many chunks were recovered, instead of raising."""
@@ -122,6 +126,10 @@ def read_rrd(path: str | Path) -> Recording:
             elif sig.TIMELINE in names:
                 t_ns = batch.column(sig.TIMELINE).cast("int64").to_numpy(zero_copy_only=False)
                 parts.setdefault(entity, []).append((t_ns / 1e9, values))
+        elif _DOCUMENT in names and chunk.is_static:
+            texts = [t for t in _first_values(batch.column(_DOCUMENT)) if t is not None]
+            if texts:
+                rec.documents[entity] = texts[-1]
         elif _TEXT in names and sig.TIMELINE in names:
             t_ns = batch.column(sig.TIMELINE).cast("int64").to_numpy(zero_copy_only=False)
             texts = _first_values(batch.column(_TEXT))

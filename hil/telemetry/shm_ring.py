@@ -47,9 +47,11 @@ def frame_kwargs(flags: int) -> dict[str, bool]:
     return {name: bool(flags & bit) for name, bit in FRAME_FLAGS.items()}
 
 
-#: an occasional message (a text event, static parameters): payload length, the payload; sequence at the end
+#: an occasional message (a text event, static data, the run's report): payload length, whether the next record
+#: continues this payload (a message longer than one record is sent in consecutive parts), the payload; sequence at
+#: the end
 MESSAGE_BYTES = 4096
-MESSAGE_HEAD = struct.Struct("<I")
+MESSAGE_HEAD = struct.Struct("<I?")
 SEQUENCE = struct.Struct("<q")
 
 

@@ -116,6 +116,10 @@ PARAMS_PATH = "params"
 #: static markdown table comparing nominal and true machine data
 PARAMS_TABLE_PATH = "params/table"
 
+#: the run's report: a static markdown document (verdict, criteria, metrics) and one static scalar per number
+REPORT_SUMMARY_PATH = "report/summary"
+REPORT_METRICS_PATH = "report/metrics"
+
 _BY_NAME = {s.name: s for s in TIME_SERIES}
 
 
@@ -178,4 +182,6 @@ def markdown_table() -> str:
     lines.append(f"| `{EVENTS_PATH}` | text | controller state changes and faults (TextLog, level INFO/WARN/ERROR) | `event()` |")
     lines.append(f"| `{PARAMS_PATH}/<kind>/<field>` | SI | static machine data per `PmsmPars` field; kind `nominal` or `true` | `log_parameters()` |")
     lines.append(f"| `{PARAMS_TABLE_PATH}` | text | static markdown table: nominal vs true machine data | `log_parameters()` |")
+    lines.append(f"| `{REPORT_SUMMARY_PATH}` | text | static markdown: the run's verdict, the bounds it was judged by, its metrics | `log_report()` |")
+    lines.append(f"| `{REPORT_METRICS_PATH}/<name>` | as report.json | static scalar per number of the report (NaN: undefined) | `log_report()` |")
     return "\n".join(lines) + "\n"

@@ -27,6 +27,23 @@ def test_worst_case_frame_bits():
         frame_bits_worst_case(9)
 
 
+def test_the_dbc_says_host_command_is_event_sent_and_every_other_message_cyclic():
+    import cantools
+
+    from drivers.protocol import Codec, Msg
+
+    db = cantools.database.load_file(str(ROOT / "drivers" / "pmsm_bench.dbc"))
+    host = db.get_message_by_name("HOST_COMMAND")
+    assert host.send_type == "SpontaneousWithDelay" and host.cycle_time is None  # Vector tools: not cyclic
+    assert host.dbc.attributes["GenMsgDelayTime"].value == 100
+    assert all(m.send_type == "Cyclic" and m.cycle_time for m in db.messages if m.name != "HOST_COMMAND")
+    codec = Codec()
+    assert codec.min_spacing_s(Msg.HOST_COMMAND) == 0.1 and codec.cycle_time_s(Msg.HEARTBEAT_CTRL) == 0.1
+    with pytest.raises(ValueError, match="HOST_COMMAND is event-sent.*GenMsgDelayTime"):
+        codec.cycle_time_s(Msg.HOST_COMMAND)
+    assert {flow.name: flow.rate_hz for flow in bench_traffic(1e-3)}["HOST_COMMAND"] == 10.0  # at most, budgeted
+
+
 def test_bench_traffic_at_1khz_meets_goal():
     flows = {flow.name: flow for flow in bench_traffic(1e-3)}
     assert (flows["SENSORS"].dlc, flows["SENSORS"].rate_hz) == (8, 1000.0)

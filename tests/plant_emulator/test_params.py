@@ -7,7 +7,7 @@ import math
 
 import pytest
 
-from plant_emulator.params import ParameterError, PmsmPars, default_pmsm
+from plant_emulator.params import MAX_MECHANICAL_TIME_S, ParameterError, PmsmPars, default_pmsm
 
 
 def test_default_machine_is_motulators_2kw2_ipmsm():
@@ -47,6 +47,19 @@ def test_non_physical_value_names_the_field(field, value):
         dataclasses.replace(default_pmsm(), **{field: value})
     assert info.value.field == field
     assert field in str(info.value)
+
+
+def test_an_inertia_no_drive_could_spin_up_is_refused_with_the_time_it_would_take():
+    machine = default_pmsm()
+    t_full = machine.J * machine.omega_m_max / machine.tau_full  # 0.126 s: full torque to top speed
+    assert machine.tau_full == pytest.approx(1.5 * machine.n_p * machine.psi_f * machine.i_max)
+    largest = machine.J * MAX_MECHANICAL_TIME_S / t_full
+    assert dataclasses.replace(machine, J=largest * 0.999).J < largest  # up to an hour: accepted
+    with pytest.raises(ParameterError) as info:
+        dataclasses.replace(machine, J=1e9)
+    assert info.value.field == "J" and "8.43e+09 s at full torque" in str(info.value) and "kg·m²" in str(info.value)
+    with pytest.raises(ParameterError, match="J"):
+        machine.deviated(J=largest / machine.J * 1.01)
 
 
 def test_zero_friction_allowed():

@@ -15,6 +15,7 @@ from hil.commands import status
 from hil.commands.main import main
 from hil.telemetry import signals as sig
 from hil.telemetry.figures import _plot_panel
+from hil.telemetry.recording import read_rrd
 
 ROOT = Path(__file__).resolve().parents[3]
 SCENARIO = str(ROOT / "scenarios" / "speed-step.toml")
@@ -30,6 +31,18 @@ def test_a_bare_compare_runs_the_two_shipped_controllers(tmp_path, capsys):
     code, summary = compare(tmp_path, capsys, "--compare")
     assert code == status.PASSED
     assert [r["controller"] for r in summary["runs"]] == ["backstepping", "cascade-pi"]
+
+
+def test_each_compared_controller_has_its_own_report_in_the_recording(tmp_path, capsys):
+    code = main(["simulate", SCENARIO, *SHORT[2:], "--out", str(tmp_path / "run"), "--compare",
+                 "--rerun", f"save={tmp_path / 'cmp.rrd'}"])
+    summary = json.loads(capsys.readouterr().out)
+    rec = read_rrd(tmp_path / "cmp.rrd")
+    assert code == status.PASSED
+    for run in summary["runs"]:
+        name = run["controller"]
+        assert rec.documents[f"/{name}/report/summary"].startswith(f"# {name} on {SCENARIO}: **{run['verdict']}**")
+        assert rec.static[f"/{name}/report/metrics/rmse_speed_vs_ref_true"] == pytest.approx(run["rmse_speed_vs_ref_true"])
 
 
 def test_a_listed_compare_runs_those_and_a_trip_is_a_result_not_an_error(tmp_path, capsys):

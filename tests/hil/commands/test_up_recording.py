@@ -73,6 +73,19 @@ def test_recorded_values_reproduce_the_reported_metrics(run):
     assert series["tau_load"][1].max() == pytest.approx(14.0)
 
 
+def test_the_recording_carries_the_report_its_verdict_bounds_and_metrics(run):
+    _, report, rec = run
+    summary = rec.documents["/report/summary"]
+    assert summary.startswith(f"# backstepping on scenarios/realtime-10s.toml: **{report['verdict']}**")
+    for key, bound in report["criteria"].items():  # every bound the run was judged by, with the metric it read
+        assert f"| {key} | {bound:.6g} |" in summary, key
+    for key in ("rmse_speed", "rmse_speed_vs_sp_true", "load_peak_dev_true", "u_q_limit_cycle_amplitude",
+                "peak_i_over_trip_true", "deadline_miss_fraction", "ticks"):
+        assert rec.static[f"/report/metrics/{key}"] == pytest.approx(report[key], rel=1e-12), key
+    undefined = [k for k, v in report.items() if v is None and f"/report/metrics/{k}" in rec.static]
+    assert all(np.isnan(rec.static[f"/report/metrics/{k}"]) for k in undefined)
+
+
 def test_state_changes_are_text_events(run):
     _, _, rec = run
     texts = [text for events in rec.events.values() for _, text, _ in events]

@@ -79,6 +79,11 @@ def test_an_external_controller_that_passes_up_passes_judge(tmp_path):
     series = read_rrd(report["recording"]).run("")
     t, omega_true = series[PLANT[0].name]
     assert t.size >= report["ticks"] and np.isfinite(omega_true).all()
+    # the external controller is judged by the drive-health defaults as the built-ins are, and the recording says so
+    assert "max_peak_i_over_trip_true" in report["criteria"] and "max_deadline_miss_fraction" not in report["criteria"]
+    recording = read_rrd(report["recording"])
+    assert recording.documents["/report/summary"].startswith("# external on scenarios/speed-step.toml: **PASS**")
+    assert recording.static["/report/metrics/load_peak_dev_true"] == pytest.approx(report["load_peak_dev_true"])
 
 
 def test_the_judged_reference_steps_at_the_period_the_set_point_was_sent_not_the_profiles():

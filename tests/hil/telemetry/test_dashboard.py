@@ -59,6 +59,7 @@ def test_headless_dashboard_screenshot_is_not_blank(tmp_path):
     views = render_png(rrd, png, window_size="1600x1000")
     panel_titles = [p.title for p in sig.PANELS]
     assert all(title in views for title in panel_titles), views  # the blueprint was applied
+    assert "Report (backstepping)" in views and "Machine data (cascade-pi)" in views, views
     image = np.asarray(Image.open(png).convert("RGB")).astype(int)
     assert image.shape == (1000, 1600, 3)
     chroma = image.max(axis=2) - image.min(axis=2)

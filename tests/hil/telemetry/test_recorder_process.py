@@ -16,9 +16,10 @@ import pytest
 
 from hil.errors import BenchError
 from hil.telemetry import signals as sig
-from hil.telemetry.recorder_client import RecorderProcess
+from hil.telemetry.recorder_client import RecorderProcess, _MessageChannel
+from hil.telemetry.recorder_process import _messages
 from hil.telemetry.recording import read_rrd
-from hil.telemetry.shm_ring import PLANT_ROW, Ring
+from hil.telemetry.shm_ring import MESSAGE_BYTES, PLANT_ROW, SEQUENCE, Ring
 from hil.telemetry.sink import SinkSpec
 from plant_emulator.params import default_pmsm
 from tests.hil.commands.test_can_log import assert_counts_match_the_report
@@ -90,6 +91,48 @@ def test_the_recorder_process_ships_every_row_event_and_frame(tmp_path):
     frames = list(can.LogReader(tmp_path / "bus.log"))
     assert len(frames) == 600 == process.frame_log.stats()["frames_rx"]
     assert bytes(frames[-1].data) == bytes([599 % 256]) * 8 and frames[0].channel == "vcan0"
+
+
+def test_a_report_longer_than_a_message_record_reaches_the_recording_whole(tmp_path):
+    document = "# run: **PASS**\n" + "".join(f"| metric_{i} | {i}.5 | A |\n" for i in range(400))  # ≈ 9 kB: 3 records
+    assert len(document) > 2 * MESSAGE_BYTES
+    scalars = {f"metric_{i}": i + 0.5 for i in range(400)} | {"undefined": float("nan")}
+    with RecorderProcess(SinkSpec("save"), save_path=tmp_path / "recording.rrd") as process:
+        process.recorders[""].log_report(document, scalars)
+        process.recorders[""].event(0.0, "after the report")  # the message after a multi-record one is not lost
+    rec = read_rrd(tmp_path / "recording.rrd")
+    assert rec.documents["/report/summary"] == document
+    assert rec.static["/report/metrics/metric_399"] == 399.5 and np.isnan(rec.static["/report/metrics/undefined"])
+    assert rec.events["/events"] == [(0.0, "after the report", "INFO")]
+
+
+def test_a_message_whose_later_parts_are_not_committed_stays_in_the_ring(tmp_path):
+    ring = Ring.create(MESSAGE_BYTES, 8)
+    try:
+        channel = _MessageChannel(ring)
+        channel.send("", "event", (0.0, "x" * (2 * MESSAGE_BYTES), "INFO"))  # 3 records
+        applied = []
+
+        class Recorder:
+            def event(self, *args):
+                applied.append(args)
+
+        # the consumer sees the first two records only: nothing applied, nothing consumed
+        SEQUENCE.pack_into(ring.buf, ring.offset(2) + ring.record_size - SEQUENCE.size, 0)
+        _messages(ring, {"": Recorder()})
+        assert applied == [] and ring.consumed() == 0
+        SEQUENCE.pack_into(ring.buf, ring.offset(2) + ring.record_size - SEQUENCE.size, 3)
+        _messages(ring, {"": Recorder()})
+        assert applied == [(0.0, "x" * (2 * MESSAGE_BYTES), "INFO")] and ring.consumed() == 3
+        with pytest.raises(ValueError, match="more than 64 records"):
+            channel.send("", "event", (0.0, "x" * (64 * MESSAGE_BYTES), "INFO"))
+        channel.send("", "event", (0.0, "z" * (2 * MESSAGE_BYTES), "INFO"))  # 3 records more, not consumed
+        channel.send("", "event", (0.0, "y" * (6 * MESSAGE_BYTES), "INFO"))  # 7 records, 5 free: dropped whole
+        assert channel.dropped == 1
+        _messages(ring, {"": Recorder()})
+        assert applied[-1] == (0.0, "z" * (2 * MESSAGE_BYTES), "INFO") and ring.consumed() == 6
+    finally:
+        ring.close()
 
 
 def test_a_recorder_killed_mid_run_never_stops_the_loop_and_says_from_when_it_lost(tmp_path):
