@@ -1,9 +1,9 @@
 """The whole bench over a real SocketCAN vcan0: `pmsm-bench up` with the plant emulator as a separate
 process (natively where the kernel has vcan, else inside the micro-VM: tests/run-all does that).
 
-Where the test does not signal or kill the `up` process itself, `up` and `simulate` run in the test's own
-process (`hil.commands.main.main`, as the host tests do): the plant emulator is still a separate process on
-vcan0, and the micro-VM, where every Python start costs 10–60 s, starts one Python less per run."""
+Where the test does not signal or kill the `up` process itself, `up`, `simulate` and the host commands run in
+the test's own process (tests/support/cli.py, as the host tests do): the plant emulator is still a separate
+process on vcan0, and the micro-VM, where every Python start costs 10–60 s, starts one Python less per command."""
 
 from __future__ import annotations
 
@@ -21,8 +21,8 @@ import numpy as np
 import pytest
 
 from tests.support.can_tools import Candump
+from tests.support.cli import run_cli, run_json
 from drivers.protocol import Codec, Fault, Msg, NodeState
-from hil.commands.main import main
 from hil.commands.status import FAULT
 from hil.results.truth import TRUTH_KEYS
 
@@ -37,24 +37,12 @@ STARTUP_S = 120.0
 pytestmark = pytest.mark.usefixtures("vcan_channel")
 
 
-def _cli(*args: str, timeout: float = 300.0) -> subprocess.CompletedProcess:
-    return subprocess.run([*CLI, *args], cwd=ROOT, capture_output=True, text=True, timeout=timeout)
-
-
-def _run(capsys, *args: str) -> tuple[int, dict, str]:
-    """`pmsm-bench ARGS --json` in this process: (exit status, the report, what it wrote to stderr)."""
-    capsys.readouterr()
-    code = main([*args, "--json"])
-    captured = capsys.readouterr()
-    return code, json.loads(captured.out.strip().splitlines()[-1]), captured.err
-
-
 def _up(capsys, tmp_path: Path, *extra: str, out: str = "up") -> tuple[int, dict, str]:
-    return _run(capsys, "up", "scenarios/speed-step.toml", "--bus", BUS, *QUIET, "--out", str(tmp_path / out), *extra)
+    return run_json(capsys, "up", "scenarios/speed-step.toml", "--bus", BUS, *QUIET, "--out", str(tmp_path / out), *extra)
 
 
 def _simulate(capsys, tmp_path: Path, scenario: str, *extra: str) -> dict:
-    code, report, err = _run(capsys, "simulate", scenario, "--rerun", "off", "--out", str(tmp_path / "sim"), *extra)
+    code, report, err = run_json(capsys, "simulate", scenario, "--rerun", "off", "--out", str(tmp_path / "sim"), *extra)
     assert code in (0, 1), err
     return report
 
@@ -153,7 +141,7 @@ def test_the_plant_process_gets_the_overrides_and_reports_its_truth(tmp_path, ca
 
 def test_frame_loss_scenario_runs_and_reports_the_losses(tmp_path, capsys, monkeypatch):
     monkeypatch.chdir(ROOT)
-    code, bus_run, err = _run(capsys, "up", "scenarios/frame-loss.toml", "--bus", BUS, *QUIET,
+    code, bus_run, err = run_json(capsys, "up", "scenarios/frame-loss.toml", "--bus", BUS, *QUIET,
                               "--out", str(tmp_path / "up"))
     sim = _simulate(capsys, tmp_path, "scenarios/frame-loss.toml")
     assert bus_run["ticks"] == 2000 and bus_run["faults"] == [], err
@@ -239,8 +227,9 @@ def test_vcan0_going_down_mid_run_latches_bus_on_both_nodes_and_neither_dies(tmp
     assert report["plant_exit_status"] == 0
 
 
-def _host(*args: str) -> subprocess.CompletedProcess:
-    return _cli(*args, "--bus", BUS, "--timeout", "60", timeout=300)  # a loaded micro-VM answers in seconds, not ms
+def _host(capsys, *args: str):
+    """A host command in this process (`up` runs in its own, so it can get SIGTERM)."""
+    return run_cli(capsys, *args, "--bus", BUS, "--timeout", "60")  # a loaded micro-VM answers in seconds, not ms
 
 
 def _inject_plant_fault(codec: Codec) -> None:
@@ -263,7 +252,7 @@ def _inject_plant_fault(codec: Codec) -> None:
         bus.send(can.Message(arbitration_id=hid, data=data, is_extended_id=False))
 
 
-def test_host_commands_steer_a_running_bench_and_sigterm_ends_it_with_zero_voltage(tmp_path):
+def test_host_commands_steer_a_running_bench_and_sigterm_ends_it_with_zero_voltage(tmp_path, capsys):
     """Without load torque, so a DISABLE coasts for as long as the host takes (speed-step's 14 N·m is an
     active load: disabled, the machine is driven backwards into the over-speed trip within 0.34 s,
     tests/plant_emulator/test_plant.py).  At the end SIGTERM: the last VOLTAGE frame on the bus is zero."""
@@ -273,22 +262,22 @@ def test_host_commands_steer_a_running_bench_and_sigterm_ends_it_with_zero_volta
     proc = _start_up(tmp_path, "--duration", "600", "--set", "load.torque_after=0")
     try:
         _wait_running(codec, proc)
-        setp = _host("set", "speed", "50")
+        setp = _host(capsys, "set", "speed", "50")
         assert setp.returncode == 0, setp.stdout + setp.stderr
-        status = json.loads(_host("status", "--json").stdout)
+        status = json.loads(_host(capsys, "status", "--json").stdout)
         assert status["ctrl_status_page4"]["omega_m_ref"] == pytest.approx(50.0, abs=0.01)
-        disable = _host("disable")  # at speed: the motor must coast (pulse inhibit), not trip on an active short
+        disable = _host(capsys, "disable")  # at speed: the motor must coast (pulse inhibit), not trip on an active short
         assert disable.returncode == 0 and "DISABLED" in disable.stdout, disable.stdout + disable.stderr
         assert "plant state DISABLED, faults none" in disable.stdout, disable.stdout
-        enable = _host("enable")
+        enable = _host(capsys, "enable")
         assert enable.returncode == 0 and "RUNNING" in enable.stdout, enable.stdout + enable.stderr
         _inject_plant_fault(codec)
-        refused = _host("enable")  # FAULT is latched: enable alone does nothing, and says why
+        refused = _host(capsys, "enable")  # FAULT is latched: enable alone does nothing, and says why
         assert refused.returncode == FAULT and "the controller is in FAULT (faults PEER)" in refused.stderr, (
             refused.stdout + refused.stderr)
-        clear = _host("clear")
+        clear = _host(capsys, "clear")
         assert clear.returncode == 0 and "DISABLED" in clear.stdout
-        assert _host("enable").returncode == 0
+        assert _host(capsys, "enable").returncode == 0
         proc.send_signal(signal.SIGTERM)
         status_code, report, _ = _finish(proc)
     finally:
@@ -309,7 +298,7 @@ def test_recordings_of_both_processes_join_into_one(tmp_path, capsys, monkeypatc
 
     monkeypatch.chdir(ROOT)
     # the estimator off: the controller's omega_m is then the measurement, comparable with the plant's truth
-    _, report, _ = _run(capsys, "up", "scenarios/speed-step.toml", "--bus", BUS, "--no-progress", "--duration", "0.5",
+    _, report, _ = run_json(capsys, "up", "scenarios/speed-step.toml", "--bus", BUS, "--no-progress", "--duration", "0.5",
                         "--set", "controller.backstepping.speed_estimator=false", "--out", str(tmp_path / "up"))
     assert report["telemetry"]["run"]["rows_dropped"] == 0
     controller = read_rrd(report["recording"]).run("")

@@ -10,7 +10,6 @@ Python start costs 10–60 s, starts only the plant emulator."""
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import can
@@ -22,7 +21,7 @@ import pytest
 from drivers.bus import open_bus
 from drivers.canlog import FrameLog, LoggedBus, log_channel
 from drivers.protocol import DBC_PATH, Codec, Msg, NodeState
-from hil.commands.main import main
+from tests.support.cli import run_json
 
 ROOT = Path(__file__).resolve().parents[2]
 #: the text and binary formats of python-can the bench writes without an extra package
@@ -31,14 +30,6 @@ FRAMES_EACH_WAY = 50
 
 #: vcan tests are marked one way: through the vcan_channel fixture (tests/conftest.py)
 pytestmark = pytest.mark.usefixtures("vcan_channel")
-
-
-def _run(capsys, *args: str) -> tuple[int, dict, str]:
-    """`pmsm-bench ARGS --json` in this process: (exit status, the JSON it printed, its stderr)."""
-    capsys.readouterr()
-    code = main([*args, "--json"])
-    captured = capsys.readouterr()
-    return code, json.loads(captured.out.strip().splitlines()[-1]), captured.err
 
 
 @pytest.mark.parametrize("suffix", FORMATS)
@@ -73,15 +64,15 @@ def test_every_format_holds_every_socketcan_frame_both_ways(tmp_path, suffix):
 def test_the_vcan_log_replays_bit_for_bit_and_the_run_exports_with_the_plants_truth(tmp_path, capsys, monkeypatch):
     monkeypatch.chdir(ROOT)
     out = tmp_path / "run"
-    code, report, err = _run(capsys, "up", "scenarios/speed-step.toml", "--bus", "socketcan:vcan0", "--no-progress",
+    code, report, err = run_json(capsys, "up", "scenarios/speed-step.toml", "--bus", "socketcan:vcan0", "--no-progress",
                              "--out", str(out), "--rerun", "save", "--duration", "1.0", "--can-log")
     assert code in (0, 1), err
     assert report["embedded"] is False and report["faults"] == []
     for plant in ((), ("--plant",)):
-        code, summary, err = _run(capsys, "replay", str(out / "bus.blf"), *plant)
+        code, summary, err = run_json(capsys, "replay", str(out / "bus.blf"), *plant)
         assert code == 0, err
         assert summary["agree"] and summary["bit_exact"] and summary["rows"] == report["ticks"]
-    code, exported, err = _run(capsys, "export", str(out))
+    code, exported, err = run_json(capsys, "export", str(out))
     assert code == 0, err
     assert exported["sources"] == [str(out / "recording.rrd"), str(out / "plant.rrd")]
     table = pq.read_table(out / "recording.parquet")

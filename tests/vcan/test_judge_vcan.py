@@ -13,6 +13,8 @@ from pathlib import Path
 
 import pytest
 
+from tests.support.cli import CliResult, run_cli
+
 ROOT = Path(__file__).resolve().parents[2]
 BUS = "socketcan:vcan0"
 CLI = [sys.executable, "-m", "hil.commands.main"]
@@ -35,11 +37,12 @@ def _started(proc: subprocess.Popen, marker: str) -> subprocess.Popen:
     raise AssertionError(f"the controller under test ended before it started: {proc.wait(60)}")
 
 
-def _judge(tmp_path: Path, *extra: str) -> tuple[subprocess.CompletedProcess, dict]:
-    proc = subprocess.run([*CLI, "judge", "scenarios/speed-step.toml", "--bus", BUS, "--json", "--startup-timeout", "120",
-                           "--out", str(tmp_path / "judge"), "--can-log", *extra], cwd=ROOT, capture_output=True,
-                          text=True, timeout=600)
-    return proc, json.loads(proc.stdout)
+def _judge(capsys, tmp_path: Path, *extra: str) -> tuple[CliResult, dict]:
+    """`pmsm-bench judge` in this process (tests/support/cli.py): one Python start less in the micro-VM; its plant
+    emulator is a separate process all the same."""
+    proc = run_cli(capsys, "judge", "scenarios/speed-step.toml", "--bus", BUS, "--json", "--startup-timeout", "120",
+                   "--out", str(tmp_path / "judge"), "--can-log", *extra)
+    return proc, json.loads(proc.stdout.strip().splitlines()[-1])
 
 
 def _stop(proc: subprocess.Popen) -> None:
@@ -48,10 +51,11 @@ def _stop(proc: subprocess.Popen) -> None:
         proc.wait(60)
 
 
-def test_a_controller_in_another_process_passes_speed_step_judged_from_the_plant_side(tmp_path):
+def test_a_controller_in_another_process_passes_speed_step_judged_from_the_plant_side(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(ROOT)
     dut = _started(_controller(tmp_path, "--controller", "active-damping-pi"), "pmsm-bench controller:")
     try:
-        proc, report = _judge(tmp_path)
+        proc, report = _judge(capsys, tmp_path)
     finally:
         _stop(dut)
     assert proc.returncode == 0 and report["verdict"] == "PASS", (report["faults"], report["failures"], proc.stderr)
@@ -60,14 +64,15 @@ def test_a_controller_in_another_process_passes_speed_step_judged_from_the_plant
     assert (tmp_path / "judge" / "plant-trace.npz").is_file() and (tmp_path / "judge" / "bus.blf").is_file()
 
 
-def test_the_c_example_controller_passes_speed_step_over_vcan(tmp_path):
+def test_the_c_example_controller_passes_speed_step_over_vcan(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(ROOT)
     build = subprocess.run(["make", "-s", "-C", str(ROOT / "examples" / "c-controller"), f"OUT={tmp_path}"],
                            capture_output=True, text=True)
     assert build.returncode == 0, build.stderr
     dut = _started(subprocess.Popen([str(tmp_path / "pmsm-c-controller"), "-i", "vcan0", "-n", "1"],
                                     stderr=subprocess.PIPE, text=True), "pmsm-c-controller: on vcan0")
     try:
-        proc, report = _judge(tmp_path)
+        proc, report = _judge(capsys, tmp_path)
     finally:
         _stop(dut)
     assert dut.returncode == 0

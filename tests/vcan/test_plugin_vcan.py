@@ -1,22 +1,20 @@
 """The example plug-in controller (examples/pmsm-bench-example-law, installed by .ci/setup) over a real
 SocketCAN vcan0, the plant emulator a separate process: the same verdict and, to a few LSB of the wire,
-the same metrics as offline; CTRL_STATUS carries the PLUGIN code and the report names the plug-in."""
+the same metrics as offline; CTRL_STATUS carries the PLUGIN code and the report names the plug-in. `up` and
+`simulate` run in the test's process (tests/support/cli.py): one Python start less each in the micro-VM."""
 
 from __future__ import annotations
 
-import json
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
 from drivers.protocol import Codec, ControllerKind, Msg
 from hil.engine.replay import read_can_log
+from tests.support.cli import run_json
 
 ROOT = Path(__file__).resolve().parents[2]
 BUS = "socketcan:vcan0"
-CLI = [sys.executable, "-m", "hil.commands.main"]
 QUIET = ["--rerun", "off", "--no-progress"]
 PLUGIN = ["--controller", "active-damping-pi"]
 
@@ -24,17 +22,13 @@ PLUGIN = ["--controller", "active-damping-pi"]
 pytestmark = pytest.mark.usefixtures("vcan_channel")
 
 
-def _cli(*args: str, timeout: float = 300.0) -> subprocess.CompletedProcess:
-    return subprocess.run([*CLI, *args], cwd=ROOT, capture_output=True, text=True, timeout=timeout)
-
-
-def test_the_example_plug_in_passes_speed_step_over_vcan_as_offline(tmp_path):
-    up = _cli("up", "scenarios/speed-step.toml", *PLUGIN, "--bus", BUS, *QUIET, "--json", "--out", str(tmp_path / "up"),
-              "--can-log")
-    assert up.returncode == 0, up.stderr
-    bus_run = json.loads(up.stdout)
-    sim = json.loads(_cli("simulate", "scenarios/speed-step.toml", *PLUGIN, "--json", "--rerun", "off",
-                          "--out", str(tmp_path / "sim")).stdout)
+def test_the_example_plug_in_passes_speed_step_over_vcan_as_offline(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(ROOT)
+    code, bus_run, err = run_json(capsys, "up", "scenarios/speed-step.toml", *PLUGIN, "--bus", BUS, *QUIET,
+                                  "--out", str(tmp_path / "up"), "--can-log")
+    assert code == 0, err
+    _, sim, _ = run_json(capsys, "simulate", "scenarios/speed-step.toml", *PLUGIN, "--rerun", "off",
+                         "--out", str(tmp_path / "sim"))
     assert bus_run["embedded"] is False and bus_run["ticks"] == 2000 and bus_run["faults"] == []
     assert bus_run["passed"] and sim["passed"]
     assert bus_run["controller_info"] == sim["controller_info"]
