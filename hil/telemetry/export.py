@@ -26,7 +26,7 @@ import pyarrow as pa
 
 from hil.errors import BenchError
 from hil.telemetry import signals as sig
-from hil.telemetry.recording import Recording, read_rrd
+from hil.telemetry.recording import merge_recordings, read_rrd
 
 FORMATS = ("parquet", "csv")
 TIME_COLUMN = "bench_time_s"
@@ -94,16 +94,9 @@ def run_recordings(source: str | Path) -> tuple[list[Path], Path | None]:
 
 def recording_table(paths: Sequence[str | Path]) -> RecordingTable:
     """Every signal of the recordings `paths` (one run) as columns on the union of their bench_time stamps."""
-    merged = Recording()
-    cuts = []
-    for path in paths:
-        rec = read_rrd(path)
-        if rec.cut:
-            cuts.append(rec.cut)
-        merged.series.update(rec.series)
-        merged.static.update(rec.static)
-        for entity, events in rec.events.items():
-            merged.events.setdefault(entity, []).extend(events)
+    recordings = [read_rrd(path) for path in paths]
+    cuts = [rec.cut for rec in recordings if rec.cut]
+    merged = merge_recordings(recordings)
     prefixes = merged.prefixes()
     if not prefixes:
         cut = f" ({'; '.join(cuts)})" if cuts else ""
@@ -122,8 +115,6 @@ def recording_table(paths: Sequence[str | Path]) -> RecordingTable:
         filled = np.full(stamps_ns.size, np.nan)
         filled[np.searchsorted(stamps_ns, t_ns)] = values
         values_of[column.name] = filled
-    for events in merged.events.values():
-        events.sort(key=lambda e: e[0])
     return RecordingTable(stamps_ns / 1e9, tuple(c for c, _, _ in found), values_of, merged.events,
                           merged.static, tuple(str(p) for p in paths), tuple(cuts))
 

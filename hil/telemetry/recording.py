@@ -135,3 +135,17 @@ def read_rrd(path: str | Path) -> Recording:
     for events in rec.events.values():
         events.sort(key=lambda e: e[0])
     return rec
+
+
+def merge_recordings(recordings: list[Recording]) -> Recording:
+    """The recordings of one run (recording.rrd, plant.rrd: disjoint entities) as one; `cut` joins their damage notes."""
+    merged = Recording()
+    for rec in recordings:
+        merged.series.update(rec.series)
+        merged.static.update(rec.static)
+        for entity, events in rec.events.items():
+            merged.events.setdefault(entity, []).extend(events)
+    for events in merged.events.values():
+        events.sort(key=lambda e: e[0])
+    merged.cut = "; ".join(rec.cut for rec in recordings if rec.cut) or None
+    return merged

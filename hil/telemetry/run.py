@@ -24,13 +24,14 @@ RECORDING_NAME = "recording.rrd"
 
 
 class RunTelemetry:
-    def __init__(self, spec, out_dir: Path, prefixes: tuple[str, ...] = ("",), *,
+    def __init__(self, spec, out_dir: Path | None, prefixes: tuple[str, ...] = ("",), *,
                  recording_id: str | None = None, blueprint: bool = True, process: bool = False,
                  can_log: tuple[Path, str | int] | None = None) -> None:
         """`spec`: a hil.telemetry.sink.SinkSpec; with kind "off" Rerun is not even imported.
         `recording_id`: join that recording (another process's); `blueprint`: send the dashboard;
-        `process`: record from a recorder process, which also writes `can_log` = (path, channel)."""
-        self.save_path = out_dir / RECORDING_NAME
+        `process`: record from a recorder process, which also writes `can_log` = (path, channel).
+        `out_dir` None (a run that writes no folder): no file to save to, for `spec` "off"."""
+        self.save_path = out_dir / RECORDING_NAME if out_dir is not None else None
         self.recording_id = recording_id
         self.sink = None
         self.recorders = {}
