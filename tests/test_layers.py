@@ -12,7 +12,7 @@ of the same layer or anything above):
     5  hil.engine
     6  hil.session
     7  hil.campaign
-    8  hil.commands
+    8  hil.commands · hil.api          the command line · the Python API (docs/api.md)
     9  hil.__main__
 """
 
@@ -34,7 +34,7 @@ LAYERS = {
     "hil.engine": 5,
     "hil.session": 6,
     "hil.campaign": 7,
-    "hil.commands": 8,
+    "hil.commands": 8, "hil.api": 8,
     "hil.__main__": 9,
 }
 

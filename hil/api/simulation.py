@@ -1,6 +1,6 @@
 """Load a scenario and simulate it offline from Python: what `pmsm-bench simulate` does, as objects.
 
-`simulate` runs hil.commands.simulate.simulate_runs — the command's own code — for one controller: without
+`simulate` runs hil.session.simulation.simulate_runs — the code `pmsm-bench simulate` runs — for one controller: without
 `out` nothing is written (the trace stays in memory, no recording); with `out` the folder is the one
 `pmsm-bench simulate --out` makes (report.json, trace.arrows, recording.rrd, scenario.toml), which
 `hil.open_run` opens.
@@ -66,7 +66,7 @@ def simulate(scenario: str | Path | scenario_config.Scenario, controller: str | 
     with the Rerun recording unless `record=False`; without `out` nothing is written.  One controller a call:
     a scenario's `run.compare` is not followed (call simulate per controller and compare the reports).
     ConfigError naming the problem for bad input (hil.errors)."""
-    from hil.commands.simulate import simulate_runs
+    from hil.session.simulation import simulate_runs
     from hil.results.trace import read_trace
     from hil.session.outputs import run_dir
     from hil.telemetry.sink import parse_sink_spec
