@@ -6,6 +6,9 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
+import pyarrow as pa
+import pyarrow.parquet as pq
+
 from hil.api.tables import to_pandas
 from hil.errors import ConfigError
 
@@ -17,7 +20,7 @@ class CampaignResult:
     status, error, the metrics, wall_s, cpu_s), `summary` summary.json as a dict, `report` report.md's text."""
 
     folder: Path
-    table: object
+    table: pa.Table
     summary: dict
     report: str
 
@@ -40,7 +43,6 @@ def run_campaign(campaign: str | Path, *, out: str | Path, workers: int | None =
     from hil.campaign.run import execute_campaign
     from hil.campaign.spec import load_campaign
     from hil.campaign.store import check_out_dir
-    import pyarrow.parquet as pq
 
     workers = default_workers() if workers is None else workers
     if workers < 1:

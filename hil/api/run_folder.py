@@ -35,7 +35,7 @@ class RunFolder:
     @property
     def scenario(self):
         """The run's hil.config.scenario.Scenario: scenario.toml kept in the folder (else the report's scenario
-        path) with the run's overrides, and the run's controller when there was one."""
+        path) with the run's overrides, and the run's controller when it was one of the bench's."""
         from hil.config.scenario import load_scenario
         from hil.session.outputs import RUN_SCENARIO
 
@@ -44,7 +44,10 @@ class RunFolder:
         if not source:
             raise BenchError(f"{self.path}: no {RUN_SCENARIO} and no scenario in {REPORT}")
         scenario = load_scenario(source, dict(self.report.get("overrides") or {}), origin=f"{self.path / REPORT} overrides")
-        return scenario.with_controller(self.report["controller"]) if "controller" in self.report else scenario
+        controller = self.report.get("controller")
+        if controller is None or (self.report.get("controller_info") or {}).get("origin") == "bus":
+            return scenario  # a comparison, or `judge`: the controller answered on the bus
+        return scenario.with_controller(controller)
 
     def trace(self, controller: str | None = None):
         """The per-tick trace of `controller` (needed only for a comparison) as a pyarrow.Table: `t` [s], the

@@ -3,6 +3,7 @@ writes, the errors it raises."""
 
 from __future__ import annotations
 
+import ast
 import json
 import subprocess
 import sys
@@ -46,7 +47,7 @@ def test_import_hil_is_cheap_and_exports_the_api():
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, cwd=ROOT)
     loaded, exported = proc.stdout.splitlines()
     assert loaded == "[]", proc.stderr
-    assert set(eval(exported)) >= {"load_scenario", "simulate", "run_campaign", "open_run"}  # noqa: S307
+    assert set(ast.literal_eval(exported)) >= {"load_scenario", "simulate", "run_campaign", "open_run"}
     assert hil.simulate is hil.api.simulation.simulate and hil.open_run is hil.api.run_folder.open_run
     with pytest.raises(AttributeError, match="no attribute 'simulat'"):
         hil.simulat  # noqa: B018
@@ -101,6 +102,14 @@ def test_bad_input_raises_the_bench_errors_naming_it(tmp_path):
         hil.open_run(tmp_path / "nowhere")
     with pytest.raises(BenchError, match=r"no report\.json here"):
         hil.open_run(tmp_path)
+
+
+def test_record_false_keeps_the_folder_without_a_recording(tmp_path):
+    result = hil.simulate("speed-step", duration=0.1, out=tmp_path / "quiet", record=False)
+    assert result.report["recording"] is None and not (tmp_path / "quiet" / "recording.rrd").exists()
+    assert {p.name for p in result.folder.iterdir()} == {"report.json", "trace.arrows", "scenario.toml"}
+    with pytest.raises(BenchError, match=r"no recording\.rrd in this folder \(was the run made with --rerun off\?\)"):
+        hil.open_run(result.folder).recording()
 
 
 def test_open_run_reads_a_folder_the_command_made(cli_run):
