@@ -19,14 +19,10 @@ import sys
 from hil.commands import options, status
 from hil.errors import ConfigError
 from hil.results.report import table, to_json
-from hil.results.trace import TRACE_NAME
-from hil.results.truth import scenario_truth_metrics
-from hil.config.controllers import controller_identity, controller_notes, entry
+from hil.config.controllers import entry
 from hil.config.scenario import CONTROLLERS, load_scenario
-from hil.engine.sil import run_sil
-from hil.session.outputs import run_dir, write_report
-from hil.session.progress import Progress
-from hil.results.verdict import judge, verdict
+from hil.session.outputs import run_dir
+from hil.session.simulation import simulate_runs
 
 
 #: what a bare --compare compares: the two shipped controllers
@@ -76,52 +72,12 @@ def run_simulate(args: argparse.Namespace) -> int:
         return _simulate(args, scenario, names, compare, out_dir)
 
 
-def _run_sil_with_progress(scenario, name: str, recorder, progress: bool, trace_path=None):
-    """run_sil, with a progress line (simulated time of the duration, the controller) once it has taken 2 s;
-    the per-tick trace streamed to `trace_path`."""
-    ticks = [0]
-    duration_s, ts_s = scenario.run.duration_s, scenario.run.ts_s
-
-    def line() -> str:
-        return f"  {name}: t = {ticks[0] * ts_s:6.2f} / {duration_s:.2f} s simulated"
-
-    def at(done: int) -> None:
-        ticks[0] = done
-
-    with Progress(line, progress):
-        return run_sil(scenario, name, recorder=recorder, on_chunk=at, trace_path=trace_path)
-
-
 def _simulate(args: argparse.Namespace, scenario, names: tuple[str, ...], compare: bool, out_dir) -> int:
     from hil.results.comparison import TRUTH_COLUMNS, comparison_table
-    from hil.telemetry.run import RunTelemetry
 
-    prefixes = names if compare else ("",)
-    reports, traces = [], {}
-    with RunTelemetry(args.rerun, out_dir, prefixes) as telemetry:
-        telemetry.log_machine(scenario.plant.nominal, scenario.plant.true_pars)
-        for name, prefix in zip(names, prefixes):
-            trace_path = out_dir / (f"trace-{name}.arrows" if compare else TRACE_NAME)
-            result = _run_sil_with_progress(scenario, name, telemetry.recorder(prefix), not args.no_progress, trace_path)
-            result.metrics.update(scenario_truth_metrics(scenario, result.traces, bool(result.metrics["faults"])))
-            traces[name] = result.traces
-            criteria, failures = judge(scenario, {"controller": name, **result.metrics})
-            reports.append({"controller": name, "controller_info": controller_identity(name), "scenario": scenario.path,
-                            "overrides": dict(scenario.overrides),
-                            "notes": list(controller_notes(name, scenario.gains[name])), **result.metrics,
-                            "trace": trace_path.name, "sim_s_per_cpu_s": scenario.run.duration_s / max(result.cpu_s, 1e-9),
-                            "criteria": criteria, "failures": failures, "verdict": verdict(failures, result.metrics["faults"], False),
-                            "passed": not failures and not result.metrics["faults"]})
-            telemetry.log_report(reports[-1], prefix)
-    recording = telemetry.path
-    summary = reports[0] if len(reports) == 1 else {"runs": reports, "passed": all(r["passed"] for r in reports)}
-    summary["recording"] = str(recording) if recording else None
-    if args.figures:
-        from hil.telemetry.figures import run_from_columns, write_figures
-
-        runs = {name: run_from_columns(cols) for name, cols in traces.items()}
-        summary["figures"] = [str(p) for p in write_figures(runs, out_dir / "figures")]
-    write_report(out_dir, summary)
+    run = simulate_runs(scenario, names, compare, out_dir, args.rerun, progress=not args.no_progress,
+                        figures=args.figures)
+    summary, reports, recording = run.report, run.reports, run.recording
     if args.json:
         print(to_json(summary))
     else:
