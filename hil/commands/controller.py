@@ -39,6 +39,7 @@ def run_controller(args: argparse.Namespace) -> int:
     from hil.engine.loops import run_fixed_period, run_lockstep
     from hil.results.report import table, to_json
     from hil.session.bench import choose_bus, node_report
+    from hil.results.document import recorded_report
     from hil.telemetry.run import RunTelemetry
     from hil.clock.scheduler import FixedPeriodScheduler
 
@@ -68,7 +69,7 @@ def run_controller(args: argparse.Namespace) -> int:
             node.shutdown()
             bus.shutdown()
         report = node_report(node, bus, scenario)
-        telemetry.log_report(report)
+        telemetry.log_report(*recorded_report(report))
     finally:
         telemetry.close()  # after the report is in the recording; on every way out
         for s, handler in previous.items():

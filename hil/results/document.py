@@ -2,7 +2,8 @@
 
 `report_document(report)` is the markdown the Rerun viewer shows under `report/summary`; `report_scalars(report)`
 the report's top-level numbers (metrics, counts) that go under `report/metrics/<name>` as static scalars, so a
-recording opened without its report.json still says how the run was judged and what it measured.
+recording opened without its report.json still says how the run was judged and what it measured;
+`recorded_report(report)` both, as hil.telemetry.run.RunTelemetry.log_report takes them.
 """
 
 from __future__ import annotations
@@ -57,3 +58,8 @@ def report_document(report: Mapping) -> str:
         unit = METRICS[key].unit if key in METRICS else ""
         lines.append(f"| {key} | {_value(value)} | {unit} |")
     return "\n".join(lines) + "\n"
+
+
+def recorded_report(report: Mapping) -> tuple[str, dict[str, float]]:
+    """(report_document, report_scalars) of a report: what hil.telemetry.run.RunTelemetry.log_report takes."""
+    return report_document(report), report_scalars(report)

@@ -266,6 +266,7 @@ def run_bench(scenario: Scenario, spec: str, embedded: bool, out_dir: Path, *, n
     from hil.clock.scheduler import FixedPeriodScheduler
     from drivers.canlog import log_stats
     from hil.engine.loops import await_first_sensors, collect_status, run_fixed_period, run_lockstep
+    from hil.results.document import recorded_report
     from hil.session.outputs import write_report
 
     codec = Codec(node_id)
@@ -326,7 +327,7 @@ def run_bench(scenario: Scenario, spec: str, embedded: bool, out_dir: Path, *, n
         report["embedded"] = embedded
         report["recording"] = str(telemetry.path) if telemetry.path else None
         report["recording_plant"] = str(plant_rrd) if plant_rerun and not embedded else None
-        telemetry.log_report(report)
+        telemetry.log_report(*recorded_report(report))
     finally:
         telemetry.close()  # after the report is in the recording; on every way out
         for s, handler in previous.items():

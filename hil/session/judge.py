@@ -274,6 +274,7 @@ def run_judge(scenario: Scenario, spec: str, embedded: bool, out_dir: Path, *, n
     from drivers.canlog import log_stats
     from drivers.protocol import Codec, Command, ControllerKind, Fault, Msg, NodeState
     from hil.results.completeness import incomplete_reasons
+    from hil.results.document import recorded_report
     from hil.results.trace import scenario_metrics, traces_row_mask
     from hil.results.truth import first_controlled_period, no_truth_metrics, scenario_truth_metrics
     from hil.results.verdict import judge as judged_by
@@ -443,7 +444,7 @@ def run_judge(scenario: Scenario, spec: str, embedded: bool, out_dir: Path, *, n
         report["failures"] = failures
         report["verdict"] = verdict(failures, faults, bool(interrupted), report["incomplete"])
         report["passed"] = report["verdict"] == "PASS"
-        telemetry.log_report(report)
+        telemetry.log_report(*recorded_report(report))
     finally:
         telemetry.close()  # after the report is in the recording; on every way out
         for s, handler in previous.items():

@@ -55,6 +55,7 @@ def simulate_runs(scenario, names: tuple[str, ...], compare: bool, out_dir: Path
     """Run controllers `names` on `scenario` offline (run_sil), judge each, and write `out_dir`'s report.json,
     trace file(s), recording (`rerun`: a hil.telemetry.sink.SinkSpec) and, with `figures`, figures/.
     `out_dir` None (the Python API's in-memory run, `rerun` off): nothing is written, the traces stay in memory."""
+    from hil.results.document import recorded_report
     from hil.telemetry.run import RunTelemetry
 
     prefixes = names if compare else ("",)
@@ -74,7 +75,7 @@ def simulate_runs(scenario, names: tuple[str, ...], compare: bool, out_dir: Path
                             "sim_s_per_cpu_s": scenario.run.duration_s / max(result.cpu_s, 1e-9),
                             "criteria": criteria, "failures": failures, "verdict": verdict(failures, result.metrics["faults"], False),
                             "passed": not failures and not result.metrics["faults"]})
-            telemetry.log_report(reports[-1], prefix)
+            telemetry.log_report(*recorded_report(reports[-1]), prefix)
     recording = telemetry.path
     summary = reports[0] if len(reports) == 1 else {"runs": reports, "passed": all(r["passed"] for r in reports)}
     summary["recording"] = str(recording) if recording else None

@@ -80,13 +80,12 @@ class RunTelemetry:
             rec.log_parameters("nominal", nominal, true)
             rec.log_parameters("true", true)
 
-    def log_report(self, report, prefix: str = "") -> None:
-        """The run's report (a report.json mapping) into the recording of `prefix`, before close()."""
-        from hil.results.document import report_document, report_scalars
-
+    def log_report(self, document: str, scalars: dict[str, float], prefix: str = "") -> None:
+        """The run's report into the recording of `prefix`, before close(): `document` and `scalars` as
+        hil.results.document.recorded_report gives them."""
         rec = self.recorders.get(prefix)
         if rec is not None:
-            rec.log_report(report_document(report), report_scalars(report))
+            rec.log_report(document, scalars)
 
     def stats(self) -> dict:
         return {p or "run": rec.stats() for p, rec in self.recorders.items()}
