@@ -8,6 +8,7 @@ import signal
 import subprocess
 import sys
 import time
+import warnings
 from pathlib import Path
 
 import can
@@ -214,6 +215,16 @@ def test_the_recorder_choice_resolves_auto_by_mode_and_refuses_an_unknown_one():
         recorder_for("fork", "realtime")
 
 
+def _shipped_rows(rrd: Path) -> int:
+    """Controller rows a recording being written holds so far (0 before its first batch)."""
+    if not rrd.exists():
+        return 0
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # a file still being written has no footer yet
+        series = read_rrd(rrd).series.get("/speed/omega_m")
+    return 0 if series is None else series[0].size
+
+
 def test_up_goes_on_when_its_recorder_process_is_killed(tmp_path):
     """The default recorder of a real-time `up` (no --recorder: the recorder process) SIGKILLed mid-run, once its
     CAN log shows it writing (it ships every 0.5 s)."""
@@ -222,10 +233,12 @@ def test_up_goes_on_when_its_recorder_process_is_killed(tmp_path):
                              "--no-progress", "--json", "--out", str(tmp_path / "run"), "--can-log"],
                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     recorder = _recorder_pid(proc.pid)
-    log = tmp_path / "run" / "bus.blf"
+    log, rrd = tmp_path / "run" / "bus.blf", tmp_path / "run" / "recording.rrd"
     end = time.monotonic() + 60.0
-    while not (log.exists() and log.stat().st_size > 1000) and time.monotonic() < end:  # the run is on, logged
-        time.sleep(0.05)
+    # the run is on and both its outputs are written: the CAN log, and controller rows shipped to the recording
+    # (separate batches: killed between them, nothing of the recording would be readable, lost from t = 0)
+    while not (log.exists() and log.stat().st_size > 1000 and _shipped_rows(rrd) > 0) and time.monotonic() < end:
+        time.sleep(0.2)
     os.kill(recorder, signal.SIGKILL)
     out, err = proc.communicate(timeout=120)
     assert proc.returncode in (0, 1), err
