@@ -23,6 +23,7 @@ from typing import Any
 
 import can
 
+from drivers.bus_options import check_bus_options
 from drivers.errors import BusOpenError, BusSpecError
 
 FORBIDDEN_INTERFACES = frozenset({"udp_multicast"})
@@ -144,6 +145,7 @@ def open_bus(spec: str | None, *, receive_ids: Iterable[int] = (), fd: bool = Fa
         kwargs = {"interface": parsed.interface, "channel": parsed.channel, "ignore_config": True}
         if parsed.bitrate is not None:
             kwargs["bitrate"] = parsed.bitrate
+    check_bus_options(kwargs["interface"], options or {})
     kwargs.update(options or {})
     kwargs["can_filters"] = filters
     if fd:

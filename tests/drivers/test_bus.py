@@ -177,6 +177,23 @@ def test_bus_options_reach_python_can():
         bus.shutdown()
 
 
+def test_a_bus_option_the_interface_would_ignore_is_refused_with_the_closest_name():
+    with pytest.raises(DriverError, match=r"'receive_own_mesages'.*virtual interface takes no such argument.*"
+                                          r"did you mean 'receive_own_messages'"):
+        open_bus("virtual:opts-typo", options={"receive_own_mesages": True})
+    # socketcan hands **kwargs only on to BusABC, which drops unknown keys: its set is exact, and checked
+    from drivers.bus_options import check_bus_options, interface_parameters
+
+    socketcan = interface_parameters("socketcan")
+    assert socketcan.exact and {"local_loopback", "ignore_rx_error_frames", "fd", "bitrate"} <= socketcan.names
+    with pytest.raises(DriverError, match="did you mean 'local_loopback'"):
+        check_bus_options("socketcan", {"local_loopbak": False})
+    check_bus_options("socketcan", {"fd": True, "local_loopback": False})
+    # vector reads keys out of **kwargs itself (channel_index …): not knowable, so not refused
+    assert not interface_parameters("vector").exact
+    check_bus_options("vector", {"channel_index": 1})
+
+
 @pytest.mark.parametrize("spec, module, needs", [
     ("slcan:/dev/ttyNOPE0@115200", "serial", "pyserial: pip install 'pmsm-bench[slcan]'"),
     ("gs_usb:0", "usb", "gs-usb and pyusb: pip install 'pmsm-bench[gs_usb]'"),

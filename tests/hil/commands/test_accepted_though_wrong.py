@@ -68,3 +68,13 @@ def test_a_second_run_into_the_same_out_folder_is_refused(tmp_path, capsys):
 def test_python_can_flags_get_a_hint_towards_bus(capsys):
     assert main(["up", str(SCENARIO), "-i", "socketcan", "-c", "vcan0"]) == status.BAD_INPUT
     assert "--bus INTERFACE:CHANNEL" in capsys.readouterr().err
+
+
+def test_a_misspelt_bus_option_is_refused_naming_the_argument_meant_and_leaves_no_run_folder(tmp_path, capsys,
+                                                                                               monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    code = main(["up", str(SCENARIO), "--bus", "virtual:typo-opt", "--bus-opt", "receive_own_mesages=true", *SHORT])
+    assert code == status.BAD_INPUT
+    err = capsys.readouterr().err
+    assert "bus option 'receive_own_mesages'" in err and "did you mean 'receive_own_messages'" in err
+    assert not (tmp_path / "runs").exists()
