@@ -10,7 +10,8 @@ the DBC's frames (drivers/pmsm_bench.dbc, docs/protocol.md). Sequence:
    WATCHDOG after PLANT_SILENT_S without SENSORS; the judge listens for the controller (any VOLTAGE,
    CTRL_STATUS or HEARTBEAT_CTRL frame) for HEAR_FIRST_S;
 2. HOST_COMMAND SET_SPEED ω_sp(0), then ENABLE (repeated every ENABLE_RETRY_S while the controller
-   says DISABLED). HOST_COMMAND counters are E2E-checked by every node (docs/protocol.md): the judge
+   says DISABLED); one that talks is waited for until it says RUNNING (within `startup_timeout_s`)
+   before the run starts, however long a loaded host makes it take. HOST_COMMAND counters are E2E-checked by every node (docs/protocol.md): the judge
    keeps one continuous count and takes the controller's heartbeat `command_counter` over when no
    command of the last COUNTER_IN_FLIGHT_S explains it (Judge.next_counter). VOLTAGE CRCs are checked
    against the CRC byte of the SENSORS frame answered (recorded in `codec.voltage_challenges`);
@@ -58,7 +59,8 @@ LINGER_S = 0.15
 WATCHDOG_GRACE_S = 1.0
 #: default: wall time without VOLTAGE, once the controller answered, before the plant trips WATCHDOG [s]
 ANSWER_TIMEOUT_S = 2.0
-#: how long the judge listens for a controller's heartbeat before it sends ENABLE anyway, and for RUNNING after [s]
+#: how long the judge listens for a controller's heartbeat before it sends ENABLE anyway [s] (one it heard is then
+#: waited for until it says RUNNING, within the start-up timeout)
 HEAR_FIRST_S = 1.0
 #: default: wall time the judge waits for a controller's first VOLTAGE once the plant runs [s]
 STARTUP_TIMEOUT_S = 30.0
@@ -333,9 +335,18 @@ def run_judge(scenario: Scenario, spec: str, embedded: bool, out_dir: Path, *, n
                     judge.read(0.02)
                 judge.send_setpoint_if_due(force=True)
                 judge.send(Command.ENABLE)
-                deadline = time.monotonic() + min(HEAR_FIRST_S, startup_timeout_s)
-                while judge.heard_controller and judge.controller_state != NodeState.RUNNING and time.monotonic() < deadline:
+                # a controller that talks says when it took the ENABLE: waited for on a condition, up to the start-up
+                # limit (a loaded host's controller may take seconds), not for a fixed time after which it would
+                # answer its first periods DISABLED
+                now = time.monotonic()
+                deadline, retry = now + startup_timeout_s, now + ENABLE_RETRY_S
+                while (judge.heard_controller and judge.controller_state not in (NodeState.RUNNING, NodeState.FAULT)
+                       and not stop.is_set() and now < deadline):
                     judge.read(0.02)
+                    now = time.monotonic()
+                    if now >= retry:  # the ENABLE may have been lost (or come before its socket was open): again
+                        judge.send(Command.ENABLE)
+                        retry = now + ENABLE_RETRY_S
                 plant.start()
             started = time.monotonic()
             next_enable = 0.0  # a DISABLED status once the plant runs: ENABLE again at once, then every ENABLE_RETRY_S
