@@ -27,24 +27,44 @@ def tool(name: str) -> str:
 
 
 class Candump:
-    """candump -L on a channel, collected by a thread; `start` returns once candump provably listens."""
+    """candump -L on a channel, collected by a thread; `start` returns once candump provably listens, `stop` once
+    it has provably logged every frame sent before the call (a marker frame, MARKER_ID, at either end)."""
+
+    #: the marker frames' ID (logs under test skip it) and data: b"\x00" at the start, b"\x01" at the end
+    MARKER_ID = 0x7FE
 
     def __init__(self, channel: str, bus: can.BusABC) -> None:
+        self.channel = channel
         self.lines: list[str] = []
         self.proc = subprocess.Popen([tool("candump"), "-L", channel], stdout=subprocess.PIPE, text=True)
         self._reader = threading.Thread(target=self._read, daemon=True)
         self._reader.start()
         deadline = time.monotonic() + 60.0
-        while not any("#" in line and " 7FE#" in line for line in list(self.lines)):
+        while not self._seen(b"\x00"):
             assert time.monotonic() < deadline, "candump printed nothing"
-            bus.send(can.Message(arbitration_id=0x7FE, data=b"\x00", is_extended_id=False))
+            bus.send(can.Message(arbitration_id=self.MARKER_ID, data=b"\x00", is_extended_id=False))
             time.sleep(0.2)
+
+    def _seen(self, data: bytes) -> bool:
+        tail = f" {self.MARKER_ID:03X}#{data.hex().upper()}"
+        return any(line.endswith(tail) for line in list(self.lines))
 
     def _read(self) -> None:
         for line in self.proc.stdout:
             self.lines.append(line.strip())
 
-    def stop(self) -> list[str]:
+    def stop(self, drain_timeout_s: float = 60.0) -> list[str]:
+        """The log, once the end marker sent now has come through (candump reads the socket in order, so every
+        earlier frame has too) — or after `drain_timeout_s` without it (a downed link: the log is what it is)."""
+        try:
+            with can.Bus(interface="socketcan", channel=self.channel) as bus:
+                bus.send(can.Message(arbitration_id=self.MARKER_ID, data=b"\x01", is_extended_id=False))
+        except can.CanError:
+            pass  # the interface is down: nothing more can arrive either
+        else:
+            deadline = time.monotonic() + drain_timeout_s
+            while not self._seen(b"\x01") and self.proc.poll() is None and time.monotonic() < deadline:
+                time.sleep(0.05)
         self.proc.send_signal(signal.SIGINT)
         self.proc.wait(30)
         self._reader.join(10)

@@ -128,8 +128,7 @@ def lockstep(tmp_path_factory):
                                                                         frame.data[0]), is_extended_id=False))
             counter = (counter + 1) % 16
         summary = wait_exit(proc, 120)
-        time.sleep(0.5)
-        log = dump.stop()
+        log = dump.stop()  # once every frame of the run is in it
     with np.load(trace_path) as data:
         trace = {name: data[name] for name in data.files}
     return {"summary": summary, "sensors": sensors, "trace": trace, "log": log, "injected": injected}
@@ -237,7 +236,6 @@ def realtime(tmp_path_factory):
                 time.sleep(0.05)
             proc.send_signal(signal.SIGTERM)
             summary = wait_exit(proc, 120)
-            time.sleep(0.5)
     with np.load(trace_path) as data:
         trace = {name: data[name] for name in data.files}
     return {"summary": summary, "trace": trace, "ctrl": ctrl, "scenario": scenario}
