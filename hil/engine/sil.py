@@ -33,6 +33,7 @@ from controllers.compiled import JIT_DISABLED
 from hil.config.scenario import Scenario
 from hil.engine.control_task import CONTROL_FAULTS, ControlTask
 from hil.engine.sil_loop import CompiledLoop
+from hil.engine.warmup import warm_up_loop
 from hil.results.trace import TraceBuffer, scenario_metrics
 from plant_emulator.plant import TRUTH_SIGNALS, Plant
 
@@ -83,6 +84,8 @@ def run_sil(scenario: Scenario, controller_name: str | None = None, recorder=Non
         reason = "the compiled loop is off"
     else:
         reason = CompiledLoop.unsupported(task, plant)
+    if not reason:
+        warm_up_loop()
     loop = None if reason else CompiledLoop(task, plant, CHUNK_TICKS)
     on_arrays = False  # the run's state is in the loop's arrays, not in the task and the plant
     compiled_ticks = 0

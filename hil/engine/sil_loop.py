@@ -17,7 +17,7 @@ chunk to the kernel again (`load`). A plant trip the kernel meets and rides out 
 reset to rest, then coasting) is in `tripped`.
 
 `CompiledLoop.unsupported` says why a run cannot use the kernel at all: a plug-in controller, parameter
-drift, sensor noise, plant hooks. hil.engine.warmup compiles `run_ticks` before a run's first tick.
+drift, sensor noise, plant hooks, a load or set-point profile of its own (no `kernel_args`). hil.engine.warmup compiles `run_ticks` before a run's first tick.
 """
 
 from __future__ import annotations
@@ -186,6 +186,10 @@ class CompiledLoop:
             return "sensor noise ([plant.sensors] *_noise_std)"
         if plant.hooks:
             return "plant hooks"
+        if not hasattr(plant.load, "kernel_args"):
+            return f"a load profile with no kernel ({type(plant.load).__name__})"
+        if not hasattr(task.setpoint, "kernel_args"):
+            return f"a set-point profile with no kernel ({type(task.setpoint).__name__})"
         if task.override_setpoint is not None:
             return "a set-point override"
         return ""
