@@ -110,6 +110,7 @@ def _simulate(args: argparse.Namespace, scenario, names: tuple[str, ...], compar
                             "overrides": dict(scenario.overrides),
                             "notes": list(controller_notes(name, scenario.gains[name])), **result.metrics,
                             "trace": trace_path.name, "sim_s_per_cpu_s": scenario.run.duration_s / max(result.cpu_s, 1e-9),
+                            "sil_path": result.sil_path,
                             "criteria": criteria, "failures": failures, "verdict": verdict(failures, result.metrics["faults"], False),
                             "passed": not failures and not result.metrics["faults"]})
     recording = telemetry.path
