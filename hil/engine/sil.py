@@ -32,8 +32,7 @@ import numpy as np
 from controllers.compiled import JIT_DISABLED
 from hil.config.scenario import Scenario
 from hil.engine.control_task import CONTROL_FAULTS, ControlTask
-from hil.engine.sil_loop import CompiledLoop
-from hil.engine.warmup import warm_up_loop
+from hil.engine.sil_loop import CompiledLoop, warm_up_loop
 from hil.results.trace import TraceBuffer, scenario_metrics
 from plant_emulator.plant import TRUTH_SIGNALS, Plant
 

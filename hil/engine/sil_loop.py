@@ -8,25 +8,24 @@ controllers.foc_cascade_pi.cascade_pi_tick, plant_emulator.model.rk4_sample and 
 plant_emulator.inverter.limit_voltage, plant_emulator.loads.load_torque, plant_emulator.off_state.coast_sample,
 plant_emulator.faults.frame_lost) in the same order, so a run gives the same floats either way.
 
-It stops at the first tick it cannot run, before changing anything of it that a restart would not undo:
-the inverter released with current flowing under pulse inhibit (the diode bridge, plant_emulator.off_state,
-stays a Python face) and a controller fault (a non-finite law output: the Python face raises it with its
-message; so is an exception a law raises inside the kernel). `CompiledLoop.run` then puts the chunk's starting state back and says so; run_sil runs that
-chunk on the Python path (`store` first hands the state to the Python objects) and offers the next
-chunk to the kernel again (`load`). A plant trip the kernel meets and rides out (a non-finite state
-reset to rest, then coasting) is in `tripped`.
+It stops at the first tick it cannot run: the inverter released with current flowing under pulse inhibit
+(the diode bridge, plant_emulator.off_state, stays a Python face) and a controller fault (a non-finite law
+output: the Python face raises it with its message); an exception a law raises inside the kernel stops it
+too. `CompiledLoop.run` then puts the chunk's starting state back, records nothing and says so; run_sil
+runs that whole chunk on the Python path (`store` first hands the state to the Python objects) and offers
+the next chunk to the kernel again (`load`). A plant trip the kernel meets and rides out (ASC, or a
+non-finite state reset to rest, then coasting) is in `tripped`.
 
 `CompiledLoop.unsupported` says why a run cannot use the kernel at all: a plug-in controller, parameter
-drift, sensor noise, plant hooks, a load or set-point profile of its own (no `kernel_args`). hil.engine.warmup compiles `run_ticks` before a run's first tick.
+drift, sensor noise, plant hooks, a load or set-point profile of its own (no `kernel_args`).
+`warm_up_loop` compiles `run_ticks` (or loads it from numba's cache) before a run's first tick.
 """
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
-from controllers.compiled import kernel
+from controllers.compiled import JIT_DISABLED, kernel, seal
 from controllers.foc_backstepping import BacksteppingFoc, backstepping_tick
 from controllers.foc_cascade_pi import CascadePiFoc, cascade_pi_tick
 from controllers.prefilter import prefilter_step
@@ -52,6 +51,14 @@ _I_D, _I_Q, _W, _TH, _T0, _STEPS, _UA, _UB, _MOD, _TAU_LOAD, _TRIP, _LOST = rang
 _REF, _REF_DOT, _RESTART, _SP, _OUT_A, _OUT_B, _RING = range(7)
 _NON_FINITE = 1
 _PULSE_INHIBIT, _ASC = 0, 1
+#: the throwaway scenario `warm_up_loop` runs (every part of the loop on: frame loss, extra delay, encoder)
+_WARM_UP_SCENARIO = {
+    "run": {"duration": 0.01, "ts": 0.001},
+    "reference": {"profile": "step", "t_step": 0.002, "initial": 0.0, "final": 10.0},
+    "plant": {"sensors": {"encoder_counts": 2048, "speed_source": "encoder"}},
+    "faults": {"frame_loss": 0.1, "extra_delay_s": 0.001},
+}
+_warm = False
 
 
 @kernel
@@ -273,3 +280,22 @@ def _dummy_constants() -> tuple[tuple, tuple]:
 
 
 _DUMMY: tuple[tuple, tuple] | None = None
+
+
+def warm_up_loop() -> None:
+    """Compile `run_ticks` (or load it from numba's cache) and seal it, once per process: a few ticks of each
+    built-in law on a throwaway scenario. Interpreted (NUMBA_DISABLE_JIT=1): nothing."""
+    global _warm
+    if _warm or JIT_DISABLED:
+        return
+    from hil.config.scenario import parse_scenario
+    from hil.results.trace import TraceBuffer
+
+    scenario = parse_scenario(_WARM_UP_SCENARIO, "<warm-up>")
+    for name in ("backstepping", "cascade-pi"):
+        loop = CompiledLoop(ControlTask(scenario, name), Plant(scenario.plant, scenario.run.seed,
+                                                               scenario.faults.frame_loss), 4)
+        loop.load(0.0, 0.0)
+        loop.run(0, 4, TraceBuffer(4, TRUTH_SIGNALS))
+    seal(run_ticks)
+    _warm = True
