@@ -81,6 +81,16 @@ def test_a_tripping_machine_gives_the_same_run_compiled(controller, overrides, p
             assert compiled.sil_path in ("python", "compiled+python")
 
 
+def test_a_law_going_non_finite_gives_the_same_fault_and_run_compiled():
+    """k1 = 1e12 drives the backstepping law to NaN at 0.136 s (tests/hil/commands/test_simulate.py): the kernel
+    leaves that chunk to the Python face, which latches the fault; the motor then coasts to an over-speed trip."""
+    scenario = load_scenario(SPEED_STEP, {"controller.backstepping.k1": 1e12, "run.duration": 1.5})
+    compiled = run_sil(scenario, compiled=True)
+    python = run_sil(scenario, compiled=False)
+    assert_same_run(compiled, python)
+    assert compiled.metrics["faults"][0].startswith("t=0.1360 s: controller fault: u_alpha = nan")
+
+
 def test_a_controller_fault_inside_the_kernel_is_raised_by_the_python_face(monkeypatch):
     """A non-finite law state: the kernel leaves the chunk untouched, the face raises the fault with its message."""
     load = CompiledLoop.load
