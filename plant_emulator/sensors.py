@@ -32,8 +32,11 @@ import math
 import random
 from dataclasses import dataclass
 
+import numpy as np
+
 from controllers.compiled import kernel, remainder
 from plant_emulator.model import PmsmModel
+from plant_emulator.mt19937 import gauss_state_of, load_state, state_of
 
 SPEED_SOURCES = ("model", "encoder")
 _TAU = 2.0 * math.pi
@@ -79,10 +82,13 @@ class SensorModel:
         self._rng = random.Random(seed)
         self.state = (0.0, 0.0, 0.0, 0.0)
 
-    @property
-    def noisy(self) -> bool:
-        """True when a measurement draws noise (a std is not zero)."""
-        return bool(self.cfg.current_noise_std or self.cfg.speed_noise_std)
+    def kernel_rng_state(self) -> tuple[np.ndarray, np.ndarray]:
+        """The noise stream's state for plant_emulator.mt19937's kernels: (words and position, gauss pair)."""
+        return state_of(self._rng), gauss_state_of(self._rng)
+
+    def load_kernel_rng_state(self, words: np.ndarray, gauss: np.ndarray) -> None:
+        """Continue the noise stream from a kernel's state."""
+        load_state(self._rng, words, gauss)
 
     def constants(self, n_p: int) -> tuple[float, float, float, float, bool]:
         """`sample_sensors`'s constants for a machine of n_p pole pairs: offsets, lsb, q_θ (0: ideal), encoder speed."""

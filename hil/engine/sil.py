@@ -14,8 +14,8 @@ A controller fault (hil.engine.control_task.CONTROL_FAULTS) latches FAULT as on 
 Two paths run these ticks. For a built-in law and no `recorder`, each chunk of CHUNK_TICKS ticks runs in
 one compiled kernel (hil.engine.sil_loop, the same kernels in the same order: the same floats); a chunk the
 kernel cannot finish (the diode bridge after a trip, a controller fault) runs tick by tick through the
-Python faces, as does every tick of a run the kernel cannot take at all (a plug-in controller, drift,
-sensor noise: CompiledLoop.unsupported). `SilResult.sil_path` says which ran: "compiled", "python" or
+Python faces, as does every tick of a run the kernel cannot take at all (a plug-in controller, drift:
+CompiledLoop.unsupported). `SilResult.sil_path` says which ran: "compiled", "python" or
 "compiled+python".
 """
 

@@ -2,7 +2,8 @@
 
 `run_ticks` is run_sil's tick (hil.engine.sil: measure → set-point, prefilter, law, [faults] extra delay →
 trace row → advance the plant over Ts with the held voltage → frame-loss draw → hold) over plain arrays,
-calling the kernels the Python faces call (plant_emulator.sensors.sample_sensors, controllers.reference.
+calling the kernels the Python faces call (plant_emulator.mt19937.next_gauss for the sensor noise,
+plant_emulator.sensors.sample_sensors, controllers.reference.
 setpoint_value, controllers.prefilter.prefilter_step, controllers.foc_backstepping.backstepping_tick or
 controllers.foc_cascade_pi.cascade_pi_tick, plant_emulator.model.rk4_sample and trip_code,
 plant_emulator.inverter.limit_voltage, plant_emulator.loads.load_torque, plant_emulator.off_state.coast_sample,
@@ -17,7 +18,7 @@ the next chunk to the kernel again (`load`). A plant trip the kernel meets and r
 non-finite state reset to rest, then coasting) is in `tripped`.
 
 `CompiledLoop.unsupported` says why a run cannot use the kernel at all: a plug-in controller, parameter
-drift, sensor noise, plant hooks, a load or set-point profile of its own (no `kernel_args`).
+drift, plant hooks, a load or set-point profile of its own (no `kernel_args`).
 `warm_up_loop` compiles `run_ticks` (or loads it from numba's cache) before a run's first tick.
 """
 
@@ -33,6 +34,7 @@ from controllers.reference import setpoint_value
 from controllers.signals import ALL_SIGNAL_NAMES
 from hil.engine.control_task import CONTROL_FAULTS, ControlTask
 from plant_emulator.faults import frame_lost
+from plant_emulator.mt19937 import next_gauss
 from plant_emulator.inverter import limit_voltage
 from plant_emulator.loads import load_torque
 from plant_emulator.model import TRIP_REASONS, rk4_sample, trip_code
@@ -51,11 +53,12 @@ _I_D, _I_Q, _W, _TH, _T0, _STEPS, _UA, _UB, _MOD, _TAU_LOAD, _TRIP, _LOST = rang
 _REF, _REF_DOT, _RESTART, _SP, _OUT_A, _OUT_B, _RING = range(7)
 _NON_FINITE = 1
 _PULSE_INHIBIT, _ASC = 0, 1
-#: the throwaway scenario `warm_up_loop` runs (every part of the loop on: frame loss, extra delay, encoder)
+#: the throwaway scenario `warm_up_loop` runs (every part of the loop on: frame loss, extra delay, noisy encoder)
 _WARM_UP_SCENARIO = {
     "run": {"duration": 0.01, "ts": 0.001},
     "reference": {"profile": "step", "t_step": 0.002, "initial": 0.0, "final": 10.0},
-    "plant": {"sensors": {"encoder_counts": 2048, "speed_source": "encoder"}},
+    "plant": {"sensors": {"encoder_counts": 2048, "speed_source": "encoder", "current_noise_std": 0.01,
+                          "speed_noise_std": 0.1}},
     "faults": {"frame_loss": 0.1, "extra_delay_s": 0.001},
 }
 _warm = False
@@ -65,15 +68,18 @@ _warm = False
 def run_ticks(k0: int, k1: int, ts: float, law: int, bs_c: tuple, pi_c: tuple, delay: int, law_state: np.ndarray,
               task: np.ndarray, ring: np.ndarray, setpoint: tuple, prefilter_w: float, prefilter_decay: float,
               load: tuple, plant_c: tuple, rk_c: tuple, plant: np.ndarray, sensor_c: tuple, sensor: np.ndarray,
-              mt: np.ndarray, p_loss: float, t_col: np.ndarray, rows: np.ndarray, truth: np.ndarray) -> int:
+              noise_std: tuple, noise_mt: np.ndarray, noise_kept: np.ndarray, mt: np.ndarray, p_loss: float,
+              t_col: np.ndarray, rows: np.ndarray, truth: np.ndarray) -> int:
     """Ticks k0 … k1 − 1 (module docstring) with the states updated in place and row k − k0 of `t_col`, `rows`
     (the controller's signals, entries the law does not write as they were) and `truth` (TRUTH_SIGNALS) written;
     returns k1, or the first tick it could not run (its states then partly changed: restart from a copy).
 
     plant_c = (substeps, i_trip, ω_trip, u_max, hexagon, 1.5 n_p, ψ_f, L_d − L_q, rectifier onset, safe state,
-    ASC threshold, n_p); rk_c: `rk4_sample`'s coefficients; sensor_c: `sample_sensors`'s constants."""
+    ASC threshold, n_p); rk_c: `rk4_sample`'s coefficients; sensor_c: `sample_sensors`'s constants; noise_std =
+    (current, speed) noise stds, drawn from the sensors' stream (noise_mt, noise_kept) in the face's order."""
     n, i_trip, omega_trip, u_max, hexagon, tau_scale, psi_f, l_diff, onset, safe_kind, asc_threshold, n_p = plant_c
     n_delay = ring.shape[0]
+    current_std, speed_std = noise_std
     for k in range(k0, k1):
         t = k * ts
         i_d, i_q, w, th = plant[_I_D], plant[_I_Q], plant[_W], plant[_TH]
@@ -88,8 +94,15 @@ def run_ticks(k0: int, k1: int, ts: float, law: int, bs_c: tuple, pi_c: tuple, d
             if not coasted:
                 return k
         t_model = plant[_T0] + plant[_STEPS] * ts
+        noise_a = noise_b = noise_w = 0.0
+        if current_std:
+            noise_a = next_gauss(noise_mt, noise_kept, 0.0, current_std)
+            noise_b = next_gauss(noise_mt, noise_kept, 0.0, current_std)
+        if speed_std:
+            noise_w = next_gauss(noise_mt, noise_kept, 0.0, speed_std)
         out = sample_sensors(i_d, i_q, th, w, t_model, n_p, *(sensor_c + (
-            False, 0.0, 0.0, False, 0.0, sensor[0], sensor[1], sensor[2], sensor[3])))
+            current_std != 0.0, noise_a, noise_b, speed_std != 0.0, noise_w, sensor[0], sensor[1], sensor[2],
+            sensor[3])))
         i_a, i_b, theta_meas, omega_meas = out[0], out[1], out[2], out[3]
         sensor[0], sensor[1], sensor[2], sensor[3] = out[4], out[5], out[6], out[7]
         j = k - k0
@@ -174,13 +187,16 @@ class CompiledLoop:
         self.rk_c = (model._n_p, model._inv_L_d, model._inv_L_q, model._R_L_d, model._R_L_q, model._pLq_Ld,
                      model._pLd_Lq, model._ppsi_Lq, model._kt_J, model._kr_J, model._B_J, model._inv_J)
         self.sensor_c = plant.sensors.constants(pars.n_p)
+        cfg = plant.sensors.cfg
+        self.noise_std = (float(cfg.current_noise_std), float(cfg.speed_noise_std))
         self.p_loss = float(plant.frame_loss.p)
         n_delay = len(task._delay_line) if task._delay_line is not None else 0
         self.ring = np.zeros((n_delay, 2))
         self.t_col = np.zeros(chunk_ticks)
         self.rows = np.empty((chunk_ticks, len(ALL_SIGNAL_NAMES)))
         self.truth = np.empty((chunk_ticks, len(TRUTH_SIGNALS)))
-        self.law_state = self.task_state = self.plant_state = self.sensor_state = self.mt = np.zeros(0)
+        self.law_state = self.task_state = self.plant_state = self.sensor_state = self.noise_kept = np.zeros(0)
+        self.mt = self.noise_mt = np.zeros(0, dtype=np.int64)
 
     @staticmethod
     def unsupported(task: ControlTask, plant: Plant) -> str:
@@ -189,8 +205,6 @@ class CompiledLoop:
             return f"controller {task.controller_name!r} is not a built-in compiled law"
         if plant.config.drift:
             return "parameter drift ([plant.drift])"
-        if plant.sensors.noisy:
-            return "sensor noise ([plant.sensors] *_noise_std)"
         if plant.hooks:
             return "plant hooks"
         if not hasattr(plant.load, "kernel_args"):
@@ -214,6 +228,7 @@ class CompiledLoop:
                                      plant.u_alpha, plant.u_beta, float(plant.modulating), plant.tau_load,
                                      TRIP_REASONS.index(plant.tripped), plant.frame_loss.count), dtype=float)
         self.sensor_state = np.array(plant.sensors.state, dtype=float)
+        self.noise_mt, self.noise_kept = plant.sensors.kernel_rng_state()
         self.mt = plant.frame_loss.kernel_state()
 
     def store(self) -> tuple[float, float]:
@@ -237,6 +252,7 @@ class CompiledLoop:
         plant.tau_load = p[_TAU_LOAD]
         plant.tripped = TRIP_REASONS[int(p[_TRIP])]
         plant.sensors.state = tuple(float(v) for v in self.sensor_state)
+        plant.sensors.load_kernel_rng_state(self.noise_mt, self.noise_kept)
         plant.frame_loss.load_kernel_state(self.mt, int(p[_LOST]))
         return s[_OUT_A], s[_OUT_B]
 
@@ -249,18 +265,20 @@ class CompiledLoop:
         """Ticks k0 … k1 − 1 into `trace` (hil.results.trace.TraceBuffer.record_block): True; False when the kernel
         stopped inside, the state then as before the call and nothing recorded."""
         saved = [a.copy() for a in (self.law_state, self.task_state, self.ring, self.plant_state, self.sensor_state,
-                                    self.mt)]
+                                    self.noise_mt, self.noise_kept, self.mt)]
         m = k1 - k0
         self.rows[:m] = self.template
         try:
             done = run_ticks(k0, k1, self.ts, self.law, self.bs_c, self.pi_c, self.delay, self.law_state,
                              self.task_state, self.ring, self.setpoint, self.prefilter_w, self.prefilter_decay,
                              self.load_args, self.plant_c, self.rk_c, self.plant_state, self.sensor_c,
-                             self.sensor_state, self.mt, self.p_loss, self.t_col, self.rows, self.truth)
+                             self.sensor_state, self.noise_std, self.noise_mt, self.noise_kept, self.mt, self.p_loss,
+                             self.t_col, self.rows, self.truth)
         except CONTROL_FAULTS:  # raised inside a law (a zero division): the Python path raises it again, tick by tick
             done = k0
         if done < k1:
-            self.law_state, self.task_state, self.ring, self.plant_state, self.sensor_state, self.mt = saved
+            (self.law_state, self.task_state, self.ring, self.plant_state, self.sensor_state, self.noise_mt,
+             self.noise_kept, self.mt) = saved
             return False
         trace.record_block(k0, self.t_col[:m], self.rows[:m], self.truth[:m])
         return True

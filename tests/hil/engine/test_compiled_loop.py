@@ -55,6 +55,20 @@ def test_every_shipped_scenario_gives_the_same_run_compiled(name, controller):
     assert_same_run(compiled, run_sil(scenario, controller, compiled=False))
 
 
+@pytest.mark.parametrize("controller", CONTROLLERS)
+@pytest.mark.parametrize("sensors", [
+    {"plant.sensors.speed_noise_std": 0.5},
+    {"plant.sensors.current_noise_std": 0.05, "plant.sensors.current_lsb": 0.01, "plant.sensors.speed_noise_std": 0.1,
+     "plant.sensors.current_offset_a": 0.02, "plant.sensors.encoder_counts": 2048,
+     "plant.sensors.speed_source": "encoder", "faults.frame_loss": 0.02},
+], ids=["speed-noise", "every-sensor-effect"])
+def test_sensor_noise_draws_the_same_stream_compiled(controller, sensors):
+    scenario = load_scenario(SPEED_STEP, {"run.duration": 0.4, **sensors})
+    compiled = run_sil(scenario, controller, compiled=True)
+    assert compiled.sil_path == "compiled", compiled.python_reason
+    assert_same_run(compiled, run_sil(scenario, controller, compiled=False))
+
+
 def test_frame_loss_loses_the_same_periods_compiled():
     scenario = short_scenario("frame-loss.toml")
     compiled = run_sil(scenario, compiled=True)
