@@ -401,7 +401,8 @@ _ALPHA_HAT_1, _E_1, _THETA_HAT_1, _THETA_HAT_2, _EPSILON, _D_HAT_1, _D_HAT_2 = (
 
 @kernel
 def backstepping_tick(c: tuple, s: np.ndarray, delay: int, i_a: float, i_b: float, theta_e: float, omega_m: float,
-                      omega_m_ref: float, omega_m_ref_dot: float, dt: float, row: np.ndarray) -> tuple[float, float, bool]:
+                      omega_m_ref: float, omega_m_ref_dot: float, dt: float,
+                      row: np.ndarray) -> tuple[float, float, bool]:
     """BacksteppingFoc.step over arrays: `backstepping_law` with the constants `c` (`tick_constants`) and the
     state `s` (`tick_state`: t, θhat_1, θhat_2, I_d, started, ζ_1, αhat_1, e_1, the estimator's 7 states and
     (θhat_e, ωhat_m, resolution), each observer's (started, xhat, dhat), then the limited u_q of the last

@@ -222,7 +222,8 @@ _USE_ESTIMATOR = 24
 
 @kernel
 def cascade_pi_tick(c: tuple, s: np.ndarray, i_a: float, i_b: float, theta_e: float, omega_m: float,
-                    omega_m_ref: float, omega_m_ref_dot: float, dt: float, row: np.ndarray) -> tuple[float, float, bool]:
+                    omega_m_ref: float, omega_m_ref_dot: float, dt: float,
+                    row: np.ndarray) -> tuple[float, float, bool]:
     """CascadePiFoc.step over arrays: `cascade_pi_law` with the constants `c` (`tick_constants`) and the state
     `s` (`tick_state`: the speed, d and q integrals, the estimator's 7 states and (θhat_e, ωhat_m, resolution)),
     updated in place; the tick's signals written into `row` (its other entries kept). Returns (u_α, u_β, finite)."""
