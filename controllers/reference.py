@@ -130,3 +130,18 @@ def setpoint_value(kind: int, a: float, b: float, c: float, d: float, times: np.
         return a + b * math.sin(2.0 * math.pi * c * (t_s - d))
     i = np.searchsorted(times, t_s, side="right") - 1
     return float(speeds[max(i, 0)])
+
+
+@kernel
+def setpoint_values(kind: int, a: float, b: float, c: float, d: float, times: np.ndarray, speeds: np.ndarray,
+                    t_s: np.ndarray) -> np.ndarray:
+    """`setpoint_value` at every time of `t_s` (NaN where it is not finite): a whole column in one call."""
+    out = np.empty(t_s.shape[0])
+    for k in range(t_s.shape[0]):
+        out[k] = setpoint_value(kind, a, b, c, d, times, speeds, t_s[k]) if math.isfinite(t_s[k]) else math.nan
+    return out
+
+
+def setpoint_column(setpoint: Setpoint, t_s: np.ndarray) -> np.ndarray:
+    """ω_sp at the times t_s [rad/s] (NaN where a time is not finite), one kernel call (`setpoint_values`)."""
+    return setpoint_values(*setpoint.kernel_args, np.ascontiguousarray(t_s, dtype=float))

@@ -12,6 +12,7 @@ kernel `load_torque` (one source for the Python face and the compiled offline lo
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -27,7 +28,7 @@ class ConstantLoad:
 
     tau_load: float = 0.0
 
-    @property
+    @functools.cached_property
     def kernel_args(self) -> tuple[int, float, float, float, float]:
         return CONSTANT, float(self.tau_load), 0.0, 0.0, 0.0
 
@@ -46,7 +47,7 @@ class StepLoad:
     tau_after: float
     tau_before: float = 0.0
 
-    @property
+    @functools.cached_property
     def kernel_args(self) -> tuple[int, float, float, float, float]:
         return STEP, float(self.t_step), float(self.tau_after), float(self.tau_before), 0.0
 
@@ -66,7 +67,7 @@ class RampLoad:
     tau_start: float = 0.0
     tau_limit: float = float("inf")
 
-    @property
+    @functools.cached_property
     def kernel_args(self) -> tuple[int, float, float, float, float]:
         return RAMP, float(self.slope), float(self.t_start), float(self.tau_start), float(self.tau_limit)
 
@@ -84,7 +85,7 @@ class SpeedProportionalLoad:
     coefficient: float
     tau_offset: float = 0.0
 
-    @property
+    @functools.cached_property
     def kernel_args(self) -> tuple[int, float, float, float, float]:
         return SPEED_PROPORTIONAL, float(self.coefficient), float(self.tau_offset), 0.0, 0.0
 
@@ -105,7 +106,7 @@ class PeriodicLoad:
     tau_offset: float = 0.0
     t_start: float = 0.0
 
-    @property
+    @functools.cached_property
     def kernel_args(self) -> tuple[int, float, float, float, float]:
         return PERIODIC, float(self.amplitude), float(self.frequency_hz), float(self.tau_offset), float(self.t_start)
 

@@ -43,6 +43,7 @@ def test_surely_within_only_says_so_when_hypot_agrees(x, y, r, nudge):
 def test_surely_within_is_true_well_inside_and_false_at_the_edge():
     assert surely_within(3.0, 4.0, 5.0 * (1.0 + 1e-8)) and not surely_within(3.0, 4.0, 5.0)
     assert not surely_within(math.nan, 0.0, 1.0) and not surely_within(1e200, 1e200, math.inf)
+    assert not surely_within(9.067992494798956e-161, 9.067992494798956e-161, 1.2824077969642122e-160)  # subnormal
 
 
 @settings(deadline=None, max_examples=2000)
