@@ -30,8 +30,9 @@ class ParameterError(ValueError):
         super().__init__(f"{field}: {problem}")
 
 
-#: the longest mechanical time constant J·ω_max/τ_full a machine may have [s]: one that needs longer at full torque to
-#: reach its highest speed is a unit error (g·cm² typed as kg·m²), not a drive the bench can judge in a run
+#: the longest spin-up time J·ω_max/τ_full a scenario's machine may have [s] (hil.config.plant checks it): one that
+#: needs longer at full torque to reach its highest speed is a unit error (g·cm² typed as kg·m²), not a drive the bench
+#: can judge in a run. PmsmPars itself allows it: a test rig may hold the speed with a flywheel of any size
 MAX_MECHANICAL_TIME_S = 3600.0
 
 
@@ -72,11 +73,6 @@ class PmsmPars:
                     raise ParameterError("B", f"viscous friction must be >= 0, got {value!r}")
             elif value <= 0.0:
                 raise ParameterError(field.name, f"must be > 0, got {value!r}")
-        t_mech = self.J * self.omega_m_max / self.tau_full
-        if t_mech > MAX_MECHANICAL_TIME_S:
-            raise ParameterError("J", f"{self.J!r} kg·m² takes {t_mech:.3g} s at full torque (τ = 1.5·n_p·ψ_f·i_max = "
-                                      f"{self.tau_full:.3g} N·m) to reach omega_m_max = {self.omega_m_max:g} rad/s; "
-                                      f"more than {MAX_MECHANICAL_TIME_S:g} s is not a drive (check the unit: kg·m²)")
         if self.i_trip < self.i_max:
             raise ParameterError("i_trip", f"must be >= i_max = {self.i_max} A, got {self.i_trip}")
         if self.omega_m_trip < self.omega_m_max:
@@ -88,6 +84,11 @@ class PmsmPars:
     def tau_full(self) -> float:
         """Torque at the current limit with i_d = 0, 1.5·n_p·ψ_f·i_max [N·m] (the reluctance torque left out)."""
         return 1.5 * self.n_p * self.psi_f * self.i_max
+
+    @property
+    def spin_up_time_s(self) -> float:
+        """Time full torque takes to bring the rotor from rest to omega_m_max, J·ω_max/τ_full [s] (friction left out)."""
+        return self.J * self.omega_m_max / self.tau_full
 
     @property
     def u_max(self) -> float:

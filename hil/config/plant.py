@@ -19,7 +19,7 @@ from plant_emulator.inverter import LIMITS
 from plant_emulator.loads import ConstantLoad, LoadProfile, PeriodicLoad, RampLoad, SpeedProportionalLoad, StepLoad
 from plant_emulator.node import NodeCfg
 from plant_emulator.off_state import SAFE_STATES, SafeState, rectifier_onset_speed
-from plant_emulator.params import I_TRIP_RATIO, OMEGA_TRIP_RATIO, ParameterError, PmsmPars, default_pmsm
+from plant_emulator.params import I_TRIP_RATIO, MAX_MECHANICAL_TIME_S, OMEGA_TRIP_RATIO, ParameterError, PmsmPars, default_pmsm
 from plant_emulator.sensors import SPEED_SOURCES, SensorCfg
 
 LOAD_PROFILES = ("constant", "step", "ramp", "speed-proportional", "periodic")
@@ -39,6 +39,8 @@ def plant_config_from_dict(scenario: Mapping[str, Any]) -> PlantConfig:
     except ParameterError as exc:
         raise ConfigError(f"machine.deviation.{exc.field}", exc.problem,
                           "the deviated (true) machine must stay physical") from None
+    for key, pars in (("machine.J", nominal), ("machine.deviation.J", true_pars)):
+        _check_spin_up(key, pars)
 
     plant = Table(scenario.get("plant", {}), "plant")
     substeps = plant.integer("substeps", None, min_value=1) if plant.has("substeps") else None
@@ -84,6 +86,16 @@ def _machine(t: Table) -> PmsmPars:
         return dataclasses.replace(base, **changes)
     except ParameterError as exc:
         raise ConfigError(t.key(exc.field), exc.problem, "machine data must be physical (SI units)") from None
+
+
+def _check_spin_up(key: str, pars: PmsmPars) -> None:
+    """ConfigError when full torque would take longer than MAX_MECHANICAL_TIME_S to reach omega_m_max: J (or ψ_f,
+    i_max) off by orders of magnitude, not a drive."""
+    if pars.spin_up_time_s > MAX_MECHANICAL_TIME_S:
+        raise ConfigError(key, f"J = {pars.J:g} kg·m² takes {pars.spin_up_time_s:.3g} s at full torque "
+                               f"(τ = 1.5·n_p·ψ_f·i_max = {pars.tau_full:.3g} N·m) to reach omega_m_max = "
+                               f"{pars.omega_m_max:g} rad/s", f"more than {MAX_MECHANICAL_TIME_S:g} s is not a drive: "
+                                                               "check the unit (kg·m²)")
 
 
 def _deviation(t: Table) -> dict[str, float]:

@@ -49,17 +49,11 @@ def test_non_physical_value_names_the_field(field, value):
     assert field in str(info.value)
 
 
-def test_an_inertia_no_drive_could_spin_up_is_refused_with_the_time_it_would_take():
+def test_the_spin_up_time_is_full_torque_to_top_speed_and_a_flywheel_rig_is_allowed():
     machine = default_pmsm()
-    t_full = machine.J * machine.omega_m_max / machine.tau_full  # 0.126 s: full torque to top speed
     assert machine.tau_full == pytest.approx(1.5 * machine.n_p * machine.psi_f * machine.i_max)
-    largest = machine.J * MAX_MECHANICAL_TIME_S / t_full
-    assert dataclasses.replace(machine, J=largest * 0.999).J < largest  # up to an hour: accepted
-    with pytest.raises(ParameterError) as info:
-        dataclasses.replace(machine, J=1e9)
-    assert info.value.field == "J" and "8.43e+09 s at full torque" in str(info.value) and "kg·m²" in str(info.value)
-    with pytest.raises(ParameterError, match="J"):
-        machine.deviated(J=largest / machine.J * 1.01)
+    assert machine.spin_up_time_s == pytest.approx(machine.J * machine.omega_m_max / machine.tau_full)  # 0.126 s
+    assert dataclasses.replace(machine, J=1500.0).spin_up_time_s > MAX_MECHANICAL_TIME_S  # a test rig holding speed
 
 
 def test_zero_friction_allowed():

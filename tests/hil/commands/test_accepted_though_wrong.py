@@ -78,3 +78,12 @@ def test_a_misspelt_bus_option_is_refused_naming_the_argument_meant_and_leaves_n
     err = capsys.readouterr().err
     assert "bus option 'receive_own_mesages'" in err and "did you mean 'receive_own_messages'" in err
     assert not (tmp_path / "runs").exists()
+
+
+def test_an_inertia_no_drive_could_spin_up_is_refused_naming_the_key_and_the_time(tmp_path, capsys):
+    for override, key in (("machine.J=1e9", "machine.J"), ("machine.deviation.J=1e5", "machine.deviation.J")):
+        assert main(["simulate", str(SCENARIO), *SHORT, "--set", override, "--out", str(tmp_path / "run")]) == \
+            status.BAD_INPUT
+        err = capsys.readouterr().err
+        assert key in err and "s at full torque" in err and "check the unit (kg·m²)" in err, err
+    assert not (tmp_path / "run").exists()
