@@ -52,11 +52,9 @@ def report_document(report: Mapping) -> str:
             lines.append(f"| {key} | {_value(bound)} | {metric} | {_value(report.get(metric)) if metric else ''} |")
         lines.append("")
     lines += ["## Metrics", "| metric | value | unit |", "|---|---|---|"]
-    for key, value in report.items():
-        if isinstance(value, bool) or not (value is None and key in METRICS or isinstance(value, (int, float))):
-            continue
+    for key in report_scalars(report):
         unit = METRICS[key].unit if key in METRICS else ""
-        lines.append(f"| {key} | {_value(value)} | {unit} |")
+        lines.append(f"| {key} | {_value(report[key])} | {unit} |")
     return "\n".join(lines) + "\n"
 
 
