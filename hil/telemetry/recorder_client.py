@@ -285,23 +285,25 @@ class ShmFrameLog:
         p.next = i + 1
 
     def stats(self) -> dict:
-        """As FrameLog.stats() (final once the recorder process has ended)."""
+        """As FrameLog.stats(): while the recorder process runs, frames it has not written yet are `frames_queued`
+        (not lost: a report judged before it ends must not read them as dropped); once it has ended, final, and
+        what it never wrote is dropped."""
         if self._final is not None:
             return self._final
         ring = self._producer.ring
         rx, tx = ring.counter("frames_rx"), ring.counter("frames_tx")
-        return self._stats(rx, tx, self._producer.next - rx - tx, "")
+        return self._stats(rx, tx, 0, self._producer.next - rx - tx + len(self._queue), "")
 
-    def _stats(self, rx: int, tx: int, not_written: int, error: str) -> dict:
+    def _stats(self, rx: int, tx: int, not_written: int, queued: int, error: str) -> dict:
         return {"path": str(self.path), "format": self.format.lstrip("."), "channel": self.channel,
                 "frames_rx": rx, "frames_tx": tx, "frames_written": rx + tx,
-                "frames_dropped": self._producer.dropped + not_written, "frames_queued": 0, "write_error": error,
+                "frames_dropped": self._producer.dropped + not_written, "frames_queued": queued, "write_error": error,
                 "recorder": "process"}
 
     def _seal(self, error: str) -> None:
         ring = self._producer.ring
         rx, tx = ring.counter("frames_rx"), ring.counter("frames_tx")
-        self._final = self._stats(rx, tx, self._producer.next - rx - tx, error)
+        self._final = self._stats(rx, tx, self._producer.next - rx - tx + len(self._queue), 0, error)
 
     def close(self) -> None:
         """No more frames: the recorder process writes what is queued and closes the file."""

@@ -94,6 +94,18 @@ def test_the_recorder_process_ships_every_row_event_and_frame(tmp_path):
     assert bytes(frames[-1].data) == bytes([599 % 256]) * 8 and frames[0].channel == "vcan0"
 
 
+def test_frames_not_written_yet_are_queued_not_dropped_until_the_recorder_process_ends(tmp_path):
+    with RecorderProcess(SinkSpec("off"), save_path=tmp_path / "r.rrd", can_log=(tmp_path / "bus.log", "vcan0")) as process:
+        for k in range(2000):
+            process.frame_log.add(can.Message(arbitration_id=0x23, data=bytes([k % 256]), is_extended_id=False,
+                                              timestamp=1e9 + k * 1e-3, channel="vcan0"))
+        during = process.frame_log.stats()  # a report judged now (before the log's process ends) sees no loss
+        assert during["frames_dropped"] == 0 and during["frames_written"] + during["frames_queued"] <= 2000
+        assert during["frames_queued"] > 0 or during["frames_written"] == 2000
+    final = process.frame_log.stats()
+    assert (final["frames_written"], final["frames_dropped"], final["frames_queued"]) == (2000, 0, 0)
+
+
 def test_a_report_longer_than_a_message_record_reaches_the_recording_whole(tmp_path):
     document = "# run: **PASS**\n" + "".join(f"| metric_{i} | {i}.5 | A |\n" for i in range(400))  # ≈ 9 kB: 3 records
     assert len(document) > 2 * MESSAGE_BYTES
