@@ -54,6 +54,14 @@ def _start_up(tmp_path: Path, *extra: str) -> subprocess.Popen:
                             stderr=subprocess.PIPE, text=True)
 
 
+def _gone_or_zombie(pid: int) -> bool:
+    """The process has exited (reaped, or a zombie); it may vanish between two reads of /proc."""
+    try:
+        return "State:\tZ" in Path(f"/proc/{pid}/status").read_text()
+    except (FileNotFoundError, ProcessLookupError):
+        return True
+
+
 def _children(pid: int) -> list[int]:
     path = Path(f"/proc/{pid}/task/{pid}/children")
     return [int(x) for x in path.read_text().split()] if path.exists() else []
@@ -188,7 +196,7 @@ def test_kill_9_of_up_stops_its_plant_process_with_a_final_stopped_status(tmp_pa
         proc.kill()
         proc.wait(30)
         deadline = time.monotonic() + 60.0
-        while Path(f"/proc/{plants[0]}").exists() and "State:\tZ" not in Path(f"/proc/{plants[0]}/status").read_text():
+        while not _gone_or_zombie(plants[0]):
             assert time.monotonic() < deadline, "the plant emulator outlived the bench that started it"
             time.sleep(0.2)
     finally:
