@@ -1,8 +1,10 @@
 """Offline SIL throughput: simulated seconds per CPU second on the speed-step scenario, compiled and interpreted.
 
-Prints one JSON object: {"rows": [{"ts", "controller", "mode", "sim_s", "cpu_s", "sim_s_per_cpu_s"}, ...],
-"speedup": {"<controller>@<ts>": compiled / interpreted}}. The compiled rows run in this process (kernels
-warmed up before the timed loop, docs/timing.md); the interpreted rows in a child process with
+Prints one JSON object: {"rows": [{"ts", "controller", "mode", "sil_path", "sim_s", "cpu_s", "sim_s_per_cpu_s"},
+...], "speedup": {"<controller>@<ts>": compiled / interpreted}, "loop_speedup": {...: compiled / python-faces}}.
+Modes: "compiled" is run_sil's default, the compiled offline loop (hil.engine.sil_loop); "python-faces" the
+per-tick Python loop over the compiled kernels (run_sil(compiled=False)); both run in this process (kernels
+warmed up before the timed loop, docs/timing.md). "interpreted" rows run in a child process with
 NUMBA_DISABLE_JIT=1, the same source run by the interpreter, in the same round. Targets (issue 18):
 ≥ 100 simulated s per CPU s at Ts = 125 µs for both built-in controllers and ≥ 20× the interpreted path.
 
@@ -31,15 +33,15 @@ PERIODS_S = (125e-6, 1e-3)
 
 
 def measure(controllers: list[str], duration_s: float, mode: str) -> list[dict]:
-    """One run per controller and period in this process; `mode` labels the rows."""
+    """One run per controller and period in this process; `mode` labels the rows ("python-faces": compiled=False)."""
     rows = []
     for controller in controllers:
         base = load_scenario(SCENARIO).with_controller(controller)
         for ts in PERIODS_S:
             run = dataclasses.replace(base.run, ts_s=ts, duration_s=duration_s)
-            result = run_sil(dataclasses.replace(base, run=run))
-            rows.append({"ts": ts, "controller": controller, "mode": mode, "sim_s": duration_s,
-                         "cpu_s": result.cpu_s, "sim_s_per_cpu_s": duration_s / result.cpu_s})
+            result = run_sil(dataclasses.replace(base, run=run), compiled=False if mode == "python-faces" else None)
+            rows.append({"ts": ts, "controller": controller, "mode": mode, "sil_path": result.sil_path,
+                         "sim_s": duration_s, "cpu_s": result.cpu_s, "sim_s_per_cpu_s": duration_s / result.cpu_s})
     return rows
 
 
@@ -56,6 +58,7 @@ def main() -> None:
         print(json.dumps(measure(args.controller, args.interpreted_duration, "interpreted")))
         return
     rows = measure(args.controller, args.duration, "compiled")
+    rows += measure(args.controller, args.interpreted_duration, "python-faces")
     if args.mode == "both":
         child = subprocess.run(
             [sys.executable, __file__, "--mode", "interpreted", "--interpreted-duration",
@@ -65,7 +68,9 @@ def main() -> None:
     rate = {(r["controller"], r["ts"], r["mode"]): r["sim_s_per_cpu_s"] for r in rows}
     speedup = {f"{c}@{ts:g}": rate[c, ts, "compiled"] / rate[c, ts, "interpreted"]
                for c in args.controller for ts in PERIODS_S if (c, ts, "interpreted") in rate}
-    print(json.dumps({"rows": rows, "speedup": speedup}))
+    loop_speedup = {f"{c}@{ts:g}": rate[c, ts, "compiled"] / rate[c, ts, "python-faces"]
+                    for c in args.controller for ts in PERIODS_S}
+    print(json.dumps({"rows": rows, "speedup": speedup, "loop_speedup": loop_speedup}))
 
 
 if __name__ == "__main__":

@@ -124,6 +124,20 @@ def _hypot(x: float, y: float) -> float:
 #: hypot(x, y): math.hypot itself when interpreted, its algorithm compiled otherwise (libm's hypot differs)
 hypot = math.hypot if JIT_DISABLED else kernel(_hypot)
 
+#: `surely_within`'s relative margin on r²: far above the rounding of x² + y² and r² (≈ 5 ulp)
+_WITHIN = 1.0 - 1e-9
+
+
+@kernel
+def surely_within(x: float, y: float, r: float) -> bool:
+    """True only when √(x² + y²) < r for certain, from the plain sum of squares: x² + y² < r² (1 − 1e-9) in
+    floats, with r² (1 − 1e-9) a normal float (squares below it lose at most 2⁻¹⁰⁷⁵ each), puts the exact norm
+    below r (1 − 5e-10), so `hypot(x, y)` < r too. False does not say it is not (nor for NaN, an overflowing
+    square or a subnormal bound): ask `hypot` then. A test that costs ≈ 1 ns where the exact hypot costs
+    ≈ 60 ns, for the decisions |(x, y)| ≤ r that are nearly always clear."""
+    bound = r * r * _WITHIN
+    return bound >= _DBL_MIN and x * x + y * y < bound
+
 
 def _remainder(x: float, y: float) -> float:
     """IEEE remainder x − n y, n the integer nearest x / y (ties to even), exact: CPython's

@@ -59,6 +59,8 @@ import math
 from collections import deque
 from dataclasses import dataclass
 
+import numpy as np
+
 from controllers.command_filter import CommandFilter, CommandFilterPars, command_filter_step
 from controllers.compiled import kernel, kernel_constants
 from controllers.foc_common import FocMachine, advance_samples, check_finite, output_stage
@@ -66,7 +68,7 @@ from controllers.gains import (GainError, require_below_sample_rate, require_fra
                                require_positive)
 from controllers.observer import DisturbanceObserver, observer_update
 from controllers.pi import PiController, PiPars, pi_integral, pi_output
-from controllers.signals import FocSignals
+from controllers.signals import ROW, FocSignals, write_loop_row
 from controllers.speed_estimator import estimator_update, speed_estimator_for
 from controllers.smoothing import adaptation_rate, filter_compensation, paper_epsilon, robust_term
 from controllers.transforms import clarke, park
@@ -241,6 +243,43 @@ class BacksteppingFoc:
         return u_alpha, u_beta
 
 
+    def tick_constants(self, dt: float) -> tuple:
+        """`backstepping_tick`'s constants for the sample period dt: the law's, then the estimator's and both
+        observers' gains."""
+        estimator, observer, current_observer = self.estimator, self.observer, self.current_observer
+        return (self._constants + (_NO_ESTIMATOR_GAINS if estimator is None else estimator.gains_for(dt))
+                + (_NO_OBSERVER_GAINS if observer is None else observer.gains_for(dt))
+                + (_NO_OBSERVER_GAINS if current_observer is None else current_observer.gains_for(dt)))
+
+    def tick_state(self) -> np.ndarray:
+        """The law's state as `backstepping_tick` keeps it (layout in its docstring)."""
+        estimator, observer, current_observer = self.estimator, self.observer, self.current_observer
+        return np.array((
+            self.t, self.theta_hat_1, self.theta_hat_2, self.pi_d.integral, self._started, self.zeta_1,
+            self.filter.alpha_hat, self.filter.e,
+            *(_NO_ESTIMATOR_STATE + (0.0, 0.0, 0.0) if estimator is None
+              else (*estimator.state, estimator.theta_e, estimator.omega_m, estimator.speed_resolution)),
+            *(_NO_OBSERVER_STATE if observer is None else (observer._started, observer.x_hat, observer.d_hat)),
+            *(_NO_OBSERVER_STATE if current_observer is None
+              else (current_observer._started, current_observer.x_hat, current_observer.d_hat)),
+            *self._u_q_history), dtype=float)
+
+    def load_tick_state(self, state: np.ndarray) -> None:
+        """Continue from the state `backstepping_tick` left (the inverse of `tick_state`)."""
+        s = [float(v) for v in state]
+        self.t, self.theta_hat_1, self.theta_hat_2, self.pi_d.integral = s[0:4]
+        self._started = bool(s[4])
+        self.zeta_1, self.filter.alpha_hat, self.filter.e = s[5:8]
+        if self.estimator is not None:
+            self.estimator.state = tuple(s[8:15])
+            self.estimator.theta_e, self.estimator.omega_m, self.estimator.speed_resolution = s[15:18]
+        for part, at in ((self.observer, 18), (self.current_observer, 21)):
+            if part is not None:
+                part._started = bool(s[at])
+                part.x_hat, part.d_hat = s[at + 1:at + 3]
+        self._u_q_history.extendleft(reversed(s[24:]))
+
+
 #: what backstepping_law gets for a part that is off (unused there)
 _NO_ESTIMATOR_GAINS = (0.0, 0.0, 0.0, 0.0)
 _NO_ESTIMATOR_STATE = (0.0,) * 7
@@ -353,3 +392,46 @@ def backstepping_law(i_a: float, i_b: float, theta_e: float, omega_m: float, ome
             alpha_hat_1, alpha_hat_1_dot, theta_1, theta_2, eps_1, d_hat_1, d_hat_2,
             est[0], est[1], est[2], est[3], est[4], est[5], est[6], est[7], est[8], est[9],
             obs_x_hat, obs_d_hat, cobs_x_hat, cobs_d_hat)
+
+
+_HISTORY = 24  # backstepping_tick's state: where the u_q history starts
+_ALPHA_HAT_1, _E_1, _THETA_HAT_1, _THETA_HAT_2, _EPSILON, _D_HAT_1, _D_HAT_2 = (
+    ROW[name] for name in ("alpha_hat_1", "e_1", "theta_hat_1", "theta_hat_2", "epsilon", "d_hat_1", "d_hat_2"))
+
+
+@kernel
+def backstepping_tick(c: tuple, s: np.ndarray, delay: int, i_a: float, i_b: float, theta_e: float, omega_m: float,
+                      omega_m_ref: float, omega_m_ref_dot: float, dt: float,
+                      row: np.ndarray) -> tuple[float, float, bool]:
+    """BacksteppingFoc.step over arrays: `backstepping_law` with the constants `c` (`tick_constants`) and the
+    state `s` (`tick_state`: t, θhat_1, θhat_2, I_d, started, ζ_1, αhat_1, e_1, the estimator's 7 states and
+    (θhat_e, ωhat_m, resolution), each observer's (started, xhat, dhat), then the limited u_q of the last
+    delay + 1 ticks, newest first), updated in place; the tick's signals written into `row` (its other entries
+    kept). Returns (u_α, u_β, finite)."""
+    h = _HISTORY
+    u_q_delayed = s[h + delay - 1] if delay else 0.0
+    out = backstepping_law(i_a, i_b, theta_e, omega_m, omega_m_ref, omega_m_ref_dot, dt, *(c + (
+        s[0], s[1], s[2], s[3], s[4] != 0.0, s[5], s[6], u_q_delayed,
+        s[8], s[9], s[10], s[11], s[12], s[13], s[14], s[18] != 0.0, s[19], s[20], s[21] != 0.0, s[22], s[23])))
+    s[0], s[1], s[2], s[3], s[4], s[5], s[6], s[7] = out[3], out[4], out[5], out[6], 1.0, out[7], out[8], out[9]
+    for j in range(delay, 0, -1):
+        s[h + j] = s[h + j - 1]
+    s[h] = out[18]
+    use_estimator, use_observer, use_current_observer = c[40], c[41], c[42]
+    if use_estimator:
+        s[8], s[9], s[10], s[11], s[12], s[13], s[14] = out[28], out[29], out[30], out[31], out[32], out[33], out[34]
+        s[15], s[16], s[17] = out[35], out[36], out[37]
+    if use_observer:
+        s[18], s[19], s[20] = 1.0, out[38], out[39]
+    if use_current_observer:
+        s[21], s[22], s[23] = 1.0, out[40], out[41]
+    write_loop_row(row, omega_m_ref, out[10], out[11], out[12], out[13], out[14], out[15], out[16], out[17], out[18],
+                   out[19], out[20])
+    row[_ALPHA_HAT_1] = out[21]
+    row[_E_1] = out[9]
+    row[_THETA_HAT_1] = out[23]
+    row[_THETA_HAT_2] = out[24]
+    row[_EPSILON] = out[25]
+    row[_D_HAT_1] = out[26] if (use_observer or use_estimator) else math.nan
+    row[_D_HAT_2] = out[27] if use_current_observer else math.nan
+    return out[0], out[1], out[2]

@@ -28,12 +28,14 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numpy as np
+
 from controllers.compiled import kernel, kernel_constants
 from controllers.foc_common import FocMachine, advance_samples, check_finite, output_stage
 from controllers.gains import (GainError, require_below_sample_rate, require_fraction, require_non_negative,
                                require_positive)
 from controllers.pi import PiController, PiPars, pi_integral, pi_output
-from controllers.signals import FocSignals
+from controllers.signals import FocSignals, write_loop_row
 from controllers.speed_estimator import estimator_update, speed_estimator_for
 from controllers.transforms import clarke, park
 
@@ -136,6 +138,27 @@ class CascadePiFoc:
         return u_alpha, u_beta
 
 
+    def tick_constants(self, dt: float) -> tuple:
+        """`cascade_pi_tick`'s constants for the sample period dt: the law's, then the estimator's gains."""
+        return self._constants + (_NO_ESTIMATOR_GAINS if self.estimator is None else self.estimator.gains_for(dt))
+
+    def tick_state(self) -> np.ndarray:
+        """The law's state as `cascade_pi_tick` keeps it (layout in its docstring)."""
+        estimator = self.estimator
+        return np.array((
+            self.pi_speed.integral, self.pi_d.integral, self.pi_q.integral,
+            *(_NO_ESTIMATOR_STATE + (0.0, 0.0, 0.0) if estimator is None
+              else (*estimator.state, estimator.theta_e, estimator.omega_m, estimator.speed_resolution))), dtype=float)
+
+    def load_tick_state(self, state: np.ndarray) -> None:
+        """Continue from the state `cascade_pi_tick` left (the inverse of `tick_state`)."""
+        s = [float(v) for v in state]
+        self.pi_speed.integral, self.pi_d.integral, self.pi_q.integral = s[0:3]
+        if self.estimator is not None:
+            self.estimator.state = tuple(s[3:10])
+            self.estimator.theta_e, self.estimator.omega_m, self.estimator.speed_resolution = s[10:13]
+
+
 #: what cascade_pi_law gets for the estimator when it is off (unused there)
 _NO_ESTIMATOR_GAINS = (0.0, 0.0, 0.0, 0.0)
 _NO_ESTIMATOR_STATE = (0.0,) * 7
@@ -190,3 +213,26 @@ def cascade_pi_law(i_a: float, i_b: float, theta_e: float, omega_m: float, omega
     return (u_alpha, u_beta, integral_speed, integral_d, integral_q, finite, omega_m, omega_m_meas, -error_speed,
             -error_q, i_d, i_q, i_q_ref, u_d_lim, u_q_lim, sat_voltage, sat_current,
             est[0], est[1], est[2], est[3], est[4], est[5], est[6], est[7], est[8], est[9])
+
+
+#: cascade_pi_law's constants before its state arguments, and where `use_estimator` is among them
+_N_CONSTANTS = 25
+_USE_ESTIMATOR = 24
+
+
+@kernel
+def cascade_pi_tick(c: tuple, s: np.ndarray, i_a: float, i_b: float, theta_e: float, omega_m: float,
+                    omega_m_ref: float, omega_m_ref_dot: float, dt: float,
+                    row: np.ndarray) -> tuple[float, float, bool]:
+    """CascadePiFoc.step over arrays: `cascade_pi_law` with the constants `c` (`tick_constants`) and the state
+    `s` (`tick_state`: the speed, d and q integrals, the estimator's 7 states and (θhat_e, ωhat_m, resolution)),
+    updated in place; the tick's signals written into `row` (its other entries kept). Returns (u_α, u_β, finite)."""
+    out = cascade_pi_law(i_a, i_b, theta_e, omega_m, omega_m_ref, omega_m_ref_dot, dt, *(
+        c[:_N_CONSTANTS] + (s[0], s[1], s[2]) + c[_N_CONSTANTS:] + (s[3], s[4], s[5], s[6], s[7], s[8], s[9])))
+    s[0], s[1], s[2] = out[2], out[3], out[4]
+    if c[_USE_ESTIMATOR]:
+        s[3], s[4], s[5], s[6], s[7], s[8], s[9] = out[17], out[18], out[19], out[20], out[21], out[22], out[23]
+        s[10], s[11], s[12] = out[24], out[25], out[26]
+    write_loop_row(row, omega_m_ref, out[6], out[7], out[8], out[9], out[10], out[11], out[12], out[13], out[14],
+                   out[15], out[16])
+    return out[0], out[1], out[5]

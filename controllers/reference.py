@@ -1,14 +1,25 @@
 """Raw speed set-point profiles ω_sp(t) [rad/s], before the smoothing prefilter.
 
 Every profile is a frozen dataclass with ``value(t_s) -> float``; ``events()`` lists the
-times at which the set-point changes abruptly (used to window settling metrics).
+times at which the set-point changes abruptly (used to window settling metrics). The equations are
+the kernel `setpoint_value` (one source for the Python face and the compiled offline loop,
+hil.engine.sil_loop); ``kernel_args`` is the profile as its (kind, a, b, c, d, times, speeds).
 """
 
 from __future__ import annotations
 
-import bisect
+import functools
 import math
 from dataclasses import dataclass
+
+import numpy as np
+
+from controllers.compiled import kernel
+
+#: `setpoint_value`'s kinds
+STEP, RAMP, SINE, TABLE = range(4)
+#: the (times, speeds) of a profile that is not a table
+_NO_TABLE = (np.zeros(0), np.zeros(0))
 
 
 @dataclass(frozen=True)
@@ -19,8 +30,12 @@ class StepSetpoint:
     initial: float
     final: float
 
+    @functools.cached_property
+    def kernel_args(self) -> tuple:
+        return (STEP, float(self.t_step), float(self.initial), float(self.final), 0.0, *_NO_TABLE)
+
     def value(self, t_s: float) -> float:
-        return self.final if t_s >= self.t_step else self.initial
+        return setpoint_value(*self.kernel_args, t_s)
 
     def events(self) -> tuple[tuple[float, float, float], ...]:
         """(time, value before, value after) of each abrupt change."""
@@ -36,12 +51,12 @@ class RampSetpoint:
     initial: float
     final: float
 
+    @functools.cached_property
+    def kernel_args(self) -> tuple:
+        return (RAMP, float(self.t_start), float(self.t_end), float(self.initial), float(self.final), *_NO_TABLE)
+
     def value(self, t_s: float) -> float:
-        if t_s <= self.t_start:
-            return self.initial
-        if t_s >= self.t_end:
-            return self.final
-        return self.initial + (self.final - self.initial) * (t_s - self.t_start) / (self.t_end - self.t_start)
+        return setpoint_value(*self.kernel_args, t_s)
 
     def events(self) -> tuple[tuple[float, float, float], ...]:
         return ((self.t_start, self.initial, self.final),)
@@ -56,10 +71,13 @@ class SineSetpoint:
     frequency_hz: float
     t_start: float = 0.0
 
+    @functools.cached_property
+    def kernel_args(self) -> tuple:
+        return (SINE, float(self.offset), float(self.amplitude), float(self.frequency_hz), float(self.t_start),
+                *_NO_TABLE)
+
     def value(self, t_s: float) -> float:
-        if t_s < self.t_start:
-            return self.offset
-        return self.offset + self.amplitude * math.sin(2.0 * math.pi * self.frequency_hz * (t_s - self.t_start))
+        return setpoint_value(*self.kernel_args, t_s)
 
     def events(self) -> tuple[tuple[float, float, float], ...]:
         return ()
@@ -72,9 +90,12 @@ class TableSetpoint:
     times: tuple[float, ...]
     speeds: tuple[float, ...]
 
+    @functools.cached_property
+    def kernel_args(self) -> tuple:
+        return (TABLE, 0.0, 0.0, 0.0, 0.0, np.array(self.times, dtype=float), np.array(self.speeds, dtype=float))
+
     def value(self, t_s: float) -> float:
-        i = bisect.bisect_right(self.times, t_s) - 1
-        return self.speeds[max(i, 0)]
+        return setpoint_value(*self.kernel_args, t_s)
 
     def events(self) -> tuple[tuple[float, float, float], ...]:
         return tuple(
@@ -83,3 +104,44 @@ class TableSetpoint:
 
 
 Setpoint = StepSetpoint | RampSetpoint | SineSetpoint | TableSetpoint
+
+
+@kernel
+def setpoint_value(kind: int, a: float, b: float, c: float, d: float, times: np.ndarray, speeds: np.ndarray,
+                   t_s: float) -> float:
+    """ω_sp(t_s) [rad/s] of the profile `kind` with its `kernel_args`:
+
+    STEP (t_step, initial, final)            final for t ≥ t_step, else initial
+    RAMP (t_0, t_1, initial, final)          initial for t ≤ t_0, final for t ≥ t_1, linear between
+    SINE (offset, A, f, t_0)                 offset + A sin(2π f (t − t_0)) for t ≥ t_0, else offset
+    TABLE (times, speeds)                    speeds[i] for times[i] ≤ t < times[i+1], speeds[0] before times[0]
+    """
+    if kind == STEP:
+        return c if t_s >= a else b
+    if kind == RAMP:
+        if t_s <= a:
+            return c
+        if t_s >= b:
+            return d
+        return c + (d - c) * (t_s - a) / (b - a)
+    if kind == SINE:
+        if t_s < d:
+            return a
+        return a + b * math.sin(2.0 * math.pi * c * (t_s - d))
+    i = np.searchsorted(times, t_s, side="right") - 1
+    return float(speeds[max(i, 0)])
+
+
+@kernel
+def setpoint_values(kind: int, a: float, b: float, c: float, d: float, times: np.ndarray, speeds: np.ndarray,
+                    t_s: np.ndarray) -> np.ndarray:
+    """`setpoint_value` at every time of `t_s` (NaN where it is not finite): a whole column in one call."""
+    out = np.empty(t_s.shape[0])
+    for k in range(t_s.shape[0]):
+        out[k] = setpoint_value(kind, a, b, c, d, times, speeds, t_s[k]) if math.isfinite(t_s[k]) else math.nan
+    return out
+
+
+def setpoint_column(setpoint: Setpoint, t_s: np.ndarray) -> np.ndarray:
+    """ω_sp at the times t_s [rad/s] (NaN where a time is not finite), one kernel call (`setpoint_values`)."""
+    return setpoint_values(*setpoint.kernel_args, np.ascontiguousarray(t_s, dtype=float))

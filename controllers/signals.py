@@ -7,6 +7,10 @@ import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
+import numpy as np
+
+from controllers.compiled import hypot, kernel
+
 
 @dataclass(frozen=True)
 class SignalSpec:
@@ -50,6 +54,11 @@ SIGNAL_NAMES = tuple(s.name for s in CONTRACT)
 EXTRA_SIGNAL_NAMES = tuple(s.name for s in EXTRA)
 #: every signal of FocSignals, in the order of its `snapshot()` tuple
 ALL_SIGNAL_NAMES = SIGNAL_NAMES + EXTRA_SIGNAL_NAMES
+#: the index of each signal in a snapshot row (the compiled offline loop writes rows by index)
+ROW = {name: i for i, name in enumerate(ALL_SIGNAL_NAMES)}
+_OMEGA_M_REF, _OMEGA_M, _OMEGA_M_MEAS, _ETA_1, _ETA_2, _I_D, _I_Q, _I_Q_REF, _U_D, _U_Q, _U_ABS, _SAT_V, _SAT_I = (
+    ROW[name] for name in ("omega_m_ref", "omega_m", "omega_m_meas", "eta_1", "eta_2", "i_d", "i_q", "i_q_ref", "u_d",
+                           "u_q", "u_abs", "sat_voltage", "sat_current"))
 
 
 def attribute_reader(names: Sequence[str]) -> Callable[[object], tuple]:
@@ -107,3 +116,27 @@ class FocSignals:
 
     def as_dict(self) -> dict[str, float]:
         return {name: getattr(self, name) for name in self.__slots__}
+
+    def row(self) -> np.ndarray:
+        """The snapshot as a float row (`write_loop_row`'s)."""
+        return np.array(self.snapshot(), dtype=float)
+
+
+@kernel
+def write_loop_row(row: np.ndarray, omega_m_ref: float, omega_m: float, omega_m_meas: float, eta_1: float,
+                   eta_2: float, i_d: float, i_q: float, i_q_ref: float, u_d: float, u_q: float, sat_voltage: bool,
+                   sat_current: bool) -> None:
+    """FocSignals.write_loop into a snapshot row (ALL_SIGNAL_NAMES order): u_abs = |u_dq|, the flags as 1.0/0.0."""
+    row[_OMEGA_M_REF] = omega_m_ref
+    row[_OMEGA_M] = omega_m
+    row[_OMEGA_M_MEAS] = omega_m_meas
+    row[_ETA_1] = eta_1
+    row[_ETA_2] = eta_2
+    row[_I_D] = i_d
+    row[_I_Q] = i_q
+    row[_I_Q_REF] = i_q_ref
+    row[_U_D] = u_d
+    row[_U_Q] = u_q
+    row[_U_ABS] = hypot(u_d, u_q)
+    row[_SAT_V] = 1.0 if sat_voltage else 0.0
+    row[_SAT_I] = 1.0 if sat_current else 0.0

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 
-from controllers.compiled import fmod, hypot, kernel
+from controllers.compiled import fmod, hypot, kernel, surely_within
 
 _SQRT3 = math.sqrt(3.0)
 _SECTOR = math.pi / 3.0
@@ -75,7 +75,10 @@ def max_amplitude(u_max: float, hexagon: bool, angle: float) -> float:
 @kernel
 def limit_voltage(u_alpha: float, u_beta: float, u_max: float, hexagon: bool) -> tuple[float, float, int]:
     """(u_α, u_β, status) applied for the command: 0 V for a non-finite one (NON_FINITE), the command inside
-    the limit (IN_RANGE), else scaled radially onto it (SATURATED)."""
+    the limit (IN_RANGE), else scaled radially onto it (SATURATED). Every limit is ≥ u_max (the hexagon's
+    inscribed circle): a command surely within u_max is in range without its exact magnitude."""
+    if surely_within(u_alpha, u_beta, u_max):
+        return u_alpha, u_beta, IN_RANGE
     magnitude = hypot(u_alpha, u_beta)
     if not math.isfinite(magnitude):
         return 0.0, 0.0, NON_FINITE

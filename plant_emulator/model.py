@@ -24,7 +24,7 @@ from __future__ import annotations
 import math
 from math import cos, sin
 
-from controllers.compiled import hypot, kernel, remainder
+from controllers.compiled import hypot, kernel, remainder, surely_within
 from plant_emulator.dq_coefficients import dq_coefficients
 from plant_emulator.off_state import DiodeBridge, SafeState
 from plant_emulator.params import PmsmPars
@@ -203,12 +203,16 @@ def rk4_sample(i_d: float, i_q: float, w: float, th: float, u_alpha: float, u_be
 @kernel
 def trip_code(i_d: float, i_q: float, omega_m: float, theta_e: float, i_trip: float, omega_m_trip: float) -> int:
     """The protection that fires on a state, as an index of TRIP_REASONS: 1 non-finite state, 2 |i_dq| > i_trip,
-    3 |ω_m| > omega_m_trip, 0 none (checked in that order)."""
-    i_abs = hypot(i_d, i_q)
-    if not (math.isfinite(i_abs) and math.isfinite(omega_m) and math.isfinite(theta_e)):
+    3 |ω_m| > omega_m_trip, 0 none (checked in that order). A current surely within i_trip (finite, then) needs
+    no exact |i_dq|."""
+    if not (math.isfinite(omega_m) and math.isfinite(theta_e)):
         return 1
-    if i_abs > i_trip:
-        return 2
+    if not surely_within(i_d, i_q, i_trip):
+        i_abs = hypot(i_d, i_q)
+        if not math.isfinite(i_abs):
+            return 1
+        if i_abs > i_trip:
+            return 2
     if abs(omega_m) > omega_m_trip:
         return 3
     return 0

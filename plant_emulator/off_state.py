@@ -37,6 +37,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from controllers.compiled import kernel, remainder
 from plant_emulator.dq_coefficients import dq_coefficients
 from plant_emulator.params import PmsmPars
 
@@ -142,37 +143,18 @@ class DiodeBridge:
         model._advance_clock(dt)
 
     def _coasts(self, model, dt: float, n: int) -> bool:
-        """Zero current below the rectifier onset: RK4 of J ω_m' = −B ω_m − τ_load, θ_e' = n_p ω_m over n
-        sub-steps, written to the model if |ω_m| stayed below the onset (ω_m is monotone over a sample, so
-        no line-to-line back-EMF reached u_dc); False, the model untouched, otherwise."""
-        w = model.omega_m
-        onset = self._omega_onset
-        if not abs(w) < onset:
-            return False
-        a = self._B_J
-        tl = self._tl
-        h = dt / n
-        h2 = 0.5 * h
-        h6 = h / 6.0
-        p_h6 = self._n_p * h6
-        th = model.theta_e
-        for _ in range(n):
-            k1 = -a * w - tl
-            w2 = w + h2 * k1
-            k2 = -a * w2 - tl
-            w3 = w + h2 * k2
-            k3 = -a * w3 - tl
-            w4 = w + h * k3
-            th += p_h6 * (w + 2.0 * (w2 + w3) + w4)
-            w += h6 * (k1 + 2.0 * (k2 + k3) - a * w4 - tl)
-        if not abs(w) < onset:
+        """Zero current below the rectifier onset (`coast_sample`): written to the model if |ω_m| stayed below
+        the onset; False, the model untouched, otherwise."""
+        coasted, w, th = coast_sample(model.omega_m, model.theta_e, self._tl, dt, n, self._B_J, self._n_p,
+                                      self._omega_onset)
+        if not coasted:
             return False
         s = self._s
         if s[0] or s[1] or s[2]:
             s[0] = s[1] = s[2] = 0
             self._set_mode()
         model.omega_m = w
-        model.theta_e = math.remainder(th, 2.0 * math.pi)
+        model.theta_e = th
         model._advance_clock(dt)
         return True
 
@@ -377,3 +359,30 @@ class DiodeBridge:
                     g_b *= 0.5
                 side = 1
         return tau_b, x_b
+
+
+@kernel
+def coast_sample(w: float, th: float, tl: float, dt: float, n: int, B_J: float, n_p: float,
+                 omega_onset: float) -> tuple[bool, float, float]:
+    """Pulse inhibit with zero current below the rectifier onset: n RK4 sub-steps of J ω_m' = −B ω_m − τ_load,
+    θ_e' = n_p ω_m over dt (tl = τ_load / J). Returns (coasted, ω_m, θ_e wrapped to [−π, π]); coasted is False
+    when |ω_m| is not below the onset at the start or the end (ω_m is monotone over a sample, so no line-to-line
+    back-EMF reached u_dc in between when both are below it)."""
+    if not abs(w) < omega_onset:
+        return False, w, th
+    h = dt / n
+    h2 = 0.5 * h
+    h6 = h / 6.0
+    p_h6 = n_p * h6
+    for _ in range(n):
+        k1 = -B_J * w - tl
+        w2 = w + h2 * k1
+        k2 = -B_J * w2 - tl
+        w3 = w + h2 * k2
+        k3 = -B_J * w3 - tl
+        w4 = w + h * k3
+        th += p_h6 * (w + 2.0 * (w2 + w3) + w4)
+        w += h6 * (k1 + 2.0 * (k2 + k3) - B_J * w4 - tl)
+    if not abs(w) < omega_onset:
+        return False, w, th
+    return True, w, remainder(th, 2.0 * math.pi)

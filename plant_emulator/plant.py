@@ -58,15 +58,26 @@ def warm_up_kernels() -> None:
     global _warm
     if _warm or JIT_DISABLED:
         return
+    from plant_emulator.loads import (ConstantLoad, PeriodicLoad, RampLoad, SpeedProportionalLoad, StepLoad,
+                                      load_torque)
+    from plant_emulator.off_state import SafeState, coast_sample
     from plant_emulator.params import default_pmsm
+    from plant_emulator.sensors import SensorCfg, sample_sensors
 
     pars = default_pmsm()
     model = PmsmModel(pars)
+    model.step_off(SafeState(), 0.0, 1e-3)  # at rest: coasting
     model.step(10.0, -5.0, 0.5, 1e-3)
     model.trip()
+    for cfg in (SensorCfg(), SensorCfg(current_lsb=0.01, encoder_counts=2048, speed_source="encoder")):
+        sensors = SensorModel(cfg)
+        for _ in range(2):
+            sensors.measure(model)
+    for load in (ConstantLoad(), StepLoad(0.1, 1.0), RampLoad(1.0), SpeedProportionalLoad(0.1), PeriodicLoad(1.0, 1.0)):
+        load.torque(0.5, 1.0)
     for limit in ("circle", "hexagon"):
         Inverter(pars.u_dc, limit).apply(1.0e4, 2.0e4)
-    seal(rk4_sample, trip_code, limit_voltage)
+    seal(rk4_sample, trip_code, limit_voltage, coast_sample, sample_sensors, load_torque)
     _warm = True
 
 

@@ -21,7 +21,9 @@ Speed, ``speed_source``:
   sample returns the true speed (the estimator primes itself); a repeated sample (Δt = 0) repeats
   the last estimate.
 
-Noise draws use one ``random.Random(seed)``, in a fixed order, only for non-zero stds.
+Noise draws use one ``random.Random(seed)``, in a fixed order, only for non-zero stds. The equations
+(everything but the draws) are the kernel `sample_sensors`, which the compiled offline loop
+(hil.engine.sil_loop) calls too.
 """
 
 from __future__ import annotations
@@ -30,10 +32,15 @@ import math
 import random
 from dataclasses import dataclass
 
+import numpy as np
+
+from controllers.compiled import kernel, remainder
 from plant_emulator.model import PmsmModel
+from plant_emulator.mt19937 import gauss_state_of, load_state, state_of
 
 SPEED_SOURCES = ("model", "encoder")
 _TAU = 2.0 * math.pi
+_SQRT3_2 = math.sqrt(3.0) / 2.0
 
 
 @dataclass(frozen=True)
@@ -65,58 +72,95 @@ class SensorCfg:
 
 
 class SensorModel:
-    """``measure(model) -> (i_a, i_b, theta_e, omega_m)`` as the controller sees them."""
+    """``measure(model) -> (i_a, i_b, theta_e, omega_m)`` as the controller sees them.
+
+    `state` is the encoder speed's memory (primed 0/1, θ_e,k−1, t_k−1, ω_k−1) as `sample_sensors` takes it.
+    """
 
     def __init__(self, cfg: SensorCfg, seed: int = 0) -> None:
         self.cfg = cfg
         self._rng = random.Random(seed)
-        self._theta_prev: float | None = None
-        self._t_prev = 0.0
-        self._omega_prev = 0.0
+        self.state = (0.0, 0.0, 0.0, 0.0)
+
+    def kernel_rng_state(self) -> tuple[np.ndarray, np.ndarray]:
+        """The noise stream's state for plant_emulator.mt19937's kernels: (words and position, gauss pair)."""
+        return state_of(self._rng), gauss_state_of(self._rng)
+
+    def load_kernel_rng_state(self, words: np.ndarray, gauss: np.ndarray) -> None:
+        """Continue the noise stream from a kernel's state."""
+        load_state(self._rng, words, gauss)
+
+    def constants(self, n_p: int) -> tuple[float, float, float, float, bool]:
+        """`sample_sensors`'s constants for a machine of n_p pole pairs: offsets, lsb, q_θ (0: ideal), encoder speed."""
+        cfg = self.cfg
+        q_theta = _TAU * n_p / cfg.encoder_counts if cfg.encoder_counts else 0.0
+        return (float(cfg.current_offset_a), float(cfg.current_offset_b), float(cfg.current_lsb), q_theta,
+                cfg.speed_source == "encoder")
 
     def reset(self, seed: int) -> None:
         """Restart the noise sequence and the speed estimator."""
         self._rng = random.Random(seed)
-        self._theta_prev = None
+        self.state = (0.0, 0.0, 0.0, 0.0)
 
     def measure(self, model: PmsmModel) -> tuple[float, float, float, float]:
         """Sample the machine: phase currents [A], electrical angle [rad], mechanical speed [rad/s]."""
         cfg = self.cfg
         gauss = self._rng.gauss
-        i_a, i_b, _ = model.phase_currents()
-        i_a += cfg.current_offset_a
-        i_b += cfg.current_offset_b
+        noise_a = noise_b = noise_w = 0.0
         if cfg.current_noise_std:
-            i_a += gauss(0.0, cfg.current_noise_std)
-            i_b += gauss(0.0, cfg.current_noise_std)
-        lsb = cfg.current_lsb
-        if lsb:
-            i_a = lsb * round(i_a / lsb)
-            i_b = lsb * round(i_b / lsb)
-        theta_e = model.theta_e
-        n_p = model.pars.n_p
-        if cfg.encoder_counts:
-            q_theta = _TAU * n_p / cfg.encoder_counts
-            theta_e = q_theta * math.floor(theta_e / q_theta)
-        if cfg.speed_source == "encoder":
-            omega_m = self._encoder_speed(theta_e, n_p, model.t, model.omega_m)
-        else:
-            omega_m = model.omega_m
+            noise_a = gauss(0.0, cfg.current_noise_std)
+            noise_b = gauss(0.0, cfg.current_noise_std)
         if cfg.speed_noise_std:
-            omega_m += gauss(0.0, cfg.speed_noise_std)
-        return i_a, i_b, theta_e, omega_m
+            noise_w = gauss(0.0, cfg.speed_noise_std)
+        n_p = model.pars.n_p
+        out = sample_sensors(model.i_d, model.i_q, model.theta_e, model.omega_m, model.t, float(n_p),
+                             *self.constants(n_p), bool(cfg.current_noise_std), noise_a, noise_b,
+                             bool(cfg.speed_noise_std), noise_w, *self.state)
+        self.state = out[4:]
+        return out[0], out[1], out[2], out[3]
 
-    def _encoder_speed(self, theta_e: float, n_p: int, t: float, omega_m_true: float) -> float:
-        """wrap(θ_e,k − θ_e,k−1) / (n_p (t_k − t_k−1)) over the quantised angle."""
-        previous = self._theta_prev
-        dt = t - self._t_prev
-        if previous is None:
-            omega_m = omega_m_true
-        elif dt > 0.0:
-            omega_m = math.remainder(theta_e - previous, _TAU) / (n_p * dt)
+
+@kernel
+def round_half_even(x: float) -> float:
+    """x rounded to the nearest integer, ties to even (Python's ``round``), as a float."""
+    r = float(math.floor(x))
+    diff = x - r
+    if diff > 0.5 or (diff == 0.5 and r % 2.0 == 1.0):
+        r += 1.0
+    return r
+
+
+@kernel
+def sample_sensors(i_d: float, i_q: float, theta_e: float, omega_m: float, t: float, n_p: float,
+                   offset_a: float, offset_b: float, lsb: float, q_theta: float, encoder_speed: bool,
+                   current_noise: bool, noise_a: float, noise_b: float, speed_noise: bool, noise_w: float,
+                   primed: float, theta_prev: float, t_prev: float, omega_prev: float):
+    """One sample of the module docstring's equations, with the noise draws given: (i_a, i_b, θ_e, ω_m) measured,
+    then the encoder speed's next memory (primed, θ_e,k−1, t_k−1, ω_k−1). Phase currents: inverse Park, then
+    the amplitude-invariant inverse Clarke (PmsmModel.phase_currents); q_theta = 0: an ideal angle."""
+    c = math.cos(theta_e)
+    s = math.sin(theta_e)
+    i_alpha = i_d * c - i_q * s
+    i_beta = i_d * s + i_q * c
+    i_a = i_alpha + offset_a
+    i_b = -0.5 * i_alpha + _SQRT3_2 * i_beta + offset_b
+    if current_noise:
+        i_a += noise_a
+        i_b += noise_b
+    if lsb:
+        i_a = lsb * round_half_even(i_a / lsb)
+        i_b = lsb * round_half_even(i_b / lsb)
+    if q_theta:
+        theta_e = q_theta * math.floor(theta_e / q_theta)
+    if encoder_speed:
+        dt = t - t_prev
+        if primed and not dt > 0.0:
+            omega_m_meas = omega_prev  # a repeated sample: the last estimate, the memory kept
         else:
-            return self._omega_prev
-        self._theta_prev = theta_e
-        self._t_prev = t
-        self._omega_prev = omega_m
-        return omega_m
+            omega_m_meas = remainder(theta_e - theta_prev, _TAU) / (n_p * dt) if primed else omega_m
+            primed, theta_prev, t_prev, omega_prev = 1.0, theta_e, t, omega_m_meas
+    else:
+        omega_m_meas = omega_m
+    if speed_noise:
+        omega_m_meas += noise_w
+    return i_a, i_b, theta_e, omega_m_meas, primed, theta_prev, t_prev, omega_prev

@@ -1,17 +1,25 @@
-"""Nothing compiles inside a run: the built-in laws' kernels are compiled (or loaded from numba's cache)
-before a run's first tick, then sealed (controllers.compiled.seal).
+"""Nothing compiles inside a run: the kernels a run calls are compiled (or loaded from numba's cache)
+before its first tick, then sealed (controllers.compiled.seal).
 
 `warm_up_controllers()` steps a throwaway controller of each built-in class (default gains, the default
 machine) for two ticks, which compiles every kernel their faces call with the argument types a run
-passes (floats, bools); the plant's kernels warm up in plant_emulator.plant.Plant. Once per process;
-interpreted (NUMBA_DISABLE_JIT=1) it does nothing. docs/timing.md has the cold and warm costs.
+passes (floats, bools), and the set-point profiles (one value and a column) and the prefilter; the
+plant's kernels warm up in plant_emulator.plant.Plant. The compiled offline loop's kernel warms up with
+the loop (hil.engine.sil_loop.warm_up_loop, which run_sil calls before its first tick: it builds a
+ControlTask, and control_task imports this module). Once per process each; interpreted
+(NUMBA_DISABLE_JIT=1) they do nothing. docs/timing.md has the cold and warm costs.
 """
 
 from __future__ import annotations
 
+import numpy as np
+
 from controllers.compiled import JIT_DISABLED, seal
 from controllers.foc_backstepping import backstepping_law
 from controllers.foc_cascade_pi import cascade_pi_law
+from controllers.prefilter import PrefilterPars, SpeedPrefilter, prefilter_step
+from controllers.reference import (RampSetpoint, SineSetpoint, StepSetpoint, TableSetpoint, setpoint_column,
+                                   setpoint_value, setpoint_values)
 from hil.config.controllers import build_controller
 from plant_emulator.params import default_pmsm
 
@@ -30,5 +38,10 @@ def warm_up_controllers(ts_s: float = 1e-3) -> None:
         controller = build_controller(name, nominal, {}, ts_s)
         for _ in range(2):
             controller.step(1.0, -0.5, 0.3, 10.0, 20.0, 100.0, ts_s)
-    seal(backstepping_law, cascade_pi_law)
+    for setpoint in (StepSetpoint(0.1, 0.0, 1.0), RampSetpoint(0.0, 1.0, 0.0, 1.0), SineSetpoint(0.0, 1.0, 1.0),
+                     TableSetpoint((0.0, 1.0), (0.0, 1.0))):
+        setpoint.value(0.5)
+        setpoint_column(setpoint, np.array((0.0, 0.5)))
+    SpeedPrefilter(PrefilterPars()).step(1.0, ts_s)
+    seal(backstepping_law, cascade_pi_law, setpoint_value, setpoint_values, prefilter_step)
     _warm = True

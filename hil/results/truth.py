@@ -45,6 +45,7 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
+from controllers import reference
 from drivers.protocol import NodeState
 from hil.results.metrics import FINAL_WINDOW_S
 from hil.results.windows import load_events, load_windows, steady_window
@@ -249,9 +250,12 @@ def plant_truth_at_ticks(plant_trace: Mapping[str, np.ndarray], ts_s: float, n_t
 
 
 def setpoint_column(scenario, t: np.ndarray) -> np.ndarray:
-    """The commanded set-point ω_sp(t_k) of the scenario's [reference] profile at the ticks t [rad/s]."""
-    value = scenario.setpoint.value
-    return np.array([value(float(t_k)) if math.isfinite(t_k) else math.nan for t_k in t])
+    """The commanded set-point ω_sp(t_k) of the scenario's [reference] profile at the ticks t [rad/s] (NaN where
+    t_k is not finite): the built-in profiles' kernel in one call (controllers.reference.setpoint_column)."""
+    setpoint = scenario.setpoint
+    if hasattr(setpoint, "kernel_args"):
+        return reference.setpoint_column(setpoint, t)
+    return np.array([setpoint.value(float(t_k)) if math.isfinite(t_k) else math.nan for t_k in t])
 
 
 def scenario_truth_metrics(scenario, columns: Mapping[str, np.ndarray], tripped: bool) -> dict:

@@ -73,6 +73,7 @@ def simulate_runs(scenario, names: tuple[str, ...], compare: bool, out_dir: Path
                             "notes": list(controller_notes(name, scenario.gains[name])), **result.metrics,
                             "trace": trace_path.name if trace_path else None,
                             "sim_s_per_cpu_s": scenario.run.duration_s / max(result.cpu_s, 1e-9),
+                            "sil_path": result.sil_path,
                             "criteria": criteria, "failures": failures, "verdict": verdict(failures, result.metrics["faults"], False),
                             "passed": not failures and not result.metrics["faults"]})
             telemetry.log_report(*recorded_report(reports[-1]), prefix)

@@ -25,10 +25,12 @@ def test_sil_throughput_reports_both_periods_compiled_and_interpreted():
                  "cascade-pi")
     rows = out["rows"]
     assert [(row["ts"], row["mode"]) for row in rows] == [(125e-6, "compiled"), (1e-3, "compiled"),
+                                                         (125e-6, "python-faces"), (1e-3, "python-faces"),
                                                          (125e-6, "interpreted"), (1e-3, "interpreted")]
     assert all(row["sim_s_per_cpu_s"] > 0 and row["sim_s"] == (0.2 if row["mode"] == "compiled" else 0.05)
                for row in rows)
-    assert set(out["speedup"]) == {"cascade-pi@0.000125", "cascade-pi@0.001"}
+    assert [row["sil_path"] for row in rows] == ["compiled"] * 2 + ["python"] * 4
+    assert set(out["speedup"]) == set(out["loop_speedup"]) == {"cascade-pi@0.000125", "cascade-pi@0.001"}
 
 
 def test_controller_tick_reports_median():

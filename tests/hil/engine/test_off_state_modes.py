@@ -145,7 +145,7 @@ def test_a_controller_fault_at_speed_lets_the_motor_coast_offline_and_on_the_bus
         return real_step(self, t_s, *measurement)
 
     monkeypatch.setattr(control_task.ControlTask, "step", failing_step)
-    offline = run_sil(scenario)
+    offline = run_sil(scenario, compiled=False)  # the fault is injected through the Python face
     assert [f.split(": ", 1)[1] for f in offline.metrics["faults"]] == [
         "controller fault: u_q = nan is not finite (reset the controller)"]
     k = round(T_OFF / scenario.run.ts_s)

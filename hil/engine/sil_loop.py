@@ -1,0 +1,319 @@
+"""The offline loop compiled: hil.engine.sil's ticks for a built-in law, CHUNK_TICKS at a time in one kernel.
+
+`run_ticks` is run_sil's tick (hil.engine.sil: measure → set-point, prefilter, law, [faults] extra delay →
+trace row → advance the plant over Ts with the held voltage → frame-loss draw → hold) over plain arrays,
+calling the kernels the Python faces call (plant_emulator.mt19937.next_gauss for the sensor noise,
+plant_emulator.sensors.sample_sensors, controllers.reference.
+setpoint_value, controllers.prefilter.prefilter_step, controllers.foc_backstepping.backstepping_tick or
+controllers.foc_cascade_pi.cascade_pi_tick, plant_emulator.model.rk4_sample and trip_code,
+plant_emulator.inverter.limit_voltage, plant_emulator.loads.load_torque, plant_emulator.off_state.coast_sample,
+plant_emulator.faults.frame_lost) in the same order, so a run gives the same floats either way.
+
+It stops at the first tick it cannot run: the inverter released with current flowing under pulse inhibit
+(the diode bridge, plant_emulator.off_state, stays a Python face) and a controller fault (a non-finite law
+output: the Python face raises it with its message); an exception a law raises inside the kernel stops it
+too. `CompiledLoop.run` then puts the chunk's starting state back, records nothing and says so; run_sil
+runs that whole chunk on the Python path (`store` first hands the state to the Python objects) and offers
+the next chunk to the kernel again (`load`). A plant trip the kernel meets and rides out (ASC, or a
+non-finite state reset to rest, then coasting) is in `tripped`.
+
+`CompiledLoop.unsupported` says why a run cannot use the kernel at all: a plug-in controller, parameter
+drift, plant hooks, a load or set-point profile of its own (no `kernel_args`).
+`warm_up_loop` compiles `run_ticks` (or loads it from numba's cache) before a run's first tick.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from controllers.compiled import JIT_DISABLED, kernel, seal
+from controllers.foc_backstepping import BacksteppingFoc, backstepping_tick
+from controllers.foc_cascade_pi import CascadePiFoc, cascade_pi_tick
+from controllers.prefilter import prefilter_step
+from controllers.reference import setpoint_value
+from controllers.signals import ALL_SIGNAL_NAMES
+from hil.engine.control_task import CONTROL_FAULTS, ControlTask
+from plant_emulator.faults import frame_lost
+from plant_emulator.mt19937 import next_gauss
+from plant_emulator.inverter import limit_voltage
+from plant_emulator.loads import load_torque
+from plant_emulator.model import TRIP_REASONS, rk4_sample, trip_code
+from plant_emulator.off_state import SAFE_STATES, coast_sample, rectifier_onset_speed
+from plant_emulator.plant import TRUTH_SIGNALS, Plant
+from plant_emulator.sensors import sample_sensors
+
+#: `run_ticks`'s law codes
+BACKSTEPPING, CASCADE_PI = 0, 1
+_LAWS = {BacksteppingFoc: BACKSTEPPING, CascadePiFoc: CASCADE_PI}
+#: `run_ticks`'s plant state: i_d, i_q, ω_m, θ_e, t_0, steps since t_0, held u_α, u_β, modulating 0/1, τ_load,
+#: trip code (TRIP_REASONS), lost periods
+_I_D, _I_Q, _W, _TH, _T0, _STEPS, _UA, _UB, _MOD, _TAU_LOAD, _TRIP, _LOST = range(12)
+#: its task state: ω_ref, ω_ref', prefilter restart 0/1, ω_sp, the last voltage the task returned (u_α, u_β),
+#: the extra-delay ring's position
+_REF, _REF_DOT, _RESTART, _SP, _OUT_A, _OUT_B, _RING = range(7)
+_NON_FINITE = 1
+_PULSE_INHIBIT, _ASC = 0, 1
+#: the throwaway scenario `warm_up_loop` runs (every part of the loop on: frame loss, extra delay, noisy encoder)
+_WARM_UP_SCENARIO = {
+    "run": {"duration": 0.01, "ts": 0.001},
+    "reference": {"profile": "step", "t_step": 0.002, "initial": 0.0, "final": 10.0},
+    "plant": {"sensors": {"encoder_counts": 2048, "speed_source": "encoder", "current_noise_std": 0.01,
+                          "speed_noise_std": 0.1}},
+    "faults": {"frame_loss": 0.1, "extra_delay_s": 0.001},
+}
+_warm = False
+
+
+@kernel
+def run_ticks(k0: int, k1: int, ts: float, law: int, bs_c: tuple, pi_c: tuple, delay: int, law_state: np.ndarray,
+              task: np.ndarray, ring: np.ndarray, setpoint: tuple, prefilter_w: float, prefilter_decay: float,
+              load: tuple, plant_c: tuple, rk_c: tuple, plant: np.ndarray, sensor_c: tuple, sensor: np.ndarray,
+              noise_std: tuple, noise_mt: np.ndarray, noise_kept: np.ndarray, mt: np.ndarray, p_loss: float,
+              t_col: np.ndarray, rows: np.ndarray, truth: np.ndarray) -> int:
+    """Ticks k0 … k1 − 1 (module docstring) with the states updated in place and row k − k0 of `t_col`, `rows`
+    (the controller's signals, entries the law does not write as they were) and `truth` (TRUTH_SIGNALS) written;
+    returns k1, or the first tick it could not run (its states then partly changed: restart from a copy).
+
+    plant_c = (substeps, i_trip, ω_trip, u_max, hexagon, 1.5 n_p, ψ_f, L_d − L_q, rectifier onset, safe state,
+    ASC threshold, n_p); rk_c: `rk4_sample`'s coefficients; sensor_c: `sample_sensors`'s constants; noise_std =
+    (current, speed) noise stds, drawn from the sensors' stream (noise_mt, noise_kept) in the face's order."""
+    n, i_trip, omega_trip, u_max, hexagon, tau_scale, psi_f, l_diff, onset, safe_kind, asc_threshold, n_p = plant_c
+    n_delay = ring.shape[0]
+    current_std, speed_std = noise_std
+    for k in range(k0, k1):
+        t = k * ts
+        i_d, i_q, w, th = plant[_I_D], plant[_I_Q], plant[_W], plant[_TH]
+        modulating = plant[_MOD] != 0.0
+        tau_load = plant[_TAU_LOAD]
+        short = safe_kind == _ASC or (safe_kind != _PULSE_INHIBIT and abs(w) >= asc_threshold)
+        coast_w, coast_th = w, th
+        if not modulating and not short:
+            if not (i_d == 0.0 and i_q == 0.0):
+                return k
+            coasted, coast_w, coast_th = coast_sample(w, th, tau_load * rk_c[11], ts, n, rk_c[10], rk_c[0], onset)
+            if not coasted:
+                return k
+        t_model = plant[_T0] + plant[_STEPS] * ts
+        noise_a = noise_b = noise_w = 0.0
+        if current_std:
+            noise_a = next_gauss(noise_mt, noise_kept, 0.0, current_std)
+            noise_b = next_gauss(noise_mt, noise_kept, 0.0, current_std)
+        if speed_std:
+            noise_w = next_gauss(noise_mt, noise_kept, 0.0, speed_std)
+        out = sample_sensors(i_d, i_q, th, w, t_model, n_p, *(sensor_c + (
+            current_std != 0.0, noise_a, noise_b, speed_std != 0.0, noise_w, sensor[0], sensor[1], sensor[2],
+            sensor[3])))
+        i_a, i_b, theta_meas, omega_meas = out[0], out[1], out[2], out[3]
+        sensor[0], sensor[1], sensor[2], sensor[3] = out[4], out[5], out[6], out[7]
+        j = k - k0
+        if task[_RESTART] != 0.0:
+            task[_REF], task[_REF_DOT], task[_RESTART] = omega_meas, 0.0, 0.0
+        sp = setpoint_value(*(setpoint + (t,)))
+        task[_SP] = sp
+        task[_REF], task[_REF_DOT] = prefilter_step(task[_REF], task[_REF_DOT], sp, prefilter_w, prefilter_decay, ts)
+        row = rows[j]
+        if law == BACKSTEPPING:
+            u_a, u_b, finite = backstepping_tick(bs_c, law_state, delay, i_a, i_b, theta_meas, omega_meas, task[_REF],
+                                                 task[_REF_DOT], ts, row)
+        else:
+            u_a, u_b, finite = cascade_pi_tick(pi_c, law_state, i_a, i_b, theta_meas, omega_meas, task[_REF],
+                                               task[_REF_DOT], ts, row)
+        if not finite:
+            return k
+        if n_delay:
+            at = int(task[_RING])
+            delayed_a, delayed_b = ring[at, 0], ring[at, 1]
+            ring[at, 0], ring[at, 1] = u_a, u_b
+            task[_RING] = (at + 1) % n_delay
+            u_a, u_b = delayed_a, delayed_b
+        task[_OUT_A], task[_OUT_B] = u_a, u_b
+        t_col[j] = t
+        truth[j, 0], truth[j, 1], truth[j, 2], truth[j, 3] = w, i_d, i_q, tau_load
+        truth[j, 4] = tau_scale * (psi_f + l_diff * i_d) * i_q
+
+        if modulating:
+            i_d, i_q, w, th = rk4_sample(i_d, i_q, w, th, plant[_UA], plant[_UB], tau_load, ts, n, *rk_c)
+            reason = trip_code(i_d, i_q, w, th, i_trip, omega_trip)
+        else:
+            at_start = trip_code(i_d, i_q, w, th, i_trip, omega_trip)
+            if short:
+                i_d, i_q, w, th = rk4_sample(i_d, i_q, w, th, 0.0, 0.0, tau_load, ts, n, *rk_c)
+            else:
+                w, th = coast_w, coast_th
+            reason = at_start if at_start else trip_code(i_d, i_q, w, th, i_trip, omega_trip)
+        plant[_STEPS] += 1.0
+        t_model = plant[_T0] + plant[_STEPS] * ts
+        if reason:
+            if plant[_TRIP] == 0.0:
+                plant[_TRIP] = reason
+            plant[_MOD], plant[_UA], plant[_UB] = 0.0, 0.0, 0.0
+            if reason == _NON_FINITE:
+                i_d = i_q = w = th = 0.0
+                plant[_T0], plant[_STEPS] = t_model, 0.0
+        plant[_I_D], plant[_I_Q], plant[_W], plant[_TH] = i_d, i_q, w, th
+        plant[_TAU_LOAD] = load_torque(*(load + (t_model, w)))
+        if frame_lost(mt, p_loss):
+            plant[_LOST] += 1.0
+        elif plant[_TRIP] == 0.0:
+            plant[_UA], plant[_UB], _ = limit_voltage(u_a, u_b, u_max, hexagon)
+            plant[_MOD] = 1.0
+    return k1
+
+
+class CompiledLoop:
+    """A run's ControlTask and Plant as `run_ticks`'s arrays: `load()` takes their state, `run(k0, k1)` runs a
+    chunk (True) or leaves the state as it was (False), `store()` gives the state back to the objects."""
+
+    def __init__(self, task: ControlTask, plant: Plant, chunk_ticks: int) -> None:
+        self.task, self.plant = task, plant
+        ts = self.ts = task.ts_s
+        controller = task.controller
+        self.law = _LAWS[type(controller)]
+        self.delay = controller.gains.delay_samples if self.law == BACKSTEPPING else 0
+        constants = controller.tick_constants(ts)
+        dummy = _dummy_constants()
+        self.bs_c, self.pi_c = (constants, dummy[1]) if self.law == BACKSTEPPING else (dummy[0], constants)
+        self.template = controller.signals.row()
+        self.setpoint = task.setpoint.kernel_args
+        self.prefilter_w = task.prefilter.bandwidth
+        self.prefilter_decay = task.prefilter.decay(ts)
+        self.load_args = plant.load.kernel_args
+        model, pars = plant.model, plant.pars
+        n = model._substeps_for(ts)
+        safe = plant.safe_state
+        self.plant_c = (n, float(pars.i_trip), float(pars.omega_m_trip), plant.inverter.u_max, plant.inverter._hexagon,
+                        model._tau_scale, model._psi_f, model._L_d_minus_L_q, rectifier_onset_speed(pars),
+                        SAFE_STATES.index(safe.kind), float(safe.asc_speed_threshold or 0.0), float(pars.n_p))
+        self.rk_c = (model._n_p, model._inv_L_d, model._inv_L_q, model._R_L_d, model._R_L_q, model._pLq_Ld,
+                     model._pLd_Lq, model._ppsi_Lq, model._kt_J, model._kr_J, model._B_J, model._inv_J)
+        self.sensor_c = plant.sensors.constants(pars.n_p)
+        cfg = plant.sensors.cfg
+        self.noise_std = (float(cfg.current_noise_std), float(cfg.speed_noise_std))
+        self.p_loss = float(plant.frame_loss.p)
+        n_delay = len(task._delay_line) if task._delay_line is not None else 0
+        self.ring = np.zeros((n_delay, 2))
+        self.t_col = np.zeros(chunk_ticks)
+        self.rows = np.empty((chunk_ticks, len(ALL_SIGNAL_NAMES)))
+        self.truth = np.empty((chunk_ticks, len(TRUTH_SIGNALS)))
+        self.law_state = self.task_state = self.plant_state = self.sensor_state = self.noise_kept = np.zeros(0)
+        self.mt = self.noise_mt = np.zeros(0, dtype=np.int64)
+
+    @staticmethod
+    def unsupported(task: ControlTask, plant: Plant) -> str:
+        """Why this run cannot use the compiled loop ("" when it can)."""
+        if type(task.controller) not in _LAWS:
+            return f"controller {task.controller_name!r} is not a built-in compiled law"
+        if plant.config.drift:
+            return "parameter drift ([plant.drift])"
+        if plant.hooks:
+            return "plant hooks"
+        if not hasattr(plant.load, "kernel_args"):
+            return f"a load profile with no kernel ({type(plant.load).__name__})"
+        if not hasattr(task.setpoint, "kernel_args"):
+            return f"a set-point profile with no kernel ({type(task.setpoint).__name__})"
+        if task.override_setpoint is not None:
+            return "a set-point override"
+        return ""
+
+    def load(self, u_alpha: float, u_beta: float) -> None:
+        """Take the state of the task, its controller and the plant (u_α, u_β: the last voltage the task gave)."""
+        task, plant, model = self.task, self.plant, self.plant.model
+        self.law_state = task.controller.tick_state()
+        prefilter = task.prefilter
+        self.task_state = np.array((prefilter.omega_m_ref, prefilter.omega_m_ref_dot, float(task._restart),
+                                    task.omega_sp, u_alpha, u_beta, 0.0))
+        if len(self.ring):
+            self.ring[:] = np.array(task._delay_line, dtype=float)
+        self.plant_state = np.array((model.i_d, model.i_q, model.omega_m, model.theta_e, model._t_0, model._steps,
+                                     plant.u_alpha, plant.u_beta, float(plant.modulating), plant.tau_load,
+                                     TRIP_REASONS.index(plant.tripped), plant.frame_loss.count), dtype=float)
+        self.sensor_state = np.array(plant.sensors.state, dtype=float)
+        self.noise_mt, self.noise_kept = plant.sensors.kernel_rng_state()
+        self.mt = plant.frame_loss.kernel_state()
+
+    def store(self) -> tuple[float, float]:
+        """Give the state back to the task, its controller and the plant; the last voltage the task gave."""
+        task, plant, model = self.task, self.plant, self.plant.model
+        task.controller.load_tick_state(self.law_state)
+        s = [float(v) for v in self.task_state]
+        task.prefilter.omega_m_ref, task.prefilter.omega_m_ref_dot = s[_REF], s[_REF_DOT]
+        task._restart = bool(s[_RESTART])
+        task.omega_sp = s[_SP]
+        if len(self.ring):
+            at = int(s[_RING])
+            line = task._delay_line
+            line.clear()
+            line.extend(tuple(float(v) for v in self.ring[(at + i) % len(self.ring)]) for i in range(len(self.ring)))
+        p = [float(v) for v in self.plant_state]
+        model.i_d, model.i_q, model.omega_m, model.theta_e = p[_I_D], p[_I_Q], p[_W], p[_TH]
+        model._t_0, model._steps = p[_T0], int(p[_STEPS])
+        model.t = model._t_0 + model._steps * self.ts
+        plant.u_alpha, plant.u_beta, plant.modulating = p[_UA], p[_UB], bool(p[_MOD])
+        plant.tau_load = p[_TAU_LOAD]
+        plant.tripped = TRIP_REASONS[int(p[_TRIP])]
+        plant.sensors.state = tuple(float(v) for v in self.sensor_state)
+        plant.sensors.load_kernel_rng_state(self.noise_mt, self.noise_kept)
+        plant.frame_loss.load_kernel_state(self.mt, int(p[_LOST]))
+        return s[_OUT_A], s[_OUT_B]
+
+    @property
+    def tripped(self) -> str:
+        """The plant's latched trip reason in the kernel's state ("" when none)."""
+        return TRIP_REASONS[int(self.plant_state[_TRIP])]
+
+    def run(self, k0: int, k1: int, trace) -> bool:
+        """Ticks k0 … k1 − 1 into `trace` (hil.results.trace.TraceBuffer.record_block): True; False when the kernel
+        stopped inside, the state then as before the call and nothing recorded."""
+        saved = [a.copy() for a in (self.law_state, self.task_state, self.ring, self.plant_state, self.sensor_state,
+                                    self.noise_mt, self.noise_kept, self.mt)]
+        m = k1 - k0
+        self.rows[:m] = self.template
+        try:
+            done = run_ticks(k0, k1, self.ts, self.law, self.bs_c, self.pi_c, self.delay, self.law_state,
+                             self.task_state, self.ring, self.setpoint, self.prefilter_w, self.prefilter_decay,
+                             self.load_args, self.plant_c, self.rk_c, self.plant_state, self.sensor_c,
+                             self.sensor_state, self.noise_std, self.noise_mt, self.noise_kept, self.mt, self.p_loss,
+                             self.t_col, self.rows, self.truth)
+        except CONTROL_FAULTS:  # raised inside a law (a zero division): the Python path raises it again, tick by tick
+            done = k0
+        if done < k1:
+            (self.law_state, self.task_state, self.ring, self.plant_state, self.sensor_state, self.noise_mt,
+             self.noise_kept, self.mt) = saved
+            return False
+        trace.record_block(k0, self.t_col[:m], self.rows[:m], self.truth[:m])
+        return True
+
+
+def _dummy_constants() -> tuple[tuple, tuple]:
+    """Constants of both built-in laws (default gains, the default machine): `run_ticks` takes both laws'
+    constants, of fixed types; the law it does not run gets these."""
+    global _DUMMY
+    if _DUMMY is None:
+        from hil.config.controllers import build_controller
+        from plant_emulator.params import default_pmsm
+
+        _DUMMY = tuple(build_controller(name, default_pmsm(), {}, 1e-3).tick_constants(1e-3)
+                       for name in ("backstepping", "cascade-pi"))
+    return _DUMMY
+
+
+_DUMMY: tuple[tuple, tuple] | None = None
+
+
+def warm_up_loop() -> None:
+    """Compile `run_ticks` (or load it from numba's cache) and seal it, once per process: a few ticks of each
+    built-in law on a throwaway scenario. Interpreted (NUMBA_DISABLE_JIT=1): nothing."""
+    global _warm
+    if _warm or JIT_DISABLED:
+        return
+    from hil.config.scenario import parse_scenario
+    from hil.results.trace import TraceBuffer
+
+    scenario = parse_scenario(_WARM_UP_SCENARIO, "<warm-up>")
+    for name in ("backstepping", "cascade-pi"):
+        loop = CompiledLoop(ControlTask(scenario, name), Plant(scenario.plant, scenario.run.seed,
+                                                               scenario.faults.frame_loss), 4)
+        loop.load(0.0, 0.0)
+        loop.run(0, 4, TraceBuffer(4, TRUTH_SIGNALS))
+    seal(run_ticks)
+    _warm = True

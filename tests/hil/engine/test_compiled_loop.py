@@ -1,0 +1,173 @@
+"""The compiled offline loop (hil.engine.sil_loop) is run_sil's Python path: every shipped scenario, both
+built-in controllers, a few hundred ticks in chunks of 128 (so chunk boundaries fall inside), the same trace
+floats and metrics either way; frame loss draws the same stream; a trip the kernel rides out is reported,
+one it cannot (the diode bridge) hands the chunk to the Python path; plug-ins and recorded runs keep the
+Python path."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import subprocess
+import sys
+from importlib import metadata
+
+import numpy as np
+import pytest
+
+from controllers.compiled import JIT_DISABLED
+from hil.config.scenario import load_scenario
+from hil.engine import sil
+from hil.engine.sil import run_sil
+from hil.engine.sil_loop import CompiledLoop
+from tests.hil.engine.test_compiled_equivalence import CONTROLLERS, ROOT, SCENARIOS, short_scenario
+
+pytestmark = pytest.mark.skipif(JIT_DISABLED, reason="NUMBA_DISABLE_JIT is set: run_sil takes the Python path")
+SPEED_STEP = ROOT / "scenarios" / "speed-step.toml"
+
+
+@pytest.fixture(autouse=True)
+def small_chunks(monkeypatch):
+    monkeypatch.setattr(sil, "CHUNK_TICKS", 128)
+
+
+def assert_same_run(compiled, python) -> None:
+    assert python.sil_path == "python"
+    assert compiled.traces.keys() == python.traces.keys()
+    for column, values in python.traces.items():
+        assert np.array_equal(np.asarray(compiled.traces[column]), np.asarray(values), equal_nan=True), column
+    assert compiled.metrics.keys() == python.metrics.keys()
+    for key, value in python.metrics.items():
+        other = compiled.metrics[key]
+        if isinstance(value, float) and isinstance(other, float) and not (math.isnan(value) and math.isnan(other)):
+            assert other == pytest.approx(value, rel=1e-9, abs=0.0), key
+        else:
+            assert other == value or (value != value and other != other), key
+
+
+@pytest.mark.parametrize("controller", CONTROLLERS)
+@pytest.mark.parametrize("name", SCENARIOS)
+def test_every_shipped_scenario_gives_the_same_run_compiled(name, controller):
+    scenario = short_scenario(name)
+    compiled = run_sil(scenario, controller, compiled=True)
+    assert compiled.sil_path == "compiled", compiled.python_reason
+    assert_same_run(compiled, run_sil(scenario, controller, compiled=False))
+
+
+@pytest.mark.parametrize("controller", CONTROLLERS)
+@pytest.mark.parametrize("sensors", [
+    {"plant.sensors.speed_noise_std": 0.5},
+    {"plant.sensors.current_noise_std": 0.05, "plant.sensors.current_lsb": 0.01, "plant.sensors.speed_noise_std": 0.1,
+     "plant.sensors.current_offset_a": 0.02, "plant.sensors.encoder_counts": 2048,
+     "plant.sensors.speed_source": "encoder", "faults.frame_loss": 0.02},
+], ids=["speed-noise", "every-sensor-effect"])
+def test_sensor_noise_draws_the_same_stream_compiled(controller, sensors):
+    scenario = load_scenario(SPEED_STEP, {"run.duration": 0.4, **sensors})
+    compiled = run_sil(scenario, controller, compiled=True)
+    assert compiled.sil_path == "compiled", compiled.python_reason
+    assert_same_run(compiled, run_sil(scenario, controller, compiled=False))
+
+
+def test_frame_loss_loses_the_same_periods_compiled():
+    scenario = short_scenario("frame-loss.toml")
+    compiled = run_sil(scenario, compiled=True)
+    assert compiled.sil_path == "compiled" and compiled.metrics["frames_lost"] > 20
+    assert compiled.metrics["frames_lost"] == run_sil(scenario, compiled=False).metrics["frames_lost"]
+
+
+@pytest.mark.parametrize("controller", CONTROLLERS)
+@pytest.mark.parametrize("overrides, path", [
+    ({"machine.deviation.J": 0.05}, None),
+    ({"machine.deviation.J": 0.05, "faults.frame_loss": 0.05}, None),
+    ({"machine.deviation.J": 0.05, "plant.safe_state": "asc"}, "compiled"),  # ASC: the kernel rides the trip out
+], ids=["J-0.05", "J-0.05-frame-loss", "J-0.05-asc"])
+def test_a_tripping_machine_gives_the_same_run_compiled(controller, overrides, path):
+    scenario = load_scenario(SPEED_STEP, {"run.duration": 0.6, **overrides})
+    compiled = run_sil(scenario, controller, compiled=True)
+    python = run_sil(scenario, controller, compiled=False)
+    assert_same_run(compiled, python)
+    if path is not None:
+        assert compiled.sil_path == path
+    if controller == "backstepping":
+        assert python.metrics["faults"] == ["plant trip: over_current"]
+        if path is None:  # pulse inhibit with current flowing: the diode bridge's chunks run on the Python path
+            assert compiled.sil_path in ("python", "compiled+python")
+
+
+def test_a_law_going_non_finite_gives_the_same_fault_and_run_compiled():
+    """k1 = 1e12 drives the backstepping law to NaN at 0.136 s (tests/hil/commands/test_simulate.py): the kernel
+    leaves that chunk to the Python face, which latches the fault; the motor then coasts to an over-speed trip."""
+    scenario = load_scenario(SPEED_STEP, {"controller.backstepping.k1": 1e12, "run.duration": 1.5})
+    compiled = run_sil(scenario, compiled=True)
+    python = run_sil(scenario, compiled=False)
+    assert_same_run(compiled, python)
+    assert compiled.metrics["faults"][0].startswith("t=0.1360 s: controller fault: u_alpha = nan")
+
+
+def test_a_controller_fault_inside_the_kernel_is_raised_by_the_python_face(monkeypatch):
+    """A non-finite law state: the kernel leaves the chunk untouched, the face raises the fault with its message."""
+    load = CompiledLoop.load
+
+    def poisoned(self, u_alpha, u_beta):
+        load(self, u_alpha, u_beta)
+        self.law_state[1] = math.nan  # θhat_1
+
+    monkeypatch.setattr(CompiledLoop, "load", poisoned)
+    result = run_sil(load_scenario(SPEED_STEP, {"run.duration": 0.3}), compiled=True)
+    assert result.sil_path == "python"
+    assert len(result.metrics["faults"]) == 1 and result.metrics["faults"][0].startswith("t=0.0000 s:")
+    assert "theta_hat_1" in result.metrics["faults"][0] or "u_alpha" in result.metrics["faults"][0]
+
+
+def test_on_chunk_and_a_streamed_trace_work_compiled(tmp_path):
+    scenario = load_scenario(SPEED_STEP, {"run.duration": 0.5})
+    seen: list[int] = []
+    streamed = run_sil(scenario, on_chunk=seen.append, trace_path=tmp_path / "trace.arrows", compiled=True)
+    assert streamed.sil_path == "compiled"
+    assert seen == [128, 256, 384, 500]
+    assert_same_run(streamed, run_sil(scenario, compiled=False))
+
+
+def test_plug_ins_keep_the_python_path():
+    try:
+        metadata.version("pmsm-bench-example-law")
+    except metadata.PackageNotFoundError:
+        pytest.skip("the example plug-in is not installed (.ci/setup installs it)")
+    scenario = load_scenario(SPEED_STEP, {"run.duration": 0.05})
+    plug_in = run_sil(scenario, "active-damping-pi")
+    assert plug_in.sil_path == "python" and "not a built-in compiled law" in plug_in.python_reason
+
+
+def test_a_recorder_keeps_the_python_path():
+    class Recorder:
+        rows = 0
+
+        def record_controller(self, t, values):
+            self.rows += 1
+
+        def record_plant(self, t, row):
+            pass
+
+    recorder = Recorder()
+    result = run_sil(load_scenario(SPEED_STEP, {"run.duration": 0.05}), recorder=recorder)
+    assert result.sil_path == "python" and recorder.rows == 50
+
+
+def test_the_loop_kernel_interpreted_gives_the_same_floats():
+    """NUMBA_DISABLE_JIT=1: run_ticks is plain Python, and still the compiled run's floats."""
+    code = ("import json, sys\n"
+            "sys.path.insert(0, sys.argv[1])\n"
+            "from hil.engine import sil\n"
+            "from tests.hil.engine.test_compiled_equivalence import short_scenario\n"
+            "sil.CHUNK_TICKS = 128\n"
+            "r = sil.run_sil(short_scenario('frame-loss.toml'), compiled=True)\n"
+            "print(json.dumps({'path': r.sil_path, 'traces': {c: [float(v) for v in r.traces[c]] for c in r.traces}}))\n")
+    env = {**os.environ, "NUMBA_DISABLE_JIT": "1", "PYTHONPATH": str(ROOT)}
+    done = subprocess.run([sys.executable, "-c", code, str(ROOT)], env=env, capture_output=True, text=True,
+                          check=True, timeout=600)
+    interpreted = json.loads(done.stdout)
+    assert interpreted["path"] == "compiled"
+    compiled = run_sil(short_scenario("frame-loss.toml"), compiled=True)
+    for column, values in interpreted["traces"].items():
+        assert np.array_equal(np.asarray(compiled.traces[column]), np.asarray(values), equal_nan=True), column
