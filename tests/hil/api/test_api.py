@@ -21,7 +21,9 @@ from tests.support import notebook_viewer
 
 ROOT = Path(__file__).resolve().parents[3]
 #: what differs between two runs of the same scenario: the speed of this machine, and where the files went
-RUN_SPECIFIC = ("sim_s_per_cpu_s", "recording")
+#: what differs between two runs of the same cell: speed, where it recorded, which SIL path ran (a recorded run
+#: steps on the Python path, an unrecorded one in the compiled loop: bit-identical numbers)
+RUN_SPECIFIC = ("sim_s_per_cpu_s", "recording", "sil_path")
 
 
 def _cli(*args: str, cwd: Path = ROOT) -> subprocess.CompletedProcess:
@@ -71,6 +73,7 @@ def test_an_in_memory_run_writes_nothing_and_has_the_same_numbers(cli_run, tmp_p
     assert result.report["trace"] is None and result.report["recording"] is None
     expected = _without_run_specifics(cli_report) | {"trace": None}
     assert _without_run_specifics(result.report) == expected
+    assert (result.report["sil_path"], cli_report["sil_path"]) == ("compiled", "python")  # the same numbers both ways
     assert result.passed is cli_report["passed"]
     assert result.trace.equals(hil.open_run(cli_out).trace())
     assert result.trace.num_rows == 500 and np.allclose(np.diff(result.trace["t"].to_numpy()), 0.001)
