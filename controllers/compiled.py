@@ -139,6 +139,12 @@ def surely_within(x: float, y: float, r: float) -> bool:
     return bound >= _DBL_MIN and x * x + y * y < bound
 
 
+#: whether kernels ask `surely_within` before an exact hypot (``WITHIN_SHORTCUT and surely_within(…)``, a constant
+#: numba folds): compiled, the test saves ≈ 60 ns a decision; interpreted, hypot is math.hypot (one C call,
+#: ≈ 0.1 µs) and the test's own Python call (≈ 0.2 µs) would cost more than it saves. Same decisions either way.
+WITHIN_SHORTCUT = not JIT_DISABLED
+
+
 def _remainder(x: float, y: float) -> float:
     """IEEE remainder x − n y, n the integer nearest x / y (ties to even), exact: CPython's
     ``math.remainder`` algorithm step by step (``%`` on non-negative floats is C ``fmod``)."""

@@ -57,8 +57,9 @@ class SpeedPrefilter:
         return self._decay
 
     def step(self, setpoint: float, dt: float) -> tuple[float, float]:
-        self.omega_m_ref, self.omega_m_ref_dot = prefilter_step(self.omega_m_ref, self.omega_m_ref_dot, float(setpoint),
-                                                                self.bandwidth, self.decay(dt), dt)
+        decay = self._decay if dt == self._dt else self.decay(dt)
+        self.omega_m_ref, self.omega_m_ref_dot = prefilter_step(self.omega_m_ref, self.omega_m_ref_dot, setpoint,
+                                                                self.bandwidth, decay, dt)
         return self.omega_m_ref, self.omega_m_ref_dot
 
 

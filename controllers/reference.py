@@ -8,22 +8,57 @@ hil.engine.sil_loop); ``kernel_args`` is the profile as its (kind, a, b, c, d, t
 
 from __future__ import annotations
 
+import bisect
 import functools
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
-from controllers.compiled import kernel
+from controllers.compiled import JIT_DISABLED, kernel
 
 #: `setpoint_value`'s kinds
 STEP, RAMP, SINE, TABLE = range(4)
+
+
+def _table(values) -> np.ndarray | tuple[float, ...]:
+    """A table column as `setpoint_value` takes it: a float array compiled, a tuple of floats interpreted (indexing a
+    tuple from Python costs a fraction of indexing an array)."""
+    return tuple(float(v) for v in values) if JIT_DISABLED else np.array(values, dtype=float)
+
+
+def _bisect_right(a, x: float) -> int:
+    """bisect.bisect_right(a, x): the index after the last entry ≤ x of the ascending sequence a."""
+    lo, hi = 0, len(a)
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if x < a[mid]:
+            hi = mid
+        else:
+            lo = mid + 1
+    return lo
+
+
+#: bisect_right(a, x): bisect.bisect_right itself when interpreted, its algorithm compiled otherwise
+bisect_right = bisect.bisect_right if JIT_DISABLED else kernel(_bisect_right)
 #: the (times, speeds) of a profile that is not a table
-_NO_TABLE = (np.zeros(0), np.zeros(0))
+_NO_TABLE = (_table(()), _table(()))
+
+
+class KernelSetpoint:
+    """What every profile shares: ``value``, the kernel with the profile's ``kernel_args`` bound."""
+
+    kernel_args: tuple
+
+    @functools.cached_property
+    def value(self) -> Callable[[float], float]:
+        """value(t_s [s]) -> ω_sp [rad/s] (`setpoint_value`), one call on the control task's hot path."""
+        return functools.partial(setpoint_value, self.kernel_args)
 
 
 @dataclass(frozen=True)
-class StepSetpoint:
+class StepSetpoint(KernelSetpoint):
     """ω_sp(t) = initial for t < t_step, final afterwards."""
 
     t_step: float
@@ -34,16 +69,13 @@ class StepSetpoint:
     def kernel_args(self) -> tuple:
         return (STEP, float(self.t_step), float(self.initial), float(self.final), 0.0, *_NO_TABLE)
 
-    def value(self, t_s: float) -> float:
-        return setpoint_value(*self.kernel_args, t_s)
-
     def events(self) -> tuple[tuple[float, float, float], ...]:
         """(time, value before, value after) of each abrupt change."""
         return ((self.t_step, self.initial, self.final),)
 
 
 @dataclass(frozen=True)
-class RampSetpoint:
+class RampSetpoint(KernelSetpoint):
     """ω_sp rises linearly from `initial` at t_start to `final` at t_end, constant outside."""
 
     t_start: float
@@ -55,15 +87,12 @@ class RampSetpoint:
     def kernel_args(self) -> tuple:
         return (RAMP, float(self.t_start), float(self.t_end), float(self.initial), float(self.final), *_NO_TABLE)
 
-    def value(self, t_s: float) -> float:
-        return setpoint_value(*self.kernel_args, t_s)
-
     def events(self) -> tuple[tuple[float, float, float], ...]:
         return ((self.t_start, self.initial, self.final),)
 
 
 @dataclass(frozen=True)
-class SineSetpoint:
+class SineSetpoint(KernelSetpoint):
     """ω_sp(t) = offset + amplitude · sin(2π f t) for t ≥ t_start, offset before."""
 
     offset: float
@@ -76,15 +105,12 @@ class SineSetpoint:
         return (SINE, float(self.offset), float(self.amplitude), float(self.frequency_hz), float(self.t_start),
                 *_NO_TABLE)
 
-    def value(self, t_s: float) -> float:
-        return setpoint_value(*self.kernel_args, t_s)
-
     def events(self) -> tuple[tuple[float, float, float], ...]:
         return ()
 
 
 @dataclass(frozen=True)
-class TableSetpoint:
+class TableSetpoint(KernelSetpoint):
     """Piecewise-constant table: ω_sp(t) = speeds[i] for times[i] ≤ t < times[i+1] (speeds[0] before times[0])."""
 
     times: tuple[float, ...]
@@ -92,10 +118,7 @@ class TableSetpoint:
 
     @functools.cached_property
     def kernel_args(self) -> tuple:
-        return (TABLE, 0.0, 0.0, 0.0, 0.0, np.array(self.times, dtype=float), np.array(self.speeds, dtype=float))
-
-    def value(self, t_s: float) -> float:
-        return setpoint_value(*self.kernel_args, t_s)
+        return (TABLE, 0.0, 0.0, 0.0, 0.0, _table(self.times), _table(self.speeds))
 
     def events(self) -> tuple[tuple[float, float, float], ...]:
         return tuple(
@@ -107,15 +130,15 @@ Setpoint = StepSetpoint | RampSetpoint | SineSetpoint | TableSetpoint
 
 
 @kernel
-def setpoint_value(kind: int, a: float, b: float, c: float, d: float, times: np.ndarray, speeds: np.ndarray,
-                   t_s: float) -> float:
-    """ω_sp(t_s) [rad/s] of the profile `kind` with its `kernel_args`:
+def setpoint_value(profile: tuple, t_s: float) -> float:
+    """ω_sp(t_s) [rad/s] of the profile whose `kernel_args` are (kind, a, b, c, d, times, speeds):
 
     STEP (t_step, initial, final)            final for t ≥ t_step, else initial
     RAMP (t_0, t_1, initial, final)          initial for t ≤ t_0, final for t ≥ t_1, linear between
     SINE (offset, A, f, t_0)                 offset + A sin(2π f (t − t_0)) for t ≥ t_0, else offset
     TABLE (times, speeds)                    speeds[i] for times[i] ≤ t < times[i+1], speeds[0] before times[0]
     """
+    kind, a, b, c, d, times, speeds = profile
     if kind == STEP:
         return c if t_s >= a else b
     if kind == RAMP:
@@ -128,20 +151,19 @@ def setpoint_value(kind: int, a: float, b: float, c: float, d: float, times: np.
         if t_s < d:
             return a
         return a + b * math.sin(2.0 * math.pi * c * (t_s - d))
-    i = np.searchsorted(times, t_s, side="right") - 1
+    i = bisect_right(times, t_s) - 1
     return float(speeds[max(i, 0)])
 
 
 @kernel
-def setpoint_values(kind: int, a: float, b: float, c: float, d: float, times: np.ndarray, speeds: np.ndarray,
-                    t_s: np.ndarray) -> np.ndarray:
+def setpoint_values(profile: tuple, t_s: np.ndarray) -> np.ndarray:
     """`setpoint_value` at every time of `t_s` (NaN where it is not finite): a whole column in one call."""
     out = np.empty(t_s.shape[0])
     for k in range(t_s.shape[0]):
-        out[k] = setpoint_value(kind, a, b, c, d, times, speeds, t_s[k]) if math.isfinite(t_s[k]) else math.nan
+        out[k] = setpoint_value(profile, t_s[k]) if math.isfinite(t_s[k]) else math.nan
     return out
 
 
 def setpoint_column(setpoint: Setpoint, t_s: np.ndarray) -> np.ndarray:
     """ω_sp at the times t_s [rad/s] (NaN where a time is not finite), one kernel call (`setpoint_values`)."""
-    return setpoint_values(*setpoint.kernel_args, np.ascontiguousarray(t_s, dtype=float))
+    return setpoint_values(setpoint.kernel_args, np.ascontiguousarray(t_s, dtype=float))

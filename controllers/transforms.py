@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 
-from controllers.compiled import hypot, kernel, surely_within
+from controllers.compiled import WITHIN_SHORTCUT, hypot, kernel, surely_within
 
 _SQRT3 = math.sqrt(3.0)
 _INV_SQRT3 = 1.0 / _SQRT3
@@ -67,7 +67,7 @@ def limit_voltage_d_first(u_d: float, u_q: float, u_max: float) -> tuple[float, 
     limit, which raises the back-EMF and costs speed (docs/controller.md §4).  For the linear
     modulation range of a two-level inverter, u_max = u_dc/√3.  Returns (u_d', u_q', saturated).
     """
-    if surely_within(u_d, u_q, u_max) or hypot(u_d, u_q) <= u_max:
+    if (WITHIN_SHORTCUT and surely_within(u_d, u_q, u_max)) or hypot(u_d, u_q) <= u_max:
         return u_d, u_q, False
     u_d = max(-u_max, min(u_max, u_d))
     return u_d, math.copysign(min(abs(u_q), math.sqrt(max(0.0, u_max * u_max - u_d * u_d))), u_q), True

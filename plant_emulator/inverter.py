@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 
-from controllers.compiled import fmod, hypot, kernel, surely_within
+from controllers.compiled import WITHIN_SHORTCUT, fmod, hypot, kernel, surely_within
 
 _SQRT3 = math.sqrt(3.0)
 _SECTOR = math.pi / 3.0
@@ -45,13 +45,13 @@ class Inverter:
     def apply(self, u_alpha: float, u_beta: float) -> tuple[float, float]:
         """The applied αβ voltage [V] (`limit_voltage`); sets ``saturated`` when the command was scaled down."""
         u_alpha, u_beta, status = limit_voltage(u_alpha, u_beta, self.u_max, self._hexagon)
-        if status == NON_FINITE:
-            self.nonfinite_count += 1
+        if status == IN_RANGE:
             self.saturated = False
         elif status == SATURATED:
             self.saturated = True
             self.saturated_count += 1
         else:
+            self.nonfinite_count += 1
             self.saturated = False
         return u_alpha, u_beta
 
@@ -77,7 +77,7 @@ def limit_voltage(u_alpha: float, u_beta: float, u_max: float, hexagon: bool) ->
     """(u_α, u_β, status) applied for the command: 0 V for a non-finite one (NON_FINITE), the command inside
     the limit (IN_RANGE), else scaled radially onto it (SATURATED). Every limit is ≥ u_max (the hexagon's
     inscribed circle): a command surely within u_max is in range without its exact magnitude."""
-    if surely_within(u_alpha, u_beta, u_max):
+    if WITHIN_SHORTCUT and surely_within(u_alpha, u_beta, u_max):
         return u_alpha, u_beta, IN_RANGE
     magnitude = hypot(u_alpha, u_beta)
     if not math.isfinite(magnitude):

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import functools
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 from controllers.compiled import kernel
@@ -22,8 +23,19 @@ from controllers.compiled import kernel
 CONSTANT, STEP, RAMP, SPEED_PROPORTIONAL, PERIODIC = range(5)
 
 
+class KernelLoad:
+    """What every profile shares: ``torque``, the kernel with the profile's ``kernel_args`` bound."""
+
+    kernel_args: tuple[int, float, float, float, float]
+
+    @functools.cached_property
+    def torque(self) -> Callable[[float, float], float]:
+        """torque(t [s], ω_m [rad/s]) -> τ_load [N·m] (`load_torque`), one call on the plant's hot path."""
+        return functools.partial(load_torque, self.kernel_args)
+
+
 @dataclass(frozen=True)
-class ConstantLoad:
+class ConstantLoad(KernelLoad):
     """τ_load = tau_load."""
 
     tau_load: float = 0.0
@@ -32,15 +44,12 @@ class ConstantLoad:
     def kernel_args(self) -> tuple[int, float, float, float, float]:
         return CONSTANT, float(self.tau_load), 0.0, 0.0, 0.0
 
-    def torque(self, t: float, omega_m: float) -> float:
-        return load_torque(*self.kernel_args, t, omega_m)
-
     def event_times(self) -> tuple[float, ...]:
         return ()
 
 
 @dataclass(frozen=True)
-class StepLoad:
+class StepLoad(KernelLoad):
     """τ_load = tau_before for t < t_step, tau_after from t_step on (a step of zero size is no load event)."""
 
     t_step: float
@@ -51,15 +60,12 @@ class StepLoad:
     def kernel_args(self) -> tuple[int, float, float, float, float]:
         return STEP, float(self.t_step), float(self.tau_after), float(self.tau_before), 0.0
 
-    def torque(self, t: float, omega_m: float) -> float:
-        return load_torque(*self.kernel_args, t, omega_m)
-
     def event_times(self) -> tuple[float, ...]:
         return (self.t_step,) if self.tau_after != self.tau_before else ()
 
 
 @dataclass(frozen=True)
-class RampLoad:
+class RampLoad(KernelLoad):
     """τ_load = tau_start + slope · (t − t_start) from t_start on (slope in N·m/s), clipped to |τ_load| ≤ tau_limit."""
 
     slope: float
@@ -71,15 +77,12 @@ class RampLoad:
     def kernel_args(self) -> tuple[int, float, float, float, float]:
         return RAMP, float(self.slope), float(self.t_start), float(self.tau_start), float(self.tau_limit)
 
-    def torque(self, t: float, omega_m: float) -> float:
-        return load_torque(*self.kernel_args, t, omega_m)
-
     def event_times(self) -> tuple[float, ...]:
         return ()
 
 
 @dataclass(frozen=True)
-class SpeedProportionalLoad:
+class SpeedProportionalLoad(KernelLoad):
     """τ_load = tau_offset + coefficient · ω_m (coefficient in N·m·s/rad; a viscous load)."""
 
     coefficient: float
@@ -89,15 +92,12 @@ class SpeedProportionalLoad:
     def kernel_args(self) -> tuple[int, float, float, float, float]:
         return SPEED_PROPORTIONAL, float(self.coefficient), float(self.tau_offset), 0.0, 0.0
 
-    def torque(self, t: float, omega_m: float) -> float:
-        return load_torque(*self.kernel_args, t, omega_m)
-
     def event_times(self) -> tuple[float, ...]:
         return ()
 
 
 @dataclass(frozen=True)
-class PeriodicLoad:
+class PeriodicLoad(KernelLoad):
     """τ_load = tau_offset + amplitude · sin(2π frequency_hz (t − t_start)) from t_start on, tau_offset before
     (a reciprocating compressor, a cam, an unbalanced crank)."""
 
@@ -110,9 +110,6 @@ class PeriodicLoad:
     def kernel_args(self) -> tuple[int, float, float, float, float]:
         return PERIODIC, float(self.amplitude), float(self.frequency_hz), float(self.tau_offset), float(self.t_start)
 
-    def torque(self, t: float, omega_m: float) -> float:
-        return load_torque(*self.kernel_args, t, omega_m)
-
     def event_times(self) -> tuple[float, ...]:
         return ()
 
@@ -121,8 +118,8 @@ LoadProfile = ConstantLoad | StepLoad | RampLoad | SpeedProportionalLoad | Perio
 
 
 @kernel
-def load_torque(kind: int, a: float, b: float, c: float, d: float, t: float, omega_m: float) -> float:
-    """τ_load(t, ω_m) [N·m] of the profile `kind` with its `kernel_args` (a, b, c, d):
+def load_torque(profile: tuple[int, float, float, float, float], t: float, omega_m: float) -> float:
+    """τ_load(t, ω_m) [N·m] of the profile whose `kernel_args` are (kind, a, b, c, d):
 
     CONSTANT (τ)                      τ
     STEP (t_step, τ_after, τ_before)  τ_after for t ≥ t_step, else τ_before
@@ -130,6 +127,7 @@ def load_torque(kind: int, a: float, b: float, c: float, d: float, t: float, ome
     SPEED_PROPORTIONAL (k, τ_0)       τ_0 + k ω_m
     PERIODIC (A, f, τ_0, t_0)         τ_0 + A sin(2π f (t − t_0)) for t ≥ t_0, else τ_0
     """
+    kind, a, b, c, d = profile
     if kind == CONSTANT:
         return a
     if kind == STEP:

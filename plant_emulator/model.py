@@ -24,7 +24,7 @@ from __future__ import annotations
 import math
 from math import cos, sin
 
-from controllers.compiled import hypot, kernel, remainder, surely_within
+from controllers.compiled import WITHIN_SHORTCUT, hypot, kernel, remainder, surely_within
 from plant_emulator.dq_coefficients import dq_coefficients
 from plant_emulator.off_state import DiodeBridge, SafeState
 from plant_emulator.params import PmsmPars
@@ -125,12 +125,14 @@ class PmsmModel:
         if safe_state.short_circuits(self.omega_m):
             self.step(0.0, 0.0, tau_load, dt)
         else:
-            self.diodes.advance(self, tau_load, dt, self._substeps_for(dt))
+            n = self._n_cached if dt == self._dt_cached else self._substeps_for(dt)
+            self.diodes.advance(self, tau_load, dt, n)
 
     def step(self, u_alpha: float, u_beta: float, tau_load: float, dt: float) -> None:
         """Integrate the state over dt [s] with u_αβ [V] and τ_load [N·m] held (classic RK4, `rk4_sample`)."""
+        n = self._n_cached if dt == self._dt_cached else self._substeps_for(dt)
         self.i_d, self.i_q, self.omega_m, self.theta_e = rk4_sample(
-            self.i_d, self.i_q, self.omega_m, self.theta_e, u_alpha, u_beta, tau_load, dt, self._substeps_for(dt),
+            self.i_d, self.i_q, self.omega_m, self.theta_e, u_alpha, u_beta, tau_load, dt, n,
             self._n_p, self._inv_L_d, self._inv_L_q, self._R_L_d, self._R_L_q, self._pLq_Ld, self._pLd_Lq,
             self._ppsi_Lq, self._kt_J, self._kr_J, self._B_J, self._inv_J)
         self._advance_clock(dt)
@@ -205,14 +207,14 @@ def trip_code(i_d: float, i_q: float, omega_m: float, theta_e: float, i_trip: fl
     """The protection that fires on a state, as an index of TRIP_REASONS: 1 non-finite state, 2 |i_dq| > i_trip,
     3 |ω_m| > omega_m_trip, 0 none (checked in that order). A current surely within i_trip (finite, then) needs
     no exact |i_dq|."""
-    if not (math.isfinite(omega_m) and math.isfinite(theta_e)):
-        return 1
-    if not surely_within(i_d, i_q, i_trip):
+    if WITHIN_SHORTCUT and surely_within(i_d, i_q, i_trip):
+        i_abs = 0.0  # finite and within the trip: its exact value does not matter
+    else:
         i_abs = hypot(i_d, i_q)
-        if not math.isfinite(i_abs):
-            return 1
-        if i_abs > i_trip:
-            return 2
+    if not (math.isfinite(i_abs) and math.isfinite(omega_m) and math.isfinite(theta_e)):
+        return 1
+    if i_abs > i_trip:
+        return 2
     if abs(omega_m) > omega_m_trip:
         return 3
     return 0

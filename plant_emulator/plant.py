@@ -156,7 +156,7 @@ class Plant:
             self.release()
             if reason == "non_finite":
                 model.reset(theta_e=0.0, t=model.t)
-        self.tau_load = float(self._torque(model.t, model.omega_m))  # a float always: the kernels' one signature
+        self.tau_load = self._torque(model.t, model.omega_m)  # a float: kernel_args are floats
         return reason
 
     def clear_trip(self) -> None:

@@ -74,13 +74,19 @@ class SensorCfg:
 class SensorModel:
     """``measure(model) -> (i_a, i_b, theta_e, omega_m)`` as the controller sees them.
 
-    `state` is the encoder speed's memory (primed 0/1, θ_e,k−1, t_k−1, ω_k−1) as `sample_sensors` takes it.
+    `state` is the encoder speed's memory (primed 0/1, θ_e,k−1, t_k−1, ω_k−1) and `constants` the configuration
+    (offsets, lsb, encoder counts, encoder speed, current noise, speed noise) as `sample_sensors` takes them.
     """
 
     def __init__(self, cfg: SensorCfg, seed: int = 0) -> None:
         self.cfg = cfg
         self._rng = random.Random(seed)
         self.state = (0.0, 0.0, 0.0, 0.0)
+        self._current_std = float(cfg.current_noise_std)
+        self._speed_std = float(cfg.speed_noise_std)
+        self.constants = (float(cfg.current_offset_a), float(cfg.current_offset_b), float(cfg.current_lsb),
+                          float(cfg.encoder_counts), cfg.speed_source == "encoder", bool(cfg.current_noise_std),
+                          bool(cfg.speed_noise_std))
 
     def kernel_rng_state(self) -> tuple[np.ndarray, np.ndarray]:
         """The noise stream's state for plant_emulator.mt19937's kernels: (words and position, gauss pair)."""
@@ -90,13 +96,6 @@ class SensorModel:
         """Continue the noise stream from a kernel's state."""
         load_state(self._rng, words, gauss)
 
-    def constants(self, n_p: int) -> tuple[float, float, float, float, bool]:
-        """`sample_sensors`'s constants for a machine of n_p pole pairs: offsets, lsb, q_θ (0: ideal), encoder speed."""
-        cfg = self.cfg
-        q_theta = _TAU * n_p / cfg.encoder_counts if cfg.encoder_counts else 0.0
-        return (float(cfg.current_offset_a), float(cfg.current_offset_b), float(cfg.current_lsb), q_theta,
-                cfg.speed_source == "encoder")
-
     def reset(self, seed: int) -> None:
         """Restart the noise sequence and the speed estimator."""
         self._rng = random.Random(seed)
@@ -104,20 +103,16 @@ class SensorModel:
 
     def measure(self, model: PmsmModel) -> tuple[float, float, float, float]:
         """Sample the machine: phase currents [A], electrical angle [rad], mechanical speed [rad/s]."""
-        cfg = self.cfg
-        gauss = self._rng.gauss
         noise_a = noise_b = noise_w = 0.0
-        if cfg.current_noise_std:
-            noise_a = gauss(0.0, cfg.current_noise_std)
-            noise_b = gauss(0.0, cfg.current_noise_std)
-        if cfg.speed_noise_std:
-            noise_w = gauss(0.0, cfg.speed_noise_std)
-        n_p = model.pars.n_p
-        out = sample_sensors(model.i_d, model.i_q, model.theta_e, model.omega_m, model.t, float(n_p),
-                             *self.constants(n_p), bool(cfg.current_noise_std), noise_a, noise_b,
-                             bool(cfg.speed_noise_std), noise_w, *self.state)
-        self.state = out[4:]
-        return out[0], out[1], out[2], out[3]
+        if self._current_std:
+            noise_a = self._rng.gauss(0.0, self._current_std)
+            noise_b = self._rng.gauss(0.0, self._current_std)
+        if self._speed_std:
+            noise_w = self._rng.gauss(0.0, self._speed_std)
+        i_a, i_b, theta_e, omega_m, self.state = sample_sensors(self.constants, model.pars.n_p, model.i_d, model.i_q,
+                                                                model.theta_e, model.omega_m, model.t, noise_a,
+                                                                noise_b, noise_w, self.state)
+        return i_a, i_b, theta_e, omega_m
 
 
 @kernel
@@ -131,13 +126,14 @@ def round_half_even(x: float) -> float:
 
 
 @kernel
-def sample_sensors(i_d: float, i_q: float, theta_e: float, omega_m: float, t: float, n_p: float,
-                   offset_a: float, offset_b: float, lsb: float, q_theta: float, encoder_speed: bool,
-                   current_noise: bool, noise_a: float, noise_b: float, speed_noise: bool, noise_w: float,
-                   primed: float, theta_prev: float, t_prev: float, omega_prev: float):
+def sample_sensors(constants: tuple, n_p: int, i_d: float, i_q: float, theta_e: float, omega_m: float, t: float,
+                   noise_a: float, noise_b: float, noise_w: float,
+                   memory: tuple[float, float, float, float]):
     """One sample of the module docstring's equations, with the noise draws given: (i_a, i_b, θ_e, ω_m) measured,
-    then the encoder speed's next memory (primed, θ_e,k−1, t_k−1, ω_k−1). Phase currents: inverse Park, then
-    the amplitude-invariant inverse Clarke (PmsmModel.phase_currents); q_theta = 0: an ideal angle."""
+    then the encoder speed's next memory (primed, θ_e,k−1, t_k−1, ω_k−1), for a machine of n_p pole pairs.
+    `constants` are SensorModel.constants. Phase currents: inverse Park, then the amplitude-invariant inverse
+    Clarke (PmsmModel.phase_currents); the angle in steps q_θ = 2π n_p / counts (counts = 0: an ideal angle)."""
+    offset_a, offset_b, lsb, counts, encoder_speed, current_noise, speed_noise = constants
     c = math.cos(theta_e)
     s = math.sin(theta_e)
     i_alpha = i_d * c - i_q * s
@@ -150,17 +146,17 @@ def sample_sensors(i_d: float, i_q: float, theta_e: float, omega_m: float, t: fl
     if lsb:
         i_a = lsb * round_half_even(i_a / lsb)
         i_b = lsb * round_half_even(i_b / lsb)
-    if q_theta:
+    if counts:
+        q_theta = _TAU * n_p / counts
         theta_e = q_theta * math.floor(theta_e / q_theta)
     if encoder_speed:
+        primed, theta_prev, t_prev, omega_prev = memory
         dt = t - t_prev
         if primed and not dt > 0.0:
-            omega_m_meas = omega_prev  # a repeated sample: the last estimate, the memory kept
+            omega_m = omega_prev  # a repeated sample: the last estimate, the memory kept
         else:
-            omega_m_meas = remainder(theta_e - theta_prev, _TAU) / (n_p * dt) if primed else omega_m
-            primed, theta_prev, t_prev, omega_prev = 1.0, theta_e, t, omega_m_meas
-    else:
-        omega_m_meas = omega_m
+            omega_m = remainder(theta_e - theta_prev, _TAU) / (n_p * dt) if primed else omega_m
+            memory = (1.0, theta_e, t, omega_m)
     if speed_noise:
-        omega_m_meas += noise_w
-    return i_a, i_b, theta_e, omega_m_meas, primed, theta_prev, t_prev, omega_prev
+        omega_m += noise_w
+    return i_a, i_b, theta_e, omega_m, memory

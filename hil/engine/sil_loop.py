@@ -100,15 +100,13 @@ def run_ticks(k0: int, k1: int, ts: float, law: int, bs_c: tuple, pi_c: tuple, d
             noise_b = next_gauss(noise_mt, noise_kept, 0.0, current_std)
         if speed_std:
             noise_w = next_gauss(noise_mt, noise_kept, 0.0, speed_std)
-        out = sample_sensors(i_d, i_q, th, w, t_model, n_p, *(sensor_c + (
-            current_std != 0.0, noise_a, noise_b, speed_std != 0.0, noise_w, sensor[0], sensor[1], sensor[2],
-            sensor[3])))
-        i_a, i_b, theta_meas, omega_meas = out[0], out[1], out[2], out[3]
-        sensor[0], sensor[1], sensor[2], sensor[3] = out[4], out[5], out[6], out[7]
+        i_a, i_b, theta_meas, omega_meas, memory = sample_sensors(
+            sensor_c, n_p, i_d, i_q, th, w, t_model, noise_a, noise_b, noise_w, (sensor[0], sensor[1], sensor[2], sensor[3]))
+        sensor[0], sensor[1], sensor[2], sensor[3] = memory
         j = k - k0
         if task[_RESTART] != 0.0:
             task[_REF], task[_REF_DOT], task[_RESTART] = omega_meas, 0.0, 0.0
-        sp = setpoint_value(*(setpoint + (t,)))
+        sp = setpoint_value(setpoint, t)
         task[_SP] = sp
         task[_REF], task[_REF_DOT] = prefilter_step(task[_REF], task[_REF_DOT], sp, prefilter_w, prefilter_decay, ts)
         row = rows[j]
@@ -151,7 +149,7 @@ def run_ticks(k0: int, k1: int, ts: float, law: int, bs_c: tuple, pi_c: tuple, d
                 i_d = i_q = w = th = 0.0
                 plant[_T0], plant[_STEPS] = t_model, 0.0
         plant[_I_D], plant[_I_Q], plant[_W], plant[_TH] = i_d, i_q, w, th
-        plant[_TAU_LOAD] = load_torque(*(load + (t_model, w)))
+        plant[_TAU_LOAD] = load_torque(load, t_model, w)
         if frame_lost(mt, p_loss):
             plant[_LOST] += 1.0
         elif plant[_TRIP] == 0.0:
@@ -183,10 +181,10 @@ class CompiledLoop:
         safe = plant.safe_state
         self.plant_c = (n, float(pars.i_trip), float(pars.omega_m_trip), plant.inverter.u_max, plant.inverter._hexagon,
                         model._tau_scale, model._psi_f, model._L_d_minus_L_q, rectifier_onset_speed(pars),
-                        SAFE_STATES.index(safe.kind), float(safe.asc_speed_threshold or 0.0), float(pars.n_p))
+                        SAFE_STATES.index(safe.kind), float(safe.asc_speed_threshold or 0.0), pars.n_p)
         self.rk_c = (model._n_p, model._inv_L_d, model._inv_L_q, model._R_L_d, model._R_L_q, model._pLq_Ld,
                      model._pLd_Lq, model._ppsi_Lq, model._kt_J, model._kr_J, model._B_J, model._inv_J)
-        self.sensor_c = plant.sensors.constants(pars.n_p)
+        self.sensor_c = plant.sensors.constants
         cfg = plant.sensors.cfg
         self.noise_std = (float(cfg.current_noise_std), float(cfg.speed_noise_std))
         self.p_loss = float(plant.frame_loss.p)
