@@ -1,12 +1,14 @@
 """How many foreign VOLTAGE frames the plant would apply: the residual acceptance rates of docs/protocol.md.
 
 Usage: ``python bench/e2e_fuzz.py [--frames N] [--seed S]``  (default 10^6 frames per kind).
-Prints a JSON object with, per kind ("random": random 6-byte payloads; "replayed": genuine answers of
+Prints a JSON object with, per kind ("random": random 8-byte payloads; "replayed": genuine answers of
 another run, other challenges), the frames tried, how many the plant would take as VOLTAGE k of the
 period it waits for (each judged against the same state: Receiver DLC, CRC with the challenge, counter
-window, then the node's seq_echo and reach gate), the rate and the rate the design predicts; and a node
-flood: the same random frames into a RUNNING plant node, how many were applied and after how many
-frames Fault.E2E latched.
+window, then the node's seq_echo and reach gate), and, since with the CRC-16 that is too rare to count
+in 10^6, each factor on its own: how many pass the CRC, and of the same payloads given the CRC the
+plant expects, how many pass the rest; their product is the rate, next to the rate the design
+predicts. And a node flood: the same random frames into a RUNNING plant node, how many were applied and
+after how many frames Fault.E2E latched.
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ from drivers.bus import open_bus  # noqa: E402
 from drivers.protocol import Codec, Msg, NodeState  # noqa: E402
 from hil.config.plant import plant_config_from_dict  # noqa: E402
 from plant_emulator.node import CONSUMES, NodeCfg, PlantNode  # noqa: E402
+from tests.support.voltage_fuzz import accepted_count, crc_passes, with_valid_crc  # noqa: E402
 
 
 def waiting_plant(bus) -> PlantNode:
@@ -43,19 +46,13 @@ def waiting_plant(bus) -> PlantNode:
     return node
 
 
-def accepted(node: PlantNode, frames) -> int:
-    receiver = node.endpoint.receiver
-    tracker = receiver.trackers[Msg.VOLTAGE]
-    last = tracker.last
-    vid = node.codec.ids[Msg.VOLTAGE]
-    n = 0
-    for data in frames:
-        got = receiver.receive(vid, data)
-        if got is not None and node.implausible(got[1]) is None:
-            n += 1
-        tracker.last = last
-        tracker._run = 0
-    return n
+def factors(node: PlantNode, frames: list[bytes], predicted_rest: float) -> dict:
+    n = len(frames)
+    crc = crc_passes(node, frames)
+    rest = accepted_count(node, with_valid_crc(node, frames))
+    return {"accepted": accepted_count(node, frames), "crc_passed": crc, "crc_rate": crc / n,
+            "rest_passed_given_crc": rest, "rest_rate": rest / n, "rate": crc * rest / n ** 2,
+            "predicted_rate": 2.0 ** -16 * predicted_rest}
 
 
 def main() -> int:
@@ -71,15 +68,14 @@ def main() -> int:
     node = waiting_plant(bus)
     lo, hi = node.codec.signal_range(Msg.VOLTAGE, "u_alpha")
     reach = math.pi * node._u_reach ** 2 / (hi - lo) ** 2
-    payloads = rng.integers(0, 256, (n, 6), dtype=np.uint8)
-    got = accepted(node, (row.tobytes() for row in payloads))
-    out["random"] = {"accepted": got, "rate": got / n, "predicted_rate": 2.0 ** -14 * reach}
+    dlc = node.codec.message(Msg.VOLTAGE).length
+    payloads = rng.integers(0, 256, (n, dlc), dtype=np.uint8)
+    out["random"] = factors(node, [row.tobytes() for row in payloads], 2.0 ** -6 * reach)
     old = Codec(1)
-    challenges = rng.integers(0, 256, n)
+    challenges = rng.integers(0, 1 << 16, n)
     u = rng.uniform(-200.0, 200.0, (n, 2))
     log = [old.encode_voltage(k % 16, u[k, 0], u[k, 1], int(challenges[k])) for k in range(n)]
-    got = accepted(waiting_plant(bus), log)
-    out["replayed"] = {"accepted": got, "rate": got / n, "predicted_rate": 2.0 ** -12}
+    out["replayed"] = factors(waiting_plant(bus), log, 2.0 ** -4)
     node = waiting_plant(bus)
     vid = node.codec.ids[Msg.VOLTAGE]
     applied, tripped_after = 0, None

@@ -1,11 +1,22 @@
-"""End-to-end protection in the style of AUTOSAR E2E profile 1: CRC-8 SAE J1850 and rolling counters.
+"""End-to-end protection in the style of AUTOSAR E2E profiles 1 and 5: a data ID in the CRC, rolling counters.
 
-CRC: polynomial x^8 + x^4 + x^3 + x^2 + 1 (0x1D), MSB first, not reflected, start value 0x00 and
-final XOR 0x00 as profile 1 specifies (plain SAE J1850 uses 0xFF/0xFF; profile 1 cancels both), computed
-over the 16-bit data ID (low byte, then high byte: profile 1's DATAID_BOTH) followed by the frame bytes
-1..DLC-1. The CRC itself sits in byte 0, the 4-bit counter in the low nibble of byte 1. VOLTAGE adds a
-challenge between the two: the CRC byte of the SENSORS frame it answers, which binds each answer to
-that very frame (a copy of an answer to another period, or from another run, fails its CRC).
+Two CRCs, chosen per message by the width of its `crc` signal in the DBC:
+
+- CRC-16/CCITT-FALSE (profile 5's): polynomial x^16 + x^12 + x^5 + 1 (0x1021), MSB first, not
+  reflected, start value 0xFFFF, no final XOR; check value 0x29B1 for "123456789". The safety-relevant
+  frames (SENSORS, VOLTAGE, HOST_COMMAND) carry it in bytes 0..1 (little-endian, as profile 5), the
+  4-bit counter in the low nibble of byte 2. Profile 5 runs the CRC over the payload and then the data
+  ID; here the data ID goes first, so the register after it is one constant per frame ID, and a frame
+  whose payload is that of another ID still fails (the two CRCs differ by the CRC of a non-zero 16-bit
+  ID difference, which x^16 + ... never divides).
+- CRC-8 SAE J1850 (profile 1's): polynomial x^8 + x^4 + x^3 + x^2 + 1 (0x1D), MSB first, start value
+  0x00 and final XOR 0x00 (plain J1850 uses 0xFF/0xFF; profile 1 cancels both), in byte 0, the counter
+  in the low nibble of byte 1: the status pages and heartbeats, whose 8 bytes are full.
+
+Both run over the 16-bit data ID (low byte, then high byte: profile 1's DATAID_BOTH), then the
+challenge if the message has one (little-endian, as many bytes as it is wide), then the frame's bytes
+after the CRC. VOLTAGE's challenge is the CRC of the SENSORS frame it answers, which binds each answer
+to that very frame (a copy of an answer to another period, or from another run, fails its CRC).
 
 Counter: each sender increments its own counter modulo 16 per frame of a message (profile 1 stops at
 14; the full nibble is used here). The receiver classifies the difference to the last counter it saw.
@@ -14,6 +25,11 @@ Counter: each sender increments its own counter modulo 16 per frame of a message
 from __future__ import annotations
 
 POLY_J1850 = 0x1D
+POLY_CCITT = 0x1021
+#: CRC-16/CCITT-FALSE start value (profile 5); CRC-8 of profile 1 starts at 0
+CRC16_START = 0xFFFF
+#: the CRC widths a message's `crc` signal may have [bits]
+CRC_WIDTHS = (8, 16)
 COUNTER_MODULO = 16
 
 
@@ -28,7 +44,19 @@ def _crc8_table(poly: int) -> bytes:
     return bytes(table)
 
 
+def _crc16_table(poly: int) -> tuple[int, ...]:
+    """table[b] = CRC-16 register after shifting b << 8 through a zero register (MSB first)."""
+    table = []
+    for byte in range(256):
+        reg = byte << 8
+        for _ in range(8):
+            reg = ((reg << 1) ^ poly) & 0xFFFF if reg & 0x8000 else (reg << 1) & 0xFFFF
+        table.append(reg)
+    return tuple(table)
+
+
 CRC8_TABLE = _crc8_table(POLY_J1850)
+CRC16_TABLE = _crc16_table(POLY_CCITT)
 
 
 def crc8_j1850(data: bytes | bytearray, crc: int = 0x00) -> int:
@@ -39,25 +67,64 @@ def crc8_j1850(data: bytes | bytearray, crc: int = 0x00) -> int:
     return crc
 
 
-def data_id_crc(data_id: int) -> int:
+def crc16_ccitt(data: bytes | bytearray, crc: int = CRC16_START) -> int:
+    """CRC-16/CCITT-FALSE (poly 0x1021) of `data` continuing from register value `crc`, no final XOR:
+    crc' = (crc << 8 mod 2^16) ^ T[(crc >> 8) ^ byte]."""
+    table = CRC16_TABLE
+    for byte in data:
+        crc = ((crc << 8) & 0xFF00) ^ table[(crc >> 8) ^ byte]
+    return crc
+
+
+def _check_width(width: int) -> int:
+    if width not in CRC_WIDTHS:
+        raise ValueError(f"E2E CRC width must be one of {CRC_WIDTHS} bits, got {width!r}")
+    return width // 8
+
+
+def crc_update(width: int, data: bytes | bytearray, crc: int) -> int:
+    """The `width`-bit CRC register after `data`, continuing from `crc`."""
+    _check_width(width)
+    return crc16_ccitt(data, crc) if width == 16 else crc8_j1850(data, crc)
+
+
+def data_id_crc(data_id: int, width: int = 8) -> int:
     """CRC register after the data ID (low byte, high byte): the start state for every frame of that ID."""
+    _check_width(width)
     if not 0 <= data_id <= 0xFFFF:
         raise ValueError(f"E2E data ID must fit 16 bits, got {data_id:#x}")
-    return crc8_j1850(bytes((data_id & 0xFF, data_id >> 8)))
+    return crc_update(width, bytes((data_id & 0xFF, data_id >> 8)), CRC16_START if width == 16 else 0x00)
 
 
-def e2e_crc(data_id: int, frame: bytes | bytearray, challenge: int | None = None) -> int:
-    """Profile-1 CRC of a frame: over the data ID, the `challenge` byte if given (it is not sent: the
-    receiver knows it), and frame[1:] (frame[0] is where the CRC goes)."""
-    start = data_id_crc(data_id)
-    if challenge is not None:
-        start = CRC8_TABLE[start ^ challenge]
-    return crc8_j1850(memoryview(frame)[1:], start)
+def challenge_crc(data_id: int, challenge: int, width: int, challenge_width: int) -> int:
+    """CRC register after the data ID and then the `challenge_width`-bit challenge (little-endian)."""
+    size = _check_width(challenge_width)
+    if not 0 <= challenge < 1 << challenge_width:
+        raise ValueError(f"E2E challenge must fit {challenge_width} bits, got {challenge!r}")
+    return crc_update(width, challenge.to_bytes(size, "little"), data_id_crc(data_id, width))
 
 
-def protect(data_id: int, frame: bytes | bytearray, challenge: int | None = None) -> bytes:
-    """The frame with its CRC written into byte 0."""
-    return bytes((e2e_crc(data_id, frame, challenge),)) + bytes(frame[1:])
+def crc_of(frame: bytes | bytearray, width: int = 8) -> int:
+    """The CRC a frame carries: its first width/8 bytes, little-endian."""
+    return int.from_bytes(frame[:_check_width(width)], "little")
+
+
+def e2e_crc(data_id: int, frame: bytes | bytearray, challenge: int | None = None, width: int = 8,
+            challenge_width: int = 8) -> int:
+    """The E2E CRC of a frame: over the data ID, the `challenge` if given (it is not sent: the receiver
+    knows it), and the bytes after the CRC field (frame[width/8:])."""
+    size = _check_width(width)
+    start = data_id_crc(data_id, width) if challenge is None else challenge_crc(data_id, challenge, width,
+                                                                                 challenge_width)
+    return crc_update(width, memoryview(frame)[size:], start)
+
+
+def protect(data_id: int, frame: bytes | bytearray, challenge: int | None = None, width: int = 8,
+            challenge_width: int = 8) -> bytes:
+    """The frame with its CRC written into its first width/8 bytes (little-endian)."""
+    size = _check_width(width)
+    crc = e2e_crc(data_id, frame, challenge, width, challenge_width)
+    return crc.to_bytes(size, "little") + bytes(frame[size:])
 
 
 class CounterTracker:

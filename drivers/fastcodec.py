@@ -15,7 +15,8 @@ Deliberate additions, all documented in docs/protocol.md:
 - a value whose raw integer does not fit raises FrameError("range"), a non-finite one FrameError("nan");
   cantools with strict=True rejects a superset (it also rejects values up to half an LSB beyond the
   DBC maximum), so for every value cantools accepts, both produce the same bytes;
-- byte 0 is the E2E CRC over the data ID and bytes 1..DLC-1 (drivers.e2e).
+- the first 1 or 2 bytes (the width of the DBC's `crc` signal) are the E2E CRC over the data ID, the
+  challenge if any, and the bytes after it (drivers.e2e).
 Only Intel (little-endian) integer signals spanning their full raw range are supported; anything else
 in a hot frame is rejected at build time, so a DBC edit cannot silently desynchronise the two paths.
 """
@@ -28,7 +29,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
-from drivers.e2e import CRC8_TABLE, data_id_crc
+from drivers.e2e import CRC8_TABLE, CRC16_TABLE, CRC_WIDTHS, data_id_crc
 from drivers.frames import FrameError
 
 if TYPE_CHECKING:
@@ -101,12 +102,29 @@ def _raw_expression(field: Field) -> str:
     return f"round({value} / {field.scale!r})"
 
 
-def _crc_expression(length: int, start: int) -> str:
-    """Unrolled E2E CRC over bytes b1..b{length-1}, from the data-ID register value `start`."""
-    expression = f"{start} ^ b1"
-    for index in range(1, length - 1):
-        expression = f"T[{expression}] ^ b{index + 1}"
-    return f"T[{expression}]"
+def crc_width(message: cdb.Message) -> int:
+    """Width of the message's E2E CRC [bits]: the length of its `crc` signal, bits 0.. of the frame."""
+    signal = message.get_signal_by_name("crc")
+    if signal.start != 0 or signal.length not in CRC_WIDTHS or signal.byte_order != "little_endian":
+        raise ValueError(f"{message.name}.crc must be a little-endian {' or '.join(map(str, CRC_WIDTHS))}-bit "
+                         f"signal at bit 0, is {signal.length} bits at {signal.start}")
+    return signal.length
+
+
+def _crc_step(width: int, byte: str) -> str:
+    """One table step of the CRC register `c` over the byte expression `byte`."""
+    if width == 8:
+        return f"    c = T[c ^ {byte}]"
+    return f"    c = (c << 8 & 0xFF00) ^ T[(c >> 8) ^ {byte}]"
+
+
+def _crc_lines(width: int, length: int, frame_id: int, challenge: str | None, challenge_width: int) -> list[str]:
+    """Statements leaving in `c` the E2E CRC over the data ID, the challenge (an expression, or None) and
+    the frame bytes b{width/8}..b{length-1}."""
+    lines = [f"    c = {data_id_crc(frame_id, width)}"]
+    if challenge is not None:
+        lines += [_crc_step(width, f"({challenge} >> {8 * i} & 0xFF)") for i in range(challenge_width // 8)]
+    return lines + [_crc_step(width, f"b{i}") for i in range(width // 8, length)]
 
 
 def _diagnoser(message: cdb.Message, frame_id: int, fields: Sequence[Field]) -> Callable[..., FrameError]:
@@ -131,31 +149,30 @@ def _diagnoser(message: cdb.Message, frame_id: int, fields: Sequence[Field]) -> 
     return diagnose
 
 
+_TABLES = {8: CRC8_TABLE, 16: CRC16_TABLE}
+
+
 def _compile(source: str, name: str, namespace: dict) -> Callable:
     code = compile(source, f"<fastcodec {name}>", "exec")
     exec(code, namespace)  # noqa: S102 - source generated above from DBC numbers only
     return namespace[name]
 
 
-def challenge_starts(frame_id: int) -> bytes:
-    """starts[c] = CRC register after the data ID of `frame_id` and then the challenge byte c."""
-    start = data_id_crc(frame_id)
-    return bytes(CRC8_TABLE[start ^ c] for c in range(256))
-
-
 def build_encoder(message: cdb.Message, names: Sequence[str], frame_id: int,
-                  challenged: bool = False) -> Callable[..., bytes]:
+                  challenge_width: int = 0) -> Callable[..., bytes]:
     """encode(*values in `names` order) -> frame bytes with CRC; every non-CRC signal must be named once.
 
-    With `challenged`, encode takes one more argument, the challenge byte c, and the CRC runs over the
-    data ID, then c, then bytes 1..DLC-1 (c itself is not sent: the receiver knows it)."""
+    With `challenge_width` (8 or 16), encode takes one more argument, the challenge c of that many bits,
+    and the CRC runs over the data ID, then c (little-endian), then the bytes after the CRC (c itself is
+    not sent: the receiver knows it)."""
     fields = [field_of(message, name) for name in names]
     _require_all_but_crc(message, names)
+    width, length = crc_width(message), message.length
     checks = " and ".join(
         f"{f.raw_min} <= r_{f.name} <= {f.raw_max}" for f in fields if not (f.integer or f.wrap)
     ) or "True"
-    arguments = [*names, "challenge"] if challenged else list(names)
-    start = "S[challenge]" if challenged else data_id_crc(frame_id)
+    arguments = [*names, "challenge"] if challenge_width else list(names)
+    header = ", ".join("_" for _ in range(width // 8))
     lines = [f"def encode({', '.join(arguments)}):", "    try:"]
     lines += [f"        r_{f.name} = {_raw_expression(f)}" for f in fields]
     lines += [
@@ -164,34 +181,37 @@ def build_encoder(message: cdb.Message, names: Sequence[str], frame_id: int,
         f"    if not ({checks}):",
         f"        raise diagnose({', '.join(names)})",
         "    w = " + " | ".join(f"(r_{f.name} & {f.mask}) << {f.shift}" for f in fields),
-        f"    _, {', '.join(f'b{i}' for i in range(1, message.length))} = w.to_bytes({message.length}, 'little')",
-        f"    return (w | {_crc_expression(message.length, start)}).to_bytes({message.length}, 'little')",
+        f"    {header}, {', '.join(f'b{i}' for i in range(width // 8, length))} = w.to_bytes({length}, 'little')",
+        *_crc_lines(width, length, frame_id, "challenge" if challenge_width else None, challenge_width),
+        f"    return (w | c).to_bytes({length}, 'little')",
     ]
-    namespace = {"T": CRC8_TABLE, "S": challenge_starts(frame_id), "index": operator.index,
-                 "diagnose": _diagnoser(message, frame_id, fields)}
+    namespace = {"T": _TABLES[width], "index": operator.index, "diagnose": _diagnoser(message, frame_id, fields)}
     return _compile("\n".join(lines), "encode", namespace)
 
 
 def build_decoder(message: cdb.Message, names: Sequence[str], frame_id: int,
-                  challenges: tuple[bytearray, str] | None = None) -> Callable[[bytes], tuple]:
+                  challenges: tuple[Sequence[int], str, int] | None = None) -> Callable[[bytes], tuple]:
     """decode(data) -> tuple of values in `names` order; raises FrameError("dlc"/"crc").
 
-    With `challenges` = (table, field), the CRC is checked with challenge byte table[value of `field`]
-    (build_encoder's `challenged`); the table is read at each call, so its owner updates it in place."""
+    With `challenges` = (table, field, width), the CRC is checked with the width-bit challenge
+    table[value of `field`] (build_encoder's `challenge_width`); the table is read at each call, so its
+    owner updates it in place."""
     fields = [field_of(message, name) for name in names]
     _require_all_but_crc(message, names)
-    length = message.length
-    start: int | str = data_id_crc(frame_id)
+    width, length = crc_width(message), message.length
+    challenge, challenge_width = None, 0
     if challenges is not None:
         index = field_of(message, challenges[1])
-        start = f"S[C[(w >> {index.shift}) & {index.mask}]]"
+        challenge, challenge_width = f"C[(w >> {index.shift}) & {index.mask}]", challenges[2]
+    sent = " | ".join(f"b{i} << {8 * i}" if i else "b0" for i in range(width // 8))
     lines = [
         "def decode(data):",
         f"    if len(data) != {length}:",
         f"        raise FrameError('dlc', f'{message.name} (ID {frame_id:#05x}): DLC {{len(data)}}, expected {length}', {frame_id})",
-        f"    crc, {', '.join(f'b{i}' for i in range(1, length))} = data",
-        f"    w = int.from_bytes(data, 'little')",
-        f"    if crc != {_crc_expression(length, start)}:",
+        f"    {', '.join(f'b{i}' for i in range(length))} = data",
+        "    w = int.from_bytes(data, 'little')",
+        *_crc_lines(width, length, frame_id, challenge, challenge_width),
+        f"    if c != {sent}:",
         f"        raise FrameError('crc', f'{message.name} (ID {frame_id:#05x}): CRC mismatch', {frame_id})",
     ]
     for f in fields:
@@ -205,7 +225,7 @@ def build_decoder(message: cdb.Message, names: Sequence[str], frame_id: int,
             offset = "" if f.offset == 0 else f" + {f.offset!r}"
             lines.append(f"    {f.name} = {raw} * {f.scale!r}{offset}")
     lines.append(f"    return ({', '.join(names)},)")
-    namespace = {"T": CRC8_TABLE, "S": challenge_starts(frame_id), "FrameError": FrameError,
+    namespace = {"T": _TABLES[width], "FrameError": FrameError,
                  "C": challenges[0] if challenges is not None else None}
     return _compile("\n".join(lines), "decode", namespace)
 

@@ -14,10 +14,12 @@ Final API (what nodes code against)::
         .node_id, .ids: dict[Msg, int], .msg_of_id(frame_id) -> Msg | None
         .encode_sensors(seq, i_a, i_b, theta_e, omega_m) -> bytes          8 bytes; seq is sent modulo 16
         .decode_sensors(data) -> (seq, i_a, i_b, theta_e, omega_m)          seq 0..15 is also the E2E counter
-        .encode_voltage(seq_echo, u_alpha, u_beta, challenge=0) -> bytes    6 bytes; adds this codec's counter;
-                                                   the CRC covers `challenge`, the answered SENSORS frame's CRC byte
+        .encode_voltage(seq_echo, u_alpha, u_beta, challenge=0) -> bytes    8 bytes; adds this codec's counter;
+                                                   the CRC covers `challenge`, the answered SENSORS frame's CRC
         .decode_voltage(data) -> (seq_echo, counter, u_alpha, u_beta)   checks the CRC with
                                                    .voltage_challenges[seq_echo] (the receiving plant fills it)
+        .sensors_challenge(data) -> int, .keep_challenge(data) -> seq, .sensors_seq(data) -> seq   SENSORS frame fields
+        .crc_bits[msg]                              16 (SENSORS, VOLTAGE, HOST_COMMAND) or 8 (status, heartbeats)
         .encode(msg, signals: dict) -> bytes        any message; the codec adds crc and counter
         .encode_page(msg, page, values: dict) -> bytes   status pages: picks that page's signals from values
         .tx_counter(msg), .set_tx_counter(msg, counter)   the counter of the next `msg` frame (host commands)
@@ -42,6 +44,7 @@ enums and frame_id serve code that never touches a bus (the scenario loader, the
 
 from __future__ import annotations
 
+import array
 import enum
 import functools
 import math
@@ -52,7 +55,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from drivers import fastcodec
-from drivers.e2e import COUNTER_MODULO, CounterTracker, protect, e2e_crc
+from drivers.e2e import COUNTER_MODULO, CounterTracker, crc_of, e2e_crc, protect
 from drivers.frames import ERROR_KINDS, FrameCounters, FrameError
 from drivers.errors import DbcError, NodeIdError
 
@@ -179,28 +182,49 @@ class Codec:
         self._limits = {msg: {s.name: _Limit.of(s) for s in m.signals} for msg, m in self._messages.items()}
         self._required = {msg: _required_signals(m) for msg, m in self._messages.items()}
         self._tx_counters = [0] * (1 << CMD_ID_BITS)
+        #: width of each message's E2E CRC [bits] (its `crc` signal in the DBC: 16 or 8)
+        self.crc_bits = {msg: fastcodec.crc_width(m) for msg, m in self._messages.items()}
         sensors, voltage = self._messages[Msg.SENSORS], self._messages[Msg.VOLTAGE]
         self.encode_sensors = fastcodec.build_encoder(sensors, _SENSORS_FIELDS, self.ids[Msg.SENSORS])
         self.decode_sensors = fastcodec.build_decoder(sensors, _SENSORS_FIELDS, self.ids[Msg.SENSORS])
-        #: VOLTAGE challenges, indexed by seq_echo: the CRC byte of the SENSORS frame of that seq this node sent
-        #: (the plant fills it in place; drivers.fastcodec reads it at each decode_voltage)
-        self.voltage_challenges = bytearray(COUNTER_MODULO)
-        self._encode_voltage = fastcodec.build_encoder(voltage, _VOLTAGE_FIELDS, self.ids[Msg.VOLTAGE], challenged=True)
+        self._sensors_crc_bytes = self.crc_bits[Msg.SENSORS] // 8
+        self._seq_shift = sensors.get_signal_by_name("seq").start
+        #: VOLTAGE challenges, indexed by seq_echo: the CRC of the SENSORS frame of that seq this node sent
+        #: (the plant fills it in place through keep_challenge; drivers.fastcodec reads it at each decode_voltage)
+        self.voltage_challenges = array.array("H", bytes(2 * COUNTER_MODULO))
+        challenge_bits = self.crc_bits[Msg.SENSORS]
+        self._encode_voltage = fastcodec.build_encoder(voltage, _VOLTAGE_FIELDS, self.ids[Msg.VOLTAGE],
+                                                       challenge_width=challenge_bits)
         self.decode_voltage = fastcodec.build_decoder(voltage, _VOLTAGE_FIELDS, self.ids[Msg.VOLTAGE],
-                                                      challenges=(self.voltage_challenges, "seq_echo"))
+                                                      challenges=(self.voltage_challenges, "seq_echo", challenge_bits))
 
     # -- hot frames ---------------------------------------------------------------------------------
 
     def encode_voltage(self, seq_echo: int, u_alpha: float, u_beta: float, challenge: int = 0) -> bytes:
         """VOLTAGE answering SENSORS `seq_echo`, with this codec's next VOLTAGE counter; raises FrameError.
 
-        `challenge` is the CRC byte (data[0]) of the SENSORS frame answered: the CRC covers it, so the
-        answer is bound to that very frame, not only to its seq modulo 16 (docs/protocol.md)."""
+        `challenge` is the CRC of the SENSORS frame answered (`sensors_challenge`): the CRC covers it, so
+        the answer is bound to that very frame, not only to its seq modulo 16 (docs/protocol.md)."""
         counters = self._tx_counters
         counter = counters[Msg.VOLTAGE]
         data = self._encode_voltage(seq_echo, counter, u_alpha, u_beta, challenge)
         counters[Msg.VOLTAGE] = (counter + 1) % COUNTER_MODULO
         return data
+
+    def sensors_challenge(self, data: bytes | bytearray) -> int:
+        """The challenge an answer to SENSORS frame `data` must cover: that frame's CRC."""
+        return int.from_bytes(data[:self._sensors_crc_bytes], "little")
+
+    def sensors_seq(self, data: bytes | bytearray) -> int:
+        """The seq field of SENSORS frame `data`, its CRC unchecked (grouping a log's frames by period)."""
+        return (int.from_bytes(data, "little") >> self._seq_shift) % COUNTER_MODULO
+
+    def keep_challenge(self, data: bytes | bytearray) -> int:
+        """Record SENSORS frame `data`'s CRC as the challenge of its seq in `voltage_challenges` (what the
+        CRC of the VOLTAGE answering it covers); returns that seq."""
+        seq = self.sensors_seq(data)
+        self.voltage_challenges[seq] = int.from_bytes(data[:self._sensors_crc_bytes], "little")
+        return seq
 
     # encode_sensors(seq, i_a, i_b, theta_e, omega_m) -> bytes (SENSORS for period `seq`, sent modulo 16: it is
     # also the frame's E2E counter; raises FrameError), decode_sensors(data) -> (seq, i_a, i_b, theta_e, omega_m)
@@ -287,7 +311,7 @@ class Codec:
             raise ValueError(f"{self._where(msg)}: missing signals {missing}, not on this page {extra}")
         raw = self._messages[msg].encode(data, strict=False)
         self._tx_counters[msg] = (self._tx_counters[msg] + 1) % COUNTER_MODULO
-        return protect(self.ids[msg], raw)
+        return protect(self.ids[msg], raw, width=self.crc_bits[msg])
 
     def tx_counter(self, msg: Msg) -> int:
         """The counter the next `msg` frame of this codec carries."""
@@ -313,7 +337,8 @@ class Codec:
         fid = self.ids[msg]
         if len(data) != message.length:
             raise FrameError("dlc", f"{self._where(msg)}: DLC {len(data)}, expected {message.length}", fid)
-        if data[0] != e2e_crc(fid, data):
+        width = self.crc_bits[msg]
+        if crc_of(data, width) != e2e_crc(fid, data, width=width):
             raise FrameError("crc", f"{self._where(msg)}: CRC mismatch", fid)
         try:
             values = message.decode(bytes(data), decode_choices=False)

@@ -53,6 +53,9 @@ class PlantConfig:
     load: LoadProfile
     drift: tuple[ParameterDrift, ...] = ()
     safe_state: SafeState = SafeState()
+    #: [plant] max_voltage_step: the largest step of the controller's dq command in one control period [V]
+    #: the plant node's jump gate allows (plant_emulator.node.jump_bound_v); None: no jump gate
+    max_voltage_step: float | None = None
 
     def pars_at(self, t: float) -> PmsmPars:
         """The true machine at time t [s] with the configured drift applied."""

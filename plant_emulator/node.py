@@ -38,7 +38,9 @@ Received frames go through the endpoint's `drivers.protocol.Receiver` (unknown I
 range, rolling counter); a decoded VOLTAGE is then checked here: its seq_echo must answer the SENSORS
 frame of this plant period or one of the `answer_window` frames before it (lockstep: none before),
 newer than the last accepted one ("seq"), and |u_αβ| must be within the inverter's reach u_dc/√3
-("range": the plausibility gate, `implausible`). Its CRC covers the CRC byte of the SENSORS frame it
+("range": the plausibility gate, `implausible`), and it must not jump from the last command taken by more
+than a controller could command in the periods between (`jump_bound_v`; counted in `voltage_jumps` and as
+"range"). Its CRC covers the CRC of the SENSORS frame it
 answers (`Codec.voltage_challenges`, filled here as each SENSORS goes out). Every rejected frame counts
 once, per kind, in `counters` and in PLANT_STATUS; none is ever applied. When the Receiver's error window
 fills (8 of the last 64 frames rejected) or a counter re-synchronises, a RUNNING node latches E2E.
@@ -74,6 +76,20 @@ LOST_FRAME_RESEND_S = 0.2
 #: VOLTAGE plausibility: |u_αβ| beyond the inverter's reach u_dc/√3 by more than this (the wire's
 #: rounding, half an LSB of 0.02 V per axis, and the controllers' float arithmetic) is rejected as "range"
 U_REACH_MARGIN_V = 0.05
+def jump_bound_v(step_v: float, u_dc_v: float, omega_e_max: float, ts_s: float, periods: int) -> float:
+    """The jump gate's bound on |Δu_αβ| between two commands `periods` = m control periods apart [V]:
+
+        Δu_max(m) = m ΔU + 2 u_max sin(min(π/2, ω_e,max m T / 2)),   u_max = u_dc/√3 (+ the wire's rounding)
+
+    ΔU ([plant] max_voltage_step) is the largest step the controller makes in its dq command per period;
+    the inverse Park transform then rotates the command by ω_e·m·T, which moves a vector of length ≤ u_max
+    by at most the chord 2 u_max sin(ω_e m T / 2); ω_e,max = n_p ω_m,trip (faster, the plant trips).
+    Between two commands m periods apart the dq steps add up (m ΔU). A frame beyond it is no command that
+    controller could send. Example: ΔU = 100 V at 540 V, n_p 3, 235.6 rad/s, 1 ms: 315.9 V for m = 1."""
+    u_max = u_dc_v / math.sqrt(3.0) + U_REACH_MARGIN_V
+    return periods * step_v + 2.0 * u_max * math.sin(min(math.pi / 2.0, omega_e_max * periods * ts_s / 2.0))
+
+
 #: the fault bit of each trip reason of plant_emulator.plant.Plant
 TRIP_FAULT = {"over_current": Fault.OVERCURRENT, "over_speed": Fault.OVERSPEED, "non_finite": Fault.NONFINITE}
 
@@ -93,7 +109,9 @@ class NodeCfg:
     seed: the scenario seed (sensor noise, frame loss); stall_limit_s: real time, the longest stall of this
     process (deadlines the scheduler skipped in a row) integrated with the held voltage before the watchdog
     trips — longer than a loaded machine's scheduling hiccups (21 ms seen on the shared 2-core machine at
-    load 5+), a tenth of the 0.5-s SIGSTOP of issue #20.
+    load 5+), a tenth of the 0.5-s SIGSTOP of issue #20; max_voltage_step_v: the largest step of the
+    controller's dq command per control period the jump gate allows ([plant] max_voltage_step; None: no
+    jump gate, see jump_bound_v).
     """
 
     ts_s: float = 1e-3
@@ -105,6 +123,7 @@ class NodeCfg:
     frame_loss: float = 0.0
     seed: int = 1
     stall_limit_s: float = 0.05
+    max_voltage_step_v: float | None = None
 
     def __post_init__(self) -> None:
         checks = {
@@ -115,6 +134,8 @@ class NodeCfg:
             "duration_s": self.duration_s is None or (math.isfinite(self.duration_s) and self.duration_s > 0.0),
             "frame_loss": 0.0 <= self.frame_loss < 1.0,
             "stall_limit_s": math.isfinite(self.stall_limit_s) and self.stall_limit_s > 0.0,
+            "max_voltage_step_v": self.max_voltage_step_v is None or (math.isfinite(self.max_voltage_step_v)
+                                                                     and self.max_voltage_step_v > 0.0),
         }
         for name, ok in checks.items():
             if not ok:
@@ -172,9 +193,19 @@ class PlantNode:
         #: plant periods the scheduler skipped in a row (fixed period): the node's own stall
         self._skipped = 0
         self._receiver = self.endpoint.receiver
-        self._challenges = self.codec.voltage_challenges
+        self._keep_challenge = self.codec.keep_challenge
         #: largest |u_αβ| the inverter can apply (linear range u_dc/√3), plus the wire's rounding
         self._u_reach = self.pars.u_dc / math.sqrt(3.0) + U_REACH_MARGIN_V
+        #: the jump gate: Δu_max(m) for m = 1.. control periods since the last command taken (jump_bound_v);
+        #: empty without [plant] max_voltage_step
+        self._jump_bounds = () if cfg.max_voltage_step_v is None else tuple(
+            jump_bound_v(cfg.max_voltage_step_v, self.pars.u_dc, self.pars.n_p * self.pars.omega_m_trip, cfg.ts_s, m)
+            for m in range(1, SEQ_MODULO + 1))
+        #: the last command taken while RUNNING and its period k, or None (the jump gate's reference)
+        self._u_taken: tuple[float, float] | None = None
+        self._k_taken = -1
+        #: VOLTAGE frames the jump gate rejected (also counted as `range` in `counters`)
+        self.voltage_jumps = 0
         self.transitions: list[tuple[float, NodeState, Fault]] = []
         # the clock's settings (begin_lockstep / begin_fixed_period) and its per-period bookkeeping
         self._window = 0
@@ -345,13 +376,17 @@ class PlantNode:
         self.controller_running = state == NodeState.RUNNING and not self._controller_faulted
         if not self.controller_running:
             self._u_new = (0.0, 0.0)
+            self._u_taken = None
 
     def implausible(self, values: tuple) -> str | None:
-        """Why a decoded VOLTAGE (seq_echo, counter, u_α, u_β) must not be applied ("seq", "range"), or None.
+        """Why a decoded VOLTAGE (seq_echo, counter, u_α, u_β) must not be applied ("seq", "range", "jump"), or None.
 
         seq: it answers neither the SENSORS frame of this period nor one of the answer window's before it,
         or a period already answered. range: |u_αβ| beyond the inverter's reach u_dc/√3 (+ rounding): no
-        controller of this bench commands that (they limit to u_dc/√3), so it is no command at all."""
+        controller of this bench commands that (they limit to u_dc/√3), so it is no command at all.
+        jump ([plant] max_voltage_step set): |u_αβ − u_taken| beyond jump_bound_v for the m periods since
+        the last command taken in RUNNING (a zero command, the safe state, always passes; the first one
+        after a start, or after the controller left RUNNING, has no reference)."""
         seq_echo, _, u_alpha, u_beta = values
         age = (self._k_sent - seq_echo) % SEQ_MODULO
         limit = self._window if self._sent_this_period else self._window - 1
@@ -359,11 +394,19 @@ class PlantNode:
             return "seq"
         if math.hypot(u_alpha, u_beta) > self._u_reach:
             return "range"
+        taken = self._u_taken
+        if taken is not None and self._jump_bounds and (u_alpha or u_beta):
+            periods = min(max(self._k_sent - age - self._k_taken, 1), SEQ_MODULO)
+            if math.hypot(u_alpha - taken[0], u_beta - taken[1]) > self._jump_bounds[periods - 1]:
+                return "jump"
         return None
 
     def _take_voltage(self, values: tuple) -> bool:
         why = self.implausible(values)
         if why is not None:
+            if why == "jump":
+                self.voltage_jumps += 1
+                why = "range"
             self._receiver.reject(why)
             if self._receiver.alarm is not None:
                 self._e2e_alarm()
@@ -383,6 +426,7 @@ class PlantNode:
             self._set_state(NodeState.RUNNING)
         if self.state is NodeState.RUNNING:
             self._u_new = (u_alpha, u_beta)
+            self._u_taken, self._k_taken = self._u_new, self._k_accepted
         return True
 
     def _e2e_alarm(self) -> None:
@@ -408,6 +452,7 @@ class PlantNode:
         self.state = state
         if state in _ZERO_VOLTAGE_STATES:
             self._u_new = (0.0, 0.0)
+            self._u_taken = None
             self.plant.release()
         self.transitions.append((self.model.t, state, self.faults))
 
@@ -456,7 +501,7 @@ class PlantNode:
         except FrameError:
             self.trip(Fault.NONFINITE)
             return
-        self._challenges[self.k % SEQ_MODULO] = data[0]
+        self._keep_challenge(data)
         self.endpoint.send(Msg.SENSORS, data)
 
     def integrate(self, dt: float) -> None:

@@ -11,6 +11,7 @@
 #include <string.h>
 
 static uint8_t crc_table[256];
+static uint16_t crc16_table[256];
 static int crc_ready;
 
 static void crc_init(void) {
@@ -18,20 +19,36 @@ static void crc_init(void) {
         uint8_t reg = (uint8_t)b;
         for (int i = 0; i < 8; i++) reg = (reg & 0x80) ? (uint8_t)((reg << 1) ^ 0x1D) : (uint8_t)(reg << 1);
         crc_table[b] = reg;
+        uint16_t reg16 = (uint16_t)(b << 8);
+        for (int i = 0; i < 8; i++) reg16 = (reg16 & 0x8000) ? (uint16_t)((reg16 << 1) ^ 0x1021) : (uint16_t)(reg16 << 1);
+        crc16_table[b] = reg16;
     }
     crc_ready = 1;
 }
 
-uint8_t ctrl_crc_challenged(uint32_t frame_id, int challenge, const uint8_t *data, int len) {
+uint8_t ctrl_crc(uint32_t frame_id, const uint8_t *data, int len) {
     if (!crc_ready) crc_init();
     uint8_t crc = crc_table[0 ^ (frame_id & 0xFF)];
     crc = crc_table[crc ^ ((frame_id >> 8) & 0xFF)];
-    if (challenge >= 0) crc = crc_table[crc ^ (uint8_t)challenge];  /* not sent: the receiver knows it */
     for (int i = 1; i < len; i++) crc = crc_table[crc ^ data[i]];
     return crc;
 }
 
-uint8_t ctrl_crc(uint32_t frame_id, const uint8_t *data, int len) { return ctrl_crc_challenged(frame_id, -1, data, len); }
+static uint16_t crc16_step(uint16_t crc, uint8_t byte) {
+    return (uint16_t)((uint16_t)(crc << 8) ^ crc16_table[(crc >> 8) ^ byte]);
+}
+
+uint16_t ctrl_crc16(uint32_t frame_id, long challenge, const uint8_t *data, int len) {
+    if (!crc_ready) crc_init();
+    uint16_t crc = crc16_step(0xFFFF, (uint8_t)(frame_id & 0xFF));
+    crc = crc16_step(crc, (uint8_t)((frame_id >> 8) & 0xFF));
+    if (challenge >= 0) {  /* not sent: the receiver knows it */
+        crc = crc16_step(crc, (uint8_t)(challenge & 0xFF));
+        crc = crc16_step(crc, (uint8_t)((challenge >> 8) & 0xFF));
+    }
+    for (int i = 2; i < len; i++) crc = crc16_step(crc, data[i]);
+    return crc;
+}
 
 static uint64_t load(const uint8_t *d, int len) {
     uint64_t w = 0;
@@ -46,14 +63,25 @@ static long bits_signed(uint64_t w, int shift, int length) {
 
 static unsigned long bits(uint64_t w, int shift, int length) { return (unsigned long)((w >> shift) & ((1ULL << length) - 1)); }
 
-static void finish_challenged(ctrl_frame *f, uint32_t id, int len, uint64_t w, int challenge) {
+static void fill(ctrl_frame *f, uint32_t id, int len, uint64_t w) {
     f->id = id;
     f->len = (uint8_t)len;
     for (int i = 0; i < len; i++) f->data[i] = (uint8_t)(w >> (8 * i));
-    f->data[0] = ctrl_crc_challenged(id, challenge, f->data, len);
 }
 
-static void finish(ctrl_frame *f, uint32_t id, int len, uint64_t w) { finish_challenged(f, id, len, w, -1); }
+/* a frame with a CRC-16 in bytes 0..1 (SENSORS, VOLTAGE, HOST_COMMAND), over the challenge when >= 0 */
+static void finish16(ctrl_frame *f, uint32_t id, int len, uint64_t w, long challenge) {
+    fill(f, id, len, w);
+    uint16_t crc = ctrl_crc16(id, challenge, f->data, len);
+    f->data[0] = (uint8_t)(crc & 0xFF);
+    f->data[1] = (uint8_t)(crc >> 8);
+}
+
+/* a frame with a CRC-8 in byte 0 (status pages, heartbeats) */
+static void finish(ctrl_frame *f, uint32_t id, int len, uint64_t w) {
+    fill(f, id, len, w);
+    f->data[0] = ctrl_crc(id, f->data, len);
+}
 
 static uint32_t frame_id(const ctrl_node *n, int cmd) { return ((uint32_t)n->node_id << 5) | (uint32_t)cmd; }
 
@@ -128,25 +156,25 @@ int ctrl_law_step(ctrl_node *n, double i_a, double i_b, double theta_e, double o
     return isfinite(*u_alpha) && isfinite(*u_beta) && isfinite(n->i_w + n->i_d_int + n->i_q_int) ? 0 : -1;
 }
 
-/* VOLTAGE answering the SENSORS frame in n->last_sensors: its CRC also covers that frame's CRC byte (the
+/* VOLTAGE answering the SENSORS frame in n->last_sensors: its CRC also covers that frame's CRC (the
    challenge), which binds the answer to the period it answers (docs/protocol.md, E2E) */
 static int voltage_frame(ctrl_node *n, int seq, double u_alpha, double u_beta, ctrl_frame *out) {
-    uint64_t w = ((uint64_t)(n->counter_voltage & 0xF) << 8) | ((uint64_t)(seq & 0xF) << 12);
-    if (put_signed(&w, u_alpha, 0.02, 16, 16) || put_signed(&w, u_beta, 0.02, 32, 16)) return -1;
+    uint64_t w = ((uint64_t)(n->counter_voltage & 0xF) << 16) | ((uint64_t)(seq & 0xF) << 20);
+    if (put_signed(&w, u_alpha, 0.02, 24, 16) || put_signed(&w, u_beta, 0.02, 40, 16)) return -1;
     n->counter_voltage = (n->counter_voltage + 1) & 0xF;
-    finish_challenged(out, frame_id(n, CMD_VOLTAGE), 6, w, n->last_sensors[0]);
+    finish16(out, frame_id(n, CMD_VOLTAGE), 8, w, (long)n->last_sensors[0] | (long)n->last_sensors[1] << 8);
     return 0;
 }
 
 static void host_command(ctrl_node *n, uint64_t w) {
-    int counter = (int)bits(w, 8, 4);
+    int counter = (int)bits(w, 16, 4);
     if (n->command_seen) {  /* the bench's counter window: 1..3 on from the last accepted, never a copy */
         int delta = (counter - n->command_last) & 0xF;
         if (delta < 1 || delta > 3) { n->rx_counter++; return; }
     }
     n->command_seen = 1;
     n->command_last = counter;
-    int command = (int)bits(w, 12, 4);
+    int command = (int)bits(w, 20, 4);
     if (command == HOST_ENABLE && n->state == STATE_DISABLED) {
         law_reset(n);
         n->state = STATE_RUNNING;
@@ -156,7 +184,7 @@ static void host_command(ctrl_node *n, uint64_t w) {
         n->state = STATE_DISABLED;
         n->faults = 0;
     } else if (command == HOST_SET_SPEED) {
-        n->setpoint = (double)bits_signed(w, 24, 16) * 0.01;
+        n->setpoint = (double)bits_signed(w, 32, 16) * 0.01;
     }
 }
 
@@ -173,25 +201,25 @@ int ctrl_receive(ctrl_node *n, const ctrl_frame *in, ctrl_frame *out, int max_ou
 }
 
 static int receive_frame(ctrl_node *n, const ctrl_frame *in, ctrl_frame *out, int max_out) {
-    static const int lengths[32] = {[CMD_HOST_COMMAND] = 5, [CMD_SENSORS] = 8};
+    static const int lengths[32] = {[CMD_HOST_COMMAND] = 6, [CMD_SENSORS] = 8};
     if ((in->id >> 5) != (uint32_t)n->node_id) return 0;
     int cmd = (int)(in->id & 0x1F);
     if (cmd != CMD_HOST_COMMAND && cmd != CMD_SENSORS) return 0;
     if (in->len != lengths[cmd]) { n->rx_dlc++; return 0; }
-    if (ctrl_crc(in->id, in->data, in->len) != in->data[0]) { n->rx_crc++; return 0; }
+    if (ctrl_crc16(in->id, -1, in->data, in->len) != (in->data[0] | in->data[1] << 8)) { n->rx_crc++; return 0; }
     n->rx_ok++;
     uint64_t w = load(in->data, in->len);
     if (cmd == CMD_HOST_COMMAND) { host_command(n, w); return 0; }
     if (max_out < 1) return 0;
-    int seq = (int)bits(w, 8, 4);
+    int seq = (int)bits(w, 16, 4);
     if (n->have_sensors && memcmp(in->data, n->last_sensors, 8) == 0)  /* the same SENSORS again (lockstep hand-shake) */
         return voltage_frame(n, seq, n->last_u_alpha, n->last_u_beta, out) == 0;
     memcpy(n->last_sensors, in->data, 8);
     n->have_sensors = 1;
     double u_alpha = 0.0, u_beta = 0.0;
     if (n->state == STATE_RUNNING) {
-        double i_a = bits_signed(w, 12, 12) * 0.01, i_b = bits_signed(w, 24, 12) * 0.01;
-        double theta_e = bits(w, 36, 12) * 0.0015339807878856412, omega_m = bits_signed(w, 48, 16) * 0.01;
+        double i_a = bits_signed(w, 20, 11) * 0.02, i_b = bits_signed(w, 31, 11) * 0.02;
+        double theta_e = bits(w, 42, 10) * 0.006135923151542565, omega_m = bits_signed(w, 52, 12) * 0.125;
         if (ctrl_law_step(n, i_a, i_b, theta_e, omega_m, n->setpoint, &u_alpha, &u_beta) != 0) {
             n->state = STATE_FAULT;
             n->faults |= FAULT_NONFINITE;

@@ -48,10 +48,11 @@ int ctrl_law_step(ctrl_node *n, double i_a, double i_b, double theta_e, double o
 int ctrl_receive(ctrl_node *n, const ctrl_frame *in, ctrl_frame *out, int max_out);
 /* the cyclic frames due at wall time now_s (HEARTBEAT_CTRL 10 Hz, CTRL_STATUS pages 0 and 4 at 50 Hz) */
 int ctrl_poll(ctrl_node *n, double now_s, ctrl_frame *out, int max_out);
-/* the E2E CRC of a frame (CRC-8 SAE J1850, poly 0x1D, start 0, over the data ID then bytes 1..len-1) */
+/* the E2E CRC-8 of a status or heartbeat frame (SAE J1850, poly 0x1D, start 0, over the data ID then bytes 1..len-1) */
 uint8_t ctrl_crc(uint32_t frame_id, const uint8_t *data, int len);
-/* the same over the data ID, a challenge byte (none when < 0) and data[1..len) */
-uint8_t ctrl_crc_challenged(uint32_t frame_id, int challenge, const uint8_t *data, int len);
+/* the E2E CRC-16 of a SENSORS, VOLTAGE or HOST_COMMAND frame (CCITT-FALSE, poly 0x1021, start 0xFFFF, over the
+   data ID, the 16-bit challenge little-endian (none when < 0), then data[2..len)) */
+uint16_t ctrl_crc16(uint32_t frame_id, long challenge, const uint8_t *data, int len);
 /* sizeof(ctrl_node), for bindings that allocate it (the bench's tests use ctypes) */
 size_t ctrl_node_size(void);
 

@@ -50,6 +50,7 @@ def plant_config_from_dict(scenario: Mapping[str, Any]) -> PlantConfig:
         inverter_limit=plant.choice("inverter_limit", LIMITS, "circle"),
         omega_m_initial=plant.number("omega_m_initial", 0.0),
         theta_e_initial=plant.number("theta_e_initial", 0.0),
+        max_voltage_step=plant.number("max_voltage_step", positive=True) if plant.has("max_voltage_step") else None,
     )
     if abs(settings["omega_m_initial"]) > true_pars.omega_m_trip:
         raise ConfigError("plant.omega_m_initial", f"beyond the over-speed trip {true_pars.omega_m_trip:.1f} rad/s")
@@ -212,9 +213,11 @@ def _load(t: Table, pars: PmsmPars) -> LoadProfile:
 
 
 def node_cfg_from_scenario(scenario, **overrides) -> NodeCfg:
-    """The plant node's settings from a Scenario ([run] ts/duration/seed, [plant], [faults]) plus overrides."""
+    """The plant node's settings from a Scenario ([run] ts/duration/seed, [plant] (max_voltage_step too),
+    [faults]) plus overrides."""
     values = dict(ts_s=scenario.run.ts_s, plant_period_divider=scenario.plant.plant_period_divider,
                   watchdog_periods=scenario.plant.watchdog_periods, duration_s=scenario.run.duration_s,
-                  frame_loss=scenario.faults.frame_loss, seed=scenario.run.seed)
+                  frame_loss=scenario.faults.frame_loss, seed=scenario.run.seed,
+                  max_voltage_step_v=scenario.plant.max_voltage_step)
     values.update(overrides)
     return NodeCfg(**values)

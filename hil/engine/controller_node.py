@@ -19,7 +19,7 @@ the controller or on its way to the bus (NONFINITE / RANGE: the same CONTROL_FAU
 hil.engine.sil), plant fault bits or a dead plant (PEER), a bus that refuses reads, or sends because
 the interface is down or gone (BUS; drivers.endpoint), the Receiver's E2E alarm (8 of the last 64 frames
 rejected, or a counter re-synchronised: E2E), and in lockstep PLANT_SILENT_S without any frame while
-RUNNING (WATCHDOG). Each VOLTAGE's CRC covers the CRC byte of the SENSORS frame it answers (`challenge`).
+RUNNING (WATCHDOG). Each VOLTAGE's CRC covers the CRC of the SENSORS frame it answers (`challenge`).
 Stale ticks are counted from the first SENSORS frame on. Injected frame loss ([faults] frame_loss)
 is the plant node's job, for both directions, as in hil/engine/sil.py.
 """
@@ -167,7 +167,7 @@ class ControllerNode:
         if kind is Msg.SENSORS:
             self._sensors = values
             self._sensors_raw = msg.data
-            self.challenge = msg.data[0]
+            self.challenge = self.codec.sensors_challenge(msg.data)
             self._fresh = True
         elif kind is Msg.HOST_COMMAND:
             self.command(values)

@@ -261,8 +261,8 @@ def replay_controller(frames: Sequence[LoggedFrame], scenario: Scenario, *, cont
         if kind is Msg.SENSORS:
             got = sensors_receiver.receive(ids[kind], frame.data)
             if got is not None:
-                accepted[got[1][0]] = (n_accepted, got[1], frame.data[0])
-                codec.voltage_challenges[got[1][0]] = frame.data[0]  # the logged answers' CRC covers it
+                codec.keep_challenge(frame.data)  # the logged answers' CRC covers it
+                accepted[got[1][0]] = (n_accepted, got[1], codec.sensors_challenge(frame.data))
                 n_accepted += 1
         elif kind in ids:
             node.handle(can.Message(arbitration_id=ids[kind], data=frame.data, is_extended_id=False))
@@ -332,7 +332,7 @@ def _periods(frames: Sequence[LoggedFrame], codec: Codec) -> tuple[list[int], li
     k = -1
     for frame in frames:
         if frame.msg is Msg.SENSORS:
-            seq = frame.data[1] & 0x0F
+            seq = codec.sensors_seq(frame.data)
             if k >= 0 and seq == k % COUNTER_MODULO:
                 continue
             k = seq if k < 0 else k + ((seq - k) % COUNTER_MODULO)
@@ -370,9 +370,9 @@ def replay_plant(frames: Sequence[LoggedFrame], scenario: Scenario, *, node_id: 
 
 
 def _logged_challenge(node, sensors: LoggedFrame) -> None:
-    """The logged VOLTAGE answered the logged SENSORS frame: its CRC byte is the challenge of that seq
+    """The logged VOLTAGE answered the logged SENSORS frame: its CRC is the challenge of that seq
     (not the replayed plant's own frame, which may differ by an LSB)."""
-    node.codec.voltage_challenges[sensors.data[1] & 0x0F] = sensors.data[0]
+    node.codec.keep_challenge(sensors.data)
 
 
 def _plant_lockstep(node, bus: _LogBus, groups: list[list[LoggedFrame]],

@@ -14,7 +14,7 @@ the DBC's frames (drivers/pmsm_bench.dbc, docs/protocol.md). Sequence:
    before the run starts, however long a loaded host makes it take. HOST_COMMAND counters are E2E-checked by every node (docs/protocol.md): the judge
    keeps one continuous count and takes the controller's heartbeat `command_counter` over when no
    command of the last COUNTER_IN_FLIGHT_S explains it (Judge.next_counter). VOLTAGE CRCs are checked
-   against the CRC byte of the SENSORS frame answered (recorded in `codec.voltage_challenges`);
+   against the CRC of the SENSORS frame answered (recorded in `codec.voltage_challenges`);
 3. the scenario's set-point profile in simulated time t = (k − k₀)·Ts (k the plant's SENSORS period,
    k₀ the period of the first VOLTAGE heard): SET_SPEED whenever ω_sp(t) moved by more than one
    wire LSB, at most once per SETPOINT_PERIOD_S of simulated time (the DBC's 10-Hz budget of
@@ -133,8 +133,8 @@ class Judge:
             self.heard_plant = True
         if msg is Msg.SENSORS:
             seq = values[0]
-            # the VOLTAGE answering this frame carries a CRC over this frame's CRC byte (the challenge)
-            self.codec.voltage_challenges[seq] = frame.data[0]
+            # the VOLTAGE answering this frame carries a CRC over this frame's CRC (the challenge)
+            self.codec.keep_challenge(frame.data)
             if self._seq is None:
                 self.k = 0
             elif seq != self._seq:

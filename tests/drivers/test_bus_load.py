@@ -47,19 +47,19 @@ def test_the_dbc_says_host_command_is_event_sent_and_every_other_message_cyclic(
 def test_bench_traffic_at_1khz_meets_goal():
     flows = {flow.name: flow for flow in bench_traffic(1e-3)}
     assert (flows["SENSORS"].dlc, flows["SENSORS"].rate_hz) == (8, 1000.0)
-    assert (flows["VOLTAGE"].dlc, flows["VOLTAGE"].rate_hz) == (6, 1000.0)
+    assert (flows["VOLTAGE"].dlc, flows["VOLTAGE"].rate_hz) == (8, 1000.0)  # 6 before the CRC-16
     assert flows["PLANT_STATUS"].rate_hz == flows["CTRL_STATUS"].rate_hz == 50.0
     assert flows["HEARTBEAT_PLANT"].rate_hz == 10.0
     result = bus_load(flows.values())
-    # (135 + 115) bits per ms + 16 450 bit/s of slow frames
-    assert result.load == pytest.approx(0.26645)
+    # (135 + 135) bits per ms + 16 550 bit/s of slow frames (HOST_COMMAND 6 bytes)
+    assert result.load == pytest.approx(0.28655)
     assert result.load <= 0.30 and result.warning is None
 
 
 def test_load_scales_with_control_rate_and_warns():
     result = bus_load(bench_traffic(1e-4))
-    assert result.load == pytest.approx(2.51645)
-    assert "252 %" in result.warning and "70 %" in result.warning
+    assert result.load == pytest.approx(2.71655)
+    assert "272 %" in result.warning and "70 %" in result.warning
     with pytest.warns(BusLoadWarning, match="exceeds 70 %"):
         check_bench_load(1e-4)
 
@@ -83,4 +83,4 @@ def test_benchmarks_print_their_keys(script, keys):
         assert {"SENSORS", "VOLTAGE"} <= set(report["encode_us"]) and {"SENSORS", "VOLTAGE"} <= set(report["decode_us"])
         assert all(v > 0 for v in report["encode_us"].values())
     else:
-        assert report["bus_load_1khz"] == pytest.approx(0.26645)
+        assert report["bus_load_1khz"] == pytest.approx(0.28655)

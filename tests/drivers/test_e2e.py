@@ -1,10 +1,10 @@
-"""E2E protection: CRC-8 SAE J1850 and the rolling-counter tracker."""
+"""E2E protection: CRC-16/CCITT-FALSE and CRC-8 SAE J1850 over the data ID, and the rolling-counter tracker."""
 
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from drivers.e2e import CounterTracker, crc8_j1850, data_id_crc, e2e_crc, protect
+from drivers.e2e import CounterTracker, crc8_j1850, crc16_ccitt, crc_of, data_id_crc, e2e_crc, protect
 
 
 def crc8_bitwise(data: bytes, crc: int) -> int:
@@ -40,6 +40,64 @@ def test_every_single_bit_error_is_detected(data_id, frame, data):
     bit = data.draw(st.integers(0, 8 * len(protected) - 1))
     protected[bit // 8] ^= 1 << (bit % 8)
     assert protected[0] != e2e_crc(data_id, protected)
+
+
+def crc16_bitwise(data: bytes, crc: int) -> int:
+    """Reference: shift register, poly 0x1021, MSB first."""
+    for byte in data:
+        crc ^= byte << 8
+        for _ in range(8):
+            crc = ((crc << 1) ^ 0x1021) & 0xFFFF if crc & 0x8000 else (crc << 1) & 0xFFFF
+    return crc
+
+
+def test_crc16_ccitt_false_check_value():
+    # CRC-16/CCITT-FALSE (AUTOSAR Crc_CalculateCRC16, E2E profile 5) of "123456789" is 0x29B1
+    assert crc16_ccitt(b"123456789") == 0x29B1
+
+
+@given(st.binary(max_size=16), st.integers(0, 0xFFFF))
+def test_crc16_table_matches_bitwise_reference(data, start):
+    assert crc16_ccitt(data, start) == crc16_bitwise(data, start)
+
+
+@given(st.integers(0, 0xFFFF), st.integers(0, 0xFFFF), st.binary(min_size=2, max_size=8))
+def test_e2e_crc16_covers_data_id_challenge_then_payload(data_id, challenge, frame):
+    covered = bytes((data_id & 0xFF, data_id >> 8, challenge & 0xFF, challenge >> 8)) + frame[2:]
+    expected = crc16_bitwise(covered, 0xFFFF)
+    assert e2e_crc(data_id, frame, challenge, width=16, challenge_width=16) == expected
+    protected = protect(data_id, frame, challenge, width=16, challenge_width=16)
+    assert crc_of(protected, 16) == expected and protected[:2] == expected.to_bytes(2, "little")
+    assert protected[2:] == frame[2:]
+
+
+@given(st.integers(0, 0x7FF), st.binary(min_size=3, max_size=8), st.data())
+def test_crc16_detects_every_error_of_up_to_3_bits_and_every_burst_up_to_16(data_id, frame, data):
+    # CRC-16/CCITT has Hamming distance 4 up to 32 751 bits: every 1..3-bit error in a CAN frame is caught,
+    # and so is every burst no longer than the CRC (docs/protocol.md's residual rates count the rest)
+    protected = bytearray(protect(data_id, frame, width=16))
+    n_bits = 8 * len(protected)
+    bits = data.draw(st.sets(st.integers(0, n_bits - 1), min_size=1, max_size=3))
+    if data.draw(st.booleans()):
+        start = data.draw(st.integers(0, n_bits - 2))
+        length = data.draw(st.integers(2, min(16, n_bits - start)))
+        pattern = data.draw(st.integers(0, (1 << (length - 2)) - 1))
+        bits = {start, start + length - 1} | {start + 1 + i for i in range(length - 2) if pattern >> i & 1}
+    for bit in bits:
+        protected[bit // 8] ^= 1 << (bit % 8)
+    assert crc_of(protected, 16) != e2e_crc(data_id, protected, width=16)
+
+
+def test_a_frame_of_another_data_id_fails_whatever_its_payload():
+    # the ID goes into the register first: two IDs give registers that differ, and the payload cannot undo it
+    frame = bytes(range(8))
+    crcs = {e2e_crc(fid, frame, width=16) for fid in range(0x800)}
+    assert len(crcs) == 0x800
+
+
+def test_crc_width_must_be_8_or_16():
+    with pytest.raises(ValueError, match="8, 16"):
+        protect(0x22, bytes(8), width=12)
 
 
 def test_data_id_out_of_range_rejected():

@@ -80,7 +80,7 @@ def test_sensors_fast_path_byte_identical_to_cantools(data):
     values = {name: data.draw(off_grid_values(message.get_signal_by_name(name)), label=name) for name in SENSORS_FIELDS[1:]}
     values["seq"] = data.draw(st.integers(0, 15))
     fast = CODEC.encode_sensors(*(values[name] for name in SENSORS_FIELDS))
-    reference = protect(CODEC.ids[Msg.SENSORS], message.encode({"crc": 0, **values}, strict=True))
+    reference = protect(CODEC.ids[Msg.SENSORS], message.encode({"crc": 0, **values}, strict=True), width=16)
     assert fast == reference
     expected = message.decode(reference, decode_choices=False)
     assert CODEC.decode_sensors(fast) == tuple(expected[name] for name in SENSORS_FIELDS)
@@ -97,9 +97,10 @@ def test_voltage_fast_path_byte_identical_to_cantools(data):
     for _ in range(sent_before):
         codec.encode_voltage(0, 0.0, 0.0)
     values["counter"] = sent_before % 16
-    challenge = data.draw(st.integers(0, 255), label="challenge")
+    challenge = data.draw(st.integers(0, 0xFFFF), label="challenge")
     fast = codec.encode_voltage(values["seq_echo"], values["u_alpha"], values["u_beta"], challenge)
-    reference = protect(codec.ids[Msg.VOLTAGE], message.encode({"crc": 0, **values}, strict=True), challenge)
+    reference = protect(codec.ids[Msg.VOLTAGE], message.encode({"crc": 0, **values}, strict=True), challenge,
+                        width=16, challenge_width=16)
     assert fast == reference
     expected = message.decode(reference, decode_choices=False)
     codec.voltage_challenges[values["seq_echo"]] = challenge
@@ -125,7 +126,7 @@ def test_fast_path_rejects_only_what_cantools_rejects(data):
         with pytest.raises(cantools.database.EncodeError):
             message.encode({"crc": 0, **values}, strict=True)
     else:
-        assert fast == protect(CODEC.ids[Msg.SENSORS], message.encode({"crc": 0, **values}, strict=False))
+        assert fast == protect(CODEC.ids[Msg.SENSORS], message.encode({"crc": 0, **values}, strict=False), width=16)
 
 
 @given(st.floats(-100.0, 100.0, allow_nan=False))
@@ -133,7 +134,7 @@ def test_theta_is_wrapped_not_rejected(theta_e):
     _, _, _, decoded, _ = CODEC.decode_sensors(CODEC.encode_sensors(0, 0.0, 0.0, theta_e, 0.0))
     assert 0.0 <= decoded < 2 * math.pi
     error = math.remainder(decoded - theta_e, 2 * math.pi)
-    assert abs(error) <= math.pi / 4096 + 1e-12
+    assert abs(error) <= math.pi / 1024 + 1e-12  # half an LSB of 2*pi/1024
 
 
 @given(st.integers(0, 10**6))
@@ -142,9 +143,9 @@ def test_seq_is_sent_modulo_16(seq):
 
 
 def test_resolution_of_hot_signals():
-    _, i_a, i_b, theta_e, omega_m = CODEC.decode_sensors(CODEC.encode_sensors(3, 9.124, -9.126, 1.0, 157.0749))
-    assert (i_a, i_b, omega_m) == pytest.approx((9.12, -9.13, 157.07), abs=1e-12)
-    assert theta_e == pytest.approx(1.0, abs=math.pi / 4096)  # half an LSB of 2*pi/4096
+    _, i_a, i_b, theta_e, omega_m = CODEC.decode_sensors(CODEC.encode_sensors(3, 9.124, -9.131, 1.0, 157.0749))
+    assert (i_a, i_b, omega_m) == pytest.approx((9.12, -9.14, 157.125), abs=1e-12)  # LSBs 20 mA, 0.125 rad/s
+    assert theta_e == pytest.approx(1.0, abs=math.pi / 1024)  # half an LSB of 2*pi/1024
     _, _, u_alpha, u_beta = CODEC.decode_voltage(CODEC.encode_voltage(3, 311.769, -311.769))
     assert (u_alpha, u_beta) == pytest.approx((311.76, -311.76))
 
@@ -227,15 +228,15 @@ def test_encode_page_takes_a_pages_signals_from_a_superset():
 
 def _valid(msg, data, codec=CODEC):
     """`data` with a correct CRC for `msg` of `codec`."""
-    return protect(codec.ids[msg], data)
+    return protect(codec.ids[msg], data, width=codec.crc_bits[msg])
 
 
 @pytest.mark.parametrize(("msg", "data", "kind"), [
     (Msg.SENSORS, bytes(7), "dlc"),
-    (Msg.VOLTAGE, bytes(8), "dlc"),
+    (Msg.VOLTAGE, bytes(6), "dlc"),  # the length before the CRC-16
     (Msg.SENSORS, bytes(8), "crc"),
     (Msg.HEARTBEAT_CTRL, _valid(Msg.HEARTBEAT_CTRL, bytes((0, 0x70, 0, 0))), "range"),  # state 7
-    (Msg.HOST_COMMAND, _valid(Msg.HOST_COMMAND, bytes(5)), "range"),  # command 0
+    (Msg.HOST_COMMAND, _valid(Msg.HOST_COMMAND, bytes(6)), "range"),  # command 0
     (Msg.PLANT_STATUS, _valid(Msg.PLANT_STATUS, bytes((0, 0xF0, 0, 0, 0, 0, 0, 0))), "decode"),  # page 15
 ])
 def test_decode_errors_by_kind(msg, data, kind):
@@ -261,7 +262,7 @@ def test_receiver_classifies_a_stream():
     plant_rx = Receiver(CODEC, consumes=(Msg.VOLTAGE, Msg.HOST_COMMAND))
     controller = Codec()
     frames = [controller.encode_voltage(k, 1.0, 2.0) for k in range(6)]
-    sequence = [frames[0], frames[1], frames[1], frames[4], bytes(6), frames[5][:5], CODEC.encode_sensors(0, 0, 0, 0, 0)]
+    sequence = [frames[0], frames[1], frames[1], frames[4], bytes(8), frames[5][:6], CODEC.encode_sensors(0, 0, 0, 0, 0)]
     ids = [CODEC.ids[Msg.VOLTAGE]] * 6 + [CODEC.ids[Msg.SENSORS]]
     results = [plant_rx.receive(fid, data) for fid, data in zip(ids, sequence)]
     assert [r is not None for r in results] == [True, True, False, True, False, False, False]

@@ -36,15 +36,15 @@ def _host(command: Command, omega: float = 0.0) -> can.Message:
 
 
 def _sensors(seq: int, i_a: float, i_b: float, theta_e: float, omega_m: float) -> can.Message:
-    """SENSORS `seq` as the plant sends it, its CRC byte kept as the challenge the answer's CRC must cover."""
+    """SENSORS `seq` as the plant sends it, its CRC kept as the challenge the answer's CRC must cover."""
     data = CODEC.encode_sensors(seq, i_a, i_b, theta_e, omega_m)
-    CODEC.voltage_challenges[seq] = data[0]
+    CODEC.keep_challenge(data)
     return can.Message(arbitration_id=CODEC.ids[Msg.SENSORS], data=data, is_extended_id=False)
 
 
 @settings(deadline=None, max_examples=200)
 @given(seq=st.integers(0, 15), i_a=st.floats(-20.0, 20.0), i_b=st.floats(-20.0, 20.0),
-       theta_e=st.floats(0.0, 6.28), omega_m=st.floats(-300.0, 300.0), omega_sp=st.floats(-300.0, 300.0))
+       theta_e=st.floats(0.0, 6.28), omega_m=st.floats(-255.0, 255.0), omega_sp=st.floats(-300.0, 300.0))  # wire: ±256 rad/s
 def test_every_answer_is_a_valid_voltage_frame_echoing_its_sensors(library, seq, i_a, i_b, theta_e, omega_m, omega_sp):
     node = CNode(library)
     receiver = Receiver(CODEC, (Msg.VOLTAGE,))

@@ -85,7 +85,8 @@ def test_lockstep_sensors_carry_the_state_at_t_k(buses):
     seqs = [s[0] for s in ctrl.sensors]
     assert seqs == [k % 16 for k in range(50)]
     omega_sent = np.array([s[4] for s in ctrl.sensors])
-    np.testing.assert_allclose(omega_sent, tr["omega_m"], atol=0.005 + 1e-9)  # 0.01 rad/s LSB
+    lsb = Codec(1).message(Msg.SENSORS).get_signal_by_name("omega_m").scale  # 0.125 rad/s
+    np.testing.assert_allclose(omega_sent, tr["omega_m"], atol=lsb / 2 + 1e-9)
 
 
 def test_two_lockstep_runs_are_bit_identical(channel):
@@ -231,13 +232,15 @@ def test_a_bus_that_refuses_reads_latches_bus_and_zero_voltage(node, monkeypatch
 
 def test_random_frames_never_raise_and_each_counts_once(node):
     rng = np.random.default_rng(7)
-    ids = list(Codec(1).ids.values())
+    codec = Codec(1)
+    ids = list(codec.ids.values())
     n = 10_000
     for _ in range(n):
         fid = int(rng.choice(ids)) if rng.random() < 0.7 else int(rng.integers(0, 0x800))
         data = bytes(rng.integers(0, 256, int(rng.integers(0, 9)), dtype=np.uint8))
-        if data and rng.random() < 0.5:
-            data = protect(fid, data)
+        width = codec.crc_bits.get(codec.msg_of_id(fid), 8)
+        if len(data) >= width // 8 and rng.random() < 0.5:
+            data = protect(fid, data, width=width)
         node.handle(frame(fid, data))
         node.latch_voltage()
         assert abs(complex(node.u_alpha, node.u_beta)) <= node.plant.inverter.u_max + 1e-9

@@ -14,11 +14,13 @@ from drivers.bus import open_bus
 from drivers.protocol import ERROR_LIMIT, Codec, Command, Fault, Msg, NodeState
 from hil.config.plant import plant_config_from_dict
 from hil.engine.loops import FixedPeriodTick
-from plant_emulator.node import CONSUMES, NodeCfg, PlantNode
+from plant_emulator.node import CONSUMES, NodeCfg, PlantNode, jump_bound_v
+from tests.support.voltage_fuzz import accepted_count, crc_passes, with_valid_crc
 
 #: random VOLTAGE frames per flood (a tight loop over node.handle; the acceptance-rate fuzz at 10^6 is
-#: tests/drivers/test_e2e_fuzz.py)
+#: further down, test_*_pass_at_the_stated_rate)
 N_FLOOD = 100_000
+VOLTAGE_DLC = Codec(1).message(Msg.VOLTAGE).length
 
 
 @pytest.fixture
@@ -73,7 +75,7 @@ def test_a_flood_of_random_voltage_frames_is_never_applied_and_trips_e2e(bus_pai
     plant_bus, _ = bus_pair
     node, ctrl, tick = running_node(plant_bus)
     rng = np.random.default_rng(20)
-    payloads = rng.integers(0, 256, (N_FLOOD, 6), dtype=np.uint8)
+    payloads = rng.integers(0, 256, (N_FLOOD, VOLTAGE_DLC), dtype=np.uint8)
     vid = node.codec.ids[Msg.VOLTAGE]
     applied = set()
     tripped_after = None
@@ -124,6 +126,48 @@ def test_voltage_beyond_the_inverters_reach_is_rejected(bus_pair):
     assert node.u_alpha == 40.0  # held, not applied
     ctrl.answer((reach * 0.7, reach * 0.7))
     assert node.counters.range == 1 and node.state is NodeState.RUNNING
+
+
+def test_jump_bound_formula():
+    # Δu_max(m) = m ΔU + 2 u_max sin(min(π/2, n_p ω_m,trip m T / 2)), u_max = u_dc/√3 + 0.05 V
+    u_max = 540.0 / math.sqrt(3.0) + 0.05
+    chord = 2 * u_max * math.sin(3 * 235.6 * 1e-3 / 2)
+    assert jump_bound_v(100.0, 540.0, 3 * 235.6, 1e-3, 1) == pytest.approx(100.0 + chord, rel=1e-12)
+    assert jump_bound_v(100.0, 540.0, 3 * 235.6, 1e-3, 1) == pytest.approx(315.8, abs=0.1)
+    assert jump_bound_v(100.0, 540.0, 3 * 235.6, 1e-3, 2) == pytest.approx(200.0 + 2 * u_max * math.sin(0.7068))
+    assert jump_bound_v(10.0, 540.0, 3 * 235.6, 1e-3, 16) == pytest.approx(160.0 + 2 * u_max)  # half a turn or more
+
+
+def test_a_voltage_jump_beyond_what_the_controller_could_command_is_not_applied(bus_pair):
+    plant_bus, _ = bus_pair
+    node, ctrl, tick = running_node(plant_bus, max_voltage_step_v=100.0)
+    bound = jump_bound_v(100.0, node.pars.u_dc, node.pars.n_p * node.pars.omega_m_trip, 1e-3, 1)
+    assert bound == pytest.approx(315.8, abs=0.1)
+    ctrl.answer((250.0, 0.0))  # 210 V from the 40 V taken before: within Δu_max(1)
+    tick(2, 2e-3)
+    assert node.u_alpha == 250.0
+    ctrl.answer((-100.0, 0.0))  # 350 V in one period: a jump this controller does not command
+    assert (node.voltage_jumps, node.counters.range, node.counters.ok) == (1, 1, 2)  # 40 V and 250 V taken
+    assert node._u_new == (250.0, 0.0)  # what the next period applies: held, not the jump
+    ctrl.answer((250.0 - bound + 1.0, 0.0))  # the same period answered within Δu_max(1): taken
+    tick(3, 3e-3)
+    assert node.u_alpha == pytest.approx(250.0 - bound + 1.0, abs=0.01) and node.voltage_jumps == 1
+    ctrl.answer((0.0, 0.0))  # the safe state always passes
+    tick(4, 4e-3)
+    ctrl.answer((0.0, 300.0))  # 300 V from the 0 V taken last
+    tick(5, 5e-3)
+    assert (node.u_alpha, node.u_beta) == (0.0, 300.0) and node.voltage_jumps == 1
+    assert node.state is NodeState.RUNNING
+
+
+def test_without_max_voltage_step_there_is_no_jump_gate(bus_pair):
+    plant_bus, _ = bus_pair
+    node, ctrl, tick = running_node(plant_bus)
+    ctrl.answer((250.0, 0.0))
+    tick(2, 2e-3)
+    ctrl.answer((-250.0, 0.0))  # a controller with extreme gains does bang-bang between the disc's edges
+    tick(3, 3e-3)
+    assert node.u_alpha == -250.0 and node.voltage_jumps == 0
 
 
 def test_a_replayed_running_heartbeat_does_not_re_enable_modulation_in_fault(bus_pair):
@@ -181,24 +225,6 @@ def test_a_stall_of_the_plant_process_trips_the_watchdog_instead_of_integrating_
 N_FUZZ = 1_000_000
 
 
-def accepted_count(node: PlantNode, frames) -> int:
-    """Frames the plant would take as VOLTAGE k of this period (Receiver: DLC, CRC with the challenge,
-    counter window; node: seq_echo, reach), each judged against the same state (the window put back)."""
-    receiver = node.endpoint.receiver
-    tracker = receiver.trackers[Msg.VOLTAGE]
-    last = tracker.last
-    vid = node.codec.ids[Msg.VOLTAGE]
-    receive, implausible = receiver.receive, node.implausible
-    accepted = 0
-    for data in frames:
-        got = receive(vid, data)
-        if got is not None and implausible(got[1]) is None:
-            accepted += 1
-        tracker.last = last
-        tracker._run = 0
-    return accepted
-
-
 def lockstep_node(plant_bus) -> PlantNode:
     node = PlantNode(plant_bus, plant_config_from_dict({}), NodeCfg())
     node.begin_lockstep()
@@ -220,13 +246,18 @@ def test_random_voltage_frames_pass_at_the_stated_rate(bus_pair):
     plant_bus, _ = bus_pair
     node = lockstep_node(plant_bus)
     rng = np.random.default_rng(1)
-    payloads = rng.integers(0, 256, (N_FUZZ, 6), dtype=np.uint8)
-    accepted = accepted_count(node, (row.tobytes() for row in payloads))
-    # CRC 2^-8 × counter window 4/16 × seq_echo 1/16 × reach 0.178 = 1.08e-5 per frame (docs/protocol.md);
-    # the design before issue #20 (window 8/16, |u| <= u_dc: 0.53) let 6.5e-5 through
-    expected = N_FUZZ * 2.0 ** -14 * reach_fraction(node)
-    assert expected == pytest.approx(10.8, abs=0.1)
-    assert accepted <= 2.5 * expected
+    payloads = [row.tobytes() for row in rng.integers(0, 256, (N_FUZZ, VOLTAGE_DLC), dtype=np.uint8)]
+    # rate = CRC-16 2^-16 × counter window 4/16 × seq_echo 1/16 × reach 0.178 = 4.2e-8 per frame
+    # (docs/protocol.md): too rare to count in 10^6, so each factor is measured on its own at 10^6 frames
+    assert accepted_count(node, payloads) == 0
+    crc_rate = crc_passes(node, payloads) / N_FUZZ
+    assert 5 / N_FUZZ <= crc_rate <= 30 / N_FUZZ  # 2^-16: 15.3 expected (Poisson, P < 1e-3 outside)
+    rest_rate = accepted_count(node, with_valid_crc(node, payloads)) / N_FUZZ
+    predicted_rest = 2.0 ** -6 * reach_fraction(node)
+    assert predicted_rest == pytest.approx(2.78e-3, abs=0.01e-3)
+    assert rest_rate == pytest.approx(predicted_rest, rel=0.1)  # 2781 expected, sigma 1.9 %
+    # with the CRC-8 before it 1.1e-5 got through, before issue #20 6.5e-5
+    assert 2.0 ** -16 * predicted_rest == pytest.approx(4.2e-8, rel=0.01)
 
 
 def test_replayed_voltage_frames_pass_at_the_stated_rate(bus_pair):
@@ -234,11 +265,14 @@ def test_replayed_voltage_frames_pass_at_the_stated_rate(bus_pair):
     node = lockstep_node(plant_bus)
     rng = np.random.default_rng(2)
     old_run = Codec(1)  # a controller's genuine answers in another run: other SENSORS frames, other challenges
-    challenges = rng.integers(0, 256, N_FUZZ)
+    challenges = rng.integers(0, 1 << 16, N_FUZZ)
     u = rng.uniform(-200.0, 200.0, (N_FUZZ, 2))
     log = [old_run.encode_voltage(k % 16, u[k, 0], u[k, 1], int(challenges[k])) for k in range(N_FUZZ)]
-    accepted = accepted_count(node, log)
-    # a log's counter and seq_echo move together, so only the seq_echo (1/16) and the challenge (2^-8)
-    # stand in the way: 2.4e-4 per frame (without the challenge: 1/16, and 84 % before issue #20)
-    expected = N_FUZZ * 2.0 ** -12
-    assert 0.7 * expected <= accepted <= 1.3 * expected
+    # a log's counter and seq_echo move together, so only the challenge (2^-16) and the seq_echo (1/16)
+    # stand in the way: 9.5e-7 per frame, about 1 in 10^6 (with the CRC-8: 2.4e-4; without the
+    # challenge 1/16, and 84 % before issue #20); each factor measured at 10^6 frames
+    assert accepted_count(node, log) <= 5  # Poisson(0.95): P(> 5) = 4e-4
+    crc_rate = crc_passes(node, log) / N_FUZZ
+    assert 5 / N_FUZZ <= crc_rate <= 30 / N_FUZZ  # 2^-16
+    rest_rate = accepted_count(node, with_valid_crc(node, log)) / N_FUZZ
+    assert rest_rate == pytest.approx(1 / 16, rel=0.03)  # 62 500 expected, sigma 0.4 %

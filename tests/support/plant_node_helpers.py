@@ -80,7 +80,7 @@ class ScriptedController:
         ids = self.codec.ids
         fid = frame.arbitration_id
         if fid == ids[Msg.SENSORS]:
-            self._answer(self.codec.decode_sensors(frame.data), frame.data[0])
+            self._answer(self.codec.decode_sensors(frame.data), self.codec.sensors_challenge(frame.data))
         elif fid == ids[Msg.PLANT_STATUS]:
             self.status.append(self.codec.decode(Msg.PLANT_STATUS, frame.data))
         elif fid == ids[Msg.HEARTBEAT_PLANT]:

@@ -68,8 +68,9 @@ def _children(pid: int) -> list[int]:
 
 
 def _take_challenge(codec: Codec, sensors: bytes) -> None:
-    """Keep a SENSORS frame's CRC byte as the plant does: the VOLTAGE answering it has a CRC over it (E2E)."""
-    codec.voltage_challenges[codec.decode_sensors(sensors)[0]] = sensors[0]
+    """Keep a SENSORS frame's CRC as the plant does: the VOLTAGE answering it has a CRC over it (E2E)."""
+    codec.decode_sensors(sensors)  # a frame with a bad CRC raises, as before
+    codec.keep_challenge(sensors)
 
 
 def _voltages_on_the_bus(codec: Codec, lines: list[str]) -> list[tuple]:

@@ -59,7 +59,7 @@ def test_a_flood_of_random_voltage_frames_latches_e2e_and_none_is_applied(tmp_pa
         with ScriptedController(ctrl_bus, lambda k: (40.0, 0.0)) as ctrl:
             _wait_answers(ctrl, proc, 50)
             rng = np.random.default_rng(20)
-            for row in rng.integers(0, 256, (2000, 6), dtype=np.uint8):
+            for row in rng.integers(0, 256, (2000, codec.message(Msg.VOLTAGE).length), dtype=np.uint8):
                 intruder.send(can.Message(arbitration_id=codec.ids[Msg.VOLTAGE], data=row.tobytes(),
                                           is_extended_id=False))
             summary = _summary(proc)

@@ -56,11 +56,11 @@ def plant_cmd(channel: str, *args: str) -> list[str]:
 
 
 def voltage_bytes(codec: Codec, seq_echo: int, counter: int, u_alpha: float, u_beta: float, challenge: int) -> bytes:
-    """A VOLTAGE frame with an explicit rolling counter (cantools encode + E2E CRC over the challenge: the
-    CRC byte of the SENSORS frame it answers)."""
+    """A VOLTAGE frame with an explicit rolling counter (cantools encode + E2E CRC-16 over the challenge:
+    the CRC of the SENSORS frame it answers)."""
     raw = codec.message(Msg.VOLTAGE).encode({"crc": 0, "counter": counter, "seq_echo": seq_echo % 16,
                                               "u_alpha": u_alpha, "u_beta": u_beta})
-    return protect(codec.ids[Msg.VOLTAGE], raw, challenge)
+    return protect(codec.ids[Msg.VOLTAGE], raw, challenge, width=16, challenge_width=16)
 
 
 def check_running(proc: subprocess.Popen, deadline: float, what: str) -> None:
@@ -108,13 +108,13 @@ def lockstep(tmp_path_factory):
             last_seq = values[0]
             k = len(sensors)
             sensors.append(values)
-            crc_bytes.append(frame.data[0])
+            crc_bytes.append(codec.sensors_challenge(frame.data))
             if k in INJECT_AT:
-                good_crc = voltage_bytes(codec, k, counter, BAD_U, 0.0, frame.data[0])
+                good_crc = voltage_bytes(codec, k, counter, BAD_U, 0.0, crc_bytes[k])
                 bad = {
                     "crc": bytes([good_crc[0] ^ 0xA5]) + good_crc[1:],
                     "dlc": good_crc[:4],
-                    "counter": voltage_bytes(codec, k, (counter - 1) % 16, BAD_U, 0.0, frame.data[0]),  # repeats the last one
+                    "counter": voltage_bytes(codec, k, (counter - 1) % 16, BAD_U, 0.0, crc_bytes[k]),  # repeats the last one
                 }
                 for data in bad.values():
                     subprocess.run([cansend, channel, f"{vid:03X}#{data.hex().upper()}"], check=True)
@@ -125,7 +125,7 @@ def lockstep(tmp_path_factory):
                 injected += 1
                 counter = (counter + 1) % 16
             bus.send(can.Message(arbitration_id=vid, data=voltage_bytes(codec, k, counter, *rotating_voltage(k),
-                                                                        frame.data[0]), is_extended_id=False))
+                                                                        crc_bytes[k]), is_extended_id=False))
             counter = (counter + 1) % 16
         summary = wait_exit(proc, 120)
         log = dump.stop()  # once every frame of the run is in it

@@ -59,6 +59,13 @@ def test_plant_and_sensor_settings():
     assert cfg.sensors.current_lsb == 0.005
 
 
+def test_max_voltage_step_sets_the_jump_gate():
+    assert plant_config_from_dict({}).max_voltage_step is None  # no jump gate unless asked
+    assert plant_config_from_dict({"plant": {"max_voltage_step": 100}}).max_voltage_step == 100.0
+    with pytest.raises(ConfigError, match="plant.max_voltage_step"):
+        plant_config_from_dict({"plant": {"max_voltage_step": -1.0}})
+
+
 @pytest.mark.parametrize("plant, expected", [
     ({"safe_state": "pulse-inhibit"}, SafeState()),
     ({"safe_state": "asc"}, SafeState("asc")),

@@ -71,9 +71,9 @@ def _sent_voltages(bus, codec):
 
 
 def _feed_sensors(bus, codec, seq, omega_m=0.0):
-    """SENSORS `seq` as the plant sends it; its CRC byte becomes the challenge `codec` decodes the answer with."""
+    """SENSORS `seq` as the plant sends it; its CRC becomes the challenge `codec` decodes the answer with."""
     data = codec.encode_sensors(seq, 0.0, 0.0, 0.0, omega_m)
-    codec.voltage_challenges[seq % 16] = data[0]
+    codec.keep_challenge(data)
     bus.send(can.Message(arbitration_id=codec.ids[Msg.SENSORS], data=data, is_extended_id=False))
 
 

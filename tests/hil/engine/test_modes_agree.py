@@ -3,8 +3,8 @@ and metrics that agree within the wire's quantisation.
 
 Offline is `run_sil`; lockstep is a ControllerNode and a PlantNode on python-can's virtual bus, each in
 its own thread, driven by hil.engine.loops. Both drive a plant_emulator.plant.Plant and the same
-ControlTask, so they differ only by the wire: SENSORS carry ω_m at 0.01 rad/s and currents at 0.01 A,
-VOLTAGE carries u_αβ at 0.02 V (docs/protocol.md), and the closed loop agrees to a few LSB.
+ControlTask, so they differ only by the wire: SENSORS carry ω_m at 0.125 rad/s and currents at 0.02 A,
+VOLTAGE carries u_αβ at 0.02 V (docs/protocol.md), and the closed loop agrees within half an LSB of ω_m.
 On the bus a plant fault reaches the controller in a PLANT_STATUS or heartbeat frame (PEER), sent on
 the wall clock, so there the recorded ticks end at a moment the bus chooses: metrics are then compared
 over the ticks both runs recorded.
@@ -23,7 +23,7 @@ import can
 import numpy as np
 import pytest
 
-from drivers.protocol import Codec, Fault, NodeState
+from drivers.protocol import Codec, Fault, Msg, NodeState
 from hil.config.plant import node_cfg_from_scenario
 from hil.config.scenario import parse_scenario
 from hil.engine.controller_node import ControllerNode
@@ -34,8 +34,9 @@ from hil.results.verdict import evaluate
 from plant_emulator.node import TRIP_FAULT, PlantNode
 
 ROOT = Path(__file__).resolve().parents[3]
-#: metrics of the speed error, in rad/s: both runs must agree to this (a few LSB of the wire's ω_m)
-SPEED_TOL = 0.02
+#: metrics of the speed error, in rad/s: both runs must agree to this, half an LSB of the wire's ω_m
+#: (0.0625 rad/s since the CRC-16 took 8 bits of SENSORS; 0.02 = 2 LSB at 0.01 rad/s before)
+SPEED_TOL = Codec(1).message(Msg.SENSORS).get_signal_by_name("omega_m").scale / 2
 _channels = itertools.count()
 
 

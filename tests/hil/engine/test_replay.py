@@ -207,7 +207,7 @@ def _zeroed_after(frames: list[LoggedFrame], tick: int, report_after: int | None
     out, answers = [], 0
     for f in frames:
         if f.msg is Msg.SENSORS:
-            codec.voltage_challenges[f.data[1] & 0x0F] = f.data[0]  # what the logged answers' CRC covers
+            codec.keep_challenge(f.data)  # what the logged answers' CRC covers
         if f.msg is Msg.VOLTAGE:
             seq_echo, _, _, _ = codec.decode_voltage(f.data)
             if answers >= tick:
