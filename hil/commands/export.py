@@ -6,7 +6,12 @@ report.json, units, static machine data and events travel with it (Parquet key-v
 a `<file>.json` sidecar for CSV). Open it with pandas (`pd.read_parquet`), polars, MATLAB
 (`parquetread`, `readtable`) or a spreadsheet (CSV).
 
-Exit status: 0 written; 2 bad input (no recording, unknown format, unwritable output).
+A damaged recording (truncated, or bytes flipped) gives the rows before the damage and one line naming
+where it is (byte offset, and the last bench time exported; hil.telemetry.recording).
+
+Exit status: 0 written; 1 written from a damaged recording (the rows up to the cut); 2 bad input,
+nothing written (no recording, unknown format, unwritable output, an unreadable report.json, no time
+series left before the damage).
 """
 
 from __future__ import annotations

@@ -7,6 +7,7 @@ batch per chunk; time series chunks carry a `bench_time` duration column and a
 
 from __future__ import annotations
 
+import struct
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -62,54 +63,85 @@ def _first_values(column) -> list:
 
 
 def _readable_chunks(path: Path, rec: Recording):
-    """The chunks of `path`; a file the reader refuses as a whole (it scans the file first) is read again
-    cut before the message its error names (`start N`), until a prefix reads: what the damage left. The
-    cut is noted in `rec.cut`."""
+    """The chunks of `path`; a file the reader refuses as a whole (truncated, or bytes flipped) gives the
+    chunks of the longest run of whole messages from its start that still reads (_longest_readable_prefix),
+    and `rec.cut` names the damage: the byte offset where the readable part ends, the file's size, the
+    reader's error and how many chunks came before."""
     try:
-        chunks = list(RrdReader(path).stream())
+        return list(RrdReader(path).stream())
     except Exception as exc:  # noqa: BLE001 - rerun raises RuntimeError for truncated/corrupt files
-        rec.cut = f"{path}: damaged ({exc})"
-        chunks = _chunks_before_damage(path, str(exc))
-        rec.cut += f"; {len(chunks)} chunks before the damage recovered"
+        error = str(exc)
+    data = path.read_bytes()
+    chunks, offset = _longest_readable_prefix(path.name, data)
+    rec.cut = (f"{path}: damaged at byte {offset} of {len(data)} ({error}); "
+               f"{len(chunks)} chunks before the damage recovered")
     return chunks
 
 
-def _chunks_before_damage(path: Path, error: str) -> list:
-    """Chunks of the longest prefix of `path` that ends before each message the reader names as bad."""
-    import re
+def _message_ends(data: bytes) -> list[int]:
+    """End offsets of the framed messages after the file header, up to the end-of-stream message or the
+    first header that cannot be one (an unknown kind, or a length beyond the file): RRD messages are
+    (kind u64, length u64, payload) little-endian after a FILE_HEADER_BYTES header."""
+    ends = []
+    pos = FILE_HEADER_BYTES
+    while pos + MESSAGE_HEADER_BYTES <= len(data):
+        kind, length = struct.unpack_from("<QQ", data, pos)
+        end = pos + MESSAGE_HEADER_BYTES + length
+        if kind not in MESSAGE_KINDS or end > len(data):
+            break
+        ends.append(end)
+        pos = end
+    return ends
+
+
+def _longest_readable_prefix(name: str, data: bytes) -> tuple[list, int]:
+    """(chunks, end offset) of the longest prefix of whole messages that the reader takes, found by
+    bisection over the message ends (a prefix of a readable prefix reads too); ([], 0) if none does."""
     import tempfile
     import warnings
 
-    data = path.read_bytes()
+    if data[:len(RRD_MAGIC)] != RRD_MAGIC:
+        return [], 0
+    ends = _message_ends(data)
     with tempfile.TemporaryDirectory() as folder:
-        prefix_path = Path(folder) / path.name
-        for _ in range(MAX_RECOVERY_TRIES):
-            match = re.search(r"start (\d+)", error)
-            end = int(match.group(1)) - MESSAGE_HEADER_BYTES if match else 0
-            if not 0 < end < len(data):
-                return []
-            data = data[:end]  # before the damaged message's header: a prefix that ends on a message boundary
-            prefix_path.write_bytes(data)
+        prefix_path = Path(folder) / name
+
+        def chunks_of(count: int) -> list | None:
+            prefix_path.write_bytes(data[:ends[count - 1]])
             try:
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore")  # "no footer/manifest": expected of a cut file
                     return list(RrdReader(prefix_path).stream())
-            except Exception as exc:  # noqa: BLE001
-                error = str(exc)
-    return []
+            except Exception:  # noqa: BLE001
+                return None
+
+        best, best_count = [], 0
+        lo, hi = 1, len(ends)
+        while lo <= hi:
+            middle = (lo + hi) // 2
+            got = chunks_of(middle)
+            if got is None:
+                hi = middle - 1
+            else:
+                best, best_count, lo = got, middle, middle + 1
+    return best, ends[best_count - 1] if best_count else FILE_HEADER_BYTES
 
 
-#: how many times a damaged recording is cut shorter before export gives up on it
-MAX_RECOVERY_TRIES = 8
-#: an RRD message's header ahead of the payload whose `start` the reader's error names (kind, length: u64 each)
+#: the .rrd file header: magic, version (4 bytes), options (4 bytes)
+RRD_MAGIC = b"RRF2"
+FILE_HEADER_BYTES = 12
+#: an RRD message's header ahead of its payload (kind, length: u64 each)
 MESSAGE_HEADER_BYTES = 16
+#: message kinds of a recording (0 ends the stream, then the footer follows)
+MESSAGE_KINDS = (1, 2, 3)
 
 
 def read_rrd(path: str | Path) -> Recording:
     """Every scalar series, static scalar, text event and static document of the first recording in `path`.
 
     A truncated or corrupt file gives what its chunks before the damage hold, and `cut` names the damage
-    (the reader's error) and how many chunks were recovered, instead of raising."""
+    (the byte offset where the readable part ends, the reader's error, how many chunks were recovered)
+    instead of raising."""
     path = Path(path)
     if not path.is_file():
         raise BenchError(f"{path}: no such recording file")

@@ -96,13 +96,28 @@ def test_bad_input_exits_2_naming_it(run_dir, tmp_path, capsys, argv, words):
     assert words in capsys.readouterr().err
 
 
-def test_a_truncated_recording_exports_what_it_holds_and_names_the_cut(run_dir, tmp_path, capsys):
-    # issue #20: a damaged recording.rrd made `export` crash (traceback, nothing recovered)
+def _samples(table) -> int:
+    return sum(int(np.isfinite(v).sum()) for v in table.values.values())
+
+
+def _flipped(data: bytes, at: int, n: int) -> bytes:
+    return data[:at] + bytes(b ^ 0xA5 for b in data[at:at + n]) + data[at + n:]
+
+
+DAMAGE = {  # issue #20: a damaged recording.rrd made `export` crash (traceback, nothing recovered)
+    "cut at 1/3": lambda d: d[: len(d) // 3],
+    "cut at 2/3": lambda d: d[: len(d) * 2 // 3],
+    "4 KiB flipped at 1/2": lambda d: _flipped(d, len(d) // 2, 4096),
+    "one byte flipped at 3/5": lambda d: _flipped(d, len(d) * 3 // 5, 1),
+}
+
+
+@pytest.mark.parametrize("damage", sorted(DAMAGE))
+def test_a_damaged_recording_exports_the_rows_before_the_damage_and_names_it(run_dir, tmp_path, capsys, damage):
     whole = (run_dir / "recording.rrd").read_bytes()
     damaged = tmp_path / "recording.rrd"
-    damaged.write_bytes(whole[: len(whole) * 2 // 3])
+    damaged.write_bytes(DAMAGE[damage](whole))
     whole_table = recording_table([run_dir / "recording.rrd"])
-    full_rows = whole_table.t_s.size
     code = main(["export", str(damaged), "--json"])
     out, err = capsys.readouterr()
     assert code == status.FAILED, err
@@ -110,24 +125,34 @@ def test_a_truncated_recording_exports_what_it_holds_and_names_the_cut(run_dir, 
     # some samples are gone, some kept: which rows survive depends on how the recorder batched its chunks (one
     # signal's whole series may lie before the cut, so the row count alone can stay full)
     kept = recording_table([damaged])
-    assert 0 < summary["rows"] <= full_rows and summary["rows"] == kept.t_s.size
-    count = lambda table: sum(int(np.isfinite(v).sum()) for v in table.values.values())  # noqa: E731
-    assert 0 < count(kept) < count(whole_table)
-    assert summary["cut"] and str(damaged) in summary["cut"][0] and "chunks before the damage recovered" in summary["cut"][0]
-    assert "damaged recording" in err and "exported what came before" in err
+    assert 0 < summary["rows"] <= whole_table.t_s.size and summary["rows"] == kept.t_s.size
+    assert 0.1 * _samples(whole_table) < _samples(kept) < _samples(whole_table)
+    (cut,) = summary["cut"]
+    offset = int(cut.split("damaged at byte ")[1].split()[0])
+    assert str(damaged) in cut and f"of {damaged.stat().st_size}" in cut and "chunks before the damage recovered" in cut
+    first_bad = next(i for i, (a, b) in enumerate(zip(whole, damaged.read_bytes())) if a != b) \
+        if "flipped" in damage else damaged.stat().st_size
+    assert 0 < offset <= first_bad  # the export stops at a message boundary before the damage
+    # every sample exported is one of the whole recording, at its time: nothing invented (a sample of the same
+    # time stamp that lay after the cut is NaN)
+    rows = np.searchsorted(whole_table.t_s, kept.t_s)
+    assert np.array_equal(whole_table.t_s[rows], kept.t_s)
+    for name, values in kept.values.items():
+        values = np.asarray(values)
+        finite = np.isfinite(values)
+        assert np.array_equal(np.asarray(whole_table.values[name])[rows][finite], values[finite]), name
+    assert "damaged recording" in err and f"damaged at byte {offset}" in err
+    assert f"exported what came before (up to bench time {float(kept.t_s[-1]):.3f} s)" in err
     assert pq.read_table(summary["written"][0]).num_rows == summary["rows"]
 
 
-def test_a_corrupt_recording_is_one_line_naming_the_damage(run_dir, tmp_path, capsys):
-    # bytes flipped mid-file: the reader names no position to cut at, so nothing is recovered (yet), but
-    # the command says so in one line instead of a traceback
+def test_a_recording_without_its_file_header_is_one_line_naming_the_damage(run_dir, tmp_path, capsys):
     whole = (run_dir / "recording.rrd").read_bytes()
-    middle = len(whole) * 2 // 3
     damaged = tmp_path / "recording.rrd"
-    damaged.write_bytes(whole[:middle] + bytes(b ^ 0xA5 for b in whole[middle:middle + 4096]) + whole[middle + 4096:])
+    damaged.write_bytes(_flipped(whole, 0, 16))
     assert main(["export", str(damaged)]) == status.BAD_INPUT
     err = [line for line in capsys.readouterr().err.splitlines() if "Warning" not in line and line.strip()]
-    assert len(err) == 1 and "damaged" in err[0] and str(damaged) in err[0]
+    assert len(err) == 1 and "damaged at byte 0" in err[0] and str(damaged) in err[0]
 
 
 def test_a_hand_edited_report_is_bad_input_in_one_line(run_dir, tmp_path, capsys):
