@@ -25,6 +25,7 @@ import signal
 import sys
 from collections import deque
 from collections.abc import Iterable, Iterator
+from pathlib import Path
 
 from hil.campaign.cell import CellTask, lost_cell, run_cell
 from hil.errors import ConfigError, exit_text
@@ -153,6 +154,70 @@ def local_security():
                           "pip install 'pmsm-bench[dask]'") from None
 
 
+#: the command-line options that give --scheduler its TLS credentials (scheduler_security)
+TLS_OPTIONS = ("--tls-ca-file", "--tls-cert", "--tls-key", "--dask-config")
+
+
+def scheduler_security(scheduler: str, ca_file: str | None = None, cert: str | None = None,
+                       key: str | None = None, dask_config: str | None = None):
+    """The Dask `Security` to join `scheduler` with, or None for a plain tcp:// one; ConfigError naming the
+    option when the credentials are missing, unreadable, or given for a tcp:// address.
+
+    Either PEM files (the CA the cluster's certificates are signed by, this client's certificate and
+    its key, which may sit in the certificate file) or a Dask YAML configuration file whose
+    `distributed.comm.tls` (`ca-file`, `client.cert`, `client.key`, `ciphers`, `min-version`) and
+    `distributed.comm.require-encryption` Dask reads as it does from ~/.config/dask; encryption is
+    always required."""
+    from distributed.security import Security
+
+    tls = scheduler.startswith("tls://")
+    files = {"--tls-ca-file": ca_file, "--tls-cert": cert, "--tls-key": key}
+    given = [option for option, path in files.items() if path is not None]
+    if dask_config is not None and given:
+        raise ConfigError("--dask-config", f"takes the TLS settings from the file: give it or {', '.join(given)}, "
+                                           "not both")
+    if not tls:
+        if given or dask_config is not None:
+            raise ConfigError(given[0] if given else "--dask-config", f"TLS credentials need a tls:// scheduler, "
+                              f"got {scheduler}", f"use {scheduler.replace('tcp://', 'tls://', 1)}")
+        return None
+    if dask_config is not None:
+        return Security(require_encryption=True, **_tls_from_dask_config(Path(dask_config)))
+    if ca_file is None or cert is None:
+        raise ConfigError("--scheduler", f"{scheduler} speaks TLS and no credentials were given",
+                          "give --tls-ca-file and --tls-cert (and --tls-key unless the certificate file holds "
+                          "it), or --dask-config FILE (docs/campaigns.md)")
+    for option, path in files.items():
+        if path is not None and not Path(path).is_file():
+            raise ConfigError(option, f"{path}: no such file")
+    return Security(require_encryption=True, tls_ca_file=ca_file, tls_client_cert=cert, tls_client_key=key)
+
+
+def _tls_from_dask_config(path: Path) -> dict:
+    """Security's keyword arguments from the `distributed.comm.tls` section of a Dask YAML file."""
+    import yaml
+
+    try:
+        data = yaml.safe_load(path.read_text())
+    except (OSError, yaml.YAMLError) as exc:
+        raise ConfigError("--dask-config", f"{path}: not a readable YAML file ({exc})") from None
+    tls = ((data or {}).get("distributed") or {}).get("comm", {}).get("tls") if isinstance(data, dict) else None
+    if not isinstance(tls, dict) or not isinstance(tls.get("client"), dict):
+        raise ConfigError("--dask-config", f"{path}: has no distributed.comm.tls.client section",
+                          "give ca-file and client: {cert, key} under distributed.comm.tls")
+    settings = {"tls_ca_file": tls.get("ca-file"), "tls_client_cert": tls["client"].get("cert"),
+                "tls_client_key": tls["client"].get("key"), "tls_ciphers": tls.get("ciphers"),
+                "tls_min_version": tls.get("min-version")}
+    for name, key in (("tls_ca_file", "ca-file"), ("tls_client_cert", "client.cert")):
+        if not settings[name]:
+            raise ConfigError("--dask-config", f"{path}: distributed.comm.tls.{key} is missing")
+    for name in ("tls_ca_file", "tls_client_cert", "tls_client_key"):
+        value = settings[name]
+        if value is not None and not Path(value).expanduser().is_file():
+            raise ConfigError("--dask-config", f"{path}: {value}: no such file")
+    return {name: value for name, value in settings.items() if value is not None}
+
+
 class DaskEngine:
     """Cells as Dask tasks on a cluster joined (`scheduler`) or started on 127.0.0.1 (`local_workers`)."""
 
@@ -170,10 +235,11 @@ class DaskEngine:
         if scheduler is not None:
             try:
                 self.client = Client(scheduler, timeout="10s", security=security)
-            except (OSError, TimeoutError) as exc:
-                raise ConfigError(option, f"no Dask scheduler reachable at {scheduler} ({exc})",
-                                  "start one (dask scheduler --host 127.0.0.1) or use --dask-local N") from None
-            self.label = f"Dask cluster {scheduler}"
+            except (OSError, TimeoutError, TypeError, ValueError) as exc:  # TLS: a refused or unreadable certificate
+                raise ConfigError(option, f"no Dask scheduler reachable at {scheduler} ({type(exc).__name__}: {exc})",
+                                  "start one (dask scheduler --host 127.0.0.1), check its TLS credentials, "
+                                  "or use --dask-local N") from None
+            self.label = f"Dask cluster {scheduler}" + (" (TLS)" if security is not None else "")
         else:
             import dask
 

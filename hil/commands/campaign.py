@@ -2,8 +2,9 @@
 
 Every cell's scenario is validated before any runs (a bad axis key exits 2 naming it).  Cells run
 offline (SIL) or, with --lockstep, over the embedded virtual bus; on a local process pool
-(--workers, default all cores) or Dask (--dask-local N starts a cluster on 127.0.0.1,
---scheduler tcp://HOST:PORT joins one).  Results go to --out: rows.jsonl (a row per finished
+(--workers, default all cores) or Dask (--dask-local N starts a cluster on 127.0.0.1 over TLS with a
+temporary certificate, --scheduler tcp://HOST:PORT joins one, tls://HOST:PORT with --tls-ca-file,
+--tls-cert, --tls-key or --dask-config YAML).  Results go to --out: rows.jsonl (a row per finished
 cell, as it finishes), results.parquet, results.csv, report.md, summary.json, heat-map PNGs and,
 with --record-worst N, Rerun recordings of the N worst cells under worst/.
 
@@ -32,7 +33,14 @@ def add_campaign_arguments(p: argparse.ArgumentParser) -> None:
     engine.add_argument("--dask-local", type=int, metavar="N", help="run on a Dask LocalCluster of N worker processes "
                                                                     "bound to 127.0.0.1")
     engine.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="run on a running Dask cluster (its workers "
-                                                                        "must have this package installed)")
+                                                                        "must have this package installed); tls://HOST:PORT "
+                                                                        "with the TLS options below")
+    tls = p.add_argument_group("TLS for a tls:// --scheduler (docs/campaigns.md)")
+    tls.add_argument("--tls-ca-file", metavar="PEM", help="the CA certificate the cluster's certificates are signed by")
+    tls.add_argument("--tls-cert", metavar="PEM", help="this client's certificate, signed by that CA")
+    tls.add_argument("--tls-key", metavar="PEM", help="the certificate's private key (default: in --tls-cert's file)")
+    tls.add_argument("--dask-config", metavar="YAML", help="a Dask configuration file with distributed.comm.tls "
+                                                           "(ca-file, client.cert, client.key) instead of the three above")
     p.add_argument("--lockstep", action="store_true", help="run each cell in lockstep over the embedded virtual bus "
                                                             "instead of offline")
     p.add_argument("--resume", action="store_true", help="continue the campaign in --out: skip the cells with a row")
@@ -43,12 +51,17 @@ def add_campaign_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _engine(args: argparse.Namespace):
-    from hil.campaign.engines import DaskEngine, ProcessPool, default_workers
+    from hil.campaign.engines import TLS_OPTIONS, DaskEngine, ProcessPool, default_workers, scheduler_security
 
+    tls_given = [option for option in TLS_OPTIONS if getattr(args, option[2:].replace("-", "_")) is not None]
+    if tls_given and not args.scheduler:
+        raise ConfigError(tls_given[0], "gives the credentials of a tls:// --scheduler, and none was given",
+                          "add --scheduler tls://HOST:PORT (--dask-local makes its own temporary certificate)")
     if args.scheduler:
         if not args.scheduler.startswith(("tcp://", "tls://")):
             raise ConfigError("--scheduler", f"{args.scheduler!r} is not a scheduler address", "e.g. tcp://127.0.0.1:8786")
-        return DaskEngine(scheduler=args.scheduler)
+        security = scheduler_security(args.scheduler, args.tls_ca_file, args.tls_cert, args.tls_key, args.dask_config)
+        return DaskEngine(scheduler=args.scheduler, security=security)
     if args.dask_local is not None:
         if args.dask_local < 1:
             raise ConfigError("--dask-local", f"needs at least 1 worker, got {args.dask_local}")

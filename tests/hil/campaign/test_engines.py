@@ -117,6 +117,73 @@ def test_a_running_dask_scheduler_can_be_joined(tmp_path):
     assert _rows(tmp_path / "out").num_rows == 3
 
 
+@pytest.fixture(scope="module")
+def tls_cluster(tmp_path_factory):
+    """A Dask cluster on 127.0.0.1 that speaks TLS only, and its credentials as PEM files (CA, cert, key)."""
+    from distributed import LocalCluster
+    from distributed.security import Security
+
+    security = Security.temporary()
+    folder = tmp_path_factory.mktemp("tls")
+    pem = {"ca": security.tls_ca_file, "cert": security.tls_client_cert, "key": security.tls_client_key}
+    files = {}
+    for name, text in pem.items():
+        files[name] = folder / f"{name}.pem"
+        files[name].write_text(text)
+    with LocalCluster(n_workers=1, threads_per_worker=1, host="127.0.0.1", dashboard_address=None,
+                      security=security, protocol="tls://") as cluster:
+        yield cluster.scheduler_address, files
+
+
+def test_a_tls_scheduler_is_joined_with_its_credentials(tls_cluster, tmp_path):
+    # issue #20: --scheduler took no security configuration, so a cluster could only be joined in the clear
+    address, pem = tls_cluster
+    assert address.startswith("tls://127.0.0.1:")
+    campaign = _slow_campaign(tmp_path, cells=2, duration_s=0.2)
+    proc = _run(str(campaign), "--out", str(tmp_path / "out"), "--scheduler", address,
+                "--tls-ca-file", str(pem["ca"]), "--tls-cert", str(pem["cert"]), "--tls-key", str(pem["key"]))
+    assert proc.returncode == 0, proc.stderr
+    assert f"Dask cluster {address} (TLS)" in proc.stderr and address in proc.stdout
+    assert _rows(tmp_path / "out").num_rows == 2
+    assert json.loads((tmp_path / "out" / "summary.json").read_text())["engine"] == f"Dask cluster {address} (TLS)"
+    config = tmp_path / "dask.yaml"
+    config.write_text(f"distributed:\n  comm:\n    tls:\n      ca-file: {pem['ca']}\n"
+                      f"      client:\n        cert: {pem['cert']}\n        key: {pem['key']}\n")
+    proc = _run(str(campaign), "--out", str(tmp_path / "out-yaml"), "--scheduler", address, "--dask-config", str(config))
+    assert proc.returncode == 0, proc.stderr
+    assert _rows(tmp_path / "out-yaml").num_rows == 2
+
+
+def test_a_tls_scheduler_without_the_right_credentials_is_bad_input_in_one_line(tls_cluster, tmp_path, capsys):
+    from distributed.security import Security
+
+    from hil.commands.main import main
+
+    address, pem = tls_cluster
+    campaign = str(_slow_campaign(tmp_path, cells=1, duration_s=0.2))
+    other = Security.temporary()  # a certificate the cluster's CA never signed
+    (tmp_path / "other.pem").write_text(other.tls_client_cert)
+    (tmp_path / "other-key.pem").write_text(other.tls_client_key)
+    cases = [
+        ([], "--scheduler", "speaks TLS and no credentials were given"),
+        (["--tls-ca-file", str(pem["ca"]), "--tls-cert", str(tmp_path / "other.pem"), "--tls-key",
+          str(tmp_path / "other-key.pem")], "--scheduler", "no Dask scheduler reachable"),
+        (["--tls-ca-file", str(tmp_path / "missing.pem"), "--tls-cert", str(pem["cert"])], "--tls-ca-file", "no such file"),
+        (["--dask-config", str(pem["ca"])], "--dask-config", "no distributed.comm.tls.client section"),
+    ]
+    for extra, option, words in cases:
+        assert main(["campaign", campaign, "--out", str(tmp_path / "never"), "--no-progress", "--scheduler", address,
+                     *extra]) == 2, extra
+        err = [line for line in capsys.readouterr().err.splitlines() if line.strip()]
+        assert len(err) == 1 and option in err[0] and words in err[0], (extra, err)
+    assert main(["campaign", campaign, "--no-progress", "--scheduler", address.replace("tls://", "tcp://"),
+                 "--tls-ca-file", str(pem["ca"]), "--tls-cert", str(pem["cert"])]) == 2
+    assert "TLS credentials need a tls:// scheduler" in capsys.readouterr().err
+    assert main(["campaign", campaign, "--no-progress", "--dask-local", "1", "--tls-cert", str(pem["cert"])]) == 2
+    assert "--tls-cert" in capsys.readouterr().err
+    assert not (tmp_path / "never").exists()
+
+
 def test_dask_local_gives_the_same_rows_and_listens_on_loopback_only(pool_run, tmp_path):
     out_a, _ = pool_run
     out_b = tmp_path / "B"
