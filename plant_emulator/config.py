@@ -60,6 +60,10 @@ class PlantConfig:
             return self.true_pars
         return self.true_pars.deviated(**{d.field: d.factor_at(t) for d in self.drift})
 
+    def peak_factor(self, field: str) -> float:
+        """The largest factor [plant.drift] gives `field` over the run (1 without a drift of it)."""
+        return max([1.0] + [d.factor for d in self.drift if d.field == field])
+
     def drift_applier(self) -> DriftApplier | None:
         """What a loop calls each period to apply [plant.drift] to its model; None without drift."""
         return DriftApplier(self) if self.drift else None
@@ -73,8 +77,11 @@ class DriftApplier:
         self.plant = plant
         self._factors: tuple[float, ...] | None = None
 
-    def apply(self, model, t: float) -> None:
+    def apply(self, model, t: float) -> bool:
+        """Set the model's machine data of time t [s]; True when they changed (the inverter follows u_dc)."""
         factors = tuple([d.factor_at(t) for d in self.plant.drift])
-        if factors != self._factors:
-            self._factors = factors
-            model.set_pars(self.plant.pars_at(t))
+        if factors == self._factors:
+            return False
+        self._factors = factors
+        model.set_pars(self.plant.pars_at(t))
+        return True

@@ -30,13 +30,17 @@ class Inverter:
             raise ValueError(f"u_dc must be a finite voltage > 0 V, got {u_dc!r}")
         if limit not in LIMITS:
             raise ValueError(f"limit must be one of {', '.join(LIMITS)}, got {limit!r}")
-        self.u_dc = u_dc
         self.limit = limit
-        self.u_max = u_dc / _SQRT3
+        self.set_u_dc(u_dc)
         self._hexagon = limit == "hexagon"
         self.saturated = False
         self.saturated_count = 0
         self.nonfinite_count = 0
+
+    def set_u_dc(self, u_dc: float) -> None:
+        """The DC-link voltage [V] modulated from now on: the limit follows, u_max = u_dc/√3."""
+        self.u_dc = u_dc
+        self.u_max = u_dc / _SQRT3
 
     def max_amplitude(self, angle: float) -> float:
         """Largest |u| the inverter can apply at αβ angle ``angle`` [rad] (`max_amplitude`)."""

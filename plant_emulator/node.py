@@ -173,8 +173,9 @@ class PlantNode:
         self._skipped = 0
         self._receiver = self.endpoint.receiver
         self._challenges = self.codec.voltage_challenges
-        #: largest |u_αβ| the inverter can apply (linear range u_dc/√3), plus the wire's rounding
-        self._u_reach = self.pars.u_dc / math.sqrt(3.0) + U_REACH_MARGIN_V
+        #: largest |u_αβ| the inverter can apply (linear range u_dc/√3 at the highest u_dc [plant.drift] reaches),
+        #: plus the wire's rounding
+        self._u_reach = self.pars.u_dc * plant.peak_factor("u_dc") / math.sqrt(3.0) + U_REACH_MARGIN_V
         self.transitions: list[tuple[float, NodeState, Fault]] = []
         # the clock's settings (begin_lockstep / begin_fixed_period) and its per-period bookkeeping
         self._window = 0
@@ -479,7 +480,7 @@ class PlantNode:
         values = self.counters.status_signals()
         tau_load = self.plant.tau_load
         lo, hi = self._tau_load_bounds
-        values.update(state=int(self.state), faults=int(self.faults), u_dc=self.pars.u_dc,
+        values.update(state=int(self.state), faults=int(self.faults), u_dc=self.plant.inverter.u_dc,
                       tau_load=min(max(tau_load, lo), hi) if math.isfinite(tau_load) else 0.0)
         return values
 

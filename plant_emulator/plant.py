@@ -11,7 +11,7 @@ one object, so a scenario's machine follows the same rules offline, in lockstep 
 
 τ_load(t, ω_m(t)) is evaluated whenever the machine arrives at a time t (at the start and after each
 step), so it is the torque of the step that begins there. Each advance applies [plant.drift] for time
-t, calls the step hooks, integrates (PmsmModel.step) and checks the protections (PmsmModel.trip). The
+t (the machine data and the inverter's DC link: a drifting u_dc moves the modulation limit), calls the step hooks, integrates (PmsmModel.step) and checks the protections (PmsmModel.trip). The
 model's clock counts steps, t = t_0 + n·dt, so an event at a multiple of the period (a load step at
 4.0 s) falls on the tick the controller's t = k·T puts it on.
 
@@ -125,8 +125,8 @@ class Plant:
     def advance(self, dt: float) -> str:
         """Integrate over [t, t + dt] (rules in the module docstring); the trip reason of this step or ""."""
         model = self.model
-        if self._drift is not None:
-            self._drift.apply(model, model.t)
+        if self._drift is not None and self._drift.apply(model, model.t):
+            self.inverter.set_u_dc(model.pars.u_dc)
         tau_load = self.tau_load
         if self.hooks:
             t = model.t

@@ -1,0 +1,71 @@
+"""[plant.drift] u_dc reaches the inverter in every mode: a DC link sagging to 60 % lowers the modulation limit
+u_dc/√3 from 311.8 V to 187.1 V, so a 150-rad/s set-point (≈ 250 V of back-EMF and drop at no load) can no
+longer be held, offline, in lockstep and in real time; PLANT_STATUS reports the sagged u_dc.
+
+Before the fix the Plant built its Inverter once from the t = 0 data: the drift reached only the diode bridge
+and runs with and without it were bit-identical (issue #23)."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import can
+import pytest
+
+from drivers.protocol import Codec, Msg
+from hil.config.plant import node_cfg_from_scenario
+from hil.config.scenario import load_scenario
+from plant_emulator.node import PlantNode
+from plant_emulator.plant import Plant
+from tests.support.cli import run_cli
+
+SAG = "plant.drift.u_dc={ factor = 0.6, t_start = 0.0, t_end = 0.05 }"
+SETTINGS = ("--set", "reference.final=150", "--set", "run.duration=1.0", "--set", "load.torque_after=0")
+#: the speed error the sagged link leaves at 150 rad/s (offline: 23.8 rad/s) and what a held set-point leaves
+SAGGED_ERROR_MIN = 10.0
+HELD_ERROR_MAX = 1.0
+
+
+def final_error(capsys, tmp_path, mode: str, *drift: str) -> float:
+    name = f"{mode}-{'sag' if drift else 'nominal'}"
+    if mode == "offline":
+        command = ["simulate", "scenarios/speed-step.toml"]
+    else:
+        command = ["up", "scenarios/speed-step.toml", "--mode", mode, "--bus", f"virtual:dc-drift-{tmp_path.name}-{name}",
+                   "--no-progress"]
+    result = run_cli(capsys, *command, *SETTINGS, *drift, "--rerun", "off", "--json", "--out", str(tmp_path / name))
+    report = json.loads(result.stdout.strip().splitlines()[-1])
+    report = report["runs"][0] if "runs" in report else report
+    return report["final_abs_speed_error"]
+
+
+@pytest.mark.parametrize("mode", ["offline", "lockstep", "realtime"])
+def test_a_sagging_dc_link_caps_the_speed_in_every_mode(capsys, tmp_path, mode):
+    held = final_error(capsys, tmp_path, mode)
+    sagged = final_error(capsys, tmp_path, mode, "--set", SAG)
+    assert held < HELD_ERROR_MAX
+    assert sagged > SAGGED_ERROR_MIN
+
+
+def test_the_inverter_limit_and_plant_status_follow_the_drifting_u_dc(tmp_path):
+    scenario = load_scenario("scenarios/speed-step.toml", {"plant.drift.u_dc": {"factor": 0.6, "t_start": 0.0, "t_end": 0.05}})
+    plant = Plant(scenario.plant, seed=0)
+    u_dc_0 = plant.inverter.u_dc
+    for _ in range(100):
+        plant.advance(1e-3)
+    assert plant.inverter.u_dc == pytest.approx(0.6 * u_dc_0, rel=1e-12)
+    assert plant.inverter.u_max == pytest.approx(0.6 * u_dc_0 / math.sqrt(3.0), rel=1e-12)
+    plant.hold(400.0, 0.0)
+    assert math.hypot(plant.u_alpha, plant.u_beta) == pytest.approx(0.6 * u_dc_0 / math.sqrt(3.0), rel=1e-12)
+
+    bus = can.Bus(interface="virtual", channel=f"dc-drift-status-{tmp_path.name}")
+    try:
+        node = PlantNode(bus, scenario.plant, node_cfg_from_scenario(scenario))
+        for _ in range(100):
+            node.plant.advance(1e-3)
+        assert node.status_values()["u_dc"] == pytest.approx(0.6 * u_dc_0, rel=1e-12)
+        lo, hi = Codec(1).signal_range(Msg.PLANT_STATUS, "u_dc")
+        assert lo <= node.status_values()["u_dc"] <= hi
+    finally:
+        bus.shutdown()
