@@ -383,8 +383,10 @@ def test_realtime_run_on_the_scheduler(buses):
     with ScriptedController(ctrl_bus, lambda k: (20.0, 0.0)) as ctrl:
         run_node(node, "realtime", threading.Event())
     assert node.k == 100 and node.model.t == pytest.approx(0.1)  # skipped deadlines integrated: sim time = wall time
-    assert len(ctrl.sensors) + node.overruns == 100  # one SENSORS per executed tick, none for a skipped one
-    assert len(ctrl.sensors) >= 10
+    # one SENSORS per executed tick, none for a skipped one (counted as frames: two executed ticks 16 periods
+    # apart carry the same seq, which `ctrl.sensors` keeps once)
+    assert ctrl.sensors_frames + node.overruns == 100
+    assert ctrl.sensors_frames >= 10
     assert ctrl.page0()[-1]["state"] == NodeState.STOPPED
 
 

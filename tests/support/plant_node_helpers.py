@@ -40,6 +40,8 @@ class ScriptedController:
         self.script = script
         self.answer_periods = answer_periods
         self.sensors: list[tuple] = []
+        #: every SENSORS frame received, repeats included (`sensors` keeps one per fresh seq)
+        self.sensors_frames = 0
         self.status: list[dict] = []
         self.heartbeats: list[dict] = []
         self.answers = 0
@@ -80,6 +82,7 @@ class ScriptedController:
         ids = self.codec.ids
         fid = frame.arbitration_id
         if fid == ids[Msg.SENSORS]:
+            self.sensors_frames += 1
             self._answer(self.codec.decode_sensors(frame.data), frame.data[0])
         elif fid == ids[Msg.PLANT_STATUS]:
             self.status.append(self.codec.decode(Msg.PLANT_STATUS, frame.data))
