@@ -10,6 +10,9 @@ lockstep and real time, campaign, replay, judge):
                                                    (raise GainError(field, problem)); an optional
                                                    check_sample_period(ts) raises GainError too
     Controller.VERSION                             optional: its own version (default: its distribution's)
+    Controller.blocks(gains) -> tuple[str, ...]    optional: the shared building blocks a run with these
+                                                   gains uses (names of controllers.blocks.BLOCK_NAMES);
+                                                   every report lists them beside the complete gains
     Controller(nominal, gains)                     nominal: the machine the controller may know (n_p, R_s,
                                                    L_d, L_q, psi_f, J, B, u_dc, i_max, omega_m_max, tau_rated;
                                                    SI units; FocMachine.from_pmsm(nominal) gives u_max, g_1, …)
@@ -29,6 +32,13 @@ floats and small tuples; it raises ControllerFault (or an ArithmeticError / Valu
 go on, and the bench latches FAULT and answers 0 V.  A non-finite voltage is a ControllerFault too: the
 bench checks every answer, nothing non-finite reaches the inverter or the bus.
 
+The building blocks the built-in controllers share are here for a plug-in too (controllers/blocks.py
+names them): the speed estimator (`SpeedEstimator`, `SpeedEstimatorPars`, the kernel `estimator_update`)
+and its load feed-forward (`model_feedforward`), the current limit (`limit_current`), the voltage limit
+and output stage with the delay compensation in seconds (`limit_voltage_d_first`, `output_stage`,
+`advance_time`), the PI with back-calculation anti-windup (`PiController`, `PiPars`, `pi_output`,
+`pi_integral`) and the disturbance observer (`DisturbanceObserver`).
+
 This module imports nothing of the project beyond controllers/ (the layering of tests/test_layers.py):
 a plug-in package depends on ``controllers.api`` only.
 """
@@ -37,11 +47,15 @@ from __future__ import annotations
 
 from typing import Any, Protocol, runtime_checkable
 
+from controllers.blocks import BLOCK_NAMES, used_blocks
 from controllers.faults import ControllerFault
-from controllers.foc_common import FocMachine
+from controllers.foc_common import FocMachine, advance_time, limit_current, output_stage
 from controllers.gains import (GainError, require_below_sample_rate, require_fraction, require_non_negative,
                                require_positive)
+from controllers.observer import DisturbanceObserver
+from controllers.pi import PiController, PiPars, pi_integral, pi_output
 from controllers.signals import ALL_SIGNAL_NAMES, CONTRACT, SIGNAL_NAMES, FocSignals, SignalSpec
+from controllers.speed_estimator import SpeedEstimator, SpeedEstimatorPars, estimator_update, model_feedforward
 from controllers.transforms import clarke, inverse_park, limit_voltage_d_first, park
 
 #: the version of this API; a class whose API_VERSION differs is refused by the bench with a message
@@ -50,9 +64,12 @@ API_VERSION = 1
 STEP_ARGUMENTS = ("i_a", "i_b", "theta_e", "omega_m", "omega_m_ref", "omega_m_ref_dot", "dt")
 
 __all__ = [
-    "ALL_SIGNAL_NAMES", "API_VERSION", "CONTRACT", "ControllerFault", "FocController", "FocMachine", "FocSignals",
-    "GainError", "SIGNAL_NAMES", "STEP_ARGUMENTS", "SignalSpec", "clarke", "inverse_park", "limit_voltage_d_first",
-    "park", "require_below_sample_rate", "require_fraction", "require_non_negative", "require_positive",
+    "ALL_SIGNAL_NAMES", "API_VERSION", "BLOCK_NAMES", "CONTRACT", "ControllerFault", "DisturbanceObserver",
+    "FocController", "FocMachine", "FocSignals", "GainError", "PiController", "PiPars", "SIGNAL_NAMES",
+    "STEP_ARGUMENTS", "SignalSpec", "SpeedEstimator", "SpeedEstimatorPars", "advance_time", "clarke",
+    "estimator_update", "inverse_park", "limit_current", "limit_voltage_d_first", "model_feedforward",
+    "output_stage", "park", "pi_integral", "pi_output", "require_below_sample_rate", "require_fraction",
+    "require_non_negative", "require_positive", "used_blocks",
 ]
 
 

@@ -6,8 +6,10 @@ Per step, with measured i_d, i_q (Clarke → Park), θ_e, ω_m and t_k = k T:
            else the measured ω_m;   ω_e = n_p ω
   ε_i    = max(o / (t_k² + λ), floor_i),   floor_1 = eps_floor_1 (speed layer), floor_2 = eps_floor
   η_1    = ω − ω_ref,     g_1 = 1.5 n_p ((L_d − L_q) i_d + ψ_f)/J,   f_1 = −(B/J) ω + dhat_1
-  α_1    = (−k_1 η_1 − k_n η_1³/(η_1² + δ²) − f_1 + ω_ref' − θhat_1 η_1/√(η_1²+ε_1²))/g_1
+  α_1    = (ω_ref' − f_1)/g_1 − (k_1 η_1 + k_n η_1³/(η_1² + δ²) + θhat_1 η_1/√(η_1²+ε_1²))/g_1
            − η_1 d_1²/√(η_1² d_1²+ε_1²)
+           (ω_ref' − f_1)/g_1: the model and load feed-forward the cascaded PI shares
+           (controllers/speed_estimator.model_feedforward)
            k_n = `nonlinear_damping`: nonlinear damping, slope 0 at η_1 = 0 and k_n for |η_1| ≫ δ, so
            the speed layer is soft inside the speed estimate's noise and stiff outside it (it adds
            −k_n η_1⁴/(η_1² + δ²) ≤ 0 to the Lyapunov derivative); the quiet band
@@ -39,10 +41,11 @@ Per step, with measured i_d, i_q (Clarke → Park), θ_e, ω_m and t_k = k T:
   dhat_2 : current-layer disturbance observer on i_q driven by u_q/L_q + f_2, with u_q the
            limited command that is applied over the next interval, i.e. the one computed
            `delay_samples` ticks ago (if `current_observer`)
-  u_αβ   = inverse Park of the limited u_dq at θ_e + a ω_e T, a = delay_samples + ½ + advance_margin · fade(|ω|)
-           (if `delay_compensation`; delay_samples + ½: the angle the rotor has mid-way through
-           application; the margin hedges one unknown extra sample and fades out towards the
-           voltage-limit speed, controllers/foc_common.advance_samples)
+  u_αβ   = inverse Park of the limited u_dq at θ_e + ω_e t_adv,
+           t_adv = (delay_samples + ½) T + advance_margin_s · fade(|ω|)
+           (if `delay_compensation`; (delay_samples + ½) T: the angle the rotor has mid-way through
+           application; the margin [s] hedges an unknown extra delay and fades out towards the
+           voltage-limit speed, controllers/foc_common.advance_time)
 
 With the speed estimator, both observers and σ off, c = 1, κ = 1, no advance margin and floor_1 = floor_2
 this is the paper's law with the sampled-implementation additions only (preset
@@ -59,15 +62,17 @@ import math
 from collections import deque
 from dataclasses import dataclass
 
+import controllers.blocks as blocks
+from controllers.blocks import used_blocks
 from controllers.command_filter import CommandFilter, CommandFilterPars, command_filter_step
 from controllers.compiled import kernel, kernel_constants
-from controllers.foc_common import FocMachine, advance_samples, check_finite, output_stage
+from controllers.foc_common import FocMachine, advance_time, check_finite, limit_current, output_stage
 from controllers.gains import (GainError, require_below_sample_rate, require_fraction, require_non_negative,
                                require_positive)
 from controllers.observer import DisturbanceObserver, observer_update
 from controllers.pi import PiController, PiPars, pi_integral, pi_output
 from controllers.signals import FocSignals
-from controllers.speed_estimator import estimator_update, speed_estimator_for
+from controllers.speed_estimator import estimator_update, model_feedforward, speed_estimator_for
 from controllers.smoothing import adaptation_rate, filter_compensation, paper_epsilon, robust_term
 from controllers.transforms import clarke, park
 
@@ -101,7 +106,7 @@ class BacksteppingFocGains:
     decoupling_feedback: float = 0.4
     delay_compensation: bool = True
     delay_samples: int = 1
-    advance_margin: float = 0.75
+    advance_margin_s: float = 0.75e-3
     speed_estimator: bool = True
     estimator_bandwidth: float = 150.0
     estimator_disturbance_ratio: float = 1.0
@@ -116,7 +121,7 @@ class BacksteppingFocGains:
                          "observer_bandwidth", "current_observer_bandwidth", "cross_term_weight",
                          "estimator_bandwidth", "estimator_disturbance_ratio")
         require_non_negative(self, "nonlinear_damping", "quiet_band_per_resolution", "exact_resolution", "eps_floor", "eps_floor_1", "dead_zone", "theta_max_1", "theta_max_2",
-                             "sigma", "delay_samples", "advance_margin")
+                             "sigma", "delay_samples", "advance_margin_s")
         require_fraction(self, "decoupling_feedback")
         if self.d1 < self.w1:
             raise GainError("d1", f"the law needs d1 >= w1 = {self.w1}, got {self.d1}")
@@ -135,6 +140,17 @@ class BacksteppingFoc:
     #: the controller API this class implements (controllers/api.py, docs/plugins.md)
     API_VERSION = 1
     gains_cls = BacksteppingFocGains
+
+    @staticmethod
+    def blocks(gains: BacksteppingFocGains) -> tuple[str, ...]:
+        """The shared building blocks (controllers/blocks.py) a run with `gains` uses."""
+        return used_blocks({
+            blocks.SPEED_ESTIMATOR: gains.speed_estimator, blocks.REFERENCE_FEEDFORWARD: True,
+            blocks.LOAD_FEEDFORWARD: gains.observer,
+            blocks.SPEED_DISTURBANCE_OBSERVER: gains.observer and not gains.speed_estimator,
+            blocks.CURRENT_DISTURBANCE_OBSERVER: gains.current_observer, blocks.CURRENT_LIMIT: True,
+            blocks.VOLTAGE_LIMIT: True, blocks.ANTI_WINDUP: True, blocks.DECOUPLING: gains.decoupling,
+            blocks.DELAY_COMPENSATION: gains.delay_compensation})
 
     def __init__(self, nominal, gains: BacksteppingFocGains = BacksteppingFocGains()) -> None:
         machine = FocMachine.from_pmsm(nominal)
@@ -156,7 +172,7 @@ class BacksteppingFoc:
         self._pLd_Lq = machine.n_p * machine.L_d / machine.L_q
         self._ppsi_Lq = machine.n_p * machine.psi_f / machine.L_q
         self._advance = gains.delay_samples + 0.5 if gains.delay_compensation else 0.0
-        self._advance_margin = gains.advance_margin if gains.delay_compensation else 0.0
+        self._advance_margin_s = gains.advance_margin_s if gains.delay_compensation else 0.0
         self._omega_m_voltage_limit = machine.omega_m_voltage_limit
         self._decoupling = 1.0 if gains.decoupling else 0.0
         self._kappa = gains.decoupling_feedback
@@ -165,7 +181,7 @@ class BacksteppingFoc:
         #: backstepping_law's constants, in its argument order
         self._constants = kernel_constants(
             machine.n_p, machine.L_q, machine.u_max, machine.i_max, self._kt_J, self._kr_J, self._B_J, self._R_Lq,
-            self._pLd_Lq, self._ppsi_Lq, self._advance, self._advance_margin, self._omega_m_voltage_limit,
+            self._pLd_Lq, self._ppsi_Lq, self._advance, self._advance_margin_s, self._omega_m_voltage_limit,
             self._decoupling, self._kappa, self._d_hat_1_gain,
             g.k1, g.nonlinear_damping, g.quiet_band, g.quiet_band_per_resolution, g.exact_resolution, g.k2, g.w1,
             g.xi1, g.d1, g.r1, g.r2, g.o, g.lam, g.eps_floor, g.eps_floor_1, g.cross_term_weight, g.dead_zone,
@@ -252,7 +268,7 @@ _NO_OBSERVER_STATE = (False, 0.0, 0.0)
 def backstepping_law(i_a: float, i_b: float, theta_e: float, omega_m: float, omega_m_ref: float,
                      omega_m_ref_dot: float, dt: float,
                      n_p: float, L_q: float, u_max: float, i_max: float, kt_J: float, kr_J: float, B_J: float,
-                     R_Lq: float, pLd_Lq: float, ppsi_Lq: float, advance: float, advance_margin: float,
+                     R_Lq: float, pLd_Lq: float, ppsi_Lq: float, advance: float, advance_margin_s: float,
                      omega_m_voltage_limit: float, decoupling: float, kappa: float, d_hat_1_gain: float,
                      k1: float, nonlinear_damping: float, quiet_band_fixed: float, quiet_band_per_resolution: float,
                      exact_resolution: float, k2: float, w1: float, xi1: float, d1: float, r1: float, r2: float,
@@ -297,7 +313,6 @@ def backstepping_law(i_a: float, i_b: float, theta_e: float, omega_m: float, ome
     eps_2 = max(eps_t, eps_floor)
     d_hat_2 = cobs_d_hat if use_current_observer else 0.0
 
-    f_1 = d_hat_1_gain * d_hat_1 - B_J * omega_m
     eta_1 = omega_m - omega_m_ref
     if use_estimator:
         resolution = est[9]
@@ -307,10 +322,10 @@ def backstepping_law(i_a: float, i_b: float, theta_e: float, omega_m: float, ome
     eta_1_sq = eta_1 * eta_1
     outside = eta_1_sq / (eta_1_sq + quiet_band * quiet_band) if quiet_band > 0.0 else 1.0
     damping = k1 + nonlinear_damping * outside
-    alpha_1 = ((-damping * eta_1 - f_1 + omega_m_ref_dot - robust_term(theta_1, eta_1, eps_1)) / g_1
+    alpha_1 = (model_feedforward(omega_m_ref_dot, omega_m, d_hat_1_gain * d_hat_1, B_J, g_1)
+               - (damping * eta_1 + robust_term(theta_1, eta_1, eps_1)) / g_1
                - filter_compensation(eta_1, d1, eps_1))
-    sat_current = abs(alpha_1) > i_max
-    i_q_ref = math.copysign(i_max, alpha_1) if sat_current else alpha_1
+    i_q_ref, sat_current = limit_current(alpha_1, i_max)
     if started:
         alpha_hat_1, alpha_hat_1_dot, e_1 = command_filter_step(filter_alpha_hat, i_q_ref, w1, xi1, dt)
     else:
@@ -326,8 +341,7 @@ def backstepping_law(i_a: float, i_b: float, theta_e: float, omega_m: float, ome
     i_q_coupling = alpha_hat_1 + kappa * (i_q - alpha_hat_1) if kappa != 1.0 else i_q
     u_d = u_d_pi - decoupling * omega_e * L_q * i_q_coupling
     u_alpha, u_beta, u_d_lim, u_q_lim, sat_voltage = output_stage(
-        u_d, u_q, theta_e, omega_e, dt, u_max,
-        advance_samples(advance, advance_margin, omega_m, omega_m_voltage_limit))
+        u_d, u_q, theta_e, omega_e, u_max, advance_time(advance, advance_margin_s, dt, omega_m, omega_m_voltage_limit))
     integral_d = pi_integral(integral_d, d_ki, d_k_track, error_d, u_d, u_d_lim, dt)
 
     adaptation_band = max(dead_zone, quiet_band) if use_estimator else dead_zone

@@ -4,13 +4,16 @@ Per step, with measured i_d, i_q (Clarke → Park), θ_e, ω_m, g_1 = 1.5 n_p ψ
 torque-to-acceleration gain); ω = ωhat_m of the speed estimator (controllers/speed_estimator.py)
 if `speed_estimator`, else the measured ω_m; ω_e = n_p ω:
 
-  i_q* = clamp(PI_ω(ω_ref − ω) + (ω_ref' + (B/J) ω)/g_1, ±i_max)   (feed-forward optional)
+  i_q* = clamp(PI_ω(ω_ref − ω) + (ω_ref' + (B/J) ω − dhat)/g_1, ±i_max)   (feed-forward optional)
+         dhat: the speed estimator's disturbance estimate if `load_feedforward` (the load feed-forward of
+         controllers/speed_estimator.model_feedforward, the law's −f_1/g_1), else 0
   u_d  = PI_d(0 − i_d) − ω_e L_q i_q^c                    (decoupling optional)
   u_q  = PI_q(i_q* − i_q) + ω_e (L_d i_d^c + ψ_f)        (decoupling optional)
          with i^c = κ i + (1 − κ) i*: the cross-coupling computed from the measured currents i
          (κ = `decoupling_feedback` = 1) or from the references i* (κ = 0), or a blend
-  |u_dq| ≤ u_dc/√3 (d axis first), then inverse Park at θ_e + a ω_e T,
-  a = delay_samples + ½ + advance_margin · fade(|ω|) (delay compensation, controllers/foc_common.advance_samples)
+  |u_dq| ≤ u_dc/√3 (d axis first), then inverse Park at θ_e + ω_e t_adv,
+  t_adv = (delay_samples + ½) T + advance_margin_s · fade(|ω|) (delay compensation in seconds,
+  controllers/foc_common.advance_time)
 
 Each PI back-calculates from its limited output (controllers/pi.py).  Gains by
 bandwidth (internal model / pole placement on the nominal machine):
@@ -18,9 +21,10 @@ current PIs k_p = α_c L, k_i = α_c R_s (the PI zero cancels the R/L pole, loop
 bandwidth α_c); speed PI k_p = 2 α_s / g_1, k_i = α_s² / g_1 (a double closed-loop
 pole at −α_s for ω' = g_1 i_q).  Decoupling from the measured currents closes a loop through
 the delay: with one unknown extra sample of delay it is unstable above ω_e ≈ 300 rad/s
-(100 rad/s mechanical); κ < 1 and an advance margin of half a sample keep the loop stable for
-either (docs/controller.md §4.5).  The defaults are the tuning rule of docs/controller.md §7:
-α_c = 250 rad/s (α_c T = 0.25), α_s = α_c / 5, the speed estimate at 150 rad/s.
+(100 rad/s mechanical); κ < 1 and an advance margin of 0.5 ms (half a sample at 1 kHz) keep the
+loop stable for either (docs/controller.md §4.5).  The defaults are the tuning rule of docs/controller.md §7:
+α_c = 250 rad/s (α_c T = 0.25), α_s = α_c / 5, the speed estimate at 150 rad/s.  `load_feedforward` is off by default (the PI as tuned in §7);
+on, the PI uses the estimator's dhat as the law does.
 """
 
 from __future__ import annotations
@@ -28,13 +32,15 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import controllers.blocks as blocks
+from controllers.blocks import used_blocks
 from controllers.compiled import kernel, kernel_constants
-from controllers.foc_common import FocMachine, advance_samples, check_finite, output_stage
+from controllers.foc_common import FocMachine, advance_time, check_finite, limit_current, output_stage
 from controllers.gains import (GainError, require_below_sample_rate, require_fraction, require_non_negative,
                                require_positive)
 from controllers.pi import PiController, PiPars, pi_integral, pi_output
 from controllers.signals import FocSignals
-from controllers.speed_estimator import estimator_update, speed_estimator_for
+from controllers.speed_estimator import estimator_update, model_feedforward, speed_estimator_for
 from controllers.transforms import clarke, park
 
 
@@ -45,11 +51,12 @@ class CascadePiGains:
     speed_bandwidth: float = 50.0
     current_bandwidth: float = 250.0
     feedforward: bool = True
+    load_feedforward: bool = False
     decoupling: bool = True
     decoupling_feedback: float = 0.4
     delay_compensation: bool = True
     delay_samples: int = 1
-    advance_margin: float = 0.5
+    advance_margin_s: float = 0.5e-3
     speed_estimator: bool = True
     estimator_bandwidth: float = 150.0
     estimator_disturbance_ratio: float = 1.0
@@ -57,11 +64,14 @@ class CascadePiGains:
     def __post_init__(self) -> None:
         require_positive(self, "speed_bandwidth", "current_bandwidth", "estimator_bandwidth",
                          "estimator_disturbance_ratio")
-        require_non_negative(self, "delay_samples", "advance_margin")
+        require_non_negative(self, "delay_samples", "advance_margin_s")
         require_fraction(self, "decoupling_feedback")
         if self.speed_bandwidth >= self.current_bandwidth:
             raise GainError("speed_bandwidth", f"must be below current_bandwidth = {self.current_bandwidth} rad/s, "
                                                f"got {self.speed_bandwidth}")
+        if self.load_feedforward and not (self.feedforward and self.speed_estimator):
+            raise GainError("load_feedforward", "needs feedforward = true and speed_estimator = true "
+                                                "(dhat is the speed estimator's)")
 
     def check_sample_period(self, ts: float) -> None:
         require_below_sample_rate(self, ts, "current_bandwidth", "estimator_bandwidth")
@@ -78,13 +88,21 @@ class CascadePiFoc:
     API_VERSION = 1
     gains_cls = CascadePiGains
 
+    @staticmethod
+    def blocks(gains: CascadePiGains) -> tuple[str, ...]:
+        """The shared building blocks (controllers/blocks.py) a run with `gains` uses."""
+        return used_blocks({
+            blocks.SPEED_ESTIMATOR: gains.speed_estimator, blocks.REFERENCE_FEEDFORWARD: gains.feedforward,
+            blocks.LOAD_FEEDFORWARD: gains.load_feedforward, blocks.CURRENT_LIMIT: True, blocks.VOLTAGE_LIMIT: True,
+            blocks.ANTI_WINDUP: True, blocks.DECOUPLING: gains.decoupling,
+            blocks.DELAY_COMPENSATION: gains.delay_compensation})
+
     def __init__(self, nominal, gains: CascadePiGains = CascadePiGains()) -> None:
         machine = FocMachine.from_pmsm(nominal)
         self.machine = machine
         self.gains = gains
         self.signals = FocSignals()
         g_1 = machine.kt_J
-        self._inv_g_1 = 1.0 / g_1
         self._B_J = machine.B / machine.J
         self._g_1 = g_1
         self.estimator = speed_estimator_for(gains, machine.n_p, self._B_J)
@@ -94,15 +112,17 @@ class CascadePiFoc:
         self.pi_d = PiController(PiPars(kp=a_c * machine.L_d, ki=a_c * machine.R_s))
         self.pi_q = PiController(PiPars(kp=a_c * machine.L_q, ki=a_c * machine.R_s))
         self._feedforward = 1.0 if gains.feedforward else 0.0
+        self._load_feedforward = 1.0 if gains.load_feedforward else 0.0
         self._decoupling = 1.0 if gains.decoupling else 0.0
         self._kappa = gains.decoupling_feedback
         self._advance = gains.delay_samples + 0.5 if gains.delay_compensation else 0.0
-        self._advance_margin = gains.advance_margin if gains.delay_compensation else 0.0
+        self._advance_margin_s = gains.advance_margin_s if gains.delay_compensation else 0.0
         self._omega_m_voltage_limit = machine.omega_m_voltage_limit
         #: cascade_pi_law's constants, in its argument order
         self._constants = kernel_constants(
-            machine.n_p, machine.L_d, machine.L_q, machine.psi_f, machine.u_max, machine.i_max, g_1, self._inv_g_1,
-            self._B_J, self._feedforward, self._decoupling, self._kappa, self._advance, self._advance_margin,
+            machine.n_p, machine.L_d, machine.L_q, machine.psi_f, machine.u_max, machine.i_max, g_1,
+            self._B_J, self._feedforward, self._load_feedforward, self._decoupling, self._kappa, self._advance,
+            self._advance_margin_s,
             self._omega_m_voltage_limit, *_pi_constants(self.pi_speed), *_pi_constants(self.pi_d),
             *_pi_constants(self.pi_q), self.estimator is not None)
         self.reset()
@@ -145,8 +165,8 @@ _NO_ESTIMATOR_STATE = (0.0,) * 7
 def cascade_pi_law(i_a: float, i_b: float, theta_e: float, omega_m: float, omega_m_ref: float,
                    omega_m_ref_dot: float, dt: float,
                    n_p: float, L_d: float, L_q: float, psi_f: float, u_max: float, i_max: float, g_1: float,
-                   inv_g_1: float, B_J: float, feedforward: float, decoupling: float, kappa: float,
-                   advance: float, advance_margin: float, omega_m_voltage_limit: float,
+                   B_J: float, feedforward: float, load_feedforward: float, decoupling: float, kappa: float,
+                   advance: float, advance_margin_s: float, omega_m_voltage_limit: float,
                    speed_kp: float, speed_ki: float, speed_k_track: float, d_kp: float, d_ki: float,
                    d_k_track: float, q_kp: float, q_ki: float, q_k_track: float, use_estimator: bool,
                    integral_speed: float, integral_d: float, integral_q: float,
@@ -164,15 +184,16 @@ def cascade_pi_law(i_a: float, i_b: float, theta_e: float, omega_m: float, omega
         est = estimator_update(theta_e, omega_m, i_q, g_1, dt, n_p, B_J, l_theta, l_omega, l_d, resolution_weight,
                                e_started, e_theta_pred, e_omega_pred, e_d_hat, e_nu_1, e_nu_2, e_power)
         omega_m = est[8]
+        d_hat = est[3]
     else:
         est = (e_started, e_theta_pred, e_omega_pred, e_d_hat, e_nu_1, e_nu_2, e_power, 0.0, 0.0, 0.0)
+        d_hat = 0.0
     omega_e = n_p * omega_m
 
     error_speed = omega_m_ref - omega_m
     i_q_unlimited = (pi_output(speed_kp, integral_speed, error_speed)
-                     + feedforward * (omega_m_ref_dot + B_J * omega_m) * inv_g_1)
-    sat_current = abs(i_q_unlimited) > i_max
-    i_q_ref = math.copysign(i_max, i_q_unlimited) if sat_current else i_q_unlimited
+                     + feedforward * model_feedforward(omega_m_ref_dot, omega_m, load_feedforward * d_hat, B_J, g_1))
+    i_q_ref, sat_current = limit_current(i_q_unlimited, i_max)
     integral_speed = pi_integral(integral_speed, speed_ki, speed_k_track, error_speed, i_q_unlimited, i_q_ref, dt)
 
     error_d = -i_d
@@ -182,8 +203,7 @@ def cascade_pi_law(i_a: float, i_b: float, theta_e: float, omega_m: float, omega
     u_d = pi_output(d_kp, integral_d, error_d) - coupling * L_q * i_q_coupling
     u_q = pi_output(q_kp, integral_q, error_q) + coupling * (L_d * kappa * i_d + psi_f)
     u_alpha, u_beta, u_d_lim, u_q_lim, sat_voltage = output_stage(
-        u_d, u_q, theta_e, omega_e, dt, u_max,
-        advance_samples(advance, advance_margin, omega_m, omega_m_voltage_limit))
+        u_d, u_q, theta_e, omega_e, u_max, advance_time(advance, advance_margin_s, dt, omega_m, omega_m_voltage_limit))
     integral_d = pi_integral(integral_d, d_ki, d_k_track, error_d, u_d, u_d_lim, dt)
     integral_q = pi_integral(integral_q, q_ki, q_k_track, error_q, u_q, u_q_lim, dt)
     finite = math.isfinite(u_alpha + u_beta + integral_speed + integral_d + integral_q)

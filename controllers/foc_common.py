@@ -1,11 +1,18 @@
-"""What both FOC controllers share: the nominal machine constants and the output stage.
+"""What both FOC controllers share (building blocks any controller may use, through controllers/api.py):
+the nominal machine constants, the current limit, the delay compensation and the output stage.
 
-Output stage, per step: limit the dq voltage to |u_dq| ≤ u_max = u_dc/√3 (scaling
-the vector), then inverse Park at θ_e + a·ω_e·T.  With D samples of
-computational delay the voltage computed from the sample at t_k is applied over
-[t_{k+D}, t_{k+D+1}], where the rotor angle averages θ_e(t_k) + (D + ½) ω_e T;
-a = D + ½ (delay compensation on) rotates the voltage there, a = 0 applies it
-at θ_e(t_k).
+Current limit, per step: i_q* = clamp(i_q,unlimited, ±i_max), reported as saturated (`limit_current`); the
+caller's integrators back-calculate or freeze from it (controllers/pi.py).
+
+Delay compensation, in seconds: with D samples of computational delay at period T the voltage computed
+from the sample at t_k is applied over [t_{k+D}, t_{k+D+1}], where the rotor angle averages
+θ_e(t_k) + ω_e (D + ½) T.  The advance t_adv = (D + ½) T + t_margin · fade(|ω_m|) (`advance_time`): the
+loop's real delay, whatever T, plus a margin [s] for an unknown extra delay (a time too: a transport
+delay does not scale with the sample period).  Counted in samples the margin grew with T (0.75 sample at
+T = 2 ms is 39° electrical at 150 rad/s) and made the law limit-cycle.
+
+Output stage, per step: limit the dq voltage to |u_dq| ≤ u_max = u_dc/√3 (d axis first), then inverse
+Park at θ_e + ω_e t_adv (t_adv = 0: at θ_e(t_k)).
 """
 
 from __future__ import annotations
@@ -55,14 +62,21 @@ class FocMachine:
 
 
 @kernel
-def output_stage(u_d: float, u_q: float, theta_e: float, omega_e: float, dt: float,
-                 u_max: float, advance: float) -> tuple[float, float, float, float, bool]:
-    """Limit u_dq to u_max (d axis first) and rotate to αβ at θ_e + advance·ω_e·dt.
+def limit_current(i_unlimited: float, i_max: float) -> tuple[float, bool]:
+    """(clamp(i_unlimited, ±i_max), |i_unlimited| > i_max): the current reference and whether it is limited."""
+    saturated = abs(i_unlimited) > i_max
+    return (math.copysign(i_max, i_unlimited) if saturated else i_unlimited), saturated
+
+
+@kernel
+def output_stage(u_d: float, u_q: float, theta_e: float, omega_e: float, u_max: float,
+                 advance_s: float) -> tuple[float, float, float, float, bool]:
+    """Limit u_dq to u_max (d axis first) and rotate to αβ at θ_e + ω_e t_adv, t_adv = `advance_s` [s].
 
     Returns (u_α, u_β, u_d, u_q, saturated) with the limited u_d, u_q.
     """
     u_d, u_q, saturated = limit_voltage_d_first(u_d, u_q, u_max)
-    u_alpha, u_beta = inverse_park(u_d, u_q, theta_e + advance * omega_e * dt)
+    u_alpha, u_beta = inverse_park(u_d, u_q, theta_e + omega_e * advance_s)
     return u_alpha, u_beta, u_d, u_q, saturated
 
 
@@ -72,19 +86,22 @@ MARGIN_FADE_END = 1.0
 
 
 @kernel
-def advance_samples(nominal: float, margin: float, omega_m: float, omega_m_voltage_limit: float) -> float:
-    """The angle advance a [samples] of `output_stage`: nominal + margin · fade(|ω_m|).
+def advance_time(delay_advance: float, margin_s: float, dt: float, omega_m: float,
+                 omega_m_voltage_limit: float) -> float:
+    """The angle advance t_adv [s] of `output_stage`: delay_advance · dt + margin_s · fade(|ω_m|).
 
-    nominal = delay_samples + ½ is exact for the modelled delay; the margin hedges one unknown extra
-    sample.  fade = 1 below MARGIN_FADE_START · ω_lim, 0 above MARGIN_FADE_END · ω_lim, linear
-    between, ω_lim = u_max / (n_p ψ_f) (no-load speed at the voltage limit): at the voltage limit the
-    current loop cannot correct a rotation of the applied voltage any more, and an over-advance there
-    acts as uncontrolled field weakening (measured: half a sample of it trips the drive at 193 rad/s).
+    delay_advance = D + ½ (0: no delay compensation) makes the first term the loop's real delay for D
+    samples of computational delay at the period dt [s]; the margin [s] hedges an unknown extra delay.
+    fade = 1 below MARGIN_FADE_START · ω_lim, 0 above MARGIN_FADE_END · ω_lim, linear between,
+    ω_lim = u_max / (n_p ψ_f) (no-load speed at the voltage limit): at the voltage limit the current loop
+    cannot correct a rotation of the applied voltage any more, and an over-advance there acts as
+    uncontrolled field weakening (measured: half a sample of it at 1 ms trips the drive at 193 rad/s).
     """
-    if margin == 0.0:
+    nominal = delay_advance * dt
+    if margin_s == 0.0:
         return nominal
     x = (abs(omega_m) / omega_m_voltage_limit - MARGIN_FADE_START) / (MARGIN_FADE_END - MARGIN_FADE_START)
-    return nominal + margin * min(1.0, max(0.0, 1.0 - x))
+    return nominal + margin_s * min(1.0, max(0.0, 1.0 - x))
 
 
 def check_finite(values: dict[str, float]) -> None:

@@ -43,6 +43,14 @@ poles at p and the disturbance pole at `disturbance_ratio` · p.  A constant d i
 error; a load step shows in ωhat with the lag of the slowest pole.  The quantisation of the angle
 passes to ωhat as the sample-to-sample correction l_ω ν: at p = 100 rad/s, 0.03 rad/s per sample for
 a 2048-count encoder (its 3 rad/s in the raw difference).  Per tick: plain floats and `math`.
+
+Load feed-forward (`model_feedforward`, both built-in controllers): the q current the nominal model needs
+for the reference's acceleration, with the estimated disturbance taken out,
+
+    i_q,ff = (ω_ref' − f_1)/g_1 = (ω_ref' + (B/J) ω − dhat)/g_1,     f_1 = −(B/J) ω + dhat
+
+the backstepping law's −f_1/g_1 term (control-law.md §4: dhat in the known part f_1), and the cascaded
+PI's feed-forward when `load_feedforward` is on (dhat = 0 otherwise).
 """
 
 from __future__ import annotations
@@ -160,3 +168,9 @@ def estimator_update(theta_e_meas: float, omega_m_meas: float, i_q: float, g_1: 
     theta_pred = remainder(theta_e + n_p * dt * (omega_m + 0.5 * dt * accel), _TAU)
     omega_pred = omega_m + dt * accel
     return 1.0, theta_pred, omega_pred, d_hat, innovation, nu_1, power, theta_e, omega_m, speed_resolution
+
+
+@kernel
+def model_feedforward(omega_m_ref_dot: float, omega_m: float, d_hat: float, B_J: float, g_1: float) -> float:
+    """i_q,ff = (ω_ref' + (B/J) ω − dhat)/g_1 [A] (module docstring); dhat = 0: no load feed-forward."""
+    return (omega_m_ref_dot + B_J * omega_m - d_hat) / g_1

@@ -4,6 +4,10 @@
 message, so one bad cell is one row, not a dead campaign.  The traces of the run are dropped as
 soon as the metrics are computed, so a worker holds at most one cell's traces at a time.
 
+Every row carries `controller_info` (CONTROLLER_COLUMN): the report's controller_info (name, version, the
+building blocks used, the complete gains) as compact JSON, so a cell can be reproduced from its row alone
+(null when the cell's scenario did not resolve).
+
 Status of a row: "ok" (ran, met the base scenario's [criteria]), "failed" (ran, missed a
 criterion: listed in `error`), "tripped" (the plant tripped or a safety fault latched: listed in
 `error`), "error" (the cell raised, or its worker died: the reason in `error`, metrics null).
@@ -11,6 +15,7 @@ criterion: listed in `error`), "tripped" (the plant tripped or a safety fault la
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import tempfile
@@ -34,6 +39,8 @@ METRIC_TYPES: dict[str, str] = {
 METRICS = tuple(METRIC_TYPES)
 #: timing columns: measured, so never part of a comparison of results
 TIMING_COLUMNS = ("wall_s", "cpu_s")
+#: the column with the controller that ran: its report's controller_info as compact JSON
+CONTROLLER_COLUMN = "controller_info"
 
 
 @dataclass(frozen=True)
@@ -89,17 +96,28 @@ def _run_lockstep(scenario, cell_id: str) -> dict[str, Any]:
     return run.report
 
 
+def controller_column(scenario) -> str:
+    """CONTROLLER_COLUMN of a cell that runs `scenario`: its controller's controller_info, compact JSON."""
+    from hil.config.controllers import controller_info
+
+    name = scenario.run.controller
+    return json.dumps(controller_info(name, scenario.gains[name]), separators=(",", ":"), allow_nan=False)
+
+
 def run_cell(task: CellTask) -> dict[str, Any]:
-    """The result of one cell: status, error, every METRICS key, wall_s and cpu_s."""
+    """The result of one cell: status, error, every METRICS key, CONTROLLER_COLUMN, wall_s and cpu_s."""
     from hil.config.scenario import resolve_scenario
 
     wall0, cpu0 = time.perf_counter(), time.process_time()
+    controller = None
     try:
         scenario = resolve_scenario(task.base_data, task.base_path, dict(task.overrides), origin="campaign cell")
+        controller = controller_column(scenario)
         report = _run_lockstep(scenario, task.cell_id) if task.lockstep else _run_offline(scenario)
         row = _outcome(report)
     except Exception as exc:  # a failing cell is a row, never a dead campaign
         row = {"status": "error", "error": f"{type(exc).__name__}: {exc}", **dict.fromkeys(METRICS)}
+    row[CONTROLLER_COLUMN] = controller
     row["wall_s"] = time.perf_counter() - wall0
     row["cpu_s"] = time.process_time() - cpu0
     return row
@@ -107,4 +125,5 @@ def run_cell(task: CellTask) -> dict[str, Any]:
 
 def lost_cell(reason: str) -> dict[str, Any]:
     """The row of a cell the engine could not run (its worker died): status "error", no metrics, no timing."""
-    return {"status": "error", "error": reason, **dict.fromkeys(METRICS), "wall_s": None, "cpu_s": None}
+    return {"status": "error", "error": reason, **dict.fromkeys(METRICS), CONTROLLER_COLUMN: None, "wall_s": None,
+            "cpu_s": None}

@@ -8,7 +8,8 @@
 
 Columns: cell, cell_id, group (the names of every group that has the cell, joined by "+"), one per axis (a named axis holds the level's label; a key axis
 the value the cell ran with, or null where the cell left the key at the scenario's default),
-status, error, every hil.campaign.cell.METRICS column, wall_s, cpu_s.  JSON round-trips every
+status, error, every hil.campaign.cell.METRICS column, controller_info (the controller's name, version,
+building blocks and complete gains as compact JSON: hil.campaign.cell.CONTROLLER_COLUMN), wall_s, cpu_s.  JSON round-trips every
 float exactly, so the tables are the same whether a row was just computed or read back on --resume.
 """
 
@@ -24,7 +25,7 @@ import pyarrow as pa
 import pyarrow.csv as pa_csv
 import pyarrow.parquet as pq
 
-from hil.campaign.cell import METRIC_TYPES, TIMING_COLUMNS
+from hil.campaign.cell import CONTROLLER_COLUMN, METRIC_TYPES, TIMING_COLUMNS
 from hil.campaign.cells import CampaignPlan, Cell
 from hil.config.overrides import format_value
 from hil.errors import ConfigError
@@ -32,8 +33,9 @@ from hil.errors import ConfigError
 ROWS_FILE = "rows.jsonl"
 PARQUET_FILE = "results.parquet"
 CSV_FILE = "results.csv"
-#: the columns that describe a row rather than its cell's settings or results (besides TIMING_COLUMNS)
-BOOKKEEPING_COLUMNS = ("cell", "cell_id", "group", "status", "error")
+#: the columns that describe a row rather than its cell's axes or results (besides TIMING_COLUMNS; the
+#: controller column records what ran, it is no axis to pair cells on)
+BOOKKEEPING_COLUMNS = ("cell", "cell_id", "group", "status", "error", CONTROLLER_COLUMN)
 #: between the names of the groups of a cell that several groups share, in the `group` column
 GROUP_SEPARATOR = "+"
 _ARROW_TYPES = {"float": pa.float64(), "int": pa.int64(), "bool": pa.bool_()}
@@ -167,6 +169,7 @@ def rows_table(plan: CampaignPlan, rows: list[dict]) -> pa.Table:
     columns["error"] = pa.array([r.get("error") for r in rows], type=pa.string())
     for name, kind in METRIC_TYPES.items():
         columns[name] = pa.array([r.get(name) for r in rows], type=_ARROW_TYPES[kind])
+    columns[CONTROLLER_COLUMN] = pa.array([r.get(CONTROLLER_COLUMN) for r in rows], type=pa.string())
     for name in TIMING_COLUMNS:
         columns[name] = pa.array([r.get(name) for r in rows], type=pa.float64())
     return pa.table(columns)

@@ -100,9 +100,10 @@ def run_replay(args: argparse.Namespace) -> int:
     summary = result.summary()
     summary.update(log=str(log), scenario=scenario.path, settings_from=source, figure=None)
     if not args.plant:
-        from hil.config.controllers import controller_identity
+        from hil.config.controllers import controller_info
 
-        summary["controller_info"] = controller_identity(scenario.run.controller)
+        name = scenario.run.controller
+        summary["controller_info"] = controller_info(name, scenario.gains[name])
     report = _run_report(log)
     summary["incomplete"] = replay_incomplete_reasons(report, summary["rows"]) if report else []
     if not report:

@@ -23,8 +23,10 @@ plug-in.  Errors name the scenario key (``controller.<section>.<gain>``, ``refer
 Presets (docs/controller.md §6, §7):
 
 - ``backstepping``        the law with its engineering additions, as tuned on campaigns/robustness.toml
-- ``backstepping-paper``  the paper's law alone (no observers, no speed estimator, c = 1, one ε floor)
-                          with only what a sampled inverter needs (control-law.md §5)
+- ``backstepping-paper``  the paper's law with the paper's gains (k1 = k2 = 10, w1 = d1 = 1, r = 1, dead
+                          zone 0.2) and only what a sampled drive cannot do without (control-law.md §5)
+- ``backstepping-tuned-k20``  the law shipped before issue #12 without its observers (k1 = 20, k2 = 250,
+                          d-axis decoupling: what ``backstepping-paper`` was before issue #24)
 - ``backstepping-v1``     the defaults shipped before issue #12 (both disturbance observers, measured speed)
 - ``cascade-pi``          the cascaded PI tuned by bandwidth separation (docs/controller.md §7)
 - ``cascade-pi-slow``     the cascaded PI shipped before issue #12 (20-rad/s speed loop, measured speed)
@@ -34,8 +36,9 @@ from __future__ import annotations
 
 import functools
 import importlib
+import math
 import re
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from types import MappingProxyType
 from typing import Any, Mapping
 
@@ -91,13 +94,26 @@ def _distribution_version(distribution: str) -> str:
 #: measured speed (every gain whose default changed since, at its old value)
 BACKSTEPPING_V1 = MappingProxyType({
     "k1": 20.0, "nonlinear_damping": 0.0, "w1": 1.0, "d1": 1.0, "eps_floor_1": 0.5, "cross_term_weight": 1.0, "sigma": 0.0,
-    "decoupling_feedback": 1.0, "advance_margin": 0.0, "speed_estimator": False,
+    "decoupling_feedback": 1.0, "advance_margin_s": 0.0, "speed_estimator": False,
 })
-#: the paper's law alone: v1 without the observers
-BACKSTEPPING_PAPER = MappingProxyType({**BACKSTEPPING_V1, "observer": False, "current_observer": False})
+#: v1 without the observers: the law's structure alone at v1's tuned gains (k1 = 20, k2 = 250)
+BACKSTEPPING_TUNED_K20 = MappingProxyType({**BACKSTEPPING_V1, "observer": False, "current_observer": False})
+#: the paper's law at the paper's gains (control-law.md §4: k1 = k2 = 10, w1 = d1 = 1, r = 1, o = λ = 1, the
+#: adaptation frozen while |η_1| < 0.2 at 1 kHz, i_d* = 0 by a d-axis PI) with only what a sampled drive cannot
+#: do without (control-law.md §5): the backward-Euler filter (always), one ε floor for both layers, the θhat
+#: bound, the current and voltage limits with the filter fed the limited reference, θhat frozen and the d-axis
+#: PI back-calculating while limited, and the angle advance of the one sample of computational delay (no
+#: margin).  No observer, no speed estimator, no decoupling feed-forward on u_d, no saturation
+#: compensation, c = 1, no nonlinear damping, no σ.  ξ1 (not stated for the PMSM experiment) keeps its default.
+BACKSTEPPING_PAPER = MappingProxyType({
+    "k1": 10.0, "k2": 10.0, "w1": 1.0, "d1": 1.0, "r1": 1.0, "r2": 1.0, "o": 1.0, "lam": 1.0, "dead_zone": 0.2,
+    "nonlinear_damping": 0.0, "eps_floor_1": 0.5, "eps_floor": 0.5, "cross_term_weight": 1.0, "sigma": 0.0,
+    "decoupling": False, "decoupling_feedback": 1.0, "advance_margin_s": 0.0, "speed_estimator": False,
+    "observer": False, "current_observer": False, "saturation_compensation": False,
+})
 #: the cascaded PI shipped before issue #12
 CASCADE_PI_SLOW = MappingProxyType({
-    "speed_bandwidth": 20.0, "decoupling_feedback": 1.0, "advance_margin": 0.0, "speed_estimator": False,
+    "speed_bandwidth": 20.0, "decoupling_feedback": 1.0, "advance_margin_s": 0.0, "speed_estimator": False,
 })
 
 
@@ -113,6 +129,7 @@ REGISTRY: dict[str, ControllerEntry] = {
         _built_in("backstepping", BacksteppingFoc, ControllerKind.BACKSTEPPING),
         _built_in("cascade-pi", CascadePiFoc, ControllerKind.CASCADE_PI),
         _built_in("backstepping-paper", BacksteppingFoc, ControllerKind.BACKSTEPPING, BACKSTEPPING_PAPER),
+        _built_in("backstepping-tuned-k20", BacksteppingFoc, ControllerKind.BACKSTEPPING, BACKSTEPPING_TUNED_K20),
         _built_in("backstepping-v1", BacksteppingFoc, ControllerKind.BACKSTEPPING, BACKSTEPPING_V1),
         _built_in("cascade-pi-slow", CascadePiFoc, ControllerKind.CASCADE_PI, CASCADE_PI_SLOW),
     )
@@ -236,8 +253,29 @@ def kind_of(name: str) -> ControllerKind:
 
 
 def controller_identity(name: str) -> dict[str, Any]:
-    """The "controller_info" of a report: name, version, origin, source, API version, wire kind."""
+    """Who controller `name` is: name, version, origin, source, API version, wire kind."""
     return entry(name).identity()
+
+
+def gains_record(gains) -> dict[str, Any]:
+    """Every field of a parsed gains dataclass, after defaults and preset, as scenario values: a
+    [controller.<section>] table that rebuilds exactly these gains (a non-finite float as the string "inf",
+    "-inf" or "nan", JSON having no such numbers: written unquoted it is the TOML value again)."""
+    record = {}
+    for f in fields(gains):
+        value = getattr(gains, f.name)
+        record[f.name] = value if not isinstance(value, float) or math.isfinite(value) else str(value)
+    return record
+
+
+def controller_info(name: str, gains) -> dict[str, Any]:
+    """The "controller_info" of a report: `controller_identity`, the building blocks the run used ("blocks": its
+    class's blocks(gains), controllers/blocks.py; None for a plug-in that does not say) and its complete
+    parsed `gains` ("gains": `gains_record`), so the run can be reproduced from the report alone."""
+    e = entry(name)
+    blocks = getattr(e.controller_cls, "blocks", None)
+    return {**e.identity(), "blocks": list(blocks(gains)) if callable(blocks) else None,
+            "gains": gains_record(gains)}
 
 
 def parse_gains(name: str, gains: Mapping[str, Any], ts: float):

@@ -38,7 +38,7 @@ from drivers.busload import FRAME_BITS
 from drivers.e2e import COUNTER_MODULO
 from drivers.endpoint import Endpoint, SlowFrames
 from drivers.protocol import Codec, Command, ControllerKind, Fault, Msg, NodeState
-from hil.config.controllers import CONTROLLER_OF_KIND, controller_identity, kind_of
+from hil.config.controllers import CONTROLLER_OF_KIND, controller_info, kind_of
 from hil.config.scenario import Scenario
 from hil.engine.control_task import CONTROL_FAULTS, ControlTask
 from hil.results.report import bus_run_report
@@ -483,8 +483,10 @@ class ControllerNode:
         """Control metrics over the recorded ticks plus bus counters, faults and (real time) loop timing."""
         columns = self.trace.view(METRIC_COLUMNS)
         ep = self.endpoint
-        report = {"controller_info": controller_identity(self.task.controller_name), **bus_run_report(
-            controller=self.task.controller_name,
+        name = self.task.controller_name
+        info = controller_info(name, self.task.scenario.gains[name])
+        report = {"controller_info": info, **bus_run_report(
+            controller=name,
             metrics=scenario_metrics(self.scenario, columns) if self.trace.rows >= 2 else {},
             ticks=self.trace.rows, controller_rx=ep.counters.as_dict(), plant_rx=self.plant_rx,
             tx_errors=ep.tx_errors, rx_errors=ep.rx_errors, bus=self.monitor.snapshot(), state=self.state.name,

@@ -419,7 +419,8 @@ def run_judge(scenario: Scenario, spec: str, embedded: bool, out_dir: Path, *, n
         report = {
             "controller": "external",
             "controller_info": {"name": "external", "version": None, "origin": "bus", "source": spec, "api_version": None,
-                                "wire_kind": ControllerKind(kind).name if kind in set(ControllerKind) else kind},
+                                "wire_kind": ControllerKind(kind).name if kind in set(ControllerKind) else kind,
+                                "blocks": None, "gains": None},
             **metrics,
             "ticks": n,
             "frames_lost": judge.receiver.counters.lost,

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hil.config.controllers import controller_identity, controller_notes
+from hil.config.controllers import controller_info, controller_notes
 from hil.engine.sil import run_sil
 from hil.results.trace import TRACE_NAME
 from hil.results.truth import scenario_truth_metrics
@@ -68,9 +68,10 @@ def simulate_runs(scenario, names: tuple[str, ...], compare: bool, out_dir: Path
             result.metrics.update(scenario_truth_metrics(scenario, result.traces, bool(result.metrics["faults"])))
             traces[name] = result.traces
             criteria, failures = judge(scenario, {"controller": name, **result.metrics})
-            reports.append({"controller": name, "controller_info": controller_identity(name), "scenario": scenario.path,
+            gains = scenario.gains[name]
+            reports.append({"controller": name, "controller_info": controller_info(name, gains), "scenario": scenario.path,
                             "overrides": dict(scenario.overrides),
-                            "notes": list(controller_notes(name, scenario.gains[name])), **result.metrics,
+                            "notes": list(controller_notes(name, gains)), **result.metrics,
                             "trace": trace_path.name if trace_path else None,
                             "sim_s_per_cpu_s": scenario.run.duration_s / max(result.cpu_s, 1e-9),
                             "criteria": criteria, "failures": failures, "verdict": verdict(failures, result.metrics["faults"], False),

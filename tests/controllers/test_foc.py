@@ -13,6 +13,7 @@ from hil.config.controllers import build_controller
 from hil.errors import ConfigError
 from hil.config.scenario import parse_scenario
 from hil.engine.sil import run_sil
+from controllers.foc_common import FocMachine
 from plant_emulator.params import default_pmsm
 
 SPEED_STEP = Path(__file__).resolve().parents[2] / "scenarios" / "speed-step.toml"
@@ -147,6 +148,26 @@ def test_cascade_pi_baseline_runs_the_same_scenario():
     assert math.isnan(result.traces["e_1"][-1])
 
 
+def test_the_pi_load_feedforward_takes_the_estimators_dhat_out_as_the_law_does():
+    """Same measurements into the PI with and without `load_feedforward`: the estimator and the speed PI see the
+    same inputs, so i_q* differs by exactly the load term of model_feedforward, −dhat/g_1 (the law's −f_1/g_1)."""
+    plain = build_controller("cascade-pi", NOMINAL, {}, TS)
+    fed = build_controller("cascade-pi", NOMINAL, {"load_feedforward": True}, TS)
+    g_1 = FocMachine.from_pmsm(NOMINAL).kt_J
+    seen = []
+    for k in range(40):
+        theta_e = 0.00075 * k * k  # the rotor accelerates at 500 rad/s² without current: dhat ≈ 500 rad/s²
+        x = (0.0, 0.0, theta_e, 0.0, 0.5 * k, 0.0)
+        plain.step(*x, TS)
+        fed.step(*x, TS)
+        assert fed.estimator.state == plain.estimator.state
+        assert abs(fed.signals.i_q_ref) < NOMINAL.i_max and abs(plain.signals.i_q_ref) < NOMINAL.i_max
+        d_hat = fed.estimator.d_hat
+        assert fed.signals.i_q_ref - plain.signals.i_q_ref == pytest.approx(-d_hat / g_1, rel=1e-9, abs=1e-12)
+        seen.append(d_hat)
+    assert max(abs(d) for d in seen) > 100.0
+
+
 measurements = st.tuples(
     st.floats(min_value=-30.0, max_value=30.0), st.floats(min_value=-30.0, max_value=30.0),
     st.floats(min_value=-10.0, max_value=10.0), st.floats(min_value=-250.0, max_value=250.0),
@@ -260,6 +281,9 @@ def test_build_controller_applies_gains():
     ("backstepping", {"delay_samples": 1.5}, "controller.backstepping.delay_samples"),
     ("cascade-pi", {"speed_bandwidth": 500.0}, "controller.cascade_pi.speed_bandwidth"),
     ("cascade-pi", {"k1": 1.0}, "controller.cascade_pi.k1"),
+    ("cascade-pi", {"load_feedforward": True, "speed_estimator": False}, "controller.cascade_pi.load_feedforward"),
+    ("cascade-pi", {"load_feedforward": True, "feedforward": False}, "controller.cascade_pi.load_feedforward"),
+    ("backstepping", {"advance_margin": 0.75}, "controller.backstepping.advance_margin"),
     ("fuzzy", {}, "run.controller"),
 ])
 def test_bad_gains_name_the_key(name, gains, key):

@@ -10,10 +10,10 @@ from pathlib import Path
 import pytest
 
 from controllers import BacksteppingFocGains, CascadePiGains
-from controllers.foc_common import MARGIN_FADE_END, MARGIN_FADE_START, FocMachine, advance_samples
+from controllers.foc_common import MARGIN_FADE_END, MARGIN_FADE_START, FocMachine, advance_time
 from drivers.protocol import ControllerKind
 from hil.config.controllers import (CONTROLLER_OF_KIND, CONTROLLERS, KIND_OF_CONTROLLER, build_controller,
-                                    controller_notes, parse_gains)
+                                    controller_info, controller_notes, parse_gains)
 from plant_emulator.params import default_pmsm
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -27,9 +27,15 @@ V1 = dict(k1=20.0, k2=250.0, w1=1.0, d1=1.0, xi1=400.0, r1=1.0, r2=1.0, o=1.0, l
           current_observer_bandwidth=200.0, saturation_compensation=True)
 #: the additions of issue #12 at the values that make them inactive
 V1_ADDITIONS_OFF = dict(nonlinear_damping=0.0, eps_floor_1=0.5, cross_term_weight=1.0, sigma=0.0,
-                        decoupling_feedback=1.0, advance_margin=0.0, speed_estimator=False)
+                        decoupling_feedback=1.0, advance_margin_s=0.0, speed_estimator=False)
 PI_SLOW = dict(speed_bandwidth=20.0, current_bandwidth=250.0, feedforward=True, decoupling=True, delay_compensation=True,
-               delay_samples=1, decoupling_feedback=1.0, advance_margin=0.0, speed_estimator=False)
+               delay_samples=1, decoupling_feedback=1.0, advance_margin_s=0.0, speed_estimator=False)
+#: the paper's law (control-law.md §4) and what a sampled drive cannot do without: every gain that
+#: backstepping-paper sets, at its value; every other gain is the dataclass default
+PAPER = dict(k1=10.0, k2=10.0, w1=1.0, d1=1.0, r1=1.0, r2=1.0, o=1.0, lam=1.0, dead_zone=0.2, nonlinear_damping=0.0,
+             eps_floor_1=0.5, eps_floor=0.5, cross_term_weight=1.0, sigma=0.0, decoupling=False,
+             decoupling_feedback=1.0, advance_margin_s=0.0, speed_estimator=False, observer=False,
+             current_observer=False, saturation_compensation=False)
 
 
 def test_every_registered_controller_builds():
@@ -45,9 +51,15 @@ def test_v1_is_the_law_shipped_before_issue_12():
     assert {k: getattr(gains, k) for k in V1_ADDITIONS_OFF} == V1_ADDITIONS_OFF
 
 
-def test_paper_preset_is_v1_without_the_observers():
-    paper, v1 = parse_gains("backstepping-paper", {}, TS), parse_gains("backstepping-v1", {}, TS)
-    assert dataclasses.replace(v1, observer=False, current_observer=False) == paper
+def test_tuned_k20_preset_is_v1_without_the_observers():
+    tuned, v1 = parse_gains("backstepping-tuned-k20", {}, TS), parse_gains("backstepping-v1", {}, TS)
+    assert dataclasses.replace(v1, observer=False, current_observer=False) == tuned
+    assert (tuned.k1, tuned.k2) == (20.0, 250.0)
+
+
+def test_paper_preset_has_the_papers_gains_and_nothing_a_sampled_drive_can_do_without():
+    assert parse_gains("backstepping-paper", {}, TS) == BacksteppingFocGains(**PAPER)
+    assert "backstepping-paper" in CONTROLLERS and "backstepping-tuned-k20" in CONTROLLERS
 
 
 def test_slow_pi_is_the_pi_shipped_before_issue_12():
@@ -76,6 +88,7 @@ def test_a_wire_kind_selects_the_first_entry_of_that_kind():
     ("cascade-pi", {}, None),
     ("backstepping-v1", {}, None),
     ("backstepping-paper", {}, "both disturbance observers are off"),
+    ("backstepping-tuned-k20", {}, "both disturbance observers are off"),
     ("backstepping", {"observer": False, "current_observer": False}, "both disturbance observers are off"),
     ("backstepping", {"observer": False}, "speed-layer disturbance estimate is off"),
     ("backstepping", {"current_observer": False}, "current-layer disturbance observer is off"),
@@ -92,24 +105,48 @@ def test_simulate_report_carries_the_notes(tmp_path):
     report = json.loads(proc.stdout)
     assert report["controller"] == "backstepping-paper"
     assert report["notes"] and "paper's law alone" in report["notes"][0]
+    info = report["controller_info"]
+    assert info["blocks"] == ["reference_feedforward", "current_limit", "voltage_limit", "anti_windup",
+                              "delay_compensation"]
+    # the complete gains: every field, so the plain law with them as its section is the same controller
+    assert list(info["gains"]) == [f.name for f in dataclasses.fields(BacksteppingFocGains)]
+    assert parse_gains("backstepping", info["gains"], TS) == parse_gains("backstepping-paper", {}, TS)
 
 
-def test_advance_margin_fades_out_towards_the_voltage_limit_speed():
+def test_controller_info_lists_the_blocks_each_controller_used_and_its_gains_in_full():
+    law, pi = controller_info("backstepping", BacksteppingFocGains()), controller_info("cascade-pi", CascadePiGains())
+    assert law["blocks"] == ["speed_estimator", "reference_feedforward", "load_feedforward",
+                             "current_disturbance_observer", "current_limit", "voltage_limit", "anti_windup",
+                             "decoupling", "delay_compensation"]
+    assert pi["blocks"] == ["speed_estimator", "reference_feedforward", "current_limit", "voltage_limit",
+                            "anti_windup", "decoupling", "delay_compensation"]
+    with_ff = controller_info("cascade-pi", CascadePiGains(load_feedforward=True))
+    assert "load_feedforward" in with_ff["blocks"] and with_ff["gains"]["load_feedforward"] is True
+    assert pi["gains"] == dataclasses.asdict(CascadePiGains()) and pi["name"] == "cascade-pi"
+    unbounded = controller_info("backstepping", BacksteppingFocGains(theta_max_1=math.inf))
+    assert unbounded["gains"]["theta_max_1"] == "inf"  # JSON has no infinity; unquoted, `inf` is TOML's
+
+
+@pytest.mark.parametrize("dt", [0.5e-3, 1e-3, 2e-3])
+def test_advance_margin_is_a_time_and_fades_out_towards_the_voltage_limit_speed(dt):
     limit = FocMachine.from_pmsm(NOMINAL).omega_m_voltage_limit
     assert limit == pytest.approx(NOMINAL.u_dc / math.sqrt(3.0) / (NOMINAL.n_p * NOMINAL.psi_f))
-    assert advance_samples(1.5, 0.75, 0.0, limit) == 1.5 + 0.75
-    assert advance_samples(1.5, 0.75, -MARGIN_FADE_START * limit, limit) == pytest.approx(1.5 + 0.75)
-    assert advance_samples(1.5, 0.75, 0.5 * (MARGIN_FADE_START + MARGIN_FADE_END) * limit, limit) == pytest.approx(
-        1.5 + 0.375)
-    assert advance_samples(1.5, 0.75, MARGIN_FADE_END * limit, limit) == 1.5
-    assert advance_samples(1.5, 0.0, 0.5 * limit, limit) == 1.5
+    margin = 0.75e-3
+    assert advance_time(1.5, margin, dt, 0.0, limit) == pytest.approx(1.5 * dt + margin, rel=1e-15)
+    assert advance_time(1.5, margin, dt, -MARGIN_FADE_START * limit, limit) == pytest.approx(1.5 * dt + margin)
+    assert advance_time(1.5, margin, dt, 0.5 * (MARGIN_FADE_START + MARGIN_FADE_END) * limit, limit) == pytest.approx(
+        1.5 * dt + 0.5 * margin)
+    assert advance_time(1.5, margin, dt, MARGIN_FADE_END * limit, limit) == 1.5 * dt
+    assert advance_time(1.5, 0.0, dt, 0.5 * limit, limit) == 1.5 * dt
+    assert advance_time(0.0, 0.0, dt, 0.5 * limit, limit) == 0.0
 
 
-@pytest.mark.parametrize("name, margin", [("backstepping", 0.75), ("cascade-pi", 0.5)])
-def test_the_default_controllers_advance_by_one_and_a_half_samples_plus_their_margin(name, margin):
+@pytest.mark.parametrize("ts", [0.5e-3, 1e-3, 2e-3])
+@pytest.mark.parametrize("name, margin_s", [("backstepping", 0.75e-3), ("cascade-pi", 0.5e-3)])
+def test_the_default_controllers_advance_by_one_and_a_half_samples_plus_their_margin_in_seconds(name, margin_s, ts):
     theta_e, omega_m = 0.4, 80.0
-    ctl = build_controller(name, NOMINAL, {}, TS)
-    u_alpha, u_beta = ctl.step(0.0, 0.0, theta_e, omega_m, omega_m, 0.0, TS)
+    ctl = build_controller(name, NOMINAL, {}, ts)
+    u_alpha, u_beta = ctl.step(0.0, 0.0, theta_e, omega_m, omega_m, 0.0, ts)
     s = ctl.signals
-    expected = theta_e + (1.5 + margin) * NOMINAL.n_p * omega_m * TS + math.atan2(s.u_q, s.u_d)
+    expected = theta_e + (1.5 * ts + margin_s) * NOMINAL.n_p * omega_m + math.atan2(s.u_q, s.u_d)
     assert math.remainder(math.atan2(u_beta, u_alpha) - expected, 2 * math.pi) == pytest.approx(0.0, abs=1e-12)

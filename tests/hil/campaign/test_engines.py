@@ -104,6 +104,7 @@ def test_a_worst_cells_rerun_command_reproduces_its_row(pool_run):
     row = _rows(out).to_pylist()[cell]
     assert row["cell"] == cell
     assert {key: row[key] for key in METRICS} == {key: report[key] for key in METRICS}
+    assert json.loads(row["controller_info"]) == report["controller_info"]  # blocks and complete gains
 
 
 def test_a_running_dask_scheduler_can_be_joined(tmp_path):

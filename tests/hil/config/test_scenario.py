@@ -100,7 +100,7 @@ eps_floor_1 = 0.5
 cross_term_weight = 1.0
 sigma = 0.0
 decoupling_feedback = 1.0
-advance_margin = 0.0
+advance_margin_s = 0.0
 speed_estimator = false
 saturation_compensation = false
 """

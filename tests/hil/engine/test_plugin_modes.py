@@ -23,8 +23,10 @@ from hil.engine.sil import run_sil
 ROOT = Path(__file__).resolve().parents[3]
 SPEED_STEP = "scenarios/speed-step.toml"
 EXAMPLE = "active-damping-pi"
+#: its controller_info at its default gains: who it is, no blocks declared (optional), every gain after defaults
 INFO = {"name": EXAMPLE, "version": "0.1.0", "origin": "entry point", "source": "pmsm-bench-example-law",
-        "api_version": 1, "wire_kind": "PLUGIN"}
+        "api_version": 1, "wire_kind": "PLUGIN", "blocks": None,
+        "gains": {"speed_bandwidth": 40.0, "current_bandwidth": 300.0, "delay_samples": 1}}
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -42,7 +44,8 @@ def test_simulate_runs_the_plug_in_by_name_with_a_gain_from_set(tmp_path, capsys
     code = main(["simulate", SPEED_STEP, "--controller", EXAMPLE, "--set", "controller.active_damping_pi.speed_bandwidth=50",
                  "--rerun", "off", "--no-progress", "--json", "--out", str(out)])
     report = _report(out)
-    assert code == status.PASSED and report["verdict"] == "PASS" and report["controller_info"] == INFO
+    assert code == status.PASSED and report["verdict"] == "PASS"
+    assert report["controller_info"] == {**INFO, "gains": {**INFO["gains"], "speed_bandwidth": 50.0}}
     assert report["final_abs_speed_error_vs_ref_true"] < 0.5 and report["overshoot"] < 1.0  # active damping: no overshoot
     slower = run_sil(load_scenario(SPEED_STEP, {"controller.active_damping_pi.speed_bandwidth": 20}), EXAMPLE)
     assert slower.metrics["settling_time"] > report["settling_time"]  # the gain from --set took effect

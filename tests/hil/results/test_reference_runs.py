@@ -15,16 +15,20 @@ from hil.results.verdict import judge, verdict
 
 NO_CRITERIA = {"criteria": {}}
 NO_LOAD = {"load": {"profile": "constant", "torque": 0.0}}
+#: Ts = 2 ms, 135 rad/s, nominal machine, the law's advance margin at 1.5 ms: the 0.75 sample it was before
+#: issue #24 counted the margin in seconds (at 2 ms 39° electrical of over-advance at 150 rad/s)
+OVER_ADVANCE = {"run.ts": 0.002, "reference.final": 135.0, "machine.deviation": {},
+                "controller.backstepping.advance_margin_s": 0.0015, **NO_CRITERIA}
 
 #: (name, controller, overrides, verdict, deciding metric, (low, high) of its value, the failure names it)
 REFERENCE_RUNS = [
     ("nominal speed step", "backstepping", {}, "PASS", "final_abs_speed_error_vs_sp_true", (0.0, 0.01)),
     ("nominal speed step", "cascade-pi", {}, "PASS", "final_abs_speed_error_vs_sp_true", (0.0, 0.01)),
-    ("500-Hz limit cycle", "backstepping",
-     {"run.ts": 0.002, "reference.final": 135.0, "machine.deviation": {}, **NO_CRITERIA},
-     "FAIL", "u_q_limit_cycle_amplitude", (30.0, 50.0)),
-    ("paper's law under the nominal load step", "backstepping-paper", NO_CRITERIA,
+    ("over-advance limit cycle", "backstepping", OVER_ADVANCE, "FAIL", "u_q_limit_cycle_amplitude", (30.0, 50.0)),
+    ("the law without observers under the nominal load step", "backstepping-tuned-k20", NO_CRITERIA,
      "FAIL", "final_abs_speed_error_vs_sp_true", (4.0, 7.0)),
+    ("the paper's law at the paper's gains", "backstepping-paper", NO_CRITERIA,
+     "FAIL", "u_q_limit_cycle_amplitude", (80.0, 120.0)),
     ("2-Hz sine behind the default prefilter", "backstepping",
      {"reference": {"profile": "sine", "offset": 100.0, "amplitude": 30.0, "frequency_hz": 2.0}, **NO_LOAD, **NO_CRITERIA},
      "FAIL", "final_abs_speed_error_vs_sp_true", (20.0, 35.0)),
@@ -63,7 +67,7 @@ def test_reference_run(name, controller, overrides, expected, metric, value_rang
 
 
 def test_the_never_recovering_law_has_no_recovery_time_and_its_offset_as_residual():
-    paper, law = run("backstepping-paper", NO_CRITERIA), run("backstepping", NO_CRITERIA)
+    paper, law = run("backstepping-tuned-k20", NO_CRITERIA), run("backstepping", NO_CRITERIA)
     assert paper["load_recovery_time_true"] is None and paper["load_residual_true"] > 4.0
     assert law["load_recovery_time_true"] < 0.1 and law["load_residual_true"] < 0.01
     # the old load_dip_true (peak deviation) rewarded the law that gives up: it is smaller
@@ -71,7 +75,7 @@ def test_the_never_recovering_law_has_no_recovery_time_and_its_offset_as_residua
 
 
 def test_the_sine_tracks_its_shaped_reference_but_not_the_command():
-    m = run("backstepping", REFERENCE_RUNS[4][2])
+    m = run("backstepping", REFERENCE_RUNS[5][2])
     assert m["rmse_speed_vs_ref_true"] < 1.0 < 10.0 < m["rmse_speed_vs_sp_true"]
     assert m["steady_window_s"] == 0.0 and m["torque_ripple_std"] is None
 
@@ -83,7 +87,8 @@ def test_simulate_exits_1_on_the_limit_cycle_and_names_the_oscillation(tmp_path,
     from hil.commands.main import main
 
     argv = ["simulate", "speed-step", "--set", "run.ts=0.002", "--set", "reference.final=135.0",
-            "--set", "machine.deviation={}", "--set", "criteria={}", "--json", "--rerun", "off", "--no-progress",
+            "--set", "machine.deviation={}", "--set", "controller.backstepping.advance_margin_s=0.0015",
+            "--set", "criteria={}", "--json", "--rerun", "off", "--no-progress",
             "--out", str(tmp_path / "run")]
     assert main(argv) == status.FAILED
     report = json.loads(capsys.readouterr().out)
@@ -91,3 +96,17 @@ def test_simulate_exits_1_on_the_limit_cycle_and_names_the_oscillation(tmp_path,
     assert report["failures"][0].startswith("u_q_limit_cycle_amplitude = ")
     assert "max_u_q_limit_cycle_amplitude, drive-health default: 2 % of u_dc/√3" in report["failures"][0]
     assert report["criteria"]["max_u_q_limit_cycle_amplitude"] < 6.3
+
+
+@pytest.mark.parametrize("ts", [0.0005, 0.001, 0.002])
+@pytest.mark.parametrize("controller, gains", [("backstepping", {}),
+                                               ("cascade-pi", {"controller.cascade_pi.load_feedforward": True})],
+                         ids=["backstepping", "cascade-pi+load-feedforward"])
+def test_both_controllers_hold_at_every_sample_period_with_gains_in_continuous_time(controller, gains, ts):
+    """Issue #24: no trip, no limit cycle at 0.5, 1 and 2 ms on the speed step at 150 rad/s (the advance margin
+    counted in samples made the law limit-cycle at 2 ms: 31.5 V of u_q at 150 rad/s)."""
+    m = run(controller, {"run.ts": ts, "reference.final": 150.0, **gains, **NO_CRITERIA})
+    assert m["verdict"] == "PASS", m["failures"]
+    assert not m["tripped"] and m["peak_i_over_trip_true"] < 0.7
+    assert m["u_q_limit_cycle_amplitude"] < 0.01 and m["torque_ripple_std"] < 0.01
+    assert m["rmse_speed_vs_ref_true"] < 2.0 and m["load_peak_dev_true"] < 12.5
