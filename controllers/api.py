@@ -37,7 +37,8 @@ names them): the speed estimator (`SpeedEstimator`, `SpeedEstimatorPars`, the ke
 and its load feed-forward (`model_feedforward`), the current limit (`limit_current`), the voltage limit
 and output stage with the delay compensation in seconds (`limit_voltage_d_first`, `output_stage`,
 `advance_time`), the PI with back-calculation anti-windup (`PiController`, `PiPars`, `pi_output`,
-`pi_integral`) and the disturbance observer (`DisturbanceObserver`).
+`pi_integral`), the disturbance observer (`DisturbanceObserver`) and the IPMSM's d-current reference,
+MTPA and field weakening (`d_current_reference`, `q_current_limit`).
 
 This module imports nothing of the project beyond controllers/ (the layering of tests/test_layers.py):
 a plug-in package depends on ``controllers.api`` only.
@@ -49,6 +50,7 @@ from typing import Any, Protocol, runtime_checkable
 
 from controllers.blocks import BLOCK_NAMES, used_blocks
 from controllers.faults import ControllerFault
+from controllers.field_weakening import d_current_reference, q_current_limit
 from controllers.foc_common import FocMachine, advance_time, limit_current, output_stage
 from controllers.gains import (GainError, require_below_sample_rate, require_fraction, require_non_negative,
                                require_positive)
@@ -67,9 +69,9 @@ __all__ = [
     "ALL_SIGNAL_NAMES", "API_VERSION", "BLOCK_NAMES", "CONTRACT", "ControllerFault", "DisturbanceObserver",
     "FocController", "FocMachine", "FocSignals", "GainError", "PiController", "PiPars", "SIGNAL_NAMES",
     "STEP_ARGUMENTS", "SignalSpec", "SpeedEstimator", "SpeedEstimatorPars", "advance_time", "clarke",
-    "estimator_update", "inverse_park", "limit_current", "limit_voltage_d_first", "model_feedforward",
-    "output_stage", "park", "pi_integral", "pi_output", "require_below_sample_rate", "require_fraction",
-    "require_non_negative", "require_positive", "used_blocks",
+    "d_current_reference", "estimator_update", "inverse_park", "limit_current", "limit_voltage_d_first",
+    "model_feedforward", "output_stage", "park", "pi_integral", "pi_output", "q_current_limit",
+    "require_below_sample_rate", "require_fraction", "require_non_negative", "require_positive", "used_blocks",
 ]
 
 

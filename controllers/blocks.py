@@ -16,7 +16,9 @@ built-in controllers:
 - ``anti_windup``: the PIs back-calculate from their limited outputs (pi.py), and whatever integrates a
   limited command (the law's θhat, its filter input) is fed the limited value;
 - ``decoupling``: the dq cross-coupling voltages fed forward, from κ i + (1 − κ) i*;
-- ``delay_compensation``: the angle advance (D + ½) T + t_margin, in seconds (foc_common.advance_time).
+- ``delay_compensation``: the angle advance (D + ½) T + t_margin, in seconds (foc_common.advance_time);
+- ``mtpa``, ``field_weakening``: the d-current reference of the IPMSM and the q limit √(i_max² − i_d*²)
+  that goes with it (field_weakening.py); without them i_d* = 0.
 """
 
 from __future__ import annotations
@@ -31,11 +33,13 @@ VOLTAGE_LIMIT = "voltage_limit"
 ANTI_WINDUP = "anti_windup"
 DECOUPLING = "decoupling"
 DELAY_COMPENSATION = "delay_compensation"
+MTPA = "mtpa"
+FIELD_WEAKENING = "field_weakening"
 
 #: every block name, in the order a report lists them
 BLOCK_NAMES = (SPEED_ESTIMATOR, REFERENCE_FEEDFORWARD, LOAD_FEEDFORWARD, SPEED_DISTURBANCE_OBSERVER,
                CURRENT_DISTURBANCE_OBSERVER, CURRENT_LIMIT, VOLTAGE_LIMIT, ANTI_WINDUP, DECOUPLING,
-               DELAY_COMPENSATION)
+               DELAY_COMPENSATION, MTPA, FIELD_WEAKENING)
 
 
 def used_blocks(switches: dict[str, bool]) -> tuple[str, ...]:

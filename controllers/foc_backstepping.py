@@ -17,7 +17,9 @@ Per step, with measured i_d, i_q (Clarke → Park), θ_e, ω_m and t_k = k T:
            (≈ 1.5 × one angle count per sample: 4.6 rad/s for 2048 counts, 1.1 for 8192), 0 while
            ρ < `exact_resolution` (an exact angle: k_n then acts at every η_1), `quiet_band` without
            the estimator
-  i_q*   = clamp(α_1, ±i_max)                                   (sat_current)
+  i_d*   = MTPA / field weakening of α_1 (controllers/field_weakening.py, if `mtpa` or `field_weakening`),
+           else 0 (the paper's)
+  i_q*   = clamp(α_1, ±√(i_max² − i_d*²))                       (sat_current)
   αhat_1, αhat_1' = command filter (backward Euler, |e_1| < w_1) of i_q*
   η_2    = i_q − αhat_1
   f_2    = −(R_s/L_q) i_q − n_p (L_d/L_q) ω i_d^c − n_p ψ_f ω/L_q + dhat_2
@@ -26,7 +28,7 @@ Per step, with measured i_d, i_q (Clarke → Park), θ_e, ω_m and t_k = k T:
   ζ_1   += T (−k ζ_1 + g_1 (i_q* − α_1)),  k = k_1 + k_n η_1²/(η_1² + δ²) the damping of this tick
            (if `saturation_compensation`; ζ_1 = 0 while the current limit is not active, so the law
            is unchanged there)
-  u_d    = PI_d(i_d* − i_d) − ω_e L_q i_q^c   (if `decoupling`),  i_d* = 0
+  u_d    = PI_d(i_d* − i_d) − ω_e L_q i_q^c   (if `decoupling`)
            the cross-coupling currents i^c = κ i + (1 − κ) i* blend the measured currents and
            their references (i_q* here: αhat_1), κ = `decoupling_feedback` (1: measured, as before;
            the measured coupling closes a loop through the delay that one extra sample of it
@@ -66,6 +68,7 @@ import controllers.blocks as blocks
 from controllers.blocks import used_blocks
 from controllers.command_filter import CommandFilter, CommandFilterPars, command_filter_step
 from controllers.compiled import kernel, kernel_constants
+from controllers.field_weakening import d_current_reference, q_current_limit
 from controllers.foc_common import FocMachine, advance_time, check_finite, limit_current, output_stage
 from controllers.gains import (GainError, require_below_sample_rate, require_fraction, require_non_negative,
                                require_positive)
@@ -107,6 +110,9 @@ class BacksteppingFocGains:
     delay_compensation: bool = True
     delay_samples: int = 1
     advance_margin_s: float = 0.75e-3
+    mtpa: bool = False
+    field_weakening: bool = False
+    field_weakening_voltage_ratio: float = 0.9
     speed_estimator: bool = True
     estimator_bandwidth: float = 150.0
     estimator_disturbance_ratio: float = 1.0
@@ -119,7 +125,8 @@ class BacksteppingFocGains:
     def __post_init__(self) -> None:
         require_positive(self, "k1", "quiet_band", "k2", "w1", "d1", "xi1", "r1", "r2", "o", "lam", "current_bandwidth",
                          "observer_bandwidth", "current_observer_bandwidth", "cross_term_weight",
-                         "estimator_bandwidth", "estimator_disturbance_ratio")
+                         "estimator_bandwidth", "estimator_disturbance_ratio", "field_weakening_voltage_ratio")
+        require_fraction(self, "field_weakening_voltage_ratio")
         require_non_negative(self, "nonlinear_damping", "quiet_band_per_resolution", "exact_resolution", "eps_floor", "eps_floor_1", "dead_zone", "theta_max_1", "theta_max_2",
                              "sigma", "delay_samples", "advance_margin_s")
         require_fraction(self, "decoupling_feedback")
@@ -150,7 +157,8 @@ class BacksteppingFoc:
             blocks.SPEED_DISTURBANCE_OBSERVER: gains.observer and not gains.speed_estimator,
             blocks.CURRENT_DISTURBANCE_OBSERVER: gains.current_observer, blocks.CURRENT_LIMIT: True,
             blocks.VOLTAGE_LIMIT: True, blocks.ANTI_WINDUP: True, blocks.DECOUPLING: gains.decoupling,
-            blocks.DELAY_COMPENSATION: gains.delay_compensation})
+            blocks.DELAY_COMPENSATION: gains.delay_compensation, blocks.MTPA: gains.mtpa,
+            blocks.FIELD_WEAKENING: gains.field_weakening})
 
     def __init__(self, nominal, gains: BacksteppingFocGains = BacksteppingFocGains()) -> None:
         machine = FocMachine.from_pmsm(nominal)
@@ -182,7 +190,8 @@ class BacksteppingFoc:
         self._constants = kernel_constants(
             machine.n_p, machine.L_q, machine.u_max, machine.i_max, self._kt_J, self._kr_J, self._B_J, self._R_Lq,
             self._pLd_Lq, self._ppsi_Lq, self._advance, self._advance_margin_s, self._omega_m_voltage_limit,
-            self._decoupling, self._kappa, self._d_hat_1_gain,
+            self._decoupling, self._kappa, self._d_hat_1_gain, machine.psi_f, machine.L_d, g.mtpa, g.field_weakening,
+            g.field_weakening_voltage_ratio * machine.u_max,
             g.k1, g.nonlinear_damping, g.quiet_band, g.quiet_band_per_resolution, g.exact_resolution, g.k2, g.w1,
             g.xi1, g.d1, g.r1, g.r2, g.o, g.lam, g.eps_floor, g.eps_floor_1, g.cross_term_weight, g.dead_zone,
             g.theta_max_1, g.theta_max_2, g.sigma, g.saturation_compensation,
@@ -254,6 +263,7 @@ class BacksteppingFoc:
         s.epsilon = eps_1
         s.d_hat_1 = d_hat_1 if (observer is not None or estimator is not None) else math.nan
         s.d_hat_2 = d_hat_2 if current_observer is not None else math.nan
+        s.i_d_ref = out[42]
         return u_alpha, u_beta
 
 
@@ -270,6 +280,7 @@ def backstepping_law(i_a: float, i_b: float, theta_e: float, omega_m: float, ome
                      n_p: float, L_q: float, u_max: float, i_max: float, kt_J: float, kr_J: float, B_J: float,
                      R_Lq: float, pLd_Lq: float, ppsi_Lq: float, advance: float, advance_margin_s: float,
                      omega_m_voltage_limit: float, decoupling: float, kappa: float, d_hat_1_gain: float,
+                     psi_f: float, L_d: float, mtpa: bool, field_weakening: bool, u_fw: float,
                      k1: float, nonlinear_damping: float, quiet_band_fixed: float, quiet_band_per_resolution: float,
                      exact_resolution: float, k2: float, w1: float, xi1: float, d1: float, r1: float, r2: float,
                      o: float, lam: float, eps_floor: float, eps_floor_1: float, cross_term_weight: float,
@@ -291,7 +302,7 @@ def backstepping_law(i_a: float, i_b: float, theta_e: float, omega_m: float, ome
     ζ_1, αhat_1 and e_1 of the filter), 10–20 the `write_loop` signals (ω, ω_meas, η_1, η_2, i_d, i_q, i_q*,
     u_d, u_q, sat_voltage, sat_current), 21–27 (αhat_1, αhat_1', θhat_1, θhat_2 used this tick, ε_1,
     dhat_1, dhat_2), 28–37 the estimator's `estimator_update` values, 38–39 and 40–41 the
-    observers' (xhat, dhat) next. `finite` is False when a voltage or a state is not finite.
+    observers' (xhat, dhat) next, 42 i_d*. `finite` is False when a voltage or a state is not finite.
     """
     i_alpha, i_beta = clarke(i_a, i_b)
     i_d, i_q = park(i_alpha, i_beta, theta_e)
@@ -325,18 +336,19 @@ def backstepping_law(i_a: float, i_b: float, theta_e: float, omega_m: float, ome
     alpha_1 = (model_feedforward(omega_m_ref_dot, omega_m, d_hat_1_gain * d_hat_1, B_J, g_1)
                - (damping * eta_1 + robust_term(theta_1, eta_1, eps_1)) / g_1
                - filter_compensation(eta_1, d1, eps_1))
-    i_q_ref, sat_current = limit_current(alpha_1, i_max)
+    i_d_ref = d_current_reference(alpha_1, omega_e, psi_f, L_d, L_q, i_max, mtpa, field_weakening, u_fw)
+    i_q_ref, sat_current = limit_current(alpha_1, q_current_limit(i_max, i_d_ref))
     if started:
         alpha_hat_1, alpha_hat_1_dot, e_1 = command_filter_step(filter_alpha_hat, i_q_ref, w1, xi1, dt)
     else:
         alpha_hat_1, alpha_hat_1_dot, e_1 = i_q_ref, 0.0, 0.0
 
     eta_2 = i_q - alpha_hat_1
-    f_2_model = -R_Lq * i_q - (pLd_Lq * kappa * i_d + ppsi_Lq) * omega_m
+    f_2_model = -R_Lq * i_q - (pLd_Lq * kappa * i_d + pLd_Lq * (1.0 - kappa) * i_d_ref + ppsi_Lq) * omega_m
     u_q = L_q * (-k2 * eta_2 - f_2_model - d_hat_2 + alpha_hat_1_dot
                  - cross_term_weight * g_1 * (eta_1 - zeta_1)
                  - robust_term(theta_2, eta_2, eps_2))
-    error_d = -i_d
+    error_d = i_d_ref - i_d
     u_d_pi = pi_output(d_kp, integral_d, error_d)
     i_q_coupling = alpha_hat_1 + kappa * (i_q - alpha_hat_1) if kappa != 1.0 else i_q
     u_d = u_d_pi - decoupling * omega_e * L_q * i_q_coupling
@@ -366,4 +378,4 @@ def backstepping_law(i_a: float, i_b: float, theta_e: float, omega_m: float, ome
             omega_m, omega_m_meas, eta_1, eta_2, i_d, i_q, i_q_ref, u_d_lim, u_q_lim, sat_voltage, sat_current,
             alpha_hat_1, alpha_hat_1_dot, theta_1, theta_2, eps_1, d_hat_1, d_hat_2,
             est[0], est[1], est[2], est[3], est[4], est[5], est[6], est[7], est[8], est[9],
-            obs_x_hat, obs_d_hat, cobs_x_hat, cobs_d_hat)
+            obs_x_hat, obs_d_hat, cobs_x_hat, cobs_d_hat, i_d_ref)

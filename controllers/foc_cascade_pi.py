@@ -4,10 +4,12 @@ Per step, with measured i_d, i_q (Clarke → Park), θ_e, ω_m, g_1 = 1.5 n_p ψ
 torque-to-acceleration gain); ω = ωhat_m of the speed estimator (controllers/speed_estimator.py)
 if `speed_estimator`, else the measured ω_m; ω_e = n_p ω:
 
-  i_q* = clamp(PI_ω(ω_ref − ω) + (ω_ref' + (B/J) ω − dhat)/g_1, ±i_max)   (feed-forward optional)
+  i_q* = clamp(PI_ω(ω_ref − ω) + (ω_ref' + (B/J) ω − dhat)/g_1, ±i_q,max)   (feed-forward optional)
          dhat: the speed estimator's disturbance estimate if `load_feedforward` (the load feed-forward of
          controllers/speed_estimator.model_feedforward, the law's −f_1/g_1), else 0
-  u_d  = PI_d(0 − i_d) − ω_e L_q i_q^c                    (decoupling optional)
+  i_d* = MTPA / field weakening of the demanded i_q (controllers/field_weakening.py, if `mtpa` or
+         `field_weakening`), else 0;   i_q,max = √(i_max² − i_d*²)
+  u_d  = PI_d(i_d* − i_d) − ω_e L_q i_q^c                 (decoupling optional)
   u_q  = PI_q(i_q* − i_q) + ω_e (L_d i_d^c + ψ_f)        (decoupling optional)
          with i^c = κ i + (1 − κ) i*: the cross-coupling computed from the measured currents i
          (κ = `decoupling_feedback` = 1) or from the references i* (κ = 0), or a blend
@@ -35,6 +37,7 @@ from dataclasses import dataclass
 import controllers.blocks as blocks
 from controllers.blocks import used_blocks
 from controllers.compiled import kernel, kernel_constants
+from controllers.field_weakening import d_current_reference, q_current_limit
 from controllers.foc_common import FocMachine, advance_time, check_finite, limit_current, output_stage
 from controllers.gains import (GainError, require_below_sample_rate, require_fraction, require_non_negative,
                                require_positive)
@@ -57,13 +60,17 @@ class CascadePiGains:
     delay_compensation: bool = True
     delay_samples: int = 1
     advance_margin_s: float = 0.5e-3
+    mtpa: bool = False
+    field_weakening: bool = False
+    field_weakening_voltage_ratio: float = 0.9
     speed_estimator: bool = True
     estimator_bandwidth: float = 150.0
     estimator_disturbance_ratio: float = 1.0
 
     def __post_init__(self) -> None:
         require_positive(self, "speed_bandwidth", "current_bandwidth", "estimator_bandwidth",
-                         "estimator_disturbance_ratio")
+                         "estimator_disturbance_ratio", "field_weakening_voltage_ratio")
+        require_fraction(self, "field_weakening_voltage_ratio")
         require_non_negative(self, "delay_samples", "advance_margin_s")
         require_fraction(self, "decoupling_feedback")
         if self.speed_bandwidth >= self.current_bandwidth:
@@ -95,7 +102,8 @@ class CascadePiFoc:
             blocks.SPEED_ESTIMATOR: gains.speed_estimator, blocks.REFERENCE_FEEDFORWARD: gains.feedforward,
             blocks.LOAD_FEEDFORWARD: gains.load_feedforward, blocks.CURRENT_LIMIT: True, blocks.VOLTAGE_LIMIT: True,
             blocks.ANTI_WINDUP: True, blocks.DECOUPLING: gains.decoupling,
-            blocks.DELAY_COMPENSATION: gains.delay_compensation})
+            blocks.DELAY_COMPENSATION: gains.delay_compensation, blocks.MTPA: gains.mtpa,
+            blocks.FIELD_WEAKENING: gains.field_weakening})
 
     def __init__(self, nominal, gains: CascadePiGains = CascadePiGains()) -> None:
         machine = FocMachine.from_pmsm(nominal)
@@ -122,7 +130,8 @@ class CascadePiFoc:
         self._constants = kernel_constants(
             machine.n_p, machine.L_d, machine.L_q, machine.psi_f, machine.u_max, machine.i_max, g_1,
             self._B_J, self._feedforward, self._load_feedforward, self._decoupling, self._kappa, self._advance,
-            self._advance_margin_s,
+            self._advance_margin_s, gains.mtpa, gains.field_weakening,
+            gains.field_weakening_voltage_ratio * machine.u_max,
             self._omega_m_voltage_limit, *_pi_constants(self.pi_speed), *_pi_constants(self.pi_d),
             *_pi_constants(self.pi_q), self.estimator is not None)
         self.reset()
@@ -148,11 +157,12 @@ class CascadePiFoc:
         u_alpha, u_beta, pi_speed.integral, pi_d.integral, pi_q.integral = out[:5]
         if estimator is not None:
             estimator.state = out[17:24]
-            estimator.theta_e, estimator.omega_m, estimator.speed_resolution = out[24:]
+            estimator.theta_e, estimator.omega_m, estimator.speed_resolution = out[24:27]
         if not out[5]:
             check_finite({"u_alpha": u_alpha, "u_beta": u_beta, "pi_speed.integral": pi_speed.integral,
                           "pi_d.integral": pi_d.integral, "pi_q.integral": pi_q.integral})
         self.signals.write_loop(omega_m_ref, *out[6:17])
+        self.signals.i_d_ref = out[27]
         return u_alpha, u_beta
 
 
@@ -166,7 +176,8 @@ def cascade_pi_law(i_a: float, i_b: float, theta_e: float, omega_m: float, omega
                    omega_m_ref_dot: float, dt: float,
                    n_p: float, L_d: float, L_q: float, psi_f: float, u_max: float, i_max: float, g_1: float,
                    B_J: float, feedforward: float, load_feedforward: float, decoupling: float, kappa: float,
-                   advance: float, advance_margin_s: float, omega_m_voltage_limit: float,
+                   advance: float, advance_margin_s: float, mtpa: bool, field_weakening: bool, u_fw: float,
+                   omega_m_voltage_limit: float,
                    speed_kp: float, speed_ki: float, speed_k_track: float, d_kp: float, d_ki: float,
                    d_k_track: float, q_kp: float, q_ki: float, q_k_track: float, use_estimator: bool,
                    integral_speed: float, integral_d: float, integral_q: float,
@@ -175,7 +186,7 @@ def cascade_pi_law(i_a: float, i_b: float, theta_e: float, omega_m: float, omega
                    e_nu_2: float, e_power: float):
     """One tick of the law of the module docstring. Returns (u_α, u_β, I_ω, I_d, I_q, finite, ω, ω_meas,
     −(ω_ref − ω), −(i_q* − i_q), i_d, i_q, i_q*, u_d, u_q, sat_voltage, sat_current, then the
-    estimator's 10 values of `estimator_update` (its input state back when `use_estimator` is off)):
+    estimator's 10 values of `estimator_update` (its input state back when `use_estimator` is off), i_d*):
     the three PI integrals after the tick, `finite` False when a voltage or integral is not finite."""
     i_alpha, i_beta = clarke(i_a, i_b)
     i_d, i_q = park(i_alpha, i_beta, theta_e)
@@ -193,15 +204,16 @@ def cascade_pi_law(i_a: float, i_b: float, theta_e: float, omega_m: float, omega
     error_speed = omega_m_ref - omega_m
     i_q_unlimited = (pi_output(speed_kp, integral_speed, error_speed)
                      + feedforward * model_feedforward(omega_m_ref_dot, omega_m, load_feedforward * d_hat, B_J, g_1))
-    i_q_ref, sat_current = limit_current(i_q_unlimited, i_max)
+    i_d_ref = d_current_reference(i_q_unlimited, omega_e, psi_f, L_d, L_q, i_max, mtpa, field_weakening, u_fw)
+    i_q_ref, sat_current = limit_current(i_q_unlimited, q_current_limit(i_max, i_d_ref))
     integral_speed = pi_integral(integral_speed, speed_ki, speed_k_track, error_speed, i_q_unlimited, i_q_ref, dt)
 
-    error_d = -i_d
+    error_d = i_d_ref - i_d
     error_q = i_q_ref - i_q
     coupling = decoupling * omega_e
     i_q_coupling = i_q_ref + kappa * (i_q - i_q_ref) if kappa != 1.0 else i_q
     u_d = pi_output(d_kp, integral_d, error_d) - coupling * L_q * i_q_coupling
-    u_q = pi_output(q_kp, integral_q, error_q) + coupling * (L_d * kappa * i_d + psi_f)
+    u_q = pi_output(q_kp, integral_q, error_q) + coupling * (L_d * kappa * i_d + L_d * (1.0 - kappa) * i_d_ref + psi_f)
     u_alpha, u_beta, u_d_lim, u_q_lim, sat_voltage = output_stage(
         u_d, u_q, theta_e, omega_e, u_max, advance_time(advance, advance_margin_s, dt, omega_m, omega_m_voltage_limit))
     integral_d = pi_integral(integral_d, d_ki, d_k_track, error_d, u_d, u_d_lim, dt)
@@ -209,4 +221,4 @@ def cascade_pi_law(i_a: float, i_b: float, theta_e: float, omega_m: float, omega
     finite = math.isfinite(u_alpha + u_beta + integral_speed + integral_d + integral_q)
     return (u_alpha, u_beta, integral_speed, integral_d, integral_q, finite, omega_m, omega_m_meas, -error_speed,
             -error_q, i_d, i_q, i_q_ref, u_d_lim, u_q_lim, sat_voltage, sat_current,
-            est[0], est[1], est[2], est[3], est[4], est[5], est[6], est[7], est[8], est[9])
+            est[0], est[1], est[2], est[3], est[4], est[5], est[6], est[7], est[8], est[9], i_d_ref)

@@ -123,6 +123,8 @@ def test_controller_info_lists_the_blocks_each_controller_used_and_its_gains_in_
     with_ff = controller_info("cascade-pi", CascadePiGains(load_feedforward=True))
     assert "load_feedforward" in with_ff["blocks"] and with_ff["gains"]["load_feedforward"] is True
     assert pi["gains"] == dataclasses.asdict(CascadePiGains()) and pi["name"] == "cascade-pi"
+    weakened = controller_info("backstepping", BacksteppingFocGains(mtpa=True, field_weakening=True))
+    assert weakened["blocks"][-2:] == ["mtpa", "field_weakening"]
     unbounded = controller_info("backstepping", BacksteppingFocGains(theta_max_1=math.inf))
     assert unbounded["gains"]["theta_max_1"] == "inf"  # JSON has no infinity; unquoted, `inf` is TOML's
 

@@ -110,3 +110,16 @@ def test_both_controllers_hold_at_every_sample_period_with_gains_in_continuous_t
     assert not m["tripped"] and m["peak_i_over_trip_true"] < 0.7
     assert m["u_q_limit_cycle_amplitude"] < 0.01 and m["torque_ripple_std"] < 0.01
     assert m["rmse_speed_vs_ref_true"] < 2.0 and m["load_peak_dev_true"] < 12.5
+
+
+@pytest.mark.parametrize("controller", ["backstepping", "cascade-pi"])
+def test_field_weakening_holds_210_rad_s_under_rated_load_where_zero_d_current_stops_at_the_voltage_limit(controller):
+    """The i_d* block (controllers/field_weakening.py), nominal machine, 14 N·m at 1 s: with i_d* = 0 the back-EMF
+    takes the whole voltage and the loaded drive falls back to ≈ 159 rad/s; with field weakening it holds 210."""
+    section = controller.replace("-", "_")
+    base = {"reference.final": 210.0, "machine.deviation": {}, **NO_CRITERIA}
+    plain = run(controller, base)
+    weakened = run(controller, {**base, f"controller.{section}.field_weakening": True})
+    assert plain["final_abs_speed_error_vs_sp_true"] > 40.0 and not plain["tripped"]
+    assert weakened["verdict"] == "PASS", weakened["failures"]
+    assert weakened["final_abs_speed_error_vs_sp_true"] < 0.01 and weakened["peak_i_over_trip_true"] < 0.7
