@@ -24,9 +24,10 @@ bandwidth α_c); speed PI k_p = 2 α_s / g_1, k_i = α_s² / g_1 (a double close
 pole at −α_s for ω' = g_1 i_q).  Decoupling from the measured currents closes a loop through
 the delay: with one unknown extra sample of delay it is unstable above ω_e ≈ 300 rad/s
 (100 rad/s mechanical); κ < 1 and an advance margin of 0.5 ms (half a sample at 1 kHz) keep the
-loop stable for either (docs/controller.md §4.5).  The defaults are the tuning rule of docs/controller.md §7:
-α_c = 250 rad/s (α_c T = 0.25), α_s = α_c / 5, the speed estimate at 150 rad/s.  `load_feedforward` is off by default (the PI as tuned in §7);
-on, the PI uses the estimator's dhat as the law does.
+loop stable for either (docs/controller.md §4.5).  The defaults are the tuning rule of
+docs/controller.md §7: α_c = 250 rad/s (α_c T = 0.25), α_s = α_c / 5, the speed estimate at
+150 rad/s; `load_feedforward`, `mtpa` and `field_weakening` off (on, the PI uses the estimator's dhat
+and the d-current reference exactly as the law does: docs/controller.md §0).
 """
 
 from __future__ import annotations
