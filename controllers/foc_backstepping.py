@@ -57,7 +57,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from controllers.command_filter import CommandFilter, CommandFilterPars, command_filter_step
 from controllers.compiled import kernel, kernel_constants
@@ -76,39 +76,39 @@ from controllers.transforms import clarke, park
 class BacksteppingFocGains:
     """Gains of `BacksteppingFoc` ([controller.backstepping] in a scenario); units in docs/controller.md."""
 
-    k1: float = 10.0
-    nonlinear_damping: float = 80.0
-    quiet_band: float = 0.3
+    k1: float = field(default=10.0, metadata={"tune": (2.0, 100.0, "log")})
+    nonlinear_damping: float = field(default=80.0, metadata={"tune": (0.0, 200.0, "linear")})
+    quiet_band: float = field(default=0.3, metadata={"tune": (0.05, 2.0, "log")})
     quiet_band_per_resolution: float = 0.1
     exact_resolution: float = 0.3
-    k2: float = 250.0
-    w1: float = 2.0
-    d1: float = 2.0
-    xi1: float = 400.0
-    r1: float = 1.0
+    k2: float = field(default=250.0, metadata={"tune": (30.0, 450.0, "log")})
+    w1: float = field(default=2.0, metadata={"tune": (0.5, 10.0, "log")})
+    d1: float = field(default=2.0, metadata={"tune": (0.5, 10.0, "log")})
+    xi1: float = field(default=400.0, metadata={"tune": (50.0, 2000.0, "log")})
+    r1: float = field(default=1.0, metadata={"tune": (0.01, 100.0, "log")})
     r2: float = 1.0
     o: float = 1.0
     lam: float = 1.0
     eps_floor: float = 0.5
-    eps_floor_1: float = 80.0
-    cross_term_weight: float = 0.1
+    eps_floor_1: float = field(default=80.0, metadata={"tune": (0.1, 200.0, "log")})
+    cross_term_weight: float = field(default=0.1, metadata={"tune": (0.01, 1.0, "log")})
     dead_zone: float = 0.2
     theta_max_1: float = 50.0
     theta_max_2: float = 50.0
-    sigma: float = 1.0
-    current_bandwidth: float = 250.0
+    sigma: float = field(default=1.0, metadata={"tune": (0.0, 400.0, "linear")})
+    current_bandwidth: float = field(default=250.0, metadata={"tune": (80.0, 450.0, "log")})
     decoupling: bool = True
-    decoupling_feedback: float = 0.4
+    decoupling_feedback: float = field(default=0.4, metadata={"tune": (0.0, 1.0, "linear")})
     delay_compensation: bool = True
     delay_samples: int = 1
-    advance_margin: float = 0.75
+    advance_margin: float = field(default=0.75, metadata={"tune": (0.0, 1.5, "linear")})
     speed_estimator: bool = True
-    estimator_bandwidth: float = 150.0
-    estimator_disturbance_ratio: float = 1.0
+    estimator_bandwidth: float = field(default=150.0, metadata={"tune": (30.0, 450.0, "log")})
+    estimator_disturbance_ratio: float = field(default=1.0, metadata={"tune": (0.2, 5.0, "log")})
     observer: bool = True
     observer_bandwidth: float = 60.0
     current_observer: bool = True
-    current_observer_bandwidth: float = 200.0
+    current_observer_bandwidth: float = field(default=200.0, metadata={"tune": (50.0, 450.0, "log")})
     saturation_compensation: bool = True
 
     def __post_init__(self) -> None:

@@ -26,7 +26,7 @@ either (docs/controller.md §4.5).  The defaults are the tuning rule of docs/con
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from controllers.compiled import kernel, kernel_constants
 from controllers.foc_common import FocMachine, advance_samples, check_finite, output_stage
@@ -42,17 +42,17 @@ from controllers.transforms import clarke, park
 class CascadePiGains:
     """[controller.cascade_pi]: bandwidths [rad/s] and switches."""
 
-    speed_bandwidth: float = 50.0
-    current_bandwidth: float = 250.0
+    speed_bandwidth: float = field(default=50.0, metadata={"tune": (10.0, 150.0, "log")})
+    current_bandwidth: float = field(default=250.0, metadata={"tune": (80.0, 450.0, "log")})
     feedforward: bool = True
     decoupling: bool = True
-    decoupling_feedback: float = 0.4
+    decoupling_feedback: float = field(default=0.4, metadata={"tune": (0.0, 1.0, "linear")})
     delay_compensation: bool = True
     delay_samples: int = 1
-    advance_margin: float = 0.5
+    advance_margin: float = field(default=0.5, metadata={"tune": (0.0, 1.5, "linear")})
     speed_estimator: bool = True
-    estimator_bandwidth: float = 150.0
-    estimator_disturbance_ratio: float = 1.0
+    estimator_bandwidth: float = field(default=150.0, metadata={"tune": (30.0, 450.0, "log")})
+    estimator_disturbance_ratio: float = field(default=1.0, metadata={"tune": (0.2, 5.0, "log")})
 
     def __post_init__(self) -> None:
         require_positive(self, "speed_bandwidth", "current_bandwidth", "estimator_bandwidth",

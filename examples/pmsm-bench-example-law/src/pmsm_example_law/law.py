@@ -16,7 +16,7 @@ back-calculates from its limited output: I += T (k_i e + (k_i/k_p)(y_limited −
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from controllers.api import (API_VERSION, FocMachine, FocSignals, GainError, clarke, inverse_park,
                              limit_voltage_d_first, park, require_below_sample_rate, require_non_negative,
@@ -27,8 +27,8 @@ from controllers.api import (API_VERSION, FocMachine, FocSignals, GainError, cla
 class ActiveDampingPiGains:
     """[controller.active_damping_pi]: bandwidths [rad/s] and the modelled delay [samples]."""
 
-    speed_bandwidth: float = 40.0
-    current_bandwidth: float = 300.0
+    speed_bandwidth: float = field(default=40.0, metadata={"tune": (10.0, 100.0, "log")})
+    current_bandwidth: float = field(default=300.0, metadata={"tune": (100.0, 450.0, "log")})
     delay_samples: int = 1
 
     def __post_init__(self) -> None:
