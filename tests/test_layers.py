@@ -12,8 +12,9 @@ of the same layer or anything above):
     5  hil.engine
     6  hil.session
     7  hil.campaign
-    8  hil.commands · hil.api          the command line · the Python API (docs/api.md)
-    9  hil.__main__
+    8  hil.tuning                     tuning gains on a campaign (Optuna)
+    9  hil.commands · hil.api          the command line · the Python API (docs/api.md)
+   10  hil.__main__
 """
 
 from __future__ import annotations
@@ -34,8 +35,9 @@ LAYERS = {
     "hil.engine": 5,
     "hil.session": 6,
     "hil.campaign": 7,
-    "hil.commands": 8, "hil.api": 8,
-    "hil.__main__": 9,
+    "hil.tuning": 8,
+    "hil.commands": 9, "hil.api": 9,
+    "hil.__main__": 10,
 }
 
 
@@ -146,7 +148,7 @@ def test_every_module_has_a_layer():
 @pytest.mark.parametrize("importer, source, expected", [
     ("controllers.pi", "from hil.errors import ConfigError\n", "controllers.pi (layer 0) imports hil.errors (layer 2)"),
     ("drivers.bus", "def f():\n    import controllers.pi\n", "drivers.bus (layer 0) imports controllers.pi (layer 0)"),
-    ("hil.engine.sil", "from hil.commands.main import main\n", "hil.engine.sil (layer 5) imports hil.commands.main (layer 8)"),
+    ("hil.engine.sil", "from hil.commands.main import main\n", "hil.engine.sil (layer 5) imports hil.commands.main (layer 9)"),
 ])
 def test_a_planted_upward_import_is_caught(importer, source, expected):
     sources = project_sources()

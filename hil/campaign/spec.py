@@ -9,6 +9,7 @@
                 | { integers = [lo, hi] } | { choice = [a, b, …] }
     [[group]]   name, set, grid, random: the group's own overrides and axes (none: one group "main")
     [report]    rank_by, worst, metrics, split_by, [[report.heatmap]] x, y, metric, facet, aggregate
+    [tune]      the objective of `pmsm-bench tune` over these cells (hil.campaign.objective; checked here)
 
 A group's cells are the full factorial of its grid axes (the common ones first, each in file order,
 the last one varying fastest) × its `samples` Monte Carlo draws; the campaign's cells are the union
@@ -25,6 +26,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from hil.campaign.objective import TuneSpec, parse_tune
 from hil.config.files import campaign_path
 from hil.config.overrides import split_key
 from hil.config.table import Table
@@ -117,6 +119,8 @@ class Campaign:
     overrides: Mapping[str, Any]
     groups: tuple[Group, ...]
     report: ReportSpec
+    #: the [tune] table, None when the file has none
+    tune: TuneSpec | None = None
 
     @property
     def axis_names(self) -> tuple[str, ...]:
@@ -312,8 +316,10 @@ def parse_campaign(data: dict[str, Any], path: str, metric_names: tuple[str, ...
     if not groups:
         groups.append(_group(IMPLICIT_GROUP, {}, [], (None, {}), common, common_random, "campaign"))
     report = _report(top.sub("report"), tuple(groups), metric_names)
+    tune_table = top.sub("tune")  # read even when absent: a misspelt [tunes] is named
+    tune = parse_tune(tune_table) if top.has("tune") else None
     top.finish()
-    return Campaign(path, str(description), str(base), seed, overrides, tuple(groups), report)
+    return Campaign(path, str(description), str(base), seed, overrides, tuple(groups), report, tune)
 
 
 def load_campaign(path: str | Path, metric_names: tuple[str, ...]) -> Campaign:

@@ -23,16 +23,21 @@ from hil.commands import options
 from hil.errors import ConfigError
 
 
-def add_campaign_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("campaign", help="campaign TOML file, e.g. campaigns/quick.toml")
-    p.add_argument("--out", metavar="DIR", help="directory for rows.jsonl, results.parquet/.csv, report.md, heat-maps "
-                                               "(default runs/campaign-<name>-<time>)")
+def add_engine_arguments(p: argparse.ArgumentParser) -> None:
+    """--workers N | --dask-local N | --scheduler tcp://HOST:PORT: where the cells run (`campaign`, `tune`)."""
     engine = p.add_mutually_exclusive_group()
     engine.add_argument("--workers", type=int, metavar="N", help="local process pool size (default: all cores)")
     engine.add_argument("--dask-local", type=int, metavar="N", help="run on a Dask LocalCluster of N worker processes "
                                                                     "bound to 127.0.0.1")
     engine.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="run on a running Dask cluster (its workers "
                                                                         "must have this package installed)")
+
+
+def add_campaign_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("campaign", help="campaign TOML file, e.g. campaigns/quick.toml")
+    p.add_argument("--out", metavar="DIR", help="directory for rows.jsonl, results.parquet/.csv, report.md, heat-maps "
+                                               "(default runs/campaign-<name>-<time>)")
+    add_engine_arguments(p)
     p.add_argument("--lockstep", action="store_true", help="run each cell in lockstep over the embedded virtual bus "
                                                             "instead of offline")
     p.add_argument("--resume", action="store_true", help="continue the campaign in --out: skip the cells with a row")
@@ -42,7 +47,8 @@ def add_campaign_arguments(p: argparse.ArgumentParser) -> None:
     options.add_no_progress(p)
 
 
-def _engine(args: argparse.Namespace):
+def engine_of(args: argparse.Namespace):
+    """The engine the options of add_engine_arguments ask for (ConfigError naming a bad one)."""
     from hil.campaign.engines import DaskEngine, ProcessPool, default_workers
 
     if args.scheduler:
@@ -81,7 +87,7 @@ def run_campaign(args: argparse.Namespace) -> int:
         return 0
     out = Path(args.out) if args.out else Path("runs") / f"campaign-{Path(args.campaign).stem}-{time.strftime('%Y%m%d-%H%M%S')}"
     check_out_dir(out, args.resume)
-    engine = _engine(args)
+    engine = engine_of(args)
     try:
         print(f"campaign: {len(plan.cells)} cells on {engine.label} -> {out}", file=sys.stderr)
         run = execute_campaign(plan, engine, out, resume=args.resume, progress=not args.no_progress,

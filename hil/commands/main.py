@@ -23,6 +23,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "up": ("hil.commands.up", "start plant emulator and controller on the bus, run a scenario, print the report"),
     "simulate": ("hil.commands.simulate", "run a scenario offline (controller and plant in one process, no bus)"),
     "campaign": ("hil.commands.campaign", "run a campaign: a scenario over grids and Monte Carlo samples of its keys"),
+    "tune": ("hil.commands.tune", "tune a controller's gains on a campaign with Optuna (its [tune] objective, a resumable SQLite study)"),
     "judge": ("hil.commands.judge", "judge whatever controller answers on the bus (an ECU) with a scenario, from the plant side"),
     "controller": ("hil.commands.controller", "run the controller node alone on a bus (the bench daemon)"),
     "plant": ("hil.commands.plant", "run the plant emulator node alone on a bus"),

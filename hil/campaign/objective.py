@@ -1,0 +1,166 @@
+"""A campaign's [tune] table: the objective `pmsm-bench tune` minimises over the campaign's cells (docs/tuning.md).
+
+    [tune]
+    objective = { rmse_speed_vs_ref_true = 1.0, load_peak_dev_true = 0.2 }   # weight per unit of each metric
+    #   or per metric: load_peak_dev_true = { weight = 0.2, aggregate = "max" }
+    aggregate = "mean"       # over the cells where a metric is defined: mean | median | max | rms
+    health = { max_peak_i_over_trip_true = 0.9 }   # drive-health bounds replaced (keys of DRIVE_HEALTH)
+    penalty = 1000.0         # the objective of a losing trial starts here
+    startup_trials = 10      # trials drawn at random before TPE models the others
+    baseline = true          # the first trial evaluates the controller's own gains (within the space)
+
+With A_m the aggregate of truth metric m over the cells where it is defined (a load metric over
+the loaded cells, a steady-window metric over the cells that have one), a trial's objective is
+
+    J = Σ_m w_m · A_m                                  when no cell loses
+    J = penalty · (1 + losing cells / cells)           when one does
+
+A cell loses when it trips (or a safety fault latches), when it could not run (status "error"), or
+when a truth metric breaks its drive-health bound (hil.results.verdict.DRIVE_HEALTH, from the cell's
+true machine; the base scenario's [criteria] and then `health` replace a bound).  `penalty` must
+exceed every J a winning trial can reach, so any trial without a losing cell beats any with one.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from types import MappingProxyType
+from typing import Any, Mapping, Sequence
+
+from hil.config.table import Table, nearest
+from hil.errors import ConfigError
+from hil.results.catalog import METRICS as CATALOG
+from hil.results.truth import TRUTH_KEYS
+from hil.results.verdict import CRITERIA, DRIVE_HEALTH, scenario_defaults
+
+AGGREGATES = ("mean", "median", "max", "rms")
+#: truth metrics a null of which means "bad", not "not applicable": they cannot be aggregated over defined cells
+NULL_MEANS_FAILURE = {"load_recovery_time_true": "it is null when the speed never recovered; use load_residual_true"}
+#: the metrics an objective may weigh: the truth metrics where lower is better
+OBJECTIVE_METRICS = tuple(k for k in TRUTH_KEYS if k != "tripped" and CATALOG[k].direction == "lower")
+
+
+@dataclass(frozen=True)
+class Term:
+    """w · aggregate(metric) over the cells where the metric is defined."""
+
+    metric: str
+    weight: float
+    aggregate: str
+
+
+@dataclass(frozen=True)
+class TuneSpec:
+    terms: tuple[Term, ...]
+    health: Mapping[str, float]
+    penalty: float
+    startup_trials: int
+    baseline: bool
+
+
+def _term(metric: str, spec: Any, default_aggregate: str, where: str) -> Term:
+    key = f"{where}.{metric}"
+    if metric in NULL_MEANS_FAILURE:
+        raise ConfigError(key, "cannot be an objective term", NULL_MEANS_FAILURE[metric])
+    if metric not in OBJECTIVE_METRICS:
+        spelt = nearest(metric, list(OBJECTIVE_METRICS))
+        raise ConfigError(key, "not a truth metric an objective can weigh",
+                          f"did you mean {spelt!r}?" if spelt else f"known: {', '.join(OBJECTIVE_METRICS)}")
+    if isinstance(spec, dict):
+        t = Table(spec, key)
+        term = Term(metric, t.number("weight", positive=True), t.choice("aggregate", AGGREGATES, default_aggregate))
+        t.finish()
+        return term
+    if isinstance(spec, bool) or not isinstance(spec, (int, float)) or not math.isfinite(spec) or spec <= 0:
+        raise ConfigError(key, f"must be a weight > 0 or a table {{ weight = …, aggregate = … }}, got {spec!r}")
+    return Term(metric, float(spec), default_aggregate)
+
+
+def parse_tune(t: Table) -> TuneSpec:
+    """The [tune] table (see the module docstring); ConfigError naming the key."""
+    aggregate = t.choice("aggregate", AGGREGATES, "mean")
+    objective = t.raw("objective")
+    if not isinstance(objective, dict) or not objective:
+        raise ConfigError(t.key("objective"), f"must be a non-empty table of metric = weight, got {objective!r}",
+                          "e.g. objective = { rmse_speed_vs_ref_true = 1.0, load_peak_dev_true = 0.2 }")
+    terms = tuple(_term(m, spec, aggregate, t.key("objective")) for m, spec in objective.items())
+    raw_health = t.raw("health", {})
+    h = Table(raw_health, t.key("health"))
+    health = {}
+    for key in raw_health:
+        if key not in DRIVE_HEALTH:
+            spelt = nearest(key, list(DRIVE_HEALTH))
+            raise ConfigError(h.key(key), "not a drive-health criterion",
+                              f"did you mean {spelt!r}?" if spelt else f"known: {', '.join(DRIVE_HEALTH)}")
+        health[key] = h.number(key, min_value=0.0)
+    spec = TuneSpec(terms, MappingProxyType(health), t.number("penalty", 1000.0, positive=True),
+                    t.integer("startup_trials", 10, min_value=0), t.boolean("baseline", True))
+    t.finish()
+    return spec
+
+
+def health_bounds(scenario, spec: TuneSpec) -> dict[str, float]:
+    """The drive-health bounds a cell of `scenario` is held to: the defaults of its true machine, replaced by
+    the scenario's own [criteria] for those keys, then by [tune] health."""
+    bounds = dict(scenario_defaults(scenario))
+    bounds.update({k: v for k, v in scenario.criteria.items() if k in DRIVE_HEALTH})
+    bounds.update(spec.health)
+    return bounds
+
+
+def losing_reasons(row: Mapping[str, Any], bounds: Mapping[str, float]) -> list[str]:
+    """Why a cell's row loses (empty: it does not): its trip, its error, each health bound it breaks."""
+    if row.get("status") == "error":
+        return [f"error: {row.get('error')}"]
+    if row.get("tripped"):
+        return [f"tripped: {row.get('error')}"]
+    reasons = []
+    for key, bound in bounds.items():
+        value = row.get(CRITERIA[key])
+        if value is not None and value > bound:
+            reasons.append(f"{CRITERIA[key]} = {value:.4g} > {bound:.4g}")
+    return reasons
+
+
+def _aggregate(values: Sequence[float], how: str) -> float:
+    ordered = sorted(values)
+    n = len(ordered)
+    if how == "mean":
+        return math.fsum(ordered) / n
+    if how == "max":
+        return ordered[-1]
+    if how == "rms":
+        return math.sqrt(math.fsum(v * v for v in ordered) / n)
+    return ordered[n // 2] if n % 2 else 0.5 * (ordered[n // 2 - 1] + ordered[n // 2])
+
+
+@dataclass(frozen=True)
+class Score:
+    """A trial's objective `value`, each term's aggregate, and the losing cells (index → reasons)."""
+
+    value: float
+    aggregates: Mapping[str, float | None]
+    losing: Mapping[int, tuple[str, ...]]
+    cells: int
+
+
+def score_rows(rows: Sequence[Mapping[str, Any]], bounds: Sequence[Mapping[str, float]], spec: TuneSpec) -> Score:
+    """The objective of one trial from its rows (one per cell, `row["cell"]` indexing `bounds`).
+
+    Raises ConfigError naming the objective's key when a weighted metric is defined in no cell (a load metric
+    on a campaign without a load event): such an objective cannot rank anything.
+    """
+    losing = {r["cell"]: tuple(why) for r in rows if (why := losing_reasons(r, bounds[r["cell"]]))}
+    aggregates: dict[str, float | None] = {}
+    for term in spec.terms:
+        values = [float(r[term.metric]) for r in rows if r.get(term.metric) is not None]
+        if not values and not losing:
+            raise ConfigError(f"tune.objective.{term.metric}", "is defined in no cell of this campaign",
+                              "weigh a metric its cells define (load metrics need a load event, ripple metrics a steady window)")
+        aggregates[term.metric] = _aggregate(values, term.aggregate) if values else None
+    if losing:
+        value = spec.penalty * (1.0 + len(losing) / max(len(rows), 1))
+    else:
+        value = math.fsum(t.weight * aggregates[t.metric] for t in spec.terms)
+    return Score(value, MappingProxyType(aggregates), MappingProxyType(losing), len(rows))

@@ -1,0 +1,72 @@
+"""The [tune] objective: keys checked with the key named, J from the truth metrics, losing cells penalised."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from hil.campaign.objective import losing_reasons, parse_tune, score_rows
+from hil.config.table import Table
+from hil.errors import ConfigError
+
+
+def spec(**tune):
+    return parse_tune(Table({"objective": {"rmse_speed_vs_ref_true": 1.0,
+                                           "load_peak_dev_true": {"weight": 0.5, "aggregate": "max"}}, **tune}, "tune"))
+
+
+@pytest.mark.parametrize("tune, key, problem", [
+    ({"objective": {"rmse_speed_vs_ref_tru": 1.0}}, "tune.objective.rmse_speed_vs_ref_tru", "did you mean 'rmse_speed_vs_ref_true'"),
+    ({"objective": {"load_recovery_time_true": 1.0}}, "tune.objective.load_recovery_time_true", "use load_residual_true"),
+    ({"objective": {"u_q_ac_rms": -1.0}}, "tune.objective.u_q_ac_rms", "weight > 0"),
+    ({"objective": {"u_q_ac_rms": {"weight": 1.0, "aggregate": "p90"}}}, "tune.objective.u_q_ac_rms.aggregate", "one of"),
+    ({"objective": {}}, "tune.objective", "non-empty"),
+    ({"objective": {"u_q_ac_rms": 1.0}, "health": {"max_peak_i_over_trip": 0.9}}, "tune.health.max_peak_i_over_trip",
+     "did you mean 'max_peak_i_over_trip_true'"),
+    ({"objective": {"u_q_ac_rms": 1.0}, "penalti": 5.0}, "tune.penalti", "unknown key"),
+])
+def test_a_bad_key_is_named(tune, key, problem):
+    with pytest.raises(ConfigError) as exc:
+        parse_tune(Table(tune, "tune"))
+    assert exc.value.key == key and problem in str(exc.value)
+
+
+def row(cell, **metrics):
+    return {"cell": cell, "status": "ok", "tripped": False, "error": None, **metrics}
+
+
+BOUNDS = [{"max_peak_i_over_trip_true": 0.8, "max_u_q_limit_cycle_amplitude": 6.2}] * 3
+
+
+def test_j_is_the_weighted_aggregates_over_the_cells_that_define_each_metric():
+    rows = [row(0, rmse_speed_vs_ref_true=1.0, load_peak_dev_true=None),
+            row(1, rmse_speed_vs_ref_true=2.0, load_peak_dev_true=10.0),
+            row(2, rmse_speed_vs_ref_true=4.0, load_peak_dev_true=12.0)]
+    score = score_rows(rows, BOUNDS, spec())
+    assert score.aggregates == {"rmse_speed_vs_ref_true": pytest.approx(7.0 / 3.0), "load_peak_dev_true": 12.0}
+    assert score.value == pytest.approx(7.0 / 3.0 + 0.5 * 12.0) and not score.losing
+
+
+def test_a_trip_or_a_broken_health_bound_loses_whatever_the_metrics():
+    rows = [row(0, rmse_speed_vs_ref_true=0.1, peak_i_over_trip_true=0.85),
+            {**row(1, rmse_speed_vs_ref_true=0.1), "status": "tripped", "tripped": True, "error": "over-current"},
+            row(2, rmse_speed_vs_ref_true=0.1, peak_i_over_trip_true=0.5, load_peak_dev_true=1.0)]
+    score = score_rows(rows, BOUNDS, spec(penalty=100.0))
+    assert score.value == pytest.approx(100.0 * (1.0 + 2.0 / 3.0))
+    assert score.losing == {0: ("peak_i_over_trip_true = 0.85 > 0.8",), 1: ("tripped: over-current",)}
+    poor_but_healthy = score_rows([row(i, rmse_speed_vs_ref_true=50.0, load_peak_dev_true=50.0) for i in range(3)],
+                                  BOUNDS, spec(penalty=100.0))
+    assert poor_but_healthy.value == pytest.approx(75.0) and poor_but_healthy.value < score.value
+
+
+def test_health_overrides_replace_a_bound_and_an_undefined_metric_is_not_a_failure():
+    assert losing_reasons(row(0, peak_i_over_trip_true=0.85, u_q_limit_cycle_amplitude=None),
+                          {"max_peak_i_over_trip_true": 0.9, "max_u_q_limit_cycle_amplitude": 6.2}) == []
+
+
+def test_a_metric_defined_in_no_cell_is_an_error_naming_it():
+    with pytest.raises(ConfigError) as exc:
+        score_rows([row(0, rmse_speed_vs_ref_true=1.0, load_peak_dev_true=None)], BOUNDS, spec())
+    assert exc.value.key == "tune.objective.load_peak_dev_true"
+    assert math.isfinite(score_rows([row(0, rmse_speed_vs_ref_true=1.0, load_peak_dev_true=3.0)], BOUNDS, spec()).value)
