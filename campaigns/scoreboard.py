@@ -2,6 +2,7 @@
 
     python campaigns/scoreboard.py RESULTS.parquet [--goals campaigns/goals.toml] [--candidate backstepping]
                                    [--baseline cascade-pi] [--baseline-results OTHER.parquet] [--split AXIS]
+    python campaigns/scoreboard.py RESULTS.parquet --contest [--goals …]
 
 Pairs every cell of the candidate controller (`run.controller`) with the baseline's cell that has the
 same group and the same value on every other axis, and scores the pairs against the goals of a TOML
@@ -21,6 +22,14 @@ campaigns/robustness.toml); `--split AXIS` scores every level of AXIS on its own
 of the pairing, and `--candidate '*'` takes every controller but the baseline as the candidate.
 Exit status 0 when every defined goal holds, 1 otherwise, 2 on bad input (a missing file, a goals
 file with an unknown key or metric).
+
+`--contest` (campaigns/test.toml, issue #24) prints instead, for every controller of the results: its
+cells, trips, errors, oscillating cells (a limit-cycle amplitude above its drive-health bound on the
+default machine), its largest peak current against the trip and the cells above 90 % of it, and the
+median / 90th percentile / max of the CONTEST_METRICS; then for every pair of controllers and every
+`win` goal, the share of the defined paired cells where each side is better and where they tie, each
+with its bootstrap 95 % interval.  Exit status 0 when no controller trips, errors, oscillates or
+passes 90 % of the trip in any cell, 1 otherwise.
 """
 
 from __future__ import annotations
@@ -40,6 +49,9 @@ CONTROLLER_AXIS = "run.controller"
 #: --candidate '*': every controller but the baseline (with --split: each level's controller)
 ANY_CANDIDATE = "*"
 DEFAULT_GOALS = Path(__file__).resolve().parent / "goals.toml"
+#: the drive-health criteria the contest counts oscillations by → the metric each bounds
+CRITERIA_OF = {"max_u_q_limit_cycle_amplitude": "u_q_limit_cycle_amplitude",
+               "max_torque_limit_cycle_amplitude": "torque_limit_cycle_amplitude"}
 KINDS = ("no_new_trip", "bound", "win", "all")
 DIRECTIONS = ("lower", "higher")
 HELD = ("win", "tie", "held")
@@ -209,37 +221,6 @@ def pair_cells(rows: Sequence[Mapping], candidate: str, baseline: str, baseline_
 
 
 @dataclass(frozen=True)
-class Score:
-    """Pass counts per goal over `pairs` cells, and the failing pairs per goal."""
-
-    pairs: int
-    passed: Mapping[str, int]
-    failures: Mapping[str, list[tuple[Mapping, Mapping]]]
-
-    def rate(self, goal: str) -> float:
-        return self.passed[goal] / self.pairs if self.pairs else math.nan
-
-    def holds(self, goal: Goal) -> bool:
-        return self.pairs > 0 and self.rate(goal.name) >= goal.required
-
-    @property
-    def all_hold(self) -> bool:
-        return all(self.holds(goal) for goal in GOALS)
-
-
-def score(pairs: Sequence[tuple[Mapping, Mapping]], ties: bool = False) -> Score:
-    passed = Counter({goal.name: 0 for goal in GOALS})
-    failures: dict[str, list] = {goal.name: [] for goal in GOALS}
-    for cand, base in pairs:
-        for name, ok in check_pair(cand, base, ties).items():
-            if ok:
-                passed[name] += 1
-            else:
-                failures[name].append((cand, base))
-    return Score(len(pairs), dict(passed), failures)
-
-
-@dataclass(frozen=True)
 class GoalScore:
     """One goal over the pairs: the count of each outcome, the held rate of the defined pairs and its 95 % interval."""
 
@@ -340,6 +321,70 @@ def report(result: Score, pairs: Sequence[tuple[Mapping, Mapping]], rows: Sequen
     return "\n".join(lines)
 
 
+#: the contest's per-controller metric table (median, 90th percentile and max over the cells that define each)
+CONTEST_METRICS = ("rmse_speed_vs_ref_true", "rmse_speed_vs_sp_true", "load_peak_dev_true", "load_residual_true",
+                   "u_q_ac_rms", "torque_ripple_std", "peak_i_over_trip_true")
+#: the share of the trip current the contest counts cells above (issue #24: no cell above 90 %)
+TRIP_MARGIN = 0.9
+
+
+def _health(rows: Sequence[Mapping], bounds: Mapping[str, float]) -> tuple[str, bool]:
+    """cells, trips, errors, oscillating cells (a limit-cycle bound broken), peak current against the trip; and
+    whether the controller is clean (none of them, no cell above TRIP_MARGIN)."""
+    ok = [r for r in rows if r.get("status") != "error"]
+    oscillating = sum(1 for r in ok if any((r.get(m) or 0.0) > bounds[m] for m in
+                                           ("u_q_limit_cycle_amplitude", "torque_limit_cycle_amplitude")))
+    peaks = [r["peak_i_over_trip_true"] for r in ok if r.get("peak_i_over_trip_true") is not None]
+    over = sum(1 for p in peaks if p > TRIP_MARGIN)
+    tripped = sum(1 for r in ok if r.get("tripped"))
+    text = (f"{len(rows)} cells: {tripped} tripped, {len(rows) - len(ok)} errors, {oscillating} oscillating, "
+            f"peak current max {max(peaks, default=math.nan):.2f} of the trip, {over} cells above {TRIP_MARGIN:g}")
+    return text, tripped + (len(rows) - len(ok)) + oscillating + over == 0
+
+
+def _percentiles(rows: Sequence[Mapping], metric: str) -> str:
+    values = np.array([r[metric] for r in rows if r.get(metric) is not None], dtype=float)
+    if not values.size:
+        return f"{metric:<32} undefined"
+    return (f"{metric:<32} median {np.median(values):9.4g}  p90 {np.percentile(values, 90):9.4g}  "
+            f"max {values.max():9.4g}  ({values.size} cells)")
+
+
+def contest_report(rows: Sequence[Mapping], goals: Goals, bounds: Mapping[str, float]) -> tuple[str, bool]:
+    """Every controller's health and metrics, then every pair of controllers on each `win` goal: the share of the
+    defined paired cells each side is better in (ties apart), with bootstrap 95 % intervals; and whether every
+    controller is clean (no trip, error, oscillation or cell above TRIP_MARGIN of the trip)."""
+    controllers = list(dict.fromkeys(r.get(CONTROLLER_AXIS) for r in rows))
+    lines = [f"contest of {', '.join(map(str, controllers))} ({goals.path}; 95 % bootstrap intervals, "
+             f"{goals.resamples} resamples)"]
+    clean = True
+    for name in controllers:
+        own = [r for r in rows if r.get(CONTROLLER_AXIS) == name]
+        text, own_clean = _health(own, bounds)
+        clean = clean and own_clean
+        lines.append(f"{name}: {text}")
+        lines += [f"  {_percentiles(own, metric)}" for metric in CONTEST_METRICS]
+    wins = [g for g in goals.goals if g.kind == "win"]
+    for i, a in enumerate(controllers):
+        for b in controllers[i + 1:]:
+            pairs = pair_cells(rows, a, b)
+            lines.append(f"{a} vs {b}: {len(pairs)} paired cells")
+            outcomes = [check_pair(c, d, goals) for c, d in pairs]
+            for goal in wins:
+                column = [o[goal.name] for o in outcomes if o[goal.name] != "undefined"]
+                if not column:
+                    lines.append(f"  {goal.metric:<24} undefined in every pair")
+                    continue
+                shares = []
+                for outcome in ("win", "tie", "loss"):
+                    held = np.array([o == outcome for o in column], dtype=float)
+                    low, high = bootstrap_interval(held, goals.resamples, goals.seed)
+                    shares.append(f"{100 * held.mean():5.1f} % [{100 * low:5.1f}, {100 * high:5.1f}]")
+                lines.append(f"  {goal.metric:<24} {a} better {shares[0]}  tie {shares[1]}  {b} better {shares[2]}  "
+                             f"({len(column)} defined)")
+    return "\n".join(lines), clean
+
+
 def read_rows(path: Path) -> list[dict]:
     import pyarrow.parquet as pq
 
@@ -354,6 +399,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--baseline", default="cascade-pi")
     parser.add_argument("--baseline-results", type=Path, help="the baseline's cells from this results.parquet")
     parser.add_argument("--split", metavar="AXIS", help="score every level of AXIS on its own")
+    parser.add_argument("--contest", action="store_true",
+                        help="the contest report instead: every controller's health and metrics, every pair's win rates")
     args = parser.parse_args(argv)
     for path in (args.results, args.baseline_results, args.goals):
         if path is not None and not path.is_file():
@@ -365,6 +412,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"scoreboard: {exc}", file=sys.stderr)
         return 2
     rows = read_rows(args.results)
+    if args.contest:
+        from hil.results.verdict import drive_health_criteria
+        from plant_emulator.params import default_pmsm
+
+        bounds = {CRITERIA_OF[k]: v for k, v in drive_health_criteria(default_pmsm()).items() if k in CRITERIA_OF}
+        text, clean = contest_report(rows, goals, bounds)
+        print(text)
+        return 0 if clean else 1
     baseline_rows = read_rows(args.baseline_results) if args.baseline_results else None
     levels = list(dict.fromkeys(r.get(args.split) for r in rows)) if args.split else [None]
     ignore = [args.split] if args.split else []

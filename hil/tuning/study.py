@@ -215,7 +215,7 @@ def write_results(run: StudyRun, target: TuningTarget, out: Path, seed: int) -> 
         "cpu_s_per_trial": math.fsum(cpu) / len(cpu) if cpu else None,
         "best": None if best is None else {"k": best.user_attrs["k"], "value": best.value, "params": best.params,
                                            "objective": best.user_attrs.get("objective")},
-        "files": {k: str(v) for k, v in files.items()},
+        "files": {k: str(v) for k, v in {**run.files, **files}.items()},
     }
     files["summary"] = out / SUMMARY_FILE
     files["summary"].write_text(json.dumps(summary, indent=1) + "\n", encoding="utf-8")

@@ -130,3 +130,35 @@ def test_the_report_prints_rates_intervals_counts_and_undefined(tmp_path, capsys
     rmse_line = next(line for line in out.splitlines() if line.strip().startswith("rmse "))
     assert " 90.0 % [" in rmse_line and "win 9, tie 0, loss 1, undefined 0" in rmse_line
     assert "load_peak       undefined in every cell (10)" in out
+
+
+BOUNDS = {"u_q_limit_cycle_amplitude": 6.2, "torque_limit_cycle_amplitude": 0.7}
+
+
+def contest_rows(law_trips=False) -> list[dict]:
+    rows = []
+    for j, (law_rmse, pi_rmse) in enumerate([(1.0, 2.0), (1.0, 2.0), (3.0, 1.0), (1.0, 1.001)]):
+        for name, rmse in (("backstepping", law_rmse), ("cascade-pi", pi_rmse)):
+            rows.append({**row(name, rmse=rmse, J=j, tripped=law_trips and name == "backstepping" and j == 0),
+                         "peak_i_over_trip_true": 0.95 if name == "cascade-pi" and j == 3 else 0.5,
+                         "u_q_limit_cycle_amplitude": 0.1, "torque_limit_cycle_amplitude": 0.01})
+    return rows
+
+
+def test_the_contest_counts_health_and_each_sides_wins_with_intervals():
+    text, clean = scoreboard.contest_report(contest_rows(), GOALS, BOUNDS)
+    lines = text.splitlines()
+    assert "backstepping: 4 cells: 0 tripped, 0 errors, 0 oscillating, peak current max 0.50 of the trip, 0 cells above 0.9" in lines
+    assert "cascade-pi: 4 cells: 0 tripped, 0 errors, 0 oscillating, peak current max 0.95 of the trip, 1 cells above 0.9" in lines
+    assert not clean  # a cell above 90 % of the trip
+    rmse = next(line for line in lines if line.strip().startswith("rmse_speed_vs_ref_true") and "better" in line)
+    assert "backstepping better  50.0 %" in rmse and "tie  25.0 %" in rmse and "cascade-pi better  25.0 %" in rmse
+    assert "(4 defined)" in rmse
+
+
+def test_a_trip_makes_the_contest_unclean_and_is_counted():
+    rows = [r for r in contest_rows(law_trips=True) if r["J"] != 3]
+    text, clean = scoreboard.contest_report(rows, GOALS, BOUNDS)
+    assert "backstepping: 3 cells: 1 tripped" in text and not clean
+    text, clean = scoreboard.contest_report([r for r in rows if r["J"] != 0], GOALS, BOUNDS)
+    assert clean

@@ -1,0 +1,34 @@
+"""campaigns/train.toml and campaigns/test.toml: different draws, sample periods 0.5–2 ms, sine and ramp on test only,
+a [tune] objective on train; both plan (every cell's scenario valid)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from hil.campaign.cell import METRICS
+from hil.campaign.cells import plan_campaign
+from hil.campaign.spec import load_campaign
+from hil.config.scenario import resolve_scenario
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def scenarios(name: str):
+    plan = plan_campaign(load_campaign(ROOT / "campaigns" / name, METRICS))
+    return plan, [resolve_scenario(plan.base_data, plan.campaign.base_path, dict(c.overrides)) for c in plan.cells]
+
+
+def test_train_and_test_differ_in_draws_periods_sensors_and_references():
+    train_plan, train = scenarios("train.toml")
+    test_plan, test = scenarios("test.toml")
+    assert (len(train), len(test)) == (48, 168)
+    assert train_plan.campaign.tune is not None and test_plan.campaign.tune is None
+    assert train_plan.campaign.seed != test_plan.campaign.seed
+    for cells in (train, test):
+        assert {s.run.ts_s for s in cells} == {0.0005, 0.001, 0.002}
+    assert {s.plant.sensors.encoder_counts for s in train}.isdisjoint({s.plant.sensors.encoder_counts for s in test} - {0})
+    profiles = lambda cells: {type(s.setpoint).__name__ for s in cells}  # noqa: E731
+    assert len(profiles(test)) == 3 and len(profiles(train)) == 1
+    deviations = lambda cells: {s.plant.true_pars.J for s in cells}  # noqa: E731
+    assert deviations(train).isdisjoint(deviations(test))
+    assert {s.run.controller for s in test} == {"backstepping", "cascade-pi"}
