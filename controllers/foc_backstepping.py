@@ -76,15 +76,15 @@ from controllers.transforms import clarke, park
 class BacksteppingFocGains:
     """Gains of `BacksteppingFoc` ([controller.backstepping] in a scenario); units in docs/controller.md."""
 
-    k1: float = field(default=10.0, metadata={"tune": (2.0, 100.0, "log")})
+    k1: float = field(default=10.0, metadata={"tune": (3.0, 60.0, "log")})
     nonlinear_damping: float = field(default=80.0, metadata={"tune": (0.0, 200.0, "linear")})
     quiet_band: float = field(default=0.3, metadata={"tune": (0.05, 2.0, "log")})
     quiet_band_per_resolution: float = 0.1
     exact_resolution: float = 0.3
-    k2: float = field(default=250.0, metadata={"tune": (30.0, 450.0, "log")})
-    w1: float = field(default=2.0, metadata={"tune": (0.5, 10.0, "log")})
-    d1: float = field(default=2.0, metadata={"tune": (0.5, 10.0, "log")})
-    xi1: float = field(default=400.0, metadata={"tune": (50.0, 2000.0, "log")})
+    k2: float = field(default=250.0, metadata={"tune": (80.0, 450.0, "log")})
+    w1: float = field(default=2.0, metadata={"tune": (0.5, 2.0, "log")})
+    d1: float = 2.0
+    xi1: float = field(default=400.0, metadata={"tune": (100.0, 2000.0, "log")})
     r1: float = field(default=1.0, metadata={"tune": (0.01, 100.0, "log")})
     r2: float = 1.0
     o: float = 1.0
@@ -95,7 +95,7 @@ class BacksteppingFocGains:
     dead_zone: float = 0.2
     theta_max_1: float = 50.0
     theta_max_2: float = 50.0
-    sigma: float = field(default=1.0, metadata={"tune": (0.0, 400.0, "linear")})
+    sigma: float = field(default=1.0, metadata={"tune": (0.1, 100.0, "log")})
     current_bandwidth: float = field(default=250.0, metadata={"tune": (80.0, 450.0, "log")})
     decoupling: bool = True
     decoupling_feedback: float = field(default=0.4, metadata={"tune": (0.0, 1.0, "linear")})
