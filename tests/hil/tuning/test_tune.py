@@ -84,21 +84,29 @@ def test_the_same_seed_gives_the_same_trials_another_seed_others(tmp_path, capsy
     assert summary["cells_per_trial"] == 3 and summary["cpu_s_per_trial"] > 0.0
 
 
-def test_a_study_killed_mid_way_resumes_to_the_uninterrupted_trials(tmp_path):
+@pytest.mark.parametrize("how", ["kill -9", "SIGTERM"])
+def test_a_study_cut_off_mid_way_resumes_to_the_uninterrupted_trials(tmp_path, how):
     path = campaign(tmp_path)
     assert tune(path, tmp_path / "whole", "--trials", "8") == 0
     cut = tmp_path / "cut"
     proc = subprocess.Popen([sys.executable, "-m", "hil", "tune", path, "--controller", "cascade-pi", "--trials", "8",
                              "--workers", "1", "--no-progress", "--out", str(cut)], cwd=ROOT, start_new_session=True,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     try:
         while proc.poll() is None and completed(cut / "study.db") < 2:
             time.sleep(0.02)
     finally:
-        os.killpg(proc.pid, signal.SIGKILL)
-        proc.wait()
+        if how == "kill -9":
+            os.killpg(proc.pid, signal.SIGKILL)
+        else:
+            proc.send_signal(signal.SIGTERM)
+        _, stderr = proc.communicate(timeout=120)
     at_kill = completed(cut / "study.db")
-    assert 2 <= at_kill < 8, f"the kill landed after {at_kill} trials: not mid-way"
+    assert 2 <= at_kill < 8, f"the signal landed after {at_kill} trials: not mid-way"
+    if how == "SIGTERM":  # stopped cleanly: the trial in flight is FAIL at once, the last line says how to go on
+        assert proc.returncode == 130 and "--resume" in stderr.splitlines()[-1], stderr
+        states = {t.state for t in optuna.load_study(study_name="tune", storage=f"sqlite:///{cut / 'study.db'}").trials}
+        assert optuna.trial.TrialState.RUNNING not in states
     assert tune(path, cut, "--trials", "8", "--resume") == 0
     assert trials(cut) == trials(tmp_path / "whole")
     rows = [json.loads(line) for line in (cut / "rows.jsonl").read_text().splitlines() if line.strip()]
