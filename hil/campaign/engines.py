@@ -14,6 +14,9 @@ temporary credentials (`local_security`), one thread per worker process, no dash
 `dashboard_address` asks for one.  At most IN_FLIGHT_PER_WORKER cells per worker are submitted at
 a time, so a large campaign never sits in the scheduler's memory.  Dask reschedules the cells of a
 dead worker itself; a cell that kills its workers repeatedly ends as KilledWorker, an "error" row.
+
+Either engine runs any number of batches (`run` once per campaign, once per trial of `pmsm-bench tune`);
+its owner calls `close()` at the end.
 """
 
 from __future__ import annotations
@@ -213,10 +216,9 @@ class DaskEngine:
                     exc = future.exception()
                     yield task, lost_cell(f"Dask: {type(exc).__name__}: {exc}")
                 future.release()
-        finally:
+        finally:  # the cluster stays up for the next run (every trial of `tune` is one); close() leaves it
             for future in futures:
                 future.cancel()
-            self.close()
 
     def close(self) -> None:
         """Leave the cluster (and stop a LocalCluster this engine started); idempotent."""

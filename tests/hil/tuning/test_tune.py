@@ -138,3 +138,12 @@ def test_bad_tune_input_exits_2_with_one_line_naming_the_key(tmp_path, capsys, e
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and f": {key}" in err, err
     assert not (tmp_path / "out").exists()
+
+
+def test_dask_gives_the_process_pools_trials(tmp_path):
+    """One Dask cluster serves every trial (it used to close itself after the first batch of cells)."""
+    path = campaign(tmp_path)
+    assert tune(path, tmp_path / "pool", "--trials", "3") == 0
+    assert main(["tune", path, "--controller", "cascade-pi", "--dask-local", "1", "--no-progress", "--trials", "3",
+                 "--out", str(tmp_path / "dask")]) == 0
+    assert trials(tmp_path / "dask") == trials(tmp_path / "pool")
