@@ -19,9 +19,11 @@ cells' scenarios are checked by hil.campaign.cells before anything runs.
 
 from __future__ import annotations
 
+import dataclasses
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
+from types import MappingProxyType
 from typing import Any, Mapping
 
 import numpy as np
@@ -121,6 +123,12 @@ class Campaign:
     report: ReportSpec
     #: the [tune] table, None when the file has none
     tune: TuneSpec | None = None
+
+    def with_set(self, extra: Mapping[str, Any]) -> Campaign:
+        """This campaign with `extra` applied after its [set] (a key given again moves to the end, so it is applied
+        last), before every group's set and axis: `campaign --set`, and the gains of a `tune` trial."""
+        merged = {key: value for key, value in self.overrides.items() if key not in extra} | dict(extra)
+        return dataclasses.replace(self, overrides=MappingProxyType(merged))
 
     @property
     def axis_names(self) -> tuple[str, ...]:

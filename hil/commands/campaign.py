@@ -5,7 +5,8 @@ offline (SIL) or, with --lockstep, over the embedded virtual bus; on a local pro
 (--workers, default all cores) or Dask (--dask-local N starts a cluster on 127.0.0.1,
 --scheduler tcp://HOST:PORT joins one).  Results go to --out: rows.jsonl (a row per finished
 cell, as it finishes), results.parquet, results.csv, report.md, summary.json, heat-map PNGs and,
-with --record-worst N, Rerun recordings of the N worst cells under worst/.
+with --record-worst N, Rerun recordings of the N worst cells under worst/.  --set KEY=VALUE is a key
+of every cell, applied after the campaign's [set] (e.g. the tuned gains of a `tune` study's best.toml).
 
 Exit status: 0 every cell has a row (cells that fail or trip are results, not errors); 1 some
 cells could not run (status "error"); 2 bad input, nothing ran; 130 interrupted (the rows so far
@@ -44,6 +45,7 @@ def add_campaign_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--record-worst", type=int, default=0, metavar="N",
                    help="re-run the N worst cells with a Rerun recording each (under <out>/worst/)")
     p.add_argument("--dry-run", action="store_true", help="validate and list the cells, run nothing")
+    options.add_set(p)
     options.add_no_progress(p)
 
 
@@ -78,7 +80,7 @@ def run_campaign(args: argparse.Namespace) -> int:
     if args.resume and not args.out:
         raise ConfigError("--resume", "continues the campaign in a folder, and none was given",
                           "add --out DIR, the folder of the interrupted campaign (its last lines name it)")
-    campaign = load_campaign(args.campaign, METRICS)
+    campaign = load_campaign(args.campaign, METRICS).with_set(options.overrides(args))
     plan = plan_campaign(campaign, lockstep=args.lockstep)
     if args.dry_run:
         for cell in plan.cells:

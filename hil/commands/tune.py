@@ -61,7 +61,7 @@ def run_tune(args: argparse.Namespace) -> int:
     from hil.campaign.cell import METRICS
     from hil.campaign.engines import ProcessPool
     from hil.campaign.spec import load_campaign
-    from hil.tuning.study import check_study_dir, run_study
+    from hil.tuning.study import check_study_dir, run_study, set_flags
     from hil.tuning.trial import TuningTarget
 
     if args.controller is None:
@@ -89,6 +89,8 @@ def run_tune(args: argparse.Namespace) -> int:
         engine.close()
     print(_report(run, target))
     print(f"study: {run.files['study']}  best: {run.files.get('best', '-')}  summary: {run.files['summary']}")
+    if run.best is not None:
+        print(f"the best gains on another campaign: pmsm-bench campaign CAMPAIGN {set_flags(target, run.best.params)}")
     if run.interrupted:
         print(f"tune: interrupted; {len(run.trials)} of {args.trials} trials complete. Continue with: pmsm-bench tune "
               f"{args.campaign} --controller {args.controller} --trials {args.trials} --seed {args.seed} --out {out} "

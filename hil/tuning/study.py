@@ -196,6 +196,11 @@ def _toml_value(value: Any) -> str:
     return json.dumps(value) if isinstance(value, str) else str(value)
 
 
+def set_flags(target: TuningTarget, params: dict[str, Any]) -> str:
+    """`params` as --set options (`simulate`, `campaign`): --set controller.<section>.<gain>=<value> …"""
+    return " ".join(f"--set {key}={_toml_value(value)}" for key, value in target.overrides(params).items())
+
+
 def write_results(run: StudyRun, target: TuningTarget, out: Path, seed: int) -> dict[str, Path]:
     """best.toml (when a trial completed) and summary.json."""
     files = {}
@@ -203,6 +208,7 @@ def write_results(run: StudyRun, target: TuningTarget, out: Path, seed: int) -> 
     if best is not None:
         lines = [f"# best of {len(run.trials)} trials (k {best.user_attrs['k']}, objective {best.value!r}) of the study "
                  f"{out / STUDY_FILE}: campaign {target.campaign.path}, seed {seed}",
+                 f"# as overrides of a run or a campaign: {set_flags(target, best.params)}",
                  f"[controller.{target.section}]"]
         lines += [f"{d.name} = {_toml_value(best.params[d.name])}" for d in target.space]
         files["best"] = out / BEST_FILE
@@ -214,7 +220,8 @@ def write_results(run: StudyRun, target: TuningTarget, out: Path, seed: int) -> 
         "cells_per_trial": len(target.cell_ids),
         "cpu_s_per_trial": math.fsum(cpu) / len(cpu) if cpu else None,
         "best": None if best is None else {"k": best.user_attrs["k"], "value": best.value, "params": best.params,
-                                           "objective": best.user_attrs.get("objective")},
+                                           "objective": best.user_attrs.get("objective"),
+                                           "set": set_flags(target, best.params)},
         "files": {k: str(v) for k, v in {**run.files, **files}.items()},
     }
     files["summary"] = out / SUMMARY_FILE

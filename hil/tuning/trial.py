@@ -74,8 +74,7 @@ class TuningTarget:
                                   "a tuning campaign may not set the controller or a tuned gain per cell",
                                   "tune gives run.controller = --controller and the trial's gains to every cell; "
                                   "move the setting to [set] or drop it")
-        base = dataclasses.replace(campaign, overrides=MappingProxyType({**campaign.overrides,
-                                                                         "run.controller": controller}))
+        base = campaign.with_set({"run.controller": controller})
         plan = plan_campaign(base)
         scenarios = [_resolve(plan, i) for i in range(len(plan.cells))]
         gains = scenarios[0].gains[controller]
@@ -87,8 +86,7 @@ class TuningTarget:
 
     def plan(self, params: Mapping[str, Any]) -> CampaignPlan:
         """The cells with `params` applied; ConfigError when the gains are invalid (the trial then loses)."""
-        overrides = {**self.campaign.overrides, **self.overrides(params)}
-        plan = plan_campaign(dataclasses.replace(self.campaign, overrides=MappingProxyType(overrides)))
+        plan = plan_campaign(self.campaign.with_set(self.overrides(params)))
         if len(plan.cells) != len(self.bounds):
             raise RuntimeError(f"the gains changed the campaign's cell count ({len(plan.cells)} != {len(self.bounds)})")
         return plan

@@ -137,3 +137,14 @@ def test_an_axis_applies_after_the_set_that_it_overrides(tmp_path):
     assert list(overrides) == ["machine.deviation.R_s", "machine.deviation"]
     scenario = load_scenario(BASE, dict(overrides))
     assert scenario.plant.true_pars.J == pytest.approx(1.3 * scenario.plant.nominal.J)
+
+
+def test_set_options_apply_after_the_files_set_and_before_its_axes(tmp_path, capsys):
+    path = _campaign(tmp_path, '[set]\n"run.duration" = 1.0\n"reference.final" = 50.0\n'
+                               '[grid]\n"reference.final" = [60.0, 70.0]\n')
+    assert main(["campaign", str(path), "--dry-run", "--set", "run.duration=0.5", "--set", "reference.final=10.0"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert len(lines) == 2 and all("--set run.duration=0.5" in line and "run.duration=1.0" not in line for line in lines)
+    assert ["reference.final=60.0" in lines[0], "reference.final=70.0" in lines[1]] == [True, True]
+    assert main(["campaign", str(path), "--dry-run", "--set", "controller.cascade_pi.speed_bandwith=1.0"]) == 2
+    assert "controller.cascade_pi.speed_bandwith" in capsys.readouterr().err

@@ -147,3 +147,18 @@ def test_dask_gives_the_process_pools_trials(tmp_path):
     assert main(["tune", path, "--controller", "cascade-pi", "--dask-local", "1", "--no-progress", "--trials", "3",
                  "--out", str(tmp_path / "dask")]) == 0
     assert trials(tmp_path / "dask") == trials(tmp_path / "pool")
+
+
+def test_the_best_gains_as_campaign_set_options_reproduce_the_trials_cells(tmp_path, capsys):
+    path = campaign(tmp_path)
+    assert tune(path, tmp_path / "s", "--trials", "4", "--seed", "2") == 0
+    summary = json.loads((tmp_path / "s" / "summary.json").read_text())
+    best_k, flags = summary["best"]["k"], summary["best"]["set"].split()
+    assert flags[0] == "--set" and flags[1].startswith("controller.cascade_pi.")
+    assert main(["campaign", path, "--workers", "1", "--no-progress", "--out", str(tmp_path / "again"),
+                 "--set", "run.controller=cascade-pi", *flags]) == 0
+    trial_rows = [json.loads(line) for line in (tmp_path / "s" / "rows.jsonl").read_text().splitlines()]
+    again = {json.loads(line)["cell_id"]: json.loads(line) for line in (tmp_path / "again" / "rows.jsonl").read_text().splitlines()}
+    best_rows = [r for r in trial_rows if r["trial"] == best_k]
+    assert len(best_rows) == 3 and all(again[r["cell_id"]]["rmse_speed_vs_ref_true"] == r["rmse_speed_vs_ref_true"]
+                                       for r in best_rows)
