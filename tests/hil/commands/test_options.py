@@ -15,10 +15,10 @@ from hil.commands.main import COMMANDS, build_parser, main
 from hil.telemetry.sink import SinkSpec
 
 ROOT = Path(__file__).resolve().parents[3]
-#: a positional each command needs before its options parse
+#: the positionals (and required options) each command needs before its options parse
 POSITIONAL = {"up": ["x.toml"], "simulate": ["x.toml"], "controller": ["x.toml"], "set": ["speed", "1"],
               "paper": ["manipulator"], "campaign": ["x.toml"], "replay": ["bus.blf"], "export": ["run"],
-              "judge": ["x.toml"], "scenarios": ["list"]}
+              "judge": ["x.toml"], "scenarios": ["list"], "tune": ["x.toml", "--trials", "1"]}
 SHARED = ("bus", "node_id", "json", "out", "rerun", "controller", "duration", "mode")
 
 
