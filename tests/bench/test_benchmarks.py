@@ -97,3 +97,9 @@ def test_bus_path_reports_both_buses_against_the_offline_tick():
 def test_endurance_of_simulate_reports_its_rss_slope_and_disk():
     out = _bench("endurance.py", "--command", "simulate", "--minutes", "0.2")
     assert out["command"] == "simulate" and out["ticks"] == 12_000 and out["disk_mb"] > 0 and out["rss_peak_mb"] > 0
+
+
+def test_tune_trial_reports_the_cost_of_a_trial():
+    out = _bench("tune_trial.py", "--trials", "1", "--duration", "0.2", "--workers", "1")
+    assert out["trials"] == 1 and out["cells_per_trial"] == 48
+    assert out["cell_cpu_s_per_trial"] > 0 and out["parent_cpu_s_per_trial"] > 0 and out["wall_s_per_trial"] > 0
