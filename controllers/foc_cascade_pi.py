@@ -33,7 +33,7 @@ and the d-current reference exactly as the law does: docs/controller.md §0).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import controllers.blocks as blocks
 from controllers.blocks import used_blocks
@@ -52,21 +52,21 @@ from controllers.transforms import clarke, park
 class CascadePiGains:
     """[controller.cascade_pi]: bandwidths [rad/s] and switches."""
 
-    speed_bandwidth: float = 50.0
-    current_bandwidth: float = 250.0
+    speed_bandwidth: float = field(default=50.0, metadata={"tune": (10.0, 150.0, "log")})
+    current_bandwidth: float = field(default=250.0, metadata={"tune": (80.0, 450.0, "log")})
     feedforward: bool = True
     load_feedforward: bool = False
     decoupling: bool = True
-    decoupling_feedback: float = 0.4
+    decoupling_feedback: float = field(default=0.4, metadata={"tune": (0.0, 1.0, "linear")})
     delay_compensation: bool = True
     delay_samples: int = 1
-    advance_margin_s: float = 0.5e-3
+    advance_margin_s: float = field(default=0.5e-3, metadata={"tune": (0.0, 1.5e-3, "linear")})
     mtpa: bool = False
     field_weakening: bool = False
     field_weakening_voltage_ratio: float = 0.9
     speed_estimator: bool = True
-    estimator_bandwidth: float = 150.0
-    estimator_disturbance_ratio: float = 1.0
+    estimator_bandwidth: float = field(default=150.0, metadata={"tune": (30.0, 450.0, "log")})
+    estimator_disturbance_ratio: float = field(default=1.0, metadata={"tune": (0.2, 5.0, "log")})
 
     def __post_init__(self) -> None:
         require_positive(self, "speed_bandwidth", "current_bandwidth", "estimator_bandwidth",
