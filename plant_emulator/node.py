@@ -194,12 +194,14 @@ class PlantNode:
         self._skipped = 0
         self._receiver = self.endpoint.receiver
         self._keep_challenge = self.codec.keep_challenge
-        #: largest |u_αβ| the inverter can apply (linear range u_dc/√3), plus the wire's rounding
-        self._u_reach = self.pars.u_dc / math.sqrt(3.0) + U_REACH_MARGIN_V
+        #: largest |u_αβ| the inverter can apply (linear range u_dc/√3 at the highest u_dc [plant.drift] reaches),
+        #: plus the wire's rounding
+        u_dc_peak = self.pars.u_dc * plant.peak_factor("u_dc")
+        self._u_reach = u_dc_peak / math.sqrt(3.0) + U_REACH_MARGIN_V
         #: the jump gate: Δu_max(m) for m = 1.. control periods since the last command taken (jump_bound_v);
         #: empty without [plant] max_voltage_step
         self._jump_bounds = () if cfg.max_voltage_step_v is None else tuple(
-            jump_bound_v(cfg.max_voltage_step_v, self.pars.u_dc, self.pars.n_p * self.pars.omega_m_trip, cfg.ts_s, m)
+            jump_bound_v(cfg.max_voltage_step_v, u_dc_peak, self.pars.n_p * self.pars.omega_m_trip, cfg.ts_s, m)
             for m in range(1, SEQ_MODULO + 1))
         #: the last command taken while RUNNING and its period k, or None (the jump gate's reference)
         self._u_taken: tuple[float, float] | None = None
@@ -524,7 +526,7 @@ class PlantNode:
         values = self.counters.status_signals()
         tau_load = self.plant.tau_load
         lo, hi = self._tau_load_bounds
-        values.update(state=int(self.state), faults=int(self.faults), u_dc=self.pars.u_dc,
+        values.update(state=int(self.state), faults=int(self.faults), u_dc=self.plant.inverter.u_dc,
                       tau_load=min(max(tau_load, lo), hi) if math.isfinite(tau_load) else 0.0)
         return values
 

@@ -6,7 +6,8 @@ offline (SIL) or, with --lockstep, over the embedded virtual bus; on a local pro
 temporary certificate, --scheduler tcp://HOST:PORT joins one, tls://HOST:PORT with --tls-ca-file,
 --tls-cert, --tls-key or --dask-config YAML).  Results go to --out: rows.jsonl (a row per finished
 cell, as it finishes), results.parquet, results.csv, report.md, summary.json, heat-map PNGs and,
-with --record-worst N, Rerun recordings of the N worst cells under worst/.
+with --record-worst N, Rerun recordings of the N worst cells under worst/.  --set KEY=VALUE is a key
+of every cell, applied after the campaign's [set] (e.g. the tuned gains of a `tune` study's best.toml).
 
 Exit status: 0 every cell has a row (cells that fail or trip are results, not errors); 1 some
 cells could not run (status "error"); 2 bad input, nothing ran; 130 interrupted (the rows so far
@@ -24,10 +25,9 @@ from hil.commands import options
 from hil.errors import ConfigError
 
 
-def add_campaign_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("campaign", help="campaign TOML file, e.g. campaigns/quick.toml")
-    p.add_argument("--out", metavar="DIR", help="directory for rows.jsonl, results.parquet/.csv, report.md, heat-maps "
-                                               "(default runs/campaign-<name>-<time>)")
+def add_engine_arguments(p: argparse.ArgumentParser) -> None:
+    """--workers N | --dask-local N | --scheduler tcp://HOST:PORT (tls:// with --tls-ca-file, --tls-cert,
+    --tls-key or --dask-config): where the cells run (`campaign`, `tune`)."""
     engine = p.add_mutually_exclusive_group()
     engine.add_argument("--workers", type=int, metavar="N", help="local process pool size (default: all cores)")
     engine.add_argument("--dask-local", type=int, metavar="N", help="run on a Dask LocalCluster of N worker processes "
@@ -41,16 +41,25 @@ def add_campaign_arguments(p: argparse.ArgumentParser) -> None:
     tls.add_argument("--tls-key", metavar="PEM", help="the certificate's private key (default: in --tls-cert's file)")
     tls.add_argument("--dask-config", metavar="YAML", help="a Dask configuration file with distributed.comm.tls "
                                                            "(ca-file, client.cert, client.key) instead of the three above")
+
+
+def add_campaign_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("campaign", help="campaign TOML file, e.g. campaigns/quick.toml")
+    p.add_argument("--out", metavar="DIR", help="directory for rows.jsonl, results.parquet/.csv, report.md, heat-maps "
+                                               "(default runs/campaign-<name>-<time>)")
+    add_engine_arguments(p)
     p.add_argument("--lockstep", action="store_true", help="run each cell in lockstep over the embedded virtual bus "
                                                             "instead of offline")
     p.add_argument("--resume", action="store_true", help="continue the campaign in --out: skip the cells with a row")
     p.add_argument("--record-worst", type=int, default=0, metavar="N",
                    help="re-run the N worst cells with a Rerun recording each (under <out>/worst/)")
     p.add_argument("--dry-run", action="store_true", help="validate and list the cells, run nothing")
+    options.add_set(p)
     options.add_no_progress(p)
 
 
-def _engine(args: argparse.Namespace):
+def engine_of(args: argparse.Namespace):
+    """The engine the options of add_engine_arguments ask for (ConfigError naming a bad one)."""
     from hil.campaign.engines import TLS_OPTIONS, DaskEngine, ProcessPool, default_workers, scheduler_security
 
     tls_given = [option for option in TLS_OPTIONS if getattr(args, option[2:].replace("-", "_")) is not None]
@@ -85,7 +94,7 @@ def run_campaign(args: argparse.Namespace) -> int:
     if args.resume and not args.out:
         raise ConfigError("--resume", "continues the campaign in a folder, and none was given",
                           "add --out DIR, the folder of the interrupted campaign (its last lines name it)")
-    campaign = load_campaign(args.campaign, METRICS)
+    campaign = load_campaign(args.campaign, METRICS).with_set(options.overrides(args))
     plan = plan_campaign(campaign, lockstep=args.lockstep)
     if args.dry_run:
         for cell in plan.cells:
@@ -94,7 +103,7 @@ def run_campaign(args: argparse.Namespace) -> int:
         return 0
     out = Path(args.out) if args.out else Path("runs") / f"campaign-{Path(args.campaign).stem}-{time.strftime('%Y%m%d-%H%M%S')}"
     check_out_dir(out, args.resume)
-    engine = _engine(args)
+    engine = engine_of(args)
     try:
         print(f"campaign: {len(plan.cells)} cells on {engine.label} -> {out}", file=sys.stderr)
         run = execute_campaign(plan, engine, out, resume=args.resume, progress=not args.no_progress,
