@@ -64,10 +64,10 @@ def _listeners(pids: set[int]) -> set[str]:
     return found
 
 
-def _slow_campaign(tmp_path: Path, cells: int, duration_s: float) -> Path:
+def _slow_campaign(tmp_path: Path, cells: int, duration_s: float, ts_s: float = 1e-3) -> Path:
     path = tmp_path / "slow.toml"
     seeds = ", ".join(str(s) for s in range(1, cells + 1))
-    path.write_text(f'[campaign]\nscenario = "{BASE}"\n[set]\n"run.duration" = {duration_s}\n'
+    path.write_text(f'[campaign]\nscenario = "{BASE}"\n[set]\n"run.duration" = {duration_s}\n"run.ts" = {ts_s}\n'
                     f'"plant.sensors.speed_noise_std" = 0.01\n[grid]\n"run.seed" = [{seeds}]\n')
     return path
 
@@ -263,7 +263,9 @@ def test_a_killed_worker_costs_a_retry_not_the_campaign(tmp_path):
 
 
 def test_an_interrupted_campaign_keeps_its_rows_and_resumes_without_rerunning_them(tmp_path):
-    campaign = _slow_campaign(tmp_path, cells=8, duration_s=4.0)
+    # 40 000 ticks a cell (≈ 1–4 CPU s): the six cells after the second row outlast the SIGINT on a loaded machine
+    # (at 4 000 ticks a cell the campaign once finished before it arrived: exit 0)
+    campaign = _slow_campaign(tmp_path, cells=8, duration_s=4.0, ts_s=1e-4)
     out = tmp_path / "out"
     proc = subprocess.Popen(_campaign_cmd(str(campaign), "--out", str(out), "--workers", "1"), cwd=ROOT,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
