@@ -6,8 +6,10 @@ Per step, with measured i_d, i_q (Clarke → Park), θ_e, ω_m and t_k = k T:
            else the measured ω_m;   ω_e = n_p ω
   ε_i    = max(o / (t_k² + λ), floor_i),   floor_1 = eps_floor_1 (speed layer), floor_2 = eps_floor
   η_1    = ω − ω_ref,     g_1 = 1.5 n_p ((L_d − L_q) i_d + ψ_f)/J,   f_1 = −(B/J) ω + dhat_1
-  α_1    = (−k_1 η_1 − k_n η_1³/(η_1² + δ²) − f_1 + ω_ref' − θhat_1 η_1/√(η_1²+ε_1²))/g_1
+  α_1    = (ω_ref' − f_1)/g_1 − (k_1 η_1 + k_n η_1³/(η_1² + δ²) + θhat_1 η_1/√(η_1²+ε_1²))/g_1
            − η_1 d_1²/√(η_1² d_1²+ε_1²)
+           (ω_ref' − f_1)/g_1: the model and load feed-forward the cascaded PI shares
+           (controllers/speed_estimator.model_feedforward)
            k_n = `nonlinear_damping`: nonlinear damping, slope 0 at η_1 = 0 and k_n for |η_1| ≫ δ, so
            the speed layer is soft inside the speed estimate's noise and stiff outside it (it adds
            −k_n η_1⁴/(η_1² + δ²) ≤ 0 to the Lyapunov derivative); the quiet band
@@ -15,7 +17,9 @@ Per step, with measured i_d, i_q (Clarke → Park), θ_e, ω_m and t_k = k T:
            (≈ 1.5 × one angle count per sample: 4.6 rad/s for 2048 counts, 1.1 for 8192), 0 while
            ρ < `exact_resolution` (an exact angle: k_n then acts at every η_1), `quiet_band` without
            the estimator
-  i_q*   = clamp(α_1, ±i_max)                                   (sat_current)
+  i_d*   = MTPA / field weakening of α_1 (controllers/field_weakening.py, if `mtpa` or `field_weakening`),
+           else 0 (the paper's)
+  i_q*   = clamp(α_1, ±√(i_max² − i_d*²))                       (sat_current)
   αhat_1, αhat_1' = command filter (backward Euler, |e_1| < w_1) of i_q*
   η_2    = i_q − αhat_1
   f_2    = −(R_s/L_q) i_q − n_p (L_d/L_q) ω i_d^c − n_p ψ_f ω/L_q + dhat_2
@@ -24,7 +28,7 @@ Per step, with measured i_d, i_q (Clarke → Park), θ_e, ω_m and t_k = k T:
   ζ_1   += T (−k ζ_1 + g_1 (i_q* − α_1)),  k = k_1 + k_n η_1²/(η_1² + δ²) the damping of this tick
            (if `saturation_compensation`; ζ_1 = 0 while the current limit is not active, so the law
            is unchanged there)
-  u_d    = PI_d(i_d* − i_d) − ω_e L_q i_q^c   (if `decoupling`),  i_d* = 0
+  u_d    = PI_d(i_d* − i_d) − ω_e L_q i_q^c   (if `decoupling`)
            the cross-coupling currents i^c = κ i + (1 − κ) i* blend the measured currents and
            their references (i_q* here: αhat_1), κ = `decoupling_feedback` (1: measured, as before;
            the measured coupling closes a loop through the delay that one extra sample of it
@@ -39,10 +43,11 @@ Per step, with measured i_d, i_q (Clarke → Park), θ_e, ω_m and t_k = k T:
   dhat_2 : current-layer disturbance observer on i_q driven by u_q/L_q + f_2, with u_q the
            limited command that is applied over the next interval, i.e. the one computed
            `delay_samples` ticks ago (if `current_observer`)
-  u_αβ   = inverse Park of the limited u_dq at θ_e + a ω_e T, a = delay_samples + ½ + advance_margin · fade(|ω|)
-           (if `delay_compensation`; delay_samples + ½: the angle the rotor has mid-way through
-           application; the margin hedges one unknown extra sample and fades out towards the
-           voltage-limit speed, controllers/foc_common.advance_samples)
+  u_αβ   = inverse Park of the limited u_dq at θ_e + ω_e t_adv,
+           t_adv = (delay_samples + ½) T + advance_margin_s · fade(|ω|)
+           (if `delay_compensation`; (delay_samples + ½) T: the angle the rotor has mid-way through
+           application; the margin [s] hedges an unknown extra delay and fades out towards the
+           voltage-limit speed, controllers/foc_common.advance_time)
 
 With the speed estimator, both observers and σ off, c = 1, κ = 1, no advance margin and floor_1 = floor_2
 this is the paper's law with the sampled-implementation additions only (preset
@@ -57,19 +62,22 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
+import controllers.blocks as blocks
+from controllers.blocks import used_blocks
 from controllers.command_filter import CommandFilter, CommandFilterPars, command_filter_step
 from controllers.compiled import kernel, kernel_constants
-from controllers.foc_common import FocMachine, advance_samples, check_finite, output_stage
+from controllers.field_weakening import d_current_reference, q_current_limit
+from controllers.foc_common import FocMachine, advance_time, check_finite, limit_current, output_stage
 from controllers.gains import (GainError, require_below_sample_rate, require_fraction, require_non_negative,
                                require_positive)
 from controllers.observer import DisturbanceObserver, observer_update
 from controllers.pi import PiController, PiPars, pi_integral, pi_output
 from controllers.signals import ROW, FocSignals, write_loop_row
-from controllers.speed_estimator import estimator_update, speed_estimator_for
+from controllers.speed_estimator import estimator_update, model_feedforward, speed_estimator_for
 from controllers.smoothing import adaptation_rate, filter_compensation, paper_epsilon, robust_term
 from controllers.transforms import clarke, park
 
@@ -78,47 +86,51 @@ from controllers.transforms import clarke, park
 class BacksteppingFocGains:
     """Gains of `BacksteppingFoc` ([controller.backstepping] in a scenario); units in docs/controller.md."""
 
-    k1: float = 10.0
-    nonlinear_damping: float = 80.0
-    quiet_band: float = 0.3
+    k1: float = field(default=10.0, metadata={"tune": (3.0, 60.0, "log")})
+    nonlinear_damping: float = field(default=80.0, metadata={"tune": (0.0, 200.0, "linear")})
+    quiet_band: float = field(default=0.3, metadata={"tune": (0.05, 2.0, "log")})
     quiet_band_per_resolution: float = 0.1
     exact_resolution: float = 0.3
-    k2: float = 250.0
-    w1: float = 2.0
+    k2: float = field(default=250.0, metadata={"tune": (80.0, 450.0, "log")})
+    w1: float = field(default=2.0, metadata={"tune": (0.5, 2.0, "log")})
     d1: float = 2.0
-    xi1: float = 400.0
-    r1: float = 1.0
+    xi1: float = field(default=400.0, metadata={"tune": (100.0, 2000.0, "log")})
+    r1: float = field(default=1.0, metadata={"tune": (0.01, 100.0, "log")})
     r2: float = 1.0
     o: float = 1.0
     lam: float = 1.0
     eps_floor: float = 0.5
-    eps_floor_1: float = 80.0
-    cross_term_weight: float = 0.1
+    eps_floor_1: float = field(default=80.0, metadata={"tune": (0.1, 200.0, "log")})
+    cross_term_weight: float = field(default=0.1, metadata={"tune": (0.01, 1.0, "log")})
     dead_zone: float = 0.2
     theta_max_1: float = 50.0
     theta_max_2: float = 50.0
-    sigma: float = 1.0
-    current_bandwidth: float = 250.0
+    sigma: float = field(default=1.0, metadata={"tune": (0.1, 100.0, "log")})
+    current_bandwidth: float = field(default=250.0, metadata={"tune": (80.0, 450.0, "log")})
     decoupling: bool = True
-    decoupling_feedback: float = 0.4
+    decoupling_feedback: float = field(default=0.4, metadata={"tune": (0.0, 1.0, "linear")})
     delay_compensation: bool = True
     delay_samples: int = 1
-    advance_margin: float = 0.75
+    advance_margin_s: float = field(default=0.75e-3, metadata={"tune": (0.0, 1.5e-3, "linear")})
+    mtpa: bool = False
+    field_weakening: bool = False
+    field_weakening_voltage_ratio: float = 0.9
     speed_estimator: bool = True
-    estimator_bandwidth: float = 150.0
-    estimator_disturbance_ratio: float = 1.0
+    estimator_bandwidth: float = field(default=150.0, metadata={"tune": (30.0, 450.0, "log")})
+    estimator_disturbance_ratio: float = field(default=1.0, metadata={"tune": (0.2, 5.0, "log")})
     observer: bool = True
     observer_bandwidth: float = 60.0
     current_observer: bool = True
-    current_observer_bandwidth: float = 200.0
+    current_observer_bandwidth: float = field(default=200.0, metadata={"tune": (50.0, 450.0, "log")})
     saturation_compensation: bool = True
 
     def __post_init__(self) -> None:
         require_positive(self, "k1", "quiet_band", "k2", "w1", "d1", "xi1", "r1", "r2", "o", "lam", "current_bandwidth",
                          "observer_bandwidth", "current_observer_bandwidth", "cross_term_weight",
-                         "estimator_bandwidth", "estimator_disturbance_ratio")
+                         "estimator_bandwidth", "estimator_disturbance_ratio", "field_weakening_voltage_ratio")
+        require_fraction(self, "field_weakening_voltage_ratio")
         require_non_negative(self, "nonlinear_damping", "quiet_band_per_resolution", "exact_resolution", "eps_floor", "eps_floor_1", "dead_zone", "theta_max_1", "theta_max_2",
-                             "sigma", "delay_samples", "advance_margin")
+                             "sigma", "delay_samples", "advance_margin_s")
         require_fraction(self, "decoupling_feedback")
         if self.d1 < self.w1:
             raise GainError("d1", f"the law needs d1 >= w1 = {self.w1}, got {self.d1}")
@@ -137,6 +149,18 @@ class BacksteppingFoc:
     #: the controller API this class implements (controllers/api.py, docs/plugins.md)
     API_VERSION = 1
     gains_cls = BacksteppingFocGains
+
+    @staticmethod
+    def blocks(gains: BacksteppingFocGains) -> tuple[str, ...]:
+        """The shared building blocks (controllers/blocks.py) a run with `gains` uses."""
+        return used_blocks({
+            blocks.SPEED_ESTIMATOR: gains.speed_estimator, blocks.REFERENCE_FEEDFORWARD: True,
+            blocks.LOAD_FEEDFORWARD: gains.observer,
+            blocks.SPEED_DISTURBANCE_OBSERVER: gains.observer and not gains.speed_estimator,
+            blocks.CURRENT_DISTURBANCE_OBSERVER: gains.current_observer, blocks.CURRENT_LIMIT: True,
+            blocks.VOLTAGE_LIMIT: True, blocks.ANTI_WINDUP: True, blocks.DECOUPLING: gains.decoupling,
+            blocks.DELAY_COMPENSATION: gains.delay_compensation, blocks.MTPA: gains.mtpa,
+            blocks.FIELD_WEAKENING: gains.field_weakening})
 
     def __init__(self, nominal, gains: BacksteppingFocGains = BacksteppingFocGains()) -> None:
         machine = FocMachine.from_pmsm(nominal)
@@ -158,7 +182,7 @@ class BacksteppingFoc:
         self._pLd_Lq = machine.n_p * machine.L_d / machine.L_q
         self._ppsi_Lq = machine.n_p * machine.psi_f / machine.L_q
         self._advance = gains.delay_samples + 0.5 if gains.delay_compensation else 0.0
-        self._advance_margin = gains.advance_margin if gains.delay_compensation else 0.0
+        self._advance_margin_s = gains.advance_margin_s if gains.delay_compensation else 0.0
         self._omega_m_voltage_limit = machine.omega_m_voltage_limit
         self._decoupling = 1.0 if gains.decoupling else 0.0
         self._kappa = gains.decoupling_feedback
@@ -167,8 +191,9 @@ class BacksteppingFoc:
         #: backstepping_law's constants, in its argument order
         self._constants = kernel_constants(
             machine.n_p, machine.L_q, machine.u_max, machine.i_max, self._kt_J, self._kr_J, self._B_J, self._R_Lq,
-            self._pLd_Lq, self._ppsi_Lq, self._advance, self._advance_margin, self._omega_m_voltage_limit,
-            self._decoupling, self._kappa, self._d_hat_1_gain,
+            self._pLd_Lq, self._ppsi_Lq, self._advance, self._advance_margin_s, self._omega_m_voltage_limit,
+            self._decoupling, self._kappa, self._d_hat_1_gain, machine.psi_f, machine.L_d, g.mtpa, g.field_weakening,
+            g.field_weakening_voltage_ratio * machine.u_max,
             g.k1, g.nonlinear_damping, g.quiet_band, g.quiet_band_per_resolution, g.exact_resolution, g.k2, g.w1,
             g.xi1, g.d1, g.r1, g.r2, g.o, g.lam, g.eps_floor, g.eps_floor_1, g.cross_term_weight, g.dead_zone,
             g.theta_max_1, g.theta_max_2, g.sigma, g.saturation_compensation,
@@ -240,8 +265,8 @@ class BacksteppingFoc:
         s.epsilon = eps_1
         s.d_hat_1 = d_hat_1 if (observer is not None or estimator is not None) else math.nan
         s.d_hat_2 = d_hat_2 if current_observer is not None else math.nan
+        s.i_d_ref = out[42]
         return u_alpha, u_beta
-
 
     def tick_constants(self, dt: float) -> tuple:
         """`backstepping_tick`'s constants for the sample period dt: the law's, then the estimator's and both
@@ -291,8 +316,9 @@ _NO_OBSERVER_STATE = (False, 0.0, 0.0)
 def backstepping_law(i_a: float, i_b: float, theta_e: float, omega_m: float, omega_m_ref: float,
                      omega_m_ref_dot: float, dt: float,
                      n_p: float, L_q: float, u_max: float, i_max: float, kt_J: float, kr_J: float, B_J: float,
-                     R_Lq: float, pLd_Lq: float, ppsi_Lq: float, advance: float, advance_margin: float,
+                     R_Lq: float, pLd_Lq: float, ppsi_Lq: float, advance: float, advance_margin_s: float,
                      omega_m_voltage_limit: float, decoupling: float, kappa: float, d_hat_1_gain: float,
+                     psi_f: float, L_d: float, mtpa: bool, field_weakening: bool, u_fw: float,
                      k1: float, nonlinear_damping: float, quiet_band_fixed: float, quiet_band_per_resolution: float,
                      exact_resolution: float, k2: float, w1: float, xi1: float, d1: float, r1: float, r2: float,
                      o: float, lam: float, eps_floor: float, eps_floor_1: float, cross_term_weight: float,
@@ -314,7 +340,7 @@ def backstepping_law(i_a: float, i_b: float, theta_e: float, omega_m: float, ome
     ζ_1, αhat_1 and e_1 of the filter), 10–20 the `write_loop` signals (ω, ω_meas, η_1, η_2, i_d, i_q, i_q*,
     u_d, u_q, sat_voltage, sat_current), 21–27 (αhat_1, αhat_1', θhat_1, θhat_2 used this tick, ε_1,
     dhat_1, dhat_2), 28–37 the estimator's `estimator_update` values, 38–39 and 40–41 the
-    observers' (xhat, dhat) next. `finite` is False when a voltage or a state is not finite.
+    observers' (xhat, dhat) next, 42 i_d*. `finite` is False when a voltage or a state is not finite.
     """
     i_alpha, i_beta = clarke(i_a, i_b)
     i_d, i_q = park(i_alpha, i_beta, theta_e)
@@ -336,7 +362,6 @@ def backstepping_law(i_a: float, i_b: float, theta_e: float, omega_m: float, ome
     eps_2 = max(eps_t, eps_floor)
     d_hat_2 = cobs_d_hat if use_current_observer else 0.0
 
-    f_1 = d_hat_1_gain * d_hat_1 - B_J * omega_m
     eta_1 = omega_m - omega_m_ref
     if use_estimator:
         resolution = est[9]
@@ -346,27 +371,27 @@ def backstepping_law(i_a: float, i_b: float, theta_e: float, omega_m: float, ome
     eta_1_sq = eta_1 * eta_1
     outside = eta_1_sq / (eta_1_sq + quiet_band * quiet_band) if quiet_band > 0.0 else 1.0
     damping = k1 + nonlinear_damping * outside
-    alpha_1 = ((-damping * eta_1 - f_1 + omega_m_ref_dot - robust_term(theta_1, eta_1, eps_1)) / g_1
+    alpha_1 = (model_feedforward(omega_m_ref_dot, omega_m, d_hat_1_gain * d_hat_1, B_J, g_1)
+               - (damping * eta_1 + robust_term(theta_1, eta_1, eps_1)) / g_1
                - filter_compensation(eta_1, d1, eps_1))
-    sat_current = abs(alpha_1) > i_max
-    i_q_ref = math.copysign(i_max, alpha_1) if sat_current else alpha_1
+    i_d_ref = d_current_reference(alpha_1, omega_e, psi_f, L_d, L_q, i_max, mtpa, field_weakening, u_fw)
+    i_q_ref, sat_current = limit_current(alpha_1, q_current_limit(i_max, i_d_ref))
     if started:
         alpha_hat_1, alpha_hat_1_dot, e_1 = command_filter_step(filter_alpha_hat, i_q_ref, w1, xi1, dt)
     else:
         alpha_hat_1, alpha_hat_1_dot, e_1 = i_q_ref, 0.0, 0.0
 
     eta_2 = i_q - alpha_hat_1
-    f_2_model = -R_Lq * i_q - (pLd_Lq * kappa * i_d + ppsi_Lq) * omega_m
+    f_2_model = -R_Lq * i_q - (pLd_Lq * kappa * i_d + pLd_Lq * (1.0 - kappa) * i_d_ref + ppsi_Lq) * omega_m
     u_q = L_q * (-k2 * eta_2 - f_2_model - d_hat_2 + alpha_hat_1_dot
                  - cross_term_weight * g_1 * (eta_1 - zeta_1)
                  - robust_term(theta_2, eta_2, eps_2))
-    error_d = -i_d
+    error_d = i_d_ref - i_d
     u_d_pi = pi_output(d_kp, integral_d, error_d)
     i_q_coupling = alpha_hat_1 + kappa * (i_q - alpha_hat_1) if kappa != 1.0 else i_q
     u_d = u_d_pi - decoupling * omega_e * L_q * i_q_coupling
     u_alpha, u_beta, u_d_lim, u_q_lim, sat_voltage = output_stage(
-        u_d, u_q, theta_e, omega_e, dt, u_max,
-        advance_samples(advance, advance_margin, omega_m, omega_m_voltage_limit))
+        u_d, u_q, theta_e, omega_e, u_max, advance_time(advance, advance_margin_s, dt, omega_m, omega_m_voltage_limit))
     integral_d = pi_integral(integral_d, d_ki, d_k_track, error_d, u_d, u_d_lim, dt)
 
     adaptation_band = max(dead_zone, quiet_band) if use_estimator else dead_zone
@@ -391,12 +416,15 @@ def backstepping_law(i_a: float, i_b: float, theta_e: float, omega_m: float, ome
             omega_m, omega_m_meas, eta_1, eta_2, i_d, i_q, i_q_ref, u_d_lim, u_q_lim, sat_voltage, sat_current,
             alpha_hat_1, alpha_hat_1_dot, theta_1, theta_2, eps_1, d_hat_1, d_hat_2,
             est[0], est[1], est[2], est[3], est[4], est[5], est[6], est[7], est[8], est[9],
-            obs_x_hat, obs_d_hat, cobs_x_hat, cobs_d_hat)
+            obs_x_hat, obs_d_hat, cobs_x_hat, cobs_d_hat, i_d_ref)
 
 
 _HISTORY = 24  # backstepping_tick's state: where the u_q history starts
-_ALPHA_HAT_1, _E_1, _THETA_HAT_1, _THETA_HAT_2, _EPSILON, _D_HAT_1, _D_HAT_2 = (
-    ROW[name] for name in ("alpha_hat_1", "e_1", "theta_hat_1", "theta_hat_2", "epsilon", "d_hat_1", "d_hat_2"))
+#: where BacksteppingFoc._constants (backstepping_law's, in its order) hold the parts' switches
+_USE_ESTIMATOR, _USE_OBSERVER, _USE_CURRENT_OBSERVER = 45, 46, 47
+_ALPHA_HAT_1, _E_1, _THETA_HAT_1, _THETA_HAT_2, _EPSILON, _D_HAT_1, _D_HAT_2, _I_D_REF = (
+    ROW[name] for name in ("alpha_hat_1", "e_1", "theta_hat_1", "theta_hat_2", "epsilon", "d_hat_1", "d_hat_2",
+                           "i_d_ref"))
 
 
 @kernel
@@ -417,7 +445,8 @@ def backstepping_tick(c: tuple, s: np.ndarray, delay: int, i_a: float, i_b: floa
     for j in range(delay, 0, -1):
         s[h + j] = s[h + j - 1]
     s[h] = out[18]
-    use_estimator, use_observer, use_current_observer = c[40], c[41], c[42]
+    use_estimator, use_observer = c[_USE_ESTIMATOR], c[_USE_OBSERVER]
+    use_current_observer = c[_USE_CURRENT_OBSERVER]
     if use_estimator:
         s[8], s[9], s[10], s[11], s[12], s[13], s[14] = out[28], out[29], out[30], out[31], out[32], out[33], out[34]
         s[15], s[16], s[17] = out[35], out[36], out[37]
@@ -434,4 +463,5 @@ def backstepping_tick(c: tuple, s: np.ndarray, delay: int, i_a: float, i_b: floa
     row[_EPSILON] = out[25]
     row[_D_HAT_1] = out[26] if (use_observer or use_estimator) else math.nan
     row[_D_HAT_2] = out[27] if use_current_observer else math.nan
+    row[_I_D_REF] = out[42]
     return out[0], out[1], out[2]

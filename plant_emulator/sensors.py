@@ -34,7 +34,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from controllers.compiled import kernel, remainder
+from controllers.compiled import JIT_DISABLED, kernel, remainder
 from plant_emulator.model import PmsmModel
 from plant_emulator.mt19937 import gauss_state_of, load_state, state_of
 
@@ -105,8 +105,9 @@ class SensorModel:
         """Sample the machine: phase currents [A], electrical angle [rad], mechanical speed [rad/s]."""
         noise_a = noise_b = noise_w = 0.0
         if self._current_std:
-            noise_a = self._rng.gauss(0.0, self._current_std)
-            noise_b = self._rng.gauss(0.0, self._current_std)
+            gauss = self._rng.gauss
+            noise_a = gauss(0.0, self._current_std)
+            noise_b = gauss(0.0, self._current_std)
         if self._speed_std:
             noise_w = self._rng.gauss(0.0, self._speed_std)
         i_a, i_b, theta_e, omega_m, self.state = sample_sensors(self.constants, model.pars.n_p, model.i_d, model.i_q,
@@ -115,14 +116,18 @@ class SensorModel:
         return i_a, i_b, theta_e, omega_m
 
 
-@kernel
-def round_half_even(x: float) -> float:
+def _round_half_even(x: float) -> float:
     """x rounded to the nearest integer, ties to even (Python's ``round``), as a float."""
     r = float(math.floor(x))
     diff = x - r
     if diff > 0.5 or (diff == 0.5 and r % 2.0 == 1.0):
         r += 1.0
     return r
+
+
+#: round_half_even(x): Python's round itself when interpreted (an int of the same value, one C call), its
+#: algorithm compiled otherwise
+round_half_even = round if JIT_DISABLED else kernel(_round_half_even)
 
 
 @kernel

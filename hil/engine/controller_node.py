@@ -19,7 +19,7 @@ the controller or on its way to the bus (NONFINITE / RANGE: the same CONTROL_FAU
 hil.engine.sil), plant fault bits or a dead plant (PEER), a bus that refuses reads, or sends because
 the interface is down or gone (BUS; drivers.endpoint), the Receiver's E2E alarm (8 of the last 64 frames
 rejected, or a counter re-synchronised: E2E), and in lockstep PLANT_SILENT_S without any frame while
-RUNNING (WATCHDOG). Each VOLTAGE's CRC covers the CRC byte of the SENSORS frame it answers (`challenge`).
+RUNNING (WATCHDOG). Each VOLTAGE's CRC covers the CRC of the SENSORS frame it answers (`challenge`).
 Stale ticks are counted from the first SENSORS frame on. Injected frame loss ([faults] frame_loss)
 is the plant node's job, for both directions, as in hil/engine/sil.py.
 """
@@ -38,7 +38,7 @@ from drivers.busload import FRAME_BITS
 from drivers.e2e import COUNTER_MODULO
 from drivers.endpoint import Endpoint, SlowFrames
 from drivers.protocol import Codec, Command, ControllerKind, Fault, Msg, NodeState
-from hil.config.controllers import CONTROLLER_OF_KIND, controller_identity, kind_of
+from hil.config.controllers import CONTROLLER_OF_KIND, controller_info, kind_of
 from hil.config.scenario import Scenario
 from hil.engine.control_task import CONTROL_FAULTS, ControlTask
 from hil.results.report import bus_run_report
@@ -167,7 +167,7 @@ class ControllerNode:
         if kind is Msg.SENSORS:
             self._sensors = values
             self._sensors_raw = msg.data
-            self.challenge = msg.data[0]
+            self.challenge = self.codec.sensors_challenge(msg.data)
             self._fresh = True
         elif kind is Msg.HOST_COMMAND:
             self.command(values)
@@ -483,8 +483,10 @@ class ControllerNode:
         """Control metrics over the recorded ticks plus bus counters, faults and (real time) loop timing."""
         columns = self.trace.view(METRIC_COLUMNS)
         ep = self.endpoint
-        report = {"controller_info": controller_identity(self.task.controller_name), **bus_run_report(
-            controller=self.task.controller_name,
+        name = self.task.controller_name
+        info = controller_info(name, self.task.scenario.gains[name])
+        report = {"controller_info": info, **bus_run_report(
+            controller=name,
             metrics=scenario_metrics(self.scenario, columns) if self.trace.rows >= 2 else {},
             ticks=self.trace.rows, controller_rx=ep.counters.as_dict(), plant_rx=self.plant_rx,
             tx_errors=ep.tx_errors, rx_errors=ep.rx_errors, bus=self.monitor.snapshot(), state=self.state.name,

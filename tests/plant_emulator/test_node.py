@@ -85,7 +85,8 @@ def test_lockstep_sensors_carry_the_state_at_t_k(buses):
     seqs = [s[0] for s in ctrl.sensors]
     assert seqs == [k % 16 for k in range(50)]
     omega_sent = np.array([s[4] for s in ctrl.sensors])
-    np.testing.assert_allclose(omega_sent, tr["omega_m"], atol=0.005 + 1e-9)  # 0.01 rad/s LSB
+    lsb = Codec(1).message(Msg.SENSORS).get_signal_by_name("omega_m").scale  # 0.125 rad/s
+    np.testing.assert_allclose(omega_sent, tr["omega_m"], atol=lsb / 2 + 1e-9)
 
 
 def test_two_lockstep_runs_are_bit_identical(channel):
@@ -231,13 +232,15 @@ def test_a_bus_that_refuses_reads_latches_bus_and_zero_voltage(node, monkeypatch
 
 def test_random_frames_never_raise_and_each_counts_once(node):
     rng = np.random.default_rng(7)
-    ids = list(Codec(1).ids.values())
+    codec = Codec(1)
+    ids = list(codec.ids.values())
     n = 10_000
     for _ in range(n):
         fid = int(rng.choice(ids)) if rng.random() < 0.7 else int(rng.integers(0, 0x800))
         data = bytes(rng.integers(0, 256, int(rng.integers(0, 9)), dtype=np.uint8))
-        if data and rng.random() < 0.5:
-            data = protect(fid, data)
+        width = codec.crc_bits.get(codec.msg_of_id(fid), 8)
+        if len(data) >= width // 8 and rng.random() < 0.5:
+            data = protect(fid, data, width=width)
         node.handle(frame(fid, data))
         node.latch_voltage()
         assert abs(complex(node.u_alpha, node.u_beta)) <= node.plant.inverter.u_max + 1e-9
@@ -383,8 +386,10 @@ def test_realtime_run_on_the_scheduler(buses):
     with ScriptedController(ctrl_bus, lambda k: (20.0, 0.0)) as ctrl:
         run_node(node, "realtime", threading.Event())
     assert node.k == 100 and node.model.t == pytest.approx(0.1)  # skipped deadlines integrated: sim time = wall time
-    assert len(ctrl.sensors) + node.overruns == 100  # one SENSORS per executed tick, none for a skipped one
-    assert len(ctrl.sensors) >= 10
+    # one SENSORS per executed tick, none for a skipped one (counted as frames: two executed ticks 16 periods
+    # apart carry the same seq, which `ctrl.sensors` keeps once)
+    assert ctrl.sensors_frames + node.overruns == 100
+    assert ctrl.sensors_frames >= 10
     assert ctrl.page0()[-1]["state"] == NodeState.STOPPED
 
 

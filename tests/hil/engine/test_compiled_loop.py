@@ -16,11 +16,14 @@ from importlib import metadata
 import numpy as np
 import pytest
 
+from controllers import foc_backstepping, foc_cascade_pi
 from controllers.compiled import JIT_DISABLED
+from hil.config.controllers import build_controller
 from hil.config.scenario import load_scenario
 from hil.engine import sil
 from hil.engine.sil import run_sil
 from hil.engine.sil_loop import CompiledLoop
+from plant_emulator.params import default_pmsm
 from tests.hil.engine.test_compiled_equivalence import CONTROLLERS, ROOT, SCENARIOS, short_scenario
 
 pytestmark = pytest.mark.skipif(JIT_DISABLED, reason="NUMBA_DISABLE_JIT is set: run_sil takes the Python path")
@@ -44,6 +47,21 @@ def assert_same_run(compiled, python) -> None:
             assert other == pytest.approx(value, rel=1e-9, abs=0.0), key
         else:
             assert other == value or (value != value and other != other), key
+
+
+@pytest.mark.parametrize("estimator", [True, False])
+def test_the_tick_kernels_find_the_switches_where_the_laws_constants_hold_them(estimator):
+    """backstepping_tick and cascade_pi_tick read use_estimator … by index in the law's constants: a law that
+    gains a constant moves them (the runs would then differ; this names the index)."""
+    bs = build_controller("backstepping", default_pmsm(), {"speed_estimator": estimator, "current_observer": estimator},
+                          1e-3)
+    c = bs._constants
+    assert c[foc_backstepping._USE_ESTIMATOR] is (bs.estimator is not None)
+    assert c[foc_backstepping._USE_OBSERVER] is (bs.observer is not None)
+    assert c[foc_backstepping._USE_CURRENT_OBSERVER] is (bs.current_observer is not None)
+    pi = build_controller("cascade-pi", default_pmsm(), {"speed_estimator": estimator}, 1e-3)
+    assert len(pi._constants) == foc_cascade_pi._N_CONSTANTS
+    assert pi._constants[foc_cascade_pi._USE_ESTIMATOR] is (pi.estimator is not None)
 
 
 @pytest.mark.parametrize("controller", CONTROLLERS)
