@@ -135,7 +135,8 @@ class PmsmModel:
             self.i_d, self.i_q, self.omega_m, self.theta_e, u_alpha, u_beta, tau_load, dt, n,
             self._n_p, self._inv_L_d, self._inv_L_q, self._R_L_d, self._R_L_q, self._pLq_Ld, self._pLd_Lq,
             self._ppsi_Lq, self._kt_J, self._kr_J, self._B_J, self._inv_J)
-        self._advance_clock(dt)
+        self._steps += 1  # _advance_clock, inline: one call less per step
+        self.t = self._t_0 + self._steps * dt
 
 
 @kernel
