@@ -8,9 +8,15 @@
   ``tests/vm/run-in-vcan-vm``) runs them all.
 - ``--require-vcan`` (used by ``tests/run-all``) turns every skip of a vcan test into a failure.
 - Hypothesis runs under the ``bench`` profile: no deadline (speed targets live in ``bench/``).
+- SIGINT ignored on entry (a suite started in the background by a non-interactive shell, or under nohup-like
+  wrappers) is given back its default disposition, so the commands the tests start and interrupt with SIGINT
+  see a Ctrl-C as a user's shell delivers it (an ignored SIGINT is inherited across exec, and a command that
+  inherits it rightly keeps ignoring it: such a run once "ignored" the tests' SIGINT and exited 0).
 """
 
 from __future__ import annotations
+
+import signal
 
 import pytest
 from hypothesis import HealthCheck, settings
@@ -23,6 +29,9 @@ VCAN_FIXTURES = {"vcan_channel": "vcan0", "vcan_channel_2": "vcan1"}
 #: properties, not speed — no per-example deadline, no health check on slow data generation
 settings.register_profile("bench", deadline=None, suppress_health_check=[HealthCheck.too_slow])
 settings.load_profile("bench")
+
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 def pytest_addoption(parser: pytest.Parser) -> None:

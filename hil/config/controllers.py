@@ -30,6 +30,8 @@ Presets (docs/controller.md §6, §7):
 - ``backstepping-v1``     the defaults shipped before issue #12 (both disturbance observers, measured speed)
 - ``cascade-pi``          the cascaded PI tuned by bandwidth separation (docs/controller.md §7)
 - ``cascade-pi-slow``     the cascaded PI shipped before issue #12 (20-rad/s speed loop, measured speed)
+- ``backstepping-optuna``, ``cascade-pi-optuna``  both tuned by 200 Optuna trials each on campaigns/train.toml,
+                          the PI with the law's blocks: the pair the contest on campaigns/test.toml judges
 """
 
 from __future__ import annotations
@@ -111,6 +113,19 @@ BACKSTEPPING_PAPER = MappingProxyType({
     "decoupling": False, "decoupling_feedback": 1.0, "advance_margin_s": 0.0, "speed_estimator": False,
     "observer": False, "current_observer": False, "saturation_compensation": False,
 })
+#: the best of 200 Optuna trials on campaigns/train.toml (seed 1, study of 2026-12-25; docs/tuning.md, "The
+#: contest"), rounded to 4 digits: every tuned gain of the law, the rest at the defaults
+BACKSTEPPING_OPTUNA = MappingProxyType({
+    "k1": 16.91, "nonlinear_damping": 127.0, "quiet_band": 1.390, "k2": 119.6, "w1": 0.5403, "xi1": 102.5, "r1": 18.11,
+    "eps_floor_1": 51.39, "cross_term_weight": 0.01405, "sigma": 1.332, "current_bandwidth": 139.7,
+    "decoupling_feedback": 0.4752, "advance_margin_s": 0.6266e-3, "estimator_bandwidth": 343.7,
+    "estimator_disturbance_ratio": 0.4616, "current_observer_bandwidth": 55.40,
+})
+#: the cascaded PI with the law's blocks (its load feed-forward on) and the best of the same study budget
+CASCADE_PI_OPTUNA = MappingProxyType({
+    "load_feedforward": True, "speed_bandwidth": 74.56, "current_bandwidth": 202.1, "decoupling_feedback": 0.3528,
+    "advance_margin_s": 0.3520e-3, "estimator_bandwidth": 139.1, "estimator_disturbance_ratio": 3.794,
+})
 #: the cascaded PI shipped before issue #12
 CASCADE_PI_SLOW = MappingProxyType({
     "speed_bandwidth": 20.0, "decoupling_feedback": 1.0, "advance_margin_s": 0.0, "speed_estimator": False,
@@ -132,6 +147,8 @@ REGISTRY: dict[str, ControllerEntry] = {
         _built_in("backstepping-tuned-k20", BacksteppingFoc, ControllerKind.BACKSTEPPING, BACKSTEPPING_TUNED_K20),
         _built_in("backstepping-v1", BacksteppingFoc, ControllerKind.BACKSTEPPING, BACKSTEPPING_V1),
         _built_in("cascade-pi-slow", CascadePiFoc, ControllerKind.CASCADE_PI, CASCADE_PI_SLOW),
+        _built_in("backstepping-optuna", BacksteppingFoc, ControllerKind.BACKSTEPPING, BACKSTEPPING_OPTUNA),
+        _built_in("cascade-pi-optuna", CascadePiFoc, ControllerKind.CASCADE_PI, CASCADE_PI_OPTUNA),
     )
 }
 #: the built-in controller names, in registry order (`simulate --compare`)

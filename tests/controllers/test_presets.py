@@ -62,6 +62,19 @@ def test_paper_preset_has_the_papers_gains_and_nothing_a_sampled_drive_can_do_wi
     assert "backstepping-paper" in CONTROLLERS and "backstepping-tuned-k20" in CONTROLLERS
 
 
+def test_the_optuna_presets_are_the_studys_best_gains_over_the_defaults():
+    """The best trial of each 200-trial study on campaigns/train.toml (docs/tuning.md), rounded to 4 digits."""
+    law = parse_gains("backstepping-optuna", {}, TS)
+    assert (law.k1, law.k2, law.nonlinear_damping, law.r1, law.advance_margin_s) == (16.91, 119.6, 127.0, 18.11, 0.6266e-3)
+    assert dataclasses.replace(law, **{f.name: getattr(BacksteppingFocGains(), f.name) for f in dataclasses.fields(law)
+                                       if "tune" in f.metadata}) == BacksteppingFocGains()
+    pi = parse_gains("cascade-pi-optuna", {}, TS)
+    assert pi.load_feedforward and (pi.speed_bandwidth, pi.current_bandwidth) == (74.56, 202.1)
+    assert dataclasses.replace(pi, load_feedforward=False, **{f.name: getattr(CascadePiGains(), f.name)
+                                                              for f in dataclasses.fields(pi) if "tune" in f.metadata}
+                               ) == CascadePiGains()
+
+
 def test_slow_pi_is_the_pi_shipped_before_issue_12():
     gains = parse_gains("cascade-pi-slow", {}, TS)
     assert {k: getattr(gains, k) for k in PI_SLOW} == PI_SLOW
