@@ -31,4 +31,5 @@ def test_train_and_test_differ_in_draws_periods_sensors_and_references():
     assert len(profiles(test)) == 3 and len(profiles(train)) == 1
     deviations = lambda cells: {s.plant.true_pars.J for s in cells}  # noqa: E731
     assert deviations(train).isdisjoint(deviations(test))
-    assert {s.run.controller for s in test} == {"backstepping", "cascade-pi"}
+    # the contest: both controllers as tuned on train
+    assert {s.run.controller for s in test} == {"backstepping-optuna", "cascade-pi-optuna"}
