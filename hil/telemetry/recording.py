@@ -96,7 +96,8 @@ def _message_ends(data: bytes) -> list[int]:
 
 def _longest_readable_prefix(name: str, data: bytes) -> tuple[list, int]:
     """(chunks, end offset) of the longest prefix of whole messages that the reader takes, found by
-    bisection over the message ends (a prefix of a readable prefix reads too); ([], 0) if none does."""
+    bisection over the message ends (a prefix of a readable prefix reads too, counting one that holds no
+    recording-store chunk yet as read with none); ([], 0) if none does."""
     import tempfile
     import warnings
 
@@ -104,16 +105,19 @@ def _longest_readable_prefix(name: str, data: bytes) -> tuple[list, int]:
         return [], 0
     ends = _message_ends(data)
     with tempfile.TemporaryDirectory() as folder:
-        prefix_path = Path(folder) / name
 
         def chunks_of(count: int) -> list | None:
+            # a file of its own per prefix: the chunks already read may still map the bytes of an earlier one
+            prefix_path = Path(folder) / f"{count}-{name}"
             prefix_path.write_bytes(data[:ends[count - 1]])
             try:
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore")  # "no footer/manifest": expected of a cut file
                     return list(RrdReader(prefix_path).stream())
-            except Exception:  # noqa: BLE001
-                return None
+            except Exception as exc:  # noqa: BLE001
+                # a prefix that ends before the recording store's first chunk (the blueprint's messages come
+                # first) holds nothing yet but is not damaged: without this the bisection took it for the damage
+                return [] if NO_STORE_YET in str(exc) else None
 
         best, best_count = [], 0
         lo, hi = 1, len(ends)
@@ -132,6 +136,8 @@ RRD_MAGIC = b"RRF2"
 FILE_HEADER_BYTES = 12
 #: an RRD message's header ahead of its payload (kind, length: u64 each)
 MESSAGE_HEADER_BYTES = 16
+#: what RrdReader says of a file with no chunk of the recording store (yet)
+NO_STORE_YET = "No recording store found"
 #: message kinds of a recording (0 ends the stream, then the footer follows)
 MESSAGE_KINDS = (1, 2, 3)
 

@@ -104,11 +104,21 @@ def _flipped(data: bytes, at: int, n: int) -> bytes:
     return data[:at] + bytes(b ^ 0xA5 for b in data[at:at + n]) + data[at + n:]
 
 
+def _header_at(data: bytes, fraction: float) -> int:
+    """The offset of the first message header at or after `fraction` of the file (hil.telemetry.recording's
+    framing: a flipped byte there is detectable; one inside an Arrow value buffer is not — RRD has no checksum)."""
+    from hil.telemetry.recording import FILE_HEADER_BYTES, _message_ends
+
+    starts = [FILE_HEADER_BYTES, *_message_ends(data)]
+    return next(start for start in starts if start >= fraction * len(data))
+
+
 DAMAGE = {  # issue #20: a damaged recording.rrd made `export` crash (traceback, nothing recovered)
     "cut at 1/3": lambda d: d[: len(d) // 3],
     "cut at 2/3": lambda d: d[: len(d) * 2 // 3],
     "4 KiB flipped at 1/2": lambda d: _flipped(d, len(d) // 2, 4096),
-    "one byte flipped at 3/5": lambda d: _flipped(d, len(d) * 3 // 5, 1),
+    # the low byte of a message's length: the reader loses the framing there
+    "one byte flipped in the message header at 3/5": lambda d: _flipped(d, _header_at(d, 0.6) + 8, 1),
 }
 
 
