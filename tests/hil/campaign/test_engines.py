@@ -220,6 +220,21 @@ def _wait_for_rows(proc: subprocess.Popen, rows: Path, n: int, timeout_s: float 
         time.sleep(0.05)
 
 
+def _client_refused(client_cls, address: str, tries: int = 5) -> bool:
+    """Whether a Client without credentials is refused by `address` (OSError, TimeoutError, or TypeError: tls://
+    without a certificate). distributed raises AssertionError when its client IO-loop thread does not start
+    within its own 10 s — a loaded machine, not an answer of the scheduler — so that attempt is made again."""
+    for _ in range(tries):
+        try:
+            client_cls(address, timeout="3s").close()
+        except (OSError, TimeoutError, TypeError):
+            return True
+        except AssertionError:
+            continue
+        return False
+    raise AssertionError(f"distributed started no client IO loop in {tries} tries")
+
+
 def test_the_local_cluster_refuses_a_client_without_its_credentials():
     """Issue #20: --dask-local listened without TLS or authentication, so any local user could run code
     as the campaign's user. Now its scheduler speaks TLS with a temporary certificate only."""
@@ -233,8 +248,7 @@ def test_the_local_cluster_refuses_a_client_without_its_credentials():
         assert address.startswith("tls://127.0.0.1:")
         assert engine.client.submit(sum, [1, 2]).result(timeout=30) == 3
         for intruder in (address, address.replace("tls://", "tcp://")):
-            with pytest.raises((OSError, TimeoutError, TypeError)):  # TypeError: tls:// without a certificate
-                Client(intruder, timeout="3s")
+            assert _client_refused(Client, intruder)
         http = engine.cluster.scheduler.http_server  # Dask always listens; off means it serves nothing
         port = next(iter(http._sockets.values())).getsockname()[1]
         for route in ("/status", "/info/main/workers.html", "/health", "/metrics"):
