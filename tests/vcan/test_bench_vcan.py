@@ -321,5 +321,7 @@ def test_recordings_of_both_processes_join_into_one(tmp_path, capsys, monkeypatc
     plant = read_rrd(report["recording_plant"]).run("")
     assert controller["omega_m"][0].size == report["ticks"] == 500
     assert plant["tau_load"][0].size == 500 and plant["omega_m_true"][0].size == 500
-    # the plant's truth and the controller's measurement of it agree to the wire's 0.01 rad/s
-    assert np.max(np.abs(plant["omega_m_true"][1] - controller["omega_m"][1])) < 0.011
+    # the plant's truth and the controller's measurement of it agree to half the wire's speed LSB (0.0625 rad/s
+    # since the CRC-16 took 8 bits of SENSORS; 0.01 rad/s before), plus float rounding
+    half_lsb = Codec(1).message(Msg.SENSORS).get_signal_by_name("omega_m").scale / 2
+    assert np.max(np.abs(plant["omega_m_true"][1] - controller["omega_m"][1])) < half_lsb + 1e-6
