@@ -70,9 +70,10 @@ def test_a_flood_of_random_voltage_frames_latches_e2e_and_none_is_applied(tmp_pa
 
 
 def test_a_stopped_plant_process_trips_its_watchdog_on_waking(tmp_path):
-    # 20 s of real time: the 100 answers before the stop must come before the plant's run ends, and in the TCG
-    # guest beside the host suite a 3-s run once ended first (exit 0 at "waiting for a controller")
-    proc, _ = _plant(tmp_path, "--mode", "realtime", "--duration", "20.0")
+    # 8 s: the 100 answers before the stop must come before the plant's run ends (in the TCG guest beside the host
+    # suite a 3-s run once ended first: it executes a few % of its periods there), and the run must still end within
+    # _summary's 180 s (it integrates every skipped period too: a 20-s run took longer than that in the guest)
+    proc, _ = _plant(tmp_path, "--mode", "realtime", "--duration", "8.0")
     with can.Bus(interface="socketcan", channel="vcan0") as ctrl_bus:
         with ScriptedController(ctrl_bus, lambda k: (40.0, 0.0)) as ctrl:
             _wait_answers(ctrl, proc, 100)
