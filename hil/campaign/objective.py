@@ -14,7 +14,12 @@ With A_m the aggregate of truth metric m over the cells where it is defined (a l
 the loaded cells, a steady-window metric over the cells that have one), a trial's objective is
 
     J = Σ_m w_m · A_m                                  when no cell loses
-    J = penalty · (1 + losing cells / cells)           when one does
+    J = penalty · (1 + Σ_c v_c / cells)                when one does, v_c = the losing cell's violation
+
+v_c = 1 for a cell that trips or could not run, else min(1, Σ_b |value_b − bound_b| / |bound_b|) over the bounds
+it breaks: graded, so that the sampler sees which losing trial is nearer to winning (with a count of losing
+cells alone, 160 of the PI's 200 trials on campaigns/train.toml scored the same 1 037.97 and TPE had nothing to
+follow).
 
 A cell loses when it trips (or a safety fault latches), when it could not run (status "error"), or
 when a metric breaks one of its bounds: the drive-health set (hil.results.verdict.DRIVE_HEALTH, from
@@ -135,6 +140,22 @@ def losing_reasons(row: Mapping[str, Any], bounds: Mapping[str, float]) -> list[
     return reasons
 
 
+def violation(row: Mapping[str, Any], bounds: Mapping[str, float]) -> float:
+    """v_c of a losing cell's row: 1 for a trip or an error, else min(1, Σ |value − bound| / |bound|) over the
+    bounds it breaks; 0 for a cell that does not lose."""
+    if row.get("status") == "error" or row.get("tripped"):
+        return 1.0
+    excess = 0.0
+    for key, bound in bounds.items():
+        value = row.get(CRITERIA[key])
+        if value is None:
+            continue
+        miss = bound - value if key.startswith("min_") else value - bound
+        if miss > 0.0:
+            excess += miss / max(abs(bound), 1e-12)
+    return min(1.0, excess)
+
+
 def _aggregate(values: Sequence[float], how: str) -> float:
     ordered = sorted(values)
     n = len(ordered)
@@ -172,7 +193,8 @@ def score_rows(rows: Sequence[Mapping[str, Any]], bounds: Sequence[Mapping[str, 
                               "weigh a metric its cells define (load metrics need a load event, ripple metrics a steady window)")
         aggregates[term.metric] = _aggregate(values, term.aggregate) if values else None
     if losing:
-        value = spec.penalty * (1.0 + len(losing) / max(len(rows), 1))
+        violations = math.fsum(violation(r, bounds[r["cell"]]) for r in rows if r["cell"] in losing)
+        value = spec.penalty * (1.0 + violations / max(len(rows), 1))
     else:
         value = math.fsum(t.weight * aggregates[t.metric] for t in spec.terms)
     return Score(value, MappingProxyType(aggregates), MappingProxyType(losing), len(rows))

@@ -124,5 +124,5 @@ def test_endurance_of_simulate_reports_its_rss_slope_and_disk():
 
 def test_tune_trial_reports_the_cost_of_a_trial():
     out = _bench("tune_trial.py", "--trials", "1", "--duration", "0.2", "--workers", "1")
-    assert out["trials"] == 1 and out["cells_per_trial"] == 66  # campaigns/train.toml
+    assert out["trials"] == 1 and out["cells_per_trial"] == 79  # campaigns/train.toml
     assert out["cell_cpu_s_per_trial"] > 0 and out["parent_cpu_s_per_trial"] > 0 and out["wall_s_per_trial"] > 0

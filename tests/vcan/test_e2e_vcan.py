@@ -20,7 +20,7 @@ import can
 import numpy as np
 import pytest
 
-from drivers.protocol import Codec, Msg, NodeState
+from drivers.protocol import Codec, Command, Fault, Msg, NodeState
 from tests.support.plant_node_helpers import ScriptedController
 
 pytestmark = pytest.mark.usefixtures("vcan_channel")
@@ -69,24 +69,53 @@ def test_a_flood_of_random_voltage_frames_latches_e2e_and_none_is_applied(tmp_pa
     assert set(np.round(u, 6)) <= {0.0, 40.0}  # only the genuine 40 V, then the safe state
 
 
+def _wait_heartbeat(ctrl: ScriptedController, proc: subprocess.Popen, since: int, state: NodeState) -> None:
+    deadline = time.monotonic() + STARTUP_S
+    while not any(beat["state"] == state for beat in ctrl.heartbeats[since:]):
+        assert proc.poll() is None, proc.stderr.read()[-3000:]
+        assert time.monotonic() < deadline, f"no {state.name} heartbeat within {STARTUP_S} s"
+        time.sleep(0.05)
+
+
+STALL_ATTEMPTS = 3
+
+
 def test_a_stopped_plant_process_trips_its_watchdog_on_waking(tmp_path):
     # the plant's run outlasts whatever the guest makes of it (a fixed 8-s run ended before the 100 answers in the
     # micro-VM with two busy loops beside it); once its heartbeat says FAULT it is stopped by SIGTERM, which ends
-    # the run at once with its summary (zero voltage, STOPPED)
-    proc, _ = _plant(tmp_path, "--mode", "realtime", "--duration", "600.0")
+    # the run at once with its summary (zero voltage, STOPPED). A 3-ms period and an 8-period answer window (24 ms):
+    # at 1 ms and 3 periods the scripted controller (a Python thread in this loaded process) answered late often
+    # enough to latch E2E before the stall (fresh-clone CI of 16b673e); the test is about the stall, not about a
+    # slow controller (3 ms: the scenario's fastest gain, current_bandwidth 270.7 1/s, needs ts < 3.7 ms). A guest
+    # starved by its host can still stall the plant on its own (> 50 ms) or delay an answer beyond the window
+    # before the SIGSTOP: that fault is cleared (CLEAR_FAULT) and the stall tried again, at most STALL_ATTEMPTS times
+    ts_s = 0.003
+    proc, _ = _plant(tmp_path, "--mode", "realtime", "--duration", "600.0", "--set", f"run.ts={ts_s}",
+                     "--watchdog-periods", "8")
+    early_faults = []
     with can.Bus(interface="socketcan", channel="vcan0") as ctrl_bus:
         with ScriptedController(ctrl_bus, lambda k: (40.0, 0.0)) as ctrl:
-            _wait_answers(ctrl, proc, 100)
-            os.kill(proc.pid, signal.SIGSTOP)  # issue #20: 0.5 s frozen, then 169 periods at the held 40 V
-            time.sleep(0.5)
-            os.kill(proc.pid, signal.SIGCONT)
-            deadline = time.monotonic() + STARTUP_S
-            while not any(beat["state"] == NodeState.FAULT for beat in ctrl.heartbeats):
-                assert proc.poll() is None, proc.stderr.read()[-3000:]
-                assert time.monotonic() < deadline, f"no FAULT heartbeat within {STARTUP_S} s of waking"
-                time.sleep(0.05)
+            for _ in range(STALL_ATTEMPTS):
+                since = len(ctrl.heartbeats)
+                _wait_answers(ctrl, proc, ctrl.answers + 100)
+                _wait_heartbeat(ctrl, proc, since, NodeState.RUNNING)
+                early = [Fault(beat["faults"]) for beat in ctrl.heartbeats[since:] if beat["state"] == NodeState.FAULT]
+                if early:  # faulted before the stall: clear it and try again
+                    early_faults.append(early[0])
+                    since = len(ctrl.heartbeats)
+                    ctrl.send_command(Command.CLEAR_FAULT)
+                    _wait_heartbeat(ctrl, proc, since, NodeState.RUNNING)
+                    continue
+                stalled_at = len(ctrl.heartbeats)
+                os.kill(proc.pid, signal.SIGSTOP)  # issue #20: 0.5 s frozen, then the skipped periods at the held 40 V
+                time.sleep(0.5)
+                os.kill(proc.pid, signal.SIGCONT)
+                _wait_heartbeat(ctrl, proc, stalled_at, NodeState.FAULT)
+                break
+            else:
+                pytest.fail(f"the plant faulted before each of {STALL_ATTEMPTS} stalls: {early_faults}")
             proc.send_signal(signal.SIGTERM)
             summary = _summary(proc)
-    assert "WATCHDOG" in summary["faults"] and summary["overruns"] >= 400
-    fault = next(tr for tr in summary["transitions"] if tr["state"] == "FAULT")
-    assert fault["faults"] == ["WATCHDOG"]  # the stall, not an over-current after integrating the held 40 V
+    fault = [tr for tr in summary["transitions"] if tr["state"] == "FAULT"][-1]
+    assert fault["faults"] == ["WATCHDOG"], summary  # the stall, not an over-current after integrating the held 40 V
+    assert summary["overruns"] * ts_s >= 0.4  # the 0.5 s frozen, caught up as skipped periods

@@ -58,11 +58,21 @@ def test_a_trip_or_a_broken_health_bound_loses_whatever_the_metrics():
             {**row(1, rmse_speed_vs_ref_true=0.1), "status": "tripped", "tripped": True, "error": "over-current"},
             row(2, rmse_speed_vs_ref_true=0.1, peak_i_over_trip_true=0.5, load_peak_dev_true=1.0)]
     score = score_rows(rows, BOUNDS, spec(penalty=100.0))
-    assert score.value == pytest.approx(100.0 * (1.0 + 2.0 / 3.0))
+    # violations: 0.05 / 0.8 above the peak-current bound, 1 for the trip
+    assert score.value == pytest.approx(100.0 * (1.0 + (0.0625 + 1.0) / 3.0))
     assert score.losing == {0: ("peak_i_over_trip_true = 0.85 > 0.8",), 1: ("tripped: over-current",)}
     poor_but_healthy = score_rows([row(i, rmse_speed_vs_ref_true=50.0, load_peak_dev_true=50.0) for i in range(3)],
                                   BOUNDS, spec(penalty=100.0))
     assert poor_but_healthy.value == pytest.approx(75.0) and poor_but_healthy.value < score.value
+
+
+def test_a_losing_trial_nearer_its_bounds_scores_better_and_still_loses_to_any_winner():
+    near = score_rows([row(0, peak_i_over_trip_true=0.81), row(1), row(2)], BOUNDS, spec(penalty=100.0))
+    far = score_rows([row(0, peak_i_over_trip_true=0.95), row(1), row(2)], BOUNDS, spec(penalty=100.0))
+    two_far = score_rows([row(0, peak_i_over_trip_true=2.0), row(1, u_q_limit_cycle_amplitude=20.0), row(2)],
+                         BOUNDS, spec(penalty=100.0))
+    assert near.value == pytest.approx(100.0 * (1.0 + 0.0125 / 3.0))
+    assert 100.0 < near.value < far.value < two_far.value == pytest.approx(100.0 * (1.0 + 2.0 / 3.0))
 
 
 def test_health_overrides_replace_a_bound_and_an_undefined_metric_is_not_a_failure():
