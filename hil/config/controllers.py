@@ -138,11 +138,12 @@ CASCADE_PI_BANDWIDTH = MappingProxyType({
     "advance_margin_s": 0.5e-3, "estimator_bandwidth": 150.0, "estimator_disturbance_ratio": 1.0,
 })
 #: the best of the PI's 200 Optuna trials on campaigns/train.toml (seed 1, the contest's study; docs/tuning.md, "The
-#: contest"), rounded to 4 digits, with the load feed-forward it was tuned with.  Not the default: on the 150-rad/s
-#: speed step its load dip is 13.5 rad/s, above the 12.5 the bench's tests hold the PI with the load feed-forward to
+#: contest"), rounded to 4 digits, with the load feed-forward it was tuned with.  Not the default: no trial of the
+#: study met every bound of train; this one's load dip on the 150-rad/s rated cells is 13.0–13.1 rad/s, above the 12.5
+#: the bench's tests hold the PI with the load feed-forward to
 CASCADE_PI_OPTUNA = MappingProxyType({
-    "load_feedforward": True, "speed_bandwidth": 70.2, "current_bandwidth": 298.7, "decoupling_feedback": 0.5919,
-    "advance_margin_s": 0.4537e-3, "estimator_bandwidth": 90.78, "estimator_disturbance_ratio": 0.8835,
+    "load_feedforward": True, "speed_bandwidth": 54.58, "current_bandwidth": 261.7, "decoupling_feedback": 0.6898,
+    "advance_margin_s": 0.4886e-3, "estimator_bandwidth": 193.9, "estimator_disturbance_ratio": 0.203,
 })
 #: the cascaded PI shipped before issue #12
 CASCADE_PI_SLOW = MappingProxyType({
