@@ -1,5 +1,5 @@
 """What the emulated machine is made of: PlantConfig (machine data, limits, safe state, sensors, load, drift,
-non-idealities).
+non-idealities, the shaft to the load).
 
 Plain frozen dataclasses; reading them from a scenario's [machine], [plant] and [load] sections is the
 configuration layer's job (``hil.config.plant``). docs/plant.md lists every key.
@@ -15,6 +15,7 @@ from plant_emulator.nonideal import FrictionCfg, InverterErrorCfg
 from plant_emulator.off_state import SafeState
 from plant_emulator.params import PmsmPars
 from plant_emulator.sensors import SensorCfg
+from plant_emulator.shaft import ShaftCfg
 
 
 @dataclass(frozen=True)
@@ -62,6 +63,9 @@ class PlantConfig:
     inverter_errors: InverterErrorCfg = InverterErrorCfg()
     #: [plant.friction]: Coulomb + Stribeck friction on the shaft (plant_emulator.nonideal); off by default
     friction: FrictionCfg = FrictionCfg()
+    #: [plant.shaft]: the two-mass compliant shaft with backlash to a load inertia (plant_emulator.shaft); off
+    #: (rigid) by default
+    shaft: ShaftCfg = ShaftCfg()
 
     def pars_at(self, t: float) -> PmsmPars:
         """The true machine at time t [s] with the configured drift applied."""

@@ -12,6 +12,8 @@ the *current* angle, inside every RK stage):
 
 With [plant.inverter] / [plant.friction] (plant_emulator.nonideal) the inverter's voltage error Δu_dq(i, θ_e) adds
 to u_dq and the friction τ_f(ω_m) to the load side of the speed equation, at every stage; off, they are skipped.
+With [plant.shaft] (plant_emulator.shaft) a compliant shaft with backlash carries the torque to a load inertia J_L
+(state ω_L and the twist Δθ = θ_m − θ_L): τ_load acts there and the shaft's τ_s on the motor, J ω_m' = … − τ_s.
 
 This is control-law.md §4 with x1 = ω_m, x2 = i_q, x3 = i_d (the paper's q-axis cross term
 n_p (L_d/L_q) x1 x3 is written here as n_p ω_m L_d i_d / L_q). The load torque opposes motion
@@ -32,6 +34,7 @@ from plant_emulator.dq_coefficients import dq_coefficients
 from plant_emulator.nonideal import FrictionCfg, InverterErrorCfg, friction_accel, inverter_error_dq
 from plant_emulator.off_state import DiodeBridge, SafeState
 from plant_emulator.params import PmsmPars
+from plant_emulator.shaft import ShaftCfg, shaft_accel
 
 #: default largest RK4 sub-step [s]; docs/plant.md has the error/cost measurement behind it
 H_MAX_DEFAULT = 125e-6
@@ -50,7 +53,8 @@ class PmsmModel:
     """
 
     def __init__(self, pars: PmsmPars, substeps: int | None = None, h_max: float = H_MAX_DEFAULT,
-                 inverter_errors: InverterErrorCfg = InverterErrorCfg(), friction: FrictionCfg = FrictionCfg()) -> None:
+                 inverter_errors: InverterErrorCfg = InverterErrorCfg(), friction: FrictionCfg = FrictionCfg(),
+                 shaft: ShaftCfg = ShaftCfg()) -> None:
         if substeps is not None and (isinstance(substeps, bool) or not isinstance(substeps, int) or substeps < 1):
             raise ValueError(f"substeps must be a positive integer or None, got {substeps!r}")
         if not (math.isfinite(h_max) and h_max > 0.0):
@@ -61,9 +65,10 @@ class PmsmModel:
         self._n_cached = 1
         self.inverter_errors = inverter_errors
         self.friction = friction
+        self.shaft = shaft
         self.diodes = DiodeBridge(pars)
         self.set_pars(pars)
-        if self._du or self._du_asc or friction.peak_nm:
+        if self._du or self._du_asc or friction.peak_nm or shaft.on:
             # the ideal kernel's shorter argument list costs ≈ 0.4 µs less per call from Python (numba's typing)
             self.step = self._step_nonideal
         self.reset()
@@ -79,7 +84,8 @@ class PmsmModel:
         self._du_asc = self.inverter_errors.device_drop_v
         self._inv_band = 1.0 / self.inverter_errors.current_band_a
         self._friction = self.friction.kernel_args(pars.J)
-        self.diodes.set_pars(pars, self._friction)
+        self._shaft = self.shaft.kernel_args(pars.J)
+        self.diodes.set_pars(pars, self._friction, self._shaft)
         self._tau_scale = 1.5 * pars.n_p
         self._psi_f = pars.psi_f
         self._L_d_minus_L_q = pars.L_d - pars.L_q
@@ -87,10 +93,15 @@ class PmsmModel:
     def reset(
         self, i_d: float = 0.0, i_q: float = 0.0, omega_m: float = 0.0, theta_e: float = 0.0, t: float = 0.0
     ) -> None:
-        """Set the state and the clock; theta_e is wrapped to [−π, π]."""
+        """Set the state and the clock; theta_e is wrapped to [−π, π]; the shaft (if any) untwisted, its load side
+        turning with the motor."""
         self.i_d = float(i_d)
         self.i_q = float(i_q)
         self.omega_m = float(omega_m)
+        #: the load side's speed ω_L [rad/s] and the shaft's twist Δθ = θ_m − θ_L [mechanical rad] ([plant.shaft];
+        #: a rigid shaft keeps them at their reset values)
+        self.omega_L = self.omega_m
+        self.twist = 0.0
         self.theta_e = math.remainder(float(theta_e), _TAU)
         self.t = self._t_0 = float(t)
         self._steps = 0
@@ -116,9 +127,11 @@ class PmsmModel:
         return i_alpha, i_b, -i_alpha - i_b
 
     def rk4_coefficients(self) -> tuple:
-        """`rk4_sample`'s arguments after n: the dq coefficients, 1/i_band and the friction (the compiled loop's too)."""
+        """`rk4_sample`'s arguments after n: the dq coefficients, 1/i_band, the friction and the shaft (the compiled
+        loop's too)."""
         return (self._n_p, self._inv_L_d, self._inv_L_q, self._R_L_d, self._R_L_q, self._pLq_Ld, self._pLd_Lq,
-                self._ppsi_Lq, self._kt_J, self._kr_J, self._B_J, self._inv_J, self._inv_band, *self._friction)
+                self._ppsi_Lq, self._kt_J, self._kr_J, self._B_J, self._inv_J, self._inv_band, *self._friction,
+                *self._shaft)
 
     def _substeps_for(self, dt: float) -> int:
         """RK4 sub-steps for a sample of dt [s] (cached for the last dt)."""
@@ -131,6 +144,9 @@ class PmsmModel:
                 raise ValueError(f"plant.friction.zero_band_rad_s = {self.friction.zero_band_rad_s:g} rad/s is too "
                                  f"narrow for RK4 sub-steps of {dt / n:g} s: at least {band:.3g} rad/s "
                                  "(or more sub-steps)")
+            stiff = self.shaft.too_stiff(dt / n, self.pars.J)
+            if stiff:
+                raise ValueError(f"plant.shaft.{stiff}")
             self._n_cached = n
             self._dt_cached = dt
             self._t_0 = self.t
@@ -151,9 +167,9 @@ class PmsmModel:
         """
         if safe_state.short_circuits(self.omega_m):
             n = self._n_cached if dt == self._dt_cached else self._substeps_for(dt)
-            self.i_d, self.i_q, self.omega_m, self.theta_e = rk4_sample(
-                self.i_d, self.i_q, self.omega_m, self.theta_e, 0.0, 0.0, self._du_asc, tau_load, dt, n,
-                *self.rk4_coefficients())
+            self.i_d, self.i_q, self.omega_m, self.theta_e, self.omega_L, self.twist = rk4_sample(
+                self.i_d, self.i_q, self.omega_m, self.theta_e, self.omega_L, self.twist, 0.0, 0.0, self._du_asc,
+                tau_load, dt, n, *self.rk4_coefficients())
             self._advance_clock(dt)
         else:
             n = self._n_cached if dt == self._dt_cached else self._substeps_for(dt)
@@ -171,27 +187,31 @@ class PmsmModel:
         self.t = self._t_0 + self._steps * dt
 
     def _step_nonideal(self, u_alpha: float, u_beta: float, tau_load: float, dt: float) -> None:
-        """`step` with the inverter's voltage error and the friction (`rk4_sample`)."""
+        """`step` with the inverter's voltage error, the friction and the shaft (`rk4_sample`)."""
         n = self._n_cached if dt == self._dt_cached else self._substeps_for(dt)
-        self.i_d, self.i_q, self.omega_m, self.theta_e = rk4_sample(
-            self.i_d, self.i_q, self.omega_m, self.theta_e, u_alpha, u_beta, self._du, tau_load, dt, n,
-            *self.rk4_coefficients())
+        self.i_d, self.i_q, self.omega_m, self.theta_e, self.omega_L, self.twist = rk4_sample(
+            self.i_d, self.i_q, self.omega_m, self.theta_e, self.omega_L, self.twist, u_alpha, u_beta, self._du,
+            tau_load, dt, n, *self.rk4_coefficients())
         self._steps += 1
         self.t = self._t_0 + self._steps * dt
 
 
 @kernel
-def rk4_sample(i_d: float, i_q: float, w: float, th: float, u_alpha: float, u_beta: float, du: float,
-               tau_load: float, dt: float, n: int, p: float, inv_L_d: float, inv_L_q: float, R_L_d: float,
+def rk4_sample(i_d: float, i_q: float, w: float, th: float, w_l: float, tw: float, u_alpha: float, u_beta: float,
+               du: float, tau_load: float, dt: float, n: int, p: float, inv_L_d: float, inv_L_q: float, R_L_d: float,
                R_L_q: float, pLq_Ld: float, pLd_Lq: float, ppsi_Lq: float, kt: float, kr: float, B_J: float,
-               inv_J: float, inv_band: float, fr_c: float, fr_s: float, fr_v: float,
-               fr_b: float) -> tuple[float, float, float, float]:
+               inv_J: float, inv_band: float, fr_c: float, fr_s: float, fr_v: float, fr_b: float, sh_k: float,
+               sh_c: float, sh_r: float, sh_b: float, sh_beta: float, sh_inv_eps: float,
+               sh_inv_J_L: float) -> tuple[float, float, float, float, float, float]:
     """One sample of dt [s]: n classic RK4 sub-steps of the dq equations (module docstring) with u_αβ and
-    τ_load held, the αβ voltage rotated into dq at each stage's angle; returns (i_d, i_q, ω_m, θ_e) with
+    τ_load held, the αβ voltage rotated into dq at each stage's angle; returns (i_d, i_q, ω_m, θ_e, ω_L, Δθ) with
     θ_e wrapped to [−π, π]. The coefficients are those of `dq_coefficients` (p = n_p, kt = kt_J, …).
-    Non-idealities (plant_emulator.nonideal), each a branch skipped when off: the inverter's voltage error
-    `inverter_error_dq` of ΔU = du [V] (0: none) and current band 1/inv_band, added to u_dq at every stage; the
-    friction τ_f/J = `friction_accel` (fr_c … fr_b = FrictionCfg.kernel_args(J), all 0: none) in ω_m'."""
+    Non-idealities (plant_emulator.nonideal, plant_emulator.shaft), each a branch skipped when off: the inverter's
+    voltage error `inverter_error_dq` of ΔU = du [V] (0: none) and current band 1/inv_band, added to u_dq at every
+    stage; the friction τ_f/J = `friction_accel` (fr_c … fr_b = FrictionCfg.kernel_args(J), all 0: none) in ω_m';
+    the two-mass shaft (sh_k … sh_inv_J_L = ShaftCfg.kernel_args(J), sh_k = 0: rigid, ω_L and Δθ returned as given)
+    with the load side's speed w_l [rad/s] and the twist tw = θ_m − θ_L [mechanical rad]: τ_s/J = `shaft_accel`
+    leaves ω_m', ω_L' = (J/J_L) τ_s/J − (B_L/J_L) ω_L − τ_load/J_L, Δθ' = ω_m − ω_L, and τ_load acts on the load."""
     h = dt / n
     h2 = 0.5 * h
     h6 = h / 6.0
@@ -203,9 +223,18 @@ def rk4_sample(i_d: float, i_q: float, w: float, th: float, u_alpha: float, u_be
     ub_Ld = u_beta * inv_L_d
     ua_Lq = u_alpha * inv_L_q
     ub_Lq = u_beta * inv_L_q
-    tl = tau_load * inv_J
     dead = du != 0.0
     rubbing = fr_c != 0.0 or fr_s != 0.0
+    twin = sh_k != 0.0
+    if twin:
+        tl = 0.0
+        tl_l = tau_load * sh_inv_J_L
+    else:
+        tl = tau_load * inv_J
+        tl_l = 0.0
+    l1 = l2 = l3 = l4 = 0.0
+    x_l = y_l = z_l = w_l
+    x_t = y_t = z_t = tw
     for _ in range(n):
         c = cos(th)
         s = sin(th)
@@ -218,6 +247,12 @@ def rk4_sample(i_d: float, i_q: float, w: float, th: float, u_alpha: float, u_be
             q1 += e_q * inv_L_q
         if rubbing:
             w1 -= friction_accel(w, fr_c, fr_s, fr_v, fr_b)
+        if twin:
+            a_s = shaft_accel(tw, w - w_l, sh_k, sh_c, sh_beta, sh_inv_eps)
+            w1 -= a_s
+            l1 = sh_r * a_s - sh_b * w_l - tl_l
+            x_l = w_l + h2 * l1
+            x_t = tw + h2 * (w - w_l)
 
         x_d = i_d + h2 * d1
         x_q = i_q + h2 * q1
@@ -234,6 +269,12 @@ def rk4_sample(i_d: float, i_q: float, w: float, th: float, u_alpha: float, u_be
             q2 += e_q * inv_L_q
         if rubbing:
             w2 -= friction_accel(x_w, fr_c, fr_s, fr_v, fr_b)
+        if twin:
+            a_s = shaft_accel(x_t, x_w - x_l, sh_k, sh_c, sh_beta, sh_inv_eps)
+            w2 -= a_s
+            l2 = sh_r * a_s - sh_b * x_l - tl_l
+            y_l = w_l + h2 * l2
+            y_t = tw + h2 * (x_w - x_l)
 
         y_d = i_d + h2 * d2
         y_q = i_q + h2 * q2
@@ -250,6 +291,12 @@ def rk4_sample(i_d: float, i_q: float, w: float, th: float, u_alpha: float, u_be
             q3 += e_q * inv_L_q
         if rubbing:
             w3 -= friction_accel(y_w, fr_c, fr_s, fr_v, fr_b)
+        if twin:
+            a_s = shaft_accel(y_t, y_w - y_l, sh_k, sh_c, sh_beta, sh_inv_eps)
+            w3 -= a_s
+            l3 = sh_r * a_s - sh_b * y_l - tl_l
+            z_l = w_l + h * l3
+            z_t = tw + h * (y_w - y_l)
 
         z_d = i_d + h * d3
         z_q = i_q + h * q3
@@ -266,12 +313,18 @@ def rk4_sample(i_d: float, i_q: float, w: float, th: float, u_alpha: float, u_be
             q4 += e_q * inv_L_q
         if rubbing:
             w4 -= friction_accel(z_w, fr_c, fr_s, fr_v, fr_b)
+        if twin:
+            a_s = shaft_accel(z_t, z_w - z_l, sh_k, sh_c, sh_beta, sh_inv_eps)
+            w4 -= a_s
+            l4 = sh_r * a_s - sh_b * z_l - tl_l
+            tw += h6 * ((w - w_l) + 2.0 * ((x_w - x_l) + (y_w - y_l)) + (z_w - z_l))
+            w_l += h6 * (l1 + 2.0 * (l2 + l3) + l4)
 
         i_d += h6 * (d1 + 2.0 * (d2 + d3) + d4)
         i_q += h6 * (q1 + 2.0 * (q2 + q3) + q4)
         th += h6p * (w + 2.0 * (x_w + y_w) + z_w)
         w += h6 * (w1 + 2.0 * (w2 + w3) + w4)
-    return i_d, i_q, w, remainder(th, _TAU)
+    return i_d, i_q, w, remainder(th, _TAU), w_l, tw
 
 
 @kernel
@@ -279,10 +332,12 @@ def rk4_sample_ideal(i_d: float, i_q: float, w: float, th: float, u_alpha: float
                      dt: float, n: int, p: float, inv_L_d: float, inv_L_q: float, R_L_d: float, R_L_q: float,
                      pLq_Ld: float, pLd_Lq: float, ppsi_Lq: float, kt: float, kr: float, B_J: float,
                      inv_J: float) -> tuple[float, float, float, float]:
-    """`rk4_sample` without the non-idealities (ΔU = 0, no friction): the same floats, seven arguments fewer to
-    convert on every call from Python."""
-    return rk4_sample(i_d, i_q, w, th, u_alpha, u_beta, 0.0, tau_load, dt, n, p, inv_L_d, inv_L_q, R_L_d, R_L_q,
-                      pLq_Ld, pLd_Lq, ppsi_Lq, kt, kr, B_J, inv_J, 1.0, 0.0, 0.0, 0.0, 0.0)
+    """`rk4_sample` without the non-idealities (ΔU = 0, no friction, a rigid shaft): the same floats, fourteen
+    arguments fewer to convert on every call from Python and two results fewer to box."""
+    i_d, i_q, w, th, _, _ = rk4_sample(i_d, i_q, w, th, 0.0, 0.0, u_alpha, u_beta, 0.0, tau_load, dt, n, p, inv_L_d,
+                                       inv_L_q, R_L_d, R_L_q, pLq_Ld, pLd_Lq, ppsi_Lq, kt, kr, B_J, inv_J, 1.0, 0.0,
+                                       0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    return i_d, i_q, w, th
 
 
 @kernel

@@ -22,6 +22,9 @@ pole voltages are measured from the DC-link midpoint, the star point floats. The
 - none conducts: i_dq = 0, τ_e = 0, the terminals show the back-EMF e_x = ω_e ψ_f (−x̂_α sin θ_e
   + x̂_β cos θ_e); the motor coasts, J ω_m' = −B ω_m − τ_load.
 
+With [plant.shaft] (plant_emulator.shaft) the state carries the load side's speed ω_L and the twist Δθ too, the
+shaft's torque τ_s acts on the motor and τ_load on the load in every mode.
+
 Switching (the complementarity of an ideal diode): a conducting phase turns off when its current
 reaches zero (s_x i_x = 0, both phases together in the two-phase mode); a blocked phase turns on when
 its pole voltage would leave the DC-link band, |v_z| > u_dc/2 (s_z = −sign v_z), and with all three
@@ -41,6 +44,7 @@ from controllers.compiled import kernel, remainder
 from plant_emulator.dq_coefficients import dq_coefficients
 from plant_emulator.nonideal import friction_accel
 from plant_emulator.params import PmsmPars
+from plant_emulator.shaft import shaft_accel
 
 SAFE_STATES = ("pulse-inhibit", "asc", "asc-above-speed")
 
@@ -109,6 +113,7 @@ class DiodeBridge:
     def __init__(self, pars: PmsmPars) -> None:
         self._s = [0, 0, 0]
         self._tl = 0.0
+        self._tl_l = 0.0
         self.set_pars(pars)
 
     @property
@@ -117,12 +122,16 @@ class DiodeBridge:
         s = self._s
         return s[0], s[1], s[2]
 
-    def set_pars(self, pars: PmsmPars, friction: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)) -> None:
-        """Switch to other machine data keeping the diode states; `friction`: FrictionCfg.kernel_args(J)."""
+    def set_pars(self, pars: PmsmPars, friction: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0),
+                 shaft: tuple[float, ...] = (0.0,) * 7) -> None:
+        """Switch to other machine data keeping the diode states; `friction`: FrictionCfg.kernel_args(J), `shaft`:
+        ShaftCfg.kernel_args(J)."""
         for name, value in dq_coefficients(pars).items():
             setattr(self, name, value)
         self._friction = friction
         self._rubbing = friction[0] != 0.0 or friction[1] != 0.0
+        self._shaft = shaft
+        self._twin = shaft[0] != 0.0
         self._ppsi = float(pars.n_p) * pars.psi_f
         self._u_dc = pars.u_dc
         self._u_half = 0.5 * pars.u_dc
@@ -132,24 +141,28 @@ class DiodeBridge:
     # ---- one sample -----------------------------------------------------------------------------
 
     def advance(self, model, tau_load: float, dt: float, substeps: int) -> None:
-        """Integrate ``model`` (i_d, i_q, omega_m, theta_e, t) over dt [s] with τ_load [N·m] held, in
+        """Integrate ``model`` (i_d, i_q, omega_m, theta_e, omega_L, twist, t) over dt [s] with τ_load [N·m] held, in
         ``substeps`` RK4 sub-steps."""
-        self._tl = tau_load * self._inv_J
-        if model.i_d == 0.0 and model.i_q == 0.0 and self._coasts(model, dt, substeps):
+        if model.i_d == 0.0 and model.i_q == 0.0 and self._coasts(model, tau_load, dt, substeps):
             return
+        self._tl = 0.0 if self._twin else tau_load * self._inv_J
+        self._tl_l = tau_load * self._shaft[6]
         h = dt / substeps
-        x = self._settle(self._read_diodes(model.i_d, model.i_q, model.omega_m, model.theta_e))
+        x = self._settle(self._read_diodes(model.i_d, model.i_q, model.omega_m, model.theta_e, model.omega_L,
+                                           model.twist))
         for _ in range(substeps):
             x = self._substep(x, h)
         model.i_d, model.i_q, model.omega_m = x[0], x[1], x[2]
         model.theta_e = math.remainder(x[3], 2.0 * math.pi)
+        model.omega_L, model.twist = x[4], x[5]
         model._advance_clock(dt)
 
-    def _coasts(self, model, dt: float, n: int) -> bool:
+    def _coasts(self, model, tau_load: float, dt: float, n: int) -> bool:
         """Zero current below the rectifier onset (`coast_sample`): written to the model if |ω_m| stayed below
         the onset; False, the model untouched, otherwise."""
-        coasted, w, th = coast_sample(model.omega_m, model.theta_e, self._tl, dt, n, self._B_J, self._n_p,
-                                      self._omega_onset, *self._friction)
+        coasted, w, th, w_l, tw = coast_sample(model.omega_m, model.theta_e, model.omega_L, model.twist, tau_load, dt,
+                                               n, self._B_J, self._inv_J, self._n_p, self._omega_onset,
+                                               *self._friction, *self._shaft)
         if not coasted:
             return False
         s = self._s
@@ -158,20 +171,21 @@ class DiodeBridge:
             self._set_mode()
         model.omega_m = w
         model.theta_e = th
+        model.omega_L, model.twist = w_l, tw
         model._advance_clock(dt)
         return True
 
     # ---- diode states -----------------------------------------------------------------------------
 
-    def _read_diodes(self, i_d: float, i_q: float, w: float, th: float) -> tuple[float, float, float, float]:
+    def _read_diodes(self, i_d: float, i_q: float, w: float, th: float, w_l: float, tw: float) -> tuple[float, ...]:
         """Diode states from the phase currents; the state with blocked phases' currents exactly removed."""
         s = self._s
         for k, i_x in enumerate(self._phase_currents(i_d, i_q, th)):
             s[k] = 0 if abs(i_x) <= BLOCKED_CURRENT_A else (1 if i_x > 0.0 else -1)
         self._set_mode()
-        return self._project(i_d, i_q, w, th)
+        return self._project(i_d, i_q, w, th, w_l, tw)
 
-    def _settle(self, x: tuple[float, float, float, float]) -> tuple[float, float, float, float]:
+    def _settle(self, x: tuple[float, ...]) -> tuple[float, ...]:
         """Make the diode states consistent with the state x: conducting phases whose current is at
         or past zero turn off, then blocked phases whose voltage leaves the DC-link band turn on."""
         s = self._s
@@ -188,7 +202,7 @@ class DiodeBridge:
             s[pair[0]], s[pair[1]] = -1, 1
             self._set_mode()
         if self._n_on == 2:
-            v_z = self._derivatives(*x)[4]
+            v_z = self._derivatives(*x)[6]
             if abs(v_z) > self._u_half:
                 s[self._z] = -1 if v_z > 0.0 else 1
                 self._set_mode()
@@ -208,18 +222,18 @@ class DiodeBridge:
         self._z = s.index(0) if n_on == 2 else -1
         self._z_alpha, self._z_beta = PHASE_UNIT[self._z] if n_on == 2 else (0.0, 0.0)
 
-    def _project(self, i_d: float, i_q: float, w: float, th: float) -> tuple[float, float, float, float]:
+    def _project(self, i_d: float, i_q: float, w: float, th: float, w_l: float, tw: float) -> tuple[float, ...]:
         """Remove the current of the blocked phase (two-phase mode); no current at all with none conducting."""
         if self._n_on == 0:
-            return 0.0, 0.0, w, th
+            return 0.0, 0.0, w, th, w_l, tw
         if self._n_on == 2:
             c = math.cos(th)
             s = math.sin(th)
             z_d = self._z_alpha * c + self._z_beta * s
             z_q = self._z_beta * c - self._z_alpha * s
             i_z = z_d * i_d + z_q * i_q
-            return i_d - i_z * z_d, i_q - i_z * z_q, w, th
-        return i_d, i_q, w, th
+            return i_d - i_z * z_d, i_q - i_z * z_q, w, th, w_l, tw
+        return i_d, i_q, w, th, w_l, tw
 
     def _line_conduction(self, w: float, th: float) -> tuple[int, int] | None:
         """All diodes blocked: (phase of the largest, of the smallest back-EMF) if their difference exceeds u_dc."""
@@ -245,13 +259,22 @@ class DiodeBridge:
         e_beta = e * math.cos(th)
         return tuple(ua * e_alpha + ub * e_beta for ua, ub in PHASE_UNIT)
 
-    def _derivatives(self, i_d: float, i_q: float, w: float, th: float) -> tuple[float, float, float, float, float]:
-        """(i_d', i_q', ω_m', θ_e', v_z) in the present mode; v_z is the blocked pole voltage (two-phase mode)."""
+    def _derivatives(self, i_d: float, i_q: float, w: float, th: float, w_l: float,
+                     tw: float) -> tuple[float, float, float, float, float, float, float]:
+        """(i_d', i_q', ω_m', θ_e', ω_L', Δθ', v_z) in the present mode; v_z is the blocked pole voltage (two-phase
+        mode); ω_L' = Δθ' = 0 on a rigid shaft."""
         d_w_mech = -self._B_J * w - self._tl
         if self._rubbing:
             d_w_mech -= friction_accel(w, *self._friction)
+        d_l = d_t = 0.0
+        if self._twin:
+            k_J, c_J, ratio, b_l, beta, inv_eps, _ = self._shaft
+            a_s = shaft_accel(tw, w - w_l, k_J, c_J, beta, inv_eps)
+            d_w_mech -= a_s
+            d_l = ratio * a_s - b_l * w_l - self._tl_l
+            d_t = w - w_l
         if self._n_on == 0:
-            return 0.0, 0.0, d_w_mech, self._n_p * w, 0.0
+            return 0.0, 0.0, d_w_mech, self._n_p * w, d_l, d_t, 0.0
         c = math.cos(th)
         s = math.sin(th)
         u_d = self._u_alpha * c + self._u_beta * s
@@ -269,9 +292,9 @@ class DiodeBridge:
             f_d += 2.0 / 3.0 * v_z * k_d
             f_q += 2.0 / 3.0 * v_z * k_q
         d_w = (self._kt_J + self._kr_J * i_d) * i_q + d_w_mech
-        return f_d, f_q, d_w, self._n_p * w, v_z
+        return f_d, f_q, d_w, self._n_p * w, d_l, d_t, v_z
 
-    def _margin(self, x: tuple[float, float, float, float]) -> float:
+    def _margin(self, x: tuple[float, ...]) -> float:
         """The smallest distance to a switching event in the present mode (negative: an event is passed).
 
         Conducting phases: s_x i_x [A]; the blocked phase: u_dc/2 − |v_z| [V]; none conducting:
@@ -284,25 +307,28 @@ class DiodeBridge:
         i_x = self._phase_currents(x[0], x[1], x[3])
         margin = min(s[k] * i_x[k] for k in range(3) if s[k])
         if self._n_on == 2:
-            margin = min(margin, self._u_half - abs(self._derivatives(*x)[4]))
+            margin = min(margin, self._u_half - abs(self._derivatives(*x)[6]))
         return margin
 
     # ---- integration with events ----------------------------------------------------------------------
 
-    def _piece(self, x: tuple[float, float, float, float], h: float) -> tuple[float, float, float, float]:
+    def _piece(self, x: tuple[float, ...], h: float) -> tuple[float, ...]:
         """One classic RK4 step of length h in the present mode, projected onto its constraint."""
-        i_d, i_q, w, th = x
+        i_d, i_q, w, th, w_l, tw = x
         f = self._derivatives
         h2 = 0.5 * h
-        d1, q1, w1, t1, _ = f(i_d, i_q, w, th)
-        d2, q2, w2, t2, _ = f(i_d + h2 * d1, i_q + h2 * q1, w + h2 * w1, th + h2 * t1)
-        d3, q3, w3, t3, _ = f(i_d + h2 * d2, i_q + h2 * q2, w + h2 * w2, th + h2 * t2)
-        d4, q4, w4, t4, _ = f(i_d + h * d3, i_q + h * q3, w + h * w3, th + h * t3)
+        d1, q1, w1, t1, l1, s1, _ = f(i_d, i_q, w, th, w_l, tw)
+        d2, q2, w2, t2, l2, s2, _ = f(i_d + h2 * d1, i_q + h2 * q1, w + h2 * w1, th + h2 * t1, w_l + h2 * l1,
+                                      tw + h2 * s1)
+        d3, q3, w3, t3, l3, s3, _ = f(i_d + h2 * d2, i_q + h2 * q2, w + h2 * w2, th + h2 * t2, w_l + h2 * l2,
+                                      tw + h2 * s2)
+        d4, q4, w4, t4, l4, s4, _ = f(i_d + h * d3, i_q + h * q3, w + h * w3, th + h * t3, w_l + h * l3, tw + h * s3)
         h6 = h / 6.0
         return self._project(i_d + h6 * (d1 + 2.0 * (d2 + d3) + d4), i_q + h6 * (q1 + 2.0 * (q2 + q3) + q4),
-                             w + h6 * (w1 + 2.0 * (w2 + w3) + w4), th + h6 * (t1 + 2.0 * (t2 + t3) + t4))
+                             w + h6 * (w1 + 2.0 * (w2 + w3) + w4), th + h6 * (t1 + 2.0 * (t2 + t3) + t4),
+                             w_l + h6 * (l1 + 2.0 * (l2 + l3) + l4), tw + h6 * (s1 + 2.0 * (s2 + s3) + s4))
 
-    def _substep(self, x: tuple[float, float, float, float], h: float) -> tuple[float, float, float, float]:
+    def _substep(self, x: tuple[float, ...], h: float) -> tuple[float, ...]:
         """One RK4 sub-step of length h, cut at every switching instant inside it."""
         for _ in range(MAX_EVENTS_PER_SUBSTEP):
             x_end = self._piece(x, h)
@@ -367,15 +393,22 @@ class DiodeBridge:
 
 
 @kernel
-def coast_sample(w: float, th: float, tl: float, dt: float, n: int, B_J: float, n_p: float,
-                 omega_onset: float, fr_c: float, fr_s: float, fr_v: float, fr_b: float) -> tuple[bool, float, float]:
+def coast_sample(w: float, th: float, w_l: float, tw: float, tau_load: float, dt: float, n: int, B_J: float,
+                 inv_J: float, n_p: float, omega_onset: float, fr_c: float, fr_s: float, fr_v: float, fr_b: float,
+                 sh_k: float, sh_c: float, sh_r: float, sh_b: float, sh_beta: float, sh_inv_eps: float,
+                 sh_inv_J_L: float) -> tuple[bool, float, float, float, float]:
     """Pulse inhibit with zero current below the rectifier onset: n RK4 sub-steps of J ω_m' = −B ω_m − τ_f(ω_m) −
-    τ_load, θ_e' = n_p ω_m over dt (tl = τ_load / J; τ_f/J = `friction_accel` of fr_c … fr_b, skipped when they are all 0).
-    Returns (coasted, ω_m, θ_e wrapped to [−π, π]); coasted is False
-    when |ω_m| is not below the onset at the start or the end (ω_m is monotone over a sample, so no line-to-line
-    back-EMF reached u_dc in between when both are below it)."""
+    τ_load, θ_e' = n_p ω_m over dt (τ_f/J = `friction_accel` of fr_c … fr_b, skipped when they are all 0); with the
+    two-mass shaft (sh_k … sh_inv_J_L = ShaftCfg.kernel_args(J), sh_k = 0: rigid) `coast_twin`'s equations instead.
+    Returns (coasted, ω_m, θ_e wrapped to [−π, π], ω_L, Δθ); coasted is False when |ω_m| is not below the onset at
+    the start or the end (rigid: ω_m is monotone over a sample, so no line-to-line back-EMF reached u_dc in between
+    when both are below it; `coast_twin` checks every sub-step)."""
     if not abs(w) < omega_onset:
-        return False, w, th
+        return False, w, th, w_l, tw
+    if sh_k != 0.0:
+        return coast_twin(w, th, w_l, tw, tau_load, dt, n, B_J, n_p, omega_onset, fr_c, fr_s, fr_v, fr_b, sh_k, sh_c,
+                          sh_r, sh_b, sh_beta, sh_inv_eps, sh_inv_J_L)
+    tl = tau_load * inv_J
     h = dt / n
     h2 = 0.5 * h
     h6 = h / 6.0
@@ -401,5 +434,47 @@ def coast_sample(w: float, th: float, tl: float, dt: float, n: int, B_J: float, 
             th += p_h6 * (w + 2.0 * (w2 + w3) + w4)
             w += h6 * (k1 + 2.0 * (k2 + k3) - B_J * w4 - tl)
     if not abs(w) < omega_onset:
-        return False, w, th
-    return True, w, remainder(th, 2.0 * math.pi)
+        return False, w, th, w_l, tw
+    return True, w, remainder(th, 2.0 * math.pi), w_l, tw
+
+
+@kernel
+def _coast_twin_rates(w: float, w_l: float, tw: float, tl_l: float, B_J: float, fr_c: float, fr_s: float,
+                      fr_v: float, fr_b: float, sh_k: float, sh_c: float, sh_r: float, sh_b: float, sh_beta: float,
+                      sh_inv_eps: float) -> tuple[float, float]:
+    """(ω_m', ω_L') with zero current and the two-mass shaft (`coast_twin`)."""
+    a_s = shaft_accel(tw, w - w_l, sh_k, sh_c, sh_beta, sh_inv_eps)
+    d_w = -B_J * w - a_s
+    if fr_c != 0.0 or fr_s != 0.0:
+        d_w -= friction_accel(w, fr_c, fr_s, fr_v, fr_b)
+    return d_w, sh_r * a_s - sh_b * w_l - tl_l
+
+
+@kernel
+def coast_twin(w: float, th: float, w_l: float, tw: float, tau_load: float, dt: float, n: int, B_J: float,
+               n_p: float, omega_onset: float, fr_c: float, fr_s: float, fr_v: float, fr_b: float, sh_k: float,
+               sh_c: float, sh_r: float, sh_b: float, sh_beta: float, sh_inv_eps: float,
+               sh_inv_J_L: float) -> tuple[bool, float, float, float, float]:
+    """`coast_sample` with the two-mass shaft (plant_emulator.shaft): J ω_m' = −B ω_m − τ_f − τ_s,
+    J_L ω_L' = τ_s − B_L ω_L − τ_load, Δθ' = ω_m − ω_L, θ_e' = n_p ω_m; ω_m swings with the shaft, so |ω_m| is
+    checked against the onset after every sub-step."""
+    tl_l = tau_load * sh_inv_J_L
+    h = dt / n
+    h2 = 0.5 * h
+    h6 = h / 6.0
+    args = (B_J, fr_c, fr_s, fr_v, fr_b, sh_k, sh_c, sh_r, sh_b, sh_beta, sh_inv_eps)
+    for _ in range(n):
+        a1, b1 = _coast_twin_rates(w, w_l, tw, tl_l, *args)
+        x_w, x_l, x_t = w + h2 * a1, w_l + h2 * b1, tw + h2 * (w - w_l)
+        a2, b2 = _coast_twin_rates(x_w, x_l, x_t, tl_l, *args)
+        y_w, y_l, y_t = w + h2 * a2, w_l + h2 * b2, tw + h2 * (x_w - x_l)
+        a3, b3 = _coast_twin_rates(y_w, y_l, y_t, tl_l, *args)
+        z_w, z_l, z_t = w + h * a3, w_l + h * b3, tw + h * (y_w - y_l)
+        a4, b4 = _coast_twin_rates(z_w, z_l, z_t, tl_l, *args)
+        th += n_p * h6 * (w + 2.0 * (x_w + y_w) + z_w)
+        tw += h6 * ((w - w_l) + 2.0 * ((x_w - x_l) + (y_w - y_l)) + (z_w - z_l))
+        w += h6 * (a1 + 2.0 * (a2 + a3) + a4)
+        w_l += h6 * (b1 + 2.0 * (b2 + b3) + b4)
+        if not abs(w) < omega_onset:
+            return False, w, th, w_l, tw
+    return True, w, remainder(th, 2.0 * math.pi), w_l, tw

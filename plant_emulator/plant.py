@@ -6,10 +6,10 @@ one object, so a scenario's machine follows the same rules offline, in lockstep 
     measure() -> (i_a, i_b, θ_e, ω_m)      y = sensors(x(t))                  (SENSORS)
     hold(u_α, u_β)                          the voltage applied from now on, through the inverter (ZOH)
     advance(dt) -> trip reason or ""        x over [t, t + dt] with the held voltage and τ_load held
-    truth() -> TRUTH row                    (ω_m, i_d, i_q, τ_load, τ_e): the true machine now and the
+    truth() -> TRUTH row                    (ω_m, i_d, i_q, τ_load, τ_e, ω_L): the true machine now and the
                                             load torque it will be held at over the next step
 
-τ_load(t, ω_m(t)) is evaluated whenever the machine arrives at a time t (at the start and after each
+τ_load(t, ω_m(t)) (with [plant.shaft]: τ_load(t, ω_L, θ_L) of the load side) is evaluated whenever the machine arrives at a time t (at the start and after each
 step), so it is the torque of the step that begins there. Each advance applies [plant.drift] for time
 t (the machine data and the inverter's DC link: a drifting u_dc moves the modulation limit), calls the step hooks, integrates (PmsmModel.step) and checks the protections (PmsmModel.trip). The
 model's clock counts steps, t = t_0 + n·dt, so an event at a multiple of the period (a load step at
@@ -42,7 +42,7 @@ from plant_emulator.sensors import SensorModel
 
 #: the plant-truth row of `truth()`, by name: the one definition of its order (hil.engine.sil's trace
 #: columns and the telemetry's plant group, hil.telemetry.signals.PLANT, follow it)
-TRUTH_SIGNALS = ("omega_m_true", "i_d_true", "i_q_true", "tau_load", "tau_e")
+TRUTH_SIGNALS = ("omega_m_true", "i_d_true", "i_q_true", "tau_load", "tau_e", "omega_L_true")
 
 #: an observer of each advance: hook(subject, t_s, tau_load), called before the step over [t_s, t_s + dt];
 #: `subject` is the object the hooks were given to (the Plant, or the PlantNode that drives it)
@@ -63,6 +63,7 @@ def warm_up_kernels() -> None:
     from plant_emulator.off_state import SafeState, coast_sample
     from plant_emulator.params import default_pmsm
     from plant_emulator.sensors import SensorCfg, sample_sensors
+    from plant_emulator.shaft import ShaftCfg
 
     pars = default_pmsm()
     model = PmsmModel(pars)
@@ -70,6 +71,9 @@ def warm_up_kernels() -> None:
     model.step(10.0, -5.0, 0.5, 1e-3)
     model.step_off(SafeState("asc"), 0.0, 1e-3)
     model._step_nonideal(10.0, -5.0, 0.5, 1e-3)
+    twin = PmsmModel(pars, shaft=ShaftCfg(load_inertia_kg_m2=0.03, stiffness_nm_per_rad=2e3, backlash_rad=0.01))
+    twin.step(10.0, -5.0, 0.5, 1e-3)
+    twin.step_off(SafeState(), 0.0, 1e-3)
     model.trip()
     for cfg in (SensorCfg(), SensorCfg(current_lsb=0.01, encoder_counts=2048, speed_source="encoder")):
         sensors = SensorModel(cfg)
@@ -103,15 +107,17 @@ class Plant:
         self.config = config
         self.pars = config.true_pars
         self.model = PmsmModel(self.pars, substeps=config.substeps, inverter_errors=config.inverter_errors,
-                               friction=config.friction)
+                               friction=config.friction, shaft=config.shaft)
         self.model.reset(omega_m=config.omega_m_initial, theta_e=config.theta_e_initial)
         self.inverter = Inverter(self.pars.u_dc, config.inverter_limit)
         self.sensors = SensorModel(config.sensors, seed=seed)
         self.load = config.load
-        #: the pole pair the rotor is under (model.next_pole_index), tracked when the load or the encoder's
-        #: eccentricity needs the mechanical angle
+        #: the pole pair the rotor is under (model.next_pole_index), tracked when the load, the encoder's
+        #: eccentricity or the two-mass shaft (the load side's angle θ_L = θ_m − Δθ) needs the mechanical angle
         self.pole_index = 0.0
-        self._angle = getattr(self.load, "needs_angle", False) or bool(config.sensors.eccentricity)  # any torque(t, ω) load
+        self._shaft = config.shaft.on
+        self._angle = (getattr(self.load, "needs_angle", False) or bool(config.sensors.eccentricity)  # any torque(t, ω) load
+                       or self._shaft)
         self._n_p = float(self.pars.n_p)
         self.frame_loss = FrameLoss(frame_loss, seed)
         self.hooks = tuple(hooks)
@@ -190,6 +196,8 @@ class Plant:
     def _load_torque(self) -> float:
         """τ_load at the machine's present time, speed and (for a load that needs it) mechanical angle [N·m]."""
         model = self.model
+        if self._shaft:  # the load side: its speed and angle
+            return float(self.load.torque(model.t, model.omega_L, self.theta_m - model.twist))
         if self._angle:
             return float(self.load.torque(model.t, model.omega_m, self.theta_m))
         return float(self.load.torque(model.t, model.omega_m))
@@ -198,7 +206,8 @@ class Plant:
         """Release the trip latch (the inverter stays in its safe state until the next `hold`)."""
         self.tripped = ""
 
-    def truth(self) -> tuple[float, float, float, float, float]:
-        """The TRUTH_SIGNALS row now: (ω_m [rad/s], i_d [A], i_q [A], τ_load [N·m], τ_e [N·m])."""
+    def truth(self) -> tuple[float, float, float, float, float, float]:
+        """The TRUTH_SIGNALS row now: (ω_m [rad/s], i_d [A], i_q [A], τ_load [N·m], τ_e [N·m], ω_L [rad/s]: the load
+        side's speed, ω_m on a rigid shaft)."""
         m = self.model
-        return m.omega_m, m.i_d, m.i_q, self.tau_load, m.tau_e
+        return m.omega_m, m.i_d, m.i_q, self.tau_load, m.tau_e, m.omega_L if self._shaft else m.omega_m

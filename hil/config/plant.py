@@ -1,5 +1,5 @@
 """The plant's part of a scenario: [machine], [machine.deviation], [plant], [plant.sensors], [plant.inverter],
-[plant.friction], [plant.drift], [load].
+[plant.friction], [plant.shaft], [plant.drift], [load].
 
 ``plant_config_from_dict(scenario)`` reads only those sections of the scenario dict (as parsed from
 TOML) into a ``plant_emulator.config.PlantConfig`` and is strict: an unknown key, a wrong type, a
@@ -26,6 +26,7 @@ from plant_emulator.nonideal import FrictionCfg, InverterErrorCfg
 from plant_emulator.off_state import SAFE_STATES, SafeState, rectifier_onset_speed
 from plant_emulator.params import I_TRIP_RATIO, MAX_MECHANICAL_TIME_S, OMEGA_TRIP_RATIO, ParameterError, PmsmPars, default_pmsm
 from plant_emulator.sensors import MAX_ECCENTRICITY_HARMONICS, SPEED_SOURCES, SensorCfg
+from plant_emulator.shaft import ShaftCfg
 
 #: [run] ts when not given [s]
 DEFAULT_TS_S = 0.001
@@ -71,6 +72,10 @@ def plant_config_from_dict(scenario: Mapping[str, Any]) -> PlantConfig:
     friction_t = plant.sub("friction")
     settings["friction"] = _friction(friction_t, true_pars, _largest_substep(scenario, substeps))
     friction_t.finish()
+    shaft_t = plant.sub("shaft")
+    settings["shaft"] = (_shaft(shaft_t, true_pars, _largest_substep(scenario, substeps))
+                         if "shaft" in scenario.get("plant", {}) else ShaftCfg())
+    shaft_t.finish()
     drift_t = plant.sub("drift")
     drift = _drift(drift_t, true_pars)
     drift_t.finish()
@@ -193,6 +198,33 @@ def _friction(t: Table, pars: PmsmPars, h_s: float) -> FrictionCfg:
     if cfg.peak_nm and cfg.zero_band_rad_s < band:
         raise ConfigError(t.key("zero_band_rad_s"), f"{cfg.zero_band_rad_s:g} rad/s is too narrow for RK4 sub-steps "
                           f"of {h_s:g} s on J = {pars.J:g} kg·m²", f"at least {band:.3g} rad/s, or more sub-steps")
+    return cfg
+
+
+#: [plant.shaft] backlash_rad is refused beyond this total angle [rad] (≈ 11.5°: a coupling, not a free wheel)
+MAX_BACKLASH_RAD = 0.2
+
+
+def _shaft(t: Table, pars: PmsmPars, h_s: float) -> ShaftCfg:
+    """[plant.shaft]: load inertia [kg·m²] and stiffness [N·m/rad] (both required), damping [N·m·s/rad], backlash
+    2β and its smoothing band [rad], load-side viscous friction [N·m·s/rad]; the shaft's resonance and damping must
+    be resolved by the RK4 sub-step (ShaftCfg.too_stiff)."""
+    backlash = t.number("backlash_rad", 0.0, min_value=0.0, max_value=MAX_BACKLASH_RAD)
+    band = None
+    if t.has("backlash_band_rad"):
+        if not backlash:
+            raise ConfigError(t.key("backlash_band_rad"), "only used with a backlash", "set backlash_rad > 0 or remove it")
+        band = t.number("backlash_band_rad", positive=True, max_value=0.25 * backlash)
+    cfg = ShaftCfg(load_inertia_kg_m2=t.number("load_inertia_kg_m2", positive=True),
+                   stiffness_nm_per_rad=t.number("stiffness_nm_per_rad", positive=True),
+                   damping_nm_s_per_rad=t.number("damping_nm_s_per_rad", 0.0, min_value=0.0),
+                   backlash_rad=backlash, backlash_band_rad=band,
+                   load_viscous_nm_s_per_rad=t.number("load_viscous_nm_s_per_rad", 0.0, min_value=0.0))
+    _check_spin_up(t.key("load_inertia_kg_m2"), dataclasses.replace(pars, J=pars.J + cfg.load_inertia_kg_m2))
+    stiff = cfg.too_stiff(h_s, pars.J)
+    if stiff:
+        key, problem = stiff.split(" = ", 1)
+        raise ConfigError(t.key(key), problem, "a softer shaft, or more RK4 sub-steps ([plant] substeps)")
     return cfg
 
 

@@ -47,8 +47,11 @@ from plant_emulator.sensors import sample_sensors
 BACKSTEPPING, CASCADE_PI = 0, 1
 _LAWS = {BacksteppingFoc: BACKSTEPPING, CascadePiFoc: CASCADE_PI}
 #: `run_ticks`'s plant state: i_d, i_q, ω_m, θ_e, t_0, steps since t_0, held u_α, u_β, modulating 0/1, τ_load,
-#: trip code (TRIP_REASONS), lost periods, pole pair (plant_emulator.model.next_pole_index)
-_I_D, _I_Q, _W, _TH, _T0, _STEPS, _UA, _UB, _MOD, _TAU_LOAD, _TRIP, _LOST, _POLE = range(13)
+#: trip code (TRIP_REASONS), lost periods, pole pair (plant_emulator.model.next_pole_index), the shaft's load-side
+#: speed ω_L and twist Δθ (plant_emulator.shaft; kept as they are on a rigid shaft)
+_I_D, _I_Q, _W, _TH, _T0, _STEPS, _UA, _UB, _MOD, _TAU_LOAD, _TRIP, _LOST, _POLE, _W_L, _TWIST = range(15)
+#: where the shaft's arguments start in `rk4_sample`'s coefficients (PmsmModel.rk4_coefficients): k/J first, 0 when rigid
+_RK_SHAFT = 17
 #: its task state: ω_ref, ω_ref', prefilter restart 0/1, ω_sp, the last voltage the task returned (u_α, u_β),
 #: the extra-delay ring's position
 _REF, _REF_DOT, _RESTART, _SP, _OUT_A, _OUT_B, _RING = range(7)
@@ -77,26 +80,29 @@ def run_ticks(k0: int, k1: int, ts: float, law: int, bs_c: tuple, pi_c: tuple, d
 
     plant_c = (substeps, i_trip, ω_trip, u_max, hexagon, 1.5 n_p, ψ_f, L_d − L_q, rectifier onset, safe state,
     ASC threshold, n_p, the inverter's error ΔU modulating and in ASC); rk_c: `rk4_sample`'s coefficients
-    (PmsmModel.rk4_coefficients, the friction's four last); sensor_c: `sample_sensors`'s constants; noise_std = (current,
+    (PmsmModel.rk4_coefficients, the friction's four, then the shaft's seven); sensor_c: `sample_sensors`'s constants; noise_std = (current,
     speed) noise stds, drawn from the sensors' stream (noise_mt, noise_kept) in the face's order."""
     (n, i_trip, omega_trip, u_max, hexagon, tau_scale, psi_f, l_diff, onset, safe_kind, asc_threshold, n_p, du,
      du_asc) = plant_c
     n_delay = ring.shape[0]
     pole_pairs = float(n_p)
     current_std, speed_std = noise_std
+    twin = rk_c[_RK_SHAFT] != 0.0
     for k in range(k0, k1):
         t = k * ts
         i_d, i_q, w, th = plant[_I_D], plant[_I_Q], plant[_W], plant[_TH]
+        w_l, tw = plant[_W_L], plant[_TWIST]
         th_before = th
         modulating = plant[_MOD] != 0.0
         tau_load = plant[_TAU_LOAD]
         short = safe_kind == _ASC or (safe_kind != _PULSE_INHIBIT and abs(w) >= asc_threshold)
-        coast_w, coast_th = w, th
+        coast_w, coast_th, coast_l, coast_t = w, th, w_l, tw
         if not modulating and not short:
             if not (i_d == 0.0 and i_q == 0.0):
                 return k
-            coasted, coast_w, coast_th = coast_sample(w, th, tau_load * rk_c[11], ts, n, rk_c[10], rk_c[0], onset,
-                                                      rk_c[13], rk_c[14], rk_c[15], rk_c[16])
+            coasted, coast_w, coast_th, coast_l, coast_t = coast_sample(
+                w, th, w_l, tw, tau_load, ts, n, rk_c[10], rk_c[11], rk_c[0], onset, rk_c[13], rk_c[14], rk_c[15],
+                rk_c[16], rk_c[17], rk_c[18], rk_c[19], rk_c[20], rk_c[21], rk_c[22], rk_c[23])
             if not coasted:
                 return k
         t_model = plant[_T0] + plant[_STEPS] * ts
@@ -135,16 +141,19 @@ def run_ticks(k0: int, k1: int, ts: float, law: int, bs_c: tuple, pi_c: tuple, d
         t_col[j] = t
         truth[j, 0], truth[j, 1], truth[j, 2], truth[j, 3] = w, i_d, i_q, tau_load
         truth[j, 4] = tau_scale * (psi_f + l_diff * i_d) * i_q
+        truth[j, 5] = w_l if twin else w
 
         if modulating:
-            i_d, i_q, w, th = rk4_sample(i_d, i_q, w, th, plant[_UA], plant[_UB], du, tau_load, ts, n, *rk_c)
+            i_d, i_q, w, th, w_l, tw = rk4_sample(i_d, i_q, w, th, w_l, tw, plant[_UA], plant[_UB], du, tau_load, ts, n,
+                                                  *rk_c)
             reason = trip_code(i_d, i_q, w, th, i_trip, omega_trip)
         else:
             at_start = trip_code(i_d, i_q, w, th, i_trip, omega_trip)
             if short:
-                i_d, i_q, w, th = rk4_sample(i_d, i_q, w, th, 0.0, 0.0, du_asc, tau_load, ts, n, *rk_c)
+                i_d, i_q, w, th, w_l, tw = rk4_sample(i_d, i_q, w, th, w_l, tw, 0.0, 0.0, du_asc, tau_load, ts, n,
+                                                      *rk_c)
             else:
-                w, th = coast_w, coast_th
+                w, th, w_l, tw = coast_w, coast_th, coast_l, coast_t
             reason = at_start if at_start else trip_code(i_d, i_q, w, th, i_trip, omega_trip)
         plant[_STEPS] += 1.0
         t_model = plant[_T0] + plant[_STEPS] * ts
@@ -153,11 +162,15 @@ def run_ticks(k0: int, k1: int, ts: float, law: int, bs_c: tuple, pi_c: tuple, d
                 plant[_TRIP] = reason
             plant[_MOD], plant[_UA], plant[_UB] = 0.0, 0.0, 0.0
             if reason == _NON_FINITE:
-                i_d = i_q = w = th = th_before = plant[_POLE] = 0.0
+                i_d = i_q = w = th = th_before = plant[_POLE] = w_l = tw = 0.0
                 plant[_T0], plant[_STEPS] = t_model, 0.0
         plant[_I_D], plant[_I_Q], plant[_W], plant[_TH] = i_d, i_q, w, th
+        plant[_W_L], plant[_TWIST] = w_l, tw
         plant[_POLE] = next_pole_index(th_before, th, plant[_POLE], pole_pairs)
-        plant[_TAU_LOAD] = load_torque(load, t_model, w, mechanical_angle(th, plant[_POLE], pole_pairs))
+        if twin:  # the load side's speed and angle θ_L = θ_m − Δθ
+            plant[_TAU_LOAD] = load_torque(load, t_model, w_l, mechanical_angle(th, plant[_POLE], pole_pairs) - tw)
+        else:
+            plant[_TAU_LOAD] = load_torque(load, t_model, w, mechanical_angle(th, plant[_POLE], pole_pairs))
         if frame_lost(mt, p_loss):
             plant[_LOST] += 1.0
         elif plant[_TRIP] == 0.0:
@@ -232,8 +245,8 @@ class CompiledLoop:
             self.ring[:] = np.array(task._delay_line, dtype=float)
         self.plant_state = np.array((model.i_d, model.i_q, model.omega_m, model.theta_e, model._t_0, model._steps,
                                      plant.u_alpha, plant.u_beta, float(plant.modulating), plant.tau_load,
-                                     TRIP_REASONS.index(plant.tripped), plant.frame_loss.count, plant.pole_index),
-                                    dtype=float)
+                                     TRIP_REASONS.index(plant.tripped), plant.frame_loss.count, plant.pole_index,
+                                     model.omega_L, model.twist), dtype=float)
         self.sensor_state = np.array(plant.sensors.state, dtype=float)
         self.noise_mt, self.noise_kept = plant.sensors.kernel_rng_state()
         self.mt = plant.frame_loss.kernel_state()
@@ -253,6 +266,7 @@ class CompiledLoop:
             line.extend(tuple(float(v) for v in self.ring[(at + i) % len(self.ring)]) for i in range(len(self.ring)))
         p = [float(v) for v in self.plant_state]
         model.i_d, model.i_q, model.omega_m, model.theta_e = p[_I_D], p[_I_Q], p[_W], p[_TH]
+        model.omega_L, model.twist = p[_W_L], p[_TWIST]
         model._t_0, model._steps = p[_T0], int(p[_STEPS])
         model.t = model._t_0 + model._steps * self.ts
         plant.u_alpha, plant.u_beta, plant.modulating = p[_UA], p[_UB], bool(p[_MOD])

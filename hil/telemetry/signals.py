@@ -103,6 +103,7 @@ PLANT_PATHS = {
     "i_q_true": ("plant/i_q", "A", "true q-axis current"),
     "tau_load": ("plant/tau_load", "N·m", "true load torque applied to the shaft"),
     "tau_e": ("plant/tau_e", "N·m", "electromagnetic torque of the emulated machine"),
+    "omega_L_true": ("plant/omega_L", "rad/s", "true speed of the load side ([plant.shaft]; omega_m on a rigid shaft)"),
 }
 PLANT = tuple(Signal(name, *PLANT_PATHS[name]) for name in TRUTH_SIGNALS)
 

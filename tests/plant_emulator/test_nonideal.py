@@ -291,20 +291,35 @@ def test_a_30_degree_encoder_misalignment_raises_the_load_dip(controller):
     assert 0.06 < rise < 0.15, rise
 
 
+def energy_over_the_closed_loop_run(model: PmsmModel, powers, stored, seconds: float = 1.2) -> tuple[np.ndarray, float]:
+    """test_model's closed-loop run (SampledFoc at 1 ms, its load profile) on `model` in 10-µs sub-steps: the
+    trapezoid integral of `powers(u_α, u_β, τ_load)` [W, an array] and the change of `stored()` [J]."""
+    from tests.plant_emulator.test_model import SampledFoc, load_torque
+
+    fine, ts = 1e-5, 1e-3
+    foc = SampledFoc(ts)
+    energy, e_0 = 0.0, stored()
+    for k in range(round(seconds / ts)):
+        t = k * ts
+        u_alpha, u_beta = foc(t, model.i_d, model.i_q, model.omega_m, model.theta_e)
+        tau = load_torque(t)
+        for _ in range(round(ts / fine)):
+            before = powers(u_alpha, u_beta, tau)
+            model.step(u_alpha, u_beta, tau, fine)
+            energy = energy + 0.5 * fine * (before + powers(u_alpha, u_beta, tau))
+    return energy, stored() - e_0
+
+
 def test_energy_balances_over_a_run_with_dead_time_drops_and_friction():
     """Over 1.2 s of test_model's closed-loop run (speed ramp to 150 rad/s, rated load step at 1 s) with the
     inverter's errors and friction on: the energy in at the terminals (the applied voltage plus the inverter's
     error, 1.5 u_dq·i_dq) = copper loss + friction and load work + the change of magnetic (0.75 (L_d i_d² + L_q i_q²))
     and kinetic (½ J ω²) energy; the inverter's own loss −1.5 Δu_dq·i_dq is ≥ 0. Trapezoids on 10-µs sub-steps,
     each with the voltage held over it."""
-    from tests.plant_emulator.test_model import SampledFoc, load_torque
-
     pars = PARS
     errors = dataclasses.replace(DEAD, device_drop_v=1.0)
     friction = FrictionCfg(coulomb_nm=0.3, static_nm=0.5)
     model = PmsmModel(pars, inverter_errors=errors, friction=friction)
-    fine, ts = 1e-5, 1e-3
-    foc = SampledFoc(ts)
     du, inv_band, fr = model._du, model._inv_band, model._friction
 
     def powers(u_alpha, u_beta, tau_load):
@@ -320,18 +335,8 @@ def test_energy_balances_over_a_run_with_dead_time_drops_and_friction():
     def stored():
         return 0.75 * (pars.L_d * model.i_d ** 2 + pars.L_q * model.i_q ** 2) + 0.5 * pars.J * model.omega_m ** 2
 
-    energy = np.zeros(4)  # in, copper, mechanical out, inverter loss
-    e_0 = stored()
-    for k in range(round(1.2 / ts)):
-        t = k * ts
-        u_alpha, u_beta = foc(t, model.i_d, model.i_q, model.omega_m, model.theta_e)
-        tau = load_torque(t)
-        for _ in range(round(ts / fine)):
-            before = powers(u_alpha, u_beta, tau)
-            model.step(u_alpha, u_beta, tau, fine)
-            energy += 0.5 * fine * (before + powers(u_alpha, u_beta, tau))
-    e_in, copper, mechanical, inverter_loss = energy
-    residual = e_in - copper - mechanical - (stored() - e_0)
+    (e_in, copper, mechanical, inverter_loss), gained = energy_over_the_closed_loop_run(model, powers, stored)
+    residual = e_in - copper - mechanical - gained
     assert e_in > 100.0 and inverter_loss > 1.0 and mechanical > 50.0
     assert abs(residual) < 1e-5 * e_in  # measured 2.8e-6 (681 J in, 52 J inverter loss, 168 J stored)
 
@@ -340,7 +345,9 @@ def test_energy_balances_over_a_run_with_dead_time_drops_and_friction():
 ALL_ON = {"inverter": {"dead_time_s": 2e-6, "device_drop_v": 1.2},
           "friction": {"coulomb_nm": 0.3, "static_nm": 0.5},
           "sensors": {"current_gain_a": 1.03, "current_gain_b": 0.97, "encoder_offset_rad_e": 0.3,
-                      "encoder_counts": 2048}}
+                      "encoder_counts": 2048},
+          "shaft": {"load_inertia_kg_m2": 0.03, "stiffness_nm_per_rad": 2526.6, "damping_nm_s_per_rad": 0.2,
+                    "backlash_rad": 0.01, "load_viscous_nm_s_per_rad": 1e-3}}
 
 
 def all_on_traces(controller: str) -> dict[str, list[float]]:
@@ -438,6 +445,17 @@ def test_an_angle_periodic_load_on_a_free_rotor_conserves_its_energy_and_ripples
     assert w.max() - w.min() == pytest.approx(ripple, rel=2e-3)  # measured 7e-4
 
 
+def same_run_compiled(scenario: dict, controller: str):
+    """The SIL result of `scenario` on the compiled loop, after checking the Python path gives its every trace column."""
+    parsed = parse_scenario(scenario, "<compiled-vs-python>")
+    compiled = run_sil(parsed, controller, compiled=True)
+    python = run_sil(parsed, controller, compiled=False)
+    assert compiled.sil_path == "compiled"
+    for column, values in python.traces.items():
+        np.testing.assert_array_equal(np.asarray(compiled.traces[column]), np.asarray(values), err_msg=column)
+    return compiled
+
+
 def test_the_issue_compressor_load_ripples_the_speed_and_runs_the_same_compiled():
     """Issue 23: a compressor at 7 ± 7 N·m, 1× and 2× per revolution: the speed ripple every controller shows
     (issue: ±7.5 rad/s; here at 50 rad/s 14.2 rad/s peak to peak for the PI, 11.6 for backstepping); the compiled loop and the Python path give the same floats."""
@@ -445,12 +463,7 @@ def test_the_issue_compressor_load_ripples_the_speed_and_runs_the_same_compiled(
                 "load": {"profile": "angle-periodic", "torque": 7.0, "amplitudes": [4.0, 3.0], "orders": [1, 2],
                          "phases_rad": [0.0, 1.0]}}
     for controller in ("cascade-pi", "backstepping"):
-        parsed = parse_scenario(scenario, "<compressor>")
-        compiled = run_sil(parsed, controller, compiled=True)
-        python = run_sil(parsed, controller, compiled=False)
-        assert compiled.sil_path == "compiled"
-        for column, values in python.traces.items():
-            np.testing.assert_array_equal(np.asarray(compiled.traces[column]), np.asarray(values), err_msg=column)
+        compiled = same_run_compiled(scenario, controller)
         w = np.asarray(compiled.traces["omega_m_true"])[-1000:]
         tau = np.asarray(compiled.traces["tau_load"])[-1000:]
         assert tau.max() - tau.min() > 10.0  # the load swings (7 ± ~6.6 N·m)
