@@ -332,7 +332,7 @@ def rk4_sample_ideal(i_d: float, i_q: float, w: float, th: float, u_alpha: float
                      dt: float, n: int, p: float, inv_L_d: float, inv_L_q: float, R_L_d: float, R_L_q: float,
                      pLq_Ld: float, pLd_Lq: float, ppsi_Lq: float, kt: float, kr: float, B_J: float,
                      inv_J: float) -> tuple[float, float, float, float]:
-    """`rk4_sample` without the non-idealities (ΔU = 0, no friction, a rigid shaft): the same floats, fourteen
+    """`rk4_sample` without the non-idealities (ΔU = 0, no friction, a rigid shaft): the same floats, fifteen
     arguments fewer to convert on every call from Python and two results fewer to box."""
     i_d, i_q, w, th, _, _ = rk4_sample(i_d, i_q, w, th, 0.0, 0.0, u_alpha, u_beta, 0.0, tau_load, dt, n, p, inv_L_d,
                                        inv_L_q, R_L_d, R_L_q, pLq_Ld, pLd_Lq, ppsi_Lq, kt, kr, B_J, inv_J, 1.0, 0.0,

@@ -160,9 +160,14 @@ class DiodeBridge:
     def _coasts(self, model, tau_load: float, dt: float, n: int) -> bool:
         """Zero current below the rectifier onset (`coast_sample`): written to the model if |ω_m| stayed below
         the onset; False, the model untouched, otherwise."""
-        coasted, w, th, w_l, tw = coast_sample(model.omega_m, model.theta_e, model.omega_L, model.twist, tau_load, dt,
-                                               n, self._B_J, self._inv_J, self._n_p, self._omega_onset,
-                                               *self._friction, *self._shaft)
+        if self._twin:
+            coasted, w, th, w_l, tw = coast_twin(model.omega_m, model.theta_e, model.omega_L, model.twist, tau_load,
+                                                 dt, n, self._B_J, self._n_p, self._omega_onset, *self._friction,
+                                                 *self._shaft)
+        else:
+            coasted, w, th = coast_sample(model.omega_m, model.theta_e, tau_load * self._inv_J, dt, n, self._B_J,
+                                          self._n_p, self._omega_onset, *self._friction)
+            w_l, tw = model.omega_L, model.twist
         if not coasted:
             return False
         s = self._s
@@ -393,22 +398,15 @@ class DiodeBridge:
 
 
 @kernel
-def coast_sample(w: float, th: float, w_l: float, tw: float, tau_load: float, dt: float, n: int, B_J: float,
-                 inv_J: float, n_p: float, omega_onset: float, fr_c: float, fr_s: float, fr_v: float, fr_b: float,
-                 sh_k: float, sh_c: float, sh_r: float, sh_b: float, sh_beta: float, sh_inv_eps: float,
-                 sh_inv_J_L: float) -> tuple[bool, float, float, float, float]:
+def coast_sample(w: float, th: float, tl: float, dt: float, n: int, B_J: float, n_p: float,
+                 omega_onset: float, fr_c: float, fr_s: float, fr_v: float, fr_b: float) -> tuple[bool, float, float]:
     """Pulse inhibit with zero current below the rectifier onset: n RK4 sub-steps of J ω_m' = −B ω_m − τ_f(ω_m) −
-    τ_load, θ_e' = n_p ω_m over dt (τ_f/J = `friction_accel` of fr_c … fr_b, skipped when they are all 0); with the
-    two-mass shaft (sh_k … sh_inv_J_L = ShaftCfg.kernel_args(J), sh_k = 0: rigid) `coast_twin`'s equations instead.
-    Returns (coasted, ω_m, θ_e wrapped to [−π, π], ω_L, Δθ); coasted is False when |ω_m| is not below the onset at
-    the start or the end (rigid: ω_m is monotone over a sample, so no line-to-line back-EMF reached u_dc in between
-    when both are below it; `coast_twin` checks every sub-step)."""
+    τ_load, θ_e' = n_p ω_m over dt (tl = τ_load / J; τ_f/J = `friction_accel` of fr_c … fr_b, skipped when they are all 0).
+    Returns (coasted, ω_m, θ_e wrapped to [−π, π]); coasted is False
+    when |ω_m| is not below the onset at the start or the end (ω_m is monotone over a sample, so no line-to-line
+    back-EMF reached u_dc in between when both are below it). With the two-mass shaft: `coast_twin`."""
     if not abs(w) < omega_onset:
-        return False, w, th, w_l, tw
-    if sh_k != 0.0:
-        return coast_twin(w, th, w_l, tw, tau_load, dt, n, B_J, n_p, omega_onset, fr_c, fr_s, fr_v, fr_b, sh_k, sh_c,
-                          sh_r, sh_b, sh_beta, sh_inv_eps, sh_inv_J_L)
-    tl = tau_load * inv_J
+        return False, w, th
     h = dt / n
     h2 = 0.5 * h
     h6 = h / 6.0
@@ -434,8 +432,8 @@ def coast_sample(w: float, th: float, w_l: float, tw: float, tau_load: float, dt
             th += p_h6 * (w + 2.0 * (w2 + w3) + w4)
             w += h6 * (k1 + 2.0 * (k2 + k3) - B_J * w4 - tl)
     if not abs(w) < omega_onset:
-        return False, w, th, w_l, tw
-    return True, w, remainder(th, 2.0 * math.pi), w_l, tw
+        return False, w, th
+    return True, w, remainder(th, 2.0 * math.pi)
 
 
 @kernel
@@ -457,7 +455,10 @@ def coast_twin(w: float, th: float, w_l: float, tw: float, tau_load: float, dt: 
                sh_inv_J_L: float) -> tuple[bool, float, float, float, float]:
     """`coast_sample` with the two-mass shaft (plant_emulator.shaft): J ω_m' = −B ω_m − τ_f − τ_s,
     J_L ω_L' = τ_s − B_L ω_L − τ_load, Δθ' = ω_m − ω_L, θ_e' = n_p ω_m; ω_m swings with the shaft, so |ω_m| is
-    checked against the onset after every sub-step."""
+    checked against the onset at the start and after every sub-step. Returns (coasted, ω_m, θ_e wrapped to [−π, π],
+    ω_L, Δθ)."""
+    if not abs(w) < omega_onset:
+        return False, w, th, w_l, tw
     tl_l = tau_load * sh_inv_J_L
     h = dt / n
     h2 = 0.5 * h

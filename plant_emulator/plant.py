@@ -60,7 +60,7 @@ def warm_up_kernels() -> None:
         return
     from plant_emulator.loads import (AnglePeriodicLoad, ConstantLoad, FanLoad, PeriodicLoad, RampLoad,
                                       SpeedProportionalLoad, StepLoad, load_torque)
-    from plant_emulator.off_state import SafeState, coast_sample
+    from plant_emulator.off_state import SafeState, coast_sample, coast_twin
     from plant_emulator.params import default_pmsm
     from plant_emulator.sensors import SensorCfg, sample_sensors
     from plant_emulator.shaft import ShaftCfg
@@ -72,8 +72,8 @@ def warm_up_kernels() -> None:
     model.step_off(SafeState("asc"), 0.0, 1e-3)
     model._step_nonideal(10.0, -5.0, 0.5, 1e-3)
     twin = PmsmModel(pars, shaft=ShaftCfg(load_inertia_kg_m2=0.03, stiffness_nm_per_rad=2e3, backlash_rad=0.01))
+    twin.step_off(SafeState(), 0.0, 1e-3)  # at rest: coasting (coast_twin)
     twin.step(10.0, -5.0, 0.5, 1e-3)
-    twin.step_off(SafeState(), 0.0, 1e-3)
     model.trip()
     for cfg in (SensorCfg(), SensorCfg(current_lsb=0.01, encoder_counts=2048, speed_source="encoder")):
         sensors = SensorModel(cfg)
@@ -88,7 +88,7 @@ def warm_up_kernels() -> None:
     for limit in ("circle", "hexagon"):
         Inverter(pars.u_dc, limit).apply(1.0e4, 2.0e4)
     seal(rk4_sample, rk4_sample_ideal, trip_code, limit_voltage, coast_sample, sample_sensors, load_torque, next_pole_index,
-         mechanical_angle)
+         mechanical_angle, coast_twin)
     _warm = True
 
 

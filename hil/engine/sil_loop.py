@@ -7,7 +7,8 @@ plant_emulator.sensors.sample_sensors, controllers.reference.
 setpoint_value, controllers.prefilter.prefilter_step, controllers.foc_backstepping.backstepping_tick or
 controllers.foc_cascade_pi.cascade_pi_tick, plant_emulator.model.rk4_sample, trip_code, next_pole_index and
 mechanical_angle (the mechanical angle of an angle-periodic load or an eccentric encoder),
-plant_emulator.inverter.limit_voltage, plant_emulator.loads.load_torque, plant_emulator.off_state.coast_sample,
+plant_emulator.inverter.limit_voltage, plant_emulator.loads.load_torque, plant_emulator.off_state.coast_sample
+(coast_twin with the two-mass shaft),
 plant_emulator.faults.frame_lost) in the same order, so a run gives the same floats either way.
 
 It stops at the first tick it cannot run: the inverter released with current flowing under pulse inhibit
@@ -39,7 +40,7 @@ from plant_emulator.mt19937 import next_gauss
 from plant_emulator.inverter import limit_voltage
 from plant_emulator.loads import load_torque
 from plant_emulator.model import TRIP_REASONS, mechanical_angle, next_pole_index, rk4_sample, trip_code
-from plant_emulator.off_state import SAFE_STATES, coast_sample, rectifier_onset_speed
+from plant_emulator.off_state import SAFE_STATES, coast_sample, coast_twin, rectifier_onset_speed
 from plant_emulator.plant import TRUTH_SIGNALS, Plant
 from plant_emulator.sensors import sample_sensors
 
@@ -100,9 +101,13 @@ def run_ticks(k0: int, k1: int, ts: float, law: int, bs_c: tuple, pi_c: tuple, d
         if not modulating and not short:
             if not (i_d == 0.0 and i_q == 0.0):
                 return k
-            coasted, coast_w, coast_th, coast_l, coast_t = coast_sample(
-                w, th, w_l, tw, tau_load, ts, n, rk_c[10], rk_c[11], rk_c[0], onset, rk_c[13], rk_c[14], rk_c[15],
-                rk_c[16], rk_c[17], rk_c[18], rk_c[19], rk_c[20], rk_c[21], rk_c[22], rk_c[23])
+            if twin:
+                coasted, coast_w, coast_th, coast_l, coast_t = coast_twin(
+                    w, th, w_l, tw, tau_load, ts, n, rk_c[10], rk_c[0], onset, rk_c[13], rk_c[14], rk_c[15], rk_c[16],
+                    rk_c[17], rk_c[18], rk_c[19], rk_c[20], rk_c[21], rk_c[22], rk_c[23])
+            else:
+                coasted, coast_w, coast_th = coast_sample(w, th, tau_load * rk_c[11], ts, n, rk_c[10], rk_c[0], onset,
+                                                          rk_c[13], rk_c[14], rk_c[15], rk_c[16])
             if not coasted:
                 return k
         t_model = plant[_T0] + plant[_STEPS] * ts
