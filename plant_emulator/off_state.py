@@ -164,19 +164,20 @@ class DiodeBridge:
             coasted, w, th, w_l, tw = coast_twin(model.omega_m, model.theta_e, model.omega_L, model.twist, tau_load,
                                                  dt, n, self._B_J, self._n_p, self._omega_onset, *self._friction,
                                                  *self._shaft)
+            if not coasted:
+                return False
+            model.omega_L, model.twist = w_l, tw
         else:
             coasted, w, th = coast_sample(model.omega_m, model.theta_e, tau_load * self._inv_J, dt, n, self._B_J,
                                           self._n_p, self._omega_onset, *self._friction)
-            w_l, tw = model.omega_L, model.twist
-        if not coasted:
-            return False
+            if not coasted:
+                return False
         s = self._s
         if s[0] or s[1] or s[2]:
             s[0] = s[1] = s[2] = 0
             self._set_mode()
         model.omega_m = w
         model.theta_e = th
-        model.omega_L, model.twist = w_l, tw
         model._advance_clock(dt)
         return True
 
