@@ -179,6 +179,34 @@ def test_the_load_acts_on_the_load_side_and_the_sensors_see_the_motor():
     assert row["omega_L_true"] == m.omega_L and row["omega_m_true"] == m.omega_m
 
 
+@pytest.mark.parametrize("omega_0", [80.0, 185.0])
+def test_a_disable_under_current_runs_the_diode_bridge_with_the_shaft(omega_0):
+    """Pulse inhibit with the rated current flowing (the diode bridge's event-located RK4, with ω_L and the twist
+    carried): the currents die to exactly 0 and stay there, the shaft keeps swinging, and with B = c = 0 and no load
+    the energy (magnetic + both kinetic + spring) only falls, by what the diodes return to u_dc and the copper takes;
+    J ω_m + J_L ω_L changes only while τ_e acts, then stays."""
+    model = PmsmModel(PARS, shaft=ShaftCfg(load_inertia_kg_m2=J_L, stiffness_nm_per_rad=K))
+    model.reset(i_d=-1.0, i_q=5.71, omega_m=omega_0)
+    model.omega_L = omega_0 - 2.0
+
+    def energy():
+        return (0.75 * (PARS.L_d * model.i_d ** 2 + PARS.L_q * model.i_q ** 2) + 0.5 * J * model.omega_m ** 2
+                + 0.5 * J_L * model.omega_L ** 2 + 0.5 * K * model.twist ** 2)
+
+    energies, slips, momenta = [energy()], [], []
+    for _ in range(40):
+        model.step_off(SafeState(), 0.0, 125e-6)
+        energies.append(energy())
+        slips.append(model.omega_m - model.omega_L)
+        momenta.append(J * model.omega_m + J_L * model.omega_L)
+    assert model.i_d == model.i_q == 0.0
+    assert np.all(np.diff(energies) <= 1e-9 * energies[0])
+    assert energies[-1] < energies[0] - 1e-3
+    assert max(slips) > 0.5 and min(slips) < -0.5  # the shaft swings through the disable
+    dead = [k for k in range(40) if k > 20]  # the currents died within 2.5 ms
+    np.testing.assert_allclose(np.array(momenta)[dead], momenta[dead[0]], rtol=1e-12)
+
+
 def test_the_compiled_loop_and_the_python_path_give_the_same_run_with_the_shaft():
     """Backlash, damping, load-side friction and an angle-periodic load on the load side's angle."""
     scenario = {"run": {"duration": 0.6, "ts": 1e-3}, "reference": {"profile": "step", "t_step": 0.0, "final": 50.0},
