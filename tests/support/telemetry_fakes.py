@@ -64,4 +64,5 @@ def bus_row(k: int) -> tuple[float, ...]:
 
 def plant_row(k: int) -> tuple[float, ...]:
     t = k * TS
-    return (100.0 * (1.0 - math.exp(-t / 0.05)), 0.0, 5.0 * math.exp(-t), 14.0 if t >= 1.0 else 0.0, 1.5 * t)
+    omega = 100.0 * (1.0 - math.exp(-t / 0.05))
+    return omega, 0.0, 5.0 * math.exp(-t), 14.0 if t >= 1.0 else 0.0, 1.5 * t, omega  # ω_L = ω_m: a rigid shaft

@@ -37,7 +37,7 @@ def test_a_record_is_committed_by_its_sequence_number_and_the_ring_wraps():
         for i in range(6):
             if i >= 4:
                 reader.set_consumed(i - 3)
-            PLANT_ROW.pack_into(ring.buf, ring.offset(i), i * 1e-3, 1.0, 2.0, 3.0, 4.0, 5.0, i + 1)
+            PLANT_ROW.pack_into(ring.buf, ring.offset(i), i * 1e-3, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, i + 1)
         assert reader.written(2) == 6 and not reader.committed(6)
         assert PLANT_ROW.unpack_from(reader.buf, reader.offset(5))[0] == pytest.approx(5e-3)
         reader.set_counter("shipped", 6)
@@ -66,7 +66,7 @@ def _record(process: RecorderProcess, n: int, *, kill_at: int | None = None, per
         a = time.perf_counter()
         rec.record_controller(k * 1e-3, (float(k),) * WIDTH, (0.0, 1e-5, 0.0), (k, k, 0, 0, 0.1))
         took.append((time.perf_counter() - a) * 1e6)
-        rec.record_plant(k * 1e-3, (float(k), 1.0, 2.0, 3.0, 4.0))
+        rec.record_plant(k * 1e-3, (float(k), 1.0, 2.0, 3.0, 4.0, float(k)))
         if process.frame_log is not None:
             process.frame_log.add(can.Message(arbitration_id=0x23, data=bytes([k % 256]) * 8, is_extended_id=False,
                                               timestamp=1e9 + k * 1e-3, channel="vcan0"))

@@ -119,7 +119,7 @@ def test_backlog_overflow_is_counted_not_grown(tmp_path):
 def test_a_malformed_row_is_counted_and_shipping_goes_on(tmp_path):
     sink = open_sink(SinkSpec("save", path=tmp_path / "m.rrd"))
     rec = TelemetryRecorder(sink.stream, batch_period_s=3600.0)
-    rec.record_plant(0.0, (1.0, 2.0))  # PLANT rows have 5 values
+    rec.record_plant(0.0, (1.0, 2.0))  # PLANT rows have 6 values
     rec.ship_pending()
     _record(rec, 4)
     rec.close()
