@@ -9,6 +9,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -270,6 +271,20 @@ def test_bad_shaft_keys_name_the_key_and_the_fix(key, value, words):
         parse_scenario({"run": {"duration": 0.1}, "reference": {"profile": "step", "t_step": 0.0, "final": 5.0},
                         "plant": {"shaft": shaft}}, "<bad>")
     assert f"plant.shaft.{key}" in str(err.value) and words in str(err.value), str(err.value)
+
+
+@pytest.mark.parametrize("name", sorted(p.name for p in (Path(__file__).resolve().parents[2] / "scenarios").glob("*.toml")))
+def test_every_shipped_scenario_runs_the_rigid_model(name):
+    """No shipped scenario has a shaft: its model steps through the ideal kernel, the compiled loop gets the shaft's
+    arguments all 0, and its ω_L truth is ω_m in every row. (Bit-identical to the model before the shaft: every shipped
+    scenario × both controllers hashed the same traces and metrics, docs/plant.md "Two-mass shaft".)"""
+    scenario = load_scenario(Path(__file__).resolve().parents[2] / "scenarios" / name, {"run.duration": 0.2})
+    plant = Plant(scenario.plant, seed=1)
+    assert not plant.config.shaft.on and plant.model.rk4_coefficients()[-7:] == (0.0,) * 7
+    assert plant.model.step.__func__ is PmsmModel.step  # rk4_sample_ideal: no shaft argument converted per call
+    assert plant.truth()[-1] == plant.model.omega_m
+    result = run_sil(scenario, "cascade-pi")
+    np.testing.assert_array_equal(np.asarray(result.traces["omega_L_true"]), np.asarray(result.traces["omega_m_true"]))
 
 
 def test_the_shaft_is_off_by_default_and_needs_its_inertia_and_stiffness():
