@@ -148,9 +148,10 @@ def test_a_very_stiff_shaft_is_the_rigid_drive_with_both_inertias():
     stiff = {"load_inertia_kg_m2": J, "stiffness_nm_per_rad": (0.4 / 125e-6) ** 2 * 0.5 * J,  # ω_r = 3200 rad/s
              "damping_nm_s_per_rad": 14.0}  # ζ ≈ 0.3
     base = {"run.controller": "cascade-pi", "machine.deviation": {"J": 1.0}}
-    twin = run_sil(load_scenario("scenarios/speed-step.toml", {**base, "plant.shaft": stiff}), "cascade-pi")
+    twin = run_sil(load_scenario("scenarios/speed-step.toml", {**base, "plant.shaft": stiff}), "cascade-pi",
+                   compiled=True)
     rigid = run_sil(load_scenario("scenarios/speed-step.toml", {**base, "machine.deviation": {"J": 2.0}}),
-                    "cascade-pi")
+                    "cascade-pi", compiled=True)
     assert twin.sil_path == rigid.sil_path == "compiled"
     w_twin, w_rigid = (np.asarray(r.traces["omega_m_true"]) for r in (twin, rigid))
     dip = w_rigid[1000] - w_rigid[1000:].min()
