@@ -134,6 +134,8 @@ class Fault(enum.IntFlag):
     PEER = 1 << 6  # the other node reports a fault or its heartbeat stopped
     BUS = 1 << 7  # bus-off / error-passive
     E2E = 1 << 8  # too many rejected frames in the error window, or a counter re-synchronised while running
+    OVERVOLTAGE = 1 << 9  # the DC link above its over-voltage trip ([plant.dc_link])
+    UNDERVOLTAGE = 1 << 10  # the DC link below its under-voltage trip ([plant.dc_link])
 
 
 def frame_id(node_id: int, msg: Msg, fd: bool = False) -> int:

@@ -10,6 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Mapping
 
+from plant_emulator.dc_link import DcLinkCfg
 from plant_emulator.loads import LoadProfile
 from plant_emulator.nonideal import FrictionCfg, InverterErrorCfg
 from plant_emulator.off_state import SafeState
@@ -62,6 +63,9 @@ class PlantConfig:
     inverter_errors: InverterErrorCfg = InverterErrorCfg()
     #: [plant.friction]: Coulomb + Stribeck friction on the shaft (plant_emulator.nonideal); off by default
     friction: FrictionCfg = FrictionCfg()
+    #: [plant.dc_link]: the DC link as a source, capacitor and braking chopper (plant_emulator.dc_link); None: the
+    #: machine data's constant u_dc (or its [plant.drift])
+    dc_link: DcLinkCfg | None = None
 
     def pars_at(self, t: float) -> PmsmPars:
         """The true machine at time t [s] with the configured drift applied."""
@@ -72,6 +76,13 @@ class PlantConfig:
     def peak_factor(self, field: str) -> float:
         """The largest factor [plant.drift] gives `field` over the run (1 without a drift of it)."""
         return max([1.0] + [d.factor for d in self.drift if d.field == field])
+
+    @property
+    def peak_u_dc(self) -> float:
+        """The highest DC-link voltage the run can reach [V]: the drift's peak, or the DC link's over-voltage trip."""
+        if self.dc_link is not None:
+            return self.dc_link.overvoltage_v
+        return self.true_pars.u_dc * self.peak_factor("u_dc")
 
     def drift_applier(self) -> DriftApplier | None:
         """What a loop calls each period to apply [plant.drift] to its model; None without drift."""

@@ -93,7 +93,8 @@ def jump_bound_v(step_v: float, u_dc_v: float, omega_e_max: float, ts_s: float, 
 
 
 #: the fault bit of each trip reason of plant_emulator.plant.Plant
-TRIP_FAULT = {"over_current": Fault.OVERCURRENT, "over_speed": Fault.OVERSPEED, "non_finite": Fault.NONFINITE}
+TRIP_FAULT = {"over_current": Fault.OVERCURRENT, "over_speed": Fault.OVERSPEED, "non_finite": Fault.NONFINITE,
+              "over_voltage": Fault.OVERVOLTAGE, "under_voltage": Fault.UNDERVOLTAGE}
 
 _ZERO_VOLTAGE_STATES = (NodeState.INIT, NodeState.DISABLED, NodeState.FAULT, NodeState.STOPPED)
 _WAITING_STATES = (NodeState.INIT, NodeState.DISABLED)
@@ -197,9 +198,9 @@ class PlantNode:
         self._skipped = 0
         self._receiver = self.endpoint.receiver
         self._keep_challenge = self.codec.keep_challenge
-        #: largest |u_αβ| the inverter can apply (linear range u_dc/√3 at the highest u_dc [plant.drift] reaches),
-        #: plus the wire's rounding
-        u_dc_peak = self.pars.u_dc * plant.peak_factor("u_dc")
+        #: largest |u_αβ| the inverter can apply (linear range u_dc/√3 at the highest u_dc [plant.drift] or the
+        #: DC link's over-voltage trip allows), plus the wire's rounding
+        u_dc_peak = plant.peak_u_dc
         self._u_reach = u_dc_peak / math.sqrt(3.0) + U_REACH_MARGIN_V
         #: the jump gate: Δu_max(m) for m = 1.. control periods since the last command taken (jump_bound_v);
         #: empty without [plant] max_voltage_step

@@ -11,7 +11,10 @@ one object, so a scenario's machine follows the same rules offline, in lockstep 
 
 τ_load(t, ω_m(t)) is evaluated whenever the machine arrives at a time t (at the start and after each
 step), so it is the torque of the step that begins there. Each advance applies [plant.drift] for time
-t (the machine data and the inverter's DC link: a drifting u_dc moves the modulation limit), calls the step hooks, integrates (PmsmModel.step) and checks the protections (PmsmModel.trip). The
+t (the machine data and the inverter's DC link: a drifting u_dc moves the modulation limit), calls the step hooks, integrates (PmsmModel.step) and checks the protections (PmsmModel.trip). With [plant.dc_link]
+(plant_emulator.dc_link) the capacitor's u_dc is integrated after the machine over the same sample, loaded by
+the inverter's power at the sample's ends, and the inverter (its limit, the dead time's ΔU) takes the new u_dc
+for the next sample; the link's over- and under-voltage trips latch like the machine's. The
 model's clock counts steps, t = t_0 + n·dt, so an event at a multiple of the period (a load step at
 4.0 s) falls on the tick the controller's t = k·T puts it on.
 
@@ -19,7 +22,7 @@ model's clock counts steps, t = t_0 + n·dt, so an event at a multiple of the pe
 - the inverter modulates only between a `hold` and the next `release()` (or trip): released, it is in the
   scenario's safe state ([plant] safe_state, default pulse inhibit: gates off, the motor coasts and current
   flows only through the diodes above the rectifier onset; or an active short circuit), PmsmModel.step_off;
-- a trip ("over_current", "over_speed", "non_finite") latches in `tripped` (the first reason): the
+- a trip ("over_current", "over_speed", "non_finite"; with a DC link "over_voltage", "under_voltage") latches in `tripped` (the first reason): the
   inverter is released at once and `hold` is ignored until `clear_trip()`;
 - a non-finite state is also reset to rest (i_dq = 0, ω_m = 0, θ_e = 0, the clock kept), so neither the
   sensors nor the integrator ever see NaN again.
@@ -30,11 +33,13 @@ model's clock counts steps, t = t_0 + n·dt, so an event at a multiple of the pe
 from __future__ import annotations
 
 import functools
+from math import cos, sin
 from collections.abc import Callable, Sequence
 from typing import Any
 
 from controllers.compiled import JIT_DISABLED, seal
 from plant_emulator.config import PlantConfig
+from plant_emulator.dc_link import DcLink, dc_link_sample
 from plant_emulator.faults import FrameLoss
 from plant_emulator.inverter import Inverter, limit_voltage
 from plant_emulator.model import PmsmModel, mechanical_angle, next_pole_index, rk4_sample, rk4_sample_ideal, trip_code
@@ -83,8 +88,11 @@ def warm_up_kernels() -> None:
                                                                           3.0))
     for limit in ("circle", "hexagon"):
         Inverter(pars.u_dc, limit).apply(1.0e4, 2.0e4)
+    from plant_emulator.dc_link import DcLinkCfg
+    DcLink(DcLinkCfg(pars.u_dc, chopper_resistance_ohm=10.0, chopper_on_v=700.0, chopper_off_v=680.0)).advance(
+        1.0, 2.0, 1e-3)
     seal(rk4_sample, rk4_sample_ideal, trip_code, limit_voltage, coast_sample, sample_sensors, load_torque, next_pole_index,
-         mechanical_angle)
+         mechanical_angle, dc_link_sample)
     _warm = True
 
 
@@ -117,6 +125,10 @@ class Plant:
         self.hooks = tuple(hooks)
         self._subject = self if subject is None else subject
         self._drift = config.drift_applier()
+        #: the DC link's state ([plant.dc_link]); None: the link is the machine data's u_dc (or its drift)
+        self.dc_link = DcLink(config.dc_link) if config.dc_link is not None else None
+        if self.dc_link is not None:
+            self._set_u_dc(self.dc_link.u_dc)
         self.u_alpha = 0.0
         self.u_beta = 0.0
         #: True while the inverter modulates the held voltage; False: gates in the safe state (no voltage command)
@@ -150,11 +162,49 @@ class Plant:
         self.modulating = False
         self.u_alpha = self.u_beta = 0.0
 
+    def _set_u_dc(self, u_dc: float) -> None:
+        """The DC link's voltage [V] from now on: the inverter's limit and the dead time's ΔU follow it."""
+        self.inverter.set_u_dc(u_dc)
+        self.model._du = self.config.inverter_errors.error_voltage_v(u_dc)
+
+    def _dc_power(self) -> float:
+        """The inverter's DC-side power 1.5 (u_α i_α + u_β i_β) [W] now, with the held voltage (0 when released)."""
+        if not self.modulating:
+            return 0.0
+        m = self.model
+        c, s = cos(m.theta_e), sin(m.theta_e)
+        return 1.5 * (self.u_alpha * (m.i_d * c - m.i_q * s) + self.u_beta * (m.i_d * s + m.i_q * c))
+
     def advance(self, dt: float) -> str:
         """Integrate over [t, t + dt] (rules in the module docstring); the trip reason of this step or ""."""
         model = self.model
         if self._drift is not None and self._drift.apply(model, model.t):
             self.inverter.set_u_dc(model.pars.u_dc)
+        if self.dc_link is not None:
+            return self._advance_with_dc_link(dt)
+        return self._advance_machine(dt)
+
+    def _advance_with_dc_link(self, dt: float) -> str:
+        """`_advance_machine`, then the DC link over the same sample (module docstring)."""
+        p_start = self._dc_power()
+        modulating = self.modulating
+        reason = self._advance_machine(dt)
+        link = self.dc_link
+        if modulating and not reason:
+            p_end = self._dc_power()
+        else:  # a trip released the inverter within the sample: its power at the end is the one just before
+            p_end = p_start if modulating else 0.0
+        link_reason = link.advance(p_start, p_end, dt)
+        self._set_u_dc(link.u_dc)
+        if link_reason and not reason:
+            reason = link_reason
+            self.tripped = self.tripped or reason
+            self.release()
+        return reason
+
+    def _advance_machine(self, dt: float) -> str:
+        """The machine over [t, t + dt] with the held voltage, its protections and the next load torque."""
+        model = self.model
         tau_load = self.tau_load
         if self.hooks:
             t = model.t

@@ -1,5 +1,5 @@
 """The plant's part of a scenario: [machine], [machine.deviation], [plant], [plant.sensors], [plant.inverter],
-[plant.friction], [plant.drift], [load].
+[plant.friction], [plant.dc_link], [plant.drift], [load].
 
 ``plant_config_from_dict(scenario)`` reads only those sections of the scenario dict (as parsed from
 TOML) into a ``plant_emulator.config.PlantConfig`` and is strict: an unknown key, a wrong type, a
@@ -17,6 +17,7 @@ from typing import Any, Mapping
 from hil.config.table import REQUIRED, Table
 from hil.errors import ConfigError
 from plant_emulator.config import ParameterDrift, PlantConfig
+from plant_emulator.dc_link import DcLinkCfg
 from plant_emulator.inverter import LIMITS
 from plant_emulator.loads import (MAX_ANGLE_HARMONICS, AnglePeriodicLoad, ConstantLoad, FanLoad, LoadProfile,
                                   PeriodicLoad, RampLoad, SpeedProportionalLoad, StepLoad)
@@ -74,6 +75,13 @@ def plant_config_from_dict(scenario: Mapping[str, Any]) -> PlantConfig:
     drift_t = plant.sub("drift")
     drift = _drift(drift_t, true_pars)
     drift_t.finish()
+    if plant.has("dc_link"):
+        dc_link_t = plant.sub("dc_link")
+        settings["dc_link"] = _dc_link(dc_link_t, true_pars)
+        dc_link_t.finish()
+        if any(d.field == "u_dc" for d in drift):
+            raise ConfigError("plant.drift.u_dc", "the DC link is [plant.dc_link]'s state: it cannot drift as well",
+                              "remove one: a weaker source is plant.dc_link.source_resistance_ohm")
     plant.finish()
 
     load_t = Table(scenario.get("load", {}), "load")
@@ -194,6 +202,35 @@ def _friction(t: Table, pars: PmsmPars, h_s: float) -> FrictionCfg:
         raise ConfigError(t.key("zero_band_rad_s"), f"{cfg.zero_band_rad_s:g} rad/s is too narrow for RK4 sub-steps "
                           f"of {h_s:g} s on J = {pars.J:g} kg·m²", f"at least {band:.3g} rad/s, or more sub-steps")
     return cfg
+
+
+#: the highest DC-link voltage a scenario may let the link reach [V]: PLANT_STATUS.u_dc's range is 0..1310.7 V
+MAX_DC_LINK_V = 1300.0
+
+
+def _dc_link(t: Table, pars: PmsmPars) -> DcLinkCfg:
+    """[plant.dc_link]: source voltage [V] (the machine's u_dc) behind R_src [Ω], capacitance [F], initial voltage
+    (the source's), braking chopper R_brake [Ω] (none) on at u_on (1.3 × the source) and off at u_off
+    (u_on − 0.05 × the source) [V], trips
+    above overvoltage_v (1.5 ×) and below undervoltage_v (0.5 ×) [V]."""
+    u_src = t.number("source_v", pars.u_dc, positive=True, max_value=MAX_DC_LINK_V)
+    over = t.number("overvoltage_v", min(1.5 * u_src, MAX_DC_LINK_V), min_value=u_src, max_value=MAX_DC_LINK_V)
+    under = t.number("undervoltage_v", 0.5 * u_src, positive=True, max_value=u_src)
+    chopper = t.number("chopper_resistance_ohm", 0.0, min_value=0.0)
+    if not chopper and any(t.has(k) for k in ("chopper_on_v", "chopper_off_v")):
+        raise ConfigError(t.key("chopper_resistance_ohm"), "missing: chopper thresholds without a chopper",
+                          "give the brake resistor's chopper_resistance_ohm > 0, or remove the thresholds")
+    on = t.number("chopper_on_v", min(1.3 * u_src, over), min_value=u_src, max_value=over)
+    off = t.number("chopper_off_v", on - 0.05 * u_src, min_value=u_src, max_value=on)
+    if off >= on:
+        raise ConfigError(t.key("chopper_off_v"), f"{off:g} V must be below chopper_on_v = {on:g} V",
+                          "the hysteresis band: the chopper turns on at chopper_on_v and off at chopper_off_v")
+    return DcLinkCfg(source_v=u_src,
+                     source_resistance_ohm=t.number("source_resistance_ohm", 0.5, positive=True),
+                     capacitance_f=t.number("capacitance_f", 1e-3, positive=True, max_value=10.0),
+                     initial_v=t.number("initial_v", u_src, min_value=under, max_value=over),
+                     chopper_resistance_ohm=chopper, chopper_on_v=on if chopper else 0.0,
+                     chopper_off_v=off if chopper else 0.0, overvoltage_v=over, undervoltage_v=under)
 
 
 def _drift(t: Table, true_pars: PmsmPars) -> tuple[ParameterDrift, ...]:

@@ -19,7 +19,7 @@ the next chunk to the kernel again (`load`). A plant trip the kernel meets and r
 non-finite state reset to rest, then coasting) is in `tripped`.
 
 `CompiledLoop.unsupported` says why a run cannot use the kernel at all: a plug-in controller, parameter
-drift, plant hooks, a load or set-point profile of its own (no `kernel_args`).
+drift, the DC link model, plant hooks, a load or set-point profile of its own (no `kernel_args`).
 `warm_up_loop` compiles `run_ticks` (or loads it from numba's cache) before a run's first tick.
 """
 
@@ -211,6 +211,8 @@ class CompiledLoop:
             return f"controller {task.controller_name!r} is not a built-in compiled law"
         if plant.config.drift:
             return "parameter drift ([plant.drift])"
+        if plant.config.dc_link is not None:
+            return "the DC link model ([plant.dc_link])"
         if plant.hooks:
             return "plant hooks"
         if not hasattr(plant.load, "kernel_args"):
