@@ -86,6 +86,34 @@ class KernelFace:
             self._buffer[N_SIGNALS:N_SIGNALS + self._n_constants] = constants
         self._period_s = dt
 
+    #: where `tick_constants` holds the voltage-dependent constants: (u_max, the field-weakening voltage u_fw,
+    #: the voltage-limit speed ω_m,lim); the subclass sets it
+    _VOLTAGE_CONSTANTS: tuple[int, int, int]
+
+    @property
+    def u_max(self) -> float:
+        """The voltage limit u_dc/√3 the law uses now [V] (the nominal u_dc's until `set_u_dc`)."""
+        return self._constants[self._VOLTAGE_CONSTANTS[0]]
+
+    def set_u_dc(self, u_dc: float) -> None:
+        """The measured DC-link voltage [V] from the next step on: the law's voltage limit u_max = u_dc/√3, its
+        field-weakening voltage field_weakening_voltage_ratio · u_max and its voltage-limit speed u_max/(n_p ψ_f)
+        follow it (the same expressions as at construction: the nominal u_dc gives the same floats). ValueError
+        unless u_dc is finite and > 0."""
+        if not (math.isfinite(u_dc) and u_dc > 0.0):
+            raise ValueError(f"measured u_dc = {u_dc!r} V: the DC-link voltage must be finite and > 0 V")
+        machine = self.machine
+        u_max = u_dc / math.sqrt(3.0)
+        constants = list(self._constants)
+        at_u, at_fw, at_w = self._VOLTAGE_CONSTANTS
+        constants[at_u] = u_max
+        constants[at_fw] = self.gains.field_weakening_voltage_ratio * u_max
+        constants[at_w] = u_max / (machine.n_p * machine.psi_f)
+        self._constants = tuple(constants)
+        if self._period_s == self._period_s:  # a period is set: the face's constants follow
+            self._set_period(self._period_s)
+        self.signals.u_max = u_max
+
     def _clear_state(self) -> None:
         """Every state entry 0.0 (the laws' state at t = 0: integrators, estimates, flags, histories)."""
         for i in range(len(self._state)):

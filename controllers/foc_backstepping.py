@@ -153,6 +153,8 @@ class BacksteppingFoc(KernelFace):
     #: the controller API this class implements (controllers/api.py, docs/plugins.md)
     API_VERSION = 1
     gains_cls = BacksteppingFocGains
+    #: backstepping_law's u_max, u_fw and omega_m_voltage_limit in its constants (KernelFace.set_u_dc)
+    _VOLTAGE_CONSTANTS = (2, 20, 12)
 
     @staticmethod
     def blocks(gains: BacksteppingFocGains) -> tuple[str, ...]:
@@ -202,7 +204,7 @@ class BacksteppingFoc(KernelFace):
         signals = self.signals
         signals.clear()
         signals.w_1 = self.gains.w1
-        signals.u_max = self.machine.u_max
+        signals.u_max = self.u_max
         signals.i_d_ref = 0.0
 
     @property

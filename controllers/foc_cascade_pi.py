@@ -101,6 +101,8 @@ class CascadePiFoc(KernelFace):
     #: the controller API this class implements (controllers/api.py, docs/plugins.md)
     API_VERSION = 1
     gains_cls = CascadePiGains
+    #: cascade_pi_law's u_max, u_fw and omega_m_voltage_limit in its constants (KernelFace.set_u_dc)
+    _VOLTAGE_CONSTANTS = (4, 16, 17)
 
     @staticmethod
     def blocks(gains: CascadePiGains) -> tuple[str, ...]:
@@ -141,7 +143,7 @@ class CascadePiFoc(KernelFace):
     def reset(self) -> None:
         self._clear_state()
         self.signals.clear()
-        self.signals.u_max = self.machine.u_max
+        self.signals.u_max = self.u_max
         self.signals.i_d_ref = 0.0
 
     @property

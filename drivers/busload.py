@@ -177,14 +177,17 @@ class BusLoad:
     data_bitrate: int | None = None
 
 
-def bench_traffic(control_period_s: float = 1e-3, codec: Codec | None = None) -> tuple[Flow, ...]:
+def bench_traffic(control_period_s: float = 1e-3, codec: Codec | None = None, dc_link: bool = False) -> tuple[Flow, ...]:
     """Every bench message at its rate for a control period `control_period_s` [s] (codec: its profile, classic
-    by default; Codec(fd=True) for the CAN FD one)."""
+    by default; Codec(fd=True) for the CAN FD one); DC_LINK only with `dc_link` (the plant sends it only where its
+    u_dc is not constant)."""
     if not control_period_s > 0:
         raise ValueError(f"control period must be positive, got {control_period_s!r} s")
     codec = codec or Codec()
     flows = []
     for msg in Msg:
+        if msg is Msg.DC_LINK and not dc_link:
+            continue
         kind = codec.send_kind(msg)
         period_s = (control_period_s if kind == "period" else codec.min_spacing_s(msg) if kind == "event"
                     else codec.cycle_time_s(msg))

@@ -6,7 +6,7 @@ CAN-Simple style), so up to 64 benches share one bus; the DBC lists node 1's IDs
 
 Final API (what nodes code against)::
 
-    Msg (IntEnum, value = cmd id)      SENSORS, VOLTAGE, PLANT_STATUS, CTRL_STATUS, HOST_COMMAND,
+    Msg (IntEnum, value = cmd id)      SENSORS, VOLTAGE, DC_LINK, PLANT_STATUS, CTRL_STATUS, HOST_COMMAND,
                                        HEARTBEAT_PLANT, HEARTBEAT_CTRL
     NodeState, Command, ControllerKind (IntEnum, = the DBC VAL_ tables), Fault (IntFlag, fault bits)
     frame_id(node_id, msg, fd=False) -> int
@@ -20,6 +20,8 @@ Final API (what nodes code against)::
                                                    the CRC covers `challenge`, the answered SENSORS frame's CRC
         .decode_voltage(data) -> (seq_echo, counter, u_alpha, u_beta)   checks the CRC with
                                                    .voltage_challenges[seq_echo] (the receiving plant fills it)
+        .encode_dc_link(u_dc) -> bytes, .decode_dc_link(data) -> (counter, u_dc)   DC_LINK (5 bytes, this
+                                                   codec's counter), sent only where the plant's u_dc is not constant
         .sensors_challenge(data) -> int, .keep_challenge(data) -> seq, .sensors_seq(data) -> seq   SENSORS frame fields
         .crc_bits[msg]                              16 (SENSORS, VOLTAGE, HOST_COMMAND) or 8 (status, heartbeats)
         .encode(msg, signals: dict) -> bytes        any message; the codec adds crc and counter
@@ -35,7 +37,8 @@ Final API (what nodes code against)::
         classifies every frame into .counters (never raises): unknown/unconsumed ID, DLC, CRC, decode,
         range, then the rolling counter of every stream ("repeated"/"stale"/"resync" rejected as "counter");
         .alarm (E2E error window exceeded or a counter re-synchronised), .reject(kind), .command_counter()
-        values is the decode_sensors/decode_voltage tuple for the hot frames, the decode() dict otherwise.
+        values is the decode_sensors/decode_voltage/decode_dc_link tuple for the per-period frames, the decode()
+        dict otherwise.
 
 Encoding raises FrameError("nan") for a non-finite value and FrameError("range") for one outside the
 signal's range or enumeration; nothing is ever clipped. theta_e is wrapped into [0, 2*pi) (an angle).
@@ -82,6 +85,7 @@ class Msg(enum.IntEnum):
 
     SENSORS = 0x03
     VOLTAGE = 0x02
+    DC_LINK = 0x06  # the measured DC-link voltage, per period where it is not constant (docs/protocol.md)
     PLANT_STATUS = 0x10
     CTRL_STATUS = 0x11
     HOST_COMMAND = 0x01
@@ -179,6 +183,7 @@ def load_database(dbc_path: str | None = None) -> cdb.Database:
 
 _SENSORS_FIELDS = ("seq", "i_a", "i_b", "theta_e", "omega_m")
 _VOLTAGE_FIELDS = ("seq_echo", "counter", "u_alpha", "u_beta")
+_DC_LINK_FIELDS = ("counter", "u_dc")
 _SEND_KINDS = ("period", "cyclic", "event")
 
 
@@ -223,6 +228,9 @@ class Codec:
                                                        challenge_width=challenge_bits)
         self.decode_voltage = fastcodec.build_decoder(voltage, _VOLTAGE_FIELDS, self.ids[Msg.VOLTAGE],
                                                       challenges=(self.voltage_challenges, "seq_echo", challenge_bits))
+        dc_link = self._messages[Msg.DC_LINK]
+        self._encode_dc_link = fastcodec.build_encoder(dc_link, _DC_LINK_FIELDS, self.ids[Msg.DC_LINK])
+        self.decode_dc_link = fastcodec.build_decoder(dc_link, _DC_LINK_FIELDS, self.ids[Msg.DC_LINK])
 
     # -- hot frames ---------------------------------------------------------------------------------
 
@@ -235,6 +243,15 @@ class Codec:
         counter = counters[Msg.VOLTAGE]
         data = self._encode_voltage(seq_echo, counter, u_alpha, u_beta, challenge)
         counters[Msg.VOLTAGE] = (counter + 1) % COUNTER_MODULO
+        return data
+
+    def encode_dc_link(self, u_dc: float) -> bytes:
+        """DC_LINK with the measured DC-link voltage u_dc [V] and this codec's next DC_LINK counter; raises
+        FrameError ("range" outside 0..1310.7 V, "nan")."""
+        counters = self._tx_counters
+        counter = counters[Msg.DC_LINK]
+        data = self._encode_dc_link(counter, u_dc)
+        counters[Msg.DC_LINK] = (counter + 1) % COUNTER_MODULO
         return data
 
     def sensors_challenge(self, data: bytes | bytearray) -> int:
@@ -439,7 +456,7 @@ def _required_signals(message: cdb.Message) -> dict[int | None, frozenset[str]]:
 #: frames (the real-time watchdogs trip at 3 periods anyway); the 10-Hz heartbeats and 50-Hz status
 #: pages one or two; HOST_COMMAND must continue the receiving node's own count (the host reads it from
 #: the node's heartbeat, `command_counter`), with two commands of slack for a node that missed one.
-MAX_DELTA = {Msg.SENSORS: 4, Msg.VOLTAGE: 4, Msg.PLANT_STATUS: 2, Msg.CTRL_STATUS: 2,
+MAX_DELTA = {Msg.SENSORS: 4, Msg.VOLTAGE: 4, Msg.DC_LINK: 4, Msg.PLANT_STATUS: 2, Msg.CTRL_STATUS: 2,
              Msg.HEARTBEAT_PLANT: 2, Msg.HEARTBEAT_CTRL: 2, Msg.HOST_COMMAND: 3}
 #: E2E error window: a node whose last ERROR_WINDOW consumed frames hold ERROR_LIMIT rejections raises
 #: `Receiver.alarm` (each node latches Fault.E2E on it while RUNNING): an intruder gets that many tries
@@ -474,6 +491,8 @@ class Receiver:
                 decode, counter_of = codec.decode_sensors, _first
             elif msg is Msg.VOLTAGE:
                 decode, counter_of = codec.decode_voltage, _second
+            elif msg is Msg.DC_LINK:
+                decode, counter_of = codec.decode_dc_link, _first
             else:
                 decode, counter_of = functools.partial(codec.decode, msg), _counter_item
             self._routes[codec.ids[msg]] = (msg, decode, counter_of, self.trackers[msg])

@@ -78,6 +78,12 @@ class PlantConfig:
         return max([1.0] + [d.factor for d in self.drift if d.field == field])
 
     @property
+    def u_dc_varies(self) -> bool:
+        """The DC link is not constant ([plant.dc_link], or a [plant.drift] of u_dc): the plant then sends its
+        measured u_dc each control period (DC_LINK) and the controllers' voltage limit follows it."""
+        return self.dc_link is not None or any(d.field == "u_dc" for d in self.drift)
+
+    @property
     def peak_u_dc(self) -> float:
         """The highest DC-link voltage the run can reach [V]: the drift's peak, or the DC link's over-voltage trip."""
         if self.dc_link is not None:

@@ -177,6 +177,9 @@ class PlantNode:
         self.pars = plant.true_pars
         self._sensor_bounds = tuple(self.codec.signal_range(Msg.SENSORS, n) for n in ("i_a", "i_b", "omega_m"))
         self._tau_load_bounds = self.codec.signal_range(Msg.PLANT_STATUS, "tau_load")
+        #: DC_LINK's range [V] when the DC link is not constant ([plant.dc_link], a u_dc drift): the measured u_dc is
+        #: sent each period before SENSORS; None: never sent (a constant link, the default traffic)
+        self._dc_link_bounds = self.codec.signal_range(Msg.DC_LINK, "u_dc") if plant.u_dc_varies else None
         self._n_periods = cfg.n_periods  # read several times per tick; cfg is frozen
         self.state = self.state_at_stop = NodeState.INIT
         self.faults = Fault(0)
@@ -507,7 +510,8 @@ class PlantNode:
                 self.plant.release()
 
     def sample_and_send(self) -> None:
-        """Measure the machine at t_k and send SENSORS k (sensor full scale = the wire range)."""
+        """Measure the machine at t_k and send SENSORS k (sensor full scale = the wire range), after DC_LINK with the
+        measured u_dc where the DC link is not constant."""
         i_a, i_b, theta_e, omega_m = self.plant.measure()
         (lo_i, hi_i), (lo_b, hi_b), (lo_w, hi_w) = self._sensor_bounds
         self._last_measurement = (min(max(i_a, lo_i), hi_i), min(max(i_b, lo_b), hi_b), theta_e,
@@ -515,6 +519,9 @@ class PlantNode:
         self._k_sent = self.k
         self._sent_this_period = True
         self._answers_due[self.k % SEQ_MODULO] = 0
+        if self._dc_link_bounds is not None:
+            lo, hi = self._dc_link_bounds
+            self.endpoint.send(Msg.DC_LINK, self.codec.encode_dc_link(min(max(self.plant.inverter.u_dc, lo), hi)))
         self.resend_sensors()
 
     def resend_sensors(self) -> None:

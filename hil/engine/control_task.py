@@ -49,6 +49,14 @@ class ControlTask:
         self.omega_sp = 0.0
         self._restart = True
         self._delay_line = self._empty_delay_line()
+        #: the newest measured DC-link voltage not yet handed to the controller [V] (`set_u_dc`), None: none new
+        self._u_dc_new: float | None = None
+        self._set_controller_u_dc = getattr(self.controller, "set_u_dc", None)
+
+    def set_u_dc(self, u_dc: float) -> None:
+        """The measured DC-link voltage [V] (the plant's DC_LINK, offline its inverter's u_dc): the controller gets
+        it before its next step (its optional `set_u_dc`, controllers/api.py; both built-ins limit to u_dc/√3)."""
+        self._u_dc_new = u_dc
 
     def _empty_delay_line(self) -> deque | None:
         n_delay = round(self.scenario.faults.extra_delay_s / self.ts_s)
@@ -65,13 +73,18 @@ class ControlTask:
         self._delay_line = self._empty_delay_line()
 
     def step(self, t_s: float, i_a: float, i_b: float, theta_e: float, omega_m: float) -> tuple[float, float]:
-        """u_αβ for the measurement (i_a, i_b, θ_e, ω_m) sampled at t_s."""
+        """u_αβ for the measurement (i_a, i_b, θ_e, ω_m) sampled at t_s (and the measured u_dc given since the last
+        step, if any)."""
         if self._restart:
             self.prefilter.reset(omega_m)
             self._restart = False
         sp = self.override_setpoint
         self.omega_sp = self.setpoint.value(t_s) if sp is None else sp
         omega_ref, omega_ref_dot = self.prefilter.step(self.omega_sp, self.ts_s)
+        if self._u_dc_new is not None:
+            u_dc, self._u_dc_new = self._u_dc_new, None
+            if self._set_controller_u_dc is not None:
+                self._set_controller_u_dc(u_dc)
         u_ab = self.controller.step(i_a, i_b, theta_e, omega_m, omega_ref, omega_ref_dot, self.ts_s)
         if not isfinite(u_ab[0] + u_ab[1]):
             raise ControllerFault("u_alpha" if not isfinite(u_ab[0]) else "u_beta",

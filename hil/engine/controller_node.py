@@ -2,7 +2,8 @@
 
 Each period it takes the newest valid SENSORS frame, runs the scenario's ControlTask
 (Clarke → Park → backstepping or cascaded PI → inverse Park → voltage limit) and answers at once with
-a VOLTAGE frame echoing the SENSORS sequence number. The loops of hil.engine.loops drive it through
+a VOLTAGE frame echoing the SENSORS sequence number; a DC_LINK frame (the plant sends one before each SENSORS where
+its DC link is not constant) hands its measured u_dc to the ControlTask for the next step. The loops of hil.engine.loops drive it through
 `start` (the period's deadline), `read` (frames in) and `update` (answer, or count a stale tick; slow
 frames), the same object under either clock:
 
@@ -43,7 +44,7 @@ from hil.engine.control_task import CONTROL_FAULTS, ControlTask
 from hil.results.report import bus_run_report
 from hil.results.trace import METRIC_COLUMNS, TraceBuffer, scenario_metrics
 
-CONSUMES = (Msg.SENSORS, Msg.HOST_COMMAND, Msg.PLANT_STATUS, Msg.HEARTBEAT_PLANT)
+CONSUMES = (Msg.SENSORS, Msg.DC_LINK, Msg.HOST_COMMAND, Msg.PLANT_STATUS, Msg.HEARTBEAT_PLANT)
 #: periods between updates of the loop statistics and the bus-load estimate
 LOAD_WINDOW_TICKS = 64
 #: how long a VOLTAGE send may block before it counts as a send error [s]
@@ -173,6 +174,8 @@ class ControllerNode:
             self._sensors_raw = msg.data
             self.challenge = self.codec.sensors_challenge(msg.data)
             self._fresh = True
+        elif kind is Msg.DC_LINK:
+            self.task.set_u_dc(values[1])  # the measured u_dc: the controller's voltage limit from its next step
         elif kind is Msg.HOST_COMMAND:
             self.command(values)
         elif kind is Msg.PLANT_STATUS:

@@ -1,7 +1,7 @@
 """Offline software-in-the-loop: controller and plant in one process, no bus, as fast as the CPU allows.
 
 Timing per tick k (t_k = k·Ts), the same as on the bench:
-    measure y_k = plant.measure()          (SENSORS k)
+    measure y_k = plant.measure()          (SENSORS k; and u_dc, DC_LINK k, where the DC link is not constant)
     u_k = ControlTask.step(t_k, y_k)       (VOLTAGE k)
     plant.advance(Ts): x over [t_k, t_k+1] with u_{k−1} held (ZOH): one sample of computational delay,
     then u_k is held from t_k+1 on, unless frame loss lost period k (the plant keeps u_{k−1}).
@@ -73,6 +73,9 @@ def run_sil(scenario: Scenario, controller_name: str | None = None, recorder=Non
                                                         plant.frame_loss.lost, plant.truth)
     control, snapshot, record, record_truth = task.step, task.signals.snapshot, trace.record, trace.record_extra
     lossy = plant.frame_loss.p > 0.0
+    #: the measured u_dc each tick where the DC link is not constant (on the bus: the plant's DC_LINK frame)
+    set_u_dc = task.set_u_dc if plant.config.u_dc_varies else None
+    inverter = plant.inverter
     faults: list[str] = []
     running = True
     trip_reported = False
@@ -108,6 +111,8 @@ def run_sil(scenario: Scenario, controller_name: str | None = None, recorder=Non
         for k in range(k0, k1):
             t = k * ts
             i_a, i_b, theta_e, omega_m = measure()
+            if set_u_dc is not None:
+                set_u_dc(inverter.u_dc)
             if running:
                 try:
                     u_alpha, u_beta = control(t, i_a, i_b, theta_e, omega_m)

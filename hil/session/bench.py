@@ -271,7 +271,8 @@ def run_bench(scenario: Scenario, spec: str, embedded: bool, out_dir: Path, *, n
 
     codec = Codec(node_id, fd=scenario.run.fd)
     options = parse_bus_options(bus_options)
-    nominal_load = nominal_bus_load(spec, scenario.run.ts_s, options, scenario.run.fd)
+    nominal_load = nominal_bus_load(spec, scenario.run.ts_s, options, scenario.run.fd,
+                                    scenario.plant.u_dc_varies)
     off_loop = recorder_for(recorder, scenario.run.mode) == "process"
     interrupted: list[int] = []
     nodes: list = []  # the controller node, once made: a signal stops it
@@ -418,16 +419,17 @@ def _truth_metrics(scenario: Scenario, node, plant_trace: dict | None, tripped: 
     return scenario_truth_metrics(scenario, columns, tripped)
 
 
-def nominal_bus_load(spec: str, ts_s: float, options: dict | None = None, fd: bool = False) -> float:
+def nominal_bus_load(spec: str, ts_s: float, options: dict | None = None, fd: bool = False,
+                     dc_link: bool = False) -> float:
     """The bench traffic's worst-case load at the nominal bit rate of the `bitrate` bus option, else the spec's
-    (default 1 Mbit/s); `fd`: the CAN FD profile, its data phase at the `data_bitrate` option (default 5 Mbit/s).
-    Above 70 % it says so on stderr (frames would queue on a real bus)."""
+    (default 1 Mbit/s); `fd`: the CAN FD profile, its data phase at the `data_bitrate` option (default 5 Mbit/s);
+    `dc_link`: with the plant's DC_LINK frames. Above 70 % it says so on stderr (frames would queue on a real bus)."""
     from drivers.bus import BusSpec
     from drivers.busload import DEFAULT_BITRATE, bench_traffic, bus_load
     from drivers.protocol import Codec
 
     options = options or {}
-    load = bus_load(bench_traffic(ts_s, Codec(fd=fd)), options.get("bitrate") or BusSpec.parse(spec).bitrate
+    load = bus_load(bench_traffic(ts_s, Codec(fd=fd), dc_link), options.get("bitrate") or BusSpec.parse(spec).bitrate
                     or DEFAULT_BITRATE, options.get("data_bitrate") if fd else None)
     if load.warning:
         print(f"pmsm-bench up: warning: {load.warning}", file=sys.stderr)

@@ -290,7 +290,8 @@ def run_judge(scenario: Scenario, spec: str, embedded: bool, out_dir: Path, *, n
     listen = (Msg.SENSORS, Msg.VOLTAGE, Msg.CTRL_STATUS, Msg.HEARTBEAT_CTRL, Msg.PLANT_STATUS, Msg.HEARTBEAT_PLANT)
     bus = open_bus(spec, receive_ids=[codec.ids[m] for m in listen], options=parse_bus_options(bus_options),
                    log_path=can_log, fd=scenario.run.fd)
-    nominal_load = nominal_bus_load(spec, scenario.run.ts_s, parse_bus_options(bus_options), scenario.run.fd)
+    nominal_load = nominal_bus_load(spec, scenario.run.ts_s, parse_bus_options(bus_options), scenario.run.fd,
+                                    scenario.plant.u_dc_varies)
     judge = Judge(bus, codec, scenario, answer_timeout_s)
     stop = stop or threading.Event()
     interrupted: list[int] = []

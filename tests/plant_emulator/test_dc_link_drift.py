@@ -1,6 +1,7 @@
 """[plant.drift] u_dc reaches the inverter in every mode: a DC link sagging to 60 % lowers the modulation limit
 u_dc/√3 from 311.8 V to 187.1 V, so a 150-rad/s set-point (≈ 250 V of back-EMF and drop at no load) can no
-longer be held, offline, in lockstep and in real time; PLANT_STATUS reports the sagged u_dc.
+longer be held, offline, in lockstep and in real time; PLANT_STATUS reports the sagged u_dc, and the controller
+limits to the measured one (offline the plant's, on the bus its DC_LINK frame): its u_max signal ends at 187.1 V.
 
 Before the fix the Plant built its Inverter once from the t = 0 data: the drift reached only the diode bridge
 and runs with and without it were bit-identical (issue #23)."""
@@ -14,6 +15,7 @@ import can
 import pytest
 
 from drivers.protocol import Codec, Msg
+from hil.results.trace import read_trace
 from hil.config.plant import node_cfg_from_scenario
 from hil.config.scenario import load_scenario
 from plant_emulator.node import PlantNode
@@ -27,7 +29,14 @@ SAGGED_ERROR_MIN = 10.0
 HELD_ERROR_MAX = 1.0
 
 
-def final_error(capsys, tmp_path, mode: str, *drift: str) -> float:
+#: the nominal limit u_dc/√3 [V] and the sagged one; DC_LINK carries u_dc at 0.02 V
+U_MAX_NOMINAL = 540.0 / math.sqrt(3.0)
+U_MAX_SAGGED = 0.6 * U_MAX_NOMINAL
+U_MAX_WIRE_LSB = 0.02 / math.sqrt(3.0)
+
+
+def final_error(capsys, tmp_path, mode: str, *drift: str) -> tuple[float, float]:
+    """(final |speed error| [rad/s], the controller's last u_max [V]) of one run."""
     name = f"{mode}-{'sag' if drift else 'nominal'}"
     if mode == "offline":
         command = ["simulate", "scenarios/speed-step.toml"]
@@ -37,15 +46,18 @@ def final_error(capsys, tmp_path, mode: str, *drift: str) -> float:
     result = run_cli(capsys, *command, *SETTINGS, *drift, "--rerun", "off", "--json", "--out", str(tmp_path / name))
     report = json.loads(result.stdout.strip().splitlines()[-1])
     report = report["runs"][0] if "runs" in report else report
-    return report["final_abs_speed_error"]
+    u_max = read_trace(tmp_path / name / "trace.arrows", ("u_max",))["u_max"]
+    return report["final_abs_speed_error"], float(u_max[-1])
 
 
 @pytest.mark.parametrize("mode", ["offline", "lockstep", "realtime"])
-def test_a_sagging_dc_link_caps_the_speed_in_every_mode(capsys, tmp_path, mode):
-    held = final_error(capsys, tmp_path, mode)
-    sagged = final_error(capsys, tmp_path, mode, "--set", SAG)
+def test_a_sagging_dc_link_caps_the_speed_in_every_mode_and_the_controller_limits_to_it(capsys, tmp_path, mode):
+    held, u_max_held = final_error(capsys, tmp_path, mode)
+    sagged, u_max_sagged = final_error(capsys, tmp_path, mode, "--set", SAG)
     assert held < HELD_ERROR_MAX
     assert sagged > SAGGED_ERROR_MIN
+    assert u_max_held == U_MAX_NOMINAL  # a constant link: no DC_LINK, the nominal limit, bit for bit
+    assert u_max_sagged == pytest.approx(U_MAX_SAGGED, abs=U_MAX_WIRE_LSB if mode != "offline" else 1e-9)
 
 
 def test_the_inverter_limit_and_plant_status_follow_the_drifting_u_dc(tmp_path):
