@@ -22,6 +22,7 @@ import math
 import numpy as np
 
 from controllers.compiled import JIT_DISABLED
+from controllers.foc_common import voltage_constants
 from controllers.signals import ALL_SIGNAL_NAMES, RowSignals
 
 #: the signals row's length, where the buffer's constants start
@@ -33,9 +34,12 @@ class KernelFace:
     defines `tick_constants(dt)` (the tick kernel's constants for the period dt) and `_fault(u_α, u_β)` (raise
     the ControllerFault of a tick whose `finite` was False)."""
 
-    def _build_face(self, face_kernel, tick_kernel, n_constants: int, n_state: int, fixed: tuple = ()) -> None:
+    def _build_face(self, face_kernel, tick_kernel, n_constants: int, n_state: int, fixed: tuple = (),
+                    with_voltage=None) -> None:
         """face_kernel(buffer, i_a, …, T) compiled, tick_kernel(c, s, *fixed, i_a, …, T, row) interpreted;
-        n_constants: the length of `tick_constants(dt)`, n_state: of the state."""
+        n_constants: the length of `tick_constants(dt)`, n_state: of the state; with_voltage(c, u_max, u_fw,
+        ω_m,lim): the constants c with the voltage-dependent ones replaced (`set_u_dc`)."""
+        self._with_voltage = with_voltage
         self._n_constants = n_constants
         self._period_s = math.nan  # no period yet: the first step sets the constants
         if JIT_DISABLED:
@@ -87,7 +91,7 @@ class KernelFace:
         self._period_s = dt
 
     #: where `tick_constants` holds the voltage-dependent constants: (u_max, the field-weakening voltage u_fw,
-    #: the voltage-limit speed ω_m,lim); the subclass sets it
+    #: the voltage-limit speed ω_m,lim), the entries the subclass's `with_voltage` kernel replaces
     _VOLTAGE_CONSTANTS: tuple[int, int, int]
 
     @property
@@ -95,21 +99,20 @@ class KernelFace:
         """The voltage limit u_dc/√3 the law uses now [V] (the nominal u_dc's until `set_u_dc`)."""
         return self._constants[self._VOLTAGE_CONSTANTS[0]]
 
+    @property
+    def voltage_args(self) -> tuple[float, float, float]:
+        """(n_p, ψ_f, field_weakening_voltage_ratio): `voltage_constants`'s arguments after u_dc for this law."""
+        return (float(self.machine.n_p), float(self.machine.psi_f), float(self.gains.field_weakening_voltage_ratio))
+
     def set_u_dc(self, u_dc: float) -> None:
         """The measured DC-link voltage [V] from the next step on: the law's voltage limit u_max = u_dc/√3, its
         field-weakening voltage field_weakening_voltage_ratio · u_max and its voltage-limit speed u_max/(n_p ψ_f)
-        follow it (the same expressions as at construction: the nominal u_dc gives the same floats). ValueError
-        unless u_dc is finite and > 0."""
+        follow it (controllers.foc_common.voltage_constants: the nominal u_dc gives the constructor's floats).
+        ValueError unless u_dc is finite and > 0."""
         if not (math.isfinite(u_dc) and u_dc > 0.0):
             raise ValueError(f"measured u_dc = {u_dc!r} V: the DC-link voltage must be finite and > 0 V")
-        machine = self.machine
-        u_max = u_dc / math.sqrt(3.0)
-        constants = list(self._constants)
-        at_u, at_fw, at_w = self._VOLTAGE_CONSTANTS
-        constants[at_u] = u_max
-        constants[at_fw] = self.gains.field_weakening_voltage_ratio * u_max
-        constants[at_w] = u_max / (machine.n_p * machine.psi_f)
-        self._constants = tuple(constants)
+        u_max, u_fw, omega_m_voltage_limit = voltage_constants(u_dc, *self.voltage_args)
+        self._constants = tuple(self._with_voltage(self._constants, u_max, u_fw, omega_m_voltage_limit))
         if self._period_s == self._period_s:  # a period is set: the face's constants follow
             self._set_period(self._period_s)
         self.signals.u_max = u_max

@@ -153,7 +153,7 @@ class BacksteppingFoc(KernelFace):
     #: the controller API this class implements (controllers/api.py, docs/plugins.md)
     API_VERSION = 1
     gains_cls = BacksteppingFocGains
-    #: backstepping_law's u_max, u_fw and omega_m_voltage_limit in its constants (KernelFace.set_u_dc)
+    #: backstepping_law's u_max, u_fw and omega_m_voltage_limit in its constants (`backstepping_with_voltage`)
     _VOLTAGE_CONSTANTS = (2, 20, 12)
 
     @staticmethod
@@ -195,7 +195,7 @@ class BacksteppingFoc(KernelFace):
             self.estimator is not None, self.observer is not None, self.current_observer is not None,
             g.delay_samples == 0)
         self._build_face(backstepping_face, backstepping_tick, _N_TICK_CONSTANTS, _HISTORY + g.delay_samples + 1,
-                         (g.delay_samples,))
+                         (g.delay_samples,), backstepping_with_voltage)
         self.reset()
 
     def reset(self) -> None:
@@ -401,6 +401,13 @@ def backstepping_tick(c: tuple, s: np.ndarray, delay: int, i_a: float, i_b: floa
 
 #: the length of `BacksteppingFoc.tick_constants`
 _N_TICK_CONSTANTS = 57
+
+
+@kernel
+def backstepping_with_voltage(c: tuple, u_max: float, u_fw: float, omega_m_voltage_limit: float) -> tuple:
+    """`tick_constants` c with the voltage-dependent entries replaced (KernelFace.set_u_dc, the compiled loop's
+    measured u_dc): u_max (2), omega_m_voltage_limit (12), u_fw (20)."""
+    return c[:2] + (u_max,) + c[3:12] + (omega_m_voltage_limit,) + c[13:20] + (u_fw,) + c[21:]
 
 
 @kernel

@@ -101,7 +101,7 @@ class CascadePiFoc(KernelFace):
     #: the controller API this class implements (controllers/api.py, docs/plugins.md)
     API_VERSION = 1
     gains_cls = CascadePiGains
-    #: cascade_pi_law's u_max, u_fw and omega_m_voltage_limit in its constants (KernelFace.set_u_dc)
+    #: cascade_pi_law's u_max, u_fw and omega_m_voltage_limit in its constants (`cascade_pi_with_voltage`)
     _VOLTAGE_CONSTANTS = (4, 16, 17)
 
     @staticmethod
@@ -137,7 +137,7 @@ class CascadePiFoc(KernelFace):
             gains.field_weakening_voltage_ratio * machine.u_max,
             machine.omega_m_voltage_limit, *_pi_constants(pi_speed), *_pi_constants(pi_d),
             *_pi_constants(pi_q), self.estimator is not None)
-        self._build_face(cascade_pi_face, cascade_pi_tick, _N_TICK_CONSTANTS, _N_STATE)
+        self._build_face(cascade_pi_face, cascade_pi_tick, _N_TICK_CONSTANTS, _N_STATE, (), cascade_pi_with_voltage)
         self.reset()
 
     def reset(self) -> None:
@@ -256,6 +256,13 @@ def cascade_pi_tick_constants(c: np.ndarray) -> tuple:
 
 #: the length of `CascadePiFoc.tick_constants`
 _N_TICK_CONSTANTS = _N_CONSTANTS + 4
+
+
+@kernel
+def cascade_pi_with_voltage(c: tuple, u_max: float, u_fw: float, omega_m_voltage_limit: float) -> tuple:
+    """`tick_constants` c with the voltage-dependent entries replaced (KernelFace.set_u_dc, the compiled loop's
+    measured u_dc): u_max (4), u_fw (16), omega_m_voltage_limit (17)."""
+    return c[:4] + (u_max,) + c[5:16] + (u_fw, omega_m_voltage_limit) + c[18:]
 
 
 @kernel

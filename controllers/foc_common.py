@@ -69,6 +69,15 @@ def limit_current(i_unlimited: float, i_max: float) -> tuple[float, bool]:
 
 
 @kernel
+def voltage_constants(u_dc: float, n_p: float, psi_f: float, field_weakening_ratio: float) -> tuple[float, float, float]:
+    """A law's voltage-dependent constants for the DC-link voltage u_dc [V]: (u_max = u_dc/√3, the field-weakening
+    voltage ratio · u_max, the voltage-limit speed u_max/(n_p ψ_f)) — the expressions of FocMachine and the laws'
+    constructors, so the nominal u_dc gives their floats."""
+    u_max = u_dc / math.sqrt(3.0)
+    return u_max, field_weakening_ratio * u_max, u_max / (n_p * psi_f)
+
+
+@kernel
 def output_stage(u_d: float, u_q: float, theta_e: float, omega_e: float, u_max: float,
                  advance_s: float) -> tuple[float, float, float, float, bool]:
     """Limit u_dq to u_max (d axis first) and rotate to αβ at θ_e + ω_e t_adv, t_adv = `advance_s` [s].

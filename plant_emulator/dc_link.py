@@ -128,6 +128,14 @@ class DcLink:
 
 
 @kernel
+def inverter_power(u_alpha: float, u_beta: float, i_d: float, i_q: float, theta_e: float) -> float:
+    """The averaged inverter's DC-side power P = 1.5 (u_α i_α + u_β i_β) [W] for the held αβ voltage [V] and the
+    machine's dq current [A] at θ_e [rad] (i_αβ = i_dq e^{jθ_e})."""
+    c, s = math.cos(theta_e), math.sin(theta_e)
+    return 1.5 * (u_alpha * (i_d * c - i_q * s) + u_beta * (i_d * s + i_q * c))
+
+
+@kernel
 def _link_rates(u: float, p: float, chopping: bool, u_src: float, g_src: float, inv_c: float,
                 g_brake: float) -> tuple[float, float, float, float, float]:
     """(u_dc', source power u_src i_src, its resistance's loss, the chopper's power, the inverter's p) at u_dc = u."""

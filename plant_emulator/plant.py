@@ -33,13 +33,12 @@ model's clock counts steps, t = t_0 + n·dt, so an event at a multiple of the pe
 from __future__ import annotations
 
 import functools
-from math import cos, sin
 from collections.abc import Callable, Sequence
 from typing import Any
 
 from controllers.compiled import JIT_DISABLED, seal
 from plant_emulator.config import PlantConfig
-from plant_emulator.dc_link import DcLink, dc_link_sample
+from plant_emulator.dc_link import DcLink, dc_link_sample, inverter_power
 from plant_emulator.faults import FrameLoss
 from plant_emulator.inverter import Inverter, limit_voltage
 from plant_emulator.model import PmsmModel, mechanical_angle, next_pole_index, rk4_sample, rk4_sample_ideal, trip_code
@@ -91,8 +90,9 @@ def warm_up_kernels() -> None:
     from plant_emulator.dc_link import DcLinkCfg
     DcLink(DcLinkCfg(pars.u_dc, chopper_resistance_ohm=10.0, chopper_on_v=700.0, chopper_off_v=680.0)).advance(
         1.0, 2.0, 1e-3)
+    inverter_power(1.0, 2.0, 0.5, 0.5, 0.1)
     seal(rk4_sample, rk4_sample_ideal, trip_code, limit_voltage, coast_sample, sample_sensors, load_torque, next_pole_index,
-         mechanical_angle, dc_link_sample)
+         mechanical_angle, dc_link_sample, inverter_power)
     _warm = True
 
 
@@ -128,7 +128,7 @@ class Plant:
         #: the DC link's state ([plant.dc_link]); None: the link is the machine data's u_dc (or its drift)
         self.dc_link = DcLink(config.dc_link) if config.dc_link is not None else None
         if self.dc_link is not None:
-            self._set_u_dc(self.dc_link.u_dc)
+            self.set_u_dc(self.dc_link.u_dc)
         self.u_alpha = 0.0
         self.u_beta = 0.0
         #: True while the inverter modulates the held voltage; False: gates in the safe state (no voltage command)
@@ -162,18 +162,17 @@ class Plant:
         self.modulating = False
         self.u_alpha = self.u_beta = 0.0
 
-    def _set_u_dc(self, u_dc: float) -> None:
+    def set_u_dc(self, u_dc: float) -> None:
         """The DC link's voltage [V] from now on: the inverter's limit and the dead time's ΔU follow it."""
         self.inverter.set_u_dc(u_dc)
         self.model._du = self.config.inverter_errors.error_voltage_v(u_dc)
 
     def _dc_power(self) -> float:
-        """The inverter's DC-side power 1.5 (u_α i_α + u_β i_β) [W] now, with the held voltage (0 when released)."""
+        """The inverter's DC-side power [W] now (`inverter_power` with the held voltage; 0 when released)."""
         if not self.modulating:
             return 0.0
         m = self.model
-        c, s = cos(m.theta_e), sin(m.theta_e)
-        return 1.5 * (self.u_alpha * (m.i_d * c - m.i_q * s) + self.u_beta * (m.i_d * s + m.i_q * c))
+        return inverter_power(self.u_alpha, self.u_beta, m.i_d, m.i_q, m.theta_e)
 
     def advance(self, dt: float) -> str:
         """Integrate over [t, t + dt] (rules in the module docstring); the trip reason of this step or ""."""
@@ -195,7 +194,7 @@ class Plant:
         else:  # a trip released the inverter within the sample: its power at the end is the one just before
             p_end = p_start if modulating else 0.0
         link_reason = link.advance(p_start, p_end, dt)
-        self._set_u_dc(link.u_dc)
+        self.set_u_dc(link.u_dc)
         if link_reason and not reason:
             reason = link_reason
             self.tripped = self.tripped or reason

@@ -8,7 +8,9 @@ setpoint_value, controllers.prefilter.prefilter_step, controllers.foc_backsteppi
 controllers.foc_cascade_pi.cascade_pi_tick, plant_emulator.model.rk4_sample, trip_code, next_pole_index and
 mechanical_angle (the mechanical angle of an angle-periodic load or an eccentric encoder),
 plant_emulator.inverter.limit_voltage, plant_emulator.loads.load_torque, plant_emulator.off_state.coast_sample,
-plant_emulator.faults.frame_lost) in the same order, so a run gives the same floats either way.
+plant_emulator.faults.frame_lost; with [plant.dc_link] plant_emulator.dc_link.inverter_power and dc_link_sample, and
+the measured u_dc into the law's constants by controllers.foc_common.voltage_constants and the law's with_voltage)
+in the same order, so a run gives the same floats either way.
 
 It stops at the first tick it cannot run: the inverter released with current flowing under pulse inhibit
 (the diode bridge, plant_emulator.off_state, stays a Python face) and a controller fault (a non-finite law
@@ -19,21 +21,25 @@ the next chunk to the kernel again (`load`). A plant trip the kernel meets and r
 non-finite state reset to rest, then coasting) is in `tripped`.
 
 `CompiledLoop.unsupported` says why a run cannot use the kernel at all: a plug-in controller, parameter
-drift, the DC link model, plant hooks, a load or set-point profile of its own (no `kernel_args`).
+drift, plant hooks, a load or set-point profile of its own (no `kernel_args`).
 `warm_up_loop` compiles `run_ticks` (or loads it from numba's cache) before a run's first tick.
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from controllers.compiled import JIT_DISABLED, kernel, seal
-from controllers.foc_backstepping import BacksteppingFoc, backstepping_tick
-from controllers.foc_cascade_pi import CascadePiFoc, cascade_pi_tick
+from controllers.foc_backstepping import BacksteppingFoc, backstepping_tick, backstepping_with_voltage
+from controllers.foc_cascade_pi import CascadePiFoc, cascade_pi_tick, cascade_pi_with_voltage
+from controllers.foc_common import voltage_constants
 from controllers.prefilter import prefilter_step
 from controllers.reference import setpoint_value
-from controllers.signals import ALL_SIGNAL_NAMES
+from controllers.signals import ALL_SIGNAL_NAMES, ROW
 from hil.engine.control_task import CONTROL_FAULTS, ControlTask
+from plant_emulator.dc_link import OVER_VOLTAGE, UNDER_VOLTAGE, dc_link_sample, inverter_power
 from plant_emulator.faults import frame_lost
 from plant_emulator.mt19937 import next_gauss
 from plant_emulator.inverter import limit_voltage
@@ -47,8 +53,15 @@ from plant_emulator.sensors import sample_sensors
 BACKSTEPPING, CASCADE_PI = 0, 1
 _LAWS = {BacksteppingFoc: BACKSTEPPING, CascadePiFoc: CASCADE_PI}
 #: `run_ticks`'s plant state: i_d, i_q, ω_m, θ_e, t_0, steps since t_0, held u_α, u_β, modulating 0/1, τ_load,
-#: trip code (TRIP_REASONS), lost periods, pole pair (plant_emulator.model.next_pole_index)
-_I_D, _I_Q, _W, _TH, _T0, _STEPS, _UA, _UB, _MOD, _TAU_LOAD, _TRIP, _LOST, _POLE = range(13)
+#: trip code (_TRIPS), lost periods, pole pair (plant_emulator.model.next_pole_index), and the DC link's
+#: (plant_emulator.dc_link.DcLink): u_dc, chopping 0/1, its source, R_src, chopper and inverter energies
+(_I_D, _I_Q, _W, _TH, _T0, _STEPS, _UA, _UB, _MOD, _TAU_LOAD, _TRIP, _LOST, _POLE, _U_DC, _CHOP, _E_SRC, _E_R, _E_B,
+ _E_INV) = range(19)
+#: the plant's trip reasons by `run_ticks`'s code: the model's, then the DC link's
+_TRIPS = TRIP_REASONS + (OVER_VOLTAGE, UNDER_VOLTAGE)
+_OVER_VOLTAGE, _UNDER_VOLTAGE = len(TRIP_REASONS), len(TRIP_REASONS) + 1
+_U_MAX_SIGNAL = ROW["u_max"]
+_SQRT3 = math.sqrt(3.0)
 #: its task state: ω_ref, ω_ref', prefilter restart 0/1, ω_sp, the last voltage the task returned (u_α, u_β),
 #: the extra-delay ring's position
 _REF, _REF_DOT, _RESTART, _SP, _OUT_A, _OUT_B, _RING = range(7)
@@ -70,7 +83,7 @@ def run_ticks(k0: int, k1: int, ts: float, law: int, bs_c: tuple, pi_c: tuple, d
               task: np.ndarray, ring: np.ndarray, setpoint: tuple, prefilter_w: float, prefilter_decay: float,
               load: tuple, plant_c: tuple, rk_c: tuple, plant: np.ndarray, sensor_c: tuple, sensor: np.ndarray,
               noise_std: tuple, noise_mt: np.ndarray, noise_kept: np.ndarray, mt: np.ndarray, p_loss: float,
-              t_col: np.ndarray, rows: np.ndarray, truth: np.ndarray) -> int:
+              dc_c: tuple, law_voltage: tuple, t_col: np.ndarray, rows: np.ndarray, truth: np.ndarray) -> int:
     """Ticks k0 … k1 − 1 (module docstring) with the states updated in place and row k − k0 of `t_col`, `rows`
     (the controller's signals, entries the law does not write as they were) and `truth` (TRUTH_SIGNALS) written;
     returns k1, or the first tick it could not run (its states then partly changed: restart from a copy).
@@ -78,9 +91,16 @@ def run_ticks(k0: int, k1: int, ts: float, law: int, bs_c: tuple, pi_c: tuple, d
     plant_c = (substeps, i_trip, ω_trip, u_max, hexagon, 1.5 n_p, ψ_f, L_d − L_q, rectifier onset, safe state,
     ASC threshold, n_p, the inverter's error ΔU modulating and in ASC); rk_c: `rk4_sample`'s coefficients
     (PmsmModel.rk4_coefficients, the friction's four last); sensor_c: `sample_sensors`'s constants; noise_std = (current,
-    speed) noise stds, drawn from the sensors' stream (noise_mt, noise_kept) in the face's order."""
+    speed) noise stds, drawn from the sensors' stream (noise_mt, noise_kept) in the face's order.
+    dc_c = (on, DC sub-steps, u_src, 1/R_src, 1/C, 1/R_brake, u_on, u_off, over-, under-voltage trip, t_dead · f_sw,
+    u_drop): the DC link (plant_emulator.dc_link; on = False: the constant u_dc of plant_c); with it the law gets the
+    measured u_dc each tick (law_voltage: `voltage_constants`'s arguments after u_dc) as Plant and ControlTask do."""
     (n, i_trip, omega_trip, u_max, hexagon, tau_scale, psi_f, l_diff, onset, safe_kind, asc_threshold, n_p, du,
      du_asc) = plant_c
+    (dc_on, dc_n, u_src, g_src, inv_c, g_brake, u_on, u_off, u_over, u_under, dead_fsw, u_drop) = dc_c
+    if dc_on:
+        u_max = plant[_U_DC] / _SQRT3
+        du = dead_fsw * plant[_U_DC] + u_drop
     n_delay = ring.shape[0]
     pole_pairs = float(n_p)
     current_std, speed_std = noise_std
@@ -117,6 +137,13 @@ def run_ticks(k0: int, k1: int, ts: float, law: int, bs_c: tuple, pi_c: tuple, d
         task[_SP] = sp
         task[_REF], task[_REF_DOT] = prefilter_step(task[_REF], task[_REF_DOT], sp, prefilter_w, prefilter_decay, ts)
         row = rows[j]
+        if dc_on:  # the measured u_dc (ControlTask.set_u_dc → KernelFace.set_u_dc)
+            v_max, v_fw, v_lim = voltage_constants(plant[_U_DC], law_voltage[0], law_voltage[1], law_voltage[2])
+            row[_U_MAX_SIGNAL] = v_max
+            if law == BACKSTEPPING:
+                bs_c = backstepping_with_voltage(bs_c, v_max, v_fw, v_lim)
+            else:
+                pi_c = cascade_pi_with_voltage(pi_c, v_max, v_fw, v_lim)
         if law == BACKSTEPPING:
             u_a, u_b, finite = backstepping_tick(bs_c, law_state, delay, i_a, i_b, theta_meas, omega_meas, task[_REF],
                                                  task[_REF_DOT], ts, row)
@@ -136,6 +163,7 @@ def run_ticks(k0: int, k1: int, ts: float, law: int, bs_c: tuple, pi_c: tuple, d
         truth[j, 0], truth[j, 1], truth[j, 2], truth[j, 3] = w, i_d, i_q, tau_load
         truth[j, 4] = tau_scale * (psi_f + l_diff * i_d) * i_q
 
+        p_start = inverter_power(plant[_UA], plant[_UB], i_d, i_q, th) if dc_on and modulating else 0.0
         if modulating:
             i_d, i_q, w, th = rk4_sample(i_d, i_q, w, th, plant[_UA], plant[_UB], du, tau_load, ts, n, *rk_c)
             reason = trip_code(i_d, i_q, w, th, i_trip, omega_trip)
@@ -158,6 +186,25 @@ def run_ticks(k0: int, k1: int, ts: float, law: int, bs_c: tuple, pi_c: tuple, d
         plant[_I_D], plant[_I_Q], plant[_W], plant[_TH] = i_d, i_q, w, th
         plant[_POLE] = next_pole_index(th_before, th, plant[_POLE], pole_pairs)
         plant[_TAU_LOAD] = load_torque(load, t_model, w, mechanical_angle(th, plant[_POLE], pole_pairs))
+        if dc_on:  # Plant._advance_with_dc_link
+            if modulating and not reason:
+                p_end = inverter_power(plant[_UA], plant[_UB], i_d, i_q, th)
+            else:
+                p_end = p_start if modulating else 0.0
+            u_dc, chopping, e_src, e_r, e_b, e_inv = dc_link_sample(
+                plant[_U_DC], plant[_CHOP] != 0.0, p_start, p_end, ts, dc_n, u_src, g_src, inv_c, g_brake, u_on, u_off)
+            plant[_U_DC], plant[_CHOP] = u_dc, 1.0 if chopping else 0.0
+            plant[_E_SRC] += e_src
+            plant[_E_R] += e_r
+            plant[_E_B] += e_b
+            plant[_E_INV] += e_inv
+            u_max = u_dc / _SQRT3
+            du = dead_fsw * u_dc + u_drop
+            link_reason = _OVER_VOLTAGE if not u_dc < u_over else _UNDER_VOLTAGE if u_dc <= u_under else 0
+            if link_reason and not reason:
+                if plant[_TRIP] == 0.0:
+                    plant[_TRIP] = link_reason
+                plant[_MOD], plant[_UA], plant[_UB] = 0.0, 0.0, 0.0
         if frame_lost(mt, p_loss):
             plant[_LOST] += 1.0
         elif plant[_TRIP] == 0.0:
@@ -196,6 +243,12 @@ class CompiledLoop:
         cfg = plant.sensors.cfg
         self.noise_std = (float(cfg.current_noise_std), float(cfg.speed_noise_std))
         self.p_loss = float(plant.frame_loss.p)
+        link, errors = plant.dc_link, plant.config.inverter_errors
+        self.dc_c = (False, 1, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0) if link is None else (
+            True, link.cfg.substeps(ts), link.cfg.source_v, link._g_src, link._inv_c, link._g_brake,
+            link.cfg.chopper_on_v, link.cfg.chopper_off_v, link.cfg.overvoltage_v, link.cfg.undervoltage_v,
+            errors.dead_time_s * errors.switching_frequency_hz, errors.device_drop_v)
+        self.law_voltage = controller.voltage_args
         n_delay = len(task._delay_line) if task._delay_line is not None else 0
         self.ring = np.zeros((n_delay, 2))
         self.t_col = np.zeros(chunk_ticks)
@@ -211,8 +264,6 @@ class CompiledLoop:
             return f"controller {task.controller_name!r} is not a built-in compiled law"
         if plant.config.drift:
             return "parameter drift ([plant.drift])"
-        if plant.config.dc_link is not None:
-            return "the DC link model ([plant.dc_link])"
         if plant.hooks:
             return "plant hooks"
         if not hasattr(plant.load, "kernel_args"):
@@ -232,9 +283,13 @@ class CompiledLoop:
                                     task.omega_sp, u_alpha, u_beta, 0.0))
         if len(self.ring):
             self.ring[:] = np.array(task._delay_line, dtype=float)
+        link = plant.dc_link
+        dc = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0) if link is None else (
+            link.u_dc, float(link.chopping), link.energy_source_j, link.energy_resistance_j, link.energy_brake_j,
+            link.energy_inverter_j)
         self.plant_state = np.array((model.i_d, model.i_q, model.omega_m, model.theta_e, model._t_0, model._steps,
                                      plant.u_alpha, plant.u_beta, float(plant.modulating), plant.tau_load,
-                                     TRIP_REASONS.index(plant.tripped), plant.frame_loss.count, plant.pole_index),
+                                     _TRIPS.index(plant.tripped), plant.frame_loss.count, plant.pole_index, *dc),
                                     dtype=float)
         self.sensor_state = np.array(plant.sensors.state, dtype=float)
         self.noise_mt, self.noise_kept = plant.sensors.kernel_rng_state()
@@ -259,8 +314,14 @@ class CompiledLoop:
         model.t = model._t_0 + model._steps * self.ts
         plant.u_alpha, plant.u_beta, plant.modulating = p[_UA], p[_UB], bool(p[_MOD])
         plant.tau_load = p[_TAU_LOAD]
-        plant.tripped = TRIP_REASONS[int(p[_TRIP])]
+        plant.tripped = _TRIPS[int(p[_TRIP])]
         plant.pole_index = p[_POLE]
+        link = plant.dc_link
+        if link is not None:
+            link.u_dc, link.chopping = p[_U_DC], bool(p[_CHOP])
+            link.energy_source_j, link.energy_resistance_j, link.energy_brake_j, link.energy_inverter_j = (
+                p[_E_SRC], p[_E_R], p[_E_B], p[_E_INV])
+            plant.set_u_dc(link.u_dc)
         plant.sensors.state = tuple(float(v) for v in self.sensor_state)
         plant.sensors.load_kernel_rng_state(self.noise_mt, self.noise_kept)
         plant.frame_loss.load_kernel_state(self.mt, int(p[_LOST]))
@@ -269,7 +330,7 @@ class CompiledLoop:
     @property
     def tripped(self) -> str:
         """The plant's latched trip reason in the kernel's state ("" when none)."""
-        return TRIP_REASONS[int(self.plant_state[_TRIP])]
+        return _TRIPS[int(self.plant_state[_TRIP])]
 
     def run(self, k0: int, k1: int, trace) -> bool:
         """Ticks k0 … k1 − 1 into `trace` (hil.results.trace.TraceBuffer.record_block): True; False when the kernel
@@ -283,7 +344,7 @@ class CompiledLoop:
                              self.task_state, self.ring, self.setpoint, self.prefilter_w, self.prefilter_decay,
                              self.load_args, self.plant_c, self.rk_c, self.plant_state, self.sensor_c,
                              self.sensor_state, self.noise_std, self.noise_mt, self.noise_kept, self.mt, self.p_loss,
-                             self.t_col, self.rows, self.truth)
+                             self.dc_c, self.law_voltage, self.t_col, self.rows, self.truth)
         except CONTROL_FAULTS:  # raised inside a law (a zero division): the Python path raises it again, tick by tick
             done = k0
         if done < k1:

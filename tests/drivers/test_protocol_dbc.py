@@ -47,7 +47,7 @@ def test_e2e_header_layout(msg):
     crc = message.get_signal_by_name("crc")
     counter = message.get_signal_by_name(Codec().counter_signal(msg))
     # the safety-relevant frames carry a CRC-16 (issue #20), the full status pages and heartbeats a CRC-8
-    width = 16 if msg in (Msg.SENSORS, Msg.VOLTAGE, Msg.HOST_COMMAND) else 8
+    width = 16 if msg in (Msg.SENSORS, Msg.VOLTAGE, Msg.DC_LINK, Msg.HOST_COMMAND) else 8
     assert (crc.start, crc.length, counter.start, counter.length) == (0, width, width, 4)
     assert Codec().crc_bits[msg] == width
 

@@ -14,6 +14,7 @@ import pytest
 from drivers.protocol import Fault
 from hil.config.scenario import load_scenario, parse_scenario
 from hil.engine.control_task import ControlTask
+from hil.engine.sil import run_sil
 from hil.errors import ConfigError
 from plant_emulator.dc_link import OVER_VOLTAGE, DcLink, DcLinkCfg
 from plant_emulator.node import TRIP_FAULT
@@ -188,3 +189,17 @@ def test_a_regenerative_stop_trips_the_over_voltage_in_every_mode_and_the_choppe
 
     assert any("over_voltage" in f or "OVERVOLTAGE" in f for f in faults())
     assert faults("--set", "plant.dc_link.chopper_resistance_ohm=50") == []
+
+
+@pytest.mark.parametrize("controller", ["backstepping", "cascade-pi"])
+def test_the_compiled_loop_runs_the_dc_link_and_the_measured_u_dc_to_the_same_floats(controller):
+    """The stop with the chopper and a 2-µs dead time (ΔU follows u_dc): the compiled offline loop (the DC link,
+    the law's measured u_dc) and the Python faces give the same trace, bit for bit; the law's u_max follows u_dc."""
+    scenario = load_scenario("scenarios/speed-step.toml", {**STOP, **SMALL_C, **CHOPPER,
+                                                           "plant.inverter.dead_time_s": 2e-6})
+    compiled, python = run_sil(scenario, controller, compiled=True), run_sil(scenario, controller, compiled=False)
+    assert (compiled.sil_path, python.sil_path) == ("compiled", "python")
+    for name in python.traces:
+        assert np.array_equal(np.asarray(compiled.traces[name]), np.asarray(python.traces[name]), equal_nan=True), name
+    u_max = np.asarray(python.traces["u_max"])
+    assert u_max[0] == 540.0 / math.sqrt(3.0) and 690.0 / math.sqrt(3.0) < u_max.max() < 703.0 / math.sqrt(3.0)
