@@ -129,6 +129,7 @@ class Plant:
         self.dc_link = DcLink(config.dc_link) if config.dc_link is not None else None
         if self.dc_link is not None:
             self.set_u_dc(self.dc_link.u_dc)
+            self.advance = self._advance_with_dc_link
         self.u_alpha = 0.0
         self.u_beta = 0.0
         #: True while the inverter modulates the held voltage; False: gates in the safe state (no voltage command)
@@ -174,20 +175,12 @@ class Plant:
         m = self.model
         return inverter_power(self.u_alpha, self.u_beta, m.i_d, m.i_q, m.theta_e)
 
-    def advance(self, dt: float) -> str:
-        """Integrate over [t, t + dt] (rules in the module docstring); the trip reason of this step or ""."""
-        model = self.model
-        if self._drift is not None and self._drift.apply(model, model.t):
-            self.inverter.set_u_dc(model.pars.u_dc)
-        if self.dc_link is not None:
-            return self._advance_with_dc_link(dt)
-        return self._advance_machine(dt)
-
     def _advance_with_dc_link(self, dt: float) -> str:
-        """`_advance_machine`, then the DC link over the same sample (module docstring)."""
+        """`advance` with [plant.dc_link] (the instance's `advance`): the machine, then the DC link over the same
+        sample (module docstring)."""
         p_start = self._dc_power()
         modulating = self.modulating
-        reason = self._advance_machine(dt)
+        reason = Plant.advance(self, dt)
         link = self.dc_link
         if modulating and not reason:
             p_end = self._dc_power()
@@ -201,9 +194,11 @@ class Plant:
             self.release()
         return reason
 
-    def _advance_machine(self, dt: float) -> str:
-        """The machine over [t, t + dt] with the held voltage, its protections and the next load torque."""
+    def advance(self, dt: float) -> str:
+        """Integrate over [t, t + dt] (rules in the module docstring); the trip reason of this step or ""."""
         model = self.model
+        if self._drift is not None and self._drift.apply(model, model.t):
+            self.inverter.set_u_dc(model.pars.u_dc)
         tau_load = self.tau_load
         if self.hooks:
             t = model.t
