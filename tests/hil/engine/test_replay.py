@@ -293,3 +293,20 @@ def test_the_log_of_a_run_that_lost_log_frames_does_not_replay_as_agree(lockstep
     text = capsys.readouterr().out
     assert "INCOMPLETE" in text and "AGREE" not in text
     assert "36128 frames not logged (the recorder process was killed by SIGKILL)" in text
+
+
+def test_a_dc_link_log_replays_bit_for_bit_with_its_measured_u_dc(tmp_path):
+    """A DC link sagging to 60 % under a 150-rad/s set-point (the controller on its voltage limit): the log holds one
+    DC_LINK frame per period, the replayed controller handed them as on the bus answers bit for bit, and without
+    them (the nominal u_dc's limit) it diverges."""
+    scenario = _with(tmp_path, "dc-link.toml", "[plant.drift]\nu_dc = { factor = 0.6, t_start = 0.0, t_end = 0.05 }")
+    settings = {"reference.final": 150.0, "load.torque_after": 0.0}
+    report = _up(tmp_path / "run", str(scenario), "--duration", "1.0",
+                 *(a for k, v in settings.items() for a in ("--set", f"{k}={v}")))
+    frames = read_can_log(tmp_path / "run" / "bus.blf")
+    assert sum(f.msg is Msg.DC_LINK for f in frames) >= report["ticks"]
+    sc = load_scenario(scenario, settings)
+    controller, plant = replay_controller(frames, sc), replay_plant(frames, sc)
+    assert controller.agree and controller.summary()["bit_exact"] and len(controller.tick) == report["ticks"]
+    assert plant.agree and plant.summary()["bit_exact"]
+    assert not replay_controller([f for f in frames if f.msg is not Msg.DC_LINK], sc).agree
