@@ -6,12 +6,15 @@ one object, so a scenario's machine follows the same rules offline, in lockstep 
     measure() -> (i_a, i_b, θ_e, ω_m)      y = sensors(x(t))                  (SENSORS)
     hold(u_α, u_β)                          the voltage applied from now on, through the inverter (ZOH)
     advance(dt) -> trip reason or ""        x over [t, t + dt] with the held voltage and τ_load held
-    truth() -> TRUTH row                    (ω_m, i_d, i_q, τ_load, τ_e): the true machine now and the
+    truth() -> TRUTH row                    (ω_m, i_d, i_q, τ_load, τ_e, ω_L): the true machine now and the
                                             load torque it will be held at over the next step
 
-τ_load(t, ω_m(t)) is evaluated whenever the machine arrives at a time t (at the start and after each
+τ_load(t, ω_m(t)) (with [plant.shaft]: τ_load(t, ω_L, θ_L) of the load side) is evaluated whenever the machine arrives at a time t (at the start and after each
 step), so it is the torque of the step that begins there. Each advance applies [plant.drift] for time
-t (the machine data and the inverter's DC link: a drifting u_dc moves the modulation limit), calls the step hooks, integrates (PmsmModel.step) and checks the protections (PmsmModel.trip). The
+t (the machine data and the inverter's DC link: a drifting u_dc moves the modulation limit), calls the step hooks, integrates (PmsmModel.step) and checks the protections (PmsmModel.trip). With [plant.dc_link]
+(plant_emulator.dc_link) the capacitor's u_dc is integrated after the machine over the same sample, loaded by
+the inverter's power at the sample's ends, and the inverter (its limit, the dead time's ΔU) takes the new u_dc
+for the next sample; the link's over- and under-voltage trips latch like the machine's. The
 model's clock counts steps, t = t_0 + n·dt, so an event at a multiple of the period (a load step at
 4.0 s) falls on the tick the controller's t = k·T puts it on.
 
@@ -19,7 +22,7 @@ model's clock counts steps, t = t_0 + n·dt, so an event at a multiple of the pe
 - the inverter modulates only between a `hold` and the next `release()` (or trip): released, it is in the
   scenario's safe state ([plant] safe_state, default pulse inhibit: gates off, the motor coasts and current
   flows only through the diodes above the rectifier onset; or an active short circuit), PmsmModel.step_off;
-- a trip ("over_current", "over_speed", "non_finite") latches in `tripped` (the first reason): the
+- a trip ("over_current", "over_speed", "non_finite"; with a DC link "over_voltage", "under_voltage") latches in `tripped` (the first reason): the
   inverter is released at once and `hold` is ignored until `clear_trip()`;
 - a non-finite state is also reset to rest (i_dq = 0, ω_m = 0, θ_e = 0, the clock kept), so neither the
   sensors nor the integrator ever see NaN again.
@@ -35,6 +38,7 @@ from typing import Any
 
 from controllers.compiled import JIT_DISABLED, seal
 from plant_emulator.config import PlantConfig
+from plant_emulator.dc_link import DcLink, dc_link_sample, inverter_power
 from plant_emulator.faults import FrameLoss
 from plant_emulator.inverter import Inverter, limit_voltage
 from plant_emulator.model import PmsmModel, mechanical_angle, next_pole_index, rk4_sample, rk4_sample_ideal, trip_code
@@ -42,7 +46,7 @@ from plant_emulator.sensors import SensorModel
 
 #: the plant-truth row of `truth()`, by name: the one definition of its order (hil.engine.sil's trace
 #: columns and the telemetry's plant group, hil.telemetry.signals.PLANT, follow it)
-TRUTH_SIGNALS = ("omega_m_true", "i_d_true", "i_q_true", "tau_load", "tau_e")
+TRUTH_SIGNALS = ("omega_m_true", "i_d_true", "i_q_true", "tau_load", "tau_e", "omega_L_true")
 
 #: an observer of each advance: hook(subject, t_s, tau_load), called before the step over [t_s, t_s + dt];
 #: `subject` is the object the hooks were given to (the Plant, or the PlantNode that drives it)
@@ -60,9 +64,10 @@ def warm_up_kernels() -> None:
         return
     from plant_emulator.loads import (AnglePeriodicLoad, ConstantLoad, FanLoad, PeriodicLoad, RampLoad,
                                       SpeedProportionalLoad, StepLoad, load_torque)
-    from plant_emulator.off_state import SafeState, coast_sample
+    from plant_emulator.off_state import SafeState, coast_sample, coast_twin
     from plant_emulator.params import default_pmsm
     from plant_emulator.sensors import SensorCfg, sample_sensors
+    from plant_emulator.shaft import ShaftCfg
 
     pars = default_pmsm()
     model = PmsmModel(pars)
@@ -70,6 +75,9 @@ def warm_up_kernels() -> None:
     model.step(10.0, -5.0, 0.5, 1e-3)
     model.step_off(SafeState("asc"), 0.0, 1e-3)
     model._step_nonideal(10.0, -5.0, 0.5, 1e-3)
+    twin = PmsmModel(pars, shaft=ShaftCfg(load_inertia_kg_m2=0.03, stiffness_nm_per_rad=2e3, backlash_rad=0.01))
+    twin.step_off(SafeState(), 0.0, 1e-3)  # at rest: coasting (coast_twin)
+    twin.step(10.0, -5.0, 0.5, 1e-3)
     model.trip()
     for cfg in (SensorCfg(), SensorCfg(current_lsb=0.01, encoder_counts=2048, speed_source="encoder")):
         sensors = SensorModel(cfg)
@@ -83,8 +91,12 @@ def warm_up_kernels() -> None:
                                                                           3.0))
     for limit in ("circle", "hexagon"):
         Inverter(pars.u_dc, limit).apply(1.0e4, 2.0e4)
+    from plant_emulator.dc_link import DcLinkCfg
+    DcLink(DcLinkCfg(pars.u_dc, chopper_resistance_ohm=10.0, chopper_on_v=700.0, chopper_off_v=680.0)).advance(
+        1.0, 2.0, 1e-3)
+    inverter_power(1.0, 2.0, 0.5, 0.5, 0.1)
     seal(rk4_sample, rk4_sample_ideal, trip_code, limit_voltage, coast_sample, sample_sensors, load_torque, next_pole_index,
-         mechanical_angle)
+         mechanical_angle, coast_twin, dc_link_sample, inverter_power)
     _warm = True
 
 
@@ -103,20 +115,27 @@ class Plant:
         self.config = config
         self.pars = config.true_pars
         self.model = PmsmModel(self.pars, substeps=config.substeps, inverter_errors=config.inverter_errors,
-                               friction=config.friction)
+                               friction=config.friction, shaft=config.shaft)
         self.model.reset(omega_m=config.omega_m_initial, theta_e=config.theta_e_initial)
         self.inverter = Inverter(self.pars.u_dc, config.inverter_limit)
         self.sensors = SensorModel(config.sensors, seed=seed)
         self.load = config.load
-        #: the pole pair the rotor is under (model.next_pole_index), tracked when the load or the encoder's
-        #: eccentricity needs the mechanical angle
+        #: the pole pair the rotor is under (model.next_pole_index), tracked when the load, the encoder's
+        #: eccentricity or the two-mass shaft (the load side's angle θ_L = θ_m − Δθ) needs the mechanical angle
         self.pole_index = 0.0
-        self._angle = getattr(self.load, "needs_angle", False) or bool(config.sensors.eccentricity)  # any torque(t, ω) load
+        self._shaft = config.shaft.on
+        self._angle = (getattr(self.load, "needs_angle", False) or bool(config.sensors.eccentricity)  # any torque(t, ω) load
+                       or self._shaft)
         self._n_p = float(self.pars.n_p)
         self.frame_loss = FrameLoss(frame_loss, seed)
         self.hooks = tuple(hooks)
         self._subject = self if subject is None else subject
         self._drift = config.drift_applier()
+        #: the DC link's state ([plant.dc_link]); None: the link is the machine data's u_dc (or its drift)
+        self.dc_link = DcLink(config.dc_link) if config.dc_link is not None else None
+        if self.dc_link is not None:
+            self.set_u_dc(self.dc_link.u_dc)
+            self.advance = self._advance_with_dc_link
         self.u_alpha = 0.0
         self.u_beta = 0.0
         #: True while the inverter modulates the held voltage; False: gates in the safe state (no voltage command)
@@ -149,6 +168,37 @@ class Plant:
         """Stop modulating: the inverter goes to its safe state (pulse inhibit or ASC) until the next `hold`."""
         self.modulating = False
         self.u_alpha = self.u_beta = 0.0
+
+    def set_u_dc(self, u_dc: float) -> None:
+        """The DC link's voltage [V] from now on: the inverter's limit and the dead time's ΔU follow it."""
+        self.inverter.set_u_dc(u_dc)
+        self.model._du = self.config.inverter_errors.error_voltage_v(u_dc)
+
+    def _dc_power(self) -> float:
+        """The inverter's DC-side power [W] now (`inverter_power` with the held voltage; 0 when released)."""
+        if not self.modulating:
+            return 0.0
+        m = self.model
+        return inverter_power(self.u_alpha, self.u_beta, m.i_d, m.i_q, m.theta_e)
+
+    def _advance_with_dc_link(self, dt: float) -> str:
+        """`advance` with [plant.dc_link] (the instance's `advance`): the machine, then the DC link over the same
+        sample (module docstring)."""
+        p_start = self._dc_power()
+        modulating = self.modulating
+        reason = Plant.advance(self, dt)
+        link = self.dc_link
+        if modulating and not reason:
+            p_end = self._dc_power()
+        else:  # a trip released the inverter within the sample: its power at the end is the one just before
+            p_end = p_start if modulating else 0.0
+        link_reason = link.advance(p_start, p_end, dt)
+        self.set_u_dc(link.u_dc)
+        if link_reason and not reason:
+            reason = link_reason
+            self.tripped = self.tripped or reason
+            self.release()
+        return reason
 
     def advance(self, dt: float) -> str:
         """Integrate over [t, t + dt] (rules in the module docstring); the trip reason of this step or ""."""
@@ -190,6 +240,8 @@ class Plant:
     def _load_torque(self) -> float:
         """τ_load at the machine's present time, speed and (for a load that needs it) mechanical angle [N·m]."""
         model = self.model
+        if self._shaft:  # the load side: its speed and angle
+            return float(self.load.torque(model.t, model.omega_L, self.theta_m - model.twist))
         if self._angle:
             return float(self.load.torque(model.t, model.omega_m, self.theta_m))
         return float(self.load.torque(model.t, model.omega_m))
@@ -198,7 +250,8 @@ class Plant:
         """Release the trip latch (the inverter stays in its safe state until the next `hold`)."""
         self.tripped = ""
 
-    def truth(self) -> tuple[float, float, float, float, float]:
-        """The TRUTH_SIGNALS row now: (ω_m [rad/s], i_d [A], i_q [A], τ_load [N·m], τ_e [N·m])."""
+    def truth(self) -> tuple[float, float, float, float, float, float]:
+        """The TRUTH_SIGNALS row now: (ω_m [rad/s], i_d [A], i_q [A], τ_load [N·m], τ_e [N·m], ω_L [rad/s]: the load
+        side's speed, ω_m on a rigid shaft)."""
         m = self.model
-        return m.omega_m, m.i_d, m.i_q, self.tau_load, m.tau_e
+        return m.omega_m, m.i_d, m.i_q, self.tau_load, m.tau_e, m.omega_L if self._shaft else m.omega_m
