@@ -485,7 +485,7 @@ class ControllerNode:
 
     def report(self) -> dict:
         """Control metrics over the recorded ticks plus bus counters, faults and (real time) loop timing."""
-        columns = self.trace.view(METRIC_COLUMNS)
+        columns = self.trace.lazy_view(METRIC_COLUMNS)  # a streamed trace's: read chunk by chunk by the metrics
         ep = self.endpoint
         name = self.task.controller_name
         info = controller_info(name, self.task.scenario.gains[name])

@@ -16,10 +16,11 @@ streamed run are those of the in-memory one.
 
 from __future__ import annotations
 
+import math
 import queue
 import struct
 import threading
-from collections.abc import Iterator, MutableMapping
+from collections.abc import Iterator, Mapping, MutableMapping
 from pathlib import Path
 
 import numpy as np
@@ -171,12 +172,12 @@ class ChunkedTable:
         blocks = self._blocks + [current]
         return {name: np.concatenate([b[:, index[name]] for b in blocks])[:n] for name in names}
 
-    def lazy_view(self) -> MutableMapping[str, np.ndarray]:
-        """The columns as `view()` gives them, but a closed streamed table's are read from its file one column at
-        a time, when asked for (TraceColumns): the metrics of a long run hold the columns they use, not all."""
+    def lazy_view(self, names: tuple[str, ...] | None = None) -> MutableMapping[str, np.ndarray]:
+        """The columns as `view(names)` gives them, but a closed streamed table's are its file's (TraceColumns: read
+        when asked for, a column whole or every column chunk by chunk), which the metrics read chunk by chunk."""
         if self.path is not None and self._closed:
             return TraceColumns(self.path, self.names, self.rows)
-        return self.view()
+        return self.view(names)
 
 
 class TraceColumns(MutableMapping):
@@ -206,6 +207,17 @@ class TraceColumns(MutableMapping):
 
     def __len__(self) -> int:
         return len(self.names) + sum(1 for name in self._set if name not in self.names)
+
+    def chunks(self, names: tuple[str, ...]) -> Iterator[dict[str, np.ndarray]]:
+        """The columns `names`, one record batch of the file at a time (the columns set on it sliced alike): what
+        hil.results.chunked computes a long run's metrics from without holding a whole column."""
+        read = tuple(n for n in names if n not in self._set) or self.names[:1]  # a column for the rows' count
+        start = 0
+        for batch in iter_trace(self.path, read, self.rows):
+            end = start + len(batch[read[0]])
+            out = {name: batch[name] if name in batch else self._set[name][start:end] for name in names}
+            yield out
+            start = end
 
 
 class TraceBuffer(ChunkedTable):
@@ -331,6 +343,31 @@ def read_trace(path: str | Path, names: tuple[str, ...] | None = None) -> dict[s
     return {name: np.concatenate(cols) if cols else np.empty(0) for name, cols in parts.items()}
 
 
+def iter_trace(path: str | Path, names: tuple[str, ...], rows: int | None = None) -> Iterator[dict[str, np.ndarray]]:
+    """The columns `names` of a trace file, one record batch (chunk) at a time, up to `rows` rows (all: None); a file
+    cut short ends at its last whole chunk.  The file is read, not memory-mapped: the pages of a mapped file a pass
+    has touched count in the process's resident set until it is unmapped, so a pass over an hour's file would hold
+    it all."""
+    import pyarrow as pa
+
+    left = math.inf if rows is None else rows
+    with pa.OSFile(str(path)) as source:
+        reader = pa.ipc.open_stream(source)
+        missing = [n for n in names if n not in reader.schema.names]
+        if missing:
+            raise KeyError(f"{path}: no trace column {', '.join(missing)}")
+        while left > 0:
+            try:
+                batch = reader.read_next_batch()
+            except StopIteration:
+                return
+            except (pa.ArrowInvalid, OSError):
+                return  # a chunk cut short by a dead process: the whole ones before it stand
+            n = int(min(batch.num_rows, left))
+            left -= n
+            yield {name: _float_values(batch.column(name), pa.float64())[:n] for name in names}
+
+
 def traces_row_mask(columns: dict[str, np.ndarray]) -> np.ndarray:
     """The rows traces_of keeps: finite t, measured and estimated speed."""
     return np.isfinite(columns["t"]) & np.isfinite(columns["omega_m_meas"]) & np.isfinite(columns["omega_m"])
@@ -353,7 +390,12 @@ def traces_of(columns: dict[str, np.ndarray]) -> Traces:
     )
 
 
-def scenario_metrics(scenario, columns: dict[str, np.ndarray]) -> dict:
-    """compute_metrics windowed by the scenario's set-point and load events."""
+def scenario_metrics(scenario, columns: Mapping[str, np.ndarray]) -> dict:
+    """compute_metrics windowed by the scenario's set-point and load events; a streamed trace's (TraceColumns) from
+    its chunks (hil.results.chunked: the same numbers, memory bounded whatever the run's length)."""
     load_times = tuple(scenario.plant.load.event_times()) if hasattr(scenario.plant.load, "event_times") else ()
+    if hasattr(columns, "chunks"):
+        from hil.results.chunked import chunked_metrics
+
+        return chunked_metrics(columns, scenario.setpoint.events(), load_times)
     return compute_metrics(traces_of(columns), scenario.setpoint.events(), load_times)

@@ -153,11 +153,27 @@ def _load_response(out: dict, t: np.ndarray, e_ref: np.ndarray, omega_sp: np.nda
         else:
             recovery.append(float(t_w[outside[-1] + 1] - t_j) if outside.size else 0.0)
         if load_frequency_hz:
-            n_period = round(1.0 / (load_frequency_hz * ts_s))
-            usable = np.count_nonzero(t_w >= max(t_j + LOAD_RIPPLE_SETTLE_S, t_w[-1] - LOAD_RIPPLE_MAX_S))
-            n = (usable // n_period) * n_period if n_period >= 2 else 0
-            if n:
-                out["load_ripple_at_f_true"] = amplitude_at(e_ref[mask][-n:], t_w[-n:], load_frequency_hz)
+            usable = np.count_nonzero(t_w >= ripple_start(t_j, t_w[-1]))
+            ripple_at(out, e_ref[mask], t_w, usable, load_frequency_hz, ts_s)
+    load_summary(out, peak, iae, residual, recovery, never)
+
+
+def ripple_start(t_j: float, t_last_s: float) -> float:
+    """The ripple of a periodic load is measured over the ticks t ≥ this of its window [t_j, t_last_s]."""
+    return max(t_j + LOAD_RIPPLE_SETTLE_S, t_last_s - LOAD_RIPPLE_MAX_S)
+
+
+def ripple_at(out: dict, e_ref: np.ndarray, t: np.ndarray, usable: int, frequency_hz: float, ts_s: float) -> None:
+    """load_ripple_at_f_true over the whole load periods among the last `usable` ticks of a window (e_ref, t: its
+    ticks, or at least its last `usable` ones)."""
+    n_period = round(1.0 / (frequency_hz * ts_s))
+    n = (usable // n_period) * n_period if n_period >= 2 else 0
+    if n:
+        out["load_ripple_at_f_true"] = amplitude_at(e_ref[-n:], t[-n:], frequency_hz)
+
+
+def load_summary(out: dict, peak: list, iae: list, residual: list, recovery: list, never: bool) -> None:
+    """The load metrics from each window's peak, IAE, residual and recovery (`never`: one never recovered)."""
     if peak:
         out["load_peak_dev_true"] = _or_none(max(peak))
         out["load_iae_true"] = _or_none(max(iae))
@@ -169,11 +185,16 @@ def _steady(out: dict, t: np.ndarray, e_ref: np.ndarray, columns: Mapping[str, n
             omega_sp: np.ndarray, omega_ref: np.ndarray, tau_load: np.ndarray, ts_s: float) -> None:
     steady = steady_window(t, omega_sp, omega_ref, tau_load)
     out["steady_window_s"] = 0.0
-    if steady is None or np.count_nonzero(steady) < _MIN_WINDOW_TICKS:
+    if steady is not None:
+        steady_figures(out, t[steady], e_ref[steady], columns["u_q"][ok][steady], columns["tau_e"][ok][steady], ts_s)
+
+
+def steady_figures(out: dict, t_s: np.ndarray, err_s: np.ndarray, u_q_s: np.ndarray, tau_s: np.ndarray,
+                   ts_s: float) -> None:
+    """The S metrics from the steady window's ticks t_s and their e_ref, u_q and τ_e (none under _MIN_WINDOW_TICKS)."""
+    if t_s.size < _MIN_WINDOW_TICKS:
         return
-    t_s = t[steady]
     out["steady_window_s"] = float(t_s[-1] - t_s[0] + ts_s)
-    err_s, u_q_s, tau_s = e_ref[steady], columns["u_q"][ok][steady], columns["tau_e"][ok][steady]
     out["speed_ripple_pp_true"] = _or_none(np.max(err_s) - np.min(err_s))
     out["torque_ripple_std"] = _or_none(np.std(tau_s))
     out["u_q_ac_rms"] = _or_none(np.sqrt(np.mean(_detrended(u_q_s) ** 2))) if np.all(np.isfinite(u_q_s)) else None
@@ -222,11 +243,14 @@ def first_controlled_period(plant_trace: Mapping[str, np.ndarray], ts_s: float, 
     the same period (row 0 = the first RUNNING period), in real time the SENSORS sent one period
     earlier (row 0 = the first RUNNING period − 1).  None when the plant never ran.
     """
-    running = np.nonzero(plant_trace["state"] == float(NodeState.RUNNING))[0]
-    if running.size == 0:
-        return None
-    k = int(round(float(plant_trace["t"][running[0]]) / ts_s))
-    return k if mode == "lockstep" else max(0, k - 1)
+    from hil.results.chunked import column_chunks
+
+    for chunk in column_chunks(plant_trace, ("t", "state")):
+        running = np.nonzero(chunk["state"] == float(NodeState.RUNNING))[0]
+        if running.size:
+            k = int(round(float(chunk["t"][running[0]]) / ts_s))
+            return k if mode == "lockstep" else max(0, k - 1)
+    return None
 
 
 def plant_truth_at_ticks(plant_trace: Mapping[str, np.ndarray], ts_s: float, n_ticks: int,
@@ -236,17 +260,25 @@ def plant_truth_at_ticks(plant_trace: Mapping[str, np.ndarray], ts_s: float, n_t
     Row r is the plant period k = first_period + r: its trace row at t = k·Ts (the state before
     the step over [t_k, t_k+1], as the offline engine traces it); NaN where the plant has none.
     """
-    names = {"omega_m_true": "omega_m", "i_d_true": "i_d", "i_q_true": "i_q", "tau_load": "tau_load", "tau_e": "tau_e"}
-    t = np.asarray(plant_trace["t"], dtype=float)
-    k = np.rint(t / ts_s)
-    row = (k - first_period).astype(np.int64)
-    on_grid = (np.abs(t - k * ts_s) <= 1e-6 * ts_s) & (row >= 0) & (row < n_ticks)
+    row, on_grid = grid_rows(np.asarray(plant_trace["t"], dtype=float), ts_s, n_ticks, first_period)
     out = {}
-    for name, source in names.items():
+    for name, source in PLANT_SOURCES.items():
         column = np.full(n_ticks, np.nan)
         column[row[on_grid]] = np.asarray(plant_trace[source], dtype=float)[on_grid]
         out[name] = column
     return out
+
+
+#: the TRUTH_COLUMNS and the plant trace's (plant_emulator.trace.TRACE_COLUMNS) columns they are
+PLANT_SOURCES = {"omega_m_true": "omega_m", "i_d_true": "i_d", "i_q_true": "i_q", "tau_load": "tau_load", "tau_e": "tau_e"}
+
+
+def grid_rows(t: np.ndarray, ts_s: float, n_ticks: int, first_period: int) -> tuple[np.ndarray, np.ndarray]:
+    """The controller row r = k − first_period of each plant trace time t (period k = rint(t/Ts)), and which of
+    them are on the grid (|t − k·Ts| ≤ 1e-6·Ts) and a row 0 ≤ r < n_ticks."""
+    k = np.rint(t / ts_s)
+    row = (k - first_period).astype(np.int64)
+    return row, (np.abs(t - k * ts_s) <= 1e-6 * ts_s) & (row >= 0) & (row < n_ticks)
 
 
 def setpoint_column(scenario, t: np.ndarray) -> np.ndarray:
@@ -262,6 +294,13 @@ def scenario_truth_metrics(scenario, columns: Mapping[str, np.ndarray], tripped:
     """truth_metrics with the scenario's control period, set-point, load events and frequency and trip level."""
     load = scenario.plant.load
     load_times = tuple(load.event_times()) if hasattr(load, "event_times") else ()
+    if hasattr(columns, "chunks"):  # a streamed trace: from its chunks (the same numbers, bounded memory)
+        from hil.results.truth_chunks import chunked_truth_metrics
+
+        return chunked_truth_metrics(columns, scenario.run.ts_s, load_times, tripped,
+                                     i_trip=scenario.plant.true_pars.i_trip,
+                                     load_frequency_hz=getattr(load, "frequency_hz", None),
+                                     setpoint=lambda t: setpoint_column(scenario, t))
     with_sp = dict(columns)
     with_sp["omega_m_sp"] = setpoint_column(scenario, np.asarray(columns["t"], dtype=float))
     return truth_metrics(with_sp, scenario.run.ts_s, load_times, tripped, i_trip=scenario.plant.true_pars.i_trip,

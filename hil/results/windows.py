@@ -41,24 +41,36 @@ def _last_change(t: np.ndarray, x: np.ndarray, tol: float) -> float:
     return float(t[moved[-1]]) if moved.size else float(t[0]) - STEADY_SETTLE_S
 
 
+def steady_start(t_end: float, t_c: float) -> float | None:
+    """The start of S for a run ending at t_end whose last change was at t_c (module docstring); None: no window.
+    S holds the ticks t > start + 1e-12."""
+    start = max(t_end - STEADY_MAX_S, t_c + STEADY_SETTLE_S)
+    return None if t_end - start < STEADY_MIN_S - 1e-9 else start
+
+
 def steady_window(t: np.ndarray, omega_sp: np.ndarray, omega_ref: np.ndarray, tau_load: np.ndarray) -> np.ndarray | None:
     """The boolean mask of the steady window S over ticks `t` (module docstring), or None."""
     t_c = max(_last_change(t, omega_sp, REF_TOL_RAD_S), _last_change(t, omega_ref, REF_TOL_RAD_S),
               _last_change(t, tau_load, LOAD_TOL_NM))
-    start = max(float(t[-1]) - STEADY_MAX_S, t_c + STEADY_SETTLE_S)
-    if float(t[-1]) - start < STEADY_MIN_S - 1e-9:
-        return None
-    return t > start + 1e-12
+    start = steady_start(float(t[-1]), t_c)
+    return None if start is None else t > start + 1e-12
+
+
+def events_of(t_first: float, t_last: float, tau_load_0: float, onset_s: float | None,
+              profile_events: Sequence[float]) -> tuple[float, ...]:
+    """The load events of a run over [t_first, t_last] whose load starts at tau_load_0 and first moves by more than
+    LOAD_TOL_NM at onset_s (None: never), `profile_events` its profile's steps (module docstring)."""
+    if profile_events:
+        return tuple(float(e) for e in profile_events if t_first <= e <= t_last)
+    if onset_s is not None:
+        return (float(onset_s),)
+    return (float(t_first),) if abs(float(tau_load_0)) > LOAD_TOL_NM else ()
 
 
 def load_events(t: np.ndarray, tau_load: np.ndarray, profile_events: Sequence[float]) -> tuple[float, ...]:
     """The instants t_j the load-response windows start at (module docstring)."""
-    if profile_events:
-        return tuple(float(e) for e in profile_events if t[0] <= e <= t[-1])
     onset = np.nonzero(np.abs(tau_load - tau_load[0]) > LOAD_TOL_NM)[0]
-    if onset.size:
-        return (float(t[onset[0]]),)
-    return (float(t[0]),) if abs(float(tau_load[0])) > LOAD_TOL_NM else ()
+    return events_of(t[0], t[-1], tau_load[0], t[onset[0]] if onset.size else None, profile_events)
 
 
 def load_windows(t: np.ndarray, events: Sequence[float]) -> list[tuple[float, np.ndarray]]:
