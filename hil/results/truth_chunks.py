@@ -196,11 +196,11 @@ class TruthAtTicks:
         sources = ("t",) + tuple(dict.fromkeys(PLANT_SOURCES[c] for c in truth))
         plant = column_chunks(self.plant, sources)
         held: list[tuple[np.ndarray, np.ndarray, dict]] = []  # (row, on grid, values) of plant rows not yet joined
-        read_to = -1  # the row of the last plant row read
+        read_to = None  # the row of the last plant row read
         r0 = 0
         for chunk in column_chunks(self.controller, own):
             r1 = r0 + chunk[own[0]].size
-            while read_to < r1:
+            while read_to is None or read_to < r1:
                 piece = next(plant, None)
                 if piece is None:
                     break
@@ -208,7 +208,7 @@ class TruthAtTicks:
                                          self.first_period)
                 if row.size == 0:
                     continue
-                if np.any(np.diff(row) < 0) or row[0] < read_to:
+                if np.any(np.diff(row) < 0) or (read_to is not None and row[0] < read_to):
                     raise ValueError("the plant trace goes back in time: it cannot be joined chunk by chunk "
                                      "(plant_truth_at_ticks joins whole columns)")
                 read_to = int(row[-1])

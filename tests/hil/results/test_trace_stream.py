@@ -16,6 +16,7 @@ from hil.config.scenario import MAX_TICKS, check_duration, load_scenario
 from hil.engine.sil import run_sil
 from hil.errors import ConfigError
 from hil.results.trace import CONTROLLER_SIGNALS, TRACE_NAME, TraceBuffer, read_trace
+from hil.results.truth import scenario_truth_metrics
 
 ROOT = Path(__file__).resolve().parents[3]
 SHIPPED = sorted((ROOT / "scenarios").glob("*.toml"))
@@ -105,7 +106,9 @@ def test_metrics_of_a_streamed_run_are_those_of_the_in_memory_run(tmp_path, path
     scenario = load_scenario(path)
     memory = run_sil(scenario)
     streamed = run_sil(scenario, trace_path=tmp_path / TRACE_NAME)
-    assert streamed.metrics == memory.metrics
+    assert streamed.metrics == memory.metrics  # the streamed run's from the file's chunks (hil.results.chunked)
+    assert hasattr(streamed.traces, "chunks")  # … so the truth metrics are too (hil.results.truth_chunks)
+    assert scenario_truth_metrics(scenario, streamed.traces, False) == scenario_truth_metrics(scenario, memory.traces, False)
     on_disk = read_trace(tmp_path / TRACE_NAME)
     for name, column in memory.traces.items():
         assert np.array_equal(streamed.traces[name], column, equal_nan=True), name
