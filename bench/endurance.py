@@ -15,6 +15,8 @@ Prints one JSON object:
     command, mode, recorder, scenario, minutes (of bench time), ticks
     rss_slope_kb_per_tick          the fitted slope after warm-up (goal ≤ 0.05)
     rss_peak_mb                    the bench process's peak RSS (VmHWM), the metrics' pass at the end included
+    rss_end_peak_mb, end_s         the largest RSS polled (every 0.2 s) after the last progress line — the end of
+                                   the run: the metrics from the trace, the report — and how long that took
     rss_peak_running_mb, rss_start_mb, rss_end_mb   while it ticks (start: first sample after warm-up)
     recorder_rss_peak_mb           the recorder process (null without one)
     samples                        [ticks, rss_kB] pairs (at most 200, evenly thinned)
@@ -97,6 +99,8 @@ def endurance(command: str, scenario: Path, minutes: float, out: Path, warmup: f
     recorder_peak = [0]
     stderr_tail: list[str] = []
 
+    last_progress = [time.monotonic()]
+
     def read_progress() -> None:
         for line in proc.stderr:
             match = PROGRESS.search(line)
@@ -104,6 +108,7 @@ def endurance(command: str, scenario: Path, minutes: float, out: Path, warmup: f
                 stderr_tail.append(line)
                 del stderr_tail[:-40]
                 continue
+            last_progress[0] = time.monotonic()
             rss = rss_kb(proc.pid)
             if rss is not None:
                 samples.append((float(match.group(1)), rss))
@@ -113,19 +118,24 @@ def endurance(command: str, scenario: Path, minutes: float, out: Path, warmup: f
                 recorder_peak[0] = max(recorder_peak[0], rec_rss)
 
     hwm = [0]
+    polled: list[tuple[float, int]] = []  # (monotonic time, VmRSS kB) every 0.2 s, for the end's peak
     done = threading.Event()
 
     def watch_peak() -> None:  # VmHWM, the kernel's peak RSS: also the metrics' pass after the last progress line
         while not done.wait(0.2):
-            peak = status_kb(proc.pid, "VmHWM:")
+            peak, now = status_kb(proc.pid, "VmHWM:"), rss_kb(proc.pid)
             if peak is not None:
                 hwm[0] = max(hwm[0], peak)
+            if now is not None:
+                polled.append((time.monotonic(), now))
+                del polled[:-3000]  # the last 10 min: the end of any run
 
     reader = threading.Thread(target=read_progress, daemon=True)
     watcher = threading.Thread(target=watch_peak, daemon=True)
     reader.start()
     watcher.start()
     stdout = proc.stdout.read()
+    ended = time.monotonic()
     done.set()
     proc.wait()
     reader.join()
@@ -149,6 +159,8 @@ def endurance(command: str, scenario: Path, minutes: float, out: Path, warmup: f
         "rss_slope_kb_per_tick": slope_kb_per_tick(running, warmup),
         "rss_peak_mb": max([hwm[0], *(r for _, r in ticked)]) / 1024,
         "rss_peak_running_mb": max((r for _, r in running), default=0) / 1024,
+        "rss_end_peak_mb": max((r for at, r in polled if at >= last_progress[0]), default=0) / 1024 or None,
+        "end_s": ended - last_progress[0],
         "rss_start_mb": after[0] / 1024 if after else None, "rss_end_mb": after[-1] / 1024 if after else None,
         "recorder_rss_peak_mb": recorder_peak[0] / 1024 if recorder_peak[0] else None,
         "samples": [[round(k), r] for k, r in thin],

@@ -26,7 +26,8 @@ from pathlib import Path
 import numpy as np
 
 from controllers.signals import ALL_SIGNAL_NAMES
-from hil.results.metrics import Traces, compute_metrics
+# METRIC_COLUMNS and traces_row_mask are read from here by the engine and the judge
+from hil.results.metrics import METRIC_COLUMNS, chunked_metrics, compute_metrics, traces_of, traces_row_mask  # noqa: F401
 
 #: controller signals traced per tick: the order of `controller.signals.snapshot()`
 CONTROLLER_SIGNALS = ALL_SIGNAL_NAMES
@@ -38,8 +39,6 @@ TRACE_NAME = "trace.arrows"
 #: chunks a streamed table has beyond the one being filled: the writer thread may be this many behind before the
 #: loop waits for it
 SPARE_CHUNKS = 3
-#: the columns the metrics (traces_of) read
-METRIC_COLUMNS = ("t", "omega_m_ref", "omega_m", "omega_m_meas", "e_1", "w_1", "u_abs", "sat_voltage", "sat_current")
 
 
 class ChunkedTable:
@@ -368,34 +367,10 @@ def iter_trace(path: str | Path, names: tuple[str, ...], rows: int | None = None
             yield {name: _float_values(batch.column(name), pa.float64())[:n] for name in names}
 
 
-def traces_row_mask(columns: dict[str, np.ndarray]) -> np.ndarray:
-    """The rows traces_of keeps: finite t, measured and estimated speed."""
-    return np.isfinite(columns["t"]) & np.isfinite(columns["omega_m_meas"]) & np.isfinite(columns["omega_m"])
-
-
-def traces_of(columns: dict[str, np.ndarray]) -> Traces:
-    """The metric inputs over the recorded rows (ticks skipped in real time hold NaN and are left out)."""
-    rows = traces_row_mask(columns)
-    if rows.all():
-        rows = slice(None)  # every row recorded: the columns themselves, no copies
-    e1 = np.abs(columns["e_1"][rows]) / columns["w_1"][rows]
-    return Traces(
-        t_s=columns["t"][rows],
-        omega_m_ref=columns["omega_m_ref"][rows],
-        omega_m=columns["omega_m_meas"][rows],
-        omega_m_est=columns["omega_m"][rows],
-        e1_over_w1=e1,
-        u_abs=columns["u_abs"][rows],
-        saturated=np.maximum(columns["sat_voltage"][rows], columns["sat_current"][rows]),
-    )
-
-
 def scenario_metrics(scenario, columns: Mapping[str, np.ndarray]) -> dict:
     """compute_metrics windowed by the scenario's set-point and load events; a streamed trace's (TraceColumns) from
-    its chunks (hil.results.chunked: the same numbers, memory bounded whatever the run's length)."""
+    its chunks (chunked_metrics: the same numbers, memory bounded whatever the run's length)."""
     load_times = tuple(scenario.plant.load.event_times()) if hasattr(scenario.plant.load, "event_times") else ()
     if hasattr(columns, "chunks"):
-        from hil.results.chunked import chunked_metrics
-
         return chunked_metrics(columns, scenario.setpoint.events(), load_times)
     return compute_metrics(traces_of(columns), scenario.setpoint.events(), load_times)

@@ -408,9 +408,9 @@ def _set_up(scenario: Scenario, spec: str, embedded: bool, out_dir: Path, codec,
 
 def _truth_metrics(scenario: Scenario, node, plant_trace: dict | None, tripped: bool) -> dict:
     """hil.results.truth metrics of the run: the controller's trace joined with the plant's true state, chunk by
-    chunk (hil.results.truth_chunks.TruthAtTicks: memory bounded whatever the run's length)."""
+    chunk (hil.results.truth_join.TruthAtTicks: memory bounded whatever the run's length)."""
     from hil.results.truth import first_controlled_period, no_truth_metrics, scenario_truth_metrics
-    from hil.results.truth_chunks import TruthAtTicks
+    from hil.results.truth_join import TruthAtTicks
 
     first = first_controlled_period(plant_trace, scenario.run.ts_s, scenario.run.mode) if plant_trace else None
     if first is None:

@@ -1,4 +1,5 @@
-"""Metrics from a trace's chunks (hil.results.chunked, hil.results.truth_chunks): the in-memory numbers to the bit,
+"""Metrics from a trace's chunks (hil.results.metrics.chunked_metrics,
+hil.results.truth.chunked_truth_metrics, hil.results.truth_join): the in-memory numbers to the bit,
 in memory that does not grow with the trace."""
 
 from __future__ import annotations
@@ -14,13 +15,12 @@ from hypothesis import strategies as st
 
 from drivers.protocol import NodeState
 from hil.config.scenario import load_scenario
-from hil.results.chunked import chunked_metrics
-from hil.results.metrics import compute_metrics
-from hil.results.trace import CONTROLLER_SIGNALS, METRIC_COLUMNS, ChunkedTable, TraceBuffer, read_trace, traces_of
-from hil.results.truth import (TRUTH_COLUMNS, first_controlled_period, plant_truth_at_ticks, scenario_truth_metrics,
-                               setpoint_column, truth_metrics)
-from hil.results.truth_chunks import TruthAtTicks, chunked_truth_metrics
+from hil.results.metrics import chunked_metrics, compute_metrics, traces_of
+from hil.results.trace import CONTROLLER_SIGNALS, ChunkedTable, TraceBuffer, read_trace
 from hil.results.trace import scenario_metrics
+from hil.results.truth import (TRUTH_COLUMNS, chunked_truth_metrics, first_controlled_period, plant_truth_at_ticks,
+                               scenario_truth_metrics, setpoint_column, truth_metrics)
+from hil.results.truth_join import TruthAtTicks
 from plant_emulator.trace import TRACE_COLUMNS
 
 ROOT = Path(__file__).resolve().parents[3]

@@ -107,7 +107,7 @@ def test_metrics_of_a_streamed_run_are_those_of_the_in_memory_run(tmp_path, path
     memory = run_sil(scenario)
     streamed = run_sil(scenario, trace_path=tmp_path / TRACE_NAME)
     assert streamed.metrics == memory.metrics  # the streamed run's from the file's chunks (hil.results.chunked)
-    assert hasattr(streamed.traces, "chunks")  # … so the truth metrics are too (hil.results.truth_chunks)
+    assert hasattr(streamed.traces, "chunks")  # … so the truth metrics are too (hil.results.truth.chunked_truth_metrics)
     assert scenario_truth_metrics(scenario, streamed.traces, False) == scenario_truth_metrics(scenario, memory.traces, False)
     on_disk = read_trace(tmp_path / TRACE_NAME)
     for name, column in memory.traces.items():
