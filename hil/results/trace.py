@@ -10,8 +10,8 @@ object per row).  A full chunk is kept as a numpy block (in memory: 8 bytes per 
 with `path`, handed to a writer thread that appends it to an Arrow IPC stream file there (TRACE_NAME in
 the run folder) and recycles it, so a streamed trace holds 1 + SPARE_CHUNKS chunks whatever the run's
 length, and the loop never waits on the disk.  `view()` reads
-the columns back (from the blocks or the file) — the same arrays either way, so the metrics of a
-streamed run are those of the in-memory one.
+the columns back (from the blocks or the file) — the same arrays either way; a finished streamed run's metrics
+are computed from the file's chunks (`lazy_view().chunks`), to the bit those of the in-memory run.
 """
 
 from __future__ import annotations
@@ -181,7 +181,7 @@ class ChunkedTable:
 
 class TraceColumns(MutableMapping):
     """The columns `names` of the trace file `path` (first `rows` rows), each read from the file when asked for
-    and not kept; columns set on it (a join's) are kept and win."""
+    and not kept, or all of them chunk by chunk (`chunks`, the metrics' way); columns set on it are kept and win."""
 
     def __init__(self, path: Path, names: tuple[str, ...], rows: int) -> None:
         self.path, self.names, self.rows = path, names, rows
@@ -209,7 +209,7 @@ class TraceColumns(MutableMapping):
 
     def chunks(self, names: tuple[str, ...]) -> Iterator[dict[str, np.ndarray]]:
         """The columns `names`, one record batch of the file at a time (the columns set on it sliced alike): what
-        hil.results.chunked computes a long run's metrics from without holding a whole column."""
+        chunked_metrics and hil.results.truth.chunked_truth_metrics judge a long run from, no whole column held."""
         read = tuple(n for n in names if n not in self._set) or self.names[:1]  # a column for the rows' count
         start = 0
         for batch in iter_trace(self.path, read, self.rows):
