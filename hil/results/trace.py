@@ -10,22 +10,24 @@ object per row).  A full chunk is kept as a numpy block (in memory: 8 bytes per 
 with `path`, handed to a writer thread that appends it to an Arrow IPC stream file there (TRACE_NAME in
 the run folder) and recycles it, so a streamed trace holds 1 + SPARE_CHUNKS chunks whatever the run's
 length, and the loop never waits on the disk.  `view()` reads
-the columns back (from the blocks or the file) — the same arrays either way, so the metrics of a
-streamed run are those of the in-memory one.
+the columns back (from the blocks or the file) — the same arrays either way; a finished streamed run's metrics
+are computed from the file's chunks (`lazy_view().chunks`), to the bit those of the in-memory run.
 """
 
 from __future__ import annotations
 
+import math
 import queue
 import struct
 import threading
-from collections.abc import Iterator, MutableMapping
+from collections.abc import Iterator, Mapping, MutableMapping
 from pathlib import Path
 
 import numpy as np
 
 from controllers.signals import ALL_SIGNAL_NAMES
-from hil.results.metrics import Traces, compute_metrics
+# METRIC_COLUMNS and traces_row_mask are read from here by the engine and the judge
+from hil.results.metrics import METRIC_COLUMNS, chunked_metrics, compute_metrics, traces_of, traces_row_mask  # noqa: F401
 
 #: controller signals traced per tick: the order of `controller.signals.snapshot()`
 CONTROLLER_SIGNALS = ALL_SIGNAL_NAMES
@@ -37,8 +39,6 @@ TRACE_NAME = "trace.arrows"
 #: chunks a streamed table has beyond the one being filled: the writer thread may be this many behind before the
 #: loop waits for it
 SPARE_CHUNKS = 3
-#: the columns the metrics (traces_of) read
-METRIC_COLUMNS = ("t", "omega_m_ref", "omega_m", "omega_m_meas", "e_1", "w_1", "u_abs", "sat_voltage", "sat_current")
 
 
 class ChunkedTable:
@@ -171,17 +171,17 @@ class ChunkedTable:
         blocks = self._blocks + [current]
         return {name: np.concatenate([b[:, index[name]] for b in blocks])[:n] for name in names}
 
-    def lazy_view(self) -> MutableMapping[str, np.ndarray]:
-        """The columns as `view()` gives them, but a closed streamed table's are read from its file one column at
-        a time, when asked for (TraceColumns): the metrics of a long run hold the columns they use, not all."""
+    def lazy_view(self, names: tuple[str, ...] | None = None) -> MutableMapping[str, np.ndarray]:
+        """The columns as `view(names)` gives them, but a closed streamed table's are its file's (TraceColumns: read
+        when asked for, a column whole or every column chunk by chunk), which the metrics read chunk by chunk."""
         if self.path is not None and self._closed:
             return TraceColumns(self.path, self.names, self.rows)
-        return self.view()
+        return self.view(names)
 
 
 class TraceColumns(MutableMapping):
     """The columns `names` of the trace file `path` (first `rows` rows), each read from the file when asked for
-    and not kept; columns set on it (a join's) are kept and win."""
+    and not kept, or all of them chunk by chunk (`chunks`, the metrics' way); columns set on it are kept and win."""
 
     def __init__(self, path: Path, names: tuple[str, ...], rows: int) -> None:
         self.path, self.names, self.rows = path, names, rows
@@ -206,6 +206,17 @@ class TraceColumns(MutableMapping):
 
     def __len__(self) -> int:
         return len(self.names) + sum(1 for name in self._set if name not in self.names)
+
+    def chunks(self, names: tuple[str, ...]) -> Iterator[dict[str, np.ndarray]]:
+        """The columns `names`, one record batch of the file at a time (the columns set on it sliced alike): what
+        chunked_metrics and hil.results.truth.chunked_truth_metrics judge a long run from, no whole column held."""
+        read = tuple(n for n in names if n not in self._set) or self.names[:1]  # a column for the rows' count
+        start = 0
+        for batch in iter_trace(self.path, read, self.rows):
+            end = start + len(batch[read[0]])
+            out = {name: batch[name] if name in batch else self._set[name][start:end] for name in names}
+            yield out
+            start = end
 
 
 class TraceBuffer(ChunkedTable):
@@ -331,29 +342,35 @@ def read_trace(path: str | Path, names: tuple[str, ...] | None = None) -> dict[s
     return {name: np.concatenate(cols) if cols else np.empty(0) for name, cols in parts.items()}
 
 
-def traces_row_mask(columns: dict[str, np.ndarray]) -> np.ndarray:
-    """The rows traces_of keeps: finite t, measured and estimated speed."""
-    return np.isfinite(columns["t"]) & np.isfinite(columns["omega_m_meas"]) & np.isfinite(columns["omega_m"])
+def iter_trace(path: str | Path, names: tuple[str, ...], rows: int | None = None) -> Iterator[dict[str, np.ndarray]]:
+    """The columns `names` of a trace file, one record batch (chunk) at a time, up to `rows` rows (all: None); a file
+    cut short ends at its last whole chunk.  The file is read, not memory-mapped: the pages of a mapped file a pass
+    has touched count in the process's resident set until it is unmapped, so a pass over an hour's file would hold
+    it all."""
+    import pyarrow as pa
+
+    left = math.inf if rows is None else rows
+    with pa.OSFile(str(path)) as source:
+        reader = pa.ipc.open_stream(source)
+        missing = [n for n in names if n not in reader.schema.names]
+        if missing:
+            raise KeyError(f"{path}: no trace column {', '.join(missing)}")
+        while left > 0:
+            try:
+                batch = reader.read_next_batch()
+            except StopIteration:
+                return
+            except (pa.ArrowInvalid, OSError):
+                return  # a chunk cut short by a dead process: the whole ones before it stand
+            n = int(min(batch.num_rows, left))
+            left -= n
+            yield {name: _float_values(batch.column(name), pa.float64())[:n] for name in names}
 
 
-def traces_of(columns: dict[str, np.ndarray]) -> Traces:
-    """The metric inputs over the recorded rows (ticks skipped in real time hold NaN and are left out)."""
-    rows = traces_row_mask(columns)
-    if rows.all():
-        rows = slice(None)  # every row recorded: the columns themselves, no copies
-    e1 = np.abs(columns["e_1"][rows]) / columns["w_1"][rows]
-    return Traces(
-        t_s=columns["t"][rows],
-        omega_m_ref=columns["omega_m_ref"][rows],
-        omega_m=columns["omega_m_meas"][rows],
-        omega_m_est=columns["omega_m"][rows],
-        e1_over_w1=e1,
-        u_abs=columns["u_abs"][rows],
-        saturated=np.maximum(columns["sat_voltage"][rows], columns["sat_current"][rows]),
-    )
-
-
-def scenario_metrics(scenario, columns: dict[str, np.ndarray]) -> dict:
-    """compute_metrics windowed by the scenario's set-point and load events."""
+def scenario_metrics(scenario, columns: Mapping[str, np.ndarray]) -> dict:
+    """compute_metrics windowed by the scenario's set-point and load events; a streamed trace's (TraceColumns) from
+    its chunks (chunked_metrics: the same numbers, memory bounded whatever the run's length)."""
     load_times = tuple(scenario.plant.load.event_times()) if hasattr(scenario.plant.load, "event_times") else ()
+    if hasattr(columns, "chunks"):
+        return chunked_metrics(columns, scenario.setpoint.events(), load_times)
     return compute_metrics(traces_of(columns), scenario.setpoint.events(), load_times)
