@@ -66,6 +66,10 @@ MAX_BACKLOG_FRAMES = 2_600_000
 #: python-can's text and binary formats store a channel number ≤ this (BLF: 16 bit, 1-based)
 _CHANNEL_NUMBER_MAX = 255
 _NUMBERED_CHANNEL = re.compile(r"[A-Za-z_][A-Za-z_]*?(\d+)")
+#: suffix → what python-can's reader adds to the channel number n its writer was given (python-can 4.6.1):
+#: the TRC writer stores PEAK's 1-based bus n + 1 and the reader returns it as stored; BLF and ASC store n + 1
+#: (Vector's CAN 1 for n = 0) and their readers subtract the 1 again; MF4 stores n; candump's .log the name
+READ_CHANNEL_OFFSET = {".trc": 1}
 
 
 def check_log_path(path: str | Path, fd: bool = False) -> Path:
@@ -96,13 +100,33 @@ def check_log_path(path: str | Path, fd: bool = False) -> Path:
 def log_channel(interface: str, channel: str | int) -> str | int:
     """The channel name frames are logged under: the bus's own when it is a numbered interface name
     (``vcan0``, ``can1``, ``PCAN_USBBUS1``) or a small number, else ``<interface>0`` (``virtual0``),
-    so every format can store it (BLF and ASC keep only a channel number)."""
+    so every format can store it (BLF, ASC, TRC and MF4 keep only its number, `channel_number`)."""
     if isinstance(channel, int):
         return channel if 0 <= channel <= _CHANNEL_NUMBER_MAX else 0
     match = _NUMBERED_CHANNEL.fullmatch(channel)
     if match and int(match.group(1)) <= _CHANNEL_NUMBER_MAX:
         return channel
     return f"{interface}0"
+
+
+def channel_number(channel: str | int) -> int:
+    """The number n of a logged channel (`log_channel`): the name's trailing number (``vcan0`` → 0, ``can1`` → 1,
+    ``PCAN_USBBUS1`` → 1, as python-can's ``can.util.channel2int``) or the number itself.  Vector's tools show
+    it as CAN n + 1, PCAN-View as bus n + 1."""
+    number = can.util.channel2int(channel)
+    if number is None:
+        raise ValueError(f"{channel!r} is not a channel name log_channel gives (no trailing number)")
+    return number
+
+
+def read_channel(suffix: str, channel: str | int | None) -> int | None:
+    """The channel number n (`channel_number`) of a frame python-can's ``can.LogReader`` read from a `suffix` log
+    with the channel it read (``msg.channel``): BLF, ASC and MF4 give n, TRC n + 1 (READ_CHANNEL_OFFSET), candump
+    ``.log`` the name (``vcan0``); None where the format has no channel (CSV)."""
+    if channel is None:
+        return None
+    number = can.util.channel2int(channel)
+    return None if number is None else number - READ_CHANNEL_OFFSET.get(suffix.lower(), 0)
 
 
 class FrameLog:
@@ -175,6 +199,7 @@ class FrameLog:
         """What the log holds (exact after close()): path, format, frames received / sent / written,
         frames it could not keep (goal 0) and the write error, if any."""
         return {"path": str(self.path), "format": self.format.lstrip("."), "channel": self.channel,
+                "channel_number": channel_number(self.channel),
                 "frames_rx": self.frames_rx, "frames_tx": self.frames_tx,
                 "frames_written": self.frames_rx + self.frames_tx, "frames_dropped": self.frames_dropped,
                 "frames_queued": len(self._queue), "write_cpu_s": self.write_cpu_s, "write_error": self.write_error}

@@ -13,7 +13,8 @@ Exit status: 0 every tick agrees within --tolerance-lsb of the wire's resolution
 whole run; 1 they diverge (the first divergent tick is printed), or INCOMPLETE: the run's report.json
 says it lost log frames or ticks, or the log holds fewer ticks than the report (a cut file)
 (hil.results.completeness.replay_incomplete_reasons; without a report.json a note says that this cannot
-be told); 2 bad input (no such log, no scenario, no frames).
+be told); 2 bad input (no such log, no scenario, no frames, the node's frames on several channels
+without --channel).
 """
 
 from __future__ import annotations
@@ -38,6 +39,9 @@ def add_replay_arguments(p: argparse.ArgumentParser) -> None:
     options.add_controller(p)
     options.add_mode(p)
     options.add_node_id(p)
+    p.add_argument("--channel", type=int, metavar="N",
+                   help="replay the frames of channel N only, numbered as python-can's BLF/ASC readers do (0: vcan0, "
+                        "can0, Vector's CAN 1); needed for a log holding the node on several channels")
     p.add_argument("--tolerance-lsb", type=float, default=1.0, metavar="N",
                    help="a tick agrees when each value is within N LSB of the wire's resolution (default 1; 0: bit for bit)")
     p.add_argument("--figure", metavar="PATH.png",
@@ -53,6 +57,15 @@ def _run_report(log: Path) -> dict:
         return json.loads(path.read_text())
     except (OSError, ValueError):
         return {}
+
+
+def _run_channel(report: dict) -> int | None:
+    """The channel number of the run's CAN log (its report's ``can_log``), None without one: what a CSV log,
+    which has no channel column, was logged on."""
+    from drivers.canlog import channel_number
+
+    log = report.get("can_log") or {}
+    return log.get("channel_number", channel_number(log["channel"]) if "channel" in log else None)
 
 
 def _settings(args: argparse.Namespace, log: Path):
@@ -90,7 +103,7 @@ def run_replay(args: argparse.Namespace) -> int:
     if args.figure and not args.no_figure:
         require_matplotlib("--figure")
     log = Path(args.log)
-    frames = read_can_log(log, args.node_id)
+    frames = read_can_log(log, args.node_id, channel=args.channel, csv_channel=_run_channel(_run_report(log)))
     scenario, mode, source = _settings(args, log)
     if args.plant:
         result = replay_plant(frames, scenario, node_id=args.node_id, mode=mode, tolerance_lsb=args.tolerance_lsb)
@@ -101,7 +114,7 @@ def run_replay(args: argparse.Namespace) -> int:
     from hil.results.completeness import replay_incomplete_reasons
 
     summary = result.summary()
-    summary.update(log=str(log), scenario=scenario.path, settings_from=source, figure=None)
+    summary.update(log=str(log), channel=frames[0].channel, scenario=scenario.path, settings_from=source, figure=None)
     if not args.plant:
         from hil.config.controllers import controller_info
 
@@ -137,7 +150,8 @@ def _figure(args: argparse.Namespace, log: Path, result, what: str) -> Path:
 
 def describe(summary: dict, what: str) -> str:
     """The human-readable verdict: what was replayed, max |Δ| per signal, agreement or the first divergent tick."""
-    lines = [f"replay of {summary['log']}: {what} (settings from {summary['settings_from']}), "
+    channel = "" if summary.get("channel") is None else f" (channel {summary['channel']})"
+    lines = [f"replay of {summary['log']}{channel}: {what} (settings from {summary['settings_from']}), "
              f"{summary['rows_compared']} of {summary['rows']} ticks compared"]
     for name, delta in summary["max_abs_delta"].items():
         unit, lsb = summary["units"][name], summary["lsb"][name]

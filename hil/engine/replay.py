@@ -35,6 +35,7 @@ from pathlib import Path
 import can
 import numpy as np
 
+from drivers.canlog import read_channel
 from drivers.e2e import COUNTER_MODULO
 from drivers.protocol import Codec, Fault, Msg, NodeState, Receiver, frame_id
 from hil.config.plant import node_cfg_from_scenario
@@ -53,22 +54,29 @@ _ANGLES = {"theta_e": 2.0 * math.pi}
 
 @dataclass(frozen=True)
 class LoggedFrame:
-    """One frame of this bench's node in a CAN log: its kind, payload and timestamp [s]."""
+    """One frame of this bench's node in a CAN log: its kind, payload, timestamp [s] and channel number
+    (drivers.canlog.channel_number: 0 for vcan0, CAN 1 in Vector's tools; None when unknown)."""
 
     msg: Msg
     data: bytes
     timestamp_s: float
+    channel: int | None = None
 
 
-def read_can_log(path: str | Path, node_id: int = 1) -> list[LoggedFrame]:
+def read_can_log(path: str | Path, node_id: int = 1, *, channel: int | None = None,
+                 csv_channel: int | None = None) -> list[LoggedFrame]:
     """The data frames of bench `node_id` in the CAN log `path`, in file order (python-can's can.LogReader
     picks the format by suffix), of either profile: the CAN FD profile's SENSORS_FD and VOLTAGE_FD have IDs of
-    their own (a replay decodes them with the scenario's profile, [run] fd). BenchError naming the file when
-    it cannot be read or holds none."""
+    their own (a replay decodes them with the scenario's profile, [run] fd).  Each frame's channel is the same
+    number in every format (drivers.canlog.read_channel); a CSV log has none and holds one bus: its frames get
+    `csv_channel` (the run's, report.json's ``can_log.channel_number``).  `channel`: only that channel's frames
+    (a CSV's all when `csv_channel` is None); None: the bench's frames must all be on one channel.  BenchError naming the file when it
+    cannot be read, holds none, or holds the node's frames on several channels without `channel`."""
     path = Path(path)
     if not path.is_file():
         raise BenchError(f"{path}: no such CAN log file")
     msg_of_id = {fid: msg for fd in (False, True) for msg, fid in Codec(node_id, fd=fd).ids.items()}
+    suffix = path.suffix.lower()
     frames = []
     try:
         with can.LogReader(path) as reader:
@@ -76,16 +84,27 @@ def read_can_log(path: str | Path, node_id: int = 1) -> list[LoggedFrame]:
                 if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id:
                     continue
                 kind = msg_of_id.get(msg.arbitration_id)
-                if kind is not None:
-                    frames.append(LoggedFrame(kind, bytes(msg.data), float(msg.timestamp)))
+                if kind is None:
+                    continue
+                number = read_channel(suffix, msg.channel)
+                if number is None:
+                    number = csv_channel
+                if channel is not None and number is not None and number != channel:
+                    continue
+                frames.append(LoggedFrame(kind, bytes(msg.data), float(msg.timestamp), number))
     except ValueError as exc:
         raise BenchError(f"{path}: cannot read it as a CAN log: {exc}") from None
     except Exception as exc:  # a truncated or foreign file: each reader fails its own way
         raise BenchError(f"{path}: cannot read it as a CAN log ({type(exc).__name__}: {exc})") from None
     if not any(f.msg is Msg.SENSORS for f in frames):
-        raise BenchError(f"{path}: no SENSORS frames of node {node_id} (ID {frame_id(node_id, Msg.SENSORS):#05x}, "
+        on = "" if channel is None else f" on channel {channel}"
+        raise BenchError(f"{path}: no SENSORS frames of node {node_id}{on} (ID {frame_id(node_id, Msg.SENSORS):#05x}, "
                          f"CAN FD profile {frame_id(node_id, Msg.SENSORS, fd=True):#05x}); "
-                         "is it a bench log, and the right --node-id?")
+                         "is it a bench log, and the right --node-id" + ("?" if channel is None else " and --channel?"))
+    channels = sorted({f.channel for f in frames if f.channel is not None})
+    if channel is None and len(channels) > 1:
+        raise BenchError(f"{path}: frames of node {node_id} on channels {', '.join(map(str, channels))} "
+                         "(0 is Vector's CAN 1); pick one with --channel N")
     return frames
 
 

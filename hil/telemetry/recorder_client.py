@@ -37,6 +37,7 @@ from pathlib import Path
 
 import can
 
+from drivers.canlog import channel_number
 from drivers.periodic import PeriodicThread
 from hil.errors import BenchError, exit_text
 from hil.telemetry import signals as sig
@@ -296,7 +297,7 @@ class ShmFrameLog:
 
     def _stats(self, rx: int, tx: int, not_written: int, queued: int, error: str) -> dict:
         return {"path": str(self.path), "format": self.format.lstrip("."), "channel": self.channel,
-                "frames_rx": rx, "frames_tx": tx, "frames_written": rx + tx,
+                "channel_number": channel_number(self.channel), "frames_rx": rx, "frames_tx": tx, "frames_written": rx + tx,
                 "frames_dropped": self._producer.dropped + not_written, "frames_queued": queued, "write_error": error,
                 "recorder": "process"}
 

@@ -10,8 +10,9 @@ import pytest
 
 from drivers import canlog
 from drivers.bus import open_bus
-from drivers.canlog import FrameLog, LoggedBus, check_log_path, log_channel, log_stats
+from drivers.canlog import FrameLog, LoggedBus, channel_number, check_log_path, log_channel, log_stats, read_channel
 from drivers.errors import CanLogError, DriverError
+from tests.support.can_tools import CAN_LOG_FORMATS
 
 
 @pytest.mark.parametrize("suffix", [".blf", ".asc", ".log", ".csv", ".trc"])
@@ -54,6 +55,34 @@ def test_mf4_without_asammdf_names_the_package_and_the_extra(tmp_path, monkeypat
 ])
 def test_the_logged_channel_is_one_every_format_can_store(interface, channel, logged):
     assert log_channel(interface, channel) == logged
+
+
+#: what python-can 4.6.1's can.LogReader gives as msg.channel for a frame logged on channel number n (named name)
+READ_BACK = {".blf": lambda n, name: n, ".asc": lambda n, name: n, ".mf4": lambda n, name: n,
+             ".trc": lambda n, name: n + 1, ".log": lambda n, name: name, ".csv": lambda n, name: None}
+
+
+@pytest.mark.parametrize(("channel", "number", "log_name"), [("can1", 1, "can1"), ("virtual0", 0, "virtual0"),
+                                                              (2, 2, "can2")])
+@pytest.mark.parametrize("suffix", CAN_LOG_FORMATS)
+def test_every_format_reads_back_the_same_channel_number(tmp_path, suffix, channel, number, log_name):
+    """Frames logged on one channel read back (can.LogReader) as python-can's reader of the format gives it, and
+    read_channel makes that the same number n in every format that has a channel (CSV has none)."""
+    path = tmp_path / f"bus{suffix}"
+    log = FrameLog(path, channel)
+    for k, is_rx in enumerate([False, True, True, False]):
+        log.add(can.Message(timestamp=1.0e9 + 1e-3 * k, arbitration_id=0x20 + k, data=bytes([k]), is_extended_id=False,
+                            is_rx=is_rx, channel=channel))
+    log.close()
+    raw = [msg.channel for msg in can.LogReader(path)]
+    assert raw == [READ_BACK[suffix](number, log_name)] * 4
+    assert {read_channel(suffix, value) for value in raw} == ({None} if suffix == ".csv" else {number})
+    assert log.stats()["channel_number"] == channel_number(channel) == number
+
+
+def test_a_channel_without_a_number_is_refused():
+    with pytest.raises(ValueError, match="no trailing number"):
+        channel_number("virtual")
 
 
 def _pair(tmp_path, name="bus.log"):

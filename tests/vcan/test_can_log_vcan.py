@@ -19,7 +19,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from drivers.bus import open_bus
-from drivers.canlog import FrameLog, LoggedBus, log_channel
+from drivers.canlog import FrameLog, LoggedBus, log_channel, read_channel
 from drivers.protocol import DBC_PATH, Codec, Msg, NodeState
 from tests.support.cli import run_json
 
@@ -59,6 +59,9 @@ def test_every_format_holds_every_socketcan_frame_both_ways(tmp_path, suffix):
     if suffix != ".csv":
         assert [m.is_rx for m in frames] == [m.arbitration_id == heartbeat_id for m in frames]
     assert stats["frames_dropped"] == 0 and stats["write_error"] == "" and stats["channel"] == "vcan0"
+    # vcan0 is channel 0 (Vector's CAN 1) in every format that has a channel, as read_channel maps the reader's
+    assert stats["channel_number"] == 0
+    assert {read_channel(suffix, msg.channel) for msg in frames} == ({None} if suffix == ".csv" else {0})
 
 
 def test_the_vcan_log_replays_bit_for_bit_and_the_run_exports_with_the_plants_truth(tmp_path, capsys, monkeypatch):

@@ -15,6 +15,7 @@ import can
 import cantools
 import pytest
 
+from drivers.canlog import read_channel
 from drivers.protocol import DBC_PATH
 from hil.commands import status
 from hil.commands.main import main
@@ -70,7 +71,8 @@ def assert_counts_match_the_report(path: Path, report: dict, *, directions: bool
 
 @pytest.mark.parametrize("suffix", FORMATS)
 def test_every_format_holds_every_frame_of_the_embedded_run(tmp_path, capsys, suffix):
-    path = tmp_path / f"bus{suffix}"
+    (tmp_path / "run").mkdir()
+    path = tmp_path / "run" / f"bus{suffix}"
     code, report = up(tmp_path, capsys, "--can-log", str(path), "--duration", "0.5")
     assert code == status.PASSED or code == status.FAILED
     kinds = assert_counts_match_the_report(path, report, directions=suffix != ".csv")  # CSV has no direction column
@@ -85,6 +87,17 @@ def test_every_format_holds_every_frame_of_the_embedded_run(tmp_path, capsys, su
     assert all(b >= a for a, b in zip(stamps, stamps[1:]))
     assert 0.0 < stamps[-1] - stamps[0] < 600.0
     assert report["can_log"]["path"] == str(path) and report["can_log"]["channel"] == "virtual0"
+    # one channel in every format: python-can's reader of each gives its own form of it (docs/logs.md), the
+    # same number 0 (Vector's CAN 1) once read_channel maps it; CSV has none
+    assert report["can_log"]["channel_number"] == 0
+    read_back = {read_channel(suffix, msg.channel) for msg in can.LogReader(path)}
+    assert read_back == ({None} if suffix == ".csv" else {0})
+    # replay reads every format, and gives a CSV's frames the run's channel (report.json)
+    assert main(["replay", str(path), "--json", "--no-figure"]) == status.PASSED
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["channel"] == 0 and summary["bit_exact"] and summary["rows_compared"] == 500
+    assert main(["replay", str(path), "--channel", "1", "--no-figure"]) == status.BAD_INPUT
+    assert "no SENSORS frames of node 1 on channel 1" in capsys.readouterr().err
 
 
 def test_a_bare_can_log_writes_bus_blf_in_the_run_folder(tmp_path, capsys):

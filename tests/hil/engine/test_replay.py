@@ -293,3 +293,32 @@ def test_the_log_of_a_run_that_lost_log_frames_does_not_replay_as_agree(lockstep
     text = capsys.readouterr().out
     assert "INCOMPLETE" in text and "AGREE" not in text
     assert "36128 frames not logged (the recorder process was killed by SIGKILL)" in text
+
+
+def test_a_log_of_two_channels_replays_the_one_named_with_channel(lockstep_run, tmp_path, capsys):
+    """A trace of two buses (CANalyzer's CAN 1 and CAN 2), the bench's run on the second and a copy of the first
+    half of it on the first: refused without --channel (naming both), each channel read alone with it."""
+    out, report = lockstep_run
+    dest = tmp_path / "two"
+    dest.mkdir()
+    for name in ("report.json", "scenario.toml"):
+        (dest / name).write_bytes((out / name).read_bytes())
+    messages = list(can.LogReader(str(out / "bus.blf")))
+    with can.Logger(str(dest / "bus.asc")) as writer:
+        for k, msg in enumerate(messages):
+            writer.on_message_received(can.Message(timestamp=msg.timestamp, arbitration_id=msg.arbitration_id,
+                                                   data=msg.data, is_extended_id=False, is_rx=msg.is_rx, channel=1))
+            if k < len(messages) // 2:
+                writer.on_message_received(can.Message(timestamp=msg.timestamp, arbitration_id=msg.arbitration_id,
+                                                       data=msg.data, is_extended_id=False, is_rx=msg.is_rx, channel=0))
+    log = dest / "bus.asc"
+    with pytest.raises(BenchError, match="on channels 0, 1 .*--channel N"):
+        read_can_log(log)
+    first, second, whole = read_can_log(log, channel=0), read_can_log(log, channel=1), read_can_log(out / "bus.blf")
+    assert {f.channel for f in first} == {0} and {f.channel for f in second} == {1}
+    assert [f.data for f in second] == [f.data for f in whole] and len(first) < len(whole)
+    assert main(["replay", str(log), "--no-figure"]) == status.BAD_INPUT
+    assert "--channel N" in capsys.readouterr().err
+    assert main(["replay", str(log), "--channel", "1", "--json", "--no-figure"]) == status.PASSED
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["channel"] == 1 and summary["bit_exact"] and summary["rows_compared"] == report["ticks"]
