@@ -3,7 +3,9 @@ process (natively where the kernel has vcan, else inside the micro-VM: tests/run
 
 Where the test does not signal or kill the `up` process itself, `up`, `simulate` and the host commands run in
 the test's own process (tests/support/cli.py, as the host tests do): the plant emulator is still a separate
-process on vcan0, and the micro-VM, where every Python start costs 10–60 s, starts one Python less per command."""
+process on vcan0, and the micro-VM, where every Python start costs 10–60 s, starts one Python less per command.
+The tests that read what one lockstep run gives (the simulation's numbers, the plant's overrides and truth, the
+recordings) share the session's one `up` of speed-step over vcan0 (tests/vcan/conftest.py)."""
 
 from __future__ import annotations
 
@@ -36,10 +38,6 @@ STARTUP_S = 120.0
 
 #: vcan tests are marked one way: through the vcan_channel fixture (tests/conftest.py)
 pytestmark = pytest.mark.usefixtures("vcan_channel")
-
-
-def _up(capsys, tmp_path: Path, *extra: str, out: str = "up") -> tuple[int, dict, str]:
-    return run_json(capsys, "up", "scenarios/speed-step.toml", "--bus", BUS, *QUIET, "--out", str(tmp_path / out), *extra)
 
 
 def _simulate(capsys, tmp_path: Path, scenario: str, *extra: str) -> dict:
@@ -125,14 +123,13 @@ def _finish(proc: subprocess.Popen, timeout_s: float = 120.0) -> tuple[int, dict
     return proc.returncode, report, err
 
 
-def test_lockstep_over_vcan_matches_offline_simulation(tmp_path, capsys, monkeypatch):
-    monkeypatch.chdir(ROOT)
-    code, bus_run, err = _up(capsys, tmp_path)
-    assert code == 0, err
-    sim = _simulate(capsys, tmp_path, "scenarios/speed-step.toml")
+def test_lockstep_over_vcan_matches_offline_simulation(speed_step_over_vcan):
+    run = speed_step_over_vcan
+    bus_run, sim = run.report, run.sim
+    assert run.code == 0, run.err
     assert bus_run["bus"] == BUS and bus_run["embedded"] is False
     assert isinstance(bus_run["plant_exit_status"], int)
-    assert bus_run["ticks"] == 2000 and bus_run["faults"] == [] and bus_run["passed"]
+    assert bus_run["ticks"] == 1000 and bus_run["faults"] == [] and bus_run["passed"]
     # the bus carries ω_m at 0.01 rad/s and currents at 0.01 A: the closed loop agrees to a few LSB
     for key in ("rmse_speed", "mean_abs_speed_error"):
         assert bus_run[key] == pytest.approx(sim[key], abs=0.02), key
@@ -142,25 +139,26 @@ def test_lockstep_over_vcan_matches_offline_simulation(tmp_path, capsys, monkeyp
     assert bus_run["frames_lost"] == 0
 
 
-def test_the_plant_process_gets_the_overrides_and_reports_its_truth(tmp_path, capsys, monkeypatch):
-    monkeypatch.chdir(ROOT)
-    sets = ("--set", "run.duration=0.8", "--set", "machine.deviation.J=1.3", "--set", "load.t_step=0.5")
-    code, bus_run, err = _up(capsys, tmp_path, *sets)
-    assert code in (0, 1), err
-    sim = _simulate(capsys, tmp_path, "scenarios/speed-step.toml", *sets)
-    assert (tmp_path / "up" / "plant-trace.npz").is_file() and bus_run["ticks"] == 800
+def test_the_plant_process_gets_the_overrides_and_reports_its_truth(speed_step_over_vcan):
+    run = speed_step_over_vcan
+    bus_run, sim = run.report, run.sim
+    assert run.code in (0, 1), run.err
+    assert (run.out / "plant-trace.npz").is_file() and bus_run["ticks"] == 1000
     assert set(TRUTH_KEYS) <= set(bus_run) and bus_run["tripped"] is False
-    # the plant ran the overridden machine (J × 1.3): the true trajectories agree to a few LSB
+    # the plant ran the overridden machine (J × 1.3, the load step at 0.5 s): the true trajectories agree to a few
+    # LSB (the scenario's own J × 1.1 puts load_peak_dev_true 0.7 rad/s off, the load at 1.0 s leaves it None)
     for key in ("rmse_speed_vs_ref_true", "load_peak_dev_true", "peak_abs_i_true"):
         assert bus_run[key] == pytest.approx(sim[key], abs=0.1), key
 
 
 def test_frame_loss_scenario_runs_and_reports_the_losses(tmp_path, capsys, monkeypatch):
+    """1 s of frame-loss.toml (its 5 % loss draws: ≈ 100 frames lost, 199 in its 2 s)."""
     monkeypatch.chdir(ROOT)
+    short = ("--set", "run.duration=1.0")
     code, bus_run, err = run_json(capsys, "up", "scenarios/frame-loss.toml", "--bus", BUS, *QUIET,
-                              "--out", str(tmp_path / "up"))
-    sim = _simulate(capsys, tmp_path, "scenarios/frame-loss.toml")
-    assert bus_run["ticks"] == 2000 and bus_run["faults"] == [], err
+                                  "--out", str(tmp_path / "up"), *short)
+    sim = _simulate(capsys, tmp_path, "scenarios/frame-loss.toml", *short)
+    assert bus_run["ticks"] == 1000 and bus_run["faults"] == [], err
     assert sim["frames_lost"] > 50
     assert bus_run["frames_lost"] == sim["frames_lost"]
     assert code == (0 if bus_run["passed"] else 1)
@@ -309,19 +307,16 @@ def test_host_commands_steer_a_running_bench_and_sigterm_ends_it_with_zero_volta
     assert voltages[-1][2:] == (0.0, 0.0)
 
 
-def test_recordings_of_both_processes_join_into_one(tmp_path, capsys, monkeypatch):
+def test_recordings_of_both_processes_join_into_one(speed_step_over_vcan):
     from hil.telemetry.recording import read_rrd
 
-    monkeypatch.chdir(ROOT)
-    # the estimator off: the controller's omega_m is then the measurement, comparable with the plant's truth
-    _, report, _ = run_json(capsys, "up", "scenarios/speed-step.toml", "--bus", BUS, "--no-progress", "--duration", "0.5",
-                        "--set", "controller.backstepping.speed_estimator=false", "--out", str(tmp_path / "up"))
+    report = speed_step_over_vcan.report
     assert report["telemetry"]["run"]["rows_dropped"] == 0
     controller = read_rrd(report["recording"]).run("")
     plant = read_rrd(report["recording_plant"]).run("")
-    assert controller["omega_m"][0].size == report["ticks"] == 500
-    assert plant["tau_load"][0].size == 500 and plant["omega_m_true"][0].size == 500
+    assert controller["omega_m_meas"][0].size == report["ticks"] == 1000
+    assert plant["tau_load"][0].size == 1000 and plant["omega_m_true"][0].size == 1000
     # the plant's truth and the controller's measurement of it agree to half the wire's speed LSB (0.0625 rad/s
     # since the CRC-16 took 8 bits of SENSORS; 0.01 rad/s before), plus float rounding
     half_lsb = Codec(1).message(Msg.SENSORS).get_signal_by_name("omega_m").scale / 2
-    assert np.max(np.abs(plant["omega_m_true"][1] - controller["omega_m"][1])) < half_lsb + 1e-6
+    assert np.max(np.abs(plant["omega_m_true"][1] - controller["omega_m_meas"][1])) < half_lsb + 1e-6

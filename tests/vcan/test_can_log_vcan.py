@@ -5,8 +5,8 @@ the run exported with the plant's own recording.
 
 The formats are written in this process (what vcan adds is the socketcan frames, not a second bench run per
 format; `up` writing every format is tested on the host, tests/hil/commands/test_can_log.py, .mf4 included);
-`up`, `replay` and `export` run in this process too (`hil.commands.main.main`), so the micro-VM, where every
-Python start costs 10–60 s, starts only the plant emulator."""
+`replay` and `export` run in this process too (`hil.commands.main.main`), on the session's one `up` over vcan0
+(tests/vcan/conftest.py), so the micro-VM, where every Python start costs 10–60 s, starts no process for it."""
 
 from __future__ import annotations
 
@@ -64,13 +64,12 @@ def test_every_format_holds_every_socketcan_frame_both_ways(tmp_path, suffix):
     assert {read_channel(suffix, msg.channel) for msg in frames} == ({None} if suffix == ".csv" else {0})
 
 
-def test_the_vcan_log_replays_bit_for_bit_and_the_run_exports_with_the_plants_truth(tmp_path, capsys, monkeypatch):
+def test_the_vcan_log_replays_bit_for_bit_and_the_run_exports_with_the_plants_truth(speed_step_over_vcan, capsys,
+                                                                                    monkeypatch):
     monkeypatch.chdir(ROOT)
-    out = tmp_path / "run"
-    code, report, err = run_json(capsys, "up", "scenarios/speed-step.toml", "--bus", "socketcan:vcan0", "--no-progress",
-                             "--out", str(out), "--rerun", "save", "--duration", "1.0", "--can-log")
-    assert code in (0, 1), err
-    assert report["embedded"] is False and report["faults"] == []
+    out, report = speed_step_over_vcan.out, speed_step_over_vcan.report
+    assert speed_step_over_vcan.code in (0, 1), speed_step_over_vcan.err
+    assert report["embedded"] is False and report["faults"] == [] and report["can_log"]["frames_dropped"] == 0
     for plant in ((), ("--plant",)):
         code, summary, err = run_json(capsys, "replay", str(out / "bus.blf"), *plant)
         assert code == 0, err

@@ -9,6 +9,7 @@ import json
 import signal
 import subprocess
 import sys
+import threading
 from pathlib import Path
 
 import pytest
@@ -81,27 +82,40 @@ def test_the_c_example_controller_passes_speed_step_over_vcan(tmp_path, capsys, 
     assert report["frames"]["judge_rx"]["crc"] == 0 and report["final_abs_speed_error_vs_ref_true"] < 0.5
 
 
-def test_a_controller_killed_mid_run_is_a_watchdog_fault(tmp_path):
+def test_a_controller_killed_mid_run_is_a_watchdog_fault(tmp_path, capsys, monkeypatch):
+    """The judge runs in this process (one Python start less in the micro-VM); a thread watching vcan0 kills the
+    controller under test once it has answered 500 times."""
     import can
 
     from drivers.protocol import Codec, Msg
 
+    monkeypatch.chdir(ROOT)
     voltage_id = Codec(1).ids[Msg.VOLTAGE]
     dut = _started(_controller(tmp_path), "pmsm-bench controller:")
-    judge = subprocess.Popen([*CLI, "judge", "scenarios/speed-step.toml", "--bus", BUS, "--json", "--startup-timeout",
-                              "120", "--answer-timeout", "1", "--duration", "60", "--out", str(tmp_path / "judge")],
-                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
+    listening, judged, answered = threading.Event(), threading.Event(), []
+
+    def kill_after_500_answers() -> None:
         with can.Bus(interface="socketcan", channel="vcan0",
                      can_filters=[{"can_id": voltage_id, "can_mask": 0x7FF}]) as bus:
+            listening.set()
             answers = 0
-            while answers < 500 and judge.poll() is None:  # it controls the motor: then it dies
+            while answers < 500 and not judged.is_set():  # it controls the motor: then it dies
                 answers += bus.recv(1.0) is not None
+        answered.append(answers)
         dut.send_signal(signal.SIGKILL)
-        out, err = judge.communicate(timeout=600)
+
+    watcher = threading.Thread(target=kill_after_500_answers, daemon=True)
+    watcher.start()
+    try:
+        assert listening.wait(60), "the watching thread could not open vcan0"
+        proc = run_cli(capsys, "judge", "scenarios/speed-step.toml", "--bus", BUS, "--json", "--startup-timeout", "120",
+                       "--answer-timeout", "1", "--duration", "60", "--out", str(tmp_path / "judge"))
     finally:
+        judged.set()
+        watcher.join(60)
         _stop(dut)
-    report = json.loads(out)
-    assert judge.returncode == 3 and report["verdict"] == "FAULT", err
+    report = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert answered == [500], (answered, proc.stderr)
+    assert proc.returncode == 3 and report["verdict"] == "FAULT", proc.stderr
     assert "watchdog" in report["faults"][0].lower() and report["ticks"] >= 500
     assert (tmp_path / "judge" / "plant-trace.npz").is_file()
