@@ -312,3 +312,34 @@ def test_a_late_answer_to_a_resent_sensors_frame_is_a_duplicate_not_an_e2e_fault
     answer()
     answer()  # a copy the node did not ask for
     assert node.counters.as_dict()["seq"] == 1 and node.duplicate_answers == periods
+
+
+def test_answers_to_the_hand_shake_repeats_of_a_late_controller_are_duplicates_not_an_e2e_fault(bus_pair):
+    """Lockstep: before any answer the node repeats SENSORS 0 every HANDSHAKE_RESEND_S; a controller whose loop
+    starts late finds every copy queued and answers each (the first fresh, the rest as repeats of the frame it
+    answered), those to the repeats after the node moved on to SENSORS 1. They are not applied and not rejections:
+    before, each was a `seq` rejection and ERROR_LIMIT of them latched E2E (the micro-VM at load 12: 69 `seq`, the
+    run stopped after 85 of 1 000 ticks)."""
+    from plant_emulator.node import HANDSHAKE_RESEND_S
+
+    plant_bus, _ = bus_pair
+    node = PlantNode(plant_bus, plant_config_from_dict({}), NodeCfg())
+    node.begin_lockstep()
+    codec = Codec(1)
+    node.start(0.0)  # SENSORS 0
+    copies = 3 * ERROR_LIMIT
+    for i in range(1, copies + 1):
+        assert node.silence(i * 1.01 * HANDSHAKE_RESEND_S) is False and node.state is NodeState.INIT  # and again
+    def answer_0() -> None:  # VOLTAGE 0 (each with the controller's next E2E counter, as it sends them)
+        node.handle(frame(codec.ids[Msg.VOLTAGE], codec.encode_voltage(0, 40.0, 0.0, node.codec.voltage_challenges[0])))
+
+    answer_0()  # the controller's answer to the first copy ...
+    node.update()
+    assert node.state is NodeState.RUNNING and node.voltages_accepted == 1
+    node.start((copies + 1) * HANDSHAKE_RESEND_S)  # SENSORS 1
+    for _ in range(copies):
+        answer_0()  # ... and to each repeat
+    assert node.state is NodeState.RUNNING and node.faults == Fault(0)
+    assert node.counters.as_dict()["seq"] == 0 and node.duplicate_answers == copies and node.voltages_accepted == 1
+    answer_0()  # a copy the node did not send
+    assert node.counters.as_dict()["seq"] == 1
