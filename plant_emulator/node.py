@@ -18,7 +18,8 @@ voltage, send SENSORS k on control-period boundaries and the slow frames due), `
   (counted in `sensors_resent`; the controller answers a repeat with the same VOLTAGE, and an answer that
   comes twice is not applied: an answer to a repeat this node sent — a lost-frame or a hand-shake repeat, also
   one arriving after the node moved on — is `duplicate_answers`, one per re-send and outside the E2E error
-  window — a slow controller's answer to the node's own repeat is no attack on it; any other is rejected as `seq`), so a lost or late frame costs that wait and nothing else. No VOLTAGE k
+  window — a slow controller's answer to the node's own repeat is no attack on it; any other is rejected as
+  `seq`), so a lost or late frame costs that wait and nothing else. No VOLTAGE k
   within `lockstep_timeout_s` (wall clock) trips the watchdog and the period runs at 0 V.
 - fixed period (real time): read (drain, the newest valid VOLTAGE) → start → update, one plant period
   (T / plant_period_divider) per scheduler tick; deadlines the scheduler skipped are integrated first
@@ -393,9 +394,9 @@ class PlantNode:
         """Why a decoded VOLTAGE (seq_echo, counter, u_α, u_β) must not be applied ("duplicate", "seq", "range",
         "jump"), or None.
 
-        duplicate: it answers a period already answered whose SENSORS this node re-sent, a lost-frame or a
-        hand-shake repeat (one per re-send, also once the node has moved on: a slow controller answers the
-        repeats queued for it after the first answer let this node go on).
+        duplicate: it answers the period already answered, or the one before (the node moved on after the first
+        answer), whose SENSORS this node re-sent, a lost-frame or a hand-shake repeat (one per re-send: a slow
+        controller answers every copy queued for it).
         seq: it answers neither the SENSORS frame of this period nor one of the answer window's before it,
         or a period already answered (beyond its re-sends). range: |u_αβ| beyond the inverter's reach u_dc/√3 (+ rounding): no
         controller of this bench commands that (they limit to u_dc/√3), so it is no command at all.
@@ -405,15 +406,13 @@ class PlantNode:
         seq_echo, _, u_alpha, u_beta = values
         age = (self._k_sent - seq_echo) % SEQ_MODULO
         limit = self._window if self._sent_this_period else self._window - 1
-        if self._k_sent - age <= self._k_accepted:
-            # a period already answered (one of the last SEQ_MODULO): a copy of an answer is excused once per
-            # re-send of its SENSORS, also when it comes after this node moved on (it answers queued repeats)
-            due, slot = self._answers_due, int(seq_echo) % SEQ_MODULO
-            if due[slot] > 0:
-                due[slot] -= 1
-                return "duplicate"
-            return "seq"
-        if age > limit:
+        due, slot = self._answers_due, int(seq_echo) % SEQ_MODULO
+        if age <= 1 and self._k_sent - age <= self._k_accepted and due[slot] > 0:
+            # the period just answered, whose SENSORS this node re-sent: also once it has moved on to the next
+            # (a slow controller answers every copy queued for it, in order, before it sees the next SENSORS)
+            due[slot] -= 1
+            return "duplicate"
+        if age > limit or self._k_sent - age <= self._k_accepted:
             return "seq"
         if math.hypot(u_alpha, u_beta) > self._u_reach:
             return "range"
