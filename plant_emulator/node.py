@@ -335,7 +335,7 @@ class PlantNode:
         if self.state in _WAITING_STATES:
             if now_s >= self._resend_at:
                 self.resend_sensors()
-                self._answers_due[self.k % SEQ_MODULO] += 1  # a controller starting late answers every copy
+                self.count_resend()  # a controller starting late answers every copy
                 self._resend_at = now_s + HANDSHAKE_RESEND_S
                 self._deadline = now_s + self.cfg.lockstep_timeout_s
             return False
@@ -345,9 +345,14 @@ class PlantNode:
         if now_s >= self._resend_at:
             self.resend_sensors()
             self.sensors_resent += 1
-            self._answers_due[self.k % SEQ_MODULO] += 1
+            self.count_resend()
             self._resend_at = now_s + LOST_FRAME_RESEND_S
         return False
+
+    def count_resend(self) -> None:
+        """SENSORS k went out once more (lockstep): one more answer to period k is a duplicate, not a rejection
+        (`implausible`); a replay calls it for each repeat of SENSORS k in the log."""
+        self._answers_due[self.k % SEQ_MODULO] += 1
 
     # ---- frames in ------------------------------------------------------------------------------
 

@@ -346,25 +346,30 @@ def _last_tick(rows: list) -> str:
 # ---- plant -------------------------------------------------------------------------------------
 
 
-def _periods(frames: Sequence[LoggedFrame], codec: Codec) -> tuple[list[int], list[LoggedFrame], list[list[LoggedFrame]]]:
-    """(k of each logged period, its first SENSORS frame, the frames logged before it since the previous one);
-    a repeated SENSORS frame (a lockstep hand-shake resend: same seq) stays in its period."""
+def _periods(frames: Sequence[LoggedFrame],
+             codec: Codec) -> tuple[list[int], list[LoggedFrame], list[list[LoggedFrame]], list[int]]:
+    """(k of each logged period, its first SENSORS frame, the frames logged before it since the previous one,
+    how often its SENSORS was repeated); a repeated SENSORS frame (a lockstep hand-shake or lost-frame resend:
+    same seq) stays in its period and is counted."""
     ks: list[int] = []
     sensors: list[LoggedFrame] = []
     groups: list[list[LoggedFrame]] = [[]]
+    repeats: list[int] = []
     k = -1
     for frame in frames:
         if frame.msg is Msg.SENSORS:
             seq = codec.sensors_seq(frame.data)
             if k >= 0 and seq == k % COUNTER_MODULO:
+                repeats[-1] += 1
                 continue
             k = seq if k < 0 else k + ((seq - k) % COUNTER_MODULO)
             ks.append(k)
             sensors.append(frame)
             groups.append([])
+            repeats.append(0)
         else:
             groups[-1].append(frame)
-    return ks, sensors, groups
+    return ks, sensors, groups, repeats
 
 
 def replay_plant(frames: Sequence[LoggedFrame], scenario: Scenario, *, node_id: int = 1, mode: str | None = None,
@@ -372,7 +377,7 @@ def replay_plant(frames: Sequence[LoggedFrame], scenario: Scenario, *, node_id: 
     """Feed the logged VOLTAGE (and command) frames to the scenario's plant emulator and compare its SENSORS."""
     codec = Codec(node_id, fd=scenario.run.fd)
     mode = mode or scenario.run.mode
-    ks, logged_frames, groups = _periods(frames, codec)
+    ks, logged_frames, groups, repeats = _periods(frames, codec)
     cfg = node_cfg_from_scenario(scenario, node_id=node_id)
     bus = _LogBus(codec, PLANT_CONSUMES, kept=Msg.SENSORS)
     node = PlantNode(bus, scenario.plant, cfg)
@@ -380,8 +385,8 @@ def replay_plant(frames: Sequence[LoggedFrame], scenario: Scenario, *, node_id: 
     if ks[0] != 0:
         notes.append(f"the log starts at period {ks[0]}: the plant emulator starts at period 0, "
                      "so its SENSORS are compared from there on as if the log had started the run")
-    run = _plant_lockstep if mode == "lockstep" else _plant_realtime
-    sent = run(node, bus, groups, logged_frames)
+    sent = (_plant_lockstep(node, bus, groups, logged_frames, repeats) if mode == "lockstep"
+            else _plant_realtime(node, bus, groups, logged_frames))
     decode = codec.decode_sensors
     missing = (math.nan,) * len(SENSOR_SIGNALS)
     logged = np.array([decode(f.data)[1:] for f in logged_frames], dtype=float)
@@ -398,10 +403,11 @@ def _logged_challenge(node, sensors: LoggedFrame) -> None:
     node.codec.keep_challenge(sensors.data)
 
 
-def _plant_lockstep(node, bus: _LogBus, groups: list[list[LoggedFrame]],
-                    logged: list[LoggedFrame]) -> list[bytes | None]:
-    """hil.engine.loops.run_lockstep without the waiting: start (hold, SENSORS k), the frames logged up to
-    SENSORS k+1 (the first valid VOLTAGE k ends the wait), one period with the voltage held.
+def _plant_lockstep(node, bus: _LogBus, groups: list[list[LoggedFrame]], logged: list[LoggedFrame],
+                    repeats: list[int]) -> list[bytes | None]:
+    """hil.engine.loops.run_lockstep without the waiting: start (hold, SENSORS k; its logged repeats counted as
+    the recorded plant's re-sends, so the controller's answers to them are duplicates there too), the frames
+    logged up to SENSORS k+1 (the first valid VOLTAGE k ends the wait), one period with the voltage held.
     Returns the SENSORS frame of each period (None where the plant sent none)."""
     node.begin_lockstep()
     bus.release(groups[0])
@@ -409,6 +415,8 @@ def _plant_lockstep(node, bus: _LogBus, groups: list[list[LoggedFrame]],
     sent = []
     for k in range(len(logged)):
         node.start(k * ts)
+        for _ in range(repeats[k]):
+            node.count_resend()
         _logged_challenge(node, logged[k])
         sent.append(bus.take())
         bus.release(groups[k + 1])

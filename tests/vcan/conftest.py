@@ -1,12 +1,11 @@
 """The one lockstep `up` over vcan0 that several vcan tests check (`speed_step_over_vcan`).
 
 In the micro-VM every Python start costs 30–100 s and every `up` over vcan0 starts one (its plant emulator
-process): a bench run whose result four tests read — the bus run against the offline simulation, the plant
-process's overrides and truth, the two recordings joined, the CAN log replayed and the run exported — is made
-once per session, not once per test.  Its settings serve all four: speed-step with the plant's J × 1.3 (not the
-scenario's 1.1) and the load step at 0.5 s (not 1.0 s), so the plant process provably got the overrides, over 1 s
-(the speed step, its settling and the load step, then 0.5 s of recovery: it passes speed-step's criteria), the
-Rerun recording saved and the CAN log written."""
+process): a bench run whose result three tests read — the plant process's overrides and truth, the two
+recordings joined, the CAN log replayed and the run exported — is made once per session, not once per test.
+Its settings serve all three: speed-step with the plant's J × 1.3 (not the scenario's 1.1) and the load step at
+0.5 s (not 1.0 s), so the plant process provably got the overrides, over 1 s (the speed step, its settling and
+the load step, then 0.5 s of recovery), the Rerun recording saved and the CAN log written."""
 
 from __future__ import annotations
 

@@ -4,8 +4,9 @@ process (natively where the kernel has vcan, else inside the micro-VM: tests/run
 Where the test does not signal or kill the `up` process itself, `up`, `simulate` and the host commands run in
 the test's own process (tests/support/cli.py, as the host tests do): the plant emulator is still a separate
 process on vcan0, and the micro-VM, where every Python start costs 10–60 s, starts one Python less per command.
-The tests that read what one lockstep run gives (the simulation's numbers, the plant's overrides and truth, the
-recordings) share the session's one `up` of speed-step over vcan0 (tests/vcan/conftest.py)."""
+The tests that read what one lockstep run gives (the plant's overrides and truth, the recordings) share the
+session's one `up` of speed-step over vcan0 (tests/vcan/conftest.py); the comparison with the offline simulation
+runs the scenario as it is (its 2 s: a bus run's few LSB of difference in the mean error are diluted over them)."""
 
 from __future__ import annotations
 
@@ -38,6 +39,10 @@ STARTUP_S = 120.0
 
 #: vcan tests are marked one way: through the vcan_channel fixture (tests/conftest.py)
 pytestmark = pytest.mark.usefixtures("vcan_channel")
+
+
+def _up(capsys, tmp_path: Path, *extra: str, out: str = "up") -> tuple[int, dict, str]:
+    return run_json(capsys, "up", "scenarios/speed-step.toml", "--bus", BUS, *QUIET, "--out", str(tmp_path / out), *extra)
 
 
 def _simulate(capsys, tmp_path: Path, scenario: str, *extra: str) -> dict:
@@ -123,13 +128,14 @@ def _finish(proc: subprocess.Popen, timeout_s: float = 120.0) -> tuple[int, dict
     return proc.returncode, report, err
 
 
-def test_lockstep_over_vcan_matches_offline_simulation(speed_step_over_vcan):
-    run = speed_step_over_vcan
-    bus_run, sim = run.report, run.sim
-    assert run.code == 0, run.err
+def test_lockstep_over_vcan_matches_offline_simulation(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(ROOT)
+    code, bus_run, err = _up(capsys, tmp_path)
+    assert code == 0, err
+    sim = _simulate(capsys, tmp_path, "scenarios/speed-step.toml")
     assert bus_run["bus"] == BUS and bus_run["embedded"] is False
     assert isinstance(bus_run["plant_exit_status"], int)
-    assert bus_run["ticks"] == 1000 and bus_run["faults"] == [] and bus_run["passed"]
+    assert bus_run["ticks"] == 2000 and bus_run["faults"] == [] and bus_run["passed"]
     # the bus carries ω_m at 0.01 rad/s and currents at 0.01 A: the closed loop agrees to a few LSB
     for key in ("rmse_speed", "mean_abs_speed_error"):
         assert bus_run[key] == pytest.approx(sim[key], abs=0.02), key

@@ -322,3 +322,38 @@ def test_a_log_of_two_channels_replays_the_one_named_with_channel(lockstep_run, 
     assert main(["replay", str(log), "--channel", "1", "--json", "--no-figure"]) == status.PASSED
     summary = json.loads(capsys.readouterr().out)
     assert summary["channel"] == 1 and summary["bit_exact"] and summary["rows_compared"] == report["ticks"]
+
+
+def test_a_plant_log_with_resent_sensors_and_their_answers_replays_bit_for_bit(lockstep_run, tmp_path):
+    """A loaded run's log: the plant sent SENSORS k again (a hand-shake or lost-frame resend) and the controller
+    answered every copy (fresh E2E counters). The replayed plant counts the logged repeats as its own re-sends,
+    so those answers are duplicates as they were on the bus, not `seq` rejections that latch E2E (a micro-VM log
+    with such repeats diverged at tick 521 before)."""
+    out, report = lockstep_run
+    decoder, encoder, period, copies = Codec(1), Codec(1), 300, 12
+    sensors_id, voltage_id = decoder.ids[Msg.SENSORS], decoder.ids[Msg.VOLTAGE]
+    rewritten: list[can.Message] = []
+    for msg in can.LogReader(str(out / "bus.blf")):
+        if msg.arbitration_id == sensors_id:
+            decoder.keep_challenge(msg.data)
+            encoder.keep_challenge(msg.data)
+        if msg.arbitration_id != voltage_id:
+            rewritten.append(msg)
+            continue
+        seq, _, u_alpha, u_beta = decoder.decode_voltage(bytes(msg.data))
+        sensors = [m for m in rewritten if m.arbitration_id == sensors_id]
+        n = copies + 1 if seq == period % 16 and len(sensors) == period + 1 else 1
+        for i in range(n):  # the answer, then (at `period`) SENSORS again and the answer to each copy
+            if i:
+                rewritten.append(sensors[-1])
+            data = encoder.encode_voltage(seq, u_alpha, u_beta, encoder.voltage_challenges[seq])
+            rewritten.append(can.Message(timestamp=msg.timestamp, arbitration_id=voltage_id, data=data,
+                                         is_extended_id=False, is_rx=False))
+    path = tmp_path / "resent.blf"
+    with can.Logger(str(path)) as writer:
+        for msg in rewritten:
+            writer.on_message_received(msg)
+    frames = read_can_log(path)
+    assert sum(f.msg is Msg.SENSORS for f in frames) == sum(f.msg is Msg.SENSORS for f in read_can_log(out / "bus.blf")) + copies
+    plant = replay_plant(frames, load_scenario(SPEED_STEP))
+    assert plant.agree and plant.summary()["bit_exact"] and len(plant.tick) == report["ticks"]
