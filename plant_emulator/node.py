@@ -16,9 +16,10 @@ voltage, send SENSORS k on control-period boundaries and the slow frames due), `
   answered (INIT, DISABLED) SENSORS k is repeated every HANDSHAKE_RESEND_S. Afterwards, no VOLTAGE k
   within LOST_FRAME_RESEND_S means SENSORS k or its answer was lost on the bus: SENSORS k is sent again
   (counted in `sensors_resent`; the controller answers a repeat with the same VOLTAGE, and an answer that
-  comes twice is not applied: the second answer of a period this node re-sent is `duplicate_answers`, one
-  per re-send and outside the E2E error window — a slow controller's answer to the node's own repeat is no
-  attack on it; any other is rejected as `seq`), so a lost or late frame costs that wait and nothing else. No VOLTAGE k
+  comes twice is not applied: an answer to a repeat this node sent — a lost-frame or a hand-shake repeat, also
+  one arriving after the node moved on — is `duplicate_answers`, one per re-send and outside the E2E error
+  window — a slow controller's answer to the node's own repeat is no attack on it; any other is rejected as
+  `seq`), so a lost or late frame costs that wait and nothing else. No VOLTAGE k
   within `lockstep_timeout_s` (wall clock) trips the watchdog and the period runs at 0 V.
 - fixed period (real time): read (drain, the newest valid VOLTAGE) → start → update, one plant period
   (T / plant_period_divider) per scheduler tick; deadlines the scheduler skipped are integrated first
@@ -338,6 +339,7 @@ class PlantNode:
         if self.state in _WAITING_STATES:
             if now_s >= self._resend_at:
                 self.resend_sensors()
+                self.count_resend()  # a controller starting late answers every copy
                 self._resend_at = now_s + HANDSHAKE_RESEND_S
                 self._deadline = now_s + self.cfg.lockstep_timeout_s
             return False
@@ -347,9 +349,14 @@ class PlantNode:
         if now_s >= self._resend_at:
             self.resend_sensors()
             self.sensors_resent += 1
-            self._answers_due[self.k % SEQ_MODULO] += 1
+            self.count_resend()
             self._resend_at = now_s + LOST_FRAME_RESEND_S
         return False
+
+    def count_resend(self) -> None:
+        """SENSORS k went out once more (lockstep): one more answer to period k is a duplicate, not a rejection
+        (`implausible`); a replay calls it for each repeat of SENSORS k in the log."""
+        self._answers_due[self.k % SEQ_MODULO] += 1
 
     # ---- frames in ------------------------------------------------------------------------------
 
@@ -396,7 +403,9 @@ class PlantNode:
         """Why a decoded VOLTAGE (seq_echo, counter, u_α, u_β) must not be applied ("duplicate", "seq", "range",
         "jump"), or None.
 
-        duplicate: it answers a period already answered whose SENSORS this node re-sent (one per re-send).
+        duplicate: it answers the period already answered, or the one before (the node moved on after the first
+        answer), whose SENSORS this node re-sent, a lost-frame or a hand-shake repeat (one per re-send: a slow
+        controller answers every copy queued for it).
         seq: it answers neither the SENSORS frame of this period nor one of the answer window's before it,
         or a period already answered (beyond its re-sends). range: |u_αβ| beyond the inverter's reach u_dc/√3 (+ rounding): no
         controller of this bench commands that (they limit to u_dc/√3), so it is no command at all.
@@ -406,13 +415,13 @@ class PlantNode:
         seq_echo, _, u_alpha, u_beta = values
         age = (self._k_sent - seq_echo) % SEQ_MODULO
         limit = self._window if self._sent_this_period else self._window - 1
-        if age > limit:
-            return "seq"
-        if self._k_sent - age <= self._k_accepted:
-            due, slot = self._answers_due, int(seq_echo) % SEQ_MODULO
-            if due[slot] > 0:
-                due[slot] -= 1
-                return "duplicate"
+        due, slot = self._answers_due, int(seq_echo) % SEQ_MODULO
+        if age <= 1 and self._k_sent - age <= self._k_accepted and due[slot] > 0:
+            # the period just answered, whose SENSORS this node re-sent: also once it has moved on to the next
+            # (a slow controller answers every copy queued for it, in order, before it sees the next SENSORS)
+            due[slot] -= 1
+            return "duplicate"
+        if age > limit or self._k_sent - age <= self._k_accepted:
             return "seq"
         if math.hypot(u_alpha, u_beta) > self._u_reach:
             return "range"

@@ -35,6 +35,7 @@ from pathlib import Path
 import can
 import numpy as np
 
+from drivers.canlog import read_channel
 from drivers.e2e import COUNTER_MODULO
 from drivers.protocol import Codec, Fault, Msg, NodeState, Receiver, frame_id
 from hil.config.plant import node_cfg_from_scenario
@@ -53,22 +54,29 @@ _ANGLES = {"theta_e": 2.0 * math.pi}
 
 @dataclass(frozen=True)
 class LoggedFrame:
-    """One frame of this bench's node in a CAN log: its kind, payload and timestamp [s]."""
+    """One frame of this bench's node in a CAN log: its kind, payload, timestamp [s] and channel number
+    (drivers.canlog.channel_number: 0 for vcan0, CAN 1 in Vector's tools; None when unknown)."""
 
     msg: Msg
     data: bytes
     timestamp_s: float
+    channel: int | None = None
 
 
-def read_can_log(path: str | Path, node_id: int = 1) -> list[LoggedFrame]:
+def read_can_log(path: str | Path, node_id: int = 1, *, channel: int | None = None,
+                 csv_channel: int | None = None) -> list[LoggedFrame]:
     """The data frames of bench `node_id` in the CAN log `path`, in file order (python-can's can.LogReader
     picks the format by suffix), of either profile: the CAN FD profile's SENSORS_FD and VOLTAGE_FD have IDs of
-    their own (a replay decodes them with the scenario's profile, [run] fd). BenchError naming the file when
-    it cannot be read or holds none."""
+    their own (a replay decodes them with the scenario's profile, [run] fd).  Each frame's channel is the same
+    number in every format (drivers.canlog.read_channel); a CSV log has none and holds one bus: its frames get
+    `csv_channel` (the run's, report.json's ``can_log.channel_number``).  `channel`: only that channel's frames
+    (a CSV's all when `csv_channel` is None); None: the bench's frames must all be on one channel.  BenchError naming the file when it
+    cannot be read, holds none, or holds the node's frames on several channels without `channel`."""
     path = Path(path)
     if not path.is_file():
         raise BenchError(f"{path}: no such CAN log file")
     msg_of_id = {fid: msg for fd in (False, True) for msg, fid in Codec(node_id, fd=fd).ids.items()}
+    suffix = path.suffix.lower()
     frames = []
     try:
         with can.LogReader(path) as reader:
@@ -76,16 +84,27 @@ def read_can_log(path: str | Path, node_id: int = 1) -> list[LoggedFrame]:
                 if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id:
                     continue
                 kind = msg_of_id.get(msg.arbitration_id)
-                if kind is not None:
-                    frames.append(LoggedFrame(kind, bytes(msg.data), float(msg.timestamp)))
+                if kind is None:
+                    continue
+                number = read_channel(suffix, msg.channel)
+                if number is None:
+                    number = csv_channel
+                if channel is not None and number is not None and number != channel:
+                    continue
+                frames.append(LoggedFrame(kind, bytes(msg.data), float(msg.timestamp), number))
     except ValueError as exc:
         raise BenchError(f"{path}: cannot read it as a CAN log: {exc}") from None
     except Exception as exc:  # a truncated or foreign file: each reader fails its own way
         raise BenchError(f"{path}: cannot read it as a CAN log ({type(exc).__name__}: {exc})") from None
     if not any(f.msg is Msg.SENSORS for f in frames):
-        raise BenchError(f"{path}: no SENSORS frames of node {node_id} (ID {frame_id(node_id, Msg.SENSORS):#05x}, "
+        on = "" if channel is None else f" on channel {channel}"
+        raise BenchError(f"{path}: no SENSORS frames of node {node_id}{on} (ID {frame_id(node_id, Msg.SENSORS):#05x}, "
                          f"CAN FD profile {frame_id(node_id, Msg.SENSORS, fd=True):#05x}); "
-                         "is it a bench log, and the right --node-id?")
+                         "is it a bench log, and the right --node-id" + ("?" if channel is None else " and --channel?"))
+    channels = sorted({f.channel for f in frames if f.channel is not None})
+    if channel is None and len(channels) > 1:
+        raise BenchError(f"{path}: frames of node {node_id} on channels {', '.join(map(str, channels))} "
+                         "(0 is Vector's CAN 1); pick one with --channel N")
     return frames
 
 
@@ -327,25 +346,30 @@ def _last_tick(rows: list) -> str:
 # ---- plant -------------------------------------------------------------------------------------
 
 
-def _periods(frames: Sequence[LoggedFrame], codec: Codec) -> tuple[list[int], list[LoggedFrame], list[list[LoggedFrame]]]:
-    """(k of each logged period, its first SENSORS frame, the frames logged before it since the previous one);
-    a repeated SENSORS frame (a lockstep hand-shake resend: same seq) stays in its period."""
+def _periods(frames: Sequence[LoggedFrame],
+             codec: Codec) -> tuple[list[int], list[LoggedFrame], list[list[LoggedFrame]], list[int]]:
+    """(k of each logged period, its first SENSORS frame, the frames logged before it since the previous one,
+    how often its SENSORS was repeated); a repeated SENSORS frame (a lockstep hand-shake or lost-frame resend:
+    same seq) stays in its period and is counted."""
     ks: list[int] = []
     sensors: list[LoggedFrame] = []
     groups: list[list[LoggedFrame]] = [[]]
+    repeats: list[int] = []
     k = -1
     for frame in frames:
         if frame.msg is Msg.SENSORS:
             seq = codec.sensors_seq(frame.data)
             if k >= 0 and seq == k % COUNTER_MODULO:
+                repeats[-1] += 1
                 continue
             k = seq if k < 0 else k + ((seq - k) % COUNTER_MODULO)
             ks.append(k)
             sensors.append(frame)
             groups.append([])
+            repeats.append(0)
         else:
             groups[-1].append(frame)
-    return ks, sensors, groups
+    return ks, sensors, groups, repeats
 
 
 def replay_plant(frames: Sequence[LoggedFrame], scenario: Scenario, *, node_id: int = 1, mode: str | None = None,
@@ -353,7 +377,7 @@ def replay_plant(frames: Sequence[LoggedFrame], scenario: Scenario, *, node_id: 
     """Feed the logged VOLTAGE (and command) frames to the scenario's plant emulator and compare its SENSORS."""
     codec = Codec(node_id, fd=scenario.run.fd)
     mode = mode or scenario.run.mode
-    ks, logged_frames, groups = _periods(frames, codec)
+    ks, logged_frames, groups, repeats = _periods(frames, codec)
     cfg = node_cfg_from_scenario(scenario, node_id=node_id)
     bus = _LogBus(codec, PLANT_CONSUMES, kept=Msg.SENSORS)
     node = PlantNode(bus, scenario.plant, cfg)
@@ -361,8 +385,8 @@ def replay_plant(frames: Sequence[LoggedFrame], scenario: Scenario, *, node_id: 
     if ks[0] != 0:
         notes.append(f"the log starts at period {ks[0]}: the plant emulator starts at period 0, "
                      "so its SENSORS are compared from there on as if the log had started the run")
-    run = _plant_lockstep if mode == "lockstep" else _plant_realtime
-    sent = run(node, bus, groups, logged_frames)
+    sent = (_plant_lockstep(node, bus, groups, logged_frames, repeats) if mode == "lockstep"
+            else _plant_realtime(node, bus, groups, logged_frames))
     decode = codec.decode_sensors
     missing = (math.nan,) * len(SENSOR_SIGNALS)
     logged = np.array([decode(f.data)[1:] for f in logged_frames], dtype=float)
@@ -379,10 +403,11 @@ def _logged_challenge(node, sensors: LoggedFrame) -> None:
     node.codec.keep_challenge(sensors.data)
 
 
-def _plant_lockstep(node, bus: _LogBus, groups: list[list[LoggedFrame]],
-                    logged: list[LoggedFrame]) -> list[bytes | None]:
-    """hil.engine.loops.run_lockstep without the waiting: start (hold, SENSORS k), the frames logged up to
-    SENSORS k+1 (the first valid VOLTAGE k ends the wait), one period with the voltage held.
+def _plant_lockstep(node, bus: _LogBus, groups: list[list[LoggedFrame]], logged: list[LoggedFrame],
+                    repeats: list[int]) -> list[bytes | None]:
+    """hil.engine.loops.run_lockstep without the waiting: start (hold, SENSORS k; its logged repeats counted as
+    the recorded plant's re-sends, so the controller's answers to them are duplicates there too), the frames
+    logged up to SENSORS k+1 (the first valid VOLTAGE k ends the wait), one period with the voltage held.
     Returns the SENSORS frame of each period (None where the plant sent none)."""
     node.begin_lockstep()
     bus.release(groups[0])
@@ -390,6 +415,8 @@ def _plant_lockstep(node, bus: _LogBus, groups: list[list[LoggedFrame]],
     sent = []
     for k in range(len(logged)):
         node.start(k * ts)
+        for _ in range(repeats[k]):
+            node.count_resend()
         _logged_challenge(node, logged[k])
         sent.append(bus.take())
         bus.release(groups[k + 1])

@@ -310,3 +310,67 @@ def test_a_dc_link_log_replays_bit_for_bit_with_its_measured_u_dc(tmp_path):
     assert controller.agree and controller.summary()["bit_exact"] and len(controller.tick) == report["ticks"]
     assert plant.agree and plant.summary()["bit_exact"]
     assert not replay_controller([f for f in frames if f.msg is not Msg.DC_LINK], sc).agree
+
+
+def test_a_log_of_two_channels_replays_the_one_named_with_channel(lockstep_run, tmp_path, capsys):
+    """A trace of two buses (CANalyzer's CAN 1 and CAN 2), the bench's run on the second and a copy of the first
+    half of it on the first: refused without --channel (naming both), each channel read alone with it."""
+    out, report = lockstep_run
+    dest = tmp_path / "two"
+    dest.mkdir()
+    for name in ("report.json", "scenario.toml"):
+        (dest / name).write_bytes((out / name).read_bytes())
+    messages = list(can.LogReader(str(out / "bus.blf")))
+    with can.Logger(str(dest / "bus.asc")) as writer:
+        for k, msg in enumerate(messages):
+            writer.on_message_received(can.Message(timestamp=msg.timestamp, arbitration_id=msg.arbitration_id,
+                                                   data=msg.data, is_extended_id=False, is_rx=msg.is_rx, channel=1))
+            if k < len(messages) // 2:
+                writer.on_message_received(can.Message(timestamp=msg.timestamp, arbitration_id=msg.arbitration_id,
+                                                       data=msg.data, is_extended_id=False, is_rx=msg.is_rx, channel=0))
+    log = dest / "bus.asc"
+    with pytest.raises(BenchError, match="on channels 0, 1 .*--channel N"):
+        read_can_log(log)
+    first, second, whole = read_can_log(log, channel=0), read_can_log(log, channel=1), read_can_log(out / "bus.blf")
+    assert {f.channel for f in first} == {0} and {f.channel for f in second} == {1}
+    assert [f.data for f in second] == [f.data for f in whole] and len(first) < len(whole)
+    assert main(["replay", str(log), "--no-figure"]) == status.BAD_INPUT
+    assert "--channel N" in capsys.readouterr().err
+    assert main(["replay", str(log), "--channel", "1", "--json", "--no-figure"]) == status.PASSED
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["channel"] == 1 and summary["bit_exact"] and summary["rows_compared"] == report["ticks"]
+
+
+def test_a_plant_log_with_resent_sensors_and_their_answers_replays_bit_for_bit(lockstep_run, tmp_path):
+    """A loaded run's log: the plant sent SENSORS k again (a hand-shake or lost-frame resend) and the controller
+    answered every copy (fresh E2E counters). The replayed plant counts the logged repeats as its own re-sends,
+    so those answers are duplicates as they were on the bus, not `seq` rejections that latch E2E (a micro-VM log
+    with such repeats diverged at tick 521 before)."""
+    out, report = lockstep_run
+    decoder, encoder, period, copies = Codec(1), Codec(1), 300, 12
+    sensors_id, voltage_id = decoder.ids[Msg.SENSORS], decoder.ids[Msg.VOLTAGE]
+    rewritten: list[can.Message] = []
+    for msg in can.LogReader(str(out / "bus.blf")):
+        if msg.arbitration_id == sensors_id:
+            decoder.keep_challenge(msg.data)
+            encoder.keep_challenge(msg.data)
+        if msg.arbitration_id != voltage_id:
+            rewritten.append(msg)
+            continue
+        seq, _, u_alpha, u_beta = decoder.decode_voltage(bytes(msg.data))
+        sensors = [m for m in rewritten if m.arbitration_id == sensors_id]
+        n = copies + 1 if seq == period % 16 and len(sensors) == period + 1 else 1
+        for i in range(n):  # the answer, then (at `period`) SENSORS again and the answer to each copy
+            if i:
+                rewritten.append(sensors[-1])
+            data = encoder.encode_voltage(seq, u_alpha, u_beta, encoder.voltage_challenges[seq])
+            rewritten.append(can.Message(timestamp=msg.timestamp, arbitration_id=voltage_id, data=data,
+                                         is_extended_id=False, is_rx=False))
+    path = tmp_path / "resent.blf"
+    with can.Logger(str(path)) as writer:
+        for msg in rewritten:
+            writer.on_message_received(msg)
+    frames = read_can_log(path)
+    assert sum(f.msg is Msg.SENSORS for f in frames) == sum(f.msg is Msg.SENSORS for f in read_can_log(out / "bus.blf")) + copies
+    plant = replay_plant(frames, load_scenario(SPEED_STEP))
+    assert plant.agree and plant.summary()["bit_exact"] and len(plant.tick) == report["ticks"]
