@@ -41,7 +41,8 @@ def _wait_answers(ctrl: ScriptedController, proc: subprocess.Popen, n: int) -> N
     deadline = time.monotonic() + STARTUP_S
     while ctrl.answers < n:
         assert proc.poll() is None, proc.stderr.read()[-3000:]
-        assert time.monotonic() < deadline, f"fewer than {n} answers within {STARTUP_S} s"
+        assert time.monotonic() < deadline, (f"fewer than {n} answers within {STARTUP_S} s: {ctrl.answers} answers to "
+                                             f"{ctrl.sensors_frames} SENSORS frames, {len(ctrl.heartbeats)} heartbeats")
         time.sleep(0.05)
 
 
@@ -88,10 +89,14 @@ def test_a_stopped_plant_process_trips_its_watchdog_on_waking(tmp_path):
     # enough to latch E2E before the stall (fresh-clone CI of 16b673e); the test is about the stall, not about a
     # slow controller (3 ms: the scenario's fastest gain, current_bandwidth 270.7 1/s, needs ts < 3.7 ms). A guest
     # starved by its host can still stall the plant on its own (> 50 ms) or delay an answer beyond the window
-    # before the SIGSTOP: that fault is cleared (CLEAR_FAULT) and the stall tried again, at most STALL_ATTEMPTS times
+    # before the SIGSTOP: that fault is cleared (CLEAR_FAULT) and the stall tried again, at most STALL_ATTEMPTS times.
+    # The guest runs the kernels interpreted (NUMBA_DISABLE_JIT) under TCG: at load 6 a 1-ms plant period with its
+    # 8 sub-steps cost more than the period, the plant fell further behind with every caught-up period and sent 48
+    # SENSORS in 240 s. So 8 sub-steps over the 3-ms period (a third of the CPU per second), and --no-rt (no
+    # SCHED_FIFO sleep-spin starving the scripted controller's thread): the stall is the test, not the priority
     ts_s = 0.003
     proc, _ = _plant(tmp_path, "--mode", "realtime", "--duration", "600.0", "--set", f"run.ts={ts_s}",
-                     "--watchdog-periods", "8")
+                     "--set", "plant.substeps=8", "--watchdog-periods", "8", "--no-rt")
     early_faults = []
     with can.Bus(interface="socketcan", channel="vcan0") as ctrl_bus:
         with ScriptedController(ctrl_bus, lambda k: (40.0, 0.0)) as ctrl:
