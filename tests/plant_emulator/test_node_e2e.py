@@ -343,3 +343,41 @@ def test_answers_to_the_hand_shake_repeats_of_a_late_controller_are_duplicates_n
     assert node.counters.as_dict()["seq"] == 0 and node.duplicate_answers == copies and node.voltages_accepted == 1
     answer_0()  # a copy the node did not send
     assert node.counters.as_dict()["seq"] == 1
+
+
+def _late_answers(node: PlantNode, codec: Codec):
+    """VOLTAGE answering SENSORS `seq`, as a controller sends it (with that frame's challenge)."""
+
+    def answer(seq: int) -> None:
+        node.handle(frame(codec.ids[Msg.VOLTAGE], codec.encode_voltage(seq, 40.0, 0.0,
+                                                                        node.codec.voltage_challenges[seq])))
+    return answer
+
+
+def test_a_second_answer_to_a_resent_sensors_frame_after_the_node_moved_on_is_a_duplicate(bus_pair):
+    """Lockstep: SENSORS k re-sent after LOST_FRAME_RESEND_S; the late first answer is taken and the node opens period
+    k+1 before the controller's answer to the repeat arrives (the controller answers the queued repeat before it
+    reads SENSORS k+1). 4 × ERROR_LIMIT such periods: all duplicates, no rejection, no E2E."""
+    from plant_emulator.node import LOST_FRAME_RESEND_S
+
+    plant_bus, _ = bus_pair
+    node = PlantNode(plant_bus, plant_config_from_dict({}), NodeCfg())
+    node.begin_lockstep()
+    answer = _late_answers(node, Codec(1))
+    node.start(0.0)
+    answer(0)
+    node.update()
+    periods = 4 * ERROR_LIMIT
+    t_s = 0.0
+    for k in range(1, periods + 1):
+        t_s += 1e-3
+        node.start(t_s)  # SENSORS k (and, the period before, the answer to the repeat of SENSORS k−1)
+        if k > 1:
+            answer((k - 1) % 16)
+        assert node.silence(t_s + LOST_FRAME_RESEND_S + 1e-3) is False  # SENSORS k again
+        t_s += LOST_FRAME_RESEND_S + 1e-3
+        answer(k % 16)  # the late first answer
+        node.update()
+    assert node.state is NodeState.RUNNING and node.faults == Fault(0)
+    assert node.sensors_resent == periods and node.duplicate_answers == periods - 1
+    assert node.counters.as_dict()["seq"] == 0 and node.voltages_accepted == periods + 1

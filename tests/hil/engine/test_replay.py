@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from drivers.bus import open_bus
-from drivers.protocol import Codec, Command, Msg, NodeState
+from drivers.protocol import ERROR_LIMIT, Codec, Command, Msg, NodeState
 from hil.commands import status
 from hil.commands.main import main
 from hil.config.scenario import load_scenario
@@ -374,3 +374,43 @@ def test_a_plant_log_with_resent_sensors_and_their_answers_replays_bit_for_bit(l
     assert sum(f.msg is Msg.SENSORS for f in frames) == sum(f.msg is Msg.SENSORS for f in read_can_log(out / "bus.blf")) + copies
     plant = replay_plant(frames, load_scenario(SPEED_STEP))
     assert plant.agree and plant.summary()["bit_exact"] and len(plant.tick) == report["ticks"]
+
+
+def test_a_controller_slow_to_answer_the_first_sensors_frame_runs_and_replays_bit_for_bit(tmp_path):
+    """Lockstep with a u_dc sag (DC_LINK before each SENSORS): the controller answers SENSORS 0 only after the plant
+    repeated it 2 × ERROR_LIMIT times (its hand-shake; under `tests/busy-beside -n 3` a first answer took 3.5 s), then
+    answers every queued repeat too. The plant takes the first answer and counts the rest as its own duplicates (on
+    3a3bae8 they were `seq`: E2E at t = 81 ms here, at t = 3 ms in the loaded `up`), and the replayed plant, given the
+    logged repeats, agrees bit for bit.
+    scenario = load_scenario(_with(tmp_path, "dc-link.toml",
+                                   "[plant.drift]\nu_dc = { factor = 0.6, t_start = 0.0, t_end = 0.05 }"))
+    scenario = dataclasses.replace(scenario, run=dataclasses.replace(scenario.run, duration_s=0.3))
+    spec = f"virtual:replay-slow-{tmp_path.name}"
+    codec = Codec(1)
+    bus = open_bus(spec, receive_ids=[codec.ids[m] for m in CONSUMES], log_path=tmp_path / "slow.log")
+    sniffer = can.Bus(interface="virtual", channel=spec.split(":", 1)[1])
+    node = ControllerNode(bus, codec, scenario)
+    plant = PlantHandle(scenario, spec, True, 1)
+    node.plant_alive = plant.alive
+    repeats = 2 * ERROR_LIMIT
+    try:
+        node.enable()
+        await_first_sensors(node, 30.0)
+        seen = 0
+        while seen < repeats + 1:  # the controller is slow: SENSORS 0 and its repeats queue up
+            frame = sniffer.recv(5.0)
+            assert frame is not None, "the plant stopped repeating SENSORS 0"
+            seen += frame.arbitration_id == codec.ids[Msg.SENSORS]
+        run_lockstep(node, node.stop_event.is_set)
+    finally:
+        node.shutdown()
+        plant.stop()
+        bus.shutdown()
+        sniffer.shutdown()
+    assert node.fault_log == [] and node.rows == scenario.run.n_ticks
+    assert node.plant_rx.get("rx_seq", 0) == 0
+    frames = read_can_log(tmp_path / "slow.log")
+    sensors_0 = next(f for f in frames if f.msg is Msg.SENSORS)
+    assert sum(f.msg is Msg.SENSORS and f.data == sensors_0.data for f in frames) >= repeats + 1
+    result = replay_plant(frames, scenario)
+    assert result.agree and result.summary()["bit_exact"], result.summary()
