@@ -2,8 +2,8 @@
 before its first tick, then sealed (controllers.compiled.seal).
 
 `warm_up_controllers()` steps a throwaway controller of each built-in class (default gains, the default
-machine) for two ticks, which compiles every kernel their faces call with the argument types a run
-passes (floats, bools), and the set-point profiles (one value and a column) and the prefilter; the
+machine) for two ticks and hands it a measured u_dc (`set_u_dc`, a DC_LINK frame's), which compiles every
+kernel their faces call with the argument types a run passes (floats, bools), and the set-point profiles (one value and a column) and the prefilter; the
 plant's kernels warm up in plant_emulator.plant.Plant. The compiled offline loop's kernel warms up with
 the loop (hil.engine.sil_loop.warm_up_loop, which run_sil calls before its first tick: it builds a
 ControlTask, and control_task imports this module). Once per process each; interpreted
@@ -38,6 +38,7 @@ def warm_up_controllers(ts_s: float = 1e-3) -> None:
         controller = build_controller(name, nominal, {}, ts_s)
         for _ in range(2):
             controller.step(1.0, -0.5, 0.3, 10.0, 20.0, 100.0, ts_s)
+        controller.set_u_dc(400.0)  # a DC_LINK frame's measured u_dc: voltage_constants and the law's with_voltage
     for setpoint in (StepSetpoint(0.1, 0.0, 1.0), RampSetpoint(0.0, 1.0, 0.0, 1.0), SineSetpoint(0.0, 1.0, 1.0),
                      TableSetpoint((0.0, 1.0), (0.0, 1.0))):
         setpoint.value(0.5)
