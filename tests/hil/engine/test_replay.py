@@ -381,7 +381,7 @@ def test_a_controller_slow_to_answer_the_first_sensors_frame_runs_and_replays_bi
     repeated it 2 × ERROR_LIMIT times (its hand-shake; under `tests/busy-beside -n 3` a first answer took 3.5 s), then
     answers every queued repeat too. The plant takes the first answer and counts the rest as its own duplicates (on
     3a3bae8 they were `seq`: E2E at t = 81 ms here, at t = 3 ms in the loaded `up`), and the replayed plant, given the
-    logged repeats, agrees bit for bit.
+    logged repeats, agrees bit for bit."""
     scenario = load_scenario(_with(tmp_path, "dc-link.toml",
                                    "[plant.drift]\nu_dc = { factor = 0.6, t_start = 0.0, t_end = 0.05 }"))
     scenario = dataclasses.replace(scenario, run=dataclasses.replace(scenario.run, duration_s=0.3))
