@@ -81,14 +81,15 @@ def check_study_dir(out: Path, resume: bool) -> None:
 
 
 def _open(out: Path, identity: dict[str, Any], resume: bool):
+    """The study in `out` and its SQLite storage (RDBStorage: the run's interrupt path closes its session)."""
     import optuna
 
     check_study_dir(out, resume)
     db = out / STUDY_FILE
     out.mkdir(parents=True, exist_ok=True)
     optuna.logging.set_verbosity(optuna.logging.WARNING)
-    study = optuna.create_study(storage=f"sqlite:///{db}", study_name=STUDY_NAME, direction="minimize",
-                                load_if_exists=True)
+    storage = optuna.storages.RDBStorage(f"sqlite:///{db}")
+    study = optuna.create_study(storage=storage, study_name=STUDY_NAME, direction="minimize", load_if_exists=True)
     stored = study.user_attrs.get("identity")
     if stored is None:
         study.set_user_attr("identity", identity)
@@ -97,7 +98,7 @@ def _open(out: Path, identity: dict[str, Any], resume: bool):
             if stored.get(key) != value:
                 raise ConfigError("--resume", f"the study in {out} has {key} = {stored.get(key)!r}, this command "
                                               f"{value!r}", "resume it with its own campaign, controller and seed")
-    return study
+    return study, storage
 
 
 def _completed(study) -> list:
@@ -150,7 +151,7 @@ def run_study(target: TuningTarget, engine, out: Path, trials: int, seed: int, *
     from optuna.trial import TrialState
 
     start = time.perf_counter()
-    study = _open(out, _identity(target, seed), resume)
+    study, storage = _open(out, _identity(target, seed), resume)
     for stale in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
         study.tell(stale.number, state=TrialState.FAIL)  # cut off by kill -9: asked again below, same gains
     store = TrialRows(out, resume=True)
@@ -179,6 +180,11 @@ def run_study(target: TuningTarget, engine, out: Path, trials: int, seed: int, *
     except KeyboardInterrupt:
         interrupted = True
     finally:
+        # a Ctrl-C/SIGTERM raised inside a storage call (ask, tell) is no Exception, which Optuna's session rolls
+        # back on: close it (a rollback) before the FAILs below write. The SIGTERM resume test once died there with
+        # "database is locked" (fresh-clone CI of 6f6a789); an interrupt injected into the session's commit did
+        # not reproduce it, so this is the one cause found, not a proven one
+        storage.remove_session()
         if trial is not None:
             study.tell(trial, state=TrialState.FAIL, skip_if_finished=True)
         for cut in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
