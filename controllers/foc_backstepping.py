@@ -86,42 +86,42 @@ from controllers.transforms import clarke, park
 class BacksteppingFocGains:
     """Gains of `BacksteppingFoc` ([controller.backstepping] in a scenario); units in docs/controller.md."""
 
-    k1: float = field(default=7.445, metadata={"tune": (3.0, 60.0, "log")})
-    nonlinear_damping: float = field(default=96.26, metadata={"tune": (0.0, 200.0, "linear")})
-    quiet_band: float = field(default=0.1778, metadata={"tune": (0.05, 2.0, "log")})
+    k1: float = field(default=9.636, metadata={"tune": (3.0, 60.0, "log")})
+    nonlinear_damping: float = field(default=85.17, metadata={"tune": (0.0, 200.0, "linear")})
+    quiet_band: float = field(default=0.1154, metadata={"tune": (0.05, 2.0, "log")})
     quiet_band_per_resolution: float = 0.1
     exact_resolution: float = 0.3
-    k2: float = field(default=173.9, metadata={"tune": (80.0, 450.0, "log")})
-    w1: float = field(default=0.8645, metadata={"tune": (0.5, 2.0, "log")})
+    k2: float = field(default=150.7, metadata={"tune": (80.0, 450.0, "log")})
+    w1: float = field(default=0.7491, metadata={"tune": (0.5, 2.0, "log")})
     d1: float = 2.0
-    xi1: float = field(default=1707.0, metadata={"tune": (100.0, 2000.0, "log")})
-    r1: float = field(default=0.02136, metadata={"tune": (0.01, 100.0, "log")})
+    xi1: float = field(default=1656.0, metadata={"tune": (100.0, 2000.0, "log")})
+    r1: float = field(default=0.01253, metadata={"tune": (0.01, 100.0, "log")})
     r2: float = 1.0
     o: float = 1.0
     lam: float = 1.0
     eps_floor: float = 0.5
-    eps_floor_1: float = field(default=161.7, metadata={"tune": (0.1, 200.0, "log")})
-    cross_term_weight: float = field(default=0.01738, metadata={"tune": (0.01, 1.0, "log")})
+    eps_floor_1: float = field(default=60.05, metadata={"tune": (0.1, 200.0, "log")})
+    cross_term_weight: float = field(default=0.02941, metadata={"tune": (0.01, 1.0, "log")})
     dead_zone: float = 0.2
     theta_max_1: float = 50.0
     theta_max_2: float = 50.0
-    sigma: float = field(default=0.139, metadata={"tune": (0.1, 100.0, "log")})
-    current_bandwidth: float = field(default=183.3, metadata={"tune": (80.0, 450.0, "log")})
+    sigma: float = field(default=0.2989, metadata={"tune": (0.1, 100.0, "log")})
+    current_bandwidth: float = field(default=279.3, metadata={"tune": (80.0, 450.0, "log")})
     decoupling: bool = True
-    decoupling_feedback: float = field(default=0.3798, metadata={"tune": (0.0, 1.0, "linear")})
+    decoupling_feedback: float = field(default=0.4238, metadata={"tune": (0.0, 1.0, "linear")})
     delay_compensation: bool = True
     delay_samples: int = 1
-    advance_margin_s: float = field(default=0.07059e-3, metadata={"tune": (0.0, 1.5e-3, "linear")})
+    advance_margin_s: float = field(default=3.193e-05, metadata={"tune": (0.0, 1.5e-3, "linear")})
     mtpa: bool = False
     field_weakening: bool = False
     field_weakening_voltage_ratio: float = 0.9
     speed_estimator: bool = True
-    estimator_bandwidth: float = field(default=111.7, metadata={"tune": (30.0, 450.0, "log")})
-    estimator_disturbance_ratio: float = field(default=1.39, metadata={"tune": (0.2, 5.0, "log")})
+    estimator_bandwidth: float = field(default=114.2, metadata={"tune": (30.0, 450.0, "log")})
+    estimator_disturbance_ratio: float = field(default=1.163, metadata={"tune": (0.2, 5.0, "log")})
     observer: bool = True
     observer_bandwidth: float = 60.0
     current_observer: bool = True
-    current_observer_bandwidth: float = field(default=120.7, metadata={"tune": (50.0, 450.0, "log")})
+    current_observer_bandwidth: float = field(default=63.07, metadata={"tune": (50.0, 450.0, "log")})
     saturation_compensation: bool = True
 
     def __post_init__(self) -> None:
