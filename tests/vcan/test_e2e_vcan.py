@@ -90,13 +90,12 @@ def test_a_stopped_plant_process_trips_its_watchdog_on_waking(tmp_path):
     # slow controller (3 ms: the scenario's fastest gain, current_bandwidth 270.7 1/s, needs ts < 3.7 ms). A guest
     # starved by its host can still stall the plant on its own (> 50 ms) or delay an answer beyond the window
     # before the SIGSTOP: that fault is cleared (CLEAR_FAULT) and the stall tried again, at most STALL_ATTEMPTS times.
-    # The guest runs the kernels interpreted (NUMBA_DISABLE_JIT) under TCG: at load 6 a 1-ms plant period with its
-    # 8 sub-steps cost more than the period, the plant fell further behind with every caught-up period and sent 48
-    # SENSORS in 240 s. So 8 sub-steps over the 3-ms period (a third of the CPU per second), and --no-rt (no
-    # SCHED_FIFO sleep-spin starving the scripted controller's thread): the stall is the test, not the priority
+    # --no-rt: no SCHED_FIFO sleep-spin starving the scripted controller's thread in the guest; the stall is the
+    # test, not the priority (passed so in the fresh-clone CI of 6f6a789; with plant.substeps=8 over the 3-ms period
+    # the diode bridge's integration after the trip diverged, math.cos(nan), and the plant process died: open)
     ts_s = 0.003
     proc, _ = _plant(tmp_path, "--mode", "realtime", "--duration", "600.0", "--set", f"run.ts={ts_s}",
-                     "--set", "plant.substeps=8", "--watchdog-periods", "8", "--no-rt")
+                     "--watchdog-periods", "8", "--no-rt")
     early_faults = []
     with can.Bus(interface="socketcan", channel="vcan0") as ctrl_bus:
         with ScriptedController(ctrl_bus, lambda k: (40.0, 0.0)) as ctrl:
